@@ -1,0 +1,359 @@
+"""Parameters as data: one table per component, validated on construction.
+
+Every component is a frozen dataclass whose fields carry their unit, allowed range, provenance tag
+and a one-line description in the field metadata. Construction validates every value and raises a
+:class:`ParameterError` that names the parameter, the value, its unit and the allowed range, so a
+bad input fails at once instead of producing NaN deep inside a compiled loop. The documentation
+table and ``servovalve params`` are generated from the same metadata, so they cannot drift.
+
+Provenance tags (see SPEC): ``paper`` stated in the paper, ``std`` textbook physics, ``derived``
+algebra from the paper's equations, ``default`` a chosen, documented default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+__all__ = [
+    "ParameterError",
+    "Bounds",
+    "param",
+    "Component",
+    "Fluid",
+    "Supply",
+    "HFGeometry",
+    "SimplifiedGains",
+    "EHSV",
+    "Controller",
+    "Jack",
+    "Numerics",
+    "parameter_rows",
+    "DEFAULT_COMPONENTS",
+]
+
+TAGS = ("paper", "std", "derived", "default")
+
+
+class ParameterError(ValueError):
+    """A parameter value is missing, non-finite, of the wrong type or out of its allowed range."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Closed or open numeric interval, written like ``"(0, 1e4]"``."""
+
+    lo: float
+    hi: float
+    lo_open: bool
+    hi_open: bool
+
+    @classmethod
+    def parse(cls, text: str) -> Bounds:
+        text = text.strip()
+        if text[0] not in "([" or text[-1] not in ")]":
+            raise ValueError(f"bad bounds {text!r}")
+        lo_s, hi_s = text[1:-1].split(",")
+        return cls(float(lo_s), float(hi_s), text[0] == "(", text[-1] == ")")
+
+    def contains(self, x: float) -> bool:
+        lo_ok = x > self.lo if self.lo_open else x >= self.lo
+        hi_ok = x < self.hi if self.hi_open else x <= self.hi
+        return lo_ok and hi_ok
+
+    def __str__(self) -> str:
+        def fmt(v: float) -> str:
+            return "inf" if v == math.inf else "-inf" if v == -math.inf else f"{v:g}"
+
+        return f"{'(' if self.lo_open else '['}{fmt(self.lo)}, {fmt(self.hi)}{')' if self.hi_open else ']'}"
+
+
+def param(default: Any, unit: str, bounds: str | None, tag: str, doc: str) -> Any:
+    """Declare a component parameter (a dataclass field carrying its metadata).
+
+    Parameters
+    ----------
+    default : float or bool
+        Default value in SI units.
+    unit : str
+        SI unit, e.g. ``"Pa"``, ``"m^3/(s Pa)"``; ``"-"`` for dimensionless.
+    bounds : str or None
+        Allowed interval such as ``"(0, 1]"``; ``None`` for booleans.
+    tag : str
+        Provenance: ``paper``, ``std``, ``derived`` or ``default``.
+    doc : str
+        One-line description.
+    """
+    if tag not in TAGS:
+        raise ValueError(f"unknown provenance tag {tag!r}")
+    meta = {"unit": unit, "bounds": Bounds.parse(bounds) if bounds else None, "tag": tag, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Component:
+    """Base of every parameter table. Subclasses are frozen dataclasses of :func:`param` fields."""
+
+    section: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            self._check(f, getattr(self, f.name))
+        self._check_consistency()
+
+    def _check(self, f: dataclasses.Field, value: Any) -> None:
+        meta = f.metadata
+        where = f"{self.section}.{f.name}"
+        b: Bounds | None = meta["bounds"]
+        if b is None:  # boolean switch
+            if not isinstance(value, bool):
+                raise ParameterError(f"{where} = {value!r} must be true or false")
+            return
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParameterError(
+                f"{where} = {value!r} must be a number in {meta['unit']} (allowed {b} {meta['unit']})"
+            )
+        value = float(value)
+        object.__setattr__(self, f.name, value)
+        if not math.isfinite(value) or not b.contains(value):
+            raise ParameterError(
+                f"{where} = {value:g} {meta['unit']} is out of range {b} {meta['unit']} "
+                f"(default {f.default:g}, [{meta['tag']}])"
+            )
+
+    def _check_consistency(self) -> None:
+        """Cross-parameter checks; subclasses override."""
+
+    def _fail(self, name: str, msg: str) -> None:
+        f = {x.name: x for x in dataclasses.fields(self)}[name]
+        raise ParameterError(
+            f"{self.section}.{name} = {getattr(self, name):g} {f.metadata['unit']}: {msg}"
+        )
+
+    def replace(self, **changes: Any) -> Component:
+        """Copy with some values changed (validated again)."""
+        self._reject_unknown(changes)
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Component:
+        """Build from a mapping; unknown keys are an error naming the key."""
+        cls._reject_unknown(values)
+        return cls(**values)
+
+    @classmethod
+    def _reject_unknown(cls, values: dict[str, Any]) -> None:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ParameterError(
+                f"unknown parameter(s) {', '.join(cls.section + '.' + u for u in unknown)}; "
+                f"known: {', '.join(sorted(names))}"
+            )
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+# --------------------------------------------------------------------------------------------
+# The tables
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Fluid(Component):
+    """Hydraulic oil properties."""
+
+    section: ClassVar[str] = "fluid"
+    rho: float = param(850.0, "kg/m^3", "(100, 3000]", "default", "oil density")
+    mu: float = param(0.012, "Pa s", "(1e-5, 10]", "default", "dynamic viscosity")
+    beta: float = param(1.5e9, "Pa", "(1e6, 1e11]", "default", "effective bulk modulus")
+    pvap: float = param(
+        1e4, "Pa", "(0, 1e6]", "default",
+        "vapour pressure, absolute; also the PSR floor Pvap of models C5/C5q",
+    )
+    re_cr: float = param(
+        12.0, "-", "[0, 1e4]", "default", "critical Reynolds number of the HF edge law"
+    )
+
+    @property
+    def p_cav(self) -> float:
+        """Cavitation floor as a gauge pressure, Pvap - 101325 [Pa]."""
+        return self.pvap - 101325.0
+
+
+@dataclass(frozen=True)
+class Supply(Component):
+    """Nominal supply and return pressures."""
+
+    section: ClassVar[str] = "supply"
+    psr_nom: float = param(20e6, "Pa", "(0, 1e9]", "paper", "nominal supply - return pressure")
+    pr: float = param(0.0, "Pa", "[-1e5, 1e8]", "default", "return pressure (gauge)")
+
+
+@dataclass(frozen=True)
+class HFGeometry(Component):
+    """Spool-sleeve geometry of the high-fidelity four-edge valve (SPEC §4)."""
+
+    section: ClassVar[str] = "hf"
+    w: float = param(6e-3, "m", "(0, 1]", "default", "port width (metering edge length)")
+    c_r: float = param(2.5e-6, "m", "(0, 1e-3]", "default", "spool-sleeve radial clearance")
+    cd: float = param(0.61, "-", "(0, 1]", "default", "discharge coefficient")
+    lap_s1: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge S->1 (>0 overlap)")
+    lap_1r: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge 1->R (>0 overlap)")
+    lap_s2: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge S->2 (>0 overlap)")
+    lap_2r: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge 2->R (>0 overlap)")
+    clk: float = param(
+        0.0, "m^3/(s Pa)", "[0, 1e-9]", "default", "port-to-port leakage coefficient CLk"
+    )
+
+    @property
+    def laps(self) -> tuple[float, float, float, float]:
+        return (self.lap_s1, self.lap_1r, self.lap_s2, self.lap_2r)
+
+
+@dataclass(frozen=True)
+class SimplifiedGains(Component):
+    """Gains of the simplified valve models (paper Eq. 1-8).
+
+    ``xss`` = ``psr_nom / gp`` and ``gpq`` = ``gp / gq`` are derived, never stored twice.
+    Defaults are the analytic gains of the default HF valve (SPEC §4, rounded).
+    """
+
+    section: ClassVar[str] = "gains"
+    gp: float = param(1.8299393847367e12, "Pa/m", "(0, 1e16]", "derived", "pressure gain GP")
+    gq: float = param(0.56141837183628, "m^2/s", "(0, 1e3]", "derived", "flow gain GQ")
+    clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "paper", "leakage coefficient CLk")
+    psr_nom: float = param(20e6, "Pa", "(0, 1e9]", "paper", "PSR at which xSS is defined")
+    pvap: float = param(1e4, "Pa", "(0, 1e6]", "default", "PSR floor Pvap of models C5/C5q")
+
+    @property
+    def xss(self) -> float:
+        """Saturation displacement xSS = PSR_nom / GP [m]."""
+        return self.psr_nom / self.gp
+
+    @property
+    def gpq(self) -> float:
+        """GPQ = GP / GQ [Pa s/m^3]."""
+        return self.gp / self.gq
+
+    @classmethod
+    def from_xss(cls, xss: float, gq: float, clk: float = 0.0, psr_nom: float = 20e6,
+                 pvap: float = 1e4) -> SimplifiedGains:
+        """Build from the saturation displacement instead of GP."""
+        if not (math.isfinite(xss) and xss > 0):
+            raise ParameterError(f"gains.xss = {xss!r} m is out of range (0, inf) m")
+        return cls(gp=psr_nom / xss, gq=gq, clk=clk, psr_nom=psr_nom, pvap=pvap)
+
+    def kernel_args(self) -> tuple[float, float, float, float, float]:
+        """(gp, gq, xss, clk, pvap) as passed to the compiled kernels."""
+        return (self.gp, self.gq, self.xss, self.clk, self.pvap)
+
+
+@dataclass(frozen=True)
+class EHSV(Component):
+    """Torque motor, first stage and spool (third-order model, SPEC §5 item 2)."""
+
+    section: ClassVar[str] = "ehsv"
+    imax: float = param(0.01, "A", "(0, 10]", "default", "rated (saturation) current")
+    w_tm: float = param(2 * math.pi * 500, "rad/s", "(0, 1e6]", "default",
+                        "torque-motor / first-stage natural frequency")
+    zeta_tm: float = param(0.6, "-", "(0, 10]", "default", "torque-motor damping ratio")
+    w_sp: float = param(2 * math.pi * 150, "rad/s", "(0, 1e6]", "default",
+                        "spool (mechanical-feedback) corner frequency")
+    xs_max: float = param(5e-4, "m", "(0, 1e-2]", "default", "spool travel at rated current")
+    xs_stop: float = param(5.5e-4, "m", "(0, 1e-2]", "default", "spool end stop")
+    tm_gain: float = param(1.0, "-", "[0, 2]", "default",
+                           "torque-motor gain factor (1 = healthy; <1 demagnetisation)")
+    xs_bias: float = param(0.0, "m", "[-1e-3, 1e-3]", "default",
+                           "spool null bias (offset of the spool's rest position)")
+
+    def _check_consistency(self) -> None:
+        if self.xs_stop < self.xs_max:
+            self._fail("xs_stop", f"must be >= ehsv.xs_max = {self.xs_max:g} m")
+
+
+@dataclass(frozen=True)
+class Controller(Component):
+    """Position controller and servo-amplifier: i = sat(GA (Com - XJ), +-imax)."""
+
+    section: ClassVar[str] = "controller"
+    ga: float = param(1.425, "A/m", "(0, 1e4]", "default",
+                      "servo-amplifier gain (position-loop gain Kv ~ 40 1/s)")
+
+
+@dataclass(frozen=True)
+class Jack(Component):
+    """Linear jack with inertia, viscous and dry friction and ends of travel."""
+
+    section: ClassVar[str] = "jack"
+    a1: float = param(1e-3, "m^2", "(0, 1]", "default", "piston area, chamber 1")
+    a2: float = param(1e-3, "m^2", "(0, 1]", "default", "piston area, chamber 2")
+    mass: float = param(10.0, "kg", "(0, 1e6]", "paper", "moving mass MJ")
+    xj_max: float = param(0.05, "m", "(0, 10]", "default", "end of travel (from mid-stroke)")
+    v0: float = param(7e-5, "m^3", "(0, 10]", "default",
+                      "chamber volume at mid-stroke incl. pipes")
+    cj: float = param(1000.0, "N s/m", "[0, 1e8]", "default", "viscous friction coefficient")
+    fsj: float = param(300.0, "N", "[0, 1e8]", "default", "static (breakaway) dry friction")
+    fdj: float = param(200.0, "N", "[0, 1e8]", "default", "dynamic dry friction")
+    eta_opp: float = param(1.0, "-", "(0, 1]", "default",
+                           "efficiency under opposing load (1 = no load-dependent friction)")
+    eta_aid: float = param(1.0, "-", "(0, 1]", "default",
+                           "efficiency under aiding load (1 = no load-dependent friction)")
+
+    def _check_consistency(self) -> None:
+        if self.fdj > self.fsj:
+            self._fail("fdj", f"must be <= jack.fsj = {self.fsj:g} N (dynamic <= static)")
+        for a in ("a1", "a2"):
+            if getattr(self, a) * self.xj_max >= self.v0:
+                self._fail("v0", f"must exceed jack.{a}*jack.xj_max so no chamber volume "
+                                 "reaches zero at the end of travel")
+
+    @property
+    def area(self) -> float:
+        """Mean piston area AJ [m^2] (the simplified models assume A1 = A2 = AJ)."""
+        return 0.5 * (self.a1 + self.a2)
+
+    @property
+    def symmetric(self) -> bool:
+        return self.a1 == self.a2
+
+
+@dataclass(frozen=True)
+class Numerics(Component):
+    """Fixed-step integration settings."""
+
+    section: ClassVar[str] = "numerics"
+    dt: float = param(1e-5, "s", "(0, 1e-2]", "default", "solver step")
+    t_end: float = param(1.0, "s", "(0, 1e4]", "default", "end time")
+    record_dt: float = param(1e-5, "s", "(0, 1]", "default",
+                             "recording interval (rounded to a whole number of steps)")
+    cavitation: bool = param(True, "-", None, "default",
+                             "limit HF port pressures at the cavitation floor Pvap - 101325 Pa")
+    variable_capacity: bool = param(True, "-", None, "default",
+                                    "chamber volumes vary with XJ (C5q, HF)")
+
+
+DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
+    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics,
+)
+
+
+def parameter_rows(components: tuple[Component, ...] | None = None) -> list[dict[str, Any]]:
+    """Rows (section, name, value, unit, bounds, tag, description) for docs and the CLI."""
+    comps = components or tuple(c() for c in DEFAULT_COMPONENTS)
+    rows = []
+    for c in comps:
+        for f in dataclasses.fields(c):
+            m = f.metadata
+            rows.append({
+                "name": f"{c.section}.{f.name}",
+                "value": getattr(c, f.name),
+                "unit": m["unit"],
+                "bounds": str(m["bounds"]) if m["bounds"] else "true/false",
+                "tag": f"[{m['tag']}]",
+                "description": m["doc"],
+            })
+    return rows

@@ -1,0 +1,115 @@
+r"""Model C5q: flow formulation QJ = f(xS, P12, PSR) with hydraulic capacity (paper §4, SPEC §3).
+
+The paper gives C5q in words and a block diagram only. The unique flow-formulation inverse of C5
+consistent with every statement in the paper is, with P* = max(PSR, Pvap),
+
+.. math::
+
+    Q_J = \frac{P^* x_S - P_{12}\,(\max(|x_S|, x_{SS}) + G_{PQ} C_{Lk} x_{SS})}{G_{PQ} x_{SS}}
+        = K_q x_S - K_c P_{12}
+
+i.e. Merritt's linearised valve with operating-point gains K_q = P*/(GPQ xSS) [m^2/s] and
+K_c = max(|xS|, xSS)/(GPQ xSS) + CLk [m^3/(s Pa)]. The −K_c P12 term is the paper's
+"counter-reaction in flow rate".
+
+The hydraulic capacity of lines and chambers closes the loop (continuity, [std]):
+
+.. math::
+
+    C_h(X_J)\,\dot P_{12} = Q_J - A_J \dot X_J,\qquad
+    C_h = \frac{1}{\beta (1/V_1 + 1/V_2)},\quad V_{1,2} = V_0 \pm A_J X_J
+
+equivalently τ dP12/dt + P12 = P12_C5(xS, QJ = AJ DXJ) with τ = C_h/K_c — the paper's
+"first-order lag in the leakage feedback loop". Its steady state is C5 exactly for PSR >= Pvap
+(for PSR < Pvap it is C5·Pvap/PSR).
+"""
+
+from __future__ import annotations
+
+from numba import njit, vectorize
+
+_SIG8 = ["float64(" + ", ".join(["float64"] * 8) + ")"]
+
+
+@njit(cache=True, inline="always")
+def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
+    """Operating-point flow gain and flow-pressure coefficient of C5q.
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement [m].
+    psr : float
+        Supply minus return pressure [Pa].
+    gp, gq, xss, clk, pvap : float
+        GP [Pa/m], GQ [m^2/s], xSS [m], CLk [m^3/(s Pa)], Pvap [Pa].
+
+    Returns
+    -------
+    kq : float
+        Flow gain P*/(GPQ xSS) [m^2/s].
+    kc : float
+        Flow-pressure coefficient max(|xS|, xSS)/(GPQ xSS) + CLk [m^3/(s Pa)].
+    """
+    gpqx = gp / gq * xss
+    return max(psr, pvap) / gpqx, max(abs(xs), xss) / gpqx + clk
+
+
+@njit(cache=True)
+def c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap):
+    """Regulated flow QJ of C5q [m^3/s] for spool position ``xs`` [m] and load pressure ``p12`` [Pa]."""
+    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
+    return kq * xs - kc * p12
+
+
+@njit(cache=True)
+def c5q_steady_p12(xs, qj, psr, gp, gq, xss, clk, pvap):
+    """Steady-state P12 of C5q [Pa] at delivered flow ``qj`` [m^3/s]: (Kq xS − QJ)/Kc."""
+    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
+    return (kq * xs - qj) / kc
+
+
+@njit(cache=True)
+def capacity(xj, a1, a2, v0, beta, variable):
+    """Hydraulic capacity C_h = 1/(β (1/V1 + 1/V2)) of the two chambers [m^3/Pa].
+
+    Parameters
+    ----------
+    xj : float
+        Jack position from mid-stroke [m].
+    a1, a2 : float
+        Piston areas [m^2].
+    v0 : float
+        Chamber volume at mid-stroke including pipes [m^3].
+    beta : float
+        Effective bulk modulus [Pa].
+    variable : bool
+        If False, evaluate at mid-stroke (constant capacity).
+    """
+    x = xj if variable else 0.0
+    v1 = v0 + a1 * x
+    v2 = v0 - a2 * x
+    return v1 * v2 / (beta * (v1 + v2))
+
+
+@njit(cache=True)
+def c5q_dp12dt(xs, p12, psr, q_load, ch, gp, gq, xss, clk, pvap):
+    """Capacity dynamics dP12/dt = (QJ − q_load)/C_h [Pa/s].
+
+    ``q_load`` = AJ·DXJ is the flow absorbed by the moving piston [m^3/s]; ``ch`` [m^3/Pa].
+    """
+    return (c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap) - q_load) / ch
+
+
+@vectorize(_SIG8, cache=True)
+def c5q_flow_ufunc(xs, p12, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
+    """Broadcasting version of :func:`c5q_flow`."""
+    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
+    return kq * xs - kc * p12
+
+
+@vectorize(_SIG8, cache=True)
+def c5q_steady_p12_ufunc(xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
+    """Broadcasting version of :func:`c5q_steady_p12`."""
+    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
+    return (kq * xs - qj) / kc
