@@ -67,7 +67,9 @@ class Bounds:
         def fmt(v: float) -> str:
             return "inf" if v == math.inf else "-inf" if v == -math.inf else f"{v:g}"
 
-        return f"{'(' if self.lo_open else '['}{fmt(self.lo)}, {fmt(self.hi)}{')' if self.hi_open else ']'}"
+        left = "(" if self.lo_open else "["
+        right = ")" if self.hi_open else "]"
+        return f"{left}{fmt(self.lo)}, {fmt(self.hi)}{right}"
 
 
 def param(default: Any, unit: str, bounds: str | None, tag: str, doc: str) -> Any:
@@ -88,7 +90,8 @@ def param(default: Any, unit: str, bounds: str | None, tag: str, doc: str) -> An
     """
     if tag not in TAGS:
         raise ValueError(f"unknown provenance tag {tag!r}")
-    meta = {"unit": unit, "bounds": Bounds.parse(bounds) if bounds else None, "tag": tag, "doc": doc}
+    meta = {"unit": unit, "bounds": Bounds.parse(bounds) if bounds else None, "tag": tag,
+            "doc": doc}
     return field(default=default, metadata=meta)
 
 
@@ -113,7 +116,8 @@ class Component:
             return
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ParameterError(
-                f"{where} = {value!r} must be a number in {meta['unit']} (allowed {b} {meta['unit']})"
+                f"{where} = {value!r} must be a number in {meta['unit']} "
+                f"(allowed {b} {meta['unit']})"
             )
         value = float(value)
         object.__setattr__(self, f.name, value)

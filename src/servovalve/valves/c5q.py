@@ -57,7 +57,7 @@ def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
 
 @njit(cache=True)
 def c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap):
-    """Regulated flow QJ of C5q [m^3/s] for spool position ``xs`` [m] and load pressure ``p12`` [Pa]."""
+    """Regulated flow QJ of C5q [m^3/s] at spool position ``xs`` [m], load pressure ``p12`` [Pa]."""
     kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
     return kq * xs - kc * p12
 

@@ -20,7 +20,7 @@ C1        P12 = sgn(u) min(PSR, |u|) / L                   (Eq. 4)   (.., .., PS
 C2        P12 = sgn(u/L) min(PSR, |u/L|)                   (Eq. 5)   (.., .., PSR)
 C3        P12 = sgn(u) min(PSR,|u|) / (1 + GPQ CLk xSS/max(|xS|,xSS))  (Eq. 6)
 C5        P12 = xSt PSR / (max(|xS|,xSS) + GPQ CLk xSS),
-          xSt = xS − QJ GPQ xSS / max(PSR, Pvap)           (Eq. 7-8) (xS PSR/D, GPQ xSS PSR/(P* D), inf)
+          xSt = xS − QJ GPQ xSS / max(PSR, Pvap)  (Eq. 7-8)  (xS PSR/D, GPQ xSS PSR/(P* D), inf)
 ========  =========================================================  ===========================
 
 **Typo in the paper:** Eqs. 4-6 print ``max(PSR, |...|)``; with ``max`` the magnitude of P12 could

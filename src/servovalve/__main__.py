@@ -1,0 +1,5 @@
+"""``python -m servovalve``: same as the ``servovalve`` command."""
+
+from .cli import main
+
+main()

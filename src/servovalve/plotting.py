@@ -1,0 +1,267 @@
+"""Paper-style figures.
+
+matplotlib is imported lazily inside the functions and no backend is forced: a library user keeps
+their own; the CLI selects the headless ``Agg`` backend before calling in here.
+
+Units on the axes follow the paper: spool displacement in µm, pressures in MPa, flows in L/min
+(with the SI value m^3/s in the legend, so both readings are at hand).
+
+Sections
+--------
+* helpers (units, colours, saving)
+* characteristics: P12–xS and QJ–P12 families (paper Figs. 2, 5-7, 11)
+* (bench figures go below, in their own section)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "plot_pressure_map",
+    "plot_flow_map",
+    "plot_characteristic_grid",
+    "save_figure",
+    "M_TO_UM",
+    "PA_TO_MPA",
+    "M3S_TO_LPM",
+]
+
+M_TO_UM = 1e6  #: m -> µm
+PA_TO_MPA = 1e-6  #: Pa -> MPa
+M3S_TO_LPM = 6e4  #: m^3/s -> L/min
+
+#: Default half-height of the pressure axis, in units of PSR. Model A is unbounded and the
+#: water hammer of C5/C5q/HF reaches hundreds of MPa at small openings; clipping at ±2 PSR keeps
+#: the saturation at PSR readable.
+YLIM_PSR = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _pyplot():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
+    """Save ``fig`` to ``path`` atomically (format from the extension) and return the path."""
+    from .io import atomic_write
+
+    return atomic_write(path, lambda p: fig.savefig(p, dpi=dpi, bbox_inches="tight"))
+
+
+def _flow_label(q: float) -> str:
+    """Legend label of a flow: L/min first, SI in brackets."""
+    if q == 0:
+        return "0"
+    return f"{q * M3S_TO_LPM:+.3g} ({q:+.1e})"
+
+
+def _signed_colors(values: np.ndarray) -> list:
+    """Blue for negative, red for positive, black for zero; darker with magnitude."""
+    plt = _pyplot()
+    colormap = plt.get_cmap("coolwarm")
+    vmax = float(np.max(np.abs(values))) or 1.0
+    out = []
+    for v in values:
+        if v == 0:
+            out.append("k")
+        else:
+            r = 0.35 + 0.65 * abs(v) / vmax  # keep small |v| away from the pale centre
+            out.append(colormap(0.5 + 0.5 * math.copysign(r, v)))
+    return out
+
+
+def _psr_text(psr: float) -> str:
+    return f"PSR = {psr * PA_TO_MPA:g} MPa"
+
+
+def _clk_text(clk: float) -> str:
+    return "CLk = 0" if clk == 0 else f"CLk = {clk:.3g} m³/(s·Pa)"
+
+
+# --------------------------------------------------------------------------------------------
+# Characteristics: P12–xS (paper Figs. 2, 5-7, 11) and QJ–P12 families
+# --------------------------------------------------------------------------------------------
+
+
+def _legend_entries(axes) -> tuple[list, list[str]]:
+    """Unique (handle, label) pairs over ``axes``, in first-seen order."""
+    handles: dict[str, object] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    if FLAGGED_LABEL in handles:  # the flag note goes last
+        handles[FLAGGED_LABEL] = handles.pop(FLAGGED_LABEL)
+    return list(handles.values()), list(handles)
+
+
+def _psr_lines(ax, psr: float, vertical: bool = False) -> None:
+    line = ax.axvline if vertical else ax.axhline
+    for s in (1, -1):
+        line(s * psr * PA_TO_MPA, color="0.35", ls="--", lw=1.0,
+             label="±PSR" if s == 1 else None, zorder=1)
+
+
+FLAGGED_LABEL = "dotted: cavitation floor / not converged"
+
+
+def _plot_curve(ax, x, y, flag, color, label) -> None:
+    """Solid where the solver is clean, dotted (same colour) where it flagged the point."""
+    bad = flag != 0
+    if not np.any(bad):
+        ax.plot(x, y, color=color, lw=1.5, label=label, zorder=2)
+        return
+    # widen the flagged mask by one point so the dotted part joins the solid part
+    near = bad | np.r_[bad[1:], False] | np.r_[False, bad[:-1]]
+    ax.plot(x, np.where(bad, np.nan, y), color=color, lw=1.5, label=label, zorder=2)
+    ax.plot(x, np.where(near, y, np.nan), color=color, lw=1.5, ls=":", zorder=2)
+    ax.plot([], [], color="0.3", lw=1.5, ls=":", label=FLAGGED_LABEL)
+
+
+def plot_pressure_map(family, ax=None, ylim_psr: float | None = YLIM_PSR, legend: bool = True):
+    """Draw a P12–xS family: one curve per QJ, xS in µm, P12 in MPa, dashed lines at ±PSR.
+
+    Parameters
+    ----------
+    family : CharacteristicMap
+        A ``p12-xs`` map from :func:`servovalve.characteristics.pressure_map`.
+    ax : matplotlib Axes, optional
+        Where to draw; a new figure if None.
+    ylim_psr : float or None
+        Clip the P12 axis to ±``ylim_psr``·PSR (None: autoscale).
+    legend : bool
+        Draw the QJ legend on the axes.
+
+    Returns
+    -------
+    ax : matplotlib Axes
+    """
+    if ax is None:
+        _, ax = _pyplot().subplots(figsize=(7, 5))
+    qj = family.qj_m3s[:, 0]
+    xs_um = family.xs_m * M_TO_UM
+    p_mpa = family.p12_pa * PA_TO_MPA
+    for i, color in enumerate(_signed_colors(qj)):
+        _plot_curve(ax, xs_um[i], p_mpa[i], family.flag[i], color, _flow_label(qj[i]))
+    _psr_lines(ax, family.psr_pa)
+    ax.axhline(0, color="0.8", lw=0.6, zorder=0)
+    ax.axvline(0, color="0.8", lw=0.6, zorder=0)
+    ax.set_xlim(xs_um.min(), xs_um.max())
+    if ylim_psr is not None:
+        ax.set_ylim(-ylim_psr * family.psr_pa * PA_TO_MPA, ylim_psr * family.psr_pa * PA_TO_MPA)
+    ax.set_title(family.model)
+    ax.set_xlabel("spool displacement xS [µm]")
+    ax.set_ylabel("P12 = P1 − P2 [MPa]")
+    ax.grid(True, alpha=0.3)
+    if legend:
+        ax.legend(*_legend_entries([ax]), title="QJ [L/min] (m³/s)", fontsize=8,
+                  title_fontsize=8, loc="upper left")
+    return ax
+
+
+def plot_flow_map(family, ax=None, xlim_psr: float | None = YLIM_PSR, legend: bool = True):
+    """Draw a QJ–P12 family: one curve per xS (µm), P12 in MPa, QJ in L/min, dashed ±PSR.
+
+    Parameters
+    ----------
+    family : CharacteristicMap
+        A ``qj-p12`` map from :func:`servovalve.characteristics.flow_map`.
+    ax : matplotlib Axes, optional
+        Where to draw; a new figure if None.
+    xlim_psr : float or None
+        Clip the P12 axis to ±``xlim_psr``·PSR (None: autoscale).
+    legend : bool
+        Draw the xS legend.
+    """
+    if ax is None:
+        _, ax = _pyplot().subplots(figsize=(7, 5))
+    xs = family.xs_m[:, 0]
+    p_mpa = family.p12_pa * PA_TO_MPA
+    q_lpm = family.qj_m3s * M3S_TO_LPM
+    for i, color in enumerate(_signed_colors(xs)):
+        label = "0" if xs[i] == 0 else f"{xs[i] * M_TO_UM:+.3g}"
+        _plot_curve(ax, p_mpa[i], q_lpm[i], family.flag[i], color, label)
+    _psr_lines(ax, family.psr_pa, vertical=True)
+    if xlim_psr is not None:
+        ax.set_xlim(-xlim_psr * family.psr_pa * PA_TO_MPA, xlim_psr * family.psr_pa * PA_TO_MPA)
+    ax.set_title(family.model)
+    ax.set_xlabel("P12 = P1 − P2 [MPa]")
+    ax.set_ylabel("regulated flow QJ [L/min]")
+    ax.grid(True, alpha=0.3)
+    if legend:
+        ax.legend(*_legend_entries([ax]), title="xS [µm]", fontsize=8, title_fontsize=8)
+    return ax
+
+
+def plot_characteristic_grid(maps: Sequence, path: str | Path | None = None, ncols: int = 4,
+                             ylim_psr: float | None = YLIM_PSR):
+    """Every model's P12–xS family side by side (2 × 4 for the eight registry models).
+
+    Panels share both axes; the title of each panel is the model name, the figure title gives PSR
+    and CLk, and one legend (QJ in L/min and m^3/s) serves all panels. Dashed lines at ±PSR make
+    the saturation (C1–C3) and the water hammer above PSR (C5, C5q, HF) visible.
+
+    Parameters
+    ----------
+    maps : sequence of CharacteristicMap
+        ``p12-xs`` maps, all with the same QJ values and PSR.
+    path : str or Path, optional
+        If given, save the figure there atomically (format from the extension) and close it.
+    ncols : int
+        Panels per row (fewer if there are fewer maps).
+    ylim_psr : float or None
+        Clip the P12 axis to ±``ylim_psr``·PSR (None: autoscale).
+
+    Returns
+    -------
+    fig : matplotlib Figure
+    """
+    plt = _pyplot()
+    maps = list(maps)
+    if not maps:
+        raise ValueError("no characteristic maps to plot")
+    n = len(maps)
+    ncols = max(1, min(ncols, n))
+    nrows = math.ceil(n / ncols)
+    size = (9.0, 5.2) if n == 1 else (4.0 * ncols + 1.0, 3.6 * nrows + 1.4)
+    fig, axes = plt.subplots(nrows, ncols, figsize=size,
+                             sharex=True, sharey=True, squeeze=False, layout="constrained")
+    for k, ax in enumerate(axes.flat):
+        if k >= n:
+            ax.set_visible(False)
+            continue
+        plot_pressure_map(maps[k], ax=ax, ylim_psr=ylim_psr, legend=False)
+        if k % ncols:
+            ax.set_ylabel("")
+        if k < n - ncols:
+            ax.set_xlabel("")
+            ax.tick_params(labelbottom=False)
+        else:
+            ax.tick_params(labelbottom=True)
+    first = maps[0]
+    clip = "" if ylim_psr is None else (f"P12 axis clipped at ±{ylim_psr:g}·PSR: unbounded and "
+                                        "water-hammer branches run off-scale")
+    fig.suptitle(f"P12–xS characteristics: {_psr_text(first.psr_pa)}, {_clk_text(first.clk)}"
+                 + (f"\n{clip}" if clip else ""), fontsize=12 if n > 1 else 10)
+    # one legend for all panels, collected over every panel (only some have flagged points)
+    handles, labels = _legend_entries(axes.flat[:n])
+    legend = {"handles": handles, "labels": labels,
+              "title": "QJ [L/min] (m³/s)", "fontsize": 9, "title_fontsize": 9}
+    if n == 1:  # a single family: legend beside the axes
+        axes[0, 0].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), **legend)
+    else:
+        fig.legend(loc="outside lower center", ncol=min(len(labels), 8), frameon=False, **legend)
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig

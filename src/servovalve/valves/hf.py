@@ -1,0 +1,576 @@
+r"""High-fidelity (HF) four-edge servovalve: edge law, port flows, static and dynamic form (§4).
+
+The spool meters four edges. With laps ``o_k`` (> 0 overlap, < 0 underlap) the openings are
+
+    h_S1 = xS − o_S1,  h_1R = −xS − o_1R,  h_S2 = −xS − o_S2,  h_2R = xS − o_2R.
+
+**Edge law** [default]: a laminar and a turbulent resistance in series,
+
+.. math:: \Delta p = R_l Q + R_t Q |Q|,\qquad
+          Q = \frac{2\,\Delta p}{R_l + \sqrt{R_l^2 + 4 R_t |\Delta p|}}
+
+with A = w·sqrt(max(h,0)² + c_r²), R_t = ρ/(2 Cd² A²) and
+R_l = 12 μ max(−h,0)/(w c_r³) + Re_cr μ w/(4 Cd² A²). It is a turbulent orifice when open, the
+laminar clearance leakage w c_r³ Δp/(12 μ |h|) when overlapped, continuous, odd and strictly
+increasing in Δp, and its conductance dQ/dΔp = 1/sqrt(R_l² + 4 R_t |Δp|) is finite at Δp = 0.
+Re_cr is floored at ``RE_CR_MIN`` so that the conductance stays finite even for ``re_cr = 0``.
+
+**Static solution.** Port k carries an outflow q_o (port 1: QJ + q_L, port 2: −QJ − q_L, with the
+port-to-port leak q_L = CLk·P12). Taking the return-edge flow q as the unknown, continuity reads
+
+.. math:: G(q) = \Delta_S(q_o + q) + \Delta_R(q) - (P_S - P_R) = 0,
+
+which is strictly increasing and *exactly quadratic* between its two breakpoints q = 0 and
+q = −q_o (the edge law is explicit in Δp). So each port has a closed-form root, found by checking
+the sign of G at the breakpoints — no bracketing iteration, and roots far outside [PR, PS] (water
+hammer) cost nothing extra. With CLk ≠ 0 the outer equation
+g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)) is strictly increasing and is solved by a
+bracketed Newton iteration. Pressures below the cavitation floor P_cav = Pvap − 101325 Pa are
+clipped there and flagged.
+
+**Dynamic form.** The port pressures are states (``port_derivatives``); the bench integrates them
+with ``implicit_port_step``: backward Euler (L-stable), linearly implicit with the analytic edge
+conductance, Newton-corrected only when the residual is not small. The stiffness is real:
+β/V·dQ/dΔp ≈ 3e5–1e6 1/s at a stalled wide-open edge.
+
+Kernels use ``error_model="numpy"``: divisions are guarded by construction (R_l > 0), and the
+Python error model's zero-division checks would sit on the latency-bound dependency chain.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..params import Fluid, HFGeometry, ParameterError, Supply
+
+__all__ = [
+    "RE_CR_MIN",
+    "hf_args",
+    "edge_flow",
+    "edge_flow_g",
+    "port_flows",
+    "static_solve",
+    "static_map",
+    "port_derivatives",
+    "implicit_port_step",
+    "null_pressure_gain",
+]
+
+RE_CR_MIN = 1e-9  # floor of Re_cr [-]: keeps R_l > 0, hence a finite conductance at Δp = 0
+
+OK, CAVITATED, NOT_CONVERGED = 0, 1, 2
+
+_COUPLED_MAXIT = 100  # bracketed Newton on the leak flow; bisection fallback halves the bracket
+_STEP_MAXIT = 6  # Newton iterations of the implicit port step (1 is the common case)
+
+
+def hf_args(geometry: HFGeometry, fluid: Fluid) -> tuple:
+    """Pack the HF valve for the compiled kernels.
+
+    Parameters
+    ----------
+    geometry : HFGeometry
+        Spool-sleeve geometry.
+    fluid : Fluid
+        Oil properties.
+
+    Returns
+    -------
+    args : tuple of 12 floats
+        (w [m], c_r [m], cd [-], rho [kg/m^3], mu [Pa s], re_cr [-], lap_s1, lap_1r, lap_s2,
+        lap_2r [m], clk [m^3/(s Pa)], p_cav [Pa]) with p_cav = Pvap − 101325 Pa (gauge).
+    """
+    if not isinstance(geometry, HFGeometry):
+        raise ParameterError(f"geometry must be an HFGeometry, got {type(geometry).__name__}")
+    if not isinstance(fluid, Fluid):
+        raise ParameterError(f"fluid must be a Fluid, got {type(fluid).__name__}")
+    g = geometry
+    return tuple(float(v) for v in (
+        g.w, g.c_r, g.cd, fluid.rho, fluid.mu, fluid.re_cr,
+        g.lap_s1, g.lap_1r, g.lap_s2, g.lap_2r, g.clk, fluid.p_cav,
+    ))
+
+
+# --------------------------------------------------------------------------------------------
+# Edge law
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _edge_consts(w, c_r, cd, rho, mu, re_cr):
+    """Geometry constants of the edge law: (k_lam, k_t, k_l, c_r^2).
+
+    R_l = k_lam·max(−h,0) + k_l/(max(h,0)² + c_r²),  R_t = k_t/(max(h,0)² + c_r²).
+    """
+    cd2w = cd * cd * w
+    k_lam = 12.0 * mu / (w * c_r * c_r * c_r)
+    k_t = 0.5 * rho / (cd2w * w)
+    k_l = 0.25 * max(re_cr, RE_CR_MIN) * mu / cd2w
+    return k_lam, k_t, k_l, c_r * c_r
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _edge_res(h, k_lam, k_t, k_l, c2):
+    """Laminar [Pa s/m^3] and turbulent [Pa s^2/m^6] resistances (R_l, R_t) of an edge."""
+    hp = h if h > 0.0 else 0.0
+    inv = 1.0 / (hp * hp + c2)
+    rl = k_l * inv
+    if h < 0.0:
+        rl += k_lam * (-h)
+    return rl, k_t * inv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _q(dp, rl, rt):
+    """Edge flow [m^3/s] from its resistances, cancellation-free root of Δp = R_l Q + R_t Q|Q|."""
+    return 2.0 * dp / (rl + math.sqrt(rl * rl + 4.0 * rt * abs(dp)))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _qg(dp, rl, rt):
+    """Edge flow [m^3/s] and conductance dQ/dΔp = 1/s [m^3/(s Pa)] with a single division."""
+    s = math.sqrt(rl * rl + 4.0 * rt * abs(dp))
+    d = rl + s
+    inv = 1.0 / (s * d)
+    return 2.0 * dp * s * inv, d * inv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _dp(q, rl, rt):
+    """Pressure drop [Pa] of an edge carrying ``q``: the explicit inverse of the edge law."""
+    return q * (rl + rt * abs(q))
+
+
+@njit(cache=True, error_model="numpy")
+def edge_flow(h, dp, w, c_r, cd, rho, mu, re_cr):
+    """Flow through one metering edge (SPEC §4 default law).
+
+    Parameters
+    ----------
+    h : float
+        Edge opening [m]; < 0 is an overlap (closed edge, laminar clearance leakage).
+    dp : float
+        Pressure drop across the edge in its nominal direction [Pa].
+    w, c_r : float
+        Port width and radial clearance [m].
+    cd : float
+        Discharge coefficient [-].
+    rho, mu : float
+        Density [kg/m^3] and dynamic viscosity [Pa s].
+    re_cr : float
+        Critical Reynolds number of the laminar/turbulent crossover [-] (floored at RE_CR_MIN).
+
+    Returns
+    -------
+    q : float
+        Flow [m^3/s], same sign as ``dp``.
+    """
+    k_lam, k_t, k_l, c2 = _edge_consts(w, c_r, cd, rho, mu, re_cr)
+    rl, rt = _edge_res(h, k_lam, k_t, k_l, c2)
+    return _q(dp, rl, rt)
+
+
+@njit(cache=True, error_model="numpy")
+def edge_flow_g(h, dp, w, c_r, cd, rho, mu, re_cr):
+    """Edge flow and its conductance, see :func:`edge_flow`.
+
+    Returns
+    -------
+    q : float
+        Flow [m^3/s].
+    dq_ddp : float
+        Conductance dQ/dΔp [m^3/(s Pa)], > 0 and finite at Δp = 0.
+    """
+    k_lam, k_t, k_l, c2 = _edge_consts(w, c_r, cd, rho, mu, re_cr)
+    rl, rt = _edge_res(h, k_lam, k_t, k_l, c2)
+    return _qg(dp, rl, rt)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _valve_res(xs, args):
+    """Resistances (R_l, R_t) of the four edges S1, 1R, S2, 2R at spool position ``xs``."""
+    k_lam, k_t, k_l, c2 = _edge_consts(args[0], args[1], args[2], args[3], args[4], args[5])
+    l_s1, t_s1 = _edge_res(xs - args[6], k_lam, k_t, k_l, c2)
+    l_1r, t_1r = _edge_res(-xs - args[7], k_lam, k_t, k_l, c2)
+    l_s2, t_s2 = _edge_res(-xs - args[8], k_lam, k_t, k_l, c2)
+    l_2r, t_2r = _edge_res(xs - args[9], k_lam, k_t, k_l, c2)
+    return l_s1, t_s1, l_1r, t_1r, l_s2, t_s2, l_2r, t_2r
+
+
+@njit(cache=True, error_model="numpy")
+def port_flows(xs, p1, p2, ps, pr, args):
+    """Flows through the four edges for given port pressures.
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement [m]; positive opens S→1 and 2→R.
+    p1, p2 : float
+        Control-port pressures [Pa].
+    ps, pr : float
+        Supply and return pressures [Pa].
+    args : tuple
+        From :func:`hf_args`.
+
+    Returns
+    -------
+    q_s1, q_1r, q_s2, q_2r : float
+        Edge flows [m^3/s], each positive in its nominal direction S→1, 1→R, S→2, 2→R.
+    """
+    l_s1, t_s1, l_1r, t_1r, l_s2, t_s2, l_2r, t_2r = _valve_res(xs, args)
+    return (_q(ps - p1, l_s1, t_s1), _q(p1 - pr, l_1r, t_1r),
+            _q(ps - p2, l_s2, t_s2), _q(p2 - pr, l_2r, t_2r))
+
+
+# --------------------------------------------------------------------------------------------
+# Static solution
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
+    """Pressure of one control port delivering outflow ``qo`` [m^3/s], unclipped.
+
+    Solves G(q) = Δ_S(qo + q) + Δ_R(q) − (ps − pr) = 0 for the return-edge flow q in closed form
+    (G is quadratic on each interval between the breakpoints 0 and −qo), then polishes with one
+    Newton step on the exact G.
+
+    Returns
+    -------
+    p : float
+        Port pressure [Pa].
+    kp : float
+        −dp/dqo = 1/(1/Δ_S' + 1/Δ_R') [Pa s/m^3], the port's flow-pressure stiffness.
+    """
+    psr = ps - pr
+    b1 = min(0.0, -qo)
+    b2 = max(0.0, -qo)
+    if _dp(qo + b1, rls, rts) + _dp(b1, rlr, rtr) >= psr:
+        s1 = -1.0  # both edges reversed: supply edge and return edge flow into the port
+        s2 = -1.0
+    elif _dp(qo + b2, rls, rts) + _dp(b2, rlr, rtr) <= psr:
+        s1 = 1.0
+        s2 = 1.0
+    elif qo >= 0.0:
+        s1 = 1.0
+        s2 = -1.0
+    else:
+        s1 = -1.0
+        s2 = 1.0
+    a = s1 * rts + s2 * rtr
+    b = rls + rlr + 2.0 * s1 * rts * qo
+    c = qo * (rls + s1 * rts * qo) - psr
+    sq = math.sqrt(max(b * b - 4.0 * a * c, 0.0))
+    # root with G' = 2 a q + b = +sqrt(disc) > 0 (G is increasing); pick the stable form
+    if b >= 0.0:
+        den = b + sq
+        q = -2.0 * c / den if den > 0.0 else 0.0
+    else:
+        q = (sq - b) / (2.0 * a)
+    qs = qo + q
+    ds_p = rls + 2.0 * rts * abs(qs)
+    dr_p = rlr + 2.0 * rtr * abs(q)
+    q -= (_dp(qs, rls, rts) + _dp(q, rlr, rtr) - psr) / (ds_p + dr_p)
+    qs = qo + q
+    dr = _dp(q, rlr, rtr)
+    ds = _dp(qs, rls, rts)
+    # the smaller drop carries the smaller rounding error
+    p = pr + dr if abs(dr) <= abs(ds) else ps - ds
+    return p, ds_p * dr_p / (ds_p + dr_p)
+
+
+@njit(cache=True, error_model="numpy")
+def _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk, p_cav):
+    """Both ports with the leak q_L = CLk·P12: bracketed Newton on g(q_L) (strictly increasing)."""
+    p1, k1 = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
+    p2, k2 = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
+    if p1 < p_cav:
+        p1, k1 = p_cav, 0.0
+    if p2 < p_cav:
+        p2, k2 = p_cav, 0.0
+    ql = 0.0
+    f = -clk * (p1 - p2)
+    lo = min(0.0, -f)  # g(−f) has the opposite sign of g(0) because P12 decreases with q_L
+    hi = max(0.0, -f)
+    converged = f == 0.0
+    dx_old = hi - lo
+    dx = dx_old
+    it = 0
+    while not converged and it < _COUPLED_MAXIT:
+        it += 1
+        fp = 1.0 + clk * (k1 + k2)
+        qn = ql - f / fp
+        # bisect when Newton leaves the bracket or is not halving the step (a kink where a port
+        # reaches the cavitation floor can stall plain Newton on one side of the root)
+        if not (lo < qn < hi) or abs(2.0 * f) > abs(dx_old * fp):
+            dx_old = dx
+            dx = 0.5 * (hi - lo)
+            qn = lo + dx
+        else:
+            dx_old = dx
+            dx = f / fp
+        step = abs(qn - ql)
+        ql = qn
+        p1, k1 = _port_solve(ls1, ts1, l1r, t1r, qj + ql, ps, pr)
+        p2, k2 = _port_solve(ls2, ts2, l2r, t2r, -qj - ql, ps, pr)
+        if p1 < p_cav:
+            p1, k1 = p_cav, 0.0
+        if p2 < p_cav:
+            p2, k2 = p_cav, 0.0
+        f = ql - clk * (p1 - p2)
+        if f > 0.0:
+            hi = ql
+        elif f < 0.0:
+            lo = ql
+        tol = 1e-13 * abs(ql) + 1e-300
+        converged = f == 0.0 or step <= tol or hi - lo <= tol
+    return p1, p2, converged
+
+
+@njit(cache=True, error_model="numpy")
+def static_solve(xs, qj, ps, pr, args):
+    """Static port pressures for spool position ``xs`` and regulated flow ``qj``.
+
+    Continuity at the ports (SPEC §4):
+    Q_S1 − Q_1R = QJ + CLk·P12 and Q_S2 − Q_2R = −QJ − CLk·P12.
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement [m].
+    qj : float
+        Regulated flow out of port 1 (back into port 2) [m^3/s].
+    ps, pr : float
+        Supply and return pressures [Pa].
+    args : tuple
+        From :func:`hf_args`.
+
+    Returns
+    -------
+    p1, p2 : float
+        Port pressures [Pa]; may lie outside [PR, PS] (water hammer), never below P_cav.
+    flag : int
+        0 ok, 1 cavitation floor reached (pressure clipped at P_cav), 2 not converged or
+        non-finite input.
+    """
+    if not (math.isfinite(xs) and math.isfinite(qj) and math.isfinite(ps)
+            and math.isfinite(pr)):
+        return math.nan, math.nan, NOT_CONVERGED
+    clk = args[10]
+    p_cav = args[11]
+    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _valve_res(xs, args)
+    if clk == 0.0:
+        p1, _ = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
+        p2, _ = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
+        converged = True
+    else:
+        p1, p2, converged = _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk,
+                                     p_cav)
+    flag = OK
+    if p1 <= p_cav:
+        p1 = p_cav
+        flag = CAVITATED
+    if p2 <= p_cav:
+        p2 = p_cav
+        flag = CAVITATED
+    if not (converged and math.isfinite(p1) and math.isfinite(p2)):
+        flag = NOT_CONVERGED
+    return p1, p2, flag
+
+
+@njit(cache=True, error_model="numpy")
+def _static_map_kernel(xs, qj, ps, pr, args, p1, p2, flag):
+    for i in range(xs.size):
+        a, b, f = static_solve(xs[i], qj[i], ps[i], pr[i], args)
+        p1[i] = a
+        p2[i] = b
+        flag[i] = f
+
+
+def static_map(xs, qj, ps, pr, args):
+    """Static solution over broadcast arrays (compiled loop, no Python loop per point).
+
+    Parameters
+    ----------
+    xs : array_like
+        Spool displacements [m].
+    qj : array_like
+        Regulated flows [m^3/s].
+    ps, pr : array_like
+        Supply and return pressures [Pa].
+    args : tuple
+        From :func:`hf_args`.
+
+    Returns
+    -------
+    p1, p2 : ndarray
+        Port pressures [Pa], broadcast shape.
+    flag : ndarray of int8
+        See :func:`static_solve`.
+    """
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (xs, qj, ps, pr)))
+    shape = arrs[0].shape
+    flat = [np.ascontiguousarray(a).ravel() for a in arrs]
+    n = flat[0].size
+    p1 = np.empty(n)
+    p2 = np.empty(n)
+    flag = np.empty(n, dtype=np.int8)
+    _static_map_kernel(*flat, tuple(float(a) for a in args), p1, p2, flag)
+    return p1.reshape(shape), p2.reshape(shape), flag.reshape(shape)
+
+
+def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
+    """Null pressure gain dP12/dxS at xS = 0, QJ = 0 [Pa/m] of the HF static solution.
+
+    Central difference with Richardson extrapolation. The max(−h, 0) in the edge law makes the
+    zero-flow curve P12 = s0·xS + c·xS·|xS| + ... (not C², the closing edge's laminar resistance
+    grows with |xS|), so a plain central difference has an O(dx) error: 0.8 % already at
+    dx = c_r/250. 2·S(dx) − S(2 dx) of the secants S removes it.
+    """
+    if not isinstance(supply, Supply):
+        raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
+    args = hf_args(geometry, fluid)
+    ps = supply.pr + supply.psr_nom
+    dx = geometry.c_r / 1000.0
+    secants = []
+    for x in (dx, 2.0 * dx):
+        pa, pb, fa = static_solve(x, 0.0, ps, supply.pr, args)
+        pc, pd, fb = static_solve(-x, 0.0, ps, supply.pr, args)
+        if fa == NOT_CONVERGED or fb == NOT_CONVERGED:
+            raise ParameterError("HF static solution did not converge at null")
+        secants.append(((pa - pb) - (pc - pd)) / (2.0 * x))
+    return 2.0 * secants[0] - secants[1]
+
+
+# --------------------------------------------------------------------------------------------
+# Dynamic form
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def port_derivatives(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, args):
+    """Port-pressure derivatives of the dynamic HF model (SPEC §4).
+
+    dP1/dt = β/V1·(Q_S1 − Q_1R − q1_piston − CLk·P12),
+    dP2/dt = β/V2·(Q_S2 − Q_2R + q2_piston + CLk·P12).
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement [m].
+    p1, p2 : float
+        Port pressures [Pa].
+    ps, pr : float
+        Supply and return pressures [Pa].
+    q1_piston, q2_piston : float
+        A1·DXJ and A2·DXJ [m^3/s]: flow absorbed by chamber 1, delivered by chamber 2.
+    v1, v2 : float
+        Chamber volumes [m^3].
+    beta : float
+        Bulk modulus [Pa].
+    args : tuple
+        From :func:`hf_args`.
+
+    Returns
+    -------
+    dp1dt, dp2dt : float
+        [Pa/s].
+    """
+    q_s1, q_1r, q_s2, q_2r = port_flows(xs, p1, p2, ps, pr, args)
+    ql = args[10] * (p1 - p2)
+    return (beta / v1 * (q_s1 - q_1r - q1_piston - ql),
+            beta / v2 * (q_s2 - q_2r + q2_piston + ql))
+
+
+@njit(cache=True, error_model="numpy")
+def implicit_port_step(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, dt, args,
+                       cavitation):
+    """One backward-Euler step of the port pressures (L-stable), linearly implicit.
+
+    A Newton step on the coupled 2×2 backward-Euler residual with the analytic edge conductances
+    (the CLk leak couples the ports exactly), then a residual check at the new pressures; further
+    Newton steps (at most a few, damped if the residual grows) only when it is not small.
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement at the new time [m].
+    p1, p2 : float
+        Port pressures at the old time [Pa].
+    ps, pr : float
+        Supply and return pressures at the new time [Pa].
+    q1_piston, q2_piston : float
+        A1·DXJ and A2·DXJ [m^3/s].
+    v1, v2 : float
+        Chamber volumes [m^3].
+    beta : float
+        Bulk modulus [Pa].
+    dt : float
+        Step [s].
+    args : tuple
+        From :func:`hf_args`.
+    cavitation : bool
+        Clip each port pressure at P_cav = args[11].
+
+    Returns
+    -------
+    p1_new, p2_new : float
+        Port pressures at the new time [Pa].
+    qj : float
+        Q_S1 − Q_1R at the new pressures: flow out of port 1 [m^3/s].
+    """
+    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _valve_res(xs, args)
+    clk = args[10]
+    p_cav = args[11]
+    k1 = dt * beta / v1
+    k2 = dt * beta / v2
+    tol = 1e-8 * (abs(ps) + abs(pr)) + 1e-3  # [Pa]; 0.2 Pa at 20 MPa, far below any change
+    x1 = p1
+    x2 = p2
+    d1 = 0.0
+    d2 = 0.0
+    r_prev = math.inf
+    qj = 0.0
+    for it in range(_STEP_MAXIT + 1):
+        q_s1, g_s1 = _qg(ps - x1, ls1, ts1)
+        q_1r, g_1r = _qg(x1 - pr, l1r, t1r)
+        q_s2, g_s2 = _qg(ps - x2, ls2, ts2)
+        q_2r, g_2r = _qg(x2 - pr, l2r, t2r)
+        qj = q_s1 - q_1r
+        ql = clk * (x1 - x2)
+        r1 = x1 - p1 - k1 * (qj - q1_piston - ql)
+        r2 = x2 - p2 - k2 * (q_s2 - q_2r + q2_piston + ql)
+        # a port held at the floor is converged if it still wants to go lower (R' > 0)
+        e1 = 0.0 if (cavitation and x1 <= p_cav and r1 >= 0.0) else abs(r1)
+        e2 = 0.0 if (cavitation and x2 <= p_cav and r2 >= 0.0) else abs(r2)
+        rn = max(e1, e2)
+        if it > 0:
+            if rn <= tol or it == _STEP_MAXIT:
+                break
+            if rn > r_prev:
+                # Newton overshot (sqrt-like edge law near Δp = 0): halve the last step
+                d1 *= 0.5
+                d2 *= 0.5
+                x1 += d1
+                x2 += d2
+                if cavitation:
+                    x1 = max(x1, p_cav)
+                    x2 = max(x2, p_cav)
+                continue
+        r_prev = rn
+        j11 = 1.0 + k1 * (g_s1 + g_1r + clk)
+        j22 = 1.0 + k2 * (g_s2 + g_2r + clk)
+        j12 = k1 * clk  # = −∂r1/∂x2
+        j21 = k2 * clk
+        inv = 1.0 / (j11 * j22 - j12 * j21)
+        d1 = (j22 * r1 + j12 * r2) * inv
+        d2 = (j11 * r2 + j21 * r1) * inv
+        x1 -= d1
+        x2 -= d2
+        if cavitation:
+            x1 = max(x1, p_cav)
+            x2 = max(x2, p_cav)
+    return x1, x2, qj
