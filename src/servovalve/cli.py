@@ -46,6 +46,12 @@ def cli_errors(func: Callable) -> Callable:
             return func(*args, **kwargs)
         except ParameterError as exc:
             raise click.ClickException(str(exc)) from None
+        except RuntimeError as exc:
+            from .bench import SimulationError
+
+            if isinstance(exc, SimulationError):
+                raise click.ClickException(str(exc)) from None
+            raise
         except OSError as exc:
             where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
             raise click.ClickException(f"{exc.strerror or exc}{where}") from None
@@ -164,7 +170,7 @@ def headless_pyplot():
     return plt
 
 
-def models_option(default: str = "all") -> Callable:
+def models_option(default: str = "all", names: Sequence[str] = ("--model", "-m")) -> Callable:
     """The shared ``--model NAME[,NAME...]|all`` option; the value is a list of ValveModel."""
 
     def convert(ctx, param, value):
@@ -178,7 +184,7 @@ def models_option(default: str = "all") -> Callable:
             raise click.BadParameter("no model given", ctx, param)
         return models
 
-    return click.option("--model", "-m", "models", default=default, show_default=True,
+    return click.option(*names, "models", default=default, show_default=True,
                         callback=convert,
                         help="Model name (case-insensitive), comma-separated names, or 'all'.")
 
@@ -313,6 +319,204 @@ def models(fmt):
     rows = [{"name": m.name, "formulation": m.formulation, "equation": m.equation,
              "description": m.description} for m in MODELS.values()]
     click.echo(format_table(rows, ("name", "formulation", "equation", "description"), fmt))
+
+
+# --------------------------------------------------------------------------------------------
+# 3d. simulate / compare / demo: the EHA bench (paper Figs. 8-13)
+# --------------------------------------------------------------------------------------------
+
+scenario_option = click.option(
+    "--scenario", "scenario_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="Scenario TOML file (default: the paper's scenario shipped with the package).")
+gains_option = click.option(
+    "--gains", type=click.Choice(["analytic", "fit"]), default=None,
+    help="Simplified-model gains from the HF valve: Merritt's formulas or a least-squares fit "
+         "to the HF static map (default: the scenario's, 'analytic' for the paper's).")
+LONG_RUN_STEPS = 2_000_000  # show a progress bar above this many steps
+
+
+def _scenario(scenario_file: Path | None, dt: float | None = None,
+              record_dt: float | None = None):
+    from .bench import load_scenario
+
+    sc = load_scenario(scenario_file)
+    over = {}
+    if dt is not None:
+        over["dt"] = dt
+        if record_dt is None and sc.numerics.record_dt < dt:
+            over["record_dt"] = dt
+    if record_dt is not None:
+        over["record_dt"] = record_dt
+    return sc.updated(numerics=over) if over else sc
+
+
+def _bench_figures(res, out: Path) -> list[Path]:
+    from .plotting import plot_bench, plot_p12_transient
+
+    name = res.model.lower()
+    paths = [out / f"{name}.png", out / f"{name}_p12_transient.png"]
+    plot_bench(res, path=paths[0])
+    plot_p12_transient(res, path=paths[1],
+                       title=f"{res.model}: P12 after the load step (paper Figs. 12-13)")
+    return paths
+
+
+@main.command()
+@models_option(default="C5q")
+@scenario_option
+@click.option("--dt", type=FiniteFloat(lo=0.0, lo_open=True, unit="s"), default=None,
+              help="Solver step [s] (default: the scenario's, 1e-5).")
+@click.option("--record-dt", type=FiniteFloat(lo=0.0, lo_open=True, unit="s"), default=None,
+              help="Recording interval [s] (default: the scenario's).")
+@gains_option
+@click.option("--parquet", is_flag=True, help="Also write every signal to DIR/<model>.parquet.")
+@click.option("--plot/--no-plot", default=True, show_default=True,
+              help="Write the paper-style figure and the P12 zoom.")
+@click.option("--progress/--no-progress", default=None,
+              help=f"Progress bar (default: on for runs over {LONG_RUN_STEPS:.0e} steps).")
+@out_option()
+@cli_errors
+def simulate(models, scenario_file, dt, record_dt, gains, parquet, plot, progress, out):
+    """Run the EHA bench -> DIR/<model>.csv (t_s,com_m,fr_n,psr_pa,xs_m,xj_m,dxj_m_s,p12_pa)."""
+    from .bench import simulate as run
+
+    sc = _scenario(scenario_file, dt, record_dt)
+    show = progress if progress is not None else sc.n_steps > LONG_RUN_STEPS
+    valve = sc.valve(gains)
+    out = prepare_out(out)
+    if plot:
+        headless_pyplot()
+    for m in models:
+        res = run(m, sc, valve=valve, progress=show, gains=gains)
+        written = [res.to_csv(out / f"{m.name.lower()}.csv")]
+        if parquet:
+            written.append(res.to_parquet(out / f"{m.name.lower()}.parquet"))
+        if plot:
+            written += _bench_figures(res, out)
+        click.echo(f"{m.name}: {res.n_steps} steps in {res.wall_time * 1e3:.1f} ms "
+                   f"({res.steps_per_second:.3g} steps/s, {res.real_time_factor:.0f}x real "
+                   f"time); wrote {', '.join(str(p) for p in written)}")
+
+
+def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=click.echo):
+    from .compare import compare as run_compare
+    from .io import atomic_write
+
+    show = sc.n_steps > LONG_RUN_STEPS
+    cmp = run_compare(models=[m.name for m in models], reference=reference,
+                      gains=gains or sc.gains_mode, scenario=sc, progress=show)
+    table = cmp.table()
+    files = {
+        "table_csv": atomic_write(out / "comparison.csv",
+                                  lambda p: table.to_csv(p, index=False, float_format="%.6g")),
+        "table_md": atomic_write(out / "comparison.md", "# Model comparison\n\n"
+                                 + cmp.to_markdown()),
+    }
+    for name, res in cmp.results.items():
+        files[f"csv_{name}"] = res.to_csv(out / f"{name.lower()}.csv")
+    if plot:
+        headless_pyplot()
+        from .plotting import plot_overlay, plot_p12_transient
+
+        files["overlay"] = out / "overlay.png"
+        plot_overlay(cmp.results, path=files["overlay"], reference=cmp.reference)
+        files["transient"] = out / "p12_transient.png"
+        pick = [cmp.results[n] for n in ("C5", "C2", "C5q", cmp.reference) if n in cmp.results]
+        plot_p12_transient(pick or list(cmp.results.values()), path=files["transient"])
+        for name, res in cmp.results.items():
+            paths = _bench_figures(res, out)
+            files[f"fig_{name}"], files[f"zoom_{name}"] = paths
+    echo(cmp.to_markdown())
+    return cmp, files
+
+
+@main.command()
+@models_option(default="all", names=("--models", "--model", "-m"))
+@click.option("--reference", default="HF", show_default=True, help="Reference model.")
+@gains_option
+@scenario_option
+@click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
+@out_option()
+@cli_errors
+def compare(models, reference, gains, scenario_file, plot, out):
+    """Run every model on one scenario and valve; errors against the reference, cost.
+
+    Writes DIR/comparison.csv and DIR/comparison.md (RMS and max error of XJ, DXJ, P12; wall
+    time; steps/s; real-time factor), each model's CSV and the overlay figures.
+    """
+    from .valves import get_model
+
+    get_model(reference)  # a clean error for a bad name before anything runs
+    sc = _scenario(scenario_file)
+    out = prepare_out(out)
+    _, files = _run_comparison(models, reference, gains, sc, out, plot)
+    click.echo(f"wrote {files['table_csv']}, {files['table_md']} and figures in {out}")
+
+
+@main.command()
+@out_option(default="demo")
+@cli_errors
+def demo(out):
+    """The paper in one command: characteristic grid + bench comparison of all 8 models.
+
+    Writes every figure and table into DIR with an index.md that shows the comparison table
+    and links every figure.
+    """
+    from .bench import default_scenario
+    from .characteristics import make_valve, maps_to_frame, pressure_maps
+    from .io import atomic_write
+    from .plotting import plot_characteristic_grid
+    from .valves import parse_models
+
+    out = prepare_out(out)
+    headless_pyplot()
+    maps = pressure_maps(parse_models("all"), valve=make_valve(clk=0.0))
+    frame = maps_to_frame(maps)
+    atomic_write(out / "characteristic.csv",
+                 lambda p: frame.to_csv(p, index=False, float_format="%.17g"))
+    plot_characteristic_grid(maps, path=out / "characteristic.png")
+    click.echo(f"wrote {out / 'characteristic.png'} and characteristic.csv")
+    sc = default_scenario()
+    cmp, files = _run_comparison(parse_models("all"), "HF", None, sc, out, True)
+    atomic_write(out / "index.md", _demo_index(cmp, files, out))
+    click.echo(f"wrote {out / 'index.md'} — open it for the table and every figure")
+
+
+def _demo_index(cmp, files: dict[str, Path], out: Path) -> str:
+    rel = {k: Path(v).name for k, v in files.items()}
+    lines = [
+        "# servovalve demo: the paper's models and test bench",
+        "",
+        "Generated by `servovalve demo`. SI inputs; figures in µm, mm, MPa.",
+        "",
+        "## P12–xS characteristics (paper Figs. 2, 5–7, 11)",
+        "",
+        "PSR = 20 MPa, CLk = 0; one curve per regulated flow QJ. Data: "
+        "[characteristic.csv](characteristic.csv).",
+        "",
+        "![characteristics](characteristic.png)",
+        "",
+        "## EHA test bench: every model against the HF reference (paper Figs. 8–13)",
+        "",
+        cmp.to_markdown(),
+        "Table as CSV: [comparison.csv](comparison.csv).",
+        "",
+        "![overlay](overlay.png)",
+        "",
+        "### P12 after the 4000 N load step (paper Figs. 12–13)",
+        "",
+        "![P12 transient](p12_transient.png)",
+        "",
+        "### Each model",
+        "",
+        "| model | time response | P12 transient | signals |",
+        "|---|---|---|---|",
+    ]
+    for name in cmp.results:
+        lines.append(f"| {name} | [{rel[f'fig_{name}']}]({rel[f'fig_{name}']}) "
+                     f"| [{rel[f'zoom_{name}']}]({rel[f'zoom_{name}']}) "
+                     f"| [{rel[f'csv_{name}']}]({rel[f'csv_{name}']}) |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":  # pragma: no cover

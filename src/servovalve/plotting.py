@@ -10,7 +10,7 @@ Sections
 --------
 * helpers (units, colours, saving)
 * characteristics: P12–xS and QJ–P12 families (paper Figs. 2, 5-7, 11)
-* (bench figures go below, in their own section)
+* bench: time-domain responses (Figs. 8-10), P12 transient (Figs. 12-13), model overlays
 """
 
 from __future__ import annotations
@@ -25,6 +25,9 @@ __all__ = [
     "plot_pressure_map",
     "plot_flow_map",
     "plot_characteristic_grid",
+    "plot_bench",
+    "plot_p12_transient",
+    "plot_overlay",
     "save_figure",
     "M_TO_UM",
     "PA_TO_MPA",
@@ -261,6 +264,142 @@ def plot_characteristic_grid(maps: Sequence, path: str | Path | None = None, nco
         axes[0, 0].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), **legend)
     else:
         fig.legend(loc="outside lower center", ncol=min(len(labels), 8), frameon=False, **legend)
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Bench: time-domain responses (paper Figs. 8-10) and the P12 transient (Figs. 12-13)
+# --------------------------------------------------------------------------------------------
+
+#: (signal, scale, axis label) of the six panels, in the paper's reading order.
+BENCH_PANELS = (
+    (("Com", "XJ"), 1e3, "Com, XJ [mm]"),
+    (("XS",), M_TO_UM, "XS [µm]"),
+    (("DXJ",), 1.0, "DXJ [m/s]"),
+    (("FR",), 1e-3, "FR [kN]"),
+    (("PSR",), PA_TO_MPA, "PSR [MPa]"),
+    (("P12",), PA_TO_MPA, "P12 [MPa]"),
+)
+#: Window of the P12 transient after the load step (paper Figs. 12-13) [s].
+LOAD_STEP_ZOOM = (0.195, 0.235)
+
+
+def _model_colors(names: Sequence[str]) -> dict[str, object]:
+    plt = _pyplot()
+    cmap = plt.get_cmap("tab10")
+    out, k = {}, 0
+    for n in names:
+        if n == "HF":
+            out[n] = "black"
+        else:
+            out[n] = cmap(k % 10)
+            k += 1
+    return out
+
+
+def plot_bench(res, path: str | Path | None = None, zoom: tuple[float, float] | None = None):
+    """The paper's panels for one run: Com and XJ; XS; DXJ; FR; PSR; P12 (Figs. 8-10).
+
+    Parameters
+    ----------
+    res : Result
+        A bench run.
+    path : str or Path, optional
+        Save the figure there (atomically).
+    zoom : (t0, t1), optional
+        Restrict the time axis [s].
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(12, 8.5), sharex=True, constrained_layout=True)
+    for ax, (sigs, scale, label) in zip(axes.T.ravel(), BENCH_PANELS, strict=True):
+        for s in sigs:
+            style = {"ls": "--", "color": "0.4", "lw": 1.2} if s == "Com" else {"lw": 1.2}
+            ax.plot(res.t, res[s] * scale, label=s, **style)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        if len(sigs) > 1:
+            ax.legend(loc="best", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    if zoom:
+        axes[0, 0].set_xlim(*zoom)
+    fig.suptitle(f"EHA test bench, model {res.model} — scenario '{res.scenario}' "
+                 f"(dt = {res.dt:g} s)")
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig
+
+
+def plot_p12_transient(results, path: str | Path | None = None,
+                       window: tuple[float, float] = LOAD_STEP_ZOOM, title: str | None = None):
+    """P12 after the load step (paper Figs. 12-13) for one or several runs.
+
+    Parameters
+    ----------
+    results : Result or sequence of Result
+    window : (t0, t1)
+        Time window [s]; default the 4000 N load step at 0.2 s.
+    """
+    plt = _pyplot()
+    if not isinstance(results, Sequence):
+        results = [results]
+    colors = _model_colors([r.model for r in results])
+    fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+    for r in results:
+        i0, i1 = np.searchsorted(r.t, window)
+        lw = 1.8 if r.model == "HF" else 1.2
+        ax.plot(r.t[i0:i1] * 1e3, r.P12[i0:i1] * PA_TO_MPA, color=colors[r.model], lw=lw,
+                label=r.model)
+    ax.set_xlabel("time [ms]")
+    ax.set_ylabel("P12 [MPa]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(title or "P12 transient after the load step (FR = 4000 N at t = 0.2 s)")
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig
+
+
+def plot_overlay(results, path: str | Path | None = None, reference: str = "HF",
+                 zoom: tuple[float, float] | None = None):
+    """Every model's response on the paper's panels, the reference in black."""
+    plt = _pyplot()
+    if isinstance(results, dict):
+        results = list(results.values())
+    names = [r.model for r in results]
+    colors = _model_colors(names)
+    fig, axes = plt.subplots(3, 2, figsize=(13, 9), sharex=True, constrained_layout=True)
+    panels = (((("XJ",), 1e3, "XJ [mm]")),) + BENCH_PANELS[1:]
+    for ax, (sigs, scale, label) in zip(axes.T.ravel(), panels, strict=True):
+        s = sigs[-1]
+        for r in results:
+            ref = r.model == reference
+            ax.plot(r.t, r[s] * scale, color=colors[r.model], lw=2.0 if ref else 1.0,
+                    alpha=1.0 if ref else 0.85, label=r.model + (" (ref)" if ref else ""),
+                    zorder=3 if ref else 2)
+        if s == "XJ":
+            ax.plot(results[0].t, results[0].Com * scale, ls=":", color="0.5", lw=1, label="Com")
+        refs = [r for r in results if r.model == reference]
+        if refs and s in ("DXJ", "P12"):
+            # C1-C3 run back at ~1.8 m/s into the end stop and the incompressible models spike
+            # at the PSR steps: keep the axis on the reference's range so the others stay legible
+            lo, hi = np.min(refs[0][s]) * scale, np.max(refs[0][s]) * scale
+            pad = 0.35 * (hi - lo)
+            ax.set_ylim(lo - pad, hi + pad)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="lower left", fontsize=7, ncol=3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    if zoom:
+        axes[0, 0].set_xlim(*zoom)
+    fig.suptitle("EHA test bench: every valve model on the same scenario and valve "
+                 f"(reference {reference} in black; DXJ and P12 axes span the reference's range)")
     if path is not None:
         save_figure(fig, path)
         plt.close(fig)
