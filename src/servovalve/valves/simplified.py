@@ -74,28 +74,27 @@ def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
         d = max(abs(xs), xss) + gpq * clk * xss
         s = psr / d
         return xs * s, gpq * xss * s / max(psr, pvap), math.inf
+    # A, C1, C2, C3 share u/L; one reciprocal instead of three divisions (map throughput)
     if code == C3:
-        lk = 1.0 + gpq * clk * xss / max(abs(xs), xss)
+        inv = 1.0 / (1.0 + gpq * clk * xss / max(abs(xs), xss))
     else:
-        lk = 1.0 + gpq * clk
-    alpha = xs / xss * psr / lk
-    beta = gpq / lk
+        inv = 1.0 / (1.0 + gpq * clk)
+    alpha = xs * (psr / xss) * inv
+    beta = gpq * inv
     if code == MODEL_A:
         return alpha, beta, math.inf
     if code == C2:
         return alpha, beta, psr
     # C1 and C3: saturation upstream of the leakage block
-    return alpha, beta, psr / lk
+    return alpha, beta, psr * inv
 
 
 @njit(cache=True, inline="always")
 def clip_pressure(p, psat):
     """Saturate ``p`` to [-psat, psat] [Pa]."""
-    if p > psat:
-        return psat
-    if p < -psat:
-        return -psat
-    return p
+    # branch-free (min/max compile to selects): saturation is data-dependent, and mispredicted
+    # branches cost more than the whole model
+    return min(max(p, -psat), psat)
 
 
 @njit(cache=True)
