@@ -343,8 +343,6 @@ def _scenario(scenario_file: Path | None, dt: float | None = None,
     over = {}
     if dt is not None:
         over["dt"] = dt
-        if record_dt is None and sc.numerics.record_dt < dt:
-            over["record_dt"] = dt
     if record_dt is not None:
         over["record_dt"] = record_dt
     return sc.updated(numerics=over) if over else sc

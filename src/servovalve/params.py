@@ -332,8 +332,9 @@ class Numerics(Component):
     section: ClassVar[str] = "numerics"
     dt: float = param(1e-5, "s", "(0, 1e-2]", "default", "solver step")
     t_end: float = param(1.0, "s", "(0, 1e4]", "default", "end time")
-    record_dt: float = param(1e-5, "s", "(0, 1]", "default",
-                             "recording interval (rounded to a whole number of steps)")
+    record_dt: float = param(5e-5, "s", "(0, 1]", "default",
+                             "recording interval, rounded to whole steps (5e-5: 60 samples per "
+                             "340 Hz period)")
     cavitation: bool = param(True, "-", None, "default",
                              "limit HF port pressures at the cavitation floor Pvap - 101325 Pa")
     variable_capacity: bool = param(True, "-", None, "default",

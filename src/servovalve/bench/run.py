@@ -148,8 +148,6 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         over["dt"] = dt
     if record_dt is not None:
         over["record_dt"] = record_dt
-    elif dt is not None and sc.numerics.record_dt < dt:
-        over["record_dt"] = dt
     if over:
         sc = sc.updated(numerics=over)
     vlv = valve or sc.valve(gains)

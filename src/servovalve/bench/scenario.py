@@ -76,11 +76,6 @@ class Scenario:
             raise ParameterError(
                 f"profiles.psr: supply pressure must be >= 0 Pa (min {self.psr.min():g} Pa)"
             )
-        if self.numerics.record_dt < self.numerics.dt:
-            raise ParameterError(
-                f"numerics.record_dt = {self.numerics.record_dt:g} s must be >= numerics.dt = "
-                f"{self.numerics.dt:g} s"
-            )
 
     # ---- construction ------------------------------------------------------------------
     @classmethod
@@ -174,6 +169,7 @@ class Scenario:
 
     @property
     def rec_every(self) -> int:
+        """Steps between recorded samples (a record_dt below dt records every step)."""
         return max(1, int(round(self.numerics.record_dt / self.numerics.dt)))
 
 
