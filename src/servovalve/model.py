@@ -1,0 +1,143 @@
+"""The EHA bench as a discrete-time model: named states, inputs, outputs and parameters.
+
+For real-time monitoring, observers and co-simulation, where the inputs arrive one sample at a
+time instead of as profiles known in advance. The interface follows the usual prognostics-model
+convention (as in NASA's progpy): ``initialize(u) -> x``, ``next_state(x, u, dt) -> x``,
+``output(x) -> z``, with states, inputs and outputs as dicts keyed by name. Each step runs the
+same compiled code as :func:`servovalve.bench.simulate`, so stepping a model through a scenario's
+inputs reproduces ``simulate`` exactly (tested).
+
+>>> m = EHAModel("C5q")                                   # doctest: +SKIP
+>>> x = m.initialize({"com": 0.0, "fr": 0.0, "psr": 20e6})
+>>> x = m.next_state(x, {"com": 0.01, "fr": 0.0, "psr": 20e6}, dt=1e-3)
+>>> m.output(x)["xj"]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .bench import kernel as K
+from .bench.run import initial_state, pack
+from .bench.scenario import Scenario, default_scenario
+from .params import ParameterError
+from .valves.registry import Valve, get_model
+
+__all__ = ["EHAModel"]
+
+_AUX = ("i_com", "i_fr", "i_psr")  # profile indices: internal to the kernel, not states
+
+
+class EHAModel:
+    """Position-control EHA with one valve model, stepped sample by sample.
+
+    Parameters
+    ----------
+    model : str
+        Valve model name (registry, case-insensitive).
+    scenario : Scenario, optional
+        Parameters (its profiles are not used; inputs come with each step). Default: the paper's.
+    valve : Valve, optional
+        The valve (gains included); default derived from the scenario.
+
+    Attributes
+    ----------
+    inputs : tuple of str
+        ``com`` position command [m], ``fr`` external load [N], ``psr`` supply pressure [Pa].
+    states : tuple of str
+        ``theta`` [-], ``theta_dot`` [1/s] (torque motor), ``xs`` [m], ``xj`` [m],
+        ``dxj`` [m/s], ``p12``, ``p1``, ``p2`` [Pa], and the algebraic ``qj`` [m^3/s] and
+        ``current`` [A] of the last step.
+    outputs : tuple of str
+        ``xj``, ``dxj``, ``xs``, ``p12``, ``p1``, ``p2`` (HF), ``qj``, ``current``.
+    """
+
+    inputs = ("com", "fr", "psr")
+    states = tuple(n for n in K.STATE_NAMES if n not in _AUX)
+    outputs = ("xj", "dxj", "xs", "p12", "p1", "p2", "qj", "current")
+
+    def __init__(self, model: str = "C5q", scenario: Scenario | None = None,
+                 valve: Valve | None = None) -> None:
+        self.model = get_model(model)
+        self.scenario = scenario or default_scenario()
+        self.valve = valve or self.scenario.valve()
+        self._prm = pack(self.model, self.scenario, self.valve)
+        self._out = np.empty((1, K.N_SIG))
+        self._st = np.empty(K.N_STATE)
+        self._prof = [np.zeros(1) for _ in range(9)]  # three constant one-point profiles
+
+    @property
+    def dt(self) -> float:
+        """Solver step [s]; ``next_state`` advances by whole multiples of it."""
+        return self.scenario.numerics.dt
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """Every parameter (nested like a scenario file) plus the model and its gains."""
+        d = self.scenario.to_dict()
+        d.pop("profiles")
+        d["model"] = self.model.name
+        d["gains"] = self.valve.gains.as_dict()
+        return d
+
+    def initialize(self, u: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Equilibrium at rest for inputs ``u`` (default: zero command and load, nominal PSR)."""
+        u = self._inputs(u)
+        sc = self.scenario.updated(profiles={
+            "com": {"initial": u["com"], "steps": []}, "fr": {"initial": u["fr"], "steps": []},
+            "psr": {"initial": u["psr"], "steps": []}})
+        st = initial_state(self.model, sc, self.valve)
+        return self._to_dict(st)
+
+    def next_state(self, x: Mapping[str, float], u: Mapping[str, float],
+                   dt: float | None = None) -> dict[str, float]:
+        """State after ``dt`` [s] (a whole number of solver steps) with inputs ``u`` held.
+
+        Raises
+        ------
+        SimulationError
+            If the state becomes non-finite.
+        """
+        n = 1 if dt is None else int(round(dt / self.dt))
+        if n < 1 or (dt is not None and abs(n * self.dt - dt) > 1e-9 * dt):
+            raise ParameterError(f"dt = {dt!r} s must be a whole multiple of the solver step "
+                                 f"numerics.dt = {self.dt:g} s")
+        u = self._inputs(u)
+        st = self._st
+        for i, name in enumerate(K.STATE_NAMES):
+            st[i] = 0.0 if name in _AUX else float(x[name])
+        p = self._prof
+        p[1][0], p[4][0], p[7][0] = u["com"], u["fr"], u["psr"]
+        status, n_fail, _ = K.run_chunk(self._prm, *p, st, 0, n, n + 1, self._out, 0)
+        if status != K.STATUS_OK:
+            from .bench.run import SimulationError
+
+            raise SimulationError(f"model {self.model.name}: state became non-finite "
+                                  f"within step {n_fail + 1} of next_state")
+        return self._to_dict(st)
+
+    def output(self, x: Mapping[str, float]) -> dict[str, float]:
+        """Measurable outputs of state ``x``."""
+        return {k: float(x[k]) for k in self.outputs}
+
+    # ---- helpers -------------------------------------------------------------------------
+    def _inputs(self, u: Mapping[str, float] | None) -> dict[str, float]:
+        base = {"com": 0.0, "fr": 0.0, "psr": self.scenario.supply.psr_nom}
+        if u is not None:
+            unknown = sorted(set(u) - set(self.inputs))
+            if unknown:
+                raise ParameterError(f"unknown input(s) {', '.join(unknown)}; "
+                                     f"inputs are {', '.join(self.inputs)}")
+            base.update({k: float(v) for k, v in u.items()})
+        for k, v in base.items():
+            if not np.isfinite(v):
+                raise ParameterError(f"input {k} = {v!r} must be finite")
+        if base["psr"] < 0:
+            raise ParameterError(f"input psr = {base['psr']:g} Pa must be >= 0 Pa")
+        return base
+
+    def _to_dict(self, st: np.ndarray) -> dict[str, float]:
+        return {n: float(st[i]) for i, n in enumerate(K.STATE_NAMES) if n not in _AUX}
