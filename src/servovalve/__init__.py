@@ -18,6 +18,22 @@ from .valves import MODELS, Valve, ValveModel, get_model, model_names
 
 __version__ = "0.1.0"
 
+# batch, fault and study API, imported on first use (keeps `import servovalve` light)
+_LAZY = {
+    "simulate_batch": "batch", "BatchResult": "batch", "Feature": "batch",
+    "features_from_result": "batch",
+    "FAULTS": "faults", "FaultMode": "faults", "apply_faults": "faults",
+    "Study": "study", "load_study": "study", "run_study": "study", "load_results": "study",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'servovalve' has no attribute {name!r}")
+
 __all__ = [
     "EHSV",
     "Controller",
@@ -33,4 +49,5 @@ __all__ = [
     "ValveModel",
     "get_model",
     "model_names",
+    *_LAZY,
 ]

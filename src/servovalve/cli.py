@@ -517,5 +517,57 @@ def _demo_index(cmp, files: dict[str, Path], out: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --------------------------------------------------------------------------------------------
+# 3e. study: batch / Monte Carlo studies of faults and parameters (docs/studies.md)
+# --------------------------------------------------------------------------------------------
+
+
+@main.command()
+@click.argument("study_file", metavar="FILE")
+@click.option("--out", "out", type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+              required=True, help="Output directory (must be empty or new, unless --resume).")
+@click.option("--resume", is_flag=True,
+              help="Continue a study started in --out: complete chunks are kept, the rest run.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Local: compiled threads per chunk (default: all cores). With --scheduler: "
+                   "threads per task on the worker.")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Dask scheduler address (e.g. tcp://10.0.0.5:8786): one task per chunk.")
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bar over runs (on stderr).")
+@click.option("--dry-run", is_flag=True, help="Print the design and the number of runs; run "
+                                              "nothing.")
+@cli_errors
+def study(study_file, out, resume, workers, scheduler, progress, dry_run):
+    """Run a study: FILE is a study TOML file or the name of a shipped study
+    (e.g. fault_signatures). Writes DIR/features.parquet and .csv (one row per run: design,
+    faults, features), DIR/parts/ (incremental chunks, decimated series) and any figure the
+    study asks for. A killed study resumes with --resume without losing or repeating a run.
+    """
+    from .study import load_study, run_study, study_summary_rows
+
+    st = load_study(study_file)
+    skipped = f", {st.skipped} unsupported (model, fault) pairs skipped" if st.skipped else ""
+    click.echo(f"study {st.name!r}: {st.n_runs} runs ({', '.join(st.models)} on scenario "
+               f"{st.scenario.name!r}) in {st.n_chunks} chunks of {st.chunk_size}{skipped}")
+    if dry_run:
+        click.echo(format_table(study_summary_rows(st), ("block", "type", "points", "factors")))
+        return
+    if st.plot:
+        headless_pyplot()
+    summary = run_study(st, out, resume=resume, workers=workers, scheduler=scheduler,
+                        progress=progress)
+    if summary.n_done_before:
+        click.echo(f"resumed: {summary.n_done_before} runs were already complete")
+    rate = (f"; compiled kernel {summary.kernel_time:.2f} s, {summary.throughput:.3g} "
+            "sample-steps/s" if summary.n_run_now else "")
+    click.echo(f"ran {summary.n_run_now} runs in {summary.wall_time:.1f} s{rate}")
+    if summary.n_failed:
+        click.echo(f"warning: {summary.n_failed} run(s) became non-finite (status = 1, "
+                   "features NaN)")
+    for p in summary.files:
+        click.echo(f"wrote {p}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 from numba import njit, vectorize
 
+from .simplified import fmax
+
 _SIG8 = ["float64(" + ", ".join(["float64"] * 8) + ")"]
 
 
@@ -52,7 +54,7 @@ def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
         Flow-pressure coefficient max(|xS|, xSS)/(GPQ xSS) + CLk [m^3/(s Pa)].
     """
     gpqx = gp / gq * xss
-    return max(psr, pvap) / gpqx, max(abs(xs), xss) / gpqx + clk
+    return fmax(psr, pvap) / gpqx, fmax(abs(xs), xss) / gpqx + clk
 
 
 @njit(cache=True)

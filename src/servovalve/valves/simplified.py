@@ -44,6 +44,13 @@ _SIG = ["float64(int64, " + ", ".join(["float64"] * 8) + ")"]
 
 
 @njit(cache=True, inline="always")
+def fmax(a, b):
+    """max(a, b) written as a select: numba's builtin ``max`` is a call, which stops LLVM from
+    vectorising the batch loops over lanes."""
+    return a if a > b else b
+
+
+@njit(cache=True, inline="always")
 def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
     """Affine-saturated form of pressure model ``code``: returns (alpha, beta, psat).
 
@@ -71,12 +78,13 @@ def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
     if code == LINEAR:
         return gp * xs, gpq, math.inf
     if code == C5:
-        d = max(abs(xs), xss) + gpq * clk * xss
-        s = psr / d
-        return xs * s, gpq * xss * s / max(psr, pvap), math.inf
+        d = fmax(abs(xs), xss) + gpq * clk * xss
+        # two independent divisions rather than a chain of three: they sit on the latency-bound
+        # dependency chain of the bench step
+        return xs * (psr / d), gpq * xss * psr / (fmax(psr, pvap) * d), math.inf
     # A, C1, C2, C3 share u/L; one reciprocal instead of three divisions (map throughput)
     if code == C3:
-        inv = 1.0 / (1.0 + gpq * clk * xss / max(abs(xs), xss))
+        inv = 1.0 / (1.0 + gpq * clk * xss / fmax(abs(xs), xss))
     else:
         inv = 1.0 / (1.0 + gpq * clk)
     alpha = xs * (psr / xss) * inv
@@ -92,9 +100,10 @@ def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
 @njit(cache=True, inline="always")
 def clip_pressure(p, psat):
     """Saturate ``p`` to [-psat, psat] [Pa]."""
-    # branch-free (min/max compile to selects): saturation is data-dependent, and mispredicted
-    # branches cost more than the whole model
-    return min(max(p, -psat), psat)
+    # two selects, no branches: saturation is data-dependent, and mispredicted branches cost
+    # more than the whole model
+    q = p if p > -psat else -psat
+    return q if q < psat else psat
 
 
 @njit(cache=True)

@@ -1,0 +1,170 @@
+"""Batch throughput: sample-steps per second of the lane kernel, and the Dask overhead.
+
+Run from the repository root (after ``pip install -e '.[dask]'``)::
+
+    python benchmarks/batch.py              # everything (~1-2 min on 2 cores)
+    python benchmarks/batch.py --kernel     # lane kernel only (C5q, HF; 1 and 2 threads)
+    python benchmarks/batch.py --dask       # Dask LocalCluster against the local path
+
+One sample-step = one run advanced by one solver step (dt = 1e-5 s). Target (issue #4): C5q
+batches >= 1.5e8 sample-steps/s on 2 cores, i.e. 10 000 runs of the 1-s default scenario in
+under 7 s. The kernel is warmed in a subprocess first so that this process loads it from
+numba's on-disk cache (see docs/studies.md, "Throughput", for why that matters).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+WARM = ("from servovalve.batch import simulate_batch; from servovalve.bench import "
+        "default_scenario as d; s = d().updated(numerics={'t_end': 0.01}); "
+        "simulate_batch([(m, s) for m in ('C5q', 'HF', 'C5')])")
+
+
+def warm() -> None:
+    subprocess.run([sys.executable, "-c", WARM], check=True)
+
+
+def packed(model: str, n: int):
+    """n runs of the default scenario with distinct dry friction, packed for the kernel."""
+    from servovalve.bench import default_scenario
+    from servovalve.bench import kernel as K
+    from servovalve.bench.run import _KIND, initial_state, pack, profile_arrays
+    from servovalve.valves import get_model
+
+    sc = default_scenario()
+    m = get_model(model)
+    v = sc.valve()
+    prm2 = np.tile(pack(m, sc, v), (n, 1))
+    prm2[:, K.FSJ] = np.linspace(300.0, 600.0, n)
+    prm2[:, K.FDJ] = np.linspace(200.0, 400.0, n)
+    st = np.tile(initial_state(m, sc, v), (n, 1))
+    return _KIND[m.formulation], prm2, st, profile_arrays(sc), sc
+
+
+def kernel_rate(model: str, n: int, threads: int, repeat: int = 2) -> tuple[float, float]:
+    """Best (seconds, sample-steps/s) of the compiled lane kernel, two features, no record."""
+    import numba
+
+    from servovalve.bench import kernel as K
+
+    kind, prm2, st0, profs, sc = packed(model, n)
+    fspec = np.array([[K.B_ERR, K.OP_SUMSQ, 0, sc.n_steps],
+                      [K.B_P12, K.OP_MAXABS, 0, sc.n_steps]], dtype=np.int64)
+    numba.set_num_threads(threads)
+    best = np.inf
+    for _ in range(repeat):
+        states = st0.copy()
+        facc = np.zeros((n, 2))
+        status = np.zeros((n, 2), dtype=np.int64)
+        t0 = time.perf_counter()
+        K.run_lanes(kind, K.LANES, prm2, *profs, states, sc.n_steps, sc.n_steps,
+                    np.zeros(0, dtype=np.int64), np.zeros((n, 1, 0)), fspec, np.zeros(2),
+                    facc, status)
+        best = min(best, time.perf_counter() - t0)
+        assert (status[:, 0] == 0).all()
+    return best, n * sc.n_steps / best
+
+
+def end_to_end(n: int, threads: int) -> tuple[float, float, float]:
+    """simulate_batch on n validated scenarios: (prepare s, kernel s, total s)."""
+    from servovalve.batch import simulate_batch
+    from servovalve.bench import default_scenario
+
+    sc = default_scenario()
+    t0 = time.perf_counter()
+    runs = [("C5q", sc.updated(jack={"fsj": 300.0 + 0.03 * i, "fdj": 200.0}))
+            for i in range(n)]
+    t1 = time.perf_counter()
+    b = simulate_batch(runs, threads=threads)
+    t2 = time.perf_counter()
+    return t1 - t0, b.wall_time, t2 - t0
+
+
+def bench_kernel() -> None:
+    import numba
+
+    from servovalve.bench import kernel as K
+
+    cores = numba.config.NUMBA_NUM_THREADS
+    print(f"lane kernel (LANES = {K.LANES}), default scenario, 1e5 steps of 1e-5 s per run:")
+    for model, n in (("C5q", 10_000), ("C5", 2_000), ("HF", 640)):
+        for thr in sorted({1, min(2, cores)}):
+            t, rate = kernel_rate(model, n, thr)
+            print(f"  {model:4s} {n:6d} runs, {thr} thread(s): {t:7.3f} s  {rate:9.3g} "
+                  "sample-steps/s")
+    n = 10_000
+    prep, kern, total = end_to_end(n, min(2, cores))
+    print(f"  simulate_batch, {n} C5q scenarios, {min(2, cores)} threads: prepare {prep:.2f} s "
+          f"(Scenario.updated + pack per run), kernel {kern:.2f} s, total {total:.2f} s")
+
+
+STUDY = """
+[study]
+name = "bench_dask"
+models = ["C5q"]
+seed = 3
+chunk_size = {chunk}
+[[design]]
+type = "sample"
+n = {n}
+[design.factors]
+"fault.leakage" = {{ dist = "uniform" }}
+"fault.friction" = {{ dist = "uniform" }}
+"""
+
+
+def bench_dask(n: int = 2_000, chunk: int = 250) -> None:
+    import distributed
+
+    from servovalve.study import Study, run_study
+
+    text = STUDY.format(n=n, chunk=chunk)
+    print(f"study of {n} C5q runs (1-s scenario) in chunks of {chunk}:")
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        loc = run_study(Study.from_text(text), Path(d) / "local", workers=2)
+        t_local = time.perf_counter() - t0
+        print(f"  local, 2 threads:               {t_local:6.2f} s "
+              f"(kernel {loc.kernel_time:.2f} s, {loc.throughput:.3g} sample-steps/s)")
+        t0 = time.perf_counter()
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      host="127.0.0.1", dashboard_address=None,
+                                      silence_logs=40) as cluster:
+            t_up = time.perf_counter() - t0
+            # warm the workers (import + load the compiled kernel from the cache)
+            with distributed.Client(cluster) as c:
+                c.run(lambda: __import__("servovalve.study"))
+            t1 = time.perf_counter()
+            das = run_study(Study.from_text(text), Path(d) / "dask",
+                            scheduler=cluster.scheduler_address, workers=1)
+            t_dask = time.perf_counter() - t1
+        print(f"  Dask LocalCluster, 2 workers x 1 thread: {t_dask:6.2f} s "
+              f"(+ {t_up:.1f} s cluster start-up; kernel {das.kernel_time:.2f} s summed "
+              "over workers)")
+        print(f"  overhead of the Dask path: {t_dask - t_local:+.2f} s "
+              f"({(t_dask / t_local - 1) * 100:+.0f} %) for {n // chunk} tasks")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--kernel", action="store_true")
+    ap.add_argument("--dask", action="store_true")
+    a = ap.parse_args()
+    every = not (a.kernel or a.dask)
+    warm()
+    if a.kernel or every:
+        bench_kernel()
+    if a.dask or every:
+        bench_dask()
+
+
+if __name__ == "__main__":
+    main()

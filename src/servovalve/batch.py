@@ -1,0 +1,569 @@
+"""Batch simulation: many (model, scenario) runs in one compiled call, with on-the-fly features.
+
+>>> from servovalve.batch import simulate_batch, Feature      # doctest: +SKIP
+>>> sc = default_scenario()
+>>> runs = [("C5q", sc.updated(jack={"mass": m})) for m in (8.0, 10.0, 12.0)]
+>>> b = simulate_batch(runs, record=("XJ", "P12"), record_dt=1e-3)
+>>> b.features                     # DataFrame: one row per run, one column per feature
+>>> b.result(1).XJ                 # the decimated record of run 1 as a Result
+
+How it works: runs are grouped by what the lanes of a block must share (formulation, profiles,
+dt, number of steps, recording interval), packed into parameter matrices and advanced by
+:func:`servovalve.bench.kernel.run_lanes` — ``LANES`` runs side by side per block, blocks in
+parallel over the cores (numba threads). Each run goes through exactly the arithmetic of a
+single :func:`~servovalve.bench.simulate` call, so records are bit-identical to single runs.
+
+**Features** are computed by accumulators inside the kernel, at every solver step, not from a
+decimated record: a peak or a settling time taken from a decimated record would depend on the
+recording interval, and a batch of 10 000 runs cannot afford full-resolution records (1e5 steps
+× 12 signals × 8 B ≈ 10 MB per run). Each feature is defined on the full-resolution samples
+t_j = j·dt, j = 1 … n_steps, that fall in its window t0 <= t_j < t1 (the t = 0 initial row
+is excluded), so :func:`features_from_result` applied to a ``simulate(..., record_dt=dt)``
+result gives the same numbers — bit for bit (sums are accumulated in step order, like
+``numpy.cumsum``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .bench import kernel as K
+from .bench.result import SIGNAL_INFO, Result
+from .bench.run import _KIND, initial_state, pack, profile_arrays
+from .bench.scenario import Scenario
+from .params import ParameterError
+from .valves.registry import Valve, ValveModel, get_model
+
+__all__ = [
+    "Feature",
+    "FEATURE_KINDS",
+    "BATCH_SIGNALS",
+    "DEFAULT_FEATURES",
+    "BatchResult",
+    "simulate_batch",
+    "features_from_result",
+    "feature_from_dict",
+]
+
+#: Signals a feature or a record can use: canonical name -> (kernel batch row, unit, meaning).
+BATCH_SIGNALS: dict[str, tuple[int, str, str]] = {
+    "E": (K.B_ERR, "m", "tracking error Com - XJ"),
+    "Com": (K.B_COM, "m", SIGNAL_INFO["Com"][3]),
+    "FR": (K.B_FR, "N", SIGNAL_INFO["FR"][3]),
+    "PSR": (K.B_PSR, "Pa", SIGNAL_INFO["PSR"][3]),
+    "I": (K.B_CUR, "A", SIGNAL_INFO["I"][3]),
+    "XS": (K.B_XS, "m", SIGNAL_INFO["XS"][3]),
+    "XJ": (K.B_XJ, "m", SIGNAL_INFO["XJ"][3]),
+    "DXJ": (K.B_DXJ, "m/s", SIGNAL_INFO["DXJ"][3]),
+    "P12": (K.B_P12, "Pa", SIGNAL_INFO["P12"][3]),
+    "P1": (K.B_P1, "Pa", SIGNAL_INFO["P1"][3]),
+    "P2": (K.B_P2, "Pa", SIGNAL_INFO["P2"][3]),
+    "QJ": (K.B_QJ, "m^3/s", SIGNAL_INFO["QJ"][3]),
+}
+_SIG_LOOKUP = {k.lower(): k for k in BATCH_SIGNALS}
+
+#: Feature kinds -> (kernel accumulators, description). The unit is the signal's unless noted.
+FEATURE_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
+    "rms": (("sumsq",), "root mean square over the window"),
+    "mean": (("sum",), "mean over the window"),
+    "peak": (("maxabs",), "largest magnitude |x| over the window"),
+    "max": (("max",), "maximum over the window"),
+    "min": (("min",), "minimum over the window"),
+    "initial": (("first",), "value at the first sample of the window"),
+    "final": (("last",), "value at the last sample of the window"),
+    "drop": (("first", "min"), "x(t0) - min x: how far the signal falls (e.g. back-drive of XJ)"),
+    "rise": (("first", "max"), "max x - x(t0): how far the signal rises"),
+    "settling_time": (("lastout",),
+                      "[s] time from t0 to the first sample after which |x| stays <= band; "
+                      "NaN if |x| > band at the end of the window"),
+}
+
+
+def _signal_name(name: str, where: str) -> str:
+    key = _SIG_LOOKUP.get(str(name).strip().lower())
+    if key is None:
+        raise ParameterError(f"{where} = {name!r}: unknown signal; choose one of "
+                             f"{', '.join(BATCH_SIGNALS)}")
+    return key
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A scalar feature of one run, computed at every solver step.
+
+    Parameters
+    ----------
+    name : str
+        Column name in the dataset, e.g. ``"e_rms"``.
+    kind : str
+        One of :data:`FEATURE_KINDS`.
+    signal : str
+        One of :data:`BATCH_SIGNALS` (case-insensitive), e.g. ``"E"`` (tracking error), ``"P12"``.
+    window : (float, float) or None
+        Time window [t0, t1) [s]; ``None``: the whole run (t > 0). ``t1`` may be ``inf``.
+    band : float or None
+        Tolerance band of ``settling_time`` in the signal's unit (required there, unused else).
+    """
+
+    name: str
+    kind: str
+    signal: str
+    window: tuple[float, float] | None = None
+    band: float | None = None
+
+    def __post_init__(self) -> None:
+        where = f"features.{self.name}"
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ParameterError("a feature needs a non-empty name")
+        if self.kind not in FEATURE_KINDS:
+            raise ParameterError(f"{where}.kind = {self.kind!r}: choose one of "
+                                 f"{', '.join(FEATURE_KINDS)}")
+        object.__setattr__(self, "signal", _signal_name(self.signal, f"{where}.signal"))
+        if self.window is not None:
+            try:
+                t0, t1 = (float(x) for x in self.window)
+            except (TypeError, ValueError):
+                raise ParameterError(f"{where}.window = {self.window!r}: give [t0, t1] in s"
+                                     ) from None
+            if not (math.isfinite(t0) and t0 >= 0 and t1 > t0):
+                raise ParameterError(f"{where}.window = [{t0:g}, {t1:g}] s: need 0 <= t0 < t1")
+            object.__setattr__(self, "window", (t0, t1))
+        if self.kind == "settling_time":
+            if self.band is None or not (isinstance(self.band, int | float) and
+                                         math.isfinite(self.band) and self.band > 0):
+                raise ParameterError(f"{where}.band = {self.band!r}: settling_time needs a "
+                                     f"band > 0 in {self.unit_of_signal}")
+            object.__setattr__(self, "band", float(self.band))
+        elif self.band is not None:
+            raise ParameterError(f"{where}.band: only settling_time takes a band")
+
+    @property
+    def unit_of_signal(self) -> str:
+        return BATCH_SIGNALS[self.signal][1]
+
+    @property
+    def unit(self) -> str:
+        """Unit of the feature value."""
+        return "s" if self.kind == "settling_time" else self.unit_of_signal
+
+    def describe(self) -> str:
+        w = ("whole run" if self.window is None
+             else f"{self.window[0]:g} <= t < {self.window[1]:g} s")
+        band = f", band {self.band:g} {self.unit_of_signal}" if self.band is not None else ""
+        return f"{self.kind} of {self.signal} ({BATCH_SIGNALS[self.signal][2]}), {w}{band}"
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"kind": self.kind, "signal": self.signal}
+        if self.window is not None:
+            d["window"] = list(self.window)
+        if self.band is not None:
+            d["band"] = self.band
+        return d
+
+    def steps(self, dt: float, n_steps: int) -> tuple[int, int]:
+        """Step window [n0, n1) of the kernel: step n is the sample at t = (n + 1) dt [s]."""
+        return _window_steps(self.window, dt, n_steps, f"features.{self.name}")
+
+
+def feature_from_dict(name: str, spec: Mapping[str, Any]) -> Feature:
+    """Build a :class:`Feature` from a study-file table, naming any bad key."""
+    if not isinstance(spec, Mapping):
+        raise ParameterError(f"features.{name} must be a table like "
+                             "{ kind = \"rms\", signal = \"E\" }")
+    known = {"kind", "signal", "window", "band"}
+    bad = sorted(set(spec) - known)
+    if bad:
+        raise ParameterError(f"unknown key(s) features.{name}.{', '.join(bad)}; known: "
+                             f"{', '.join(sorted(known))}")
+    for key in ("kind", "signal"):
+        if key not in spec:
+            raise ParameterError(f"features.{name}.{key} is missing")
+    return Feature(name, spec["kind"], spec["signal"], spec.get("window"), spec.get("band"))
+
+
+#: Features of a study when it names none: tracking error, load pressure, EHSV current,
+#: settling after the 0.25 s command step and back-drive during the supply dip (paper scenario).
+DEFAULT_FEATURES: tuple[Feature, ...] = (
+    Feature("e_rms", "rms", "E"),
+    Feature("e_peak", "peak", "E"),
+    Feature("p12_peak", "peak", "P12"),
+    Feature("i_rms", "rms", "I"),
+    Feature("i_peak", "peak", "I"),
+)
+
+
+def _window_steps(window, dt: float, n_steps: int, where: str) -> tuple[int, int]:
+    # sample j = n + 1 sits at t_j = j dt; the 1e-9 tolerance matches the profiles' breakpoints
+    if window is None:
+        j0, j1 = 1, n_steps + 1
+    else:
+        t0, t1 = window
+        j0 = max(1, math.ceil(t0 / dt - 1e-9))
+        j1 = n_steps + 1 if math.isinf(t1) else min(n_steps + 1, math.ceil(t1 / dt - 1e-9))
+    if j1 <= j0:
+        raise ParameterError(f"{where}.window = {list(window)} s holds no sample of a run of "
+                             f"{n_steps * dt:g} s at dt = {dt:g} s")
+    return j0 - 1, j1 - 1
+
+
+def _finish(feature: Feature, acc: Sequence[np.ndarray], n0: int, n1: int, dt: float
+            ) -> np.ndarray:
+    """Feature values from raw accumulators (same arithmetic as :func:`features_from_result`)."""
+    k = feature.kind
+    if k == "rms":
+        return np.sqrt(acc[0] / (n1 - n0))
+    if k == "mean":
+        return acc[0] / (n1 - n0)
+    if k == "drop":
+        return acc[0] - acc[1]
+    if k == "rise":
+        return acc[1] - acc[0]
+    if k == "settling_time":
+        return _settling(acc[0], n0, n1, dt, feature.window)
+    return np.asarray(acc[0], dtype=float)
+
+
+def _settling(last_out: np.ndarray, n0: int, n1: int, dt: float, window) -> np.ndarray:
+    t0 = (n0 + 1) * dt if window is None else window[0]
+    last_out = np.asarray(last_out, dtype=float)
+    # first in-band sample after the last out-of-band one is step last_out + 1, at (n + 2) dt
+    ts = np.where(last_out < 0, (n0 + 1) * dt, (last_out + 2.0) * dt) - t0
+    return np.where(last_out >= n1 - 1, np.nan, np.maximum(ts, 0.0))
+
+
+def features_from_result(result: Result, features: Iterable[Feature] = DEFAULT_FEATURES
+                         ) -> dict[str, float]:
+    """The same features from a full-resolution single run (``record_dt == dt``).
+
+    Parameters
+    ----------
+    result : Result
+        A :func:`~servovalve.bench.simulate` result recorded at every step.
+    features : iterable of Feature
+
+    Returns
+    -------
+    dict
+        Feature name -> value, in the feature's unit.
+    """
+    t = result.t
+    dt = result.dt
+    if t.size != result.n_steps + 1 or not np.isclose(t[1], dt, rtol=1e-9):
+        raise ParameterError("features_from_result needs a full-resolution record "
+                             "(simulate(..., record_dt=dt))")
+    out = {}
+    for f in features:
+        x = (result.Com - result.XJ) if f.signal == "E" else result[f.signal]
+        n0, n1 = f.steps(dt, result.n_steps)
+        seg = x[n0 + 1:n1 + 1]  # rows j = n + 1
+        accs = []
+        for op in FEATURE_KINDS[f.kind][0]:
+            if op == "sumsq":
+                accs.append(np.cumsum(seg * seg)[-1])
+            elif op == "sum":
+                accs.append(np.cumsum(seg)[-1])
+            elif op == "maxabs":
+                accs.append(np.max(np.abs(seg)))
+            elif op == "max":
+                accs.append(np.max(seg))
+            elif op == "min":
+                accs.append(np.min(seg))
+            elif op == "first":
+                accs.append(seg[0])
+            elif op == "last":
+                accs.append(seg[-1])
+            else:  # lastout
+                out_idx = np.flatnonzero(np.abs(seg) > f.band)
+                accs.append(float(n0 + out_idx[-1]) if out_idx.size else -1.0)
+        out[f.name] = float(_finish(f, [np.asarray(a) for a in accs], n0, n1, dt))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The batch
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BatchResult:
+    """Results of :func:`simulate_batch`, in the order of the runs given.
+
+    Attributes
+    ----------
+    models : list of str
+        Model name per run.
+    scenarios : list of Scenario
+        Scenario per run.
+    features : pandas.DataFrame
+        One row per run, one column per feature (NaN for a failed run).
+    status : ndarray of int
+        0 ok, 1 the state became non-finite (then ``t_fail`` is its time [s]).
+    t_fail : ndarray
+        Time of the first non-finite state [s], NaN for runs that completed.
+    records : list of dict or None
+        Per run: ``{"t": ..., signal: ...}`` decimated signals [SI], if any were recorded.
+    wall_time : float
+        Wall-clock time of the compiled calls [s].
+    sample_steps : int
+        Sum over runs of the solver steps (throughput = sample_steps / wall_time).
+    feature_defs : tuple of Feature
+    """
+
+    models: list[str]
+    scenarios: list[Scenario]
+    features: Any
+    status: np.ndarray
+    t_fail: np.ndarray
+    records: list[dict[str, np.ndarray]] | None
+    wall_time: float
+    sample_steps: int
+    feature_defs: tuple[Feature, ...] = field(default_factory=tuple)
+
+    def __len__(self) -> int:
+        return len(self.models)
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status == K.STATUS_OK
+
+    @property
+    def throughput(self) -> float:
+        """Sample-steps per second of the compiled calls [1/s]."""
+        return self.sample_steps / self.wall_time if self.wall_time > 0 else math.inf
+
+    def result(self, i: int) -> Result:
+        """Run ``i`` as a :class:`Result` holding its decimated record."""
+        if self.records is None:
+            raise ParameterError("no signals were recorded; pass record=(...) to simulate_batch")
+        sc = self.scenarios[i]
+        sig = {k: v for k, v in self.records[i].items()}
+        return Result(self.models[i], sc.name, sig, sc.numerics.dt, sc.n_steps, 0.0,
+                      {"batch_index": i})
+
+    def check(self) -> BatchResult:
+        """Raise :class:`~servovalve.bench.SimulationError` if any run failed."""
+        from .bench.run import SimulationError
+
+        bad = np.flatnonzero(~self.ok)
+        if bad.size:
+            i = int(bad[0])
+            raise SimulationError(f"{bad.size} run(s) became non-finite, first: run {i} "
+                                  f"(model {self.models[i]}) at t = {self.t_fail[i]:.6g} s")
+        return self
+
+
+@dataclass
+class _Prepared:
+    model: ValveModel
+    scenario: Scenario
+    prm: np.ndarray
+    state: np.ndarray
+    first_row: np.ndarray
+    profiles: tuple[np.ndarray, ...]
+    key: tuple
+
+
+@functools.lru_cache(maxsize=4096)
+def _valve_cached(hf, fluid, supply, mode: str, overrides: tuple) -> Valve:
+    v = Valve.from_hf(hf, fluid, supply, gains=mode)
+    if overrides:
+        v = Valve(v.geometry, v.fluid, v.supply, v.gains.replace(**dict(overrides)))
+    return v
+
+
+def scenario_valve(sc: Scenario, gains: str | None = None) -> Valve:
+    """:meth:`Scenario.valve` with a cache: fitted gains cost ~3 ms, grids repeat geometries."""
+    return _valve_cached(sc.hf, sc.fluid, sc.supply, gains or sc.gains_mode,
+                         tuple(sorted(sc.gains_overrides.items())))
+
+
+def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None = None
+                ) -> _Prepared:
+    """Validate and pack one run (the same path as :func:`~servovalve.bench.simulate`)."""
+    from .bench.run import _first_row
+
+    m = get_model(model)
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"a batch run needs a Scenario, got {type(scenario).__name__}")
+    v = scenario_valve(scenario, gains)
+    prm = pack(m, scenario, v)
+    st = initial_state(m, scenario, v)
+    profs = profile_arrays(scenario)
+    num = scenario.numerics
+    key = (_KIND[m.formulation], scenario.n_steps, scenario.rec_every, num.dt,
+           b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
+    return _Prepared(m, scenario, prm, st, _first_row(st, scenario), profs, key)
+
+
+@contextlib.contextmanager
+def numba_threads(n: int | None) -> Iterator[int]:
+    """Run the enclosed compiled calls on ``n`` numba threads (``None``: all cores)."""
+    import numba
+
+    old = numba.get_num_threads()
+    n_max = numba.config.NUMBA_NUM_THREADS
+    if n is not None:
+        if not isinstance(n, int) or n < 1:
+            raise ParameterError(f"workers = {n!r} must be a whole number >= 1")
+        numba.set_num_threads(min(n, n_max))
+    try:
+        yield numba.get_num_threads()
+    finally:
+        numba.set_num_threads(old)
+
+
+def _record_rows(names: Sequence[str]) -> tuple[list[str], np.ndarray]:
+    sel = [_signal_name(s, "record.signals") for s in names]
+    if len(set(sel)) != len(sel):
+        raise ParameterError(f"record.signals lists a signal twice: {list(names)}")
+    return sel, np.array([BATCH_SIGNALS[s][0] for s in sel], dtype=np.int64)
+
+
+def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
+                   features: Iterable[Feature] = DEFAULT_FEATURES,
+                   record: Sequence[str] = (), record_dt: float | None = None,
+                   gains: str | None = None, threads: int | None = None,
+                   progress: bool = False) -> BatchResult:
+    """Run many (model, scenario) pairs in lanes, in parallel, in compiled code.
+
+    Parameters
+    ----------
+    runs : iterable of (model, Scenario)
+        Model name (or :class:`ValveModel`) and scenario of each run. Runs may differ in any
+        parameter, profile, dt or duration; they are grouped internally.
+    features : iterable of Feature
+        Scalar features accumulated at every solver step (default :data:`DEFAULT_FEATURES`).
+    record : sequence of str
+        Signals to keep as decimated time series (names of :data:`BATCH_SIGNALS`); empty: none.
+    record_dt : float, optional
+        Recording interval [s] (rounded to whole steps); default each scenario's
+        ``numerics.record_dt``.
+    gains : {"analytic", "fit"}, optional
+        Simplified-model gains (default: each scenario's ``gains`` setting).
+    threads : int, optional
+        Numba threads (default: all cores).
+    progress : bool
+        Show a tqdm progress bar over runs.
+
+    Returns
+    -------
+    BatchResult
+        Failed (non-finite) runs do not raise: see ``status`` / :meth:`BatchResult.check`.
+    """
+    import pandas as pd
+
+    feats = tuple(features)
+    names = [f.name for f in feats]
+    if len(set(names)) != len(names):
+        raise ParameterError(f"feature names must be unique, got {names}")
+    rec_names, rec_sel = _record_rows(record)
+    prep: list[_Prepared] = []
+    for i, item in enumerate(runs):
+        try:
+            model, sc = item
+        except (TypeError, ValueError):
+            raise ParameterError(f"run {i}: give (model, scenario) pairs") from None
+        if record_dt is not None:
+            sc = sc.updated(numerics={"record_dt": max(record_dt, sc.numerics.dt)})
+        prep.append(prepare_run(model, sc, gains))
+    n = len(prep)
+    fvals = {f.name: np.full(n, np.nan) for f in feats}
+    status = np.zeros(n, dtype=np.int64)
+    t_fail = np.full(n, np.nan)
+    records: list[dict[str, np.ndarray]] | None = [dict() for _ in range(n)] if rec_names \
+        else None
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(prep):
+        groups.setdefault(p.key, []).append(i)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="run", desc="batch", leave=False)
+    wall = 0.0
+    steps = 0
+    with numba_threads(threads) as nthr:
+        sub = K.LANES * nthr * 8 if bar is not None else n  # progress granularity
+        for idx_all in groups.values():
+            for s0 in range(0, len(idx_all), max(sub, 1)):
+                idx = idx_all[s0:s0 + sub]
+                wall += _run_group([prep[i] for i in idx], idx, feats, fvals, status, t_fail,
+                                   rec_names, rec_sel, records)
+                steps += sum(prep[i].scenario.n_steps for i in idx)
+                if bar is not None:
+                    bar.update(len(idx))
+    if bar is not None:
+        bar.close()
+    for f in feats:
+        fvals[f.name][status != K.STATUS_OK] = np.nan
+    return BatchResult([p.model.name for p in prep], [p.scenario for p in prep],
+                       pd.DataFrame(fvals, columns=names), status, t_fail, records, wall, steps,
+                       feats)
+
+
+def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...],
+               fvals: dict[str, np.ndarray], status: np.ndarray, t_fail: np.ndarray,
+               rec_names: list[str], rec_sel: np.ndarray, records) -> float:
+    """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every."""
+    p0 = items[0]
+    kind, n_steps, rec_every, dt = p0.key[:4]
+    prm2 = np.ascontiguousarray(np.stack([p.prm for p in items]))
+    states = np.ascontiguousarray(np.stack([p.state for p in items]))
+    spec, band, slots = [], [], []
+    for f in feats:
+        n0, n1 = f.steps(dt, n_steps)
+        row = BATCH_SIGNALS[f.signal][0]
+        mine = []
+        for op in FEATURE_KINDS[f.kind][0]:
+            mine.append(len(spec))
+            spec.append((row, K.FEATURE_OPS.index(op), n0, n1))
+            band.append(f.band if f.band is not None else 0.0)
+        slots.append((f, mine, n0, n1))
+    fspec = np.array(spec, dtype=np.int64).reshape(-1, 4)
+    fband = np.array(band, dtype=float)
+    nr = len(items)
+    facc = np.zeros((nr, fspec.shape[0]))
+    n_rec = n_steps // rec_every + 1 if rec_names else 1
+    rec = np.zeros((nr, n_rec, rec_sel.size))
+    st = np.zeros((nr, 2), dtype=np.int64)
+    t0 = time.perf_counter()
+    K.run_lanes(kind, K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec,
+                fspec, fband, facc, st)
+    wall = time.perf_counter() - t0
+    ia = np.asarray(idx)
+    status[ia] = st[:, 0]
+    failed = st[:, 0] != K.STATUS_OK
+    t_fail[ia[failed]] = (st[failed, 1] + 1) * dt
+    for f, mine, n0, n1 in slots:
+        fvals[f.name][ia] = _finish(f, [facc[:, j] for j in mine], n0, n1, dt)
+    if rec_names:
+        # row j at (j rec_every) dt, the same float as simulate's (n + 1) dt
+        t = np.array([(j * rec_every) * dt for j in range(n_rec)])
+        for r, i in enumerate(idx):
+            d = {"t": t}
+            for c, name in enumerate(rec_names):
+                col = rec[r, :, c]
+                col[0] = _initial_value(items[r].first_row, name)
+                d[name] = col.copy()
+            records[i] = d
+    return wall
+
+
+_FIRST_COL = {n: i for i, n in enumerate(K.SIGNALS)}
+_KCOL = {"Com": "com", "FR": "fr", "PSR": "psr", "I": "current", "XS": "xs", "XJ": "xj",
+         "DXJ": "dxj", "P12": "p12", "P1": "p1", "P2": "p2", "QJ": "qj"}
+
+
+def _initial_value(first_row: np.ndarray, name: str) -> float:
+    if name == "E":
+        return first_row[_FIRST_COL["com"]] - first_row[_FIRST_COL["xj"]]
+    return first_row[_FIRST_COL[_KCOL[name]]]

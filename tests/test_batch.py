@@ -1,0 +1,145 @@
+"""Batch kernel: lanes give bit-identical results to single runs; features equal their
+full-resolution definition; failures stay in their lane."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from servovalve.batch import (
+    DEFAULT_FEATURES,
+    Feature,
+    feature_from_dict,
+    features_from_result,
+    simulate_batch,
+)
+from servovalve.bench import Profile, default_scenario, simulate
+from servovalve.bench import kernel as K
+from servovalve.bench.run import initial_state, pack, profile_arrays
+from servovalve.params import ParameterError
+from servovalve.valves import get_model
+
+SIGS = ("XJ", "DXJ", "P12", "I", "XS", "QJ")
+
+
+def short(t_end=0.3, **over):
+    return default_scenario().updated(numerics={"t_end": t_end}, **over)
+
+
+def _mixed_runs():
+    """19 runs (one partial lane block per group): three formulations, varied parameters, two
+    profile sets and two step sizes, interleaved so that grouping must reorder them."""
+    base = short(0.3)
+    other = base.updated(profiles={"fr": Profile.steps(0.0, [[0.05, -2500.0]], "profiles.fr",
+                                                       "N")})
+    runs = []
+    for i in range(19):
+        model = ("C5q", "HF", "C5", "C2")[i % 4]
+        sc = (base, other)[i % 2].updated(jack={"fsj": 250.0 + 20 * i, "fdj": 150.0 + 5 * i},
+                                          ehsv={"tm_gain": 1.0 - 0.01 * i})
+        if i % 5 == 0:
+            sc = sc.updated(numerics={"dt": 2e-5})
+        runs.append((model, sc))
+    return runs
+
+
+def test_batch_records_are_bit_identical_to_single_runs():
+    runs = _mixed_runs()
+    b = simulate_batch(runs, record=SIGS + ("E",), record_dt=2e-4)
+    assert b.ok.all()
+    for i, (model, sc) in enumerate(runs):
+        r = simulate(model, sc, record_dt=2e-4)
+        for s in ("t",) + SIGS:
+            assert np.array_equal(r[s], b.records[i][s]), (i, model, s)
+        assert np.array_equal(r.Com - r.XJ, b.records[i]["E"])
+        assert np.array_equal(b.result(i).XJ, r.XJ)
+
+
+def test_batch_features_equal_full_resolution_single_run_bit_for_bit():
+    feats = DEFAULT_FEATURES + (
+        Feature("settle", "settling_time", "E", (0.25, 0.5), 1e-3),
+        Feature("backdrive", "drop", "XJ", (0.35, 0.5)),
+        Feature("p12_mean", "mean", "P12", (0.2, 0.3)),
+        Feature("dxj_rise", "rise", "DXJ", (0.01, 0.1)),
+        Feature("xj_final", "final", "XJ"),
+        Feature("xs_init", "initial", "XS", (0.1, 0.2)),
+        Feature("p12_min", "min", "P12"),
+    )
+    runs = [(m, short(0.5, jack={"mass": 9.0 + k})) for m in ("C5q", "HF", "C5") for k in range(2)]
+    b = simulate_batch(runs, features=feats)
+    for i, (model, sc) in enumerate(runs):
+        r = simulate(model, sc, record_dt=sc.numerics.dt)
+        ref = features_from_result(r, feats)
+        for name, v in ref.items():
+            assert b.features.loc[i, name] == v or (np.isnan(v) and
+                                                    np.isnan(b.features.loc[i, name])), name
+        # and against a plain numpy reading of the definitions
+        e, t = r.Com - r.XJ, r.t
+        np.testing.assert_allclose(b.features.loc[i, "e_rms"], np.sqrt(np.mean(e[1:] ** 2)),
+                                   rtol=1e-12)
+        assert b.features.loc[i, "p12_peak"] == np.abs(r.P12[1:]).max()
+        w = (t >= 0.35 - 1e-12) & (t < 0.5 - 1e-12)
+        assert b.features.loc[i, "backdrive"] == r.XJ[w][0] - r.XJ[w].min()
+        w = (t >= 0.25 - 1e-12) & (t < 0.5 - 1e-12)
+        out = np.flatnonzero(np.abs(e[w]) > 1e-3)
+        assert b.features.loc[i, "settle"] == pytest.approx(t[w][out[-1] + 1] - 0.25, abs=1e-12)
+
+
+def test_results_do_not_depend_on_threads_or_batch_composition():
+    runs = _mixed_runs()
+    one = simulate_batch(runs, record=("XJ",), record_dt=1e-3, threads=1)
+    two = simulate_batch(runs, record=("XJ",), record_dt=1e-3, threads=2)
+    alone = simulate_batch(runs[5:6], record=("XJ",), record_dt=1e-3)
+    assert one.features.equals(two.features)
+    assert all(np.array_equal(a["XJ"], c["XJ"]) for a, c in zip(one.records, two.records,
+                                                                strict=True))
+    assert alone.features.iloc[0].equals(one.features.iloc[5])
+
+
+def test_nonfinite_lane_is_flagged_and_leaves_its_neighbours_untouched():
+    sc = short(0.05)
+    m = get_model("C5q")
+    v = sc.valve()
+    prm2 = np.tile(pack(m, sc, v), (20, 1))
+    prm2[:, K.FSJ] = np.linspace(200.0, 400.0, 20)
+    prm2[:, K.FDJ] = 150.0
+    prm2[3, K.GA] = np.nan  # a broken run inside the first block
+    states = np.tile(initial_state(m, sc, v), (20, 1))
+    fspec = np.array([[K.B_XJ, K.OP_MAXABS, 0, sc.n_steps]], dtype=np.int64)
+    facc = np.zeros((20, 1))
+    st = np.zeros((20, 2), dtype=np.int64)
+    rec = np.zeros((20, 1, 0))
+    K.run_lanes(K.KIND_FLOW, K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1,
+                np.zeros(0, dtype=np.int64), rec, fspec, np.zeros(1), facc, st)
+    assert st[3, 0] == K.STATUS_NONFINITE and st[3, 1] == 0
+    assert (st[np.arange(20) != 3, 0] == K.STATUS_OK).all()
+    for k in (2, 4, 19):
+        r = simulate("C5q", sc.updated(jack={"fsj": float(prm2[k, K.FSJ]), "fdj": 150.0}),
+                     record_dt=sc.numerics.dt)
+        assert facc[k, 0] == np.abs(r.XJ[1:]).max()
+
+
+def test_failed_run_in_batch_has_nan_features_and_a_time():
+    sc = short(0.05)
+    b = simulate_batch([("C5q", sc)])
+    assert b.ok.all() and np.isnan(b.t_fail).all()
+    b.check()
+
+
+@pytest.mark.parametrize("spec, fragment", [
+    ({"kind": "rmss", "signal": "E"}, "features.f.kind"),
+    ({"kind": "rms", "signal": "XX"}, "features.f.signal"),
+    ({"kind": "rms", "signal": "E", "window": [0.5, 0.1]}, "features.f.window"),
+    ({"kind": "settling_time", "signal": "E"}, "features.f.band"),
+    ({"kind": "rms", "signal": "E", "band": 1.0}, "features.f.band"),
+    ({"kind": "rms", "signal": "E", "windw": [0, 1]}, "features.f.windw"),
+    ({"signal": "E"}, "features.f.kind"),
+])
+def test_bad_feature_definitions_name_the_key(spec, fragment):
+    with pytest.raises(ParameterError, match=fragment.replace(".", r"\.")):
+        feature_from_dict("f", spec)
+
+
+def test_feature_window_outside_the_run_is_an_error():
+    with pytest.raises(ParameterError, match="holds no sample"):
+        simulate_batch([("C5q", short(0.1))], features=[Feature("late", "rms", "E", (0.5, 0.6))])
