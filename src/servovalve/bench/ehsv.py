@@ -18,6 +18,8 @@ more accurate than a Runge–Kutta step, and stable at any dt.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -38,11 +40,18 @@ def ehsv_matrices(e: EHSV) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+@functools.lru_cache(maxsize=256)
 def ehsv_discrete(e: EHSV, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation (Φ, Γ) of the EHSV for step ``dt`` [s]."""
+    """Exact zero-order-hold discretisation (Φ, Γ) of the EHSV for step ``dt`` [s].
+
+    Cached (batches repeat the same EHSV); the returned arrays are read-only.
+    """
     a, b = ehsv_matrices(e)
     m = np.zeros((4, 4))
     m[:3, :3] = a * dt
     m[:3, 3] = b * dt
     em = expm(m)
-    return em[:3, :3].copy(), em[:3, 3].copy()
+    phi, gam = em[:3, :3].copy(), em[:3, 3].copy()
+    phi.flags.writeable = False
+    gam.flags.writeable = False
+    return phi, gam

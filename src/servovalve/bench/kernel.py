@@ -47,7 +47,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..valves.c5q import c5q_gains
+from ..valves.c5q import c5q_capacity_step
 from ..valves.hf import implicit_port_step
 from ..valves.simplified import clip_pressure, pressure_affine
 from .friction import friction_force, stop_on_reversal
@@ -184,13 +184,9 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, p12, p1, p2):
         qj = aj * v
         p12 = clip_pressure(al - be * qj, ps)
     elif kind == KIND_FLOW:
-        kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
         x = xj if varcap else 0.0
-        vol1 = v0 + a1 * x
-        vol2 = v0 - a2 * x
-        ch = vol1 * vol2 / (beta * (vol1 + vol2))
-        p12 = (ch * p12 + dt * (kq * xs - aj * v)) / (ch + dt * kc)
-        qj = kq * xs - kc * p12
+        p12, qj = c5q_capacity_step(xs, p12, psr, aj * v, v0 + a1 * x, v0 - a2 * x, beta, dt,
+                                    gp, gq, xss, clk, pvap)
     else:
         x = xj if varcap else 0.0
         p1, p2, qj = implicit_port_step(xs, p1, p2, pr + psr, pr, a1 * v, a2 * v,

@@ -81,14 +81,22 @@ class Profile:
         return cls(np.array(t), np.array(v), name, unit)
 
     # -- evaluation -----------------------------------------------------------------------
-    def __call__(self, t: np.ndarray | float) -> np.ndarray:
-        """Vectorised evaluation (right-continuous at steps, like the bench) [unit]."""
+    def __call__(self, t: np.ndarray | float) -> np.ndarray | float:
+        """Evaluate at ``t`` [s] (right-continuous at steps, like the bench) [unit].
+
+        A scalar ``t`` gives a float, an array an array.
+        """
+        tp, vp, sp = self.arrays()
+        if np.ndim(t) == 0:  # scalar fast path: set-up code calls this per run
+            tf = float(t)
+            if tf < tp[0]:
+                return float(vp[0])
+            i = int(np.searchsorted(tp, tf, side="right")) - 1
+            return float(vp[i] + sp[i] * (tf - tp[i]))
         t = np.asarray(t, dtype=float)
-        idx = np.searchsorted(self.t, t, side="right") - 1
-        idx = np.clip(idx, 0, self.t.size - 1)
-        s = self.slopes()
-        out = self.v[idx] + s[idx] * (t - self.t[idx])
-        return np.where(t < self.t[0], self.v[0], out)
+        idx = np.clip(np.searchsorted(tp, t, side="right") - 1, 0, tp.size - 1)
+        out = vp[idx] + sp[idx] * (t - tp[idx])
+        return np.where(t < tp[0], vp[0], out)
 
     def slopes(self) -> np.ndarray:
         """Slope of each segment [unit/s]; zero after the last breakpoint and across steps."""
@@ -100,9 +108,15 @@ class Profile:
         return s
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t, v, slope) contiguous float64 arrays for the compiled bench."""
-        return (np.ascontiguousarray(self.t), np.ascontiguousarray(self.v),
-                np.ascontiguousarray(self.slopes()))
+        """(t, v, slope) contiguous float64 arrays for the compiled bench (computed once)."""
+        cached = self.__dict__.get("_arrays")
+        if cached is None:
+            cached = (np.ascontiguousarray(self.t), np.ascontiguousarray(self.v),
+                      np.ascontiguousarray(self.slopes()))
+            for a in cached:
+                a.flags.writeable = False
+            object.__setattr__(self, "_arrays", cached)
+        return cached
 
     def min(self) -> float:
         return float(self.v.min())

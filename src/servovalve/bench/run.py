@@ -68,9 +68,9 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     """Equilibrium at rest at t = 0: spool at its static position, jack at XJ = 0, DXJ = 0."""
     e = scenario.ehsv
     st = K.empty_state()
-    i0 = float(np.clip(scenario.controller.ga * scenario.com(0.0), -e.imax, e.imax))
+    i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
     xs0 = e.xs_max * (e.tm_gain * i0 / e.imax + e.xs_bias / e.xs_max)
-    xs0 = float(np.clip(xs0, -e.xs_stop, e.xs_stop))
+    xs0 = min(max(xs0, -e.xs_stop), e.xs_stop)
     st[K.S_XS] = xs0
     st[K.S_CUR] = i0
     psr0 = float(scenario.psr(0.0))

@@ -11,6 +11,7 @@ Unknown sections or keys are errors naming the key. The paper's scenario ships w
 from __future__ import annotations
 
 import copy
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -142,17 +143,38 @@ class Scenario:
         """
         over = dict(overrides or {})
         over.update(sections)
-        base = self.to_dict()
+        # replace only the tables named (each re-validated): batches build thousands of variants
+        kw: dict[str, Any] = {}
         for sec, vals in over.items():
-            if sec == "profiles":
-                for k, tab in vals.items():
-                    base.setdefault("profiles", {})[k] = tab.to_dict() if isinstance(
-                        tab, Profile) else tab
-            elif isinstance(vals, dict):
-                base.setdefault(sec, {}).update(vals)
-            else:
+            if not isinstance(vals, dict):
                 raise ParameterError(f"override for [{sec}] must be a table (dict)")
-        return Scenario.from_dict(base)
+            if sec == "profiles":
+                bad = sorted(set(vals) - set(PROFILES))
+                if bad:
+                    raise ParameterError(f"unknown profile(s) profiles.{', profiles.'.join(bad)}; "
+                                         f"known: {', '.join(PROFILES)}")
+                for k, tab in vals.items():
+                    kw[k] = tab if isinstance(tab, Profile) else _profile_from_table(
+                        tab, f"profiles.{k}", PROFILES[k][0])
+            elif sec == "scenario":
+                bad = sorted(set(vals) - {"name", "description", "gains"})
+                if bad:
+                    raise ParameterError(f"unknown key(s) scenario.{', scenario.'.join(bad)}; "
+                                         "known: name, description, gains")
+                for key, field_name in (("name", "name"), ("description", "description"),
+                                        ("gains", "gains_mode")):
+                    if key in vals:
+                        kw[field_name] = str(vals[key])
+            elif sec == "gains":
+                SimplifiedGains._reject_unknown(vals)
+                kw["gains_overrides"] = {**self.gains_overrides, **vals}
+            elif sec in SECTIONS:
+                kw[sec] = getattr(self, sec).replace(**vals)
+            else:
+                known = sorted(set(SECTIONS) | {"scenario", "profiles"})
+                raise ParameterError(f"unknown scenario section(s) {sec}; "
+                                     f"known: {', '.join(known)}")
+        return dataclasses.replace(self, **kw)
 
     # ---- derived -----------------------------------------------------------------------
     def valve(self, gains_mode: str | None = None) -> Valve:

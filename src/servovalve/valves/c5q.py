@@ -103,6 +103,42 @@ def c5q_dp12dt(xs, p12, psr, q_load, ch, gp, gq, xss, clk, pvap):
     return (c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap) - q_load) / ch
 
 
+@njit(cache=True, inline="always")
+def c5q_capacity_step(xs, p12, psr, q_load, vol1, vol2, beta, dt, gp, gq, xss, clk, pvap):
+    """One backward-Euler step of the capacity dynamics: (P12 at t + dt [Pa], QJ [m^3/s]).
+
+    C_h (P12' − P12)/dt = Kq xS − Kc P12' − q_load with C_h = V1 V2/(β (V1 + V2)), solved for
+    P12' and multiplied through by β (V1 + V2) GPQ xSS so that the bench's dependency chain holds
+    a single division (the step is latency-bound).
+
+    Parameters
+    ----------
+    xs : float
+        Spool displacement [m].
+    p12 : float
+        P12 at the start of the step [Pa].
+    psr : float
+        Supply minus return pressure [Pa].
+    q_load : float
+        Flow absorbed by the piston, AJ·DXJ [m^3/s].
+    vol1, vol2 : float
+        Chamber volumes [m^3].
+    beta : float
+        Bulk modulus [Pa].
+    dt : float
+        Step [s].
+    gp, gq, xss, clk, pvap : float
+        Gains, see :func:`c5q_gains`.
+    """
+    g = gp / gq * xss  # GPQ xSS: QJ = (P* xS − (max(|xS|, xSS) + CLk g) P12)/g
+    pstar = fmax(psr, pvap)
+    kcg = fmax(abs(xs), xss) + clk * g
+    cg = vol1 * vol2 * g
+    wdt = dt * beta * (vol1 + vol2)
+    p_new = (cg * p12 + wdt * (pstar * xs - q_load * g)) / (cg + wdt * kcg)
+    return p_new, (pstar * xs - kcg * p_new) / g
+
+
 @vectorize(_SIG8, cache=True)
 def c5q_flow_ufunc(xs, p12, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
     """Broadcasting version of :func:`c5q_flow`."""
