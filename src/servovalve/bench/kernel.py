@@ -280,23 +280,6 @@ def run_chunk(prm, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every,
     return status, n_fail, row
 
 
-@njit(cache=True, parallel=True)
-def run_batch(prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps, rec_every, outs,
-              status):
-    """Run many parameter sets (rows of ``prm2``) on the same profiles, one run per thread.
-
-    ``states`` (n_runs, N_STATE) are updated in place; ``outs`` (n_runs, n_rec, N_SIG) recorded;
-    ``status`` (n_runs, 2) receives (status, n_fail). Each run is computed by exactly the same
-    code path as a single run, so the results are bit-identical to N single runs. (Kept as the
-    simple reference; :func:`run_lanes` is the fast batch kernel.)
-    """
-    for k in prange(prm2.shape[0]):
-        st, nf, _ = run_chunk(prm2[k], tc, vc, sc, tf, vf, sf, tp, vp, sp, states[k], 0,
-                              n_steps, rec_every, outs[k], 1)
-        status[k, 0] = st
-        status[k, 1] = nf
-
-
 def empty_state() -> np.ndarray:
     return np.zeros(N_STATE)
 
