@@ -532,7 +532,7 @@ def _demo_index(cmp, files: dict[str, Path], out: Path) -> str:
               help="Local: compiled threads per chunk (default: all cores). With --scheduler: "
                    "threads per task on the worker.")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
-              help="Dask scheduler address (e.g. tcp://10.0.0.5:8786): one task per chunk.")
+              help="Dask scheduler address (e.g. tcp://scheduler-host:8786): one task per chunk.")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar over runs (on stderr).")
 @click.option("--dry-run", is_flag=True, help="Print the design and the number of runs; run "
