@@ -10,7 +10,6 @@ Unknown sections or keys are errors naming the key. The paper's scenario ships w
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import tomllib
 from dataclasses import dataclass, field
@@ -82,42 +81,8 @@ class Scenario:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Build from the nested structure of a scenario file."""
-        data = copy.deepcopy(data)
-        known = set(SECTIONS) | {"scenario", "profiles"}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ParameterError(
-                f"unknown scenario section(s) {', '.join(unknown)}; "
-                f"known: {', '.join(sorted(known))}"
-            )
-        head = data.get("scenario", {})
-        bad = sorted(set(head) - {"name", "description", "gains"})
-        if bad:
-            raise ParameterError(f"unknown key(s) scenario.{', scenario.'.join(bad)}; "
-                                 "known: name, description, gains")
-        kw: dict[str, Any] = {
-            "name": str(head.get("name", "custom")),
-            "description": str(head.get("description", "")),
-            "gains_mode": str(head.get("gains", "analytic")),
-        }
-        for sec, comp in SECTIONS.items():
-            values = data.get(sec, {})
-            if not isinstance(values, dict):
-                raise ParameterError(f"[{sec}] must be a table of parameters")
-            if sec == "gains":
-                SimplifiedGains._reject_unknown(values)
-                kw["gains_overrides"] = dict(values)
-            else:
-                kw[sec] = comp.from_dict(values)
-        profs = data.get("profiles", {})
-        bad = sorted(set(profs) - set(PROFILES))
-        if bad:
-            raise ParameterError(f"unknown profile(s) profiles.{', profiles.'.join(bad)}; "
-                                 f"known: {', '.join(PROFILES)}")
-        for key, (unit, _) in PROFILES.items():
-            if key in profs:
-                kw[key] = _profile_from_table(profs[key], f"profiles.{key}", unit)
-        return cls(**kw)
+        # the defaults, with every table of ``data`` applied by the one validating merge
+        return cls().updated(data)
 
     def to_dict(self) -> dict[str, Any]:
         """Nested structure that :meth:`from_dict` reads back (a full, explicit scenario)."""
