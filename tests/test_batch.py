@@ -15,6 +15,7 @@ from servovalve.batch import (
 )
 from servovalve.bench import Profile, default_scenario, simulate
 from servovalve.bench import kernel as K
+from servovalve.bench.layout import I
 from servovalve.bench.run import initial_state, pack, profile_arrays
 from servovalve.params import ParameterError
 from servovalve.valves import get_model
@@ -101,20 +102,21 @@ def test_nonfinite_lane_is_flagged_and_leaves_its_neighbours_untouched():
     m = get_model("C5q")
     v = sc.valve()
     prm2 = np.tile(pack(m, sc, v), (20, 1))
-    prm2[:, K.FSJ] = np.linspace(200.0, 400.0, 20)
-    prm2[:, K.FDJ] = 150.0
-    prm2[3, K.GA] = np.nan  # a broken run inside the first block
+    prm2[:, I.fsj] = np.linspace(200.0, 400.0, 20)
+    prm2[:, I.fdj] = 150.0
+    prm2[3, I.ga] = np.nan  # a broken run inside the first block
     states = np.tile(initial_state(m, sc, v), (20, 1))
-    fspec = np.array([[K.B_XJ, K.OP_MAXABS, 0, sc.n_steps]], dtype=np.int64)
+    fspec = np.array([[K.B.xj, K.FEATURE_OPS.index("maxabs"), 0, sc.n_steps]], dtype=np.int64)
     facc = np.zeros((20, 1))
-    st = np.zeros((20, 2), dtype=np.int64)
+    st = np.zeros((20, K.N_STATS))
     rec = np.zeros((20, 1, 0))
-    K.run_lanes(K.KIND_FLOW, K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1,
-                np.zeros(0, dtype=np.int64), rec, fspec, np.zeros(1), facc, st)
+    run = K.RUN_LANES[get_model("C5q").strategy.kind]
+    run(K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1, np.zeros(0, dtype=np.int64),
+        rec, fspec, np.zeros(1), facc, st)
     assert st[3, 0] == K.STATUS_NONFINITE and st[3, 1] == 0
     assert (st[np.arange(20) != 3, 0] == K.STATUS_OK).all()
     for k in (2, 4, 19):
-        r = simulate("C5q", sc.updated(jack={"fsj": float(prm2[k, K.FSJ]), "fdj": 150.0}),
+        r = simulate("C5q", sc.updated(jack={"fsj": float(prm2[k, I.fsj]), "fdj": 150.0}),
                      record_dt=sc.numerics.dt)
         assert facc[k, 0] == np.abs(r.XJ[1:]).max()
 

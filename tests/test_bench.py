@@ -12,7 +12,7 @@ from conftest import window
 from servovalve.bench import Profile, Scenario, SimulationError, default_scenario, simulate
 from servovalve.bench import run as run_mod
 from servovalve.bench.ehsv import ehsv_discrete, ehsv_matrices
-from servovalve.bench.kernel import GA
+from servovalve.bench.layout import I
 from servovalve.bench.result import CSV_COLUMNS
 from servovalve.params import EHSV, ParameterError
 from servovalve.valves import model_names
@@ -128,11 +128,11 @@ def test_nonfinite_state_raises_naming_time_model_and_state(monkeypatch):
 
     def bad_pack(*a, **k):
         prm = real_pack(*a, **k)
-        prm[GA] = math.nan
+        prm[I.ga] = math.nan
         return prm
 
     monkeypatch.setattr(run_mod, "pack", bad_pack)
-    with pytest.raises(SimulationError, match=r"model C5q: state became non-finite at t = .*xs"):
+    with pytest.raises(SimulationError, match=r"model C5q: non-finite state at t = .*xs = "):
         simulate("C5q", default_scenario().updated(numerics={"t_end": 0.02}))
 
 

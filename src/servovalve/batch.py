@@ -37,7 +37,7 @@ import numpy as np
 
 from .bench import kernel as K
 from .bench.result import SIGNAL_INFO, Result
-from .bench.run import _KIND, initial_state, pack, profile_arrays
+from .bench.run import first_row, initial_state, pack, profile_arrays, run_valve
 from .bench.scenario import Scenario
 from .params import ParameterError
 from .valves.registry import Valve, ValveModel, get_model
@@ -55,18 +55,18 @@ __all__ = [
 
 #: Signals a feature or a record can use: canonical name -> (kernel batch row, unit, meaning).
 BATCH_SIGNALS: dict[str, tuple[int, str, str]] = {
-    "E": (K.B_ERR, "m", "tracking error Com - XJ"),
-    "Com": (K.B_COM, "m", SIGNAL_INFO["Com"][3]),
-    "FR": (K.B_FR, "N", SIGNAL_INFO["FR"][3]),
-    "PSR": (K.B_PSR, "Pa", SIGNAL_INFO["PSR"][3]),
-    "I": (K.B_CUR, "A", SIGNAL_INFO["I"][3]),
-    "XS": (K.B_XS, "m", SIGNAL_INFO["XS"][3]),
-    "XJ": (K.B_XJ, "m", SIGNAL_INFO["XJ"][3]),
-    "DXJ": (K.B_DXJ, "m/s", SIGNAL_INFO["DXJ"][3]),
-    "P12": (K.B_P12, "Pa", SIGNAL_INFO["P12"][3]),
-    "P1": (K.B_P1, "Pa", SIGNAL_INFO["P1"][3]),
-    "P2": (K.B_P2, "Pa", SIGNAL_INFO["P2"][3]),
-    "QJ": (K.B_QJ, "m^3/s", SIGNAL_INFO["QJ"][3]),
+    "E": (K.B.err, "m", "tracking error Com - XJ"),
+    "Com": (K.B.com, "m", SIGNAL_INFO["Com"][3]),
+    "FR": (K.B.fr, "N", SIGNAL_INFO["FR"][3]),
+    "PSR": (K.B.psr, "Pa", SIGNAL_INFO["PSR"][3]),
+    "I": (K.B.current, "A", SIGNAL_INFO["I"][3]),
+    "XS": (K.B.xs, "m", SIGNAL_INFO["XS"][3]),
+    "XJ": (K.B.xj, "m", SIGNAL_INFO["XJ"][3]),
+    "DXJ": (K.B.dxj, "m/s", SIGNAL_INFO["DXJ"][3]),
+    "P12": (K.B.p12, "Pa", SIGNAL_INFO["P12"][3]),
+    "P1": (K.B.p1, "Pa", SIGNAL_INFO["P1"][3]),
+    "P2": (K.B.p2, "Pa", SIGNAL_INFO["P2"][3]),
+    "QJ": (K.B.qj, "m^3/s", SIGNAL_INFO["QJ"][3]),
 }
 _SIG_LOOKUP = {k.lower(): k for k in BATCH_SIGNALS}
 
@@ -305,9 +305,14 @@ class BatchResult:
     features : pandas.DataFrame
         One row per run, one column per feature (NaN for a failed run).
     status : ndarray of int
-        0 ok, 1 the state became non-finite (then ``t_fail`` is its time [s]).
+        0 ok, 1 the state became non-finite, 2 the run diverged (an absurd pressure or speed);
+        then ``t_fail`` is the time of the first bad step [s].
     t_fail : ndarray
-        Time of the first non-finite state [s], NaN for runs that completed.
+        Time of the first bad step [s], NaN for runs that completed.
+    n_unconverged : ndarray of int
+        Steps of an iterated scheme (HF Newton) that ended above tolerance.
+    worst_residual : ndarray
+        Largest step residual of an iterated scheme [Pa] (0 for closed-form schemes).
     records : list of dict or None
         Per run: ``{"t": ..., signal: ...}`` decimated signals [SI], if any were recorded.
     wall_time : float
@@ -326,6 +331,8 @@ class BatchResult:
     wall_time: float
     sample_steps: int
     feature_defs: tuple[Feature, ...] = field(default_factory=tuple)
+    n_unconverged: np.ndarray | None = None
+    worst_residual: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.models)
@@ -355,8 +362,14 @@ class BatchResult:
         bad = np.flatnonzero(~self.ok)
         if bad.size:
             i = int(bad[0])
-            raise SimulationError(f"{bad.size} run(s) became non-finite, first: run {i} "
-                                  f"(model {self.models[i]}) at t = {self.t_fail[i]:.6g} s")
+            raise SimulationError(f"{bad.size} run(s) failed, first: run {i} (model "
+                                  f"{self.models[i]}): {K.STATUS_NAMES[int(self.status[i])]} "
+                                  f"at t = {self.t_fail[i]:.6g} s")
+        if self.n_unconverged is not None and np.any(self.n_unconverged > 0):
+            i = int(np.argmax(self.n_unconverged > 0))
+            raise SimulationError(f"run {i} (model {self.models[i]}): "
+                                  f"{int(self.n_unconverged[i])} unconverged steps, worst "
+                                  f"residual {self.worst_residual[i]:.3g} Pa")
         return self
 
 
@@ -385,22 +398,20 @@ def scenario_valve(sc: Scenario, gains: str | None = None) -> Valve:
                          tuple(sorted(sc.gains_overrides.items())))
 
 
-def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None = None
-                ) -> _Prepared:
+def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None = None,
+                scheme: str = "default") -> _Prepared:
     """Validate and pack one run (the same path as :func:`~servovalve.bench.simulate`)."""
-    from .bench.run import _first_row
-
     m = get_model(model)
     if not isinstance(scenario, Scenario):
         raise ParameterError(f"a batch run needs a Scenario, got {type(scenario).__name__}")
-    v = scenario_valve(scenario, gains)
-    prm = pack(m, scenario, v)
+    v = scenario_valve(scenario, gains) if m.strategy.needs_gains else run_valve(m, scenario)
+    prm = pack(m, scenario, v, scheme)
     st = initial_state(m, scenario, v)
     profs = profile_arrays(scenario)
     num = scenario.numerics
-    key = (_KIND[m.formulation], scenario.n_steps, scenario.rec_every, num.dt,
+    key = (int(prm[0]), scenario.n_steps, scenario.rec_every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
-    return _Prepared(m, scenario, prm, st, _first_row(st, scenario), profs, key)
+    return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key)
 
 
 @contextlib.contextmanager
@@ -431,7 +442,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                    features: Iterable[Feature] = DEFAULT_FEATURES,
                    record: Sequence[str] = (), record_dt: float | None = None,
                    gains: str | None = None, threads: int | None = None,
-                   progress: bool = False) -> BatchResult:
+                   progress: bool = False, scheme: str = "default") -> BatchResult:
     """Run many (model, scenario) pairs in lanes, in parallel, in compiled code.
 
     Parameters
@@ -456,7 +467,8 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     Returns
     -------
     BatchResult
-        Failed (non-finite) runs do not raise: see ``status`` / :meth:`BatchResult.check`.
+        Failed (non-finite or diverged) runs do not raise, nor do unconverged steps: see
+        ``status``, ``n_unconverged`` / :meth:`BatchResult.check`.
     """
     import pandas as pd
 
@@ -473,11 +485,13 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             raise ParameterError(f"run {i}: give (model, scenario) pairs") from None
         if record_dt is not None:
             sc = sc.updated(numerics={"record_dt": max(record_dt, sc.numerics.dt)})
-        prep.append(prepare_run(model, sc, gains))
+        prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
     fvals = {f.name: np.full(n, np.nan) for f in feats}
     status = np.zeros(n, dtype=np.int64)
     t_fail = np.full(n, np.nan)
+    n_bad = np.zeros(n, dtype=np.int64)
+    worst = np.zeros(n)
     records: list[dict[str, np.ndarray]] | None = [dict() for _ in range(n)] if rec_names \
         else None
     groups: dict[tuple, list[int]] = {}
@@ -496,8 +510,8 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         for idx_all in groups.values():
             for s0 in range(0, len(idx_all), max(sub, 1)):
                 idx = idx_all[s0:s0 + sub]
-                wall += _run_group([prep[i] for i in idx], idx, feats, fvals, status, t_fail,
-                                   rec_names, rec_sel, records)
+                wall += _run_group([prep[i] for i in idx], idx, feats, fvals,
+                                   (status, t_fail, n_bad, worst), rec_names, rec_sel, records)
                 steps += sum(prep[i].scenario.n_steps for i in idx)
                 if bar is not None:
                     bar.update(len(idx))
@@ -507,12 +521,12 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         fvals[f.name][status != K.STATUS_OK] = np.nan
     return BatchResult([p.model.name for p in prep], [p.scenario for p in prep],
                        pd.DataFrame(fvals, columns=names), status, t_fail, records, wall, steps,
-                       feats)
+                       feats, n_bad, worst)
 
 
 def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...],
-               fvals: dict[str, np.ndarray], status: np.ndarray, t_fail: np.ndarray,
-               rec_names: list[str], rec_sel: np.ndarray, records) -> float:
+               fvals: dict[str, np.ndarray], out_status: tuple, rec_names: list[str],
+               rec_sel: np.ndarray, records) -> float:
     """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every."""
     p0 = items[0]
     kind, n_steps, rec_every, dt = p0.key[:4]
@@ -534,15 +548,23 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     facc = np.zeros((nr, fspec.shape[0]))
     n_rec = n_steps // rec_every + 1 if rec_names else 1
     rec = np.zeros((nr, n_rec, rec_sel.size))
-    st = np.zeros((nr, 2), dtype=np.int64)
+    st = np.zeros((nr, K.N_STATS))
+    run = K.RUN_LANES[kind]
+    args = (K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec, fspec,
+            fband, facc, st)
+    # compile (or load) outside the timed call: zero steps on a copy of the states
+    run(K.LANES, prm2, *p0.profiles, states.copy(), 0, rec_every, rec_sel, rec, fspec, fband,
+        facc.copy(), st.copy())
     t0 = time.perf_counter()
-    K.run_lanes(kind, K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec,
-                fspec, fband, facc, st)
+    run(*args)
     wall = time.perf_counter() - t0
+    status, t_fail, n_bad, worst = out_status
     ia = np.asarray(idx)
-    status[ia] = st[:, 0]
+    status[ia] = st[:, 0].astype(np.int64)
     failed = st[:, 0] != K.STATUS_OK
     t_fail[ia[failed]] = (st[failed, 1] + 1) * dt
+    n_bad[ia] = st[:, 2].astype(np.int64)
+    worst[ia] = st[:, 3]
     for f, mine, n0, n1 in slots:
         fvals[f.name][ia] = _finish(f, [facc[:, j] for j in mine], n0, n1, dt)
     if rec_names:

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from .bench import kernel as K
-from .bench.run import initial_state, pack
+from .bench import layout as LY
+from .bench.run import failure_message, initial_state, pack, run_valve
 from .bench.scenario import Scenario, default_scenario
 from .params import ParameterError
 from .valves.registry import Valve, get_model
@@ -49,24 +49,29 @@ class EHAModel:
         ``com`` position command [m], ``fr`` external load [N], ``psr`` supply pressure [Pa].
     states : tuple of str
         ``theta`` [-], ``theta_dot`` [1/s] (torque motor), ``xs`` [m], ``xj`` [m],
-        ``dxj`` [m/s], ``p12``, ``p1``, ``p2`` [Pa], and the algebraic ``qj`` [m^3/s] and
-        ``current`` [A] of the last step.
+        ``dxj`` [m/s], the formulation's state slots ``z0``..``z3`` (C5q: z0 = P12 [Pa]; HF:
+        z0 = P1, z1 = P2 [Pa]; unused slots stay 0), and the values of the last step: ``p12``,
+        ``p1``, ``p2`` [Pa], ``qj`` [m^3/s] and ``current`` [A].
     outputs : tuple of str
         ``xj``, ``dxj``, ``xs``, ``p12``, ``p1``, ``p2`` (HF), ``qj``, ``current``.
     """
 
     inputs = ("com", "fr", "psr")
-    states = tuple(n for n in K.STATE_NAMES if n not in _AUX)
+    states = tuple(n for n in LY.STATES if n not in _AUX)
     outputs = ("xj", "dxj", "xs", "p12", "p1", "p2", "qj", "current")
 
     def __init__(self, model: str = "C5q", scenario: Scenario | None = None,
                  valve: Valve | None = None) -> None:
         self.model = get_model(model)
         self.scenario = scenario or default_scenario()
-        self.valve = valve or self.scenario.valve()
+        self.valve = valve or run_valve(self.model, self.scenario)
         self._prm = pack(self.model, self.scenario, self.valve)
-        self._out = np.empty((1, K.N_SIG))
-        self._st = np.empty(K.N_STATE)
+        from .bench.kernel import N_STATS, RUN_CHUNK
+
+        self._run = RUN_CHUNK[int(self._prm[LY.I.kind])]
+        self._stats = np.zeros(N_STATS)
+        self._out = np.empty((1, LY.N_SIG))
+        self._st = np.empty(LY.N_STATE)
         self._prof = [np.zeros(1) for _ in range(9)]  # three constant one-point profiles
 
     @property
@@ -99,7 +104,7 @@ class EHAModel:
         Raises
         ------
         SimulationError
-            If the state becomes non-finite.
+            If the state becomes non-finite or diverges.
         """
         n = 1 if dt is None else int(round(dt / self.dt))
         if n < 1 or (dt is not None and abs(n * self.dt - dt) > 1e-9 * dt):
@@ -107,16 +112,18 @@ class EHAModel:
                                  f"numerics.dt = {self.dt:g} s")
         u = self._inputs(u)
         st = self._st
-        for i, name in enumerate(K.STATE_NAMES):
+        for i, name in enumerate(LY.STATES):
             st[i] = 0.0 if name in _AUX else float(x[name])
         p = self._prof
         p[1][0], p[4][0], p[7][0] = u["com"], u["fr"], u["psr"]
-        status, n_fail, _ = K.run_chunk(self._prm, *p, st, 0, n, n + 1, self._out, 0)
-        if status != K.STATUS_OK:
+        stats = self._stats
+        stats[:] = 0.0
+        self._run(self._prm, *p, st, 0, n, n + 1, self._out, 0, stats)
+        if stats[0] != 0:
             from .bench.run import SimulationError
 
-            raise SimulationError(f"model {self.model.name}: state became non-finite "
-                                  f"within step {n_fail + 1} of next_state")
+            raise SimulationError(failure_message(self.model.name, st, stats, self.dt)
+                                  + " (within this next_state call)")
         return self._to_dict(st)
 
     def output(self, x: Mapping[str, float]) -> dict[str, float]:
@@ -140,4 +147,4 @@ class EHAModel:
         return base
 
     def _to_dict(self, st: np.ndarray) -> dict[str, float]:
-        return {n: float(st[i]) for i, n in enumerate(K.STATE_NAMES) if n not in _AUX}
+        return {n: float(st[i]) for i, n in enumerate(LY.STATES) if n not in _AUX}

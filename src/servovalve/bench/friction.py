@@ -14,7 +14,7 @@ Optional load-dependent friction through efficiencies: a load FR that opposes th
 
 from __future__ import annotations
 
-from numba import njit
+from .._jit import njit
 
 __all__ = ["load_friction", "friction_force", "stop_on_reversal"]
 

@@ -1,286 +1,209 @@
-"""The compiled EHA step loop: floats and arrays only (no files, TOML or plotting here).
+"""The compiled EHA step loops: floats and arrays only (no files, TOML or plotting here).
 
-One step of length dt, from t_n to t_{n+1} (inputs are taken at t_{n+1}, as an implicit scheme
-does):
+One step of length dt, from t_n to t_{n+1}, inputs taken at t_{n+1}:
 
 1. profiles Com, FR, PSR at t_{n+1} (moving index, precomputed slopes);
 2. controller + servo-amplifier i = sat(GA (Com − XJ_n), ±imax);
-3. EHSV advanced exactly (zero-order hold), spool clamped at its end stops;
-4. hydraulics and jack, by formulation:
+3. EHSV advanced exactly over the step (zero-order hold on i), spool clamped at its stops;
+4. hydraulics and jack speed **together, implicitly** (backward Euler, L-stable): the
+   formulation gives the hydraulic force at t_{n+1} as clip(a − b·v', lo, hi), the jack update
+   (:func:`~servovalve.bench.jack.jack_speed`, dry friction as a set-valued force) solves for v',
+   and the formulation then updates its own states with v' (:mod:`servovalve.formulations`). An
+   iterated scheme (HF Newton) repeats the pair until its residual is below tolerance;
+5. XJ by the trapezoidal rule on the speed, inelastic end stops;
+6. a divergence guard: a non-finite state, a pressure beyond ``p_abs`` or a speed beyond
+   ``v_abs`` stops the run at that step with a status code; unconverged steps of an iterated
+   scheme are counted and their worst residual kept.
 
-   * **pressure** (linear, A, C1–C3, C5; incompressible): the valve is P12 = clip(α − β QJ, ±Psat)
-     with QJ = AJ·DXJ. The counter-reaction makes the velocity stiff (decay rate
-     AJ² β/MJ ≈ 3e5 1/s), so DXJ is advanced by backward Euler, solved in closed form on the
-     affine/saturated branch; XJ by the trapezoidal rule (second order, halves the dt error).
-   * **flow** (C5q): P12 is a state, C_h dP12/dt = Kq xS − Kc P12 − AJ DXJ. Velocity first from the
-     old pressure (implicit in the viscous term), then P12 implicitly with the new velocity:
-     symplectic Euler for the hydraulic spring-mass oscillator (no artificial damping of the
-     ≈ 340 Hz ringing) with an implicit treatment of the valve's own damping Kc/C_h.
-   * **hf**: port pressures P1, P2 are states; velocity as for C5q, then each port by a linearly
-     implicit backward-Euler update (SPEC §4: the open edges make the ports very stiff).
+The physics of a step exists once, in :func:`_step`; two loops drive it: :func:`run_chunk` (one
+run, its constants in registers) and :func:`run_lanes` (a batch: ``LANES`` runs side by side in a
+lane-fastest work array whose offsets are derived from :mod:`.layout`, so the lane loop has
+constant strides and LLVM vectorises it; IEEE operations give the same bits in SIMD, so every lane
+equals the single run bit for bit). The formulation code ``kind`` is a compile-time literal in
+both, so each formulation gets its own specialised machine code.
 
-   Dry friction (Borello) decides stick/slip before the velocity update; ends of travel are
-   inelastic stops.
-5. recording every ``rec_every`` steps; a non-finite state stops the run with a status code.
-
-Everything a run needs is packed in one float vector ``prm`` (indices below) so that batches are
-2-D arrays of runs × parameters.
-
-The physics of one step exists once, in :func:`_step` (inlined into its callers, so it costs no
-call). Two loops drive it:
-
-* :func:`run_chunk` — one run, state in registers (``simulate``);
-* :func:`run_lanes` — a batch: runs advance side by side in blocks of ``LANES`` lanes sharing the
-  same profiles, step count and dt. A block keeps its parameters, states and per-step signals in
-  one flat work array laid out lane-fastest with compile-time offsets, so the loop over lanes has
-  constant strides and no possible aliasing; LLVM can then vectorise it (no fastmath: IEEE
-  add/mul/div/sqrt give the same bits in SIMD, so every lane equals the single run bit for bit).
-  The model kind is a literal at each lane-loop call site, so the branches of the other
-  formulations fold away. Features are accumulated on the fly (see :data:`FEATURE_OPS`) and
-  decimated signals recorded only if asked.
+Order of accuracy: first order in dt (backward Euler for the stiff speed and pressures, the
+controller reading XJ_n, zero-order hold on the current). Measured convergence: docs/bench.md.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
+from numba import literally
 
-from ..valves.c5q import c5q_capacity_step
-from ..valves.hf import implicit_port_step
-from ..valves.simplified import clip_pressure, pressure_affine
-from .friction import friction_force, stop_on_reversal
+from .._jit import njit, prange
+from ..formulations import dispatch as F
+from .jack import jack_speed
+from .layout import LANES, N_PRM, N_SIG, N_STATE, N_Z, SIGNALS, STATES, G, I, S, consts, prm
 from .profiles import profile_value
 
-# ---- parameter vector layout -------------------------------------------------------------
-PRM_NAMES = (
-    "kind", "code", "gp", "gq", "xss", "clk", "pvap",
-    "w", "c_r", "cd", "rho", "mu", "re_cr", "lap_s1", "lap_1r", "lap_s2", "lap_2r", "hclk",
-    "p_cav", "beta", "pr", "ga", "imax", "xs_stop", "u_bias", "tm_gain",
-    "phi00", "phi01", "phi02", "phi10", "phi11", "phi12", "phi20", "phi21", "phi22",
-    "gam0", "gam1", "gam2",
-    "a1", "a2", "mass", "xj_max", "v0", "cj", "fsj", "fdj", "eta_opp", "eta_aid",
-    "dt", "cavitation", "varcap",
-)
-P = {n: i for i, n in enumerate(PRM_NAMES)}
-N_PRM = len(PRM_NAMES)
-(KIND, CODE, GP, GQ, XSS, CLK, PVAP, W, CR, CD, RHO, MU, RECR, LS1, L1R, LS2, L2R, HCLK, PCAV,
- BETA, PR, GA, IMAX, XSSTOP, UBIAS, TMGAIN, F00, F01, F02, F10, F11, F12, F20, F21, F22,
- G0, G1, G2, A1, A2, MJ, XJMAX, V0, CJ, FSJ, FDJ, ETAO, ETAA, DT, CAV, VARCAP) = range(N_PRM)
+__all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
+           "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
+           "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES"]
 
-KIND_PRESSURE, KIND_FLOW, KIND_HF = 0, 1, 2
+STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED = 0, 1, 2
+STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)")
 
-# ---- state vector layout (carried between chunks) ----------------------------------------
-STATE_NAMES = ("theta", "theta_dot", "xs", "xj", "dxj", "p12", "p1", "p2",
-               "i_com", "i_fr", "i_psr", "qj", "current")
-N_STATE = len(STATE_NAMES)
-S_TH, S_THD, S_XS, S_XJ, S_V, S_P12, S_P1, S_P2, S_ICOM, S_IFR, S_IPSR, S_QJ, S_CUR = range(N_STATE)
-
-# ---- recorded signals ----------------------------------------------------------------------
-SIGNALS = ("t", "com", "fr", "psr", "current", "xs", "xj", "dxj", "p12", "p1", "p2", "qj")
-N_SIG = len(SIGNALS)
-
-STATUS_OK, STATUS_NONFINITE = 0, 1
-
-
-# ---- constants of one run as seen by the step: packed parameters + three derived values -------
-AJ_, MDT_, KTM_ = N_PRM, N_PRM + 1, N_PRM + 2
-N_CONST = N_PRM + 3
+#: Per-run statistics returned by the kernels: status, failing step, unconverged-step count,
+#: worst residual [Pa].
+STATS = ("status", "n_fail", "n_unconverged", "worst_residual")
+N_STATS = len(STATS)
 
 
 @njit(cache=True, inline="always")
-def _derived(prm):
-    """Per-run constants derived from ``prm``: AJ [m^2], MJ/dt [kg/s], tm_gain/imax [1/A]."""
-    return 0.5 * (prm[A1] + prm[A2]), prm[MJ] / prm[DT], prm[TMGAIN] / prm[IMAX]
-
-
-@njit(cache=True, inline="always")
-def _consts(w, k, s):
-    """Read the constants of one run from ``w[idx * s + k]`` (single run: k = 0, s = 1; lane k
-    of a block: s = LANES). Returns the tuple that :func:`_step` takes."""
-    hfa = (w[W * s + k], w[CR * s + k], w[CD * s + k], w[RHO * s + k], w[MU * s + k],
-           w[RECR * s + k], w[LS1 * s + k], w[L1R * s + k], w[LS2 * s + k], w[L2R * s + k],
-           w[HCLK * s + k], w[PCAV * s + k])
-    return (w[CODE * s + k], w[GP * s + k], w[GQ * s + k], w[XSS * s + k], w[CLK * s + k],
-            w[PVAP * s + k], hfa, w[BETA * s + k], w[PR * s + k], w[GA * s + k],
-            w[IMAX * s + k], w[XSSTOP * s + k], w[UBIAS * s + k], w[KTM_ * s + k],
-            w[F00 * s + k], w[F01 * s + k], w[F02 * s + k], w[F10 * s + k], w[F11 * s + k],
-            w[F12 * s + k], w[F20 * s + k], w[F21 * s + k], w[F22 * s + k],
-            w[G0 * s + k], w[G1 * s + k], w[G2 * s + k],
-            w[A1 * s + k], w[A2 * s + k], w[AJ_ * s + k], w[MDT_ * s + k], w[XJMAX * s + k],
-            w[V0 * s + k], w[CJ * s + k], w[FSJ * s + k], w[FDJ * s + k], w[ETAO * s + k],
-            w[ETAA * s + k], w[DT * s + k], w[CAV * s + k] != 0.0, w[VARCAP * s + k] != 0.0)
-
-
-@njit(cache=True, inline="always")
-def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, p12, p1, p2):
+def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     """The physics of one step t_n -> t_{n+1} (see the module docstring); inputs at t_{n+1}.
 
-    Returns the new (theta, theta_dot, xs, xj, dxj, p12, p1, p2, qj, current).
+    Returns (theta, theta_dot, xs, xj, dxj, slots, p12, p1, p2, qj, current, residual).
     """
-    (code, gp, gq, xss, clk, pvap, hfa, beta, pr, ga, imax, xs_stop, u_bias, k_tm,
-     f00, f01, f02, f10, f11, f12, f20, f21, f22, g0, g1, g2,
-     a1, a2, aj, m_dt, xj_max, v0, cj, fsj, fdj, eo, ea, dt, cav, varcap) = c
-
     # controller + servo-amplifier (uses the measured position of the previous step)
-    cur = ga * (com - xj)
-    if cur > imax:
-        cur = imax
-    elif cur < -imax:
-        cur = -imax
-    u = k_tm * cur + u_bias
+    cur = prm(c, "ga") * (com - xj)
+    imax = prm(c, "imax")
+    # selects written so that a NaN propagates (it must reach the divergence guard)
+    cur = imax if cur > imax else cur
+    cur = -imax if cur < -imax else cur
+    u = prm(c, "k_tm") * cur + prm(c, "u_bias")
 
-    # EHSV, exact ZOH update; spool end stops
-    th, thd, xs = (f00 * th + f01 * thd + f02 * xs + g0 * u,
-                   f10 * th + f11 * thd + f12 * xs + g1 * u,
-                   f20 * th + f21 * thd + f22 * xs + g2 * u)
-    if xs > xs_stop:
-        xs = xs_stop
-    elif xs < -xs_stop:
-        xs = -xs_stop
+    # EHSV, exact update over the step; spool end stops
+    th, thd, xs = (prm(c, "phi00") * th + prm(c, "phi01") * thd + prm(c, "phi02") * xs
+                   + prm(c, "gam0") * u,
+                   prm(c, "phi10") * th + prm(c, "phi11") * thd + prm(c, "phi12") * xs
+                   + prm(c, "gam1") * u,
+                   prm(c, "phi20") * th + prm(c, "phi21") * thd + prm(c, "phi22") * xs
+                   + prm(c, "gam2") * u)
+    stop = prm(c, "xs_stop")
+    xs = stop if xs > stop else xs
+    xs = -stop if xs < -stop else xs
 
-    v_old = v
-    al = 0.0
-    be = 0.0
-    ps = 0.0
-    if kind == KIND_PRESSURE:
-        al, be, ps = pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap)
-        p_rest = clip_pressure(al, ps)
-        d, ff = friction_force(v, aj * p_rest - fr, fsj, fdj, fr, eo, ea)
-        if d == 0.0:
-            v = 0.0
-        else:
-            rhs = m_dt * v - ff - fr
-            vn = (rhs + aj * al) / (m_dt + aj * aj * be + cj)
-            pn = al - be * aj * vn
-            if pn > ps:
-                vn = (rhs + aj * ps) / (m_dt + cj)
-            elif pn < -ps:
-                vn = (rhs - aj * ps) / (m_dt + cj)
-            v = stop_on_reversal(d, vn)
-    else:
-        if kind == KIND_FLOW:
-            f_act = aj * p12 - fr
-        else:
-            f_act = a1 * p1 - a2 * p2 - fr
-        d, ff = friction_force(v, f_act, fsj, fdj, fr, eo, ea)
-        if d == 0.0:
-            v = 0.0
-        else:
-            v = stop_on_reversal(d, (m_dt * v + f_act - ff) / (m_dt + cj))
+    # hydraulics and jack speed, implicitly together
+    zi = z
+    vn = v
+    p12 = p1 = p2 = qj = res = 0.0
+    tol = F.tolerance(kind, c, psr)
+    for _it in range(F.maxit(kind)):
+        a, b, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
+        vn = jack_speed(v, a, b, lo, hi, fr, prm(c, "m_dt"), prm(c, "cj"), prm(c, "fsj"),
+                        prm(c, "fdj"), prm(c, "eta_opp"), prm(c, "eta_aid"))
+        zi, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi)
+        if res <= tol:
+            break
 
-    xj = xj + 0.5 * dt * (v + v_old)
-    if xj > xj_max:
-        xj = xj_max
-        if v > 0.0:
-            v = 0.0
-    elif xj < -xj_max:
-        xj = -xj_max
-        if v < 0.0:
-            v = 0.0
+    xj = xj + 0.5 * prm(c, "dt") * (v + vn)
+    xmax = prm(c, "xj_max")
+    if xj > xmax:
+        xj = xmax
+        vn = vn if vn < 0.0 else 0.0
+    elif xj < -xmax:
+        xj = -xmax
+        vn = vn if vn > 0.0 else 0.0
+    return th, thd, xs, xj, vn, zi, p12, p1, p2, qj, cur, res
 
-    if kind == KIND_PRESSURE:
-        qj = aj * v
-        p12 = clip_pressure(al - be * qj, ps)
-    elif kind == KIND_FLOW:
-        x = xj if varcap else 0.0
-        p12, qj = c5q_capacity_step(xs, p12, psr, aj * v, v0 + a1 * x, v0 - a2 * x, beta, dt,
-                                    gp, gq, xss, clk, pvap)
-    else:
-        x = xj if varcap else 0.0
-        p1, p2, qj = implicit_port_step(xs, p1, p2, pr + psr, pr, a1 * v, a2 * v,
-                                        v0 + a1 * x, v0 - a2 * x, beta, dt, hfa, cav)
-        p12 = p1 - p2
-    return th, thd, xs, xj, v, p12, p1, p2, qj, cur
+
+@njit(cache=True, inline="always")
+def _health(c, th, thd, xs, xj, v, p12, p1, p2):
+    """STATUS_OK, or why the state is not one a valid run can reach."""
+    good = (abs(th + thd + xs + xj) < 1e300) and (abs(v) < prm(c, "v_abs")) and (
+        abs(p12) + abs(p1) + abs(p2) < prm(c, "p_abs"))
+    if good:
+        return STATUS_OK
+    if math.isfinite(th + thd + xs + xj + v + p12 + p1 + p2):
+        return STATUS_DIVERGED
+    return STATUS_NONFINITE
 
 
 @njit(cache=True)
-def run_chunk(prm, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every, out, row):
+def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every, out,
+              row, stats):
     """Advance one run from step ``n0`` to ``n1``, recording into ``out`` from ``row``.
 
     Parameters
     ----------
-    prm : ndarray (N_PRM,)
-        Packed parameters (see ``PRM_NAMES``), SI units.
+    kind : int
+        Formulation kernel code (must equal ``prm_vec[I.kind]``; a compile-time literal).
+    prm_vec : ndarray (N_PRM,)
+        Packed parameters (layout :data:`~.layout.PARAMS`), SI units.
     tc, vc, sc, tf, vf, sf, tp, vp, sp : ndarray
         Breakpoint times [s], values and slopes of the Com [m], FR [N] and PSR [Pa] profiles.
     state : ndarray (N_STATE,)
-        State at step ``n0``; updated in place.
+        State at step ``n0`` (layout :data:`~.layout.STATES`); updated in place.
     n0, n1 : int
         First and one-past-last step index.
     rec_every : int
-        Record every this many steps (a step n is recorded when (n + 1) % rec_every == 0).
+        Record every this many steps (step n is recorded when (n + 1) % rec_every == 0).
     out : ndarray (n_rec, N_SIG)
-        Recorded signals.
+        Recorded signals (layout :data:`~.layout.SIGNALS`).
     row : int
         Next row of ``out`` to write.
+    stats : ndarray (N_STATS,)
+        Status, failing step, unconverged steps, worst residual [Pa]; accumulated in place.
 
     Returns
     -------
-    status : int
-        ``STATUS_OK`` or ``STATUS_NONFINITE``.
-    n_fail : int
-        Step at which the state became non-finite (−1 if none).
     row : int
-        Next free row.
+        Next free row. The run stops at the first unhealthy step (``stats[0]`` != 0).
     """
-    kind = int(prm[KIND])
-    cw = np.empty(N_CONST)
-    cw[:N_PRM] = prm
-    cw[AJ_], cw[MDT_], cw[KTM_] = _derived(prm)
-    c = _consts(cw, 0, 1)
-    dt = prm[DT]
-
-    th, thd, xs = state[S_TH], state[S_THD], state[S_XS]
-    xj, v, p12, p1, p2 = state[S_XJ], state[S_V], state[S_P12], state[S_P1], state[S_P2]
-    ic, jf, jp = int(state[S_ICOM]), int(state[S_IFR]), int(state[S_IPSR])
-    qj, cur = state[S_QJ], state[S_CUR]
-
+    literally(kind)
+    c = consts(prm_vec)
+    dt = prm(c, "dt")
+    th, thd, xs = state[S.theta], state[S.theta_dot], state[S.xs]
+    xj, v = state[S.xj], state[S.dxj]
+    z = (state[S.z0], state[S.z1], state[S.z2], state[S.z3])
+    ic, jf, jp = int(state[S.i_com]), int(state[S.i_fr]), int(state[S.i_psr])
+    p12, p1, p2 = state[S.p12], state[S.p1], state[S.p2]
+    qj, cur = state[S.qj], state[S.current]
+    n_bad = 0
+    worst = stats[3]
     countdown = rec_every - (n0 % rec_every) if n0 % rec_every else rec_every
-    status = STATUS_OK
-    n_fail = -1
     for n in range(n0, n1):
         t = (n + 1) * dt
         com, ic = profile_value(t, tc, vc, sc, ic)
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
-
-        th, thd, xs, xj, v, p12, p1, p2, qj, cur = _step(kind, c, com, fr, psr, th, thd, xs,
-                                                         xj, v, p12, p1, p2)
-
-        chk = xs + xj + v + p12 + p1 + p2 + th + thd
-        if not math.isfinite(chk):
-            status = STATUS_NONFINITE
-            n_fail = n
+        th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd,
+                                                                 xs, xj, v, z)
+        if F.maxit(kind) > 1:
+            # off the critical path: only iterated schemes have a residual to account for
+            if res > F.tolerance(kind, c, psr):
+                n_bad += 1
+            worst = res if res > worst else worst
+        h = _health(c, th, thd, xs, xj, v, p12, p1, p2)
+        if h != STATUS_OK:
+            stats[0] = h
+            stats[1] = n
             break
-
         countdown -= 1
         if countdown == 0:
             countdown = rec_every
             o = out[row]
-            o[0] = t
-            o[1] = com
-            o[2] = fr
-            o[3] = psr
-            o[4] = cur
-            o[5] = xs
-            o[6] = xj
-            o[7] = v
-            o[8] = p12
-            o[9] = p1
-            o[10] = p2
-            o[11] = qj
+            o[G.t] = t
+            o[G.com] = com
+            o[G.fr] = fr
+            o[G.psr] = psr
+            o[G.current] = cur
+            o[G.xs] = xs
+            o[G.xj] = xj
+            o[G.dxj] = v
+            o[G.p12] = p12
+            o[G.p1] = p1
+            o[G.p2] = p2
+            o[G.qj] = qj
             row += 1
-
-    state[S_TH], state[S_THD], state[S_XS] = th, thd, xs
-    state[S_XJ], state[S_V], state[S_P12], state[S_P1], state[S_P2] = xj, v, p12, p1, p2
-    state[S_ICOM], state[S_IFR], state[S_IPSR] = ic, jf, jp
-    state[S_QJ], state[S_CUR] = qj, cur
-    return status, n_fail, row
+    stats[2] += n_bad
+    stats[3] = worst
+    state[S.theta], state[S.theta_dot], state[S.xs] = th, thd, xs
+    state[S.xj], state[S.dxj] = xj, v
+    state[S.z0], state[S.z1], state[S.z2], state[S.z3] = z
+    state[S.i_com], state[S.i_fr], state[S.i_psr] = ic, jf, jp
+    state[S.p12], state[S.p1], state[S.p2] = p12, p1, p2
+    state[S.qj], state[S.current] = qj, cur
+    return row
 
 
 def empty_state() -> np.ndarray:
+    """A zero state vector (layout :data:`~.layout.STATES`)."""
     return np.zeros(N_STATE)
 
 
@@ -288,26 +211,24 @@ def empty_state() -> np.ndarray:
 # Lane-batched kernel
 # ============================================================================================
 
-#: Runs advanced side by side in one block. 16 fills two 512-bit or four 256-bit registers per
-#: operation and keeps a block's work array (~1 000 doubles) in L1.
-LANES = 16
-
-# signals of a batch (rows of the per-step signal block); "err" is the tracking error Com - XJ
+#: Signals of a batch step (rows of the per-step signal block); "err" is the tracking error.
 BATCH_SIGNALS = ("com", "fr", "psr", "current", "xs", "xj", "dxj", "p12", "p1", "p2", "qj",
                  "err")
+B = namedtuple("BatchSignalIndex", BATCH_SIGNALS)(*range(len(BATCH_SIGNALS)))
 N_BSIG = len(BATCH_SIGNALS)
-(B_COM, B_FR, B_PSR, B_CUR, B_XS, B_XJ, B_DXJ, B_P12, B_P1, B_P2, B_QJ,
- B_ERR) = range(N_BSIG)
 
-# per-lane states kept in the work array (the profile indices are shared by the block)
-_LS = ("theta", "theta_dot", "xs", "xj", "dxj", "p12", "p1", "p2", "qj", "current", "n_fail")
-N_LS = len(_LS)
+#: Per-lane states kept in the work array (the profile indices are shared by the block).
+LANE_STATES = ("theta", "theta_dot", "xs", "xj", "dxj", "z0", "z1", "z2", "z3", "p12", "p1",
+               "p2", "qj", "current", "status", "n_fail", "n_bad", "worst")
+L = namedtuple("LaneStateIndex", LANE_STATES)(*range(len(LANE_STATES)))
+N_LS = len(LANE_STATES)
+assert N_Z == 4  # the lane and run-state layouts spell the four slots out
 
 # work-array layout, every row LANES long: constants | lane states | signals
-_OFF_C = 0
-_OFF_S = N_CONST * LANES
-_OFF_B = _OFF_S + N_LS * LANES
-_W_SIZE = _OFF_B + N_BSIG * LANES
+OFF_C = 0
+OFF_S = N_PRM * LANES
+OFF_B = OFF_S + N_LS * LANES
+W_SIZE = OFF_B + N_BSIG * LANES
 
 #: On-the-fly feature accumulators: op code -> name. Each runs over a window [m0, m1) of steps
 #: (step n is the sample at t = (n + 1) dt) and reduces one batch signal x:
@@ -320,83 +241,95 @@ FEATURE_OPS = ("sumsq", "sum", "maxabs", "max", "min", "first", "last", "lastout
 
 
 @njit(cache=True, inline="always")
+def _ls(w, i, k):
+    """Index of lane state ``i`` of lane ``k`` in a block's work array."""
+    return OFF_S + i * LANES + k
+
+
+@njit(cache=True, inline="always")
 def _lane(kind, w, k, com, fr, psr, n):
     """Advance lane ``k`` of a block's work array ``w`` by one step (step index ``n``)."""
-    s = LANES
-    c = _consts(w, k, s)
-    o = _OFF_S + k
-    th, thd, xs = w[o], w[o + s], w[o + 2 * s]
-    xj, v, p12 = w[o + 3 * s], w[o + 4 * s], w[o + 5 * s]
-    p1, p2 = w[o + 6 * s], w[o + 7 * s]
-    th, thd, xs, xj, v, p12, p1, p2, qj, cur = _step(kind, c, com, fr, psr, th, thd, xs, xj, v,
-                                                     p12, p1, p2)
-    chk = xs + xj + v + p12 + p1 + p2 + th + thd
-    nf = w[o + 10 * s]
-    w[o + 10 * s] = n if (nf < 0.0 and not math.isfinite(chk)) else nf
-    w[o], w[o + s], w[o + 2 * s] = th, thd, xs
-    w[o + 3 * s], w[o + 4 * s], w[o + 5 * s] = xj, v, p12
-    w[o + 6 * s], w[o + 7 * s], w[o + 8 * s], w[o + 9 * s] = p1, p2, qj, cur
-    b = _OFF_B + k
-    w[b + B_COM * s] = com
-    w[b + B_FR * s] = fr
-    w[b + B_PSR * s] = psr
-    w[b + B_CUR * s] = cur
-    w[b + B_XS * s] = xs
-    w[b + B_XJ * s] = xj
-    w[b + B_DXJ * s] = v
-    w[b + B_P12 * s] = p12
-    w[b + B_P1 * s] = p1
-    w[b + B_P2 * s] = p2
-    w[b + B_QJ * s] = qj
-    w[b + B_ERR * s] = com - xj
+    c = (w, k)
+    th, thd, xs = w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)]
+    xj, v = w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)]
+    z = (w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)])
+    th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd, xs,
+                                                             xj, v, z)
+    if F.maxit(kind) > 1:
+        w[_ls(w, L.n_bad, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
+        wr = w[_ls(w, L.worst, k)]
+        w[_ls(w, L.worst, k)] = res if res > wr else wr
+    h = _health(c, th, thd, xs, xj, v, p12, p1, p2)
+    st = w[_ls(w, L.status, k)]
+    first = st == 0.0 and h != STATUS_OK
+    w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
+    w[_ls(w, L.status, k)] = h if first else st
+    w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)] = th, thd, xs
+    w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)] = xj, v
+    w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)] = z
+    w[_ls(w, L.p12, k)], w[_ls(w, L.p1, k)], w[_ls(w, L.p2, k)] = p12, p1, p2
+    w[_ls(w, L.qj, k)], w[_ls(w, L.current, k)] = qj, cur
+    b = OFF_B + k
+    w[b + B.com * LANES] = com
+    w[b + B.fr * LANES] = fr
+    w[b + B.psr * LANES] = psr
+    w[b + B.current * LANES] = cur
+    w[b + B.xs * LANES] = xs
+    w[b + B.xj * LANES] = xj
+    w[b + B.dxj * LANES] = v
+    w[b + B.p12 * LANES] = p12
+    w[b + B.p1 * LANES] = p1
+    w[b + B.p2 * LANES] = p2
+    w[b + B.qj * LANES] = qj
+    w[b + B.err * LANES] = com - xj
 
 
 @njit(cache=True, error_model="numpy")
 def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
-               rec_every, rec_sel, rec, fspec, fband, facc, status):
+               rec_every, rec_sel, rec, fspec, fband, facc, stats):
     """Runs ``r0 .. r1-1`` (at most LANES) side by side; see :func:`run_lanes`.
 
     ``nl`` (= LANES, fewer in a partial block) is the lane-loop trip count, passed at run time
-    on purpose: with a constant
-    trip count LLVM unrolls the lane loop fully before its loop vectoriser runs, and the SLP
-    vectoriser cannot if-convert the step's branches; the layout stride stays the constant
-    LANES, so every lane access has a constant offset and provably no overlap.
+    on purpose: with a constant trip count LLVM unrolls the lane loop fully before its loop
+    vectoriser runs, and the SLP vectoriser cannot if-convert the step's branches; the layout
+    stride stays the constant LANES, so every lane access has a constant offset and provably no
+    overlap.
     """
+    literally(kind)
     s = LANES
     nk = r1 - r0
-    # a partial block only computes its nk lanes (the trip count is run-time anyway)
     nl = min(nl, nk)
-    w = np.empty(_W_SIZE)
+    w = np.empty(W_SIZE)
     for k in range(s):
         r = min(r0 + k, r1 - 1)  # unused lanes hold copies of the last run (never advanced)
         p = prm2[r]
         for i in range(N_PRM):
-            w[_OFF_C + i * s + k] = p[i]
-        aj, m_dt, k_tm = _derived(p)
-        w[_OFF_C + AJ_ * s + k] = aj
-        w[_OFF_C + MDT_ * s + k] = m_dt
-        w[_OFF_C + KTM_ * s + k] = k_tm
+            w[OFF_C + i * s + k] = p[i]
         st = states[r]
-        o = _OFF_S + k
-        w[o] = st[S_TH]
-        w[o + s] = st[S_THD]
-        w[o + 2 * s] = st[S_XS]
-        w[o + 3 * s] = st[S_XJ]
-        w[o + 4 * s] = st[S_V]
-        w[o + 5 * s] = st[S_P12]
-        w[o + 6 * s] = st[S_P1]
-        w[o + 7 * s] = st[S_P2]
-        w[o + 8 * s] = st[S_QJ]
-        w[o + 9 * s] = st[S_CUR]
-        w[o + 10 * s] = -1.0
+        w[_ls(w, L.theta, k)] = st[S.theta]
+        w[_ls(w, L.theta_dot, k)] = st[S.theta_dot]
+        w[_ls(w, L.xs, k)] = st[S.xs]
+        w[_ls(w, L.xj, k)] = st[S.xj]
+        w[_ls(w, L.dxj, k)] = st[S.dxj]
+        w[_ls(w, L.z0, k)] = st[S.z0]
+        w[_ls(w, L.z1, k)] = st[S.z1]
+        w[_ls(w, L.z2, k)] = st[S.z2]
+        w[_ls(w, L.z3, k)] = st[S.z3]
+        w[_ls(w, L.p12, k)] = st[S.p12]
+        w[_ls(w, L.p1, k)] = st[S.p1]
+        w[_ls(w, L.p2, k)] = st[S.p2]
+        w[_ls(w, L.qj, k)] = st[S.qj]
+        w[_ls(w, L.current, k)] = st[S.current]
+        w[_ls(w, L.status, k)] = 0.0
+        w[_ls(w, L.n_fail, k)] = -1.0
+        w[_ls(w, L.n_bad, k)] = 0.0
+        w[_ls(w, L.worst, k)] = 0.0
     nfeat = fspec.shape[0]
     acc = np.empty((nfeat, s))
     for f in range(nfeat):
         op = fspec[f, 1]
         a0 = 0.0
-        if op == OP_MAXABS:
-            a0 = 0.0
-        elif op == OP_MAX:
+        if op == OP_MAX:
             a0 = -math.inf
         elif op == OP_MIN:
             a0 = math.inf
@@ -407,8 +340,8 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         for k in range(s):
             acc[f, k] = a0
     nsel = rec_sel.shape[0]
-    dt = prm2[r0, DT]
-    ic, jf, jp = int(states[r0, S_ICOM]), int(states[r0, S_IFR]), int(states[r0, S_IPSR])
+    dt = prm2[r0, I.dt]
+    ic, jf, jp = int(states[r0, S.i_com]), int(states[r0, S.i_fr]), int(states[r0, S.i_psr])
     row = 1
     countdown = rec_every
     for n in range(n_steps):
@@ -416,22 +349,14 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         com, ic = profile_value(t, tc, vc, sc, ic)
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
-        # the kind is a literal at each call site: the other formulations' branches fold away
-        if kind == KIND_FLOW:
-            for k in range(nl):
-                _lane(KIND_FLOW, w, k, com, fr, psr, n)
-        elif kind == KIND_HF:
-            for k in range(nl):
-                _lane(KIND_HF, w, k, com, fr, psr, n)
-        else:
-            for k in range(nl):
-                _lane(KIND_PRESSURE, w, k, com, fr, psr, n)
+        for k in range(nl):
+            _lane(kind, w, k, com, fr, psr, n)
 
         for f in range(nfeat):
             if n < fspec[f, 2] or n >= fspec[f, 3]:
                 continue
             op = fspec[f, 1]
-            b = _OFF_B + fspec[f, 0] * s
+            b = OFF_B + fspec[f, 0] * s
             a = acc[f]
             if op == OP_SUMSQ:
                 for k in range(nl):
@@ -470,7 +395,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
             countdown = rec_every
             if nsel > 0 and row < rec.shape[1]:
                 for j in range(nsel):
-                    b = _OFF_B + rec_sel[j] * s
+                    b = OFF_B + rec_sel[j] * s
                     for k in range(nk):
                         rec[r0 + k, row, j] = w[b + k]
             row += 1
@@ -478,38 +403,42 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
     for k in range(nk):
         r = r0 + k
         st = states[r]
-        o = _OFF_S + k
-        st[S_TH] = w[o]
-        st[S_THD] = w[o + s]
-        st[S_XS] = w[o + 2 * s]
-        st[S_XJ] = w[o + 3 * s]
-        st[S_V] = w[o + 4 * s]
-        st[S_P12] = w[o + 5 * s]
-        st[S_P1] = w[o + 6 * s]
-        st[S_P2] = w[o + 7 * s]
-        st[S_QJ] = w[o + 8 * s]
-        st[S_CUR] = w[o + 9 * s]
-        st[S_ICOM], st[S_IFR], st[S_IPSR] = ic, jf, jp
-        nf = w[o + 10 * s]
-        status[r, 0] = STATUS_OK if nf < 0.0 else STATUS_NONFINITE
-        status[r, 1] = int(nf)
+        st[S.theta] = w[_ls(w, L.theta, k)]
+        st[S.theta_dot] = w[_ls(w, L.theta_dot, k)]
+        st[S.xs] = w[_ls(w, L.xs, k)]
+        st[S.xj] = w[_ls(w, L.xj, k)]
+        st[S.dxj] = w[_ls(w, L.dxj, k)]
+        st[S.z0] = w[_ls(w, L.z0, k)]
+        st[S.z1] = w[_ls(w, L.z1, k)]
+        st[S.z2] = w[_ls(w, L.z2, k)]
+        st[S.z3] = w[_ls(w, L.z3, k)]
+        st[S.p12] = w[_ls(w, L.p12, k)]
+        st[S.p1] = w[_ls(w, L.p1, k)]
+        st[S.p2] = w[_ls(w, L.p2, k)]
+        st[S.qj] = w[_ls(w, L.qj, k)]
+        st[S.current] = w[_ls(w, L.current, k)]
+        st[S.i_com], st[S.i_fr], st[S.i_psr] = ic, jf, jp
+        stats[r, 0] = w[_ls(w, L.status, k)]
+        stats[r, 1] = w[_ls(w, L.n_fail, k)]
+        stats[r, 2] = w[_ls(w, L.n_bad, k)]
+        stats[r, 3] = w[_ls(w, L.worst, k)]
         for f in range(nfeat):
             facc[r, f] = acc[f, k]
 
 
 @njit(cache=True, parallel=True, nogil=True)
 def run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
-              rec_every, rec_sel, rec, fspec, fband, facc, status):
-    """Run a batch of runs of one formulation in lanes of ``LANES``, blocks in parallel.
+              rec_every, rec_sel, rec, fspec, fband, facc, stats):
+    """Run a batch of runs of one formulation kernel in lanes of ``LANES``, blocks in parallel.
 
     Every run of the batch shares the profiles, ``n_steps``, ``rec_every`` and dt (the caller
     groups runs accordingly) and starts at step 0 with profile indices 0; the parameters (rows
-    of ``prm2``, ``kernel.PRM_NAMES`` layout, including the pressure-model code) differ freely.
+    of ``prm2``, layout :data:`~.layout.PARAMS`) differ freely.
 
     Parameters
     ----------
     kind : int
-        ``KIND_PRESSURE``, ``KIND_FLOW`` or ``KIND_HF``; every row of ``prm2`` must have it.
+        Formulation kernel code; every row of ``prm2`` must have it.
     lanes : int
         Must equal ``LANES`` (a run-time value on purpose, see :func:`_run_block`).
     prm2 : ndarray (n_runs, N_PRM)
@@ -530,15 +459,50 @@ def run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_s
         Band of ``lastout`` accumulators (unused otherwise), in the signal's unit.
     facc : ndarray (n_runs, n_feat)
         Raw accumulator values on return.
-    status : ndarray of int64 (n_runs, 2)
-        (status, n_fail) per run; n_fail is the first step whose state was non-finite.
+    stats : ndarray (n_runs, N_STATS)
+        Status, first unhealthy step (−1 if none), unconverged steps, worst residual [Pa].
+        A failed lane keeps running (its values are then meaningless); the others are unaffected.
     """
+    literally(kind)
     if lanes != LANES:
-        raise ValueError("run_lanes: lanes must equal kernel.LANES")
+        raise ValueError("run_lanes: lanes must equal layout.LANES")
     n_runs = prm2.shape[0]
     n_blocks = (n_runs + LANES - 1) // LANES
     for bk in prange(n_blocks):
         r0 = bk * LANES
         r1 = min(n_runs, r0 + LANES)
-        _run_block(kind, lanes, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
-                   rec_every, rec_sel, rec, fspec, fband, facc, status)
+        _run_block(kind, lanes, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states,
+                   n_steps, rec_every, rec_sel, rec, fspec, fband, facc, stats)
+
+
+
+# ---- entry points, one per formulation kernel code ------------------------------------------
+# A kernel called from Python with ``kind`` as a plain int would re-run numba's type inference
+# on every call (``literally`` forces a retry with the literal). Each kernel code instead gets a
+# small compiled entry point that passes its code as a constant, so the call dispatches at once.
+
+
+def _chunk_entry(kind: int):
+    @njit(cache=True)
+    def entry(prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every, out, row,
+              stats):
+        return run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1,
+                         rec_every, out, row, stats)
+
+    return entry
+
+
+def _lanes_entry(kind: int):
+    @njit(cache=True, nogil=True)
+    def entry(lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps, rec_every,
+              rec_sel, rec, fspec, fband, facc, stats):
+        run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
+                  rec_every, rec_sel, rec, fspec, fband, facc, stats)
+
+    return entry
+
+
+#: kernel code -> compiled single-run entry point (arguments of :func:`run_chunk` less ``kind``)
+RUN_CHUNK = {k: _chunk_entry(k) for k in F.KERNELS}
+#: kernel code -> compiled batch entry point (arguments of :func:`run_lanes` less ``kind``)
+RUN_LANES = {k: _lanes_entry(k) for k in F.KERNELS}

@@ -58,6 +58,9 @@ class Result:
         Wall-clock time of the compiled loop [s] (excludes set-up and compilation).
     meta : dict
         Gains and other set-up facts.
+    status : dict
+        Solver status: ``status`` ("ok" for a completed run), ``n_unconverged`` steps of an
+        iterated scheme and their ``worst_residual`` [Pa], ``scheme``.
     """
 
     model: str
@@ -67,6 +70,9 @@ class Result:
     n_steps: int
     wall_time: float
     meta: dict[str, Any] = field(default_factory=dict)
+    status: dict[str, Any] = field(default_factory=lambda: {
+        "status": "ok", "t_fail": float("nan"), "n_unconverged": 0, "worst_residual": 0.0,
+        "scheme": "default"})
 
     def __getitem__(self, name: str) -> np.ndarray:
         key = _LOOKUP.get(name.lower())

@@ -2,33 +2,59 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from ..params import ParameterError
-from ..valves import hf as _hf
-from ..valves.c5q import c5q_steady_p12
-from ..valves.registry import FLOW, HF, PRESSURE, Valve, ValveModel, get_model
-from . import kernel as K
+from ..valves.registry import Valve, ValveModel, get_model
+from . import layout as LY
 from .ehsv import ehsv_discrete
 from .result import SIGNAL_INFO, Result
 from .scenario import Scenario, default_scenario
 
-__all__ = ["simulate", "pack", "initial_state", "SimulationError", "profile_arrays"]
+__all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError",
+           "profile_arrays", "run_valve", "guard_limits", "RunStatus"]
 
-_KIND = {PRESSURE: K.KIND_PRESSURE, FLOW: K.KIND_FLOW, HF: K.KIND_HF}
 _CHUNK = 200_000  # steps per kernel call when progress is shown
 
 
 class SimulationError(RuntimeError):
-    """The integration produced a non-finite state (named, with its time and model)."""
+    """A run diverged or produced a non-finite state (named, with its time, model and state)."""
 
 
-def pack(model: ValveModel, scenario: Scenario, valve: Valve) -> np.ndarray:
-    """Pack everything the kernel needs into one float vector (layout ``kernel.PRM_NAMES``)."""
-    if model.formulation != HF and not scenario.jack.symmetric:
+def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -> Valve:
+    """The valve a model runs with: gains derived from the HF geometry only if it needs them."""
+    if model.strategy.needs_gains:
+        return scenario.valve(gains)
+    return Valve(scenario.hf, scenario.fluid, scenario.supply)
+
+
+def guard_limits(scenario: Scenario) -> tuple[float, float]:
+    """Divergence-guard bounds (p_abs [Pa], v_abs [m/s]) of a scenario.
+
+    No valid run of these models reaches ten times the highest supply pressure plus ten times the
+    pressure that the largest load and the static friction can induce on the piston, nor a speed
+    of ten times what the largest force could give the mass over the whole stroke (or 100 m/s).
+    """
+    j = scenario.jack
+    ps_max = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()))
+    f_load = max(abs(scenario.fr.min()), abs(scenario.fr.max())) + j.fsj
+    p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(j.a1, j.a2)
+    f_max = f_load + max(j.a1, j.a2) * ps_max
+    v_abs = max(100.0, 10.0 * math.sqrt(2.0 * f_max * 2.0 * j.xj_max / j.mass))
+    return p_abs, v_abs
+
+
+def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
+                scheme: str = "default") -> dict[str, float]:
+    """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
+    from ..valves.hf import edge_constants
+
+    if not model.strategy.has_ports and not scenario.jack.symmetric:
         raise ParameterError(
             f"model {model.name} assumes a symmetric jack (jack.a1 = jack.a2); got a1 = "
             f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use model HF"
@@ -37,26 +63,39 @@ def pack(model: ValveModel, scenario: Scenario, valve: Valve) -> np.ndarray:
     phi, gam = ehsv_discrete(e, num.dt)
     g = valve.gains
     geo = valve.geometry
+    k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
+    p_abs, v_abs = guard_limits(scenario)
     v = {
-        "kind": _KIND[model.formulation], "code": model.code,
+        "kind": model.strategy.kind_for(scheme), "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
-        "w": geo.w, "c_r": geo.c_r, "cd": geo.cd, "rho": fl.rho, "mu": fl.mu,
-        "re_cr": fl.re_cr, "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2,
-        "lap_2r": geo.lap_2r, "hclk": geo.clk, "p_cav": fl.p_cav, "beta": fl.beta,
-        "pr": valve.supply.pr, "ga": scenario.controller.ga, "imax": e.imax,
-        "xs_stop": e.xs_stop, "u_bias": e.xs_bias / e.xs_max, "tm_gain": e.tm_gain,
-        "a1": j.a1, "a2": j.a2, "mass": j.mass, "xj_max": j.xj_max, "v0": j.v0, "cj": j.cj,
-        "fsj": j.fsj, "fdj": j.fdj, "eta_opp": j.eta_opp, "eta_aid": j.eta_aid,
-        "dt": num.dt, "cavitation": float(num.cavitation), "varcap": float(num.variable_capacity),
+        "k_lam": k_lam, "k_t": k_t, "k_l": k_l, "c2": c2,
+        "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
+        "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
+        "pr": valve.supply.pr, "beta": fl.beta,
+        "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
+        "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
+        "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
+        "xj_max": j.xj_max, "v0": j.v0, "cj": j.cj, "fsj": j.fsj, "fdj": j.fdj,
+        "eta_opp": j.eta_opp, "eta_aid": j.eta_aid, "varcap": float(num.variable_capacity),
+        "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
     }
     for r in range(3):
         for c in range(3):
             v[f"phi{r}{c}"] = phi[r, c]
         v[f"gam{r}"] = gam[r]
-    prm = np.empty(K.N_PRM)
-    for name, idx in K.P.items():
-        prm[idx] = v[name]
-    return prm
+    return v
+
+
+def pack(model: ValveModel, scenario: Scenario, valve: Valve, scheme: str = "default"
+         ) -> np.ndarray:
+    """Pack everything the kernel needs into one float vector (layout ``layout.PARAMS``)."""
+    v = pack_values(model, scenario, valve, scheme)
+    missing = set(LY.PARAM_NAMES) - set(v)
+    extra = set(v) - set(LY.PARAM_NAMES)
+    if missing or extra:  # a layout edit without its packing (or the reverse)
+        raise AssertionError(f"packing out of step with layout: missing {sorted(missing)}, "
+                             f"unknown {sorted(extra)}")
+    return np.array([float(v[n]) for n in LY.PARAM_NAMES])
 
 
 def profile_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
@@ -66,51 +105,89 @@ def profile_arrays(scenario: Scenario) -> tuple[np.ndarray, ...]:
 
 def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.ndarray:
     """Equilibrium at rest at t = 0: spool at its static position, jack at XJ = 0, DXJ = 0."""
+    from .kernel import empty_state
+
     e = scenario.ehsv
-    st = K.empty_state()
+    st = empty_state()
     i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
     xs0 = e.xs_max * (e.tm_gain * i0 / e.imax + e.xs_bias / e.xs_max)
     xs0 = min(max(xs0, -e.xs_stop), e.xs_stop)
-    st[K.S_XS] = xs0
-    st[K.S_CUR] = i0
+    st[LY.S.xs] = xs0
+    st[LY.S.current] = i0
     psr0 = float(scenario.psr(0.0))
-    if model.formulation == FLOW:
-        st[K.S_P12] = c5q_steady_p12(xs0, 0.0, psr0, *valve.gains.kernel_args())
-    elif model.formulation == HF:
-        pr = valve.supply.pr
-        p1, p2, flag = _hf.static_solve(xs0, 0.0, pr + psr0, pr,
-                                        _hf.hf_args(valve.geometry, valve.fluid))
-        if flag == 2:
-            raise SimulationError(f"HF: no static solution for the initial state (xS = {xs0:g} m)")
-        st[K.S_P1], st[K.S_P2], st[K.S_P12] = p1, p2, p1 - p2
+    strat = model.strategy
+    slots = strat.initial_slots(valve, xs0, psr0)
+    for k, name in enumerate(strat.states):
+        st[LY.S.z0 + k] = slots[name]
+    if strat.has_ports:
+        st[LY.S.p1], st[LY.S.p2] = slots["p1"], slots["p2"]
+        st[LY.S.p12] = slots["p1"] - slots["p2"]
+    elif "p12" in slots:
+        st[LY.S.p12] = slots["p12"]
+    else:  # incompressible: the zero-flow pressure
+        st[LY.S.p12] = float(model.steady_p12(xs0, 0.0, psr0, valve)[0])
     return st
 
 
-def _first_row(st: np.ndarray, scenario: Scenario) -> np.ndarray:
-    row = np.zeros(K.N_SIG)
+def first_row(st: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """The recorded row at t = 0 (layout ``layout.SIGNALS``)."""
+    row = np.zeros(LY.N_SIG)
     vals = {"t": 0.0, "com": scenario.com(0.0), "fr": scenario.fr(0.0),
-            "psr": scenario.psr(0.0), "current": st[K.S_CUR], "xs": st[K.S_XS],
-            "xj": st[K.S_XJ], "dxj": st[K.S_V], "p12": st[K.S_P12], "p1": st[K.S_P1],
-            "p2": st[K.S_P2], "qj": st[K.S_QJ]}
-    for i, name in enumerate(K.SIGNALS):
+            "psr": scenario.psr(0.0), "current": st[LY.S.current], "xs": st[LY.S.xs],
+            "xj": st[LY.S.xj], "dxj": st[LY.S.dxj], "p12": st[LY.S.p12], "p1": st[LY.S.p1],
+            "p2": st[LY.S.p2], "qj": st[LY.S.qj]}
+    for i, name in enumerate(LY.SIGNALS):
         row[i] = vals[name]
     return row
 
 
 def signals_from_table(out: np.ndarray, model: ValveModel) -> dict[str, np.ndarray]:
     """Named signals from a recorded table (P1, P2 only where the model has port pressures)."""
-    col = {n: i for i, n in enumerate(K.SIGNALS)}
+    col = {n: i for i, n in enumerate(LY.SIGNALS)}
     sig = {}
     for name, (kcol, *_rest) in SIGNAL_INFO.items():
-        if name in ("P1", "P2") and model.formulation != HF:
+        if name in ("P1", "P2") and not model.strategy.has_ports:
             continue
         sig[name] = out[:, col[kcol]].copy()
     return sig
 
 
+class RunStatus(dict):
+    """Solver status of a run: ``status`` ("ok", "non-finite state", "diverged (absurd
+    state)"), ``t_fail`` [s] (NaN if none), ``n_unconverged`` steps of an iterated scheme and
+    their ``worst_residual`` [Pa], ``scheme``."""
+
+    @property
+    def ok(self) -> bool:
+        return self["status"] == "ok" and self["n_unconverged"] == 0
+
+
+def status_of(stats: np.ndarray, dt: float, scheme: str) -> RunStatus:
+    """A :class:`RunStatus` from the kernel's statistics vector."""
+    from .kernel import STATUS_NAMES
+
+    code = int(stats[0])
+    return RunStatus(status=STATUS_NAMES[code],
+                     t_fail=(stats[1] + 1) * dt if code else math.nan,
+                     n_unconverged=int(stats[2]), worst_residual=float(stats[3]), scheme=scheme)
+
+
+def failure_message(model: str, st: np.ndarray, stats: np.ndarray, dt: float) -> str:
+    """One line naming the time, model and state of a failed run."""
+    from .kernel import STATUS_NAMES
+
+    code = int(stats[0])
+    n = int(stats[1])
+    names = ("xs", "xj", "dxj", "p12", "p1", "p2")
+    state = ", ".join(f"{k} = {st[getattr(LY.S, k)]:.4g}" for k in names)
+    return (f"model {model}: {STATUS_NAMES[code]} at t = {(n + 1) * dt:.6g} s (step {n + 1}); "
+            f"state {state} (SI); the run was stopped — try a smaller numerics.dt or check the "
+            "parameters")
+
+
 def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, *,
              dt: float | None = None, record_dt: float | None = None,
-             gains: str | None = None, valve: Valve | None = None,
+             gains: str | None = None, valve: Valve | None = None, scheme: str = "default",
              progress: bool | Sequence = False) -> Result:
     """Run the EHA position-control bench with one valve model.
 
@@ -128,61 +205,69 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         How the simplified models' gains are derived from the HF valve (default: the scenario's).
     valve : Valve, optional
         Use this valve (gains included) instead of deriving it from the scenario.
+    scheme : str
+        Integration scheme of the formulation: "default"; for HF "linearly-implicit" (the
+        default) or "newton" (backward Euler solved to tolerance, unconverged steps counted).
     progress : bool
         Show a progress bar (the run is split into chunks).
 
     Returns
     -------
     Result
-        Named signals; ``wall_time`` is the compiled loop's time only.
+        Named signals; ``wall_time`` is the compiled loop's time only; ``status`` the solver
+        status (a run with unconverged steps says so: ``result.status.ok`` is False).
 
     Raises
     ------
     SimulationError
-        If a state becomes non-finite (names the time, model and state).
+        If the run diverges or a state becomes non-finite (names the time, model and state).
     """
+    from .kernel import N_STATS, RUN_CHUNK
+
     m = get_model(model)
     sc = scenario or default_scenario()
-    over = {}
+    over: dict[str, Any] = {}
     if dt is not None:
         over["dt"] = dt
     if record_dt is not None:
         over["record_dt"] = record_dt
     if over:
         sc = sc.updated(numerics=over)
-    vlv = valve or sc.valve(gains)
-    prm = pack(m, sc, vlv)
+    vlv = valve or run_valve(m, sc, gains)
+    prm = pack(m, sc, vlv, scheme)
+    run_chunk = RUN_CHUNK[int(prm[LY.I.kind])]
     st = initial_state(m, sc, vlv)
     profs = profile_arrays(sc)
     n, every = sc.n_steps, sc.rec_every
-    out = np.empty((n // every + 1, K.N_SIG))
-    out[0] = _first_row(st, sc)
-    row, status, n_fail = 1, K.STATUS_OK, -1
+    out = np.empty((n // every + 1, LY.N_SIG))
+    out[0] = first_row(st, sc)
+    row = 1
+    stats = np.zeros(N_STATS)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n, unit="step", unit_scale=True, desc=m.name, leave=False)
     chunk = _CHUNK if bar is not None else n
+    # compile (or load from the cache) outside the timed loop: zero steps
+    run_chunk(prm, *profs, st, 0, 0, every, out, row, stats)
     t0 = time.perf_counter()
     for n0 in range(0, n, chunk):
         n1 = min(n, n0 + chunk)
-        status, n_fail, row = K.run_chunk(prm, *profs, st, n0, n1, every, out, row)
+        row = run_chunk(prm, *profs, st, n0, n1, every, out, row, stats)
         if bar is not None:
             bar.update(n1 - n0)
-        if status != K.STATUS_OK:
+        if stats[0] != 0:
             break
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    if status != K.STATUS_OK:
-        bad = [name for name, x in zip(K.STATE_NAMES, st, strict=True) if not np.isfinite(x)]
-        raise SimulationError(
-            f"model {m.name}: state became non-finite at t = {(n_fail + 1) * sc.numerics.dt:.6g} s"
-            f" (step {n_fail + 1}; non-finite: {', '.join(bad) or 'unknown'}); "
-            "try a smaller numerics.dt or check the parameters"
-        )
+    if stats[0] != 0:
+        raise SimulationError(failure_message(m.name, st, stats, sc.numerics.dt))
     meta = {"gains": vlv.gains.as_dict(), "xss": vlv.gains.xss,
-            "gains_mode": gains or sc.gains_mode, "record_dt": every * sc.numerics.dt}
-    return Result(m.name, sc.name, signals_from_table(out[:row], m), sc.numerics.dt, n, wall,
-                  meta)
+            "gains_mode": (gains or sc.gains_mode) if m.strategy.needs_gains else "n/a",
+            "record_dt": every * sc.numerics.dt}
+    res = Result(m.name, sc.name, signals_from_table(out[:row], m), sc.numerics.dt, n, wall,
+                 meta)
+    res.status = status_of(stats, sc.numerics.dt, scheme)
+    return res

@@ -1,4 +1,4 @@
-r"""Model C5q: flow formulation QJ = f(xS, P12, PSR) with hydraulic capacity (paper §4, SPEC §3).
+r"""Model C5q: flow formulation QJ = f(xS, P12, PSR) with hydraulic capacity (paper §4).
 
 The paper gives C5q in words and a block diagram only. The unique flow-formulation inverse of C5
 consistent with every statement in the paper is, with P* = max(PSR, Pvap),
@@ -26,16 +26,15 @@ equivalently τ dP12/dt + P12 = P12_C5(xS, QJ = AJ DXJ) with τ = C_h/K_c — th
 
 from __future__ import annotations
 
-from numba import njit, vectorize
-
+from .._jit import njit, vectorize
 from .simplified import fmax
 
 _SIG8 = ["float64(" + ", ".join(["float64"] * 8) + ")"]
 
 
 @njit(cache=True, inline="always")
-def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
-    """Operating-point flow gain and flow-pressure coefficient of C5q.
+def c5q_terms(xs, psr, gp, gq, xss, clk, pvap):
+    """The C5q law, written once: QJ = (P*·xS − K·P12)/g.
 
     Parameters
     ----------
@@ -48,27 +47,37 @@ def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
 
     Returns
     -------
-    kq : float
-        Flow gain P*/(GPQ xSS) [m^2/s].
-    kc : float
-        Flow-pressure coefficient max(|xS|, xSS)/(GPQ xSS) + CLk [m^3/(s Pa)].
+    pstar : float
+        P* = max(PSR, Pvap) [Pa].
+    k : float
+        K = max(|xS|, xSS) + CLk·g [m].
+    g : float
+        g = GPQ·xSS [Pa s/m^2]; Kq = P*/g, Kc = K/g.
     """
-    gpqx = gp / gq * xss
-    return fmax(psr, pvap) / gpqx, fmax(abs(xs), xss) / gpqx + clk
+    g = gp / gq * xss
+    return fmax(psr, pvap), fmax(abs(xs), xss) + clk * g, g
+
+
+@njit(cache=True, inline="always")
+def c5q_gains(xs, psr, gp, gq, xss, clk, pvap):
+    """Operating-point flow gain Kq = P*/g [m^2/s] and flow-pressure coefficient Kc = K/g
+    [m^3/(s Pa)] of C5q (Merritt's linearised valve QJ = Kq·xS − Kc·P12)."""
+    pstar, k, g = c5q_terms(xs, psr, gp, gq, xss, clk, pvap)
+    return pstar / g, k / g
 
 
 @njit(cache=True)
 def c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap):
     """Regulated flow QJ of C5q [m^3/s] at spool position ``xs`` [m], load pressure ``p12`` [Pa]."""
-    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
-    return kq * xs - kc * p12
+    pstar, k, g = c5q_terms(xs, psr, gp, gq, xss, clk, pvap)
+    return (pstar * xs - k * p12) / g
 
 
 @njit(cache=True)
 def c5q_steady_p12(xs, qj, psr, gp, gq, xss, clk, pvap):
-    """Steady-state P12 of C5q [Pa] at delivered flow ``qj`` [m^3/s]: (Kq xS − QJ)/Kc."""
-    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
-    return (kq * xs - qj) / kc
+    """Steady-state P12 of C5q [Pa] at delivered flow ``qj`` [m^3/s]: (P*·xS − g·QJ)/K."""
+    pstar, k, g = c5q_terms(xs, psr, gp, gq, xss, clk, pvap)
+    return (pstar * xs - g * qj) / k
 
 
 @njit(cache=True)
@@ -103,51 +112,13 @@ def c5q_dp12dt(xs, p12, psr, q_load, ch, gp, gq, xss, clk, pvap):
     return (c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap) - q_load) / ch
 
 
-@njit(cache=True, inline="always")
-def c5q_capacity_step(xs, p12, psr, q_load, vol1, vol2, beta, dt, gp, gq, xss, clk, pvap):
-    """One backward-Euler step of the capacity dynamics: (P12 at t + dt [Pa], QJ [m^3/s]).
-
-    C_h (P12' − P12)/dt = Kq xS − Kc P12' − q_load with C_h = V1 V2/(β (V1 + V2)), solved for
-    P12' and multiplied through by β (V1 + V2) GPQ xSS so that the bench's dependency chain holds
-    a single division (the step is latency-bound).
-
-    Parameters
-    ----------
-    xs : float
-        Spool displacement [m].
-    p12 : float
-        P12 at the start of the step [Pa].
-    psr : float
-        Supply minus return pressure [Pa].
-    q_load : float
-        Flow absorbed by the piston, AJ·DXJ [m^3/s].
-    vol1, vol2 : float
-        Chamber volumes [m^3].
-    beta : float
-        Bulk modulus [Pa].
-    dt : float
-        Step [s].
-    gp, gq, xss, clk, pvap : float
-        Gains, see :func:`c5q_gains`.
-    """
-    g = gp / gq * xss  # GPQ xSS: QJ = (P* xS − (max(|xS|, xSS) + CLk g) P12)/g
-    pstar = fmax(psr, pvap)
-    kcg = fmax(abs(xs), xss) + clk * g
-    cg = vol1 * vol2 * g
-    wdt = dt * beta * (vol1 + vol2)
-    p_new = (cg * p12 + wdt * (pstar * xs - q_load * g)) / (cg + wdt * kcg)
-    return p_new, (pstar * xs - kcg * p_new) / g
-
-
 @vectorize(_SIG8, cache=True)
 def c5q_flow_ufunc(xs, p12, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
     """Broadcasting version of :func:`c5q_flow`."""
-    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
-    return kq * xs - kc * p12
+    return c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap)
 
 
 @vectorize(_SIG8, cache=True)
 def c5q_steady_p12_ufunc(xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
     """Broadcasting version of :func:`c5q_steady_p12`."""
-    kq, kc = c5q_gains(xs, psr, gp, gq, xss, clk, pvap)
-    return (kq * xs - qj) / kc
+    return c5q_steady_p12(xs, qj, psr, gp, gq, xss, clk, pvap)

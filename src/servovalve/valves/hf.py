@@ -574,3 +574,9 @@ def implicit_port_step(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, d
             x1 = max(x1, p_cav)
             x2 = max(x2, p_cav)
     return x1, x2, qj
+
+
+# Public names of the edge law for the bench's HF formulation (servovalve.formulations.hf).
+edge_constants = _edge_consts
+edge_resistances = _edge_res
+edge_flow_conductance = _qg

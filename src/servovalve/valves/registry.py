@@ -1,62 +1,30 @@
 """The one place that lists the valve models: name -> :class:`ValveModel`.
 
-Adding a model: write its kernel (in ``simplified.py`` for a pressure-formulation model, giving it
-an ``(alpha, beta, Psat)`` branch in :func:`~servovalve.valves.simplified.pressure_affine`), then
-add one :class:`ValveModel` line to ``_MODELS`` below. The maps, bench, CLI and comparison all
-read this table.
+A model is one entry of :data:`_MODELS`: its name, its formulation (a strategy of
+:mod:`servovalve.formulations`: how it couples to the bench, which states and signals it has,
+which faults apply) and, for a pressure-formulation model, the code of its valve law in
+:func:`~servovalve.valves.simplified.pressure_affine`. The maps, bench, batches, faults, CLI,
+tests and docs all iterate over this table. Adding a pressure-type model: one branch in
+``pressure_affine`` plus one entry here; a new formulation: one module plus one entry in
+``formulations.FORMULATIONS`` plus its models here.
+
+This module is light: the compiled kernels are imported only when a model is evaluated.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import Fluid, HFGeometry, ParameterError, SimplifiedGains, Supply
-from . import c5q as _c5q
-from . import simplified as _s
+from ..formulations import Formulation, get_formulation
+from ..params import ParameterError
+from .valve import Valve
 
-__all__ = ["Valve", "ValveModel", "get_model", "model_names", "MODELS", "PRESSURE", "FLOW", "HF"]
+__all__ = ["Valve", "ValveModel", "get_model", "model_names", "MODELS", "PRESSURE", "FLOW", "HF",
+           "parse_models"]
 
 PRESSURE, FLOW, HF = "pressure", "flow", "hf"
-
-
-@dataclass(frozen=True)
-class Valve:
-    """One physical valve, seen by every model: HF geometry, oil, supply and simplified gains.
-
-    Build it with :meth:`from_hf` so that the simplified gains describe the same valve as the HF
-    geometry (analytic derivation or least-squares fit, SPEC §4).
-    """
-
-    geometry: HFGeometry = field(default_factory=HFGeometry)
-    fluid: Fluid = field(default_factory=Fluid)
-    supply: Supply = field(default_factory=Supply)
-    gains: SimplifiedGains = field(default_factory=SimplifiedGains)
-
-    @classmethod
-    def from_hf(cls, geometry: HFGeometry | None = None, fluid: Fluid | None = None,
-                supply: Supply | None = None, gains: str = "analytic") -> Valve:
-        """Valve whose simplified gains are derived from the HF geometry.
-
-        Parameters
-        ----------
-        gains : {"analytic", "fit"}
-            ``analytic``: Merritt's critical-centre formulas; ``fit``: least squares to the HF
-            static map (model C5 residual).
-        """
-        from .gains import analytic_gains, fit_gains
-
-        geometry = geometry or HFGeometry()
-        fluid = fluid or Fluid()
-        supply = supply or Supply()
-        if gains == "analytic":
-            g = analytic_gains(geometry, fluid, supply)
-        elif gains == "fit":
-            g = fit_gains(geometry, fluid, supply).gains
-        else:
-            raise ParameterError(f"gains = {gains!r}: choose 'analytic' or 'fit'")
-        return cls(geometry, fluid, supply, g)
 
 
 @dataclass(frozen=True)
@@ -68,12 +36,11 @@ class ValveModel:
     name : str
         Canonical name (lookup is case-insensitive).
     formulation : {"pressure", "flow", "hf"}
-        ``pressure``: P12 = f(xS, QJ, PSR), incompressible in the bench; ``flow``: QJ = f(xS, P12,
-        PSR) with capacity dynamics; ``hf``: four-edge model with port-pressure states.
+        Name of its :class:`~servovalve.formulations.Formulation`.
     code : int
-        Kernel code (pressure models) — used by the compiled bench.
+        Code of its valve law (pressure models; −1 otherwise).
     equation : str
-        Paper reference.
+        Where it is defined (paper equation, docs/theory.md section).
     description : str
         One line.
     """
@@ -85,8 +52,13 @@ class ValveModel:
     description: str
 
     @property
+    def strategy(self) -> Formulation:
+        """The formulation strategy this model runs with."""
+        return get_formulation(self.formulation)
+
+    @property
     def has_capacity(self) -> bool:
-        return self.formulation != PRESSURE
+        return self.strategy.compressible
 
     def steady_p12(self, xs, qj, psr, valve: Valve | None = None):
         """Steady-state P12 [Pa] over broadcast arrays ``xs`` [m], ``qj`` [m^3/s], ``psr`` [Pa].
@@ -109,21 +81,25 @@ class ValveModel:
             return p1 - p2, flag
         g = valve.gains.kernel_args()
         if self.formulation == FLOW:
-            p12 = _c5q.c5q_steady_p12_ufunc(xs, qj, psr, *g)
+            from .c5q import c5q_steady_p12_ufunc
+
+            p12 = c5q_steady_p12_ufunc(xs, qj, psr, *g)
         else:
-            p12 = _s.pressure_p12_ufunc(self.code, xs, qj, psr, *g)
+            from .simplified import pressure_p12_ufunc
+
+            p12 = pressure_p12_ufunc(self.code, xs, qj, psr, *g)
         return p12, np.zeros(p12.shape, dtype=np.int8)
 
 
 _MODELS = (
-    ValveModel("linear", PRESSURE, _s.LINEAR, "Eq. 1-2", "two-gain linear valve"),
-    ValveModel("A", PRESSURE, _s.MODEL_A, "Eq. 3", "linear with variable PSR and leakage"),
-    ValveModel("C1", PRESSURE, _s.C1, "Eq. 4", "PSR saturation upstream of the leakage"),
-    ValveModel("C2", PRESSURE, _s.C2, "Eq. 5", "PSR saturation downstream of the leakage"),
-    ValveModel("C3", PRESSURE, _s.C3, "Eq. 6", "saturation inside the leakage block"),
-    ValveModel("C5", PRESSURE, _s.C5, "Eq. 7-8", "equivalent spool position; water hammer"),
-    ValveModel("C5q", FLOW, -1, "§4, SPEC §3", "flow formulation with hydraulic capacity"),
-    ValveModel("HF", HF, -2, "§3.1, SPEC §4", "high-fidelity four-edge valve"),
+    ValveModel("linear", PRESSURE, 0, "paper Eq. 1-2", "two-gain linear valve"),
+    ValveModel("A", PRESSURE, 1, "paper Eq. 3", "linear with variable PSR and leakage"),
+    ValveModel("C1", PRESSURE, 2, "paper Eq. 4", "PSR saturation upstream of the leakage"),
+    ValveModel("C2", PRESSURE, 3, "paper Eq. 5", "PSR saturation downstream of the leakage"),
+    ValveModel("C3", PRESSURE, 4, "paper Eq. 6", "saturation inside the leakage block"),
+    ValveModel("C5", PRESSURE, 5, "paper Eq. 7-8", "equivalent spool position; water hammer"),
+    ValveModel("C5q", FLOW, -1, "paper §4; theory.md", "flow formulation with hydraulic capacity"),
+    ValveModel("HF", HF, -2, "paper §3.1; theory.md", "high-fidelity four-edge valve"),
 )
 MODELS: dict[str, ValveModel] = {m.name.lower(): m for m in _MODELS}
 

@@ -1,4 +1,4 @@
-r"""Simplified valve models, pressure formulation P12 = f(xS, QJ, PSR) (paper Eq. 1-8, SPEC §2).
+r"""Simplified valve models, pressure formulation P12 = f(xS, QJ, PSR) (paper Eq. 1-8).
 
 Every model here is written once, in the affine-with-saturation form
 
@@ -7,7 +7,7 @@ Every model here is written once, in the affine-with-saturation form
 which is algebraically identical to the paper's equation (the tests check each model against a
 literal transcription of the paper). One form serves two uses: the characteristic maps evaluate it
 directly, and the EHA bench solves the implicit jack-velocity update in closed form from
-(alpha, beta, Psat) — the pressure models are stiff (SPEC §5 "Numerics").
+(alpha, beta, Psat) — the pressure models are stiff (see docs/theory.md).
 
 With u = (xS/xSS)·PSR − GPQ·QJ and L = 1 + GPQ·CLk:
 
@@ -25,7 +25,7 @@ C5        P12 = xSt PSR / (max(|xS|,xSS) + GPQ CLk xSS),
 
 **Typo in the paper:** Eqs. 4-6 print ``max(PSR, |...|)``; with ``max`` the magnitude of P12 could
 never fall below PSR, contradicting the text ("restricting the controlled differential pressure to
-PSR"). We implement ``min`` (SPEC §2). ``max(|xS|, xSS)`` in Eqs. 6-7 is correct as printed.
+PSR"). We implement ``min``. ``max(|xS|, xSS)`` in Eqs. 6-7 is correct as printed.
 
 All kernels are numba-compiled scalar functions of floats; ``*_ufunc`` versions broadcast over
 numpy arrays without a Python loop per point.
@@ -35,10 +35,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, vectorize
+from .._jit import njit, vectorize
 
-# Integer codes used by the compiled bench to pick a model (the registry maps names to them).
-LINEAR, MODEL_A, C1, C2, C3, C5 = 0, 1, 2, 3, 4, 5
+# Codes of the valve laws, as the registry entries give them (declared there once).
+from .registry import MODELS as _M  # noqa: E402
+
+LINEAR, MODEL_A, C1, C2, C3, C5 = (_M[n].code for n in ("linear", "a", "c1", "c2", "c3", "c5"))
 
 _SIG = ["float64(int64, " + ", ".join(["float64"] * 8) + ")"]
 
@@ -102,8 +104,9 @@ def clip_pressure(p, psat):
     """Saturate ``p`` to [-psat, psat] [Pa]."""
     # two selects, no branches: saturation is data-dependent, and mispredicted branches cost
     # more than the whole model
-    q = p if p > -psat else -psat
-    return q if q < psat else psat
+    # (and a NaN propagates instead of becoming a plausible saturated value)
+    q = -psat if p < -psat else p
+    return psat if q > psat else q
 
 
 @njit(cache=True)
