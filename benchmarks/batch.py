@@ -1,4 +1,4 @@
-"""Batch throughput: sample-steps per second of the lane kernel, and the Dask overhead.
+"""Batch throughput in detail: the lane kernel on 1 and 2 threads, and the Dask overhead.
 
 Run from the repository root (after ``pip install -e '.[dask]'``)::
 
@@ -9,68 +9,21 @@ Run from the repository root (after ``pip install -e '.[dask]'``)::
 One sample-step = one run advanced by one solver step (dt = 1e-5 s). Target (issue #4): C5q
 batches >= 1.5e8 sample-steps/s on 2 cores, i.e. 10 000 runs of the 1-s default scenario in
 under 7 s. The kernel is warmed in a subprocess first so that this process loads it from
-numba's on-disk cache (see docs/studies.md, "Throughput", for why that matters).
+numba's on-disk cache (see docs/studies.md, "Throughput", for why that matters). The headline
+batch figures are also part of ``benchmarks/benchmark.py`` (and its JSON); this script adds the
+1-thread and C5 rows and the Dask comparison.
 """
 
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
-WARM = ("from servovalve.batch import simulate_batch; from servovalve.bench import "
-        "default_scenario as d; s = d().updated(numerics={'t_end': 0.01}); "
-        "simulate_batch([(m, s) for m in ('C5q', 'HF', 'C5')])")
-
-
-def warm() -> None:
-    subprocess.run([sys.executable, "-c", WARM], check=True)
-
-
-def packed(model: str, n: int):
-    """n runs of the default scenario with distinct dry friction, packed for the kernel."""
-    from servovalve.bench import default_scenario
-    from servovalve.bench import kernel as K
-    from servovalve.bench.run import _KIND, initial_state, pack, profile_arrays
-    from servovalve.valves import get_model
-
-    sc = default_scenario()
-    m = get_model(model)
-    v = sc.valve()
-    prm2 = np.tile(pack(m, sc, v), (n, 1))
-    prm2[:, K.FSJ] = np.linspace(300.0, 600.0, n)
-    prm2[:, K.FDJ] = np.linspace(200.0, 400.0, n)
-    st = np.tile(initial_state(m, sc, v), (n, 1))
-    return _KIND[m.formulation], prm2, st, profile_arrays(sc), sc
-
-
-def kernel_rate(model: str, n: int, threads: int, repeat: int = 2) -> tuple[float, float]:
-    """Best (seconds, sample-steps/s) of the compiled lane kernel, two features, no record."""
-    import numba
-
-    from servovalve.bench import kernel as K
-
-    kind, prm2, st0, profs, sc = packed(model, n)
-    fspec = np.array([[K.B_ERR, K.OP_SUMSQ, 0, sc.n_steps],
-                      [K.B_P12, K.OP_MAXABS, 0, sc.n_steps]], dtype=np.int64)
-    numba.set_num_threads(threads)
-    best = np.inf
-    for _ in range(repeat):
-        states = st0.copy()
-        facc = np.zeros((n, 2))
-        status = np.zeros((n, 2), dtype=np.int64)
-        t0 = time.perf_counter()
-        K.run_lanes(kind, K.LANES, prm2, *profs, states, sc.n_steps, sc.n_steps,
-                    np.zeros(0, dtype=np.int64), np.zeros((n, 1, 0)), fspec, np.zeros(2),
-                    facc, status)
-        best = min(best, time.perf_counter() - t0)
-        assert (status[:, 0] == 0).all()
-    return best, n * sc.n_steps / best
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmark import lane_kernel_rate, warm_cache  # noqa: E402  (the one lane-kernel caller)
 
 
 def end_to_end(n: int, threads: int) -> tuple[float, float, float]:
@@ -91,15 +44,17 @@ def end_to_end(n: int, threads: int) -> tuple[float, float, float]:
 def bench_kernel() -> None:
     import numba
 
-    from servovalve.bench import kernel as K
-
     cores = numba.config.NUMBA_NUM_THREADS
-    print(f"lane kernel (LANES = {K.LANES}), default scenario, 1e5 steps of 1e-5 s per run:")
+    print("lane kernel, default scenario, 1e5 steps of 1e-5 s per run:")
     for model, n in (("C5q", 10_000), ("C5", 2_000), ("HF", 640)):
         for thr in sorted({1, min(2, cores)}):
-            t, rate = kernel_rate(model, n, thr)
-            print(f"  {model:4s} {n:6d} runs, {thr} thread(s): {t:7.3f} s  {rate:9.3g} "
-                  "sample-steps/s")
+            try:
+                r = lane_kernel_rate(model, n, thr, repeat=2)
+            except Exception as e:  # noqa: BLE001 -- kernel internals changed
+                print(f"  {model:4s} {n:6d} runs, {thr} thread(s): n/a ({type(e).__name__}: {e})")
+                continue
+            print(f"  {model:4s} {n:6d} runs, {thr} thread(s): {r['seconds']:7.3f} s  "
+                  f"{r['sample_steps_per_s']:9.3g} sample-steps/s")
     n = 10_000
     prep, kern, total = end_to_end(n, min(2, cores))
     print(f"  simulate_batch, {n} C5q scenarios, {min(2, cores)} threads: prepare {prep:.2f} s "
@@ -159,7 +114,7 @@ def main() -> None:
     ap.add_argument("--dask", action="store_true")
     a = ap.parse_args()
     every = not (a.kernel or a.dask)
-    warm()
+    warm_cache()
     if a.kernel or every:
         bench_kernel()
     if a.dask or every:

@@ -297,7 +297,7 @@ for m in model_names():
     simulate(m, s)
     simulate(m, s, record_dt=s.numerics.t_end)
     get_model(m).steady_p12(np.zeros(4), np.zeros(4), np.full(4, 20e6))
-simulate_batch([(m, s) for m in ("C5q", "HF")])
+simulate_batch([(m, s) for m in model_names()])  # every lane-kernel kind
 """
 
 

@@ -155,3 +155,22 @@ def test_unknown_section_is_a_usage_error():
     p = subprocess.run([sys.executable, str(SCRIPT), "--only", "bench,nope"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "nope" in p.stderr
+
+
+def test_lane_kernel_figure_is_na_when_the_kernel_internals_change(harness, monkeypatch):
+    from servovalve.bench import kernel as K
+
+    monkeypatch.delattr(K, "run_lanes")
+    lanes = harness.lanes_or_na("C5q", 32, 1, 1)
+    assert lanes["sample_steps_per_s"] is None and "run_lanes" in lanes["error"]
+    # the goal then falls back to simulate_batch's compiled-call throughput, and says so
+    res = {"batch": {"threads": 2, "c5q_lanes": lanes, "hf_lanes": lanes,
+                     "c5q_end_to_end": {"runs": 10_000, "sample_steps_per_s": 6e8,
+                                        "total_s_per_10000": 3.0},
+                     "hf_batch": {"runs": 640, "sample_steps_per_s": 1e7}}}
+    rows = {g["key"]: g for g in harness.evaluate_goals(res)}
+    assert rows["batch_c5q_lanes"]["measured"] == 6e8
+    assert rows["batch_c5q_lanes"]["status"] == "pass"
+    assert "n/a" in rows["batch_c5q_lanes"]["note"]
+    assert rows["batch_hf"]["measured"] == 1e7 and rows["batch_hf"]["status"] == "miss"
+    assert rows["batch_c5q_10000"]["status"] == "pass"
