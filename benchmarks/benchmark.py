@@ -144,7 +144,9 @@ def _compile(r: dict) -> tuple[float | None, str]:
     if not rows:
         return None, "run with --compile"
     worst = max(rows, key=rows.get)
-    return rows[worst], f"worst: {worst} (of {', '.join(rows)})"
+    if len(rows) == 1:
+        return rows[worst], worst
+    return rows[worst], f"worst of {', '.join(rows)}: {worst}"
 
 
 def _lanes(key: str, fallback: str) -> Callable[[dict], tuple[float | None, str]]:
@@ -709,7 +711,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="models for --compile, comma-separated, or 'all' [default: C5q,HF]")
     ap.add_argument("--only", metavar="SECTIONS",
                     help=f"comma-separated subset of {','.join(SECTIONS)}")
+    # the flags of the earlier script, still quoted in docs: shorthands for --only
+    for flag, section in (("--bench", "bench"), ("--maps", "maps"), ("--cold", "startup")):
+        ap.add_argument(flag, action="append_const", const=section, dest="legacy",
+                        help=f"same as --only {section}")
     a = ap.parse_args(argv)
+    if a.legacy:
+        a.only = ",".join([*(a.only.split(",") if a.only else []), *a.legacy])
     if a.only:
         sections = [s.strip() for s in a.only.split(",") if s.strip()]
         bad = sorted(set(sections) - set(SECTIONS))
