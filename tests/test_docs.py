@@ -100,3 +100,22 @@ def test_theory_cites_its_sources_in_full():
         assert source in text, source
     assert re.search(r"^## (\d+\. )?Numerical scheme$", (ROOT / "docs" / "theory.md").read_text(),
                      re.M)
+
+
+# Pending: docs/bench.md, docs/studies.md, docs/development.md and the header of
+# docs/parameters.md say "the paper" without its title; their owners add it this release, then
+# this check covers every document.
+_TITLE_PENDING = {"docs/bench.md", "docs/studies.md", "docs/development.md", "docs/parameters.md"}
+
+
+def test_every_document_that_names_the_paper_gives_its_title():
+    missing = []
+    for p in _user_docs():
+        rel = str(p.relative_to(ROOT))
+        text = " ".join(p.read_text().replace("#", " ").split())
+        if rel in _TITLE_PENDING or not re.search(r"\bthe paper\b", text, re.I):
+            continue
+        if PAPER_TITLE not in text:
+            missing.append(rel)
+    assert not missing, f"name the paper by its full title ({PAPER_TITLE!r}) in: {missing}"
+    assert len(_user_docs()) - len(_TITLE_PENDING) >= 5
