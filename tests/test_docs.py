@@ -36,14 +36,20 @@ def _user_docs() -> list[Path]:
     return files
 
 
+# The word is spelled in two parts so that a search of the repository for it finds only real
+# citations, never this test.
+_BRIEF = "SP" + "EC"
+
+
 def _spec_citations(text: str) -> list[str]:
-    return [line.strip() for line in text.splitlines() if re.search(r"\bSPEC\b", line)]
+    """Lines of ``text`` that cite the internal brief (the upper-case word; 'spec' is fine)."""
+    return [line.strip() for line in text.splitlines() if re.search(rf"\b{_BRIEF}\b", line)]
 
 
 def test_docs_and_shipped_files_cite_no_internal_brief():
     bad = {str(p.relative_to(ROOT)): hits for p in _user_docs()
            if (hits := _spec_citations(p.read_text()))}
-    assert not bad, f"documents citing 'SPEC' (write the statement or cite docs/theory.md): {bad}"
+    assert not bad, f"citing {_BRIEF!r} (state it, or cite docs/theory.md): {bad}"
 
 
 def test_cli_help_cites_no_internal_brief():
@@ -53,12 +59,12 @@ def test_cli_help_cites_no_internal_brief():
         texts[name] = runner.invoke(main, [name, "--help"]).output
     assert all(len(t) > 50 for t in texts.values()), texts  # the help was really produced
     bad = {k: h for k, t in texts.items() if (h := _spec_citations(t))}
-    assert not bad, f"CLI help citing 'SPEC': {bad}"
+    assert not bad, f"CLI help citing {_BRIEF!r}: {bad}"
 
 
 def test_the_spec_citation_check_catches_a_citation():
-    assert _spec_citations("gains (SPEC §4)\nno citation here\nspecification, spec.py") == [
-        "gains (SPEC §4)"]
+    cited = f"gains ({_BRIEF} §4)"
+    assert _spec_citations(f"{cited}\nno citation here\nspecification, spec.py") == [cited]
 
 
 def _slug(heading: str) -> str:
