@@ -63,7 +63,10 @@ RE_CR_MIN = 1e-9  # floor of Re_cr [-]: keeps R_l > 0, hence a finite conductanc
 
 OK, CAVITATED, NOT_CONVERGED = 0, 1, 2
 
-_COUPLED_MAXIT = 100  # bracketed Newton on the leak flow; bisection fallback halves the bracket
+STATIC_RTOL = 1e-12  # static continuity: flow residual relative to the flows it balances [-]
+_EPS = 2.220446049250313e-16  # double-precision machine epsilon [-]
+_PORT_MAXIT = 200  # safeguarded Newton on one port pressure (2-4 iterations typical)
+_COUPLED_MAXIT = 200  # safeguarded Newton on the leak flow (bisection needs < 110 halvings)
 _STEP_MAXIT = 6  # Newton iterations of the implicit port step (1 is the common case)
 
 
@@ -231,19 +234,15 @@ def port_flows(xs, p1, p2, ps, pr, args):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
-    """Pressure of one control port delivering outflow ``qo`` [m^3/s], unclipped.
+def _port_start(rls, rts, rlr, rtr, qo, ps, pr):
+    """Closed-form estimate of the pressure of a port delivering outflow ``qo`` [Pa].
 
-    Solves G(q) = Δ_S(qo + q) + Δ_R(q) − (ps − pr) = 0 for the return-edge flow q in closed form
-    (G is quadratic on each interval between the breakpoints 0 and −qo), then polishes with one
-    Newton step on the exact G.
-
-    Returns
-    -------
-    p : float
-        Port pressure [Pa].
-    kp : float
-        −dp/dqo = 1/(1/Δ_S' + 1/Δ_R') [Pa s/m^3], the port's flow-pressure stiffness.
+    With the return-edge flow q as unknown, G(q) = Δ_S(qo + q) + Δ_R(q) − (ps − pr) is strictly
+    increasing and exactly quadratic between its breakpoints q = 0 and q = −qo (the edge law is
+    explicit in Δp); the signs of G at the breakpoints pick the interval. The root is exact in
+    exact arithmetic but can lose many digits in floating point when one edge's resistance is
+    many orders above the other's (small c_r: a closed edge with R ~ 1e25 in series with an open
+    one), hence it is only the starting point of :func:`_port_solve`.
     """
     psr = ps - pr
     b1 = min(0.0, -qo)
@@ -270,64 +269,139 @@ def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
         q = -2.0 * c / den if den > 0.0 else 0.0
     else:
         q = (sq - b) / (2.0 * a)
-    qs = qo + q
-    ds_p = rls + 2.0 * rts * abs(qs)
-    dr_p = rlr + 2.0 * rtr * abs(q)
-    q -= (_dp(qs, rls, rts) + _dp(q, rlr, rtr) - psr) / (ds_p + dr_p)
-    qs = qo + q
     dr = _dp(q, rlr, rtr)
-    ds = _dp(qs, rls, rts)
-    # the smaller drop carries the smaller rounding error
+    ds = _dp(qo + q, rls, rts)
     p = pr + dr if abs(dr) <= abs(ds) else ps - ds
-    return p, ds_p * dr_p / (ds_p + dr_p)
+    if not math.isfinite(p):
+        p = 0.5 * (ps + pr)
+    return p
+
+
+@njit(cache=True, error_model="numpy")
+def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
+    """Pressure of one control port delivering outflow ``qo`` [m^3/s], unclipped.
+
+    Solves port continuity F(p) = Q_S(ps − p) − Q_R(p − pr) − qo = 0, strictly decreasing in p,
+    by Newton's method with the analytic conductances, safeguarded by a bracket (bisection when
+    Newton leaves it or stops halving the step), from the closed-form start
+    :func:`_port_start`. Converged when
+
+    * the flow residual is small against the flows it balances,
+      |F(p)| <= STATIC_RTOL·(|Q_S| + |Q_R| + |qo|), or
+    * the bracket has shrunk to the rounding of the pressure drops themselves,
+      4·eps·(|ps| + |pr| + |p|): the root is then resolved to the last bits of p, and a larger
+      flow residual only means the flows change faster than one rounding step of p can follow
+      (an open edge at Δp ≈ 0 in series with a nearly sealed one).
+
+    Returns
+    -------
+    p : float
+        Port pressure [Pa].
+    kp : float
+        −dp/dqo = 1/(dQ_S/dΔp + dQ_R/dΔp) [Pa s/m^3], the port's flow-pressure stiffness.
+    converged : bool
+        One of the two criteria above was met within ``_PORT_MAXIT`` iterations.
+    """
+    p = _port_start(rls, rts, rlr, rtr, qo, ps, pr)
+    lo = -math.inf  # F(lo) > 0: the root is above lo
+    hi = math.inf  # F(hi) < 0
+    dx_old = math.inf
+    kp = 0.0
+    f_lo = math.inf
+    f_hi = -math.inf
+    k_lo = 0.0
+    k_hi = 0.0
+    for _ in range(_PORT_MAXIT):
+        q_s, g_s = _qg(ps - p, rls, rts)
+        q_r, g_r = _qg(p - pr, rlr, rtr)
+        f = q_s - q_r - qo
+        gsum = g_s + g_r
+        kp = 1.0 / gsum
+        if abs(f) <= STATIC_RTOL * (abs(q_s) + abs(q_r) + abs(qo)):
+            return p, kp, True
+        if f > 0.0:
+            lo, f_lo, k_lo = p, f, kp
+        else:
+            hi, f_hi, k_hi = p, f, kp
+        if hi - lo <= 4.0 * _EPS * (abs(ps) + abs(pr) + abs(p)):
+            # resolved to rounding: the end with the smaller flow residual
+            if f_lo <= -f_hi:
+                return lo, k_lo, True
+            return hi, k_hi, True
+        dx = f * kp  # Newton step (F' = −gsum)
+        res = 2.0 * _EPS * (abs(ps) + abs(pr) + abs(p))
+        if abs(dx) < res:
+            dx = math.copysign(res, dx)  # a step below rounding would not move p: probe past it
+        pn = p + dx
+        # bisect when Newton leaves the bracket or does not halve the step: the edge law is
+        # concave on one side of Δp = 0 and convex on the other, where Newton can cycle
+        if not (lo < pn < hi) or abs(dx) > 0.5 * dx_old:
+            if math.isfinite(lo) and math.isfinite(hi):
+                pn = 0.5 * (lo + hi)
+                dx = hi - lo
+            elif not (lo < pn < hi):
+                # one side still open: Newton from the closed side always points into the
+                # open side, so this only guards against a non-finite step
+                return p, kp, False
+        dx_old = abs(dx)
+        p = pn
+    return p, kp, False
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _port_clipped(rls, rts, rlr, rtr, qo, ps, pr, p_cav):
+    """:func:`_port_solve`, then the cavitation floor (a clipped port has zero stiffness)."""
+    p, kp, ok = _port_solve(rls, rts, rlr, rtr, qo, ps, pr)
+    if p < p_cav:
+        return p_cav, 0.0, ok
+    return p, kp, ok
 
 
 @njit(cache=True, error_model="numpy")
 def _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk, p_cav):
-    """Both ports with the leak q_L = CLk·P12: bracketed Newton on g(q_L) (strictly increasing)."""
-    p1, k1 = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
-    p2, k2 = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
-    if p1 < p_cav:
-        p1, k1 = p_cav, 0.0
-    if p2 < p_cav:
-        p2, k2 = p_cav, 0.0
+    """Both ports with the leak q_L = CLk·P12: safeguarded Newton on g(q_L) (strictly increasing).
+
+    g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)); P1 falls and P2 rises with q_L, so g' =
+    1 + CLk·(k1 + k2) >= 1. Converged when |g| <= STATIC_RTOL·(|q_L| + |QJ| + CLk·(|P1| + |P2|))
+    (a flow residual against the flows involved) or when the bracket is down to rounding, and
+    both port solutions converged.
+    """
+    p1, k1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj, ps, pr, p_cav)
+    p2, k2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj, ps, pr, p_cav)
     ql = 0.0
     f = -clk * (p1 - p2)
-    lo = min(0.0, -f)  # g(−f) has the opposite sign of g(0) because P12 decreases with q_L
-    hi = max(0.0, -f)
-    converged = f == 0.0
-    dx_old = hi - lo
-    dx = dx_old
-    it = 0
-    while not converged and it < _COUPLED_MAXIT:
-        it += 1
-        fp = 1.0 + clk * (k1 + k2)
-        qn = ql - f / fp
-        # bisect when Newton leaves the bracket or is not halving the step (a kink where a port
-        # reaches the cavitation floor can stall plain Newton on one side of the root)
-        if not (lo < qn < hi) or abs(2.0 * f) > abs(dx_old * fp):
-            dx_old = dx
-            dx = 0.5 * (hi - lo)
-            qn = lo + dx
-        else:
-            dx_old = dx
-            dx = f / fp
-        step = abs(qn - ql)
-        ql = qn
-        p1, k1 = _port_solve(ls1, ts1, l1r, t1r, qj + ql, ps, pr)
-        p2, k2 = _port_solve(ls2, ts2, l2r, t2r, -qj - ql, ps, pr)
-        if p1 < p_cav:
-            p1, k1 = p_cav, 0.0
-        if p2 < p_cav:
-            p2, k2 = p_cav, 0.0
-        f = ql - clk * (p1 - p2)
+    lo = -math.inf  # g(lo) < 0
+    hi = math.inf  # g(hi) > 0
+    dx_old = math.inf
+    for _ in range(_COUPLED_MAXIT):
+        scale = abs(ql) + abs(qj) + clk * (abs(p1) + abs(p2))
+        if abs(f) <= STATIC_RTOL * scale:
+            return p1, p2, ok1 and ok2
         if f > 0.0:
             hi = ql
-        elif f < 0.0:
+        else:
             lo = ql
-        tol = 1e-13 * abs(ql) + 1e-300
-        converged = f == 0.0 or step <= tol or hi - lo <= tol
-    return p1, p2, converged
+        if hi - lo <= 4.0 * _EPS * (abs(ql) + abs(qj)):
+            return p1, p2, ok1 and ok2
+        dx = -f / (1.0 + clk * (k1 + k2))
+        res = 2.0 * _EPS * (abs(ql) + abs(qj))
+        if abs(dx) < res:
+            dx = math.copysign(res, dx)  # a step below rounding would not move q_L: probe past it
+        qn = ql + dx
+        # bisect when Newton leaves the bracket or does not halve the step (the kink where a
+        # port reaches the cavitation floor can stall plain Newton on one side of the root)
+        if not (lo < qn < hi) or abs(dx) > 0.5 * dx_old:
+            if math.isfinite(lo) and math.isfinite(hi):
+                qn = 0.5 * (lo + hi)
+                dx = hi - lo
+            elif not (lo < qn < hi):
+                return p1, p2, False
+        dx_old = abs(dx)
+        ql = qn
+        p1, k1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj + ql, ps, pr, p_cav)
+        p2, k2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj - ql, ps, pr, p_cav)
+        f = ql - clk * (p1 - p2)
+    return p1, p2, False
 
 
 @njit(cache=True, error_model="numpy")
@@ -363,9 +437,9 @@ def static_solve(xs, qj, ps, pr, args):
     p_cav = args[11]
     ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _valve_res(xs, args)
     if clk == 0.0:
-        p1, _ = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
-        p2, _ = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
-        converged = True
+        p1, _, ok1 = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
+        p2, _, ok2 = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
+        converged = ok1 and ok2
     else:
         p1, p2, converged = _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk,
                                      p_cav)
