@@ -179,7 +179,9 @@ class Fluid(Component):
         "vapour pressure, absolute; also the PSR floor Pvap of models C5/C5q",
     )
     re_cr: float = param(
-        12.0, "-", "[0, 1e4]", "default", "critical Reynolds number of the HF edge law"
+        12.0, "-", "[0, 1e4]", "default",
+        "critical Reynolds number of the HF edge law (floored at 1e-9 inside the law; 0 with "
+        "hf.c_r -> 1e-10 m is the ideal turbulent orifice)",
     )
 
     @property
@@ -202,9 +204,15 @@ class HFGeometry(Component):
     """Spool-sleeve geometry of the high-fidelity four-edge valve (SPEC §4)."""
 
     section: ClassVar[str] = "hf"
-    w: float = param(6e-3, "m", "(0, 1]", "default", "port width (metering edge length)")
-    c_r: float = param(2.5e-6, "m", "(0, 1e-3]", "default", "spool-sleeve radial clearance")
-    cd: float = param(0.61, "-", "(0, 1]", "default", "discharge coefficient")
+    w: float = param(6e-3, "m", "[1e-5, 1]", "default",
+                     "port width (metering edge length); >= 10 um, no metering edge is narrower")
+    c_r: float = param(
+        2.5e-6, "m", "[1e-10, 1e-3]", "default",
+        "spool-sleeve radial clearance; >= 1e-10 m, about one molecule: a thinner oil film is "
+        "no continuum (1e-10 with fluid.re_cr = 0 is the ideal turbulent orifice)",
+    )
+    cd: float = param(0.61, "-", "[0.05, 1]", "default",
+                      "discharge coefficient (sharp-edged orifices: 0.6-0.7)")
     lap_s1: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge S->1 (>0 overlap)")
     lap_1r: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge 1->R (>0 overlap)")
     lap_s2: float = param(0.0, "m", "[-1e-3, 1e-3]", "default", "lap of edge S->2 (>0 overlap)")
