@@ -1,4 +1,4 @@
-"""Simplified gains from the HF valve: analytic derivation and least-squares fit (SPEC §4)."""
+"""Simplified gains from the HF valve: analytic derivation and least-squares fit."""
 
 from __future__ import annotations
 
@@ -89,7 +89,7 @@ def test_fit_to_hf_map_succeeds_with_gq_near_analytic():
     ana = analytic_gains(GEOM, FLUID, SUPPLY)
     assert fit.success, fit.message
     assert fit.gains.gq == pytest.approx(ana.gq, rel=0.2)
-    # the HF S-curve saturates earlier than C5 with the analytic xSS (SPEC §4): the fit takes a
+    # the HF S-curve saturates earlier than C5 with the analytic xSS: the fit takes a
     # smaller xSS; the residual is the orifice square root that C5's linear flow law cannot follow
     assert fit.gains.xss < ana.xss
     assert 0.0 < fit.rms < 0.3
@@ -147,3 +147,39 @@ def test_bad_fit_data_raise_parameter_error():
         fit_gains_to_data(xg, qg, 0.0, p12)
     with pytest.raises(ParameterError, match="xs contains non-finite"):
         fit_gains_to_data(np.where(xg > 0, np.nan, xg), qg, PSR, p12)
+
+
+@pytest.mark.parametrize("c_r", [1e-10, 1e-9, 3e-8])
+def test_gains_of_a_valve_beyond_the_simplified_range_name_the_users_parameter(c_r):
+    # GP = 32 mu Cd sqrt(PSR/rho)/(pi c_r^2) > 1e16 Pa/m below c_r ~ 3.38e-8 m: a named error
+    # with the remedy, from the analytic derivation, the fit and derive_gains alike
+    from servovalve.valves.gains import derive_gains
+
+    geom = GEOM.replace(c_r=c_r)
+    gp = 32 * FLUID.mu * GEOM.cd * math.sqrt(PSR / FLUID.rho) / (math.pi * c_r**2)
+    c_min = math.sqrt(gp * c_r**2 / 1e16)
+    for call in (lambda: analytic_gains(geom, FLUID, SUPPLY),
+                 lambda: fit_gains(geom, FLUID, SUPPLY),
+                 lambda: derive_gains(geom, FLUID, SUPPLY, method="fit")):
+        with pytest.raises(ParameterError, match=r"hf\.c_r = .* use model HF") as e:
+            call()
+        assert f"{gp:.3g}" in str(e.value) and f"{c_min:.3g}" in str(e.value)
+    # the HF valve itself is fine
+    assert math.isfinite(hf.null_pressure_gain(geom, FLUID, SUPPLY))
+
+
+def test_gq_beyond_range_names_the_port_width():
+    with pytest.raises(ParameterError, match=r"hf\.w = 1 m .*GQ.*lower hf\.w"):
+        analytic_gains(GEOM.replace(w=1.0), Fluid(rho=101.0), Supply(psr_nom=1e9))
+
+
+def test_needs_gains_is_false_only_for_hf():
+    from servovalve.valves import model_names
+    from servovalve.valves.gains import needs_gains
+
+    assert [m for m in model_names() if not needs_gains(m)] == ["HF"]
+
+
+def test_too_few_usable_points_names_the_valve():
+    with pytest.raises(ParameterError, match=r"usable fit points.*hf\.c_r = .*supply\.psr_nom"):
+        fit_gains(GEOM, FLUID, SUPPLY, xs=[1e-4], qj=[3e-4])

@@ -1,4 +1,4 @@
-"""Physics of the high-fidelity four-edge valve (SPEC §4)."""
+"""Physics of the high-fidelity four-edge valve: edge law, static solution, dynamic form."""
 
 from __future__ import annotations
 
@@ -24,8 +24,12 @@ GEOM = HFGeometry()
 FLUID = Fluid()
 ARGS = hf.hf_args(GEOM, FLUID)
 ARGS_LK = hf.hf_args(GEOM.replace(clk=1e-12), FLUID)
-# sharp-edge limit: c_r -> 0 and Re_cr -> 0 make the law the ideal turbulent orifice (SPEC §4)
-SHARP = hf.hf_args(HFGeometry(c_r=1e-9), Fluid(re_cr=1e-6))
+# sharp-edge limit: c_r -> 0 and Re_cr -> 0 make the law the ideal turbulent orifice; 1e-10 m is
+# the smallest clearance the table allows
+SHARP_CR, SHARP_RE = 1e-10, 1e-6
+SHARP = hf.hf_args(HFGeometry(c_r=SHARP_CR), Fluid(re_cr=SHARP_RE))
+MU = FLUID.mu
+EPS = np.finfo(float).eps
 P_CAV = FLUID.p_cav
 
 V0 = 7e-5
@@ -54,17 +58,64 @@ def _continuity_residuals(xs, qj, p1, p2, args):
 # --------------------------------------------------------------------------------------------
 
 
-@given(xs_mag=st.floats(2e-5, 5e-4), frac=st.floats(0.05, 0.95), sign=st.sampled_from([-1, 1]))
+def _ideal_p12(xs, qj, ps=PS, pr=PR, cd=CD, w=W, rho=RHO):
+    """Zero-lap critical-centre valve of ideal turbulent orifices (no leakage), both ports.
+
+    xS > 0: S->1 and 2->R are open with area Cd w xS, 1->R and S->2 are sealed. Each open edge
+    carries QJ: PS - P1 = rho QJ|QJ|/(2 (Cd w xS)^2) = P2 - PR, hence
+    P12 = PSR - rho QJ|QJ|/(Cd w xS)^2. xS < 0 mirrors it (1->R and S->2 open):
+    P1 - PR = -rho QJ|QJ|/(2 K^2) and PS - P2 = -rho QJ|QJ|/(2 K^2), P12 = -PSR - rho QJ|QJ|/K^2.
+    Both: P12 = sgn(xS) PSR - rho QJ|QJ|/(Cd w xS)^2 (Merritt's QJ = Cd w xS
+    sqrt((PS - sgn(xS) P12)/rho) for QJ of the sign of xS and PR = 0), water hammer included.
+    """
+    k2 = (cd * w * xs) ** 2
+    return math.copysign(1.0, xs) * (ps - pr) - rho * qj * abs(qj) / k2
+
+
+def _sharp_tolerance(xs, qj, ps=PS, pr=PR):
+    """What the residual clearance and Re_cr change in P12 relative to the ideal orifice [Pa].
+
+    Per open edge Δp = R_l Q + R_t Q|Q| with A = w sqrt(h^2 + c_r^2): (a) the area is larger by
+    c_r^2/(2 h^2) relative, so the turbulent drop is lower by c_r^2/h^2 relative; (b) the entrance
+    term R_l Q adds Re_cr mu w/(2 rho |Q|) of the turbulent drop; (c) the sealed edges leak
+    w c_r^3 Δp/(12 mu |h|), a flow change of that size through an open edge of conductance
+    dQ/dΔp = Q/(2 Δp). Two open edges in series double each; plus rounding of P [Pa].
+    """
+    h = abs(xs)
+    turb = RHO * qj * qj / (CD * W * h) ** 2  # sum of the two open edges' drops [Pa]
+    rel = 2.0 * (SHARP_CR / h) ** 2 + SHARP_RE * MU * W / (2.0 * RHO * max(abs(qj), 1e-300))
+    leak = W * SHARP_CR**3 * 2.0 * (ps - pr) / (12.0 * MU * h)  # both sealed edges, at most
+    dq_leak = 2.0 * leak * 2.0 * turb / max(abs(qj), 1e-300)  # = leak / (dQ/dΔp) per edge, x2
+    return 2.0 * rel * turb + dq_leak + 64.0 * EPS * (abs(ps) + abs(pr))
+
+
+@given(xs_mag=st.floats(1e-6, 5e-4), frac=st.floats(-1.5, 1.0), sign=st.sampled_from([-1, 1]))
 def test_hf_matches_ideal_critical_centre_law_in_sharp_edge_limit(xs_mag, frac, sign):
-    # QJ = Cd w xS sqrt((PS - sgn(xS) P12)/rho): both open edges pass QJ, closed edges leak ~0
+    # c_r = 1e-10 m, Re_cr = 1e-6: the HF static map is the ideal turbulent critical-centre
+    # valve, both ports, to the tolerance of the residual clearance and Re_cr effects (< 1e-6
+    # relative here). frac < 0 is flow against the opening (water hammer).
     xs = sign * xs_mag
-    q_noload = CD * W * xs * math.sqrt(PS / RHO)
+    q_noload = CD * W * xs * math.sqrt(PSR / RHO)  # P12 = 0: each open edge takes PSR/2
     qj = frac * q_noload
     p1, p2, flag = hf.static_solve(xs, qj, PS, PR, SHARP)
+    p12_ideal = _ideal_p12(xs, qj)
+    half = RHO * qj * abs(qj) / (2.0 * (CD * W * xs) ** 2)  # drop of one open edge [Pa]
+    p1_ideal = PS - half if xs > 0 else PR - half
+    if p1_ideal < P_CAV or PS + PR - p1_ideal < P_CAV:
+        assert flag == 1  # the ideal valve would need a pressure below the floor there
+        return
     assert flag == 0
-    p12 = p1 - p2
-    q_ideal = CD * W * xs * math.sqrt((PS - math.copysign(1.0, xs) * p12) / RHO)
-    assert q_ideal == pytest.approx(qj, rel=5e-3)
+    assert p1 - p2 == pytest.approx(p12_ideal, rel=0.0, abs=_sharp_tolerance(xs, qj))
+    # each port separately, not only the difference
+    assert p1 == pytest.approx(p1_ideal, rel=0.0, abs=_sharp_tolerance(xs, qj))
+
+
+def test_sharp_edge_limit_tolerance_is_tight():
+    # the physics tolerance above is small against the quantity tested: < 1e-6 relative of the
+    # open-edge drops at a mid-range point (so the test above can fail on a 1 % law error)
+    xs, qj = 1e-4, 0.5 * CD * W * 1e-4 * math.sqrt(PSR / RHO)
+    turb = RHO * qj * qj / (CD * W * xs) ** 2
+    assert _sharp_tolerance(xs, qj) < 1e-6 * turb
 
 
 @pytest.mark.parametrize("p1", [0.0, 5e6, 15e6, 19.9e6, 25e6, 40e6])
@@ -142,23 +193,55 @@ def test_wide_open_stalled_edge_is_stiff_for_explicit_euler():
 # --------------------------------------------------------------------------------------------
 
 
-def test_null_pressure_gain_close_to_analytic_gp():
+def _null_gain_exact(c_r=GEOM.c_r, re_cr=FLUID.re_cr, mu=MU, psr=PSR, w=W, cd=CD, rho=RHO):
+    """dP12/dxS at xS = 0, QJ = 0, CLk = 0, zero laps, derived by hand from the edge law.
+
+    At xS = 0 the four edges are equal (h = 0, A0 = w c_r): each port sits at PR + PSR/2 and
+    passes q0 with PSR/2 = R_l0 q0 + R_t0 q0^2, R_t0 = rho/(2 Cd^2 A0^2),
+    R_l0 = Re_cr mu w/(4 Cd^2 A0^2). Port 1 with the common edge flow q:
+    D_S(q, xS) + D_R(q, xS) = PSR, P1 = PR + D_R(q, xS), D = R_l q + R_t q|q|. The h-derivative
+    of D at h = 0 is one-sided: the area terms depend on max(h,0)^2 (zero slope from both sides),
+    the clearance term 12 mu max(-h,0) q/(w c_r^3) has slope -L q0 from h < 0 and 0 from h > 0,
+    L = 12 mu/(w c_r^3). For xS > 0 only the return edge (h = -xS) is closing: dD_R/dxS = L q0,
+    q' = -L q0/(2 D_q) and dP1/dxS = D_q q' + L q0 = L q0/2. For xS < 0 only the supply edge:
+    dD_S/dxS = -L q0, q' = +L q0/(2 D_q), dP1/dxS = D_q q' = L q0/2. Both sides agree, so P1 is
+    differentiable at null (its second derivative is not). Port 2 mirrors port 1 (P2(xS) =
+    P1(-xS)), so dP12/dxS = L q0 = 12 mu q0/(w c_r^3). Evaluated here in 50-digit decimals.
+    """
+    from decimal import Decimal, localcontext
+
+    with localcontext() as ctx:
+        ctx.prec = 50
+        c, w_, cd_, mu_, rho_ = (Decimal(repr(v)) for v in (c_r, w, cd, mu, rho))
+        re = Decimal(repr(max(re_cr, hf.RE_CR_MIN)))
+        a2 = (w_ * c) ** 2
+        rl0 = re * mu_ * w_ / (4 * cd_ * cd_ * a2)
+        rt0 = rho_ / (2 * cd_ * cd_ * a2)
+        half = Decimal(repr(psr)) / 2
+        q0 = 2 * half / (rl0 + (rl0 * rl0 + 4 * rt0 * half).sqrt())
+        return float(12 * mu_ * q0 / (w_ * c**3))
+
+
+def test_null_pressure_gain_equals_hand_derivation_for_default_valve():
+    # Richardson-extrapolated secants leave O(dx^2) = O((dx/c_r)^2) ~ 1e-6 relative with
+    # dx = 1e-3 c_r; rounding of P12 (~1e-8 Pa on ~5e3 Pa secant differences) is far below
     gain = hf.null_pressure_gain(GEOM, FLUID, Supply())
-    gp = analytic_gains(GEOM, FLUID, Supply()).gp
-    # SPEC §4: about 1.82e12 Pa/m with the defaults (measured 1.8006e12, Richardson-extrapolated
-    # slope at xS = 0; a plain central difference at dx = 10 nm gives 1.8156e12)
-    assert gain == pytest.approx(1.82e12, rel=0.02)
-    assert gain == pytest.approx(gp, rel=0.25)
+    exact = _null_gain_exact()
+    assert exact == pytest.approx(1.80057e12, rel=1e-5)  # the number the derivation gives
+    assert gain == pytest.approx(exact, rel=1e-5)
+    # a plain 10 nm secant is 0.84 % high: the O(xS) term of the S-curve (not an error of the
+    # extrapolated value); this is where a "1.82e12" reading came from
+    p1, p2, _ = hf.static_solve(1e-8, 0.0, PS, PR, ARGS)
+    assert (p1 - p2) / 1e-8 == pytest.approx(exact * 1.0084, rel=1e-3)
 
 
-def test_null_pressure_gain_depends_on_re_cr_as_documented():
-    # SPEC §4: about +18 % at Re_cr = 0.1 and -40 % at Re_cr = 50, relative to Re_cr = 12
-    # (measured +19.6 % and -40.3 %)
-    g12 = hf.null_pressure_gain(GEOM, FLUID, Supply())
-    g01 = hf.null_pressure_gain(GEOM, Fluid(re_cr=0.1), Supply())
-    g50 = hf.null_pressure_gain(GEOM, Fluid(re_cr=50.0), Supply())
-    assert g01 / g12 - 1.0 == pytest.approx(0.18, abs=0.05)
-    assert g50 / g12 - 1.0 == pytest.approx(-0.40, abs=0.05)
+@given(c_r=st.floats(1e-10, 1e-4), re_cr=st.one_of(st.just(0.0), st.floats(1e-6, 1e3)),
+       mu=st.floats(1e-3, 1.0), psr=st.floats(1e5, 1e8), cd=st.floats(0.3, 1.0))
+def test_null_pressure_gain_equals_hand_derivation_over_the_ranges(c_r, re_cr, mu, psr, cd):
+    geom = HFGeometry(c_r=c_r, cd=cd)
+    fluid = Fluid(re_cr=re_cr, mu=mu)
+    gain = hf.null_pressure_gain(geom, fluid, Supply(psr_nom=psr))
+    assert gain == pytest.approx(_null_gain_exact(c_r, re_cr, mu, psr, W, cd), rel=1e-5)
 
 
 @pytest.mark.parametrize("args", [ARGS, ARGS_LK], ids=["clk0", "clk1e-12"])
@@ -356,22 +439,98 @@ def test_hf_args_packs_twelve_floats_with_cavitation_floor():
     assert args[11] == pytest.approx(FLUID.pvap - 101325.0)
 
 
-@given(c_r=st.floats(1e-8, 1e-4), w=st.floats(1e-3, 1e-1), re_cr=st.floats(1e-3, 1e3),
+def _flow(h, dp, w, c_r, cd, rho, mu, re_cr):
+    """The documented edge law, written out here independently of the package's kernels."""
+    hp = max(h, 0.0)
+    a2 = w * w * (hp * hp + c_r * c_r)
+    rt = rho / (2.0 * cd * cd * a2)
+    rl = 12.0 * mu * max(-h, 0.0) / (w * c_r**3) + max(re_cr, hf.RE_CR_MIN) * mu * w / (
+        4.0 * cd * cd * a2)
+    return 2.0 * dp / (rl + math.sqrt(rl * rl + 4.0 * rt * abs(dp)))
+
+
+def _port_balance(port, xs, p, other, qj, ps, pr, args):
+    """Port continuity residual F(p) [m^3/s] and the flows it balances (scale)."""
+    law = args[:6]
+    clk = args[10]
+    if port == 1:
+        q_s = _flow(xs - args[6], ps - p, *law)
+        q_r = _flow(-xs - args[7], p - pr, *law)
+        qo = qj + clk * (p - other)
+    else:
+        q_s = _flow(-xs - args[8], ps - p, *law)
+        q_r = _flow(xs - args[9], p - pr, *law)
+        qo = -qj - clk * (other - p)
+    return q_s - q_r - qo, abs(q_s) + abs(q_r) + abs(qo)
+
+
+CONTINUITY_RTOL = 1e-10  # stated continuity tolerance of the static solution [-]
+
+
+def _assert_port_continuity(port, xs, p, other, qj, ps, pr, args):
+    # continuity to 1e-10 of the flows it balances, or else the root lies within a few
+    # rounding units of the pressure drops (16 eps (|PS| + |PR| + |p|)): then the flows change
+    # faster than one rounding step of p can follow and p is as exact as a double can be
+    f, scale = _port_balance(port, xs, p, other, qj, ps, pr, args)
+    if abs(f) <= CONTINUITY_RTOL * scale:
+        return
+    d = 16.0 * EPS * (abs(ps) + abs(pr) + abs(p))
+    f_lo, _ = _port_balance(port, xs, p - d, other, qj, ps, pr, args)
+    f_hi, _ = _port_balance(port, xs, p + d, other, qj, ps, pr, args)
+    assert f_lo >= 0.0 >= f_hi, (port, xs, qj, p, f, scale)
+
+
+@given(log_cr=st.floats(-10.0, -3.0), w=st.floats(1e-5, 1.0),
+       re_cr=st.one_of(st.just(0.0), st.floats(1e-6, 1e4)),
        laps=st.lists(st.floats(-2e-5, 2e-5), min_size=4, max_size=4),
        clk=st.sampled_from([0.0, 1e-13, 1e-11, 1e-9]), seed=st.integers(0, 2**31))
-def test_static_solver_never_fails_for_any_valid_valve(c_r, w, re_cr, laps, clk, seed):
-    # any geometry, laps, leakage and supply (down to PS < PR): converged or flagged
-    # cavitation, never NaN
+@settings(max_examples=100)
+def test_static_continuity_holds_over_the_declared_ranges(log_cr, w, re_cr, laps, clk, seed):
+    # any clearance down to the sharp-edge limit (c_r = 1e-10 m, Re_cr = 0), width, laps,
+    # leakage and supply (down to PS < PR): never unconverged, never NaN, and both ports'
+    # continuity holds at every point not clipped at the cavitation floor
+    c_r = 10.0**log_cr
     geom = HFGeometry(w=w, c_r=c_r, clk=clk, lap_s1=laps[0], lap_1r=laps[1], lap_s2=laps[2],
                       lap_2r=laps[3])
     args = hf.hf_args(geom, Fluid(re_cr=re_cr))
     rng = np.random.default_rng(seed)
-    n = 300
+    n = 60
     xs = rng.uniform(-6e-4, 6e-4, n)
-    qj = rng.uniform(-3e-4, 3e-4, n)
+    xs[:10] *= 1e-4  # near null, where the clearance matters most
+    qj = rng.uniform(-3e-4, 3e-4, n) * rng.choice([1.0, 1e-3, 0.0], n)
     ps = rng.uniform(-1e5, 3e7, n)
     pr = rng.uniform(-5e4, 1e6, n)
     p1, p2, flag = hf.static_map(xs, qj, ps, pr, args)
-    assert not np.any(flag == 2)
+    # without leakage every point converges; with it, a nearly sealed, stiff port (CLk times its
+    # flow-pressure stiffness >> 1) can make the leak flow unresolvable in double precision:
+    # such points must say so (flag 2) rather than return a wrong pressure
+    if clk == 0.0:
+        assert not np.any(flag == 2)
     assert np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))
     assert np.all(p1 >= args[11]) and np.all(p2 >= args[11])
+    for i in range(n):
+        if flag[i] == 2:
+            continue
+        if p1[i] > args[11] and p2[i] > args[11]:  # a clipped port also shifts the leak
+            _assert_port_continuity(1, xs[i], p1[i], p2[i], qj[i], ps[i], pr[i], args)
+            _assert_port_continuity(2, xs[i], p2[i], p1[i], qj[i], ps[i], pr[i], args)
+        elif args[10] == 0.0:
+            for port, p, other in ((1, p1[i], p2[i]), (2, p2[i], p1[i])):
+                if p > args[11]:
+                    _assert_port_continuity(port, xs[i], p, other, qj[i], ps[i], pr[i], args)
+
+
+@pytest.mark.parametrize("xs", [-4e-4, -1e-5, 3e-7, 4e-4])
+@pytest.mark.parametrize("clk", [0.0, 1e-12])
+def test_static_continuity_at_small_clearance_where_the_closed_form_failed(xs, clk):
+    # c_r = 1e-9 m: a sealed edge (R ~ 1e25 Pa s/m^3) in series with an open one; the former
+    # closed-form solution broke continuity by 2e-3 relative here and moved P12 by 0.23 MPa
+    args = hf.hf_args(HFGeometry(c_r=1e-9, clk=clk), Fluid())
+    for qj in np.linspace(-2e-4, 2e-4, 21):
+        p1, p2, flag = hf.static_solve(xs, qj, PS, PR, args)
+        # with leakage a few points near a sealed, stiff port are flagged 2 (the leak flow is
+        # not resolvable in double precision there); without, none
+        assert flag != 2 or clk > 0.0
+        if flag == 0:
+            _assert_port_continuity(1, xs, p1, p2, qj, PS, PR, args)
+            _assert_port_continuity(2, xs, p2, p1, qj, PS, PR, args)

@@ -1,4 +1,4 @@
-r"""High-fidelity (HF) four-edge servovalve: edge law, port flows, static and dynamic form (§4).
+r"""High-fidelity (HF) four-edge servovalve: edge law, port flows, static and dynamic form.
 
 The spool meters four edges. With laps ``o_k`` (> 0 overlap, < 0 underlap) the openings are
 
@@ -16,17 +16,19 @@ increasing in Δp, and its conductance dQ/dΔp = 1/sqrt(R_l² + 4 R_t |Δp|) is 
 Re_cr is floored at ``RE_CR_MIN`` so that the conductance stays finite even for ``re_cr = 0``.
 
 **Static solution.** Port k carries an outflow q_o (port 1: QJ + q_L, port 2: −QJ − q_L, with the
-port-to-port leak q_L = CLk·P12). Taking the return-edge flow q as the unknown, continuity reads
-
-.. math:: G(q) = \Delta_S(q_o + q) + \Delta_R(q) - (P_S - P_R) = 0,
-
-which is strictly increasing and *exactly quadratic* between its two breakpoints q = 0 and
-q = −q_o (the edge law is explicit in Δp). So each port has a closed-form root, found by checking
-the sign of G at the breakpoints — no bracketing iteration, and roots far outside [PR, PS] (water
-hammer) cost nothing extra. With CLk ≠ 0 the outer equation
-g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)) is strictly increasing and is solved by a
-bracketed Newton iteration. Pressures below the cavitation floor P_cav = Pvap − 101325 Pa are
-clipped there and flagged.
+port-to-port leak q_L = CLk·P12). Its continuity F(p) = Q_S(P_S − p) − Q_R(p − P_R) − q_o = 0 is
+strictly decreasing in the port pressure p and is solved by a safeguarded Newton iteration
+(bracket + bisection) from a closed-form start (taking the return-edge flow as unknown, the
+pressure balance is exactly quadratic between its breakpoints). The start alone is not enough:
+at small radial clearance a sealed edge (R ~ 1e25 Pa s/m^3 at c_r = 1e-9 m) sits in series
+with an open one and the closed form loses digits. A port is converged when its flow residual
+is below ``STATIC_RTOL`` = 1e-12 of the flows it balances, or when the bracket has shrunk to the
+rounding of the pressure drops themselves, 4·eps·(|P_S| + |P_R| + |p|) (then p is resolved to
+its last bits; only flows too small to change one rounding step of p remain unbalanced). With
+CLk ≠ 0 the outer equation g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)) is strictly
+increasing and is solved the same way. Pressures below the cavitation floor
+P_cav = Pvap − 101325 Pa are clipped there and flagged 1; a point that misses the tolerance
+within the iteration cap is flagged 2, never returned as good.
 
 **Dynamic form.** The port pressures are states (``port_derivatives``); the bench integrates them
 with ``implicit_port_step``: backward Euler (L-stable), linearly implicit with the analytic edge
@@ -48,6 +50,10 @@ from ..params import Fluid, HFGeometry, ParameterError, Supply
 
 __all__ = [
     "RE_CR_MIN",
+    "STATIC_RTOL",
+    "OK",
+    "CAVITATED",
+    "NOT_CONVERGED",
     "hf_args",
     "edge_flow",
     "edge_flow_g",
@@ -64,6 +70,7 @@ RE_CR_MIN = 1e-9  # floor of Re_cr [-]: keeps R_l > 0, hence a finite conductanc
 OK, CAVITATED, NOT_CONVERGED = 0, 1, 2
 
 STATIC_RTOL = 1e-12  # static continuity: flow residual relative to the flows it balances [-]
+_RESOLVED_RTOL = 1e-10  # leak residual accepted when q_L is resolved to rounding [-]
 _EPS = 2.220446049250313e-16  # double-precision machine epsilon [-]
 _PORT_MAXIT = 200  # safeguarded Newton on one port pressure (2-4 iterations typical)
 _COUPLED_MAXIT = 200  # safeguarded Newton on the leak flow (bisection needs < 110 halvings)
@@ -149,7 +156,7 @@ def _dp(q, rl, rt):
 
 @njit(cache=True, error_model="numpy")
 def edge_flow(h, dp, w, c_r, cd, rho, mu, re_cr):
-    """Flow through one metering edge (SPEC §4 default law).
+    """Flow through one metering edge (default law: laminar and turbulent resistance in series).
 
     Parameters
     ----------
@@ -299,6 +306,8 @@ def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
         Port pressure [Pa].
     kp : float
         −dp/dqo = 1/(dQ_S/dΔp + dQ_R/dΔp) [Pa s/m^3], the port's flow-pressure stiffness.
+    scale : float
+        |Q_S| + |Q_R| + |qo| [m^3/s], the flows the continuity balances.
     converged : bool
         One of the two criteria above was met within ``_PORT_MAXIT`` iterations.
     """
@@ -317,8 +326,9 @@ def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
         f = q_s - q_r - qo
         gsum = g_s + g_r
         kp = 1.0 / gsum
-        if abs(f) <= STATIC_RTOL * (abs(q_s) + abs(q_r) + abs(qo)):
-            return p, kp, True
+        scale = abs(q_s) + abs(q_r) + abs(qo)
+        if abs(f) <= STATIC_RTOL * scale:
+            return p, kp, scale, True
         if f > 0.0:
             lo, f_lo, k_lo = p, f, kp
         else:
@@ -326,8 +336,8 @@ def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
         if hi - lo <= 4.0 * _EPS * (abs(ps) + abs(pr) + abs(p)):
             # resolved to rounding: the end with the smaller flow residual
             if f_lo <= -f_hi:
-                return lo, k_lo, True
-            return hi, k_hi, True
+                return lo, k_lo, scale, True
+            return hi, k_hi, scale, True
         dx = f * kp  # Newton step (F' = −gsum)
         res = 2.0 * _EPS * (abs(ps) + abs(pr) + abs(p))
         if abs(dx) < res:
@@ -342,19 +352,20 @@ def _port_solve(rls, rts, rlr, rtr, qo, ps, pr):
             elif not (lo < pn < hi):
                 # one side still open: Newton from the closed side always points into the
                 # open side, so this only guards against a non-finite step
-                return p, kp, False
+                return p, kp, 0.0, False
         dx_old = abs(dx)
         p = pn
-    return p, kp, False
+    return p, kp, 0.0, False
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _port_clipped(rls, rts, rlr, rtr, qo, ps, pr, p_cav):
-    """:func:`_port_solve`, then the cavitation floor (a clipped port has zero stiffness)."""
-    p, kp, ok = _port_solve(rls, rts, rlr, rtr, qo, ps, pr)
+    """:func:`_port_solve`, then the cavitation floor (a clipped port has zero stiffness and
+    no continuity to hold: its flow scale is returned as inf)."""
+    p, kp, scale, ok = _port_solve(rls, rts, rlr, rtr, qo, ps, pr)
     if p < p_cav:
-        return p_cav, 0.0, ok
-    return p, kp, ok
+        return p_cav, 0.0, math.inf, ok
+    return p, kp, scale, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -362,27 +373,36 @@ def _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk, p_cav):
     """Both ports with the leak q_L = CLk·P12: safeguarded Newton on g(q_L) (strictly increasing).
 
     g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)); P1 falls and P2 rises with q_L, so g' =
-    1 + CLk·(k1 + k2) >= 1. Converged when |g| <= STATIC_RTOL·(|q_L| + |QJ| + CLk·(|P1| + |P2|))
-    (a flow residual against the flows involved) or when the bracket is down to rounding, and
-    both port solutions converged.
+    1 + CLk·(k1 + k2) >= 1. g enters each port's continuity as a flow error, so it is converged
+    when |g| <= STATIC_RTOL·(the smaller of the two ports' flow scales, unclipped ports only)
+    or when the bracket is down to rounding, and both port solutions converged.
     """
-    p1, k1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj, ps, pr, p_cav)
-    p2, k2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj, ps, pr, p_cav)
+    p1, k1, sc1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj, ps, pr, p_cav)
+    p2, k2, sc2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj, ps, pr, p_cav)
     ql = 0.0
     f = -clk * (p1 - p2)
     lo = -math.inf  # g(lo) < 0
     hi = math.inf  # g(hi) > 0
     dx_old = math.inf
+    best_f, b1, b2, b_ok, b_scale = math.inf, p1, p2, False, 0.0
     for _ in range(_COUPLED_MAXIT):
-        scale = abs(ql) + abs(qj) + clk * (abs(p1) + abs(p2))
+        # the leak residual g enters each port's continuity: small against its flows
+        scale = min(sc1, sc2)
+        if scale == math.inf:  # both ports clipped: the leak flow itself
+            scale = abs(ql) + abs(qj)
         if abs(f) <= STATIC_RTOL * scale:
             return p1, p2, ok1 and ok2
+        if abs(f) < best_f:  # the best iterate so far, returned if q_L is resolved first
+            best_f, b1, b2, b_ok, b_scale = abs(f), p1, p2, ok1 and ok2, scale
         if f > 0.0:
             hi = ql
         else:
             lo = ql
         if hi - lo <= 4.0 * _EPS * (abs(ql) + abs(qj)):
-            return p1, p2, ok1 and ok2
+            # q_L resolved to rounding; a stiff, nearly sealed port can still turn one rounding
+            # step of q_L into a visible residual (its CLk·k >> 1): the best iterate, flagged
+            # not converged unless it meets the looser _RESOLVED_RTOL
+            return b1, b2, b_ok and best_f <= _RESOLVED_RTOL * b_scale
         dx = -f / (1.0 + clk * (k1 + k2))
         res = 2.0 * _EPS * (abs(ql) + abs(qj))
         if abs(dx) < res:
@@ -398,8 +418,8 @@ def _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk, p_cav):
                 return p1, p2, False
         dx_old = abs(dx)
         ql = qn
-        p1, k1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj + ql, ps, pr, p_cav)
-        p2, k2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj - ql, ps, pr, p_cav)
+        p1, k1, sc1, ok1 = _port_clipped(ls1, ts1, l1r, t1r, qj + ql, ps, pr, p_cav)
+        p2, k2, sc2, ok2 = _port_clipped(ls2, ts2, l2r, t2r, -qj - ql, ps, pr, p_cav)
         f = ql - clk * (p1 - p2)
     return p1, p2, False
 
@@ -408,8 +428,9 @@ def _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk, p_cav):
 def static_solve(xs, qj, ps, pr, args):
     """Static port pressures for spool position ``xs`` and regulated flow ``qj``.
 
-    Continuity at the ports (SPEC §4):
-    Q_S1 − Q_1R = QJ + CLk·P12 and Q_S2 − Q_2R = −QJ − CLk·P12.
+    Continuity at the ports: Q_S1 − Q_1R = QJ + CLk·P12 and Q_S2 − Q_2R = −QJ − CLk·P12, each
+    met to ``STATIC_RTOL`` of the flows it balances or to the rounding of the port pressure
+    (see the module notes).
 
     Parameters
     ----------
@@ -427,8 +448,9 @@ def static_solve(xs, qj, ps, pr, args):
     p1, p2 : float
         Port pressures [Pa]; may lie outside [PR, PS] (water hammer), never below P_cav.
     flag : int
-        0 ok, 1 cavitation floor reached (pressure clipped at P_cav), 2 not converged or
-        non-finite input.
+        0 ok, 1 cavitation floor reached (pressure clipped at P_cav; that port's continuity
+        then does not hold), 2 not converged within the iteration cap or non-finite input
+        (pressures are the last iterate, not to be trusted).
     """
     if not (math.isfinite(xs) and math.isfinite(qj) and math.isfinite(ps)
             and math.isfinite(pr)):
@@ -437,8 +459,8 @@ def static_solve(xs, qj, ps, pr, args):
     p_cav = args[11]
     ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _valve_res(xs, args)
     if clk == 0.0:
-        p1, _, ok1 = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
-        p2, _, ok2 = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
+        p1, _, _, ok1 = _port_solve(ls1, ts1, l1r, t1r, qj, ps, pr)
+        p2, _, _, ok2 = _port_solve(ls2, ts2, l2r, t2r, -qj, ps, pr)
         converged = ok1 and ok2
     else:
         p1, p2, converged = _coupled(ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r, qj, ps, pr, clk,
@@ -499,24 +521,48 @@ def static_map(xs, qj, ps, pr, args):
 def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
     """Null pressure gain dP12/dxS at xS = 0, QJ = 0 [Pa/m] of the HF static solution.
 
-    Central difference with Richardson extrapolation. The max(−h, 0) in the edge law makes the
-    zero-flow curve P12 = s0·xS + c·xS·|xS| + ... (not C², the closing edge's laminar resistance
-    grows with |xS|), so a plain central difference has an O(dx) error: 0.8 % already at
-    dx = c_r/250. 2·S(dx) − S(2 dx) of the secants S removes it.
+    Symmetric secants with Richardson extrapolation. The max(−h, 0) in the edge law makes the
+    zero-flow curve P12 = s0·xS + c·xS·|xS| + O(xS³) (not C²: the closing edge's laminar
+    resistance grows with |xS|), so a secant S(dx) = (P12(dx) − P12(−dx))/(2 dx) has an O(dx)
+    error (0.84 % at dx = 10 nm for the default valve) and 2·S(dx) − S(2 dx) leaves O(dx²).
+    The step is 1e-3 of the smallest length of the null region: c_r, any nonzero lap and the
+    saturation displacement PSR/GP (the step shrinks until P12(dx) <= 1e-3·PSR).
+
+    For zero laps and CLk = 0 the exact value is 12·μ·q0/(w·c_r³), q0 the null flow through
+    one edge at Δp = PSR/2 (tests/test_hf.py derives it).
+
+    Raises
+    ------
+    ParameterError
+        When the static solution at null does not converge (names the valve's parameters).
     """
     if not isinstance(supply, Supply):
         raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
     args = hf_args(geometry, fluid)
     ps = supply.pr + supply.psr_nom
-    dx = geometry.c_r / 1000.0
-    secants = []
-    for x in (dx, 2.0 * dx):
+
+    def secant(x):
         pa, pb, fa = static_solve(x, 0.0, ps, supply.pr, args)
         pc, pd, fb = static_solve(-x, 0.0, ps, supply.pr, args)
         if fa == NOT_CONVERGED or fb == NOT_CONVERGED:
-            raise ParameterError("HF static solution did not converge at null")
-        secants.append(((pa - pb) - (pc - pd)) / (2.0 * x))
-    return 2.0 * secants[0] - secants[1]
+            raise ParameterError(
+                f"HF static solution did not converge at null for hf = {geometry.as_dict()}, "
+                f"fluid.re_cr = {fluid.re_cr:g}, supply.psr_nom = {supply.psr_nom:g} Pa")
+        return ((pa - pb) - (pc - pd)) / (2.0 * x)
+
+    scale = geometry.c_r
+    for lap in geometry.laps:
+        if lap != 0.0:
+            scale = min(scale, abs(lap))
+    dx = 1e-3 * scale
+    for _ in range(60):
+        # a secant over a step already in saturation underestimates the slope, so shrink the
+        # step until P12(dx) is below 1e-3 PSR (dx <= 1e-3 PSR/GP)
+        s0 = secant(dx)
+        if s0 * dx <= 1e-3 * supply.psr_nom:
+            break
+        dx = 1e-3 * supply.psr_nom / s0
+    return 2.0 * s0 - secant(2.0 * dx)
 
 
 # --------------------------------------------------------------------------------------------
