@@ -211,3 +211,14 @@ def test_grid_hides_unused_panels():
     assert sum(ax.get_visible() for ax in fig.axes) == 3
     assert len(fig.axes) == 4
     plt.close(fig)
+
+
+def test_flags_are_counted_separately():
+    from servovalve.params import HFGeometry
+
+    valve = make_valve(clk=1e-12, geometry=HFGeometry(c_r=1e-6))
+    m = pressure_map("HF", np.linspace(-5e-4, 5e-4, 41), [-2.5e-4, 0.0, 2.5e-4], valve=valve)
+    assert m.n_cavitated == int(np.sum(m.flag == 1)) > 0
+    assert m.n_not_converged == int(np.sum(m.flag == 2))
+    assert m.n_flagged == m.n_cavitated + m.n_not_converged
+    assert f"{m.n_cavitated} at the cavitation floor" in m.flag_summary()

@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from servovalve.params import Fluid, HFGeometry, ParameterError, Supply
 from servovalve.valves import hf
-from servovalve.valves.gains import analytic_gains
 
 PS = 20e6
 PR = 0.0

@@ -2,7 +2,7 @@
 
 Two families of curves, both evaluated with the model's steady-state law
 (:meth:`~servovalve.valves.registry.ValveModel.steady_p12`; for C5q its capacity-dynamics steady
-state, for HF the static four-edge solution of SPEC §4):
+state, for HF the static four-edge solution):
 
 * :func:`pressure_map` — the paper's P12–xS family, one curve per regulated flow QJ;
 * :func:`flow_map` — the flow–pressure family QJ–P12, one curve per spool position xS. Pressure
@@ -97,6 +97,21 @@ class CharacteristicMap:
     def n_flagged(self) -> int:
         """Number of points the solver flagged (cavitation or non-convergence)."""
         return int(np.count_nonzero(self.flag))
+
+    @property
+    def n_cavitated(self) -> int:
+        """Points with a port pressure clipped at the cavitation floor (flag 1)."""
+        return int(np.count_nonzero(self.flag == 1))
+
+    @property
+    def n_not_converged(self) -> int:
+        """Points the HF static solver could not converge (flag 2): P12 there is not trusted."""
+        return int(np.count_nonzero(self.flag == 2))
+
+    def flag_summary(self) -> str:
+        """One line: how many points are clean, at the cavitation floor, not converged."""
+        return (f"{self.model}: {self.p12_pa.size - self.n_flagged} ok, {self.n_cavitated} at the "
+                f"cavitation floor, {self.n_not_converged} not converged")
 
     def to_frame(self):
         """Long-format :class:`pandas.DataFrame` with columns ``model, xs_m, qj_m3s, p12_pa``."""
