@@ -448,9 +448,10 @@ def lane_kernel_rate(model: str, n: int, threads: int, repeat: int) -> dict:
     """Sample-steps/s of the compiled lane kernel alone: n default-scenario runs, two features.
 
     INTERNAL API: this is the one place that calls the kernel internals (``bench.kernel``
-    ``run_lanes``, ``LANES``, ``FSJ``/``FDJ``, ``B_*``/``OP_*``; ``bench.run`` ``pack``,
-    ``initial_state``, ``profile_arrays``, ``_KIND``). Adapt it when they change; until then the
-    caller reports "n/a" and falls back to ``simulate_batch``'s compiled-call throughput.
+    ``RUN_LANES``, ``LANES``, ``B``, ``FEATURE_OPS``, ``N_STATS``; ``bench.layout.I``;
+    ``bench.run`` ``pack``, ``initial_state``, ``profile_arrays``, ``run_valve``). Adapt it when
+    they change; until then the caller reports "n/a" and falls back to ``simulate_batch``'s
+    compiled-call throughput.
     The runs differ in dry friction (FSJ 300-600 N, FDJ 200-400 N) so that lanes do not all
     follow one trajectory; nothing is recorded.
     """
@@ -459,27 +460,30 @@ def lane_kernel_rate(model: str, n: int, threads: int, repeat: int) -> dict:
     from servovalve import get_model
     from servovalve.bench import default_scenario
     from servovalve.bench import kernel as K
-    from servovalve.bench.run import _KIND, initial_state, pack, profile_arrays
+    from servovalve.bench.layout import I
+    from servovalve.bench.run import initial_state, pack, profile_arrays, run_valve
 
     sc = default_scenario()
     m = get_model(model)
-    v = sc.valve()
+    v = run_valve(m, sc)
     prm2 = np.tile(pack(m, sc, v), (n, 1))
-    prm2[:, K.FSJ] = np.linspace(300.0, 600.0, n)
-    prm2[:, K.FDJ] = np.linspace(200.0, 400.0, n)
+    prm2[:, I.fsj] = np.linspace(300.0, 600.0, n)
+    prm2[:, I.fdj] = np.linspace(200.0, 400.0, n)
     st0 = np.tile(initial_state(m, sc, v), (n, 1))
     profs = profile_arrays(sc)
-    fspec = np.array([[K.B_ERR, K.OP_SUMSQ, 0, sc.n_steps],
-                      [K.B_P12, K.OP_MAXABS, 0, sc.n_steps]], dtype=np.int64)
+    ops = K.FEATURE_OPS
+    fspec = np.array([[K.B.err, ops.index("sumsq"), 0, sc.n_steps],
+                      [K.B.p12, ops.index("maxabs"), 0, sc.n_steps]], dtype=np.int64)
+    run = K.RUN_LANES[int(prm2[0, I.kind])]
 
     def once(rows: int) -> float:
         states = st0[:rows].copy()
         facc = np.zeros((rows, 2))
-        status = np.zeros((rows, 2), dtype=np.int64)
+        status = np.zeros((rows, K.N_STATS))
         t0 = time.perf_counter()
-        K.run_lanes(_KIND[m.formulation], K.LANES, prm2[:rows], *profs, states, sc.n_steps,
-                    sc.n_steps, np.zeros(0, dtype=np.int64), np.zeros((rows, 1, 0)), fspec,
-                    np.zeros(2), facc, status)
+        run(K.LANES, np.ascontiguousarray(prm2[:rows]), *profs, states, sc.n_steps, sc.n_steps,
+            np.zeros(0, dtype=np.int64), np.zeros((rows, 1, 0)), fspec, np.zeros(2), facc,
+            status)
         t = time.perf_counter() - t0
         if not (status[:, 0] == 0).all():
             raise RuntimeError(f"{model}: a lane run failed (status {status[:, 0].max()})")
