@@ -82,7 +82,7 @@ def test_non_finite_value_is_rejected(cls, f, bad):
 
 
 @pytest.mark.parametrize(("cls", "f"), numeric_fields())
-@pytest.mark.parametrize("bad", ["1.0", True, None, [1.0]], ids=["str", "bool", "None", "list"])
+@pytest.mark.parametrize("bad", ["ten", True, None, [1.0]], ids=["str", "bool", "None", "list"])
 def test_wrong_type_for_a_number_is_rejected(cls, f, bad):
     with pytest.raises(ParameterError) as exc:
         cls(**{f.name: bad})
@@ -119,7 +119,7 @@ def test_error_message_reports_default_and_provenance():
     with pytest.raises(ParameterError) as exc:
         Jack(a1=-0.001)
     assert str(exc.value) == (
-        "jack.a1 = -0.001 m^2 is out of range (0, 1] m^2 (default 0.001, [default])")
+        "jack.a1 = -0.001 m^2 is out of range [1e-06, 1] m^2 (default 0.001, [default])")
 
 
 @pytest.mark.parametrize("cls", DEFAULT_COMPONENTS, ids=lambda c: c.section)

@@ -45,7 +45,7 @@ def test_file_overrides_only_what_it_names(tmp_path):
         ("[jack]\nmass = 'ten'\n", r"jack\.mass = 'ten' must be a number"),
         ("[numerics]\ndt = 0.0\n", r"numerics\.dt = 0 s is out of range"),
         ("[profiles.psr]\ninitial = -1.0\n", r"profiles\.psr: supply pressure must be >= 0"),
-        ("[profiles.fr]\nt = [0.0, 1.0]\n", r"profiles\.fr: give either"),
+        ("[profiles.fr]\nt = [0.0, 1.0]\n", r"profiles\.fr: t given without v; give either"),
         ("[profiles.zz]\ninitial = 1.0\n", r"unknown profile\(s\) profiles\.zz"),
         ("[scenario]\ngains = 'guess'\n", r"scenario\.gains = 'guess'"),
         ("[scenario]\nnam = 'x'\n", r"scenario\.nam"),

@@ -6,7 +6,7 @@ and a one-line description in the field metadata. Construction validates every v
 bad input fails at once instead of producing NaN deep inside a compiled loop. The documentation
 table and ``servovalve params`` are generated from the same metadata, so they cannot drift.
 
-Provenance tags (see SPEC): ``paper`` stated in the paper, ``std`` textbook physics, ``derived``
+Provenance tags: ``paper`` stated in the paper, ``std`` textbook physics, ``derived``
 algebra from the paper's equations, ``default`` a chosen, documented default.
 """
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -30,6 +31,8 @@ __all__ = [
     "Controller",
     "Jack",
     "Numerics",
+    "RunSize",
+    "InputWarning",
     "parameter_rows",
     "DEFAULT_COMPONENTS",
 ]
@@ -39,6 +42,31 @@ TAGS = ("paper", "std", "derived", "default")
 
 class ParameterError(ValueError):
     """A parameter value is missing, non-finite, of the wrong type or out of its allowed range."""
+
+
+class InputWarning(UserWarning):
+    """An input is allowed but suspicious (long run, implausible bare number, ...)."""
+
+
+def _is_number(value: Any) -> bool:
+    """A real number: int, float or a numpy scalar (np.float32, np.int64); never a boolean."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _is_bare_text(text: Any) -> bool:
+    """A string that is only a number (SI, like a bare number), not a quantity with a unit."""
+    try:
+        float(str(text))
+    except ValueError:
+        return False
+    return True
+
+
+def _np_bool() -> type:
+    # numpy is imported by every user of the tables anyway; look it up only for booleans
+    import numpy as np
+
+    return np.bool_
 
 
 @dataclass(frozen=True)
@@ -111,10 +139,20 @@ class Component:
         where = f"{self.section}.{f.name}"
         b: Bounds | None = meta["bounds"]
         if b is None:  # boolean switch
-            if not isinstance(value, bool):
+            if not isinstance(value, bool | _np_bool()):
                 raise ParameterError(f"{where} = {value!r} must be true or false")
+            object.__setattr__(self, f.name, bool(value))
             return
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        # a bare number (or a string holding only a number) is SI; a string with a unit converts
+        bare = _is_number(value) or (isinstance(value, str) and _is_bare_text(value))
+        if isinstance(value, str):
+            from .units import UnitError, parse_quantity
+
+            try:
+                value = parse_quantity(value, meta["unit"], where)
+            except UnitError as exc:
+                raise UnitError(f"{exc} (allowed {b} {meta['unit']})") from None
+        elif not bare:
             raise ParameterError(
                 f"{where} = {value!r} must be a number in {meta['unit']} "
                 f"(allowed {b} {meta['unit']})"
@@ -122,9 +160,14 @@ class Component:
         value = float(value)
         object.__setattr__(self, f.name, value)
         if not math.isfinite(value) or not b.contains(value):
+            hint = ""
+            if bare and math.isfinite(value):
+                from .units import unit_hint
+
+                hint = unit_hint(value, meta["unit"], b.contains)
             raise ParameterError(
                 f"{where} = {value:g} {meta['unit']} is out of range {b} {meta['unit']} "
-                f"(default {f.default:g}, [{meta['tag']}])"
+                f"(default {f.default:g}, [{meta['tag']}])" + (f"; {hint}" if hint else "")
             )
 
     def _check_consistency(self) -> None:
@@ -258,17 +301,23 @@ class SimplifiedGains(Component):
 
 @dataclass(frozen=True)
 class EHSV(Component):
-    """Torque motor, first stage and spool (third-order model, SPEC §5 item 2)."""
+    """Torque motor, first stage and spool (third-order model).
+
+    θ'' = ωTM²·(u − xS/xSmax − θ) − 2·ζTM·ωTM·θ' and xS' = ωSP·xSmax·θ. Besides each value's
+    range the chain must be stable: ωSP < 2·ζTM·ωTM (Routh–Hurwitz, see :meth:`poles`).
+    """
 
     section: ClassVar[str] = "ehsv"
-    imax: float = param(0.01, "A", "(0, 10]", "default", "rated (saturation) current")
+    # lower bounds: a servovalve torque motor is rated at 1-200 mA and its spool travels tens of
+    # µm or more; below 0.1 mA / 1 µm the ratios i/imax, xS/xSmax of the chain overflow
+    imax: float = param(0.01, "A", "[1e-4, 10]", "default", "rated (saturation) current")
     w_tm: float = param(2 * math.pi * 500, "rad/s", "(0, 1e6]", "default",
                         "torque-motor / first-stage natural frequency")
     zeta_tm: float = param(0.6, "-", "(0, 10]", "default", "torque-motor damping ratio")
     w_sp: float = param(2 * math.pi * 150, "rad/s", "(0, 1e6]", "default",
                         "spool (mechanical-feedback) corner frequency")
-    xs_max: float = param(5e-4, "m", "(0, 1e-2]", "default", "spool travel at rated current")
-    xs_stop: float = param(5.5e-4, "m", "(0, 1e-2]", "default", "spool end stop")
+    xs_max: float = param(5e-4, "m", "[1e-6, 1e-2]", "default", "spool travel at rated current")
+    xs_stop: float = param(5.5e-4, "m", "[1e-6, 1e-2]", "default", "spool end stop")
     tm_gain: float = param(1.0, "-", "[0, 2]", "default",
                            "torque-motor gain factor (1 = healthy; <1 demagnetisation)")
     xs_bias: float = param(0.0, "m", "[-1e-3, 1e-3]", "default",
@@ -277,6 +326,27 @@ class EHSV(Component):
     def _check_consistency(self) -> None:
         if self.xs_stop < self.xs_max:
             self._fail("xs_stop", f"must be >= ehsv.xs_max = {self.xs_max:g} m")
+        # With y = xS/xSmax the chain is  θ'' + 2ζω θ' + ω² θ = ω² (u - y),  y' = ωSP θ, so
+        # (s³ + 2ζω s² + ω² s + ω² ωSP) θ = ω² s u. Routh–Hurwitz for s³ + a2 s² + a1 s + a0
+        # (all a > 0) asks a2·a1 > a0: 2ζω·ω² > ω²·ωSP, i.e. ωSP < 2·ζTM·ωTM. At equality a pole
+        # pair sits on the imaginary axis (undamped ringing at ωTM): refused as well.
+        limit = 2.0 * self.zeta_tm * self.w_tm
+        if not self.w_sp < limit:
+            raise ParameterError(
+                f"ehsv: unstable torque-motor/spool loop: ehsv.w_sp = {self.w_sp:g} rad/s, but "
+                f"stability (Routh–Hurwitz on s^3 + 2·zeta_tm·w_tm·s^2 + w_tm^2·s + "
+                f"w_tm^2·w_sp) needs w_sp < 2·zeta_tm·w_tm = 2 × {self.zeta_tm:g} × "
+                f"{self.w_tm:g} rad/s = {limit:g} rad/s. Lower ehsv.w_sp or raise "
+                f"ehsv.zeta_tm or ehsv.w_tm."
+            )
+
+    def poles(self) -> list[complex]:
+        """Poles of the torque-motor/spool chain [rad/s] (roots of its characteristic
+        polynomial s³ + 2ζTM·ωTM·s² + ωTM²·s + ωTM²·ωSP)."""
+        import numpy as np
+
+        w, z = self.w_tm, self.zeta_tm
+        return [complex(r) for r in np.roots([1.0, 2 * z * w, w * w, w * w * self.w_sp])]
 
 
 @dataclass(frozen=True)
@@ -293,18 +363,22 @@ class Jack(Component):
     """Linear jack with inertia, viscous and dry friction and ends of travel."""
 
     section: ClassVar[str] = "jack"
-    a1: float = param(1e-3, "m^2", "(0, 1]", "default", "piston area, chamber 1")
-    a2: float = param(1e-3, "m^2", "(0, 1]", "default", "piston area, chamber 2")
+    # lower bounds: a 1 mm^2 piston and a 0.1 mm half-stroke are below any real jack; smaller
+    # values only reach the float range where forces and volumes lose their digits
+    a1: float = param(1e-3, "m^2", "[1e-6, 1]", "default", "piston area, chamber 1")
+    a2: float = param(1e-3, "m^2", "[1e-6, 1]", "default", "piston area, chamber 2")
     mass: float = param(10.0, "kg", "(0, 1e6]", "paper", "moving mass MJ")
-    xj_max: float = param(0.05, "m", "(0, 10]", "default", "end of travel (from mid-stroke)")
+    xj_max: float = param(0.05, "m", "[1e-4, 10]", "default", "end of travel (from mid-stroke)")
     v0: float = param(7e-5, "m^3", "(0, 10]", "default",
                       "chamber volume at mid-stroke incl. pipes")
     cj: float = param(1000.0, "N s/m", "[0, 1e8]", "default", "viscous friction coefficient")
     fsj: float = param(300.0, "N", "[0, 1e8]", "default", "static (breakaway) dry friction")
     fdj: float = param(200.0, "N", "[0, 1e8]", "default", "dynamic dry friction")
-    eta_opp: float = param(1.0, "-", "(0, 1]", "default",
+    # load-dependent friction is |FR|·(1/eta - 1): eta = 0.01 is already 99 x the load; below
+    # it the friction overflows (eta -> 0 is a seized jack, not an efficiency)
+    eta_opp: float = param(1.0, "-", "[0.01, 1]", "default",
                            "efficiency under opposing load (1 = no load-dependent friction)")
-    eta_aid: float = param(1.0, "-", "(0, 1]", "default",
+    eta_aid: float = param(1.0, "-", "[0.01, 1]", "default",
                            "efficiency under aiding load (1 = no load-dependent friction)")
 
     def _check_consistency(self) -> None:
@@ -325,9 +399,69 @@ class Jack(Component):
         return self.a1 == self.a2
 
 
+# Run-size limits, checked before anything is allocated or compiled. The record holds one row of
+# RECORD_SIGNALS float64 values per recorded sample (t, com, fr, psr, current, xs, xj, dxj, p12,
+# p1, p2, qj). STEPS_PER_SECOND is an order of magnitude of the compiled bench on one core (the
+# simplified models; HF is several times slower), used only for the time estimates in messages.
+RECORD_SIGNALS = 12
+MAX_STEPS = 1e10
+WARN_STEPS = 1e8
+MAX_RECORD_BYTES = 4e9
+STEPS_PER_SECOND = 5e7
+
+
+@dataclass(frozen=True)
+class RunSize:
+    """Size of one bench run, estimated before it starts.
+
+    Attributes
+    ----------
+    n_steps : float
+        Solver steps, t_end / dt (a float: it may be huge).
+    n_rows : float
+        Recorded samples (rows of the record).
+    record_bytes : float
+        Memory of the record, n_rows x RECORD_SIGNALS x 8 B [B].
+    est_seconds : float
+        Rough wall time at STEPS_PER_SECOND [s].
+    """
+
+    n_steps: float
+    n_rows: float
+    record_bytes: float
+    est_seconds: float
+
+    def __str__(self) -> str:
+        return (f"{self.n_steps:.3g} steps, {self.n_rows:.3g} recorded rows "
+                f"({_bytes(self.record_bytes)}), about {_duration(self.est_seconds)} at "
+                f"{STEPS_PER_SECOND:.0e} steps/s")
+
+
+def _bytes(n: float) -> str:
+    for unit, f in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def _duration(s: float) -> str:
+    if not math.isfinite(s):
+        return "forever"
+    for unit, f in (("years", 3.15e7), ("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if s >= f:
+            return f"{s / f:.3g} {unit}"
+    return f"{s:.2g} s"
+
+
 @dataclass(frozen=True)
 class Numerics(Component):
-    """Fixed-step integration settings."""
+    """Fixed-step integration settings.
+
+    Besides each value's range, the combination must make a run: ``t_end >= dt`` (at least one
+    step), ``record_dt <= t_end`` (at least one recorded interval), at most :data:`MAX_STEPS`
+    steps and a record of at most :data:`MAX_RECORD_BYTES`. :meth:`advisories` lists what is
+    allowed but worth a warning (over :data:`WARN_STEPS` steps, ``record_dt < dt``).
+    """
 
     section: ClassVar[str] = "numerics"
     dt: float = param(1e-5, "s", "(0, 1e-2]", "default", "solver step")
@@ -339,6 +473,56 @@ class Numerics(Component):
                              "limit HF port pressures at the cavitation floor Pvap - 101325 Pa")
     variable_capacity: bool = param(True, "-", None, "default",
                                     "chamber volumes vary with XJ (C5q, HF)")
+
+    def _check_consistency(self) -> None:
+        if self.t_end < self.dt:
+            self._fail("t_end", f"is shorter than one solver step numerics.dt = {self.dt:g} s; "
+                                "a run needs t_end >= dt")
+        if self.record_dt > self.t_end:
+            self._fail("record_dt", f"exceeds numerics.t_end = {self.t_end:g} s: the record "
+                                    "would hold only the initial sample; choose record_dt <= "
+                                    "t_end")
+        size = self.run_size()
+        if not size.n_steps <= MAX_STEPS:
+            raise ParameterError(
+                f"numerics: t_end / dt = {self.t_end:g} s / {self.dt:g} s = {size.n_steps:.3g} "
+                f"steps is above the limit of {MAX_STEPS:.0e} steps (about "
+                f"{_duration(size.est_seconds)} at {STEPS_PER_SECOND:.0e} steps/s); raise "
+                f"numerics.dt to at least {self.t_end / MAX_STEPS:.3g} s or shorten "
+                "numerics.t_end"
+            )
+        if size.record_bytes > MAX_RECORD_BYTES:
+            need = self.t_end * RECORD_SIGNALS * 8 / MAX_RECORD_BYTES
+            raise ParameterError(
+                f"numerics: the record would hold {size.n_rows:.3g} rows x {RECORD_SIGNALS} "
+                f"signals x 8 B = {_bytes(size.record_bytes)}, above the limit of "
+                f"{_bytes(MAX_RECORD_BYTES)}; raise numerics.record_dt (now {self.record_dt:g} s) "
+                f"to at least {need:.3g} s or shorten numerics.t_end"
+            )
+
+    @property
+    def rec_every(self) -> int:
+        """Steps between recorded samples (a record_dt below dt records every step)."""
+        return max(1, int(round(self.record_dt / self.dt)))
+
+    def run_size(self) -> RunSize:
+        """Steps, recorded rows, record memory and a rough wall time of one run."""
+        n = self.t_end / self.dt  # may be inf for a denormal dt: compare, never int() it
+        every = max(1.0, round(self.record_dt / self.dt)) if math.isfinite(n) else 1.0
+        rows = math.floor(n / every) + 1.0 if math.isfinite(n) else math.inf
+        return RunSize(n, rows, rows * RECORD_SIGNALS * 8.0, n / STEPS_PER_SECOND)
+
+    def advisories(self) -> list[str]:
+        """Allowed but suspicious settings, as messages (empty when all is ordinary)."""
+        out = []
+        size = self.run_size()
+        if size.n_steps > WARN_STEPS:
+            out.append(f"numerics: long run: {size}; raise numerics.dt or shorten "
+                       "numerics.t_end for a quicker result")
+        if self.record_dt < self.dt:
+            out.append(f"numerics.record_dt = {self.record_dt:g} s is below numerics.dt = "
+                       f"{self.dt:g} s: every step is recorded (record interval = dt)")
+        return out
 
 
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (

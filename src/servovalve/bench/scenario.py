@@ -2,16 +2,28 @@
 
 A scenario file has one ``[section]`` per parameter table (``fluid``, ``supply``, ``hf``,
 ``gains``, ``ehsv``, ``controller``, ``jack``, ``numerics``; see ``servovalve params``), a
-``[scenario]`` header (``name``, ``description``, ``gains = "analytic" | "fit"``) and
-``[profiles.com|fr|psr]``. Only values that differ from the defaults need to be written.
-Unknown sections or keys are errors naming the key. The paper's scenario ships with the package
-(``paper.toml``) and is the default.
+``[scenario]`` header (``name``, ``description``, ``gains = "analytic" | "fit"``,
+``base = "paper" | "none"``) and ``[profiles.com|fr|psr]``.
+
+A file changes only what it names. By default (``base = "paper"``) it starts from the paper's
+scenario, profiles included, so a file holding only ``[jack] mass = 20.0`` is the paper's run with
+a 20 kg mass. With ``base = "none"`` it starts from nothing: every value not written takes its
+parameter-table default, the command and the load are zero and the supply pressure is held at
+``supply.psr_nom``. A profile that is written replaces the base's profile as a whole.
+
+Values are SI numbers or quantity strings (``mass = "20 kg"``, ``psr_nom = "210 bar"``, profile
+times and values alike; see :mod:`servovalve.units`). Unknown sections or keys, out-of-range
+values, wrong units and malformed profiles are errors naming the key as written. The paper's
+scenario ships with the package (``paper.toml``) and is the default.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -20,12 +32,14 @@ from typing import Any
 from ..params import (
     EHSV,
     Component,
+    InputWarning,
     Controller,
     Fluid,
     HFGeometry,
     Jack,
     Numerics,
     ParameterError,
+    RunSize,
     SimplifiedGains,
     Supply,
 )
@@ -41,6 +55,19 @@ SECTIONS: dict[str, type[Component]] = {
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
 GAIN_MODES = ("analytic", "fit")
+BASES = ("paper", "none")
+SCENARIO_KEYS = ("name", "description", "gains", "base")
+
+# Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
+# * fr: |FR| <= 1e8 N, the bound of the friction forces in the jack table; a larger load cannot
+#   be balanced by any jack whose friction the table accepts, and reaches the float range where
+#   the force balance loses all digits of the hydraulic force (A·P12 ~ 1e4 N);
+# * psr: [0, 1e9] Pa, the range of supply.psr_nom (0 = supply lost);
+# * com: |Com| <= 10·jack.xj_max: a command beyond ten strokes is no test of the jack, it is a
+#   unit mistake (mm typed as m); checked against this scenario's jack.
+FR_MAX = 1e8
+PSR_MAX = 1e9
+COM_STROKES = 10.0
 
 
 @dataclass(frozen=True)
@@ -72,23 +99,54 @@ class Scenario:
                 f"scenario.gains = {self.gains_mode!r}: choose one of {', '.join(GAIN_MODES)}"
             )
         SimplifiedGains._reject_unknown(self.gains_overrides)
+        for k in PROFILES:
+            if not isinstance(getattr(self, k), Profile):
+                raise ParameterError(f"profiles.{k} must be a Profile, got "
+                                     f"{type(getattr(self, k)).__name__}")
         if self.psr.min() < 0:
             raise ParameterError(
                 f"profiles.psr: supply pressure must be >= 0 Pa (min {self.psr.min():g} Pa)"
             )
+        _bound(self.psr, 0.0, PSR_MAX, "Pa", "the range of supply.psr_nom")
+        _bound(self.fr, -FR_MAX, FR_MAX, "N", "the bound of the jack's friction forces")
+        lim = COM_STROKES * self.jack.xj_max
+        _bound(self.com, -lim, lim, "m",
+               f"{COM_STROKES:g} x jack.xj_max = {COM_STROKES:g} x {self.jack.xj_max:g} m")
 
     # ---- construction ------------------------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
-        """Build from the nested structure of a scenario file."""
-        # the defaults, with every table of ``data`` applied by the one validating merge
-        return cls().updated(data)
+        """Build from the nested structure of a scenario file.
+
+        The file changes only what it names: it starts from the paper's scenario, or from
+        nothing (table defaults, zero command and load, PSR held at ``supply.psr_nom``) when
+        ``[scenario] base = "none"``. Bare numbers that look like a unit mistake (``psr_nom =
+        210``) give an :class:`~servovalve.units.ImplausibleValueWarning`.
+        """
+        if not isinstance(data, dict):
+            raise ParameterError(f"a scenario must be a table (dict), got {type(data).__name__}")
+        head = data.get("scenario", {})
+        if not isinstance(head, dict):
+            raise ParameterError("[scenario] must be a table (name, description, gains, base)")
+        base = head.get("base", "paper")
+        if base not in BASES:
+            raise ParameterError(f"scenario.base = {base!r}: choose \"paper\" (start from the "
+                                 "paper's scenario, the default) or \"none\" (start from the "
+                                 "parameter-table defaults)")
+        _warn_implausible(data)
+        if base == "paper":
+            return default_scenario().updated(data)
+        sc = cls().updated(data)
+        if "psr" not in (data.get("profiles") or {}):  # hold the supply at its nominal value
+            sc = dataclasses.replace(sc, psr=Profile.constant(sc.supply.psr_nom, "profiles.psr",
+                                                              "Pa"))
+        return sc
 
     def to_dict(self) -> dict[str, Any]:
         """Nested structure that :meth:`from_dict` reads back (a full, explicit scenario)."""
         d: dict[str, Any] = {
             "scenario": {"name": self.name, "description": self.description,
-                         "gains": self.gains_mode},
+                         "gains": self.gains_mode, "base": "none"},
         }
         for sec in SECTIONS:
             if sec == "gains":
@@ -102,6 +160,9 @@ class Scenario:
     def updated(self, overrides: dict[str, Any] | None = None, **sections: Any) -> Scenario:
         """Copy with overrides merged in (same nesting as the TOML file).
 
+        Only the values named change; a profile named is replaced as a whole. Values may be
+        numbers (SI) or quantity strings (``{"jack": {"mass": "20 kg"}}``).
+
         Examples
         --------
         >>> s = default_scenario().updated({"jack": {"mass": 20.0}}, numerics={"dt": 5e-6})
@@ -112,27 +173,31 @@ class Scenario:
         kw: dict[str, Any] = {}
         for sec, vals in over.items():
             if not isinstance(vals, dict):
-                raise ParameterError(f"override for [{sec}] must be a table (dict)")
+                raise ParameterError(f"[{sec}] must be a table of key = value lines, got "
+                                     f"{sec} = {vals!r}")
             if sec == "profiles":
                 bad = sorted(set(vals) - set(PROFILES))
                 if bad:
                     raise ParameterError(f"unknown profile(s) profiles.{', profiles.'.join(bad)}; "
                                          f"known: {', '.join(PROFILES)}")
                 for k, tab in vals.items():
-                    kw[k] = tab if isinstance(tab, Profile) else _profile_from_table(
-                        tab, f"profiles.{k}", PROFILES[k][0])
+                    kw[k] = Profile.from_table(tab, f"profiles.{k}", PROFILES[k][0],
+                                               check="profiles.psr" if k == "psr" else None)
             elif sec == "scenario":
-                bad = sorted(set(vals) - {"name", "description", "gains"})
+                bad = sorted(set(vals) - set(SCENARIO_KEYS))
                 if bad:
                     raise ParameterError(f"unknown key(s) scenario.{', scenario.'.join(bad)}; "
-                                         "known: name, description, gains")
+                                         f"known: {', '.join(SCENARIO_KEYS)}")
                 for key, field_name in (("name", "name"), ("description", "description"),
                                         ("gains", "gains_mode")):
                     if key in vals:
                         kw[field_name] = str(vals[key])
             elif sec == "gains":
                 SimplifiedGains._reject_unknown(vals)
-                kw["gains_overrides"] = {**self.gains_overrides, **vals}
+                # validated now (one by one), not only when a valve is built
+                tmp = SimplifiedGains().replace(**vals)
+                kw["gains_overrides"] = {**self.gains_overrides,
+                                         **{k: getattr(tmp, k) for k in vals}}
             elif sec in SECTIONS:
                 kw[sec] = getattr(self, sec).replace(**vals)
             else:
@@ -140,6 +205,48 @@ class Scenario:
                 raise ParameterError(f"unknown scenario section(s) {sec}; "
                                      f"known: {', '.join(known)}")
         return dataclasses.replace(self, **kw)
+
+    # ---- checks ------------------------------------------------------------------------
+    def run_size(self) -> RunSize:
+        """Estimated size of one run of this scenario (steps, recorded rows, memory, time).
+
+        Construction already refuses absurd sizes (:class:`~servovalve.params.Numerics`);
+        batches multiply ``record_bytes`` by their number of runs.
+        """
+        return self.numerics.run_size()
+
+    def advisories(self) -> list[str]:
+        """Allowed but suspicious settings of this scenario, as messages."""
+        out = list(self.numerics.advisories())
+        lim = self.jack.xj_max
+        peak = max(abs(self.com.min()), abs(self.com.max()))
+        if peak > lim:
+            out.append(f"profiles.com reaches {peak:g} m, beyond the end of travel jack.xj_max = "
+                       f"{lim:g} m: the jack will sit at its stop (commands are in m; "
+                       f"{peak * 1e3:g} mm was typed?)" if peak > 2 * lim else
+                       f"profiles.com reaches {peak:g} m, beyond the end of travel "
+                       f"jack.xj_max = {lim:g} m: the jack will sit at its stop")
+        return out
+
+    def check(self, *, warn: bool = True) -> list[str]:
+        """Check the scenario as a whole before a run; return (and warn) the advisories.
+
+        Every refusal (out-of-range values, unstable EHSV, a run of fewer than one step or of an
+        absurd size, profiles out of bounds) already happened at construction as a
+        :class:`~servovalve.params.ParameterError`; this adds the warnings worth showing once
+        per run: long runs (with their estimated time), ``record_dt < dt``, a command beyond the
+        jack's travel. Call it from the code that starts a run or a batch.
+
+        Parameters
+        ----------
+        warn : bool
+            Also emit each message as an :class:`~servovalve.params.InputWarning`.
+        """
+        msgs = self.advisories()
+        if warn:
+            for m in msgs:
+                warnings.warn(m, InputWarning, stacklevel=2)
+        return msgs
 
     # ---- derived -----------------------------------------------------------------------
     def valve(self, gains_mode: str | None = None) -> Valve:
@@ -157,23 +264,42 @@ class Scenario:
     @property
     def rec_every(self) -> int:
         """Steps between recorded samples (a record_dt below dt records every step)."""
-        return max(1, int(round(self.numerics.record_dt / self.numerics.dt)))
+        return self.numerics.rec_every
 
 
-def _profile_from_table(tab: Any, name: str, unit: str) -> Profile:
-    if isinstance(tab, (int, float)) and not isinstance(tab, bool):
-        return Profile.constant(float(tab), name, unit)
-    if not isinstance(tab, dict):
-        raise ParameterError(f"{name} must be a table with t/v or initial/steps")
-    keys = set(tab)
-    if keys == {"t", "v"}:
-        return Profile(tab["t"], tab["v"], name, unit)
-    if keys <= {"initial", "steps"} and "initial" in keys:
-        return Profile.steps(float(tab["initial"]), tab.get("steps", []), name, unit)
-    raise ParameterError(
-        f"{name}: give either t = [...] and v = [...], or initial = x and steps = [[t, v], ...]"
-        f" (got keys {', '.join(sorted(keys))})"
-    )
+def _bound(p: Profile, lo: float, hi: float, unit: str, why: str) -> None:
+    bad = (p.v < lo) | (p.v > hi)
+    if bad.any():
+        from ..units import unit_hint
+
+        k = int(bad.argmax())
+        hint = unit_hint(float(p.v[k]), unit, lambda x: lo <= x <= hi)
+        raise ParameterError(
+            f"{p.name}: value {p.v[k]:g} {unit} (at t = {p.t[k]:g} s) is outside "
+            f"[{lo:g}, {hi:g}] {unit} ({why})" + (f"; {hint}" if hint else "")
+        )
+
+
+def _warn_implausible(data: dict[str, Any]) -> None:
+    """Warn for bare numbers of a scenario file that look like a unit mistake."""
+    from ..units import ImplausibleValueWarning, check_plausible, is_bare_number
+
+    for sec, vals in data.items():
+        if sec not in SECTIONS or not isinstance(vals, dict):
+            continue
+        for key, v in vals.items():
+            bare = is_bare_number(v) or (isinstance(v, str) and _is_float(v))
+            if bare:
+                msg = check_plausible(f"{sec}.{key}", float(v), f"{sec}.{key}")
+                if msg:
+                    warnings.warn(msg, ImplausibleValueWarning, stacklevel=3)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
@@ -191,9 +317,21 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ParameterError(f"{where}: not valid TOML: {e}") from None
-    return Scenario.from_dict(data)
+    if path is None:
+        return _paper(text)
+    try:
+        return Scenario.from_dict(data)
+    except ParameterError as exc:
+        raise type(exc)(f"{where}: {exc}") from None
+
+
+@functools.lru_cache(maxsize=1)
+def _paper(text: str) -> Scenario:
+    # the shipped file is complete (base = "none"); parsed once, Scenario is immutable
+    return Scenario.from_dict(tomllib.loads(text))
 
 
 def default_scenario() -> Scenario:
-    """The paper's scenario (SPEC §5.2)."""
+    """The paper's scenario: position steps, a 4000 N load step, a supply dip (``paper.toml``).
+    """
     return load_scenario(None)
