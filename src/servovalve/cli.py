@@ -8,9 +8,12 @@ Layout of this module:
 3. one section per command (``characteristic``, ``params``, ``models``; later ``simulate``,
    ``compare``, ``demo``, ``study``).
 
-Every value on the command line is in SI units (m, m^3/s, Pa). Bad input is reported as a click
-error naming the option, never as a traceback; :class:`~servovalve.params.ParameterError` raised
-by the library is turned into a clean error by :func:`cli_errors`.
+A bare number on the command line is SI (m, m^3/s, Pa, s); a quantity with a unit (``"210 bar"``,
+``"-0.3:0.3:601 mm"``) is converted by :mod:`servovalve.units`. Option bounds come from the
+parameter tables. Bad input is reported as a click error naming the option, never as a
+traceback; :class:`~servovalve.params.ParameterError` raised by the library is turned into a
+clean error by :func:`cli_errors`. Input warnings (a bare number that looks like a unit mistake,
+a long run) are printed as ``warning: ...`` on stderr.
 """
 
 from __future__ import annotations
@@ -66,81 +69,208 @@ def _to_float(text: str) -> float:
         raise ValueError(f"{text.strip()!r} is not a number") from None
 
 
+def _has_unit(text: str) -> bool:
+    """True if ``text`` is not a plain number (so it should carry a unit)."""
+    try:
+        float(text.strip())
+    except ValueError:
+        return True
+    return False
+
+
+def _quantity(text: str, unit: str, name: str) -> float:
+    """A number (SI) or a quantity string (``"210 bar"``) -> float in ``unit``; ValueError."""
+    if not unit or not _has_unit(text):
+        return _to_float(text)
+    from .units import UnitError, parse_quantity
+
+    try:
+        return parse_quantity(text, unit, name)
+    except UnitError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def table_field(path: str):
+    """The parameter-table field ``section.name`` (its metadata holds unit and bounds)."""
+    import dataclasses
+
+    from .bench.scenario import SECTIONS
+
+    sec, name = path.split(".")
+    return {f.name: f for f in dataclasses.fields(SECTIONS[sec])}[name]
+
+
 class FiniteFloat(click.ParamType):
-    """A finite float, optionally bounded: ``FiniteFloat(lo=0, lo_open=True)`` is (0, inf)."""
+    """A finite float, optionally bounded, in SI or with a unit (``"210 bar"``).
+
+    ``FiniteFloat(lo=0, lo_open=True, unit="Pa")`` is (0, inf) Pa;
+    ``FiniteFloat.of("numerics.dt")`` takes unit and bounds from the parameter table, so the
+    command line and the table cannot disagree. With ``check`` (a key of
+    :data:`servovalve.units.PLAUSIBLE`) a bare number that looks like a unit mistake warns.
+    """
 
     name = "number"
 
     def __init__(self, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False,
-                 unit: str = "") -> None:
-        self.lo, self.hi, self.lo_open, self.unit = lo, hi, lo_open, unit
+                 unit: str = "", hi_open: bool = False, check: str | None = None,
+                 where: str = "") -> None:
+        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
+        self.unit, self.check, self.where = unit, check, where
+
+    @classmethod
+    def of(cls, path: str, check: str | None = None) -> FiniteFloat:
+        """Unit and bounds of the table parameter ``path`` (``"numerics.dt"``)."""
+        f = table_field(path)
+        b = f.metadata["bounds"]
+        return cls(b.lo, b.hi, b.lo_open, f.metadata["unit"], b.hi_open, check, path)
+
+    def _bounds(self) -> str:
+        lo = "(" if self.lo_open or self.lo == -math.inf else "["
+        hi = ")" if self.hi_open or self.hi == math.inf else "]"
+        return f"{lo}{self.lo:g}, {self.hi:g}{hi}"
+
+    def _inside(self, x: float) -> bool:
+        lo_ok = x > self.lo if self.lo_open else x >= self.lo
+        hi_ok = x < self.hi if self.hi_open else x <= self.hi
+        return math.isfinite(x) and lo_ok and hi_ok
 
     def convert(self, value, param, ctx):
         if isinstance(value, float):
-            x = value
-        else:
-            try:
-                x = _to_float(str(value))
-            except ValueError as exc:
-                self.fail(str(exc), param, ctx)
-        ok = math.isfinite(x) and (x > self.lo if self.lo_open else x >= self.lo) and x <= self.hi
-        if not ok:
-            lo = "(" if self.lo_open or self.lo == -math.inf else "["
-            hi = ")" if self.hi == math.inf else "]"
+            return value
+        label = param.opts[0] if param is not None and param.opts else self.where or "value"
+        text = str(value)
+        try:
+            x = _quantity(text, self.unit, label)
+        except ValueError as exc:
+            self.fail(str(exc), param, ctx)
+        bare = not _has_unit(text)
+        if not self._inside(x):
             unit = f" {self.unit}" if self.unit else ""
-            self.fail(f"{x:g}{unit} is out of range {lo}{self.lo:g}, {self.hi:g}{hi}{unit}",
-                      param, ctx)
+            from_table = f" ({self.where})" if self.where else ""
+            hint = ""
+            if bare and math.isfinite(x) and self.unit:
+                from .units import unit_hint
+
+                hint = unit_hint(x, self.unit, self._inside)
+            self.fail(f"{x:g}{unit} is out of range {self._bounds()}{unit}{from_table}"
+                      + (f"; {hint}" if hint else ""), param, ctx)
+        if bare and self.check:
+            _warn_plausible(self.check, [x], label)
         return x
 
 
+def _warn_plausible(key: str, values, label: str) -> None:
+    """One warning for the most implausible of bare ``values`` (if any)."""
+    import warnings
+
+    from .units import ImplausibleValueWarning, check_plausible
+
+    for x in sorted(values, key=abs, reverse=True):
+        msg = check_plausible(key, float(x), label)
+        if msg:
+            warnings.warn(msg, ImplausibleValueWarning, stacklevel=2)
+            return
+
+
 class FloatGrid(click.ParamType):
-    """A list ``V1,V2,...`` of finite numbers or, if ``ranges``, a grid ``START:STOP:N``."""
+    """A list ``V1,V2,...`` of finite numbers or, if ``ranges``, a grid ``START:STOP:N``.
+
+    Values are SI, or carry a unit: after every value (``"-0.3 mm,0.3 mm"``) or once at the end
+    for all of them (``"-0.3,0,0.3 mm"``, ``"-0.3:0.3:601 mm"``).
+    """
 
     name = "list"
 
-    def __init__(self, ranges: bool = True) -> None:
-        self.ranges = ranges
+    def __init__(self, ranges: bool = True, unit: str = "", check: str | None = None) -> None:
+        self.ranges, self.unit, self.check = ranges, unit, check
 
     def convert(self, value, param, ctx):
         if isinstance(value, np.ndarray):
             return value
         text = str(value).strip()
+        label = param.opts[0] if param is not None and param.opts else "list"
         try:
             if self.ranges and ":" in text:
-                return parse_range(text)
-            return parse_list(text)
+                out, bare = parse_range(text, self.unit, label)
+            else:
+                out, bare = parse_list(text, self.unit, label)
         except ValueError as exc:
             self.fail(str(exc), param, ctx)
+        if bare and self.check:
+            _warn_plausible(self.check, out, label)
+        return out
 
 
-def parse_list(text: str) -> np.ndarray:
-    """``"V1,V2,..."`` -> 1-D float array (finite values, at least one)."""
-    items = [t for t in text.split(",") if t.strip()]
-    if not items:
+def _split_unit(text: str, unit: str, label: str) -> tuple[str, float, bool]:
+    """``"601 mm"`` -> (``"601"``, factor of mm in ``unit``, False); a bare item -> factor 1."""
+    parts = text.strip().split(None, 1)
+    if len(parts) == 2 and unit:
+        return parts[0], _quantity(f"1 {parts[1]}", unit, f"{label} unit"), False
+    return text.strip(), 1.0, True
+
+
+def parse_list(text: str, unit: str = "", label: str = "list") -> tuple[np.ndarray, bool]:
+    """``"V1,V2,..."`` -> (1-D float array of finite values, all values bare).
+
+    A unit may follow every value, or only the last one (then it applies to all). An empty item
+    (``"1,,2"``) is an error, never dropped silently.
+    """
+    items = text.split(",")
+    problems = []
+    empty = [k + 1 for k, t in enumerate(items) if not t.strip()]
+    if len(items) == len(empty):
         raise ValueError(f"{text!r}: expected comma-separated numbers")
-    values = np.array([_to_float(t) for t in items])
-    if not np.all(np.isfinite(values)):
+    if empty:
+        problems.append(f"item {', '.join(map(str, empty))} of {len(items)} is empty "
+                        "(two commas in a row, or a trailing comma)")
+    with_unit = [_has_unit(t) and len(t.split()) == 2 for t in items]
+    common = 1.0
+    if unit and with_unit[-1] and not any(with_unit[:-1]):
+        # "-0.3,0,0.3 mm": the trailing unit applies to every value
+        last, common, _ = _split_unit(items[-1], unit, label)
+        items = [*items[:-1], last]
+    values = []
+    for t in items:
+        if not t.strip():
+            continue
+        try:
+            values.append(_quantity(t, unit, label) * common)
+        except ValueError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise ValueError(f"{text!r}: " + "; ".join(problems))
+    arr = np.array(values)
+    if not np.all(np.isfinite(arr)):
         raise ValueError(f"{text!r}: every value must be finite")
-    return values
+    return arr, common == 1.0 and not any(with_unit)
 
 
-def parse_range(text: str) -> np.ndarray:
-    """``"START:STOP:N"`` -> ``numpy.linspace(START, STOP, N)``, START < STOP, N >= 2."""
+def parse_range(text: str, unit: str = "", label: str = "range") -> tuple[np.ndarray, bool]:
+    """``"START:STOP:N [unit]"`` -> (``numpy.linspace(START, STOP, N)``, all bare).
+
+    START < STOP, 2 <= N <= 1e6; a unit after N applies to START and STOP, or START and STOP
+    carry their own (``"-0.3 mm:0.3 mm:601"``).
+    """
     parts = text.split(":")
     if len(parts) != 3:
         raise ValueError(f"{text!r}: expected START:STOP:N")
-    start, stop = _to_float(parts[0]), _to_float(parts[1])
+    n_text, factor, bare = _split_unit(parts[2], unit, label)
+    if not bare and (_has_unit(parts[0]) or _has_unit(parts[1])):
+        raise ValueError(f"{text!r}: give the unit once after N, or after START and STOP")
+    start = _quantity(parts[0], unit, label) * factor
+    stop = _quantity(parts[1], unit, label) * factor
+    bare = bare and not (_has_unit(parts[0]) or _has_unit(parts[1]))
     try:
-        n = int(parts[2].strip())
+        n = int(n_text)
     except ValueError:
-        raise ValueError(f"{text!r}: N = {parts[2].strip()!r} is not an integer") from None
+        raise ValueError(f"{text!r}: N = {n_text!r} is not an integer") from None
     if not (math.isfinite(start) and math.isfinite(stop)):
         raise ValueError(f"{text!r}: START and STOP must be finite")
     if not start < stop:
         raise ValueError(f"{text!r}: START must be less than STOP")
     if not 2 <= n <= 1_000_000:
         raise ValueError(f"{text!r}: N must be between 2 and 1000000")
-    return np.linspace(start, stop, n)
+    return np.linspace(start, stop, n), bare
 
 
 def out_option(default: str = "out") -> Callable:
@@ -228,13 +358,40 @@ format_option = click.option("--format", "fmt", type=click.Choice(["text", "md",
 # --------------------------------------------------------------------------------------------
 
 
+def _show_input_warnings(ctx: click.Context) -> None:
+    """For this invocation, print input warnings as ``warning: ...`` lines on stderr.
+
+    Library code warns with :class:`~servovalve.params.InputWarning` (implausible bare numbers,
+    long runs); a command-line user should see one plain line, not a Python warning with its
+    source line. Other warnings keep Python's display.
+    """
+    import warnings
+
+    from .params import InputWarning
+
+    ctx.with_resource(warnings.catch_warnings())
+    warnings.simplefilter("always", InputWarning)
+    original = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, InputWarning):
+            click.echo(f"warning: {message}", err=True)
+        else:
+            original(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="servovalve")
-def main() -> None:
+@click.pass_context
+def main(ctx: click.Context) -> None:
     """Servovalve fluid-dynamic models (linear, A, C1-C5, C5q, HF) and their EHA test bench.
 
-    All values are in SI units: m, m^3/s, Pa.
+    Bare numbers are SI (m, m^3/s, Pa, s); a quantity with a unit is converted:
+    --psr "210 bar", --qj "-6:6:5 L/min", --xs "-0.3:0.3:601 mm", --dt "10 us".
     """
+    _show_input_warnings(ctx)
 
 
 # --------------------------------------------------------------------------------------------
@@ -244,17 +401,19 @@ def main() -> None:
 
 @main.command()
 @models_option()
-@click.option("--qj", type=FloatGrid(ranges=True), default=None,
-              help="Regulated flows, one curve each [m^3/s]: V1,V2,... or START:STOP:N. "
-                   "Default -1e-4,-5e-5,0,5e-5,1e-4 (±6 and ±3 L/min).")
-@click.option("--xs", type=FloatGrid(ranges=True), default=None,
-              help="Spool displacements [m]: V1,V2,... or START:STOP:N. "
-                   "Default -3e-4:3e-4:601 (1 µm steps).")
-@click.option("--psr", type=FiniteFloat(lo=0.0, lo_open=True, unit="Pa"), default=20e6,
-              show_default=True, help="Supply minus return pressure PSR [Pa].")
+@click.option("--qj", type=FloatGrid(ranges=True, unit="m^3/s", check="qj"), default=None,
+              help="Regulated flows, one curve each [m^3/s]: V1,V2,... or START:STOP:N, SI or "
+                   "with a unit (\"-6:6:5 L/min\"). Default -1e-4,-5e-5,0,5e-5,1e-4 (±6 and "
+                   "±3 L/min).")
+@click.option("--xs", type=FloatGrid(ranges=True, unit="m", check="xs"), default=None,
+              help="Spool displacements [m]: V1,V2,... or START:STOP:N, SI or with a unit "
+                   "(\"-0.3:0.3:601 mm\"). Default -3e-4:3e-4:601 (1 µm steps).")
+@click.option("--psr", type=FiniteFloat.of("supply.psr_nom", check="psr"), default=20e6,
+              show_default=True,
+              help="Supply minus return pressure PSR [Pa], or with a unit (\"210 bar\").")
 @click.option("--clk", type=FiniteFloat(unit="m^3/(s Pa)"), default=0.0, show_default=True,
               help="Port-to-port leakage CLk [m^3/(s Pa)], for the simplified gains and the HF "
-                   "geometry alike.")
+                   "geometry alike; range [0, 1e-9].")
 @click.option("--plot/--no-plot", default=True, show_default=True, help="Also write the PNG.")
 @out_option()
 @cli_errors
@@ -335,17 +494,61 @@ gains_option = click.option(
 LONG_RUN_STEPS = 2_000_000  # show a progress bar above this many steps
 
 
+def _parse_sets(ctx, param, values) -> dict[str, dict[str, str]]:
+    """``--set section.key=VALUE`` (repeatable) -> nested overrides like a scenario file."""
+    over: dict[str, dict[str, str]] = {}
+    for item in values or ():
+        key, sep, val = item.partition("=")
+        path = key.strip().split(".")
+        if not sep or len(path) != 2 or not all(path) or not val.strip():
+            raise click.BadParameter(
+                f"{item!r}: expected SECTION.KEY=VALUE, e.g. jack.mass=20 or "
+                "supply.psr_nom=\"210 bar\" (see servovalve params)", ctx, param)
+        val = val.strip()
+        # switches as TOML writes them; every other value is parsed by its table (SI or unit)
+        over.setdefault(path[0], {})[path[1]] = {"true": True, "false": False}.get(val, val)
+    return over
+
+
+set_option = click.option(
+    "--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE", callback=_parse_sets,
+    help="Change one scenario value, SI or with a unit (repeatable): --set jack.mass=\"20 kg\" "
+         "--set supply.psr_nom=\"210 bar\"; a profile as a constant: --set "
+         "profiles.psr=\"150 bar\". Keys as in `servovalve params`.")
+
+
 def _scenario(scenario_file: Path | None, dt: float | None = None,
-              record_dt: float | None = None):
+              record_dt: float | None = None, sets: dict | None = None):
+    """The scenario of a bench command: file (or the paper's), then --set, then --dt options.
+
+    Its advisories (long run, record_dt < dt, ...) are shown as warnings on stderr.
+    """
     from .bench import load_scenario
 
     sc = load_scenario(scenario_file)
-    over = {}
+    over: dict[str, dict] = {k: dict(v) for k, v in (sets or {}).items()}
+    if sets:
+        sc = _apply_sets(sc, over)
+    num = {}
     if dt is not None:
-        over["dt"] = dt
+        num["dt"] = dt
     if record_dt is not None:
-        over["record_dt"] = record_dt
-    return sc.updated(numerics=over) if over else sc
+        num["record_dt"] = record_dt
+    if num:
+        sc = sc.updated(numerics=num)
+    sc.check()
+    return sc
+
+
+def _apply_sets(sc, over: dict):
+    """Apply --set values, warning for bare numbers that look like unit mistakes."""
+    from .bench.scenario import _warn_implausible
+
+    _warn_implausible(over)
+    try:
+        return sc.updated(over)
+    except ParameterError as exc:
+        raise ParameterError(f"--set: {exc}") from None
 
 
 def _bench_figures(res, out: Path) -> list[Path]:
@@ -362,10 +565,12 @@ def _bench_figures(res, out: Path) -> list[Path]:
 @main.command()
 @models_option(default="C5q")
 @scenario_option
-@click.option("--dt", type=FiniteFloat(lo=0.0, lo_open=True, unit="s"), default=None,
-              help="Solver step [s] (default: the scenario's, 1e-5).")
-@click.option("--record-dt", type=FiniteFloat(lo=0.0, lo_open=True, unit="s"), default=None,
-              help="Recording interval [s] (default: the scenario's).")
+@click.option("--dt", type=FiniteFloat.of("numerics.dt"), default=None,
+              help="Solver step [s] or with a unit (\"10 us\") (default: the scenario's, 1e-5).")
+@click.option("--record-dt", type=FiniteFloat.of("numerics.record_dt"), default=None,
+              help="Recording interval [s] or with a unit (\"50 us\") (default: the "
+                   "scenario's).")
+@set_option
 @gains_option
 @click.option("--parquet", is_flag=True, help="Also write every signal to DIR/<model>.parquet.")
 @click.option("--plot/--no-plot", default=True, show_default=True,
@@ -374,11 +579,15 @@ def _bench_figures(res, out: Path) -> list[Path]:
               help=f"Progress bar (default: on for runs over {LONG_RUN_STEPS:.0e} steps).")
 @out_option()
 @cli_errors
-def simulate(models, scenario_file, dt, record_dt, gains, parquet, plot, progress, out):
-    """Run the EHA bench -> DIR/<model>.csv (t_s,com_m,fr_n,psr_pa,xs_m,xj_m,dxj_m_s,p12_pa)."""
+def simulate(models, scenario_file, dt, record_dt, sets, gains, parquet, plot, progress, out):
+    """Run the EHA bench -> DIR/<model>.csv (t_s,com_m,fr_n,psr_pa,xs_m,xj_m,dxj_m_s,p12_pa).
+
+    The scenario is the paper's, or --scenario FILE (which changes only what it names), then
+    each --set, then --dt/--record-dt.
+    """
     from .bench import simulate as run
 
-    sc = _scenario(scenario_file, dt, record_dt)
+    sc = _scenario(scenario_file, dt, record_dt, sets)
     show = progress if progress is not None else sc.n_steps > LONG_RUN_STEPS
     valve = sc.valve(gains)
     out = prepare_out(out)
@@ -433,10 +642,11 @@ def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=cl
 @click.option("--reference", default="HF", show_default=True, help="Reference model.")
 @gains_option
 @scenario_option
+@set_option
 @click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
 @out_option()
 @cli_errors
-def compare(models, reference, gains, scenario_file, plot, out):
+def compare(models, reference, gains, scenario_file, sets, plot, out):
     """Run every model on one scenario and valve; errors against the reference, cost.
 
     Writes DIR/comparison.csv and DIR/comparison.md (RMS and max error of XJ, DXJ, P12; wall
@@ -445,7 +655,7 @@ def compare(models, reference, gains, scenario_file, plot, out):
     from .valves import get_model
 
     get_model(reference)  # a clean error for a bad name before anything runs
-    sc = _scenario(scenario_file)
+    sc = _scenario(scenario_file, sets=sets)
     out = prepare_out(out)
     _, files = _run_comparison(models, reference, gains, sc, out, plot)
     click.echo(f"wrote {files['table_csv']}, {files['table_md']} and figures in {out}")

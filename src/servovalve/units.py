@@ -16,7 +16,8 @@ value and the expected unit. For an angular frequency [rad/s] a frequency withou
 
 A bare number is SI, but the most common mistake is a number typed in the unit one thinks in
 (``--psr 210`` meaning 210 bar). :data:`PLAUSIBLE` lists, per quantity, the range of values a bare
-number is expected in; :func:`parse_quantity` with ``check=`` warns (:class:`ImplausibleValueWarning`)
+number is expected in; :func:`parse_quantity` with ``check=`` warns
+(:class:`ImplausibleValueWarning`)
 when a bare number lies outside it and names the unit it was probably meant in.
 """
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
+import re
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -124,7 +126,7 @@ UNIT_HINTS: dict[str, tuple[tuple[str, float], ...]] = {
 }
 
 
-def unit_hint(value: float, unit: str, fits) -> str:
+def unit_hint(value: float, unit: str, fits, most: int = 2) -> str:
     """``"did you mean 210 bar = 2.1e+07 Pa?"`` for the first units that make ``value`` fit.
 
     Parameters
@@ -143,7 +145,7 @@ def unit_hint(value: float, unit: str, fits) -> str:
     """
     opts = [f"{_num(value)} {u} = {_num(value * f)} {unit}"
             for u, f in UNIT_HINTS.get(unit, ()) if fits(value * f)]
-    return f"did you mean {' or '.join(opts[:2])}?" if opts else ""
+    return f"did you mean {' or '.join(opts[:most])}?" if opts else ""
 
 
 def check_plausible(key: str, value: float, label: str, *, hi: float | None = None) -> str | None:
@@ -169,7 +171,8 @@ def check_plausible(key: str, value: float, label: str, *, hi: float | None = No
     mag = abs(value)
     if p.lo <= mag <= top:
         return None
-    hint = unit_hint(value, p.unit, lambda v: p.lo <= abs(v) <= top)
+    # with no lower limit every smaller unit "fits": name only the nearest one
+    hint = unit_hint(value, p.unit, lambda v: p.lo <= abs(v) <= top, 2 if p.lo > 0 else 1)
     side = f"below {_num(p.lo)}" if mag < p.lo else f"above {_num(top)}"
     msg = (f"{label} {_num(value)}: {_num(value)} {p.unit} is implausible for {p.what} "
            f"({side} {p.unit}; {p.why})")
@@ -249,6 +252,11 @@ _EXAMPLES = {
 }
 
 
+_COMMON_UNITS = ("Pa", "kPa", "MPa", "GPa", "bar", "mbar", "psi", "m", "mm", "um", "cm", "s",
+                 "ms", "us", "kg", "g", "A", "mA", "L/min", "lpm", "Hz", "kHz", "rad/s", "rpm",
+                 "N", "kN", "m^3/s", "cm^3/s", "mm^2", "cm^2")
+
+
 def _kind(dim: Any) -> str:
     return _KINDS.get(str(dim), f"a quantity of dimension {dim}")
 
@@ -312,13 +320,18 @@ def _convert(text: str, unit: str, name: str) -> float:
     if not text:
         raise UnitError(f"{name} = '' is empty: give a number in {unit} or a quantity such as "
                         f"{_example(unit)}")
+    if not re.match(r"[+-]?(\d|\.\d)", text):  # no leading number: not a quantity at all
+        raise UnitError(f"{shown} must be a number in {unit} or a quantity such as "
+                        f"{_example(unit)}: {text!r} is not a number")
     try:
         q = ureg.Quantity(text)
     except pint.UndefinedUnitError as exc:
         bad = getattr(exc, "unit_names", None) or str(exc)
         bad = bad[0] if isinstance(bad, list | tuple) else bad
+        near = [u for u in _COMMON_UNITS if u.lower() == str(bad).lower()]
+        tip = f"did you mean {near[0]!r}? " if near else ""
         raise UnitError(f"{shown} must be a number in {unit} or a quantity with a known unit "
-                        f"(e.g. {_example(unit)}): unknown unit {bad!r}; units are "
+                        f"(e.g. {_example(unit)}): unknown unit {bad!r}; {tip}units are "
                         "case-sensitive (MPa, mA, L/min)") from None
     except Exception:  # pint's tokenizer raises several types for malformed text
         raise UnitError(f"{shown} must be a number in {unit} or a quantity such as "
