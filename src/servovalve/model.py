@@ -31,6 +31,26 @@ __all__ = ["EHAModel"]
 _AUX = ("i_com", "i_fr", "i_psr")  # profile indices: internal to the kernel, not states
 
 
+class _Outputs:
+    """``outputs``: every name on the class; on an instance, only what its valve model has.
+
+    The port pressures P1, P2 exist only in models with chamber states (HF); the kernel keeps
+    their slots at 0 for the others, which must not be read as a measured 0 Pa.
+    """
+
+    def __init__(self, names: tuple[str, ...], ports: tuple[str, ...]) -> None:
+        self.names, self.ports = names, ports
+
+    def __get__(self, obj: Any, owner: type | None = None) -> tuple[str, ...]:
+        if obj is None:
+            return self.names
+        from .valves.registry import HF
+
+        if obj.model.formulation == HF:
+            return self.names
+        return tuple(n for n in self.names if n not in self.ports)
+
+
 class EHAModel:
     """Position-control EHA with one valve model, stepped sample by sample.
 
@@ -52,12 +72,16 @@ class EHAModel:
         ``dxj`` [m/s], ``p12``, ``p1``, ``p2`` [Pa], and the algebraic ``qj`` [m^3/s] and
         ``current`` [A] of the last step.
     outputs : tuple of str
-        ``xj``, ``dxj``, ``xs``, ``p12``, ``p1``, ``p2`` (HF), ``qj``, ``current``.
+        ``xj``, ``dxj``, ``xs``, ``p12``, ``qj``, ``current``, and the port pressures ``p1``,
+        ``p2`` for the models that have them (HF). A model without port pressures (C5q, the
+        pressure-formulation models) does not list them and :meth:`output` omits them: they are
+        not available, never reported as 0. ``EHAModel.outputs`` (on the class) lists every
+        output any model can have.
     """
 
     inputs = ("com", "fr", "psr")
     states = tuple(n for n in K.STATE_NAMES if n not in _AUX)
-    outputs = ("xj", "dxj", "xs", "p12", "p1", "p2", "qj", "current")
+    outputs = _Outputs(("xj", "dxj", "xs", "p12", "p1", "p2", "qj", "current"), ("p1", "p2"))
 
     def __init__(self, model: str = "C5q", scenario: Scenario | None = None,
                  valve: Valve | None = None) -> None:
@@ -120,7 +144,8 @@ class EHAModel:
         return self._to_dict(st)
 
     def output(self, x: Mapping[str, float]) -> dict[str, float]:
-        """Measurable outputs of state ``x``."""
+        """Measurable outputs of state ``x`` (only those of :attr:`outputs`: no ``p1``, ``p2``
+        for a model without port pressures)."""
         return {k: float(x[k]) for k in self.outputs}
 
     # ---- helpers -------------------------------------------------------------------------
