@@ -492,12 +492,14 @@ class Numerics(Component):
                 "numerics.t_end"
             )
         if size.record_bytes > MAX_RECORD_BYTES:
-            need = self.t_end * RECORD_SIGNALS * 8 / MAX_RECORD_BYTES
+            # the smallest whole number of steps per row that fits, as the bench rounds it
+            max_rows = MAX_RECORD_BYTES // (RECORD_SIGNALS * 8) - 1
+            need = math.ceil(size.n_steps / max_rows) * self.dt * (1 + 1e-12)
             raise ParameterError(
                 f"numerics: the record would hold {size.n_rows:.3g} rows x {RECORD_SIGNALS} "
                 f"signals x 8 B = {_bytes(size.record_bytes)}, above the limit of "
                 f"{_bytes(MAX_RECORD_BYTES)}; raise numerics.record_dt (now {self.record_dt:g} s) "
-                f"to at least {need:.3g} s or shorten numerics.t_end"
+                f"to at least {need:.6g} s or shorten numerics.t_end"
             )
 
     @property
@@ -508,8 +510,11 @@ class Numerics(Component):
     def run_size(self) -> RunSize:
         """Steps, recorded rows, record memory and a rough wall time of one run."""
         n = self.t_end / self.dt  # may be inf for a denormal dt: compare, never int() it
-        every = max(1.0, round(self.record_dt / self.dt)) if math.isfinite(n) else 1.0
-        rows = math.floor(n / every) + 1.0 if math.isfinite(n) else math.inf
+        if n < 1e15:  # as the bench counts: round(t_end/dt) steps, a row every rec_every steps
+            n = float(round(n))
+            rows = float(n // self.rec_every + 1)
+        else:
+            rows = n / max(1.0, self.record_dt / self.dt) if math.isfinite(n) else math.inf
         return RunSize(n, rows, rows * RECORD_SIGNALS * 8.0, n / STEPS_PER_SECOND)
 
     def advisories(self) -> list[str]:

@@ -176,9 +176,10 @@ def check_plausible(key: str, value: float, label: str, *, hi: float | None = No
     side = f"below {_num(p.lo)}" if mag < p.lo else f"above {_num(top)}"
     msg = (f"{label} {_num(value)}: {_num(value)} {p.unit} is implausible for {p.what} "
            f"({side} {p.unit}; {p.why})")
-    msg += f"; {hint}" if hint else ""
-    return msg + f" Bare numbers are SI; write the unit to be explicit, e.g. \"{_num(value)} " \
-                 f"{_suggested_unit(value, p, top)}\"."
+    if not hint:
+        return msg + "."
+    return (msg + f"; {hint} Bare numbers are SI; write the unit to be explicit, e.g. "
+            f"\"{_num(value)} {_suggested_unit(value, p, top)}\".")
 
 
 def _suggested_unit(value: float, p: Plausible, top: float) -> str:
