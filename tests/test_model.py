@@ -60,3 +60,20 @@ def test_interface_names_and_bad_inputs():
     bad = dict(x, xj=float("nan"))
     with pytest.raises(SimulationError, match="non-finite"):
         m.next_state(bad, {})
+
+
+@pytest.mark.parametrize("name", ["C5q", "C5", "A", "HF"])
+def test_port_pressures_are_outputs_only_of_models_that_have_them(name):
+    m = EHAModel(name)
+    x = m.next_state(m.initialize(), {"com": 0.01, "fr": 500.0, "psr": 20e6}, dt=1e-3)
+    z = m.output(x)
+    assert set(z) == set(m.outputs)
+    if name == "HF":
+        assert {"p1", "p2"} <= set(m.outputs)
+        # P12 = P1 - P2 for a model with port pressures
+        assert z["p12"] == pytest.approx(z["p1"] - z["p2"], rel=1e-9, abs=1.0)
+    else:
+        # not available: never a measured-looking 0 Pa next to a real P12
+        assert "p1" not in z and "p2" not in z and "p1" not in m.outputs
+        assert abs(z["p12"]) > 1e4
+    assert {"p1", "p2"} <= set(EHAModel.outputs)  # the class lists every possible output
