@@ -165,3 +165,11 @@ def test_a_real_process_prints_one_warning_line_and_no_python_warning_format(tmp
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("warning: --psr 210:"), proc.stderr
+
+
+def test_a_coarser_dt_alone_records_every_step_without_a_warning(tmp_path):
+    r = CliRunner().invoke(main, ["simulate", "--dt", "1e-4", "--set", "numerics.t_end=0.01",
+                                  "--no-plot", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    assert "warning" not in r.stderr
+    assert len(pd.read_csv(tmp_path / "c5q.csv")) == 101

@@ -532,6 +532,10 @@ def _scenario(scenario_file: Path | None, dt: float | None = None,
     num = {}
     if dt is not None:
         num["dt"] = dt
+        if record_dt is None and sc.numerics.record_dt < dt:
+            # a coarser step than the scenario's recording interval: record every step (the
+            # same output), without a warning about a record_dt the user did not write
+            num["record_dt"] = dt
     if record_dt is not None:
         num["record_dt"] = record_dt
     if num:
