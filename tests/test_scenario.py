@@ -51,6 +51,12 @@ def test_file_overrides_only_what_it_names(tmp_path):
         ("[scenario]\nnam = 'x'\n", r"scenario\.nam"),
         ("[gains]\ngpp = 1.0\n", r"gains\.gpp"),
         ("[jack\n", r"not valid TOML"),
+        ("[jack]\ndt = 1e-5\n", r"jack\.dt.*\(dt belongs to \[numerics\]\)"),
+        ("[jack]\nmas = 3.0\n", r"did you mean jack\.mass\?"),
+        ("mass = 20.0\n", r"mass = 20.0 is not a table.*mass belongs to \[jack\]"),
+        ("name = 'x'\n", r"name belongs to \[scenario\]"),
+        ("[com]\ninitial = 0.0\n", r"profiles go under \[profiles\.com\]"),
+        ("[numerics]\ntend = 2.0\n", r"did you mean numerics\.t_end\?"),
     ],
 )
 def test_bad_scenario_files_fail_naming_the_key(tmp_path, text, match):

@@ -195,9 +195,10 @@ class Component:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - names)
         if unknown:
+            hints = [h for u in unknown if (h := where_is(u, cls.section))]
             raise ParameterError(
                 f"unknown parameter(s) {', '.join(cls.section + '.' + u for u in unknown)}; "
-                f"known: {', '.join(sorted(names))}"
+                f"known: {', '.join(sorted(names))}" + (f" ({'; '.join(hints)})" if hints else "")
             )
 
     def as_dict(self) -> dict[str, Any]:
@@ -533,6 +534,20 @@ class Numerics(Component):
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
     Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics,
 )
+
+
+def where_is(key: str, section: str = "") -> str:
+    """A hint for a misplaced or misspelt parameter ``key`` (``""`` if none comes to mind)."""
+    import difflib
+
+    homes = [c.section for c in DEFAULT_COMPONENTS
+             if c.section != section and key in {f.name for f in dataclasses.fields(c)}]
+    if homes:
+        return f"{key} belongs to [{'] or ['.join(homes)}]"
+    own = [f.name for c in DEFAULT_COMPONENTS if c.section == section
+           for f in dataclasses.fields(c)]
+    close = difflib.get_close_matches(key, own, n=1, cutoff=0.6)
+    return f"did you mean {section}.{close[0]}?" if close else ""
 
 
 def parameter_rows(components: tuple[Component, ...] | None = None) -> list[dict[str, Any]]:

@@ -32,10 +32,10 @@ from typing import Any
 from ..params import (
     EHSV,
     Component,
-    InputWarning,
     Controller,
     Fluid,
     HFGeometry,
+    InputWarning,
     Jack,
     Numerics,
     ParameterError,
@@ -173,8 +173,14 @@ class Scenario:
         kw: dict[str, Any] = {}
         for sec, vals in over.items():
             if not isinstance(vals, dict):
-                raise ParameterError(f"[{sec}] must be a table of key = value lines, got "
-                                     f"{sec} = {vals!r}")
+                from ..params import where_is
+
+                home = (f"{sec} belongs to [scenario]" if sec in SCENARIO_KEYS
+                        else where_is(sec))
+                raise ParameterError(
+                    f"{sec} = {vals!r} is not a table: values go under their [section]"
+                    + (f" ({home}: write it there)" if home else
+                       f" (sections: {', '.join([*SECTIONS, 'scenario', 'profiles'])})"))
             if sec == "profiles":
                 bad = sorted(set(vals) - set(PROFILES))
                 if bad:
@@ -202,8 +208,9 @@ class Scenario:
                 kw[sec] = getattr(self, sec).replace(**vals)
             else:
                 known = sorted(set(SECTIONS) | {"scenario", "profiles"})
+                tip = f" (profiles go under [profiles.{sec}])" if sec in PROFILES else ""
                 raise ParameterError(f"unknown scenario section(s) {sec}; "
-                                     f"known: {', '.join(known)}")
+                                     f"known: {', '.join(known)}{tip}")
         return dataclasses.replace(self, **kw)
 
     # ---- checks ------------------------------------------------------------------------
