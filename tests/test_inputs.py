@@ -212,7 +212,8 @@ def test_profile_typos_are_named_as_written(tab, fragments):
     ("psr", {"initial": -1.0}, "supply pressure must be >= 0"),
 ])
 def test_profile_values_have_physical_bounds(prof, tab, fragment):
-    with pytest.raises(ParameterError) as exc:
+    with pytest.raises(ParameterError) as exc, warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)  # 1e12 Pa also warns as implausible
         default_scenario().updated(profiles={prof: tab})
     assert fragment in str(exc.value)
 
