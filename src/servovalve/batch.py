@@ -373,6 +373,10 @@ class BatchResult:
         return self
 
 
+#: Largest decimated record a batch may hold in memory [bytes].
+MAX_BATCH_RECORD_BYTES = 8e9
+
+
 @dataclass
 class _Prepared:
     model: ValveModel
@@ -487,6 +491,17 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             sc = sc.updated(numerics={"record_dt": max(record_dt, sc.numerics.dt)})
         prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
+    seen: set[int] = set()
+    for p in prep:  # advisories once per distinct scenario object
+        if id(p.scenario) not in seen:
+            seen.add(id(p.scenario))
+            p.scenario.check()
+    rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if rec_names else 0
+    if rec_bytes > MAX_BATCH_RECORD_BYTES:
+        raise ParameterError(
+            f"the batch would record {rec_bytes / 1e9:.3g} GB of signals ({n} runs); the limit is "
+            f"{MAX_BATCH_RECORD_BYTES / 1e9:g} GB: record fewer signals, a coarser record_dt, or "
+            "split the batch")
     fvals = {f.name: np.full(n, np.nan) for f in feats}
     status = np.zeros(n, dtype=np.int64)
     t_fail = np.full(n, np.nan)

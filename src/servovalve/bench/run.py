@@ -233,6 +233,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         over["record_dt"] = record_dt
     if over:
         sc = sc.updated(numerics=over)
+    sc.check()  # warnings for allowed but suspicious settings (long runs, record_dt < dt, ...)
     vlv = valve or run_valve(m, sc, gains)
     prm = pack(m, sc, vlv, scheme)
     run_chunk = RUN_CHUNK[int(prm[LY.I.kind])]
