@@ -312,44 +312,74 @@ def new_manifest(study: Study, files: dict[str, dict[str, Any]]) -> dict[str, An
     }
 
 
+def _manifest_sum(man: dict[str, Any]) -> str:
+    body = {k: v for k, v in man.items() if k != "checksum"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def write_manifest(out: Path, man: dict[str, Any]) -> None:
+    """Write the manifest atomically with its own sha256 (``checksum``), so that any change
+    to it is detected."""
+    man["checksum"] = _manifest_sum(man)
+    _write_json(out / MANIFEST, man)
+
+
+class ManifestDamaged(StudyError):
+    """The manifest exists but cannot be trusted (unreadable, altered, inconsistent)."""
+
+
 _MANIFEST_TYPES = {"format": int, "hash": str, "n_runs": int, "n_chunks": int,
                    "chunk_size": int, "record": dict, "files": dict, "outputs": dict}
 
 
 def read_manifest(out: Path) -> dict[str, Any]:
-    """The manifest of study folder ``out``, checked for shape (one-line errors)."""
+    """The manifest of study folder ``out``, checked against its own checksum.
+
+    Raises
+    ------
+    ManifestDamaged
+        Unreadable, altered or inconsistent (a resume rebuilds it from the study).
+    StudyError
+        Absent, or written by an incompatible version.
+    """
     path = out / MANIFEST
     if not path.is_file():
         raise StudyError(f"{out} has no {MANIFEST}: it is not a study output directory")
-    lost = "restore it, or run the study again in a new --out"
     try:
         man = json.loads(path.read_bytes())
     except (OSError, ValueError) as e:
-        raise StudyError(f"{path} is damaged ({type(e).__name__}: {e}); {lost}") from None
+        raise ManifestDamaged(_damaged(out, f"{type(e).__name__}: {e}")) from None
     if not isinstance(man, dict):
-        raise StudyError(f"{path} is damaged (not a JSON object); {lost}")
-    if man.get("format") != FORMAT and isinstance(man.get("format"), int):
-        raise StudyError(f"{path} has format {man['format']}, this servovalve reads format "
-                         f"{FORMAT} (parts with checksums); run the study again in a new --out")
+        raise ManifestDamaged(_damaged(out, "not a JSON object"))
+    if "checksum" not in man and man.get("format") == 1:
+        raise StudyError(f"{path} has format {man['format']}, without part checksums; this "
+                         f"servovalve writes format {FORMAT}: run the study again in a new --out")
+    if man.get("checksum") != _manifest_sum(man):
+        raise ManifestDamaged(_damaged(out, "it does not match its own checksum"))
     for key, typ in _MANIFEST_TYPES.items():
         if not isinstance(man.get(key), typ) or isinstance(man.get(key), bool):
-            raise StudyError(f"{path} is damaged (field {key!r} missing or invalid); {lost}")
+            raise ManifestDamaged(_damaged(out, f"field {key!r} missing or invalid"))
     n, cs = man["n_runs"], man["chunk_size"]
-    if n < 1 or cs < 1 or man["n_chunks"] != -(-n // cs):
-        raise StudyError(f"{path} is damaged (n_runs, chunk_size and n_chunks disagree); "
-                         f"{lost}")
+    if man["format"] != FORMAT or n < 1 or cs < 1 or man["n_chunks"] != -(-n // cs):
+        raise ManifestDamaged(_damaged(out, "format, n_runs, chunk_size, n_chunks disagree"))
     return man
+
+
+def _damaged(out: Path, why: str) -> str:
+    return (f"{out / MANIFEST} is damaged ({why}); resume the study (servovalve study FILE "
+            f"--out {out} --resume) to rebuild it from the study file")
 
 
 def _check_same_study(man: dict[str, Any], study: Study, out: Path) -> None:
     if man["hash"] != study.hash:
         raise StudyError(
             f"cannot resume: the study file (or its scenario) changed since the study in "
-            f"{str(out)!r} was started (hash {man['hash'][:12]}… there, {study.hash[:12]}… "
-            "now); start it in a new --out directory")
+            f"{str(out)!r} was started (hash {man['hash'][:12]}… in {MANIFEST}, "
+            f"{study.hash[:12]}… now); start it in a new --out directory")
     if (man["n_runs"], man["chunk_size"]) != (study.n_runs, study.chunk_size):
-        raise StudyError(f"{out / MANIFEST} is damaged (its runs or chunk size differ from the "
-                         "study's, whose hash it carries); run the study again in a new --out")
+        raise StudyError(f"{out / MANIFEST} disagrees with the study whose hash it carries "
+                         "(runs or chunk size; another servovalve version?); run the study "
+                         "again in a new --out")
 
 
 def _chunk_range(man: dict[str, Any], i: int) -> list[int]:
@@ -456,7 +486,7 @@ def _start(study: Study, out: Path) -> dict[str, Any]:
     toml, design = study.text.encode(), parquet_bytes(study.table)
     man = new_manifest(study, {"study.toml": file_record(toml),
                                "design.parquet": file_record(design, study.n_runs)})
-    _write_json(out / MANIFEST, man)
+    write_manifest(out, man)
     _write_fixed_files(out, man, toml, design)
     return man
 
@@ -476,7 +506,7 @@ def _repair_fixed_files(study: Study, out: Path, man: dict[str, Any], notify: No
                 "design.parquet": file_record(design, study.n_runs)}
     if man["files"] != expected:  # another library version encodes the table differently
         man["files"] = expected
-        _write_json(out / MANIFEST, man)
+        write_manifest(out, man)
     for name in expected:
         problem = _damage(out / name, _read_bytes(out / name), expected[name])
         if problem and (out / name).exists():
@@ -487,7 +517,10 @@ def _repair_fixed_files(study: Study, out: Path, man: dict[str, Any], notify: No
 def _reopen(study: Study, out: Path, notify: Notify) -> tuple[dict[str, Any], list[int]]:
     """An existing study folder: check it is this study, repair what is derived, and list the
     chunks to compute (missing, uncommitted or damaged)."""
-    man = read_manifest(out)
+    try:
+        man = read_manifest(out)
+    except ManifestDamaged as e:
+        man = _rebuild_manifest(study, out, str(e).split(";")[0], notify)
     _check_same_study(man, study, out)
     _repair_fixed_files(study, out, man, notify)
     todo = []
@@ -504,11 +537,29 @@ def _reopen(study: Study, out: Path, notify: Notify) -> tuple[dict[str, Any], li
     return man, todo
 
 
+def _rebuild_manifest(study: Study, out: Path, why: str, notify: Notify) -> dict[str, Any]:
+    """A new manifest for a folder whose manifest is damaged, if nothing in the folder says it
+    holds another study: its study.toml is this study's text and every commit record carries
+    this study's hash."""
+    toml = _read_bytes(out / "study.toml")
+    hashes = set()
+    for p in (out / PARTS).glob("chunk-*.json") if (out / PARTS).is_dir() else []:
+        with contextlib.suppress(ValueError, AttributeError, OSError):
+            hashes.add(json.loads(p.read_bytes()).get("study_hash"))
+    if (toml is not None and toml != study.text.encode()) or hashes - {study.hash, None}:
+        raise StudyError(f"{why}, and the folder holds parts of another study (or another "
+                         f"version of this one): start the study in a new --out")
+    notify(f"{why}: rebuilt from the study file")
+    man = new_manifest(study, {})  # files are filled in by the repair that follows
+    write_manifest(out, man)
+    return man
+
+
 def _uncomplete(out: Path, man: dict[str, Any]) -> None:
     """The study is no longer complete: say so in the manifest, then drop its final files."""
     outputs = list(man["outputs"])
     man.update({"completed": None, "outputs": {}})
-    _write_json(out / MANIFEST, man)
+    write_manifest(out, man)
     for name in outputs:
         (out / name).unlink(missing_ok=True)
 
@@ -564,7 +615,7 @@ def finalize(study: Study, out: str | Path, man: dict[str, Any] | None = None) -
         man["outputs"][name] = file_record((out / name).read_bytes())
     man["completed"] = man.get("completed") or _now()
     man["n_failed"] = int((data.features["status"] != 0).sum())
-    _write_json(out / MANIFEST, man)
+    write_manifest(out, man)
     return [out / n for n in man["outputs"]]
 
 
