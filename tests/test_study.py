@@ -166,7 +166,7 @@ def test_study_killed_by_sigkill_resumes_without_losing_or_repeating_a_run(tmp_p
     deadline = time.monotonic() + 60
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if parts.is_dir() and len(list(parts.glob("features-*.parquet"))) >= 3:
+            if parts.is_dir() and len(list(parts.glob("chunk-*.json"))) >= 3:
                 break
             time.sleep(0.002)
         assert proc.poll() is None, "the study ended before it could be killed"
@@ -176,14 +176,15 @@ def test_study_killed_by_sigkill_resumes_without_losing_or_repeating_a_run(tmp_p
         if proc.poll() is None:
             proc.kill()
     n_st = Study.from_text(text).n_runs
-    done = len(list(parts.glob("features-*.parquet")))
+    done = len(list(parts.glob("chunk-*.json")))  # committed chunks (of one run each)
     assert 3 <= done < n_st, done
     assert not (out / "features.parquet").exists()
 
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert f"resumed: {done}" in r.stdout or "resumed:" in r.stdout
-    assert not list(parts.glob(".*tmp*"))
+    assert f"resumed: {done} runs were already complete" in r.stdout
+    assert "taking over the stale lock" in r.stderr and str(proc.pid) in r.stderr
+    assert not list(parts.glob(".*tmp*")) and not (out / ".study.lock").exists()
     d = load_results(out)
     assert list(d.features.run_id) == list(range(n_st))  # each run exactly once
     assert d.series.groupby("run_id").size().eq(501).all()
