@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from servovalve.cli import main
 from servovalve.params import ParameterError
 from servovalve.study import Study, StudyError, load_results, run_study, verify
-from servovalve.study.store import LOCK, lock_study
+from servovalve.study.lock import LOCK, lock_study
 
 TEXT = """
 [study]

@@ -39,8 +39,9 @@ See ``docs/studies.md`` for every key. The package has one module per concept:
 * :mod:`.design` — expansion into runs (grid, sweep, seeded samples), each run's scenario, and
   the validation of every run before the first chunk;
 * :mod:`.runners` — one chunk through the batch kernel, locally or on Dask; :func:`run_study`;
-* :mod:`.store` — the output directory: manifest, checksummed parts, lock, resume,
-  :func:`verify`, :func:`load_results`, :func:`finalize`.
+* :mod:`.store` — the output directory: manifest, checksummed parts, resume, :func:`verify`,
+  :func:`load_results`, :func:`finalize`;
+* :mod:`.lock` — the exclusive lock of a study folder (stale locks taken over).
 """
 
 from __future__ import annotations

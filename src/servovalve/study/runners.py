@@ -18,6 +18,7 @@ import numpy as np
 
 from ..batch import simulate_batch
 from . import store
+from .lock import Notify, lock_study
 from .spec import Study, StudyError
 
 __all__ = ["ChunkResult", "run_chunk", "run_study", "StudySummary"]
@@ -144,15 +145,16 @@ def _progress_bar(study: Study, done_before: int) -> Any:
 def run_study(study: Study, out: str | Path, *, resume: bool = False, workers: int | None = None,
               scheduler: str | Any | None = None, progress: bool = False,
               on_chunk: Callable[[int], None] | None = None,
-              notify: store.Notify | None = None) -> StudySummary:
+              notify: Notify | None = None) -> StudySummary:
     """Run (or resume) a study into directory ``out``.
 
     Parameters
     ----------
     study : Study
     out : path
-        Output directory (see :mod:`servovalve.study.store` for its layout). It is locked while
-        the study runs: a second process refuses, naming the first.
+        Output directory (see :mod:`servovalve.study.store` for its layout). It is locked
+        (:mod:`servovalve.study.lock`) while the study runs: a second process refuses, naming
+        the first.
     resume : bool
         Continue a study started in ``out``: chunks whose parts match their checksums are kept,
         the others (missing, uncommitted, damaged) computed. Without it a non-empty ``out`` is
@@ -179,7 +181,7 @@ def run_study(study: Study, out: str | Path, *, resume: bool = False, workers: i
     """
     out = Path(out)
     t_start = time.perf_counter()
-    with store.lock_study(out, notify):
+    with lock_study(out, notify):
         man, todo = store.prepare_output(study, out, resume, notify)
         done_before = study.n_runs - sum(len(study.chunk_ids(i)) for i in todo)
         bar = _progress_bar(study, done_before) if progress else None

@@ -18,51 +18,35 @@ Why it cannot lie:
 * a chunk counts as done only through its commit record, written after its parts; resume and
   :func:`verify` hash every part against it (bytes, no Parquet parsing), so a truncated, altered,
   swapped or missing part is found and its chunk computed again;
-* one process at a time: the lock file is created exclusively (``O_CREAT | O_EXCL``) and a lock
-  left by a process that no longer runs on this host is taken over, saying so;
+* one process at a time (:mod:`.lock`);
 * every problem is a one-line :class:`StudyError` naming the file and what to do.
 """
 
 from __future__ import annotations
 
 import contextlib
-import datetime
 import hashlib
 import io
 import json
-import logging
-import os
-import socket
-import uuid
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..io import atomic_write
+from .lock import LOCK, Notify, describe_holder, ensure_dir, lock_holder, log, utc_now
 from .spec import StudyError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .spec import Study
 
-__all__ = ["FORMAT", "MANIFEST", "PARTS", "LOCK", "Notify", "lock_study", "prepare_output",
-           "commit_chunk", "chunk_problem", "finalize", "StudyData", "load_results",
-           "VerifyReport", "verify", "new_manifest"]
+__all__ = ["FORMAT", "MANIFEST", "PARTS", "prepare_output", "commit_chunk", "chunk_state",
+           "chunk_problem", "finalize", "StudyData", "load_results", "VerifyReport", "verify",
+           "new_manifest", "read_manifest", "write_manifest", "ManifestDamaged"]
 
 FORMAT = 2
 MANIFEST = "manifest.json"
 PARTS = "parts"
-LOCK = ".study.lock"
 KINDS = ("series", "features")  # commit order: the features part is the last data file
-
-#: Receives the notices of a study (a stale lock taken over, leftovers removed).
-Notify = Callable[[str], None]
-
-log = logging.getLogger("servovalve.study")
-
-
-def _now() -> str:
-    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def _resume_hint(out: Path) -> str:
@@ -156,140 +140,6 @@ def remove_leftovers(out: Path) -> list[Path]:
 
 
 # --------------------------------------------------------------------------------------------
-# The lock
-# --------------------------------------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def _serialised(out: Path) -> Iterator[None]:
-    """Serialise lock checks and take-overs between processes (flock on the folder itself,
-    released by the kernel if the process dies)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX: the O_EXCL create alone
-        yield
-        return
-    fd = os.open(out, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)
-
-
-def _proc_start(pid: int) -> str | None:
-    """Start time of a process (clock ticks since boot, Linux), to tell a reused pid apart."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    fields = stat.rsplit(")", 1)[1].split()
-    return None if fields[0] == "Z" else fields[19]  # a zombie is as good as dead
-
-
-def _alive(holder: dict[str, Any]) -> bool | None:
-    """Whether the lock's owner still runs (None: on another host, cannot tell)."""
-    if holder.get("host") != socket.gethostname():
-        return None
-    pid = holder.get("pid")
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    started = holder.get("proc_start")
-    now = _proc_start(pid)
-    if Path("/proc/self/stat").exists() and now is None:
-        return False  # zombie, or gone between the two checks
-    return started is None or now is None or started == now
-
-
-def _read_lock(path: Path) -> dict[str, Any] | None:
-    """The lock's owner record; ``{}`` when the file exists but is unreadable."""
-    try:
-        holder = json.loads(path.read_text())
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError):
-        return {}
-    return holder if isinstance(holder, dict) else {}
-
-
-def _who(holder: dict[str, Any]) -> str:
-    return (f"pid {holder.get('pid')} on host {holder.get('host')!s} "
-            f"(since {holder.get('started')})")
-
-
-def _take_over_or_refuse(out: Path, holder: dict[str, Any], notify: Notify) -> None:
-    path = out / LOCK
-    if not holder:  # its writer died between creating and filling it (we hold the flock)
-        notify(f"taking over the unreadable lock file {path}")
-        path.unlink()
-        return
-    alive = _alive(holder)
-    if alive is False:
-        notify(f"taking over the stale lock {path}: {_who(holder)} is no longer running")
-        path.unlink()
-        return
-    gone = "" if alive else f"; if that process is gone, delete {path}"
-    raise StudyError(f"{out} is in use by another servovalve study: {_who(holder)}; wait for "
-                     f"it to finish{gone}")
-
-
-@contextlib.contextmanager
-def lock_study(out: Path, notify: Notify | None = None) -> Iterator[dict[str, Any]]:
-    """Hold the exclusive lock of study folder ``out`` (created if needed) in the block.
-
-    Raises
-    ------
-    StudyError
-        Another live process holds the lock (naming its pid, host and start time).
-    """
-    notify = notify or log.warning
-    _make_dir(out)
-    path = out / LOCK
-    mine = {"pid": os.getpid(), "host": socket.gethostname(), "started": _now(),
-            "proc_start": _proc_start(os.getpid()), "token": uuid.uuid4().hex}
-    with _serialised(out):
-        holder = _read_lock(path)
-        if holder is not None:
-            _take_over_or_refuse(out, holder, notify)
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:  # pragma: no cover - only without flock
-            raise StudyError(f"{out} is in use by another servovalve study ({path})") from None
-        with os.fdopen(fd, "w") as fh:
-            fh.write(json.dumps(mine))
-            fh.flush()
-            os.fsync(fh.fileno())
-    try:
-        yield mine
-    finally:
-        with _serialised(out):
-            if (_read_lock(path) or {}).get("token") == mine["token"]:
-                path.unlink()
-
-
-def lock_holder(out: Path) -> dict[str, Any] | None:
-    """The owner of ``out``'s lock if it still runs (or may: another host), else None."""
-    holder = _read_lock(Path(out) / LOCK)
-    return holder if holder and _alive(holder) is not False else None
-
-
-def _make_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise StudyError(f"--out {str(out)!r} is a file, not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise StudyError(f"cannot create the output directory {out}: {e.strerror or e}"
-                         ) from None
-
-
-# --------------------------------------------------------------------------------------------
 # The manifest
 # --------------------------------------------------------------------------------------------
 
@@ -307,7 +157,7 @@ def new_manifest(study: Study, files: dict[str, dict[str, Any]]) -> dict[str, An
         "features": {f.name: {**f.to_dict(), "unit": f.unit, "meaning": f.describe()}
                      for f in study.features},
         "record": {"signals": list(study.record), "dt": study.record_dt},
-        "servovalve_version": __version__, "created": _now(), "completed": None,
+        "servovalve_version": __version__, "created": utc_now(), "completed": None,
         "files": files, "outputs": {},
     }
 
@@ -576,7 +426,7 @@ def prepare_output(study: Study, out: str | Path, resume: bool, notify: Notify |
         uncommitted or do not match their checksums.
     """
     out, notify = Path(out), notify or log.warning
-    _make_dir(out)
+    ensure_dir(out)
     remove_leftovers(out)
     if not any(p.name != LOCK for p in out.iterdir()):
         return _start(study, out), list(range(study.n_chunks))
@@ -613,7 +463,7 @@ def finalize(study: Study, out: str | Path, man: dict[str, Any] | None = None) -
     if study.plot:
         name = _plot(study, data, out)
         man["outputs"][name] = file_record((out / name).read_bytes())
-    man["completed"] = man.get("completed") or _now()
+    man["completed"] = man.get("completed") or utc_now()
     man["n_failed"] = int((data.features["status"] != 0).sum())
     write_manifest(out, man)
     return [out / n for n in man["outputs"]]
@@ -738,4 +588,4 @@ def verify(out: str | Path) -> VerifyReport:
                 if (p := _damage(out / name, _read_bytes(out / name), rec))]
     holder = lock_holder(out)
     return VerifyReport(out, man["n_runs"], man["n_chunks"], bad, problems,
-                        _who(holder) if holder else None, bool(man["completed"]))
+                        describe_holder(holder) if holder else None, bool(man["completed"]))
