@@ -361,3 +361,31 @@ def test_results_mid_study_are_the_committed_chunks(reference, tmp_path):
     full = load_results(reference).features
     pd.testing.assert_frame_equal(d.features, full[full.run_id.isin([0, 1, 4, 5])]
                                   .reset_index(drop=True))
+
+
+def test_a_full_disk_is_one_line_and_the_study_resumes_to_the_same_bytes(reference, tmp_path,
+                                                                        monkeypatch):
+    import errno
+
+    from servovalve.study import store
+
+    real = store.atomic_write
+
+    def full(path, data, *a, **k):
+        if Path(path).name == "features-00002.parquet":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real(path, data, *a, **k)
+
+    monkeypatch.setattr(store, "atomic_write", full)
+    f = tmp_path / "s.toml"
+    f.write_text(TEXT)
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["study", str(f), "--out", str(out), "--no-progress",
+                                  "--workers", "1"])
+    assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+    assert "cannot write" in r.output and "features-00002.parquet: No space left" in r.output
+    assert "--resume" in r.output and not (out / LOCK).exists()
+    monkeypatch.setattr(store, "atomic_write", real)
+    chunks, _ = resume(out)
+    assert chunks == [2, 3]
+    assert_identical(out, reference)

@@ -49,8 +49,19 @@ from __future__ import annotations
 from .design import study_summary_rows
 from .runners import ChunkResult, StudySummary, run_chunk, run_study
 from .spec import Block, Factor, Study, StudyError, load_study, study_names
-from .store import StudyData, VerifyReport, finalize, load_results, prepare_output, verify
+from .store import (
+    FORMAT,
+    MANIFEST,
+    PARTS,
+    StudyData,
+    VerifyReport,
+    finalize,
+    load_results,
+    prepare_output,
+    verify,
+)
 
 __all__ = ["Study", "load_study", "study_names", "run_study", "load_results", "StudyData",
            "StudyError", "StudySummary", "Factor", "Block", "verify", "VerifyReport",
-           "finalize", "prepare_output", "run_chunk", "ChunkResult", "study_summary_rows"]
+           "finalize", "prepare_output", "run_chunk", "ChunkResult", "study_summary_rows",
+           "FORMAT", "MANIFEST", "PARTS"]

@@ -151,6 +151,9 @@ def lock_study(out: Path, notify: Notify | None = None) -> Iterator[dict[str, An
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:  # pragma: no cover - only without flock
             raise StudyError(f"{out} is in use by another servovalve study ({path})") from None
+        except OSError as e:
+            raise StudyError(f"cannot create the lock file {path}: {e.strerror or e} (is the "
+                             "folder writable?)") from None
         with os.fdopen(fd, "w") as fh:
             fh.write(json.dumps(mine))
             fh.flush()

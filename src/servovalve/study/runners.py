@@ -128,11 +128,24 @@ def _run_dask(study: Study, todo: Sequence[int], scheduler: Any, workers: int | 
         futures = {client.submit(run_chunk, shared, i, workers, pure=False,
                                  key=f"chunk-{i}-{study.hash[:8]}"): i for i in todo}
         for fut in as_completed(futures):
-            commit(futures[fut], fut.result())
+            commit(futures[fut], _result(fut, futures[fut]))
             fut.release()
     finally:
         if own:
             client.close()
+
+
+def _result(fut: Any, i: int) -> ChunkResult:
+    """A task's result; a lost worker or a failed task is a one-line error."""
+    try:
+        return fut.result()
+    except StudyError:
+        raise
+    except Exception as e:  # KilledWorker, CommClosedError, a worker's exception
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise StudyError(f"the Dask task of chunk {i} failed ({type(e).__name__}: {first}); the "
+                         "chunks already written are kept: resume the study with --resume"
+                         ) from None
 
 
 def _progress_bar(study: Study, done_before: int) -> Any:

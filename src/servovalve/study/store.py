@@ -82,8 +82,18 @@ def parquet_bytes(df: Any) -> bytes:
     return buf.getvalue()
 
 
+def write_file(path: Path, data: bytes | str) -> None:
+    """Write atomically; a failure (disk full, read-only folder) is a one-line error naming
+    the file, and leaves the previous version (or nothing) in place."""
+    try:
+        atomic_write(path, data)
+    except OSError as e:
+        raise StudyError(f"cannot write {path}: {e.strerror or e}; fix that (free space? write "
+                         "permission?) and resume the study with --resume") from None
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    atomic_write(path, json.dumps(data, indent=2) + "\n")
+    write_file(path, json.dumps(data, indent=2) + "\n")
 
 
 def _damage(path: Path, data: bytes | None, rec: Any) -> str | None:
@@ -253,7 +263,7 @@ def commit_chunk(out: Path, man: dict[str, Any], i: int, feats: Any, series: Any
     files = {}
     for kind in _kinds(man):
         data = parquet_bytes(frames[kind])
-        atomic_write(out / PARTS / part_name(kind, i), data)
+        write_file(out / PARTS / part_name(kind, i), data)
         files[part_name(kind, i)] = file_record(data, len(frames[kind]))
     record = {"format": FORMAT, "study_hash": man["hash"], "chunk": i,
               "run_ids": _chunk_range(man, i), "files": files}
@@ -344,8 +354,11 @@ def _start(study: Study, out: Path) -> dict[str, Any]:
 def _write_fixed_files(out: Path, man: dict[str, Any], toml: bytes, design: bytes) -> None:
     for name, data in (("study.toml", toml), ("design.parquet", design)):
         if _damage(out / name, _read_bytes(out / name), man["files"][name]):
-            atomic_write(out / name, data)
-    (out / PARTS).mkdir(exist_ok=True)
+            write_file(out / name, data)
+    try:
+        (out / PARTS).mkdir(exist_ok=True)
+    except OSError as e:
+        raise StudyError(f"cannot create {out / PARTS}: {e.strerror or e}") from None
 
 
 def _repair_fixed_files(study: Study, out: Path, man: dict[str, Any], notify: Notify) -> None:
@@ -458,7 +471,7 @@ def finalize(study: Study, out: str | Path, man: dict[str, Any] | None = None) -
     outputs = {"features.parquet": parquet_bytes(data.features),
                "features.csv": data.features.to_csv(index=False, float_format="%.9g").encode()}
     for name, b in outputs.items():
-        atomic_write(out / name, b)
+        write_file(out / name, b)
     man["outputs"] = {n: file_record(b) for n, b in outputs.items()}
     if study.plot:
         name = _plot(study, data, out)
