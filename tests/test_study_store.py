@@ -153,24 +153,20 @@ def test_damaged_part_is_never_read_as_data(reference, tmp_path):
         load_results(out)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                 HealthCheck.function_scoped_fixture])
+@settings(max_examples=int(os.environ.get("FLIP_EXAMPLES", 25)), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(pick=st.integers(0, 10**9), bit=st.integers(0, 10**9))
-def test_any_single_bit_flip_anywhere_is_repaired_or_named(reference, pick, bit):
-    """A bit flipped in any file of a finished study: resume either ends with the dataset of an
-    uninterrupted run, or refuses with one line naming the manifest, never anything else."""
+def test_any_single_bit_flip_anywhere_is_repaired(reference, pick, bit):
+    """A bit flipped in any file of a finished study (parts, commit records, manifest, design,
+    study file, final files): resume ends with the bytes of an uninterrupted run."""
     with tempfile.TemporaryDirectory() as d:
         out = copy(reference, Path(d))
         files = sorted(p for p in out.rglob("*") if p.is_file())
         victim = files[pick % len(files)]
         flip(victim, bit % (8 * victim.stat().st_size))
-        try:
-            resume(out)
-        except StudyError as e:  # only the manifest's hash field can make a study unknown
-            assert victim.name == "manifest.json" and "manifest.json" in str(e), (victim, e)
-            assert "\n" not in str(e)
-            return
+        resume(out)
         assert_identical(out, reference)
+        assert verify(out).ok
 
 
 def test_damaged_manifest_is_rebuilt_from_the_study_on_resume(reference, tmp_path):

@@ -259,6 +259,10 @@ def _kinds(man: dict[str, Any]) -> tuple[str, ...]:
 
 def commit_chunk(out: Path, man: dict[str, Any], i: int, feats: Any, series: Any) -> None:
     """Write chunk ``i``'s parts, then its commit record (sha256, size and rows of each)."""
+    first, stop = _chunk_range(man, i)
+    if list(feats["run_id"]) != list(range(first, stop)):  # a runner bug must not be committed
+        raise StudyError(f"chunk {i} came back with run ids {list(feats['run_id'])[:5]}..., "
+                         f"not {first}..{stop - 1}: nothing written for it")
     frames = {"features": feats, "series": series}
     files = {}
     for kind in _kinds(man):
@@ -287,9 +291,9 @@ def _read_commit(out: Path, man: dict[str, Any], i: int) -> dict[str, Any] | Non
     names = {part_name(k, i) for k in _kinds(man)}
     if not isinstance(rec.get("files"), dict) or set(rec["files"]) != names:
         return f"{path} is damaged (it does not list the chunk's parts)"
-    rows = rec["files"][part_name("features", i)].get("rows") if isinstance(
-        rec["files"][part_name("features", i)], dict) else None
-    if rows != want["run_ids"][1] - want["run_ids"][0]:
+    feats = rec["files"][part_name("features", i)]
+    first, stop = want["run_ids"]
+    if not isinstance(feats, dict) or feats.get("rows") != stop - first:
         return f"{path} is damaged (its features part does not hold the chunk's runs)"
     return rec
 
