@@ -171,6 +171,7 @@ def test_killed_study_second_process_refuses_then_concurrent_resumes_finish_it(t
                 break
             time.sleep(0.005)
         assert first.poll() is None, "the study ended before the test could interrupt it"
+        first.send_signal(signal.SIGSTOP)  # frozen, alive, holding the lock: as slow as can be
         # a second process while the first runs: refuses, naming the first, without a traceback
         second = subprocess.run(cli(f, out, "--resume"), capture_output=True, text=True,
                                 timeout=120)
