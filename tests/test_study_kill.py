@@ -208,3 +208,26 @@ def test_killed_study_second_process_refuses_then_concurrent_resumes_finish_it(t
     pd.testing.assert_frame_equal(d.features, r.features)
     pd.testing.assert_frame_equal(d.series, r.series)
     assert (out / "features.parquet").read_bytes() == (ref.out / "features.parquet").read_bytes()
+
+
+def test_sigterm_stops_a_study_cleanly_and_releases_the_lock(tmp_path):
+    f = tmp_path / "long.toml"
+    f.write_text(LONG)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(cli(f, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while (time.monotonic() < deadline and proc.poll() is None
+               and len(list((out / "parts").glob("chunk-*.json"))) < 2):
+            time.sleep(0.005)
+        assert proc.poll() is None, "the study ended before the test could interrupt it"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1 and "Aborted!" in err and "Traceback" not in err
+    assert not (out / ".study.lock").exists() and not list(out.rglob(".*.tmp*"))
+    r = subprocess.run(cli(f, out, "--resume"), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "stale lock" not in r.stderr and verify(out).ok
