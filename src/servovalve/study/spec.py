@@ -25,6 +25,10 @@ from ..params import ParameterError
 from ..valves.registry import get_model
 from . import design
 
+__all__ = ["StudyError", "Factor", "Block", "Study", "load_study", "study_names",
+           "parse_block", "factor_values", "factor_distribution", "record_signals",
+           "resolve_scenario", "reject_unknown"]
+
 TOP_SECTIONS = ("design", "features", "overrides", "plot", "record", "study")
 STUDY_KEYS = ("chunk_size", "description", "gains", "models", "name", "scenario", "seed",
               "unsupported")
@@ -547,8 +551,3 @@ def load_study(ref: str | Path) -> Study:
         raise ParameterError(f"{name!r} is neither a study file nor a shipped study; shipped: "
                              f"{', '.join(study_names())}")
     return Study.from_text(res.read_text(), f"{name}.toml", None)
-
-
-__all__ = ["StudyError", "Factor", "Block", "Study", "load_study", "study_names",
-           "parse_block", "factor_values", "factor_distribution", "record_signals",
-           "resolve_scenario", "reject_unknown"]
