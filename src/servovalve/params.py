@@ -245,7 +245,7 @@ class Supply(Component):
 
 @dataclass(frozen=True)
 class HFGeometry(Component):
-    """Spool-sleeve geometry of the high-fidelity four-edge valve (SPEC §4)."""
+    """Spool-sleeve geometry of the high-fidelity four-edge valve (docs/theory.md §5)."""
 
     section: ClassVar[str] = "hf"
     w: float = param(6e-3, "m", "[1e-5, 1]", "default",
@@ -275,7 +275,7 @@ class SimplifiedGains(Component):
     """Gains of the simplified valve models (paper Eq. 1-8).
 
     ``xss`` = ``psr_nom / gp`` and ``gpq`` = ``gp / gq`` are derived, never stored twice.
-    Defaults are the analytic gains of the default HF valve (SPEC §4, rounded).
+    Defaults are the analytic gains of the default HF valve (rounded; docs/theory.md §6.1).
     """
 
     section: ClassVar[str] = "gains"

@@ -1,6 +1,6 @@
 r"""Third-order EHSV: torque motor / first stage (2nd order) and spool with mechanical feedback.
 
-SPEC §5 item 2 ([std] structure, [default] values):
+docs/theory.md §7.2 ([std] structure, [default] values):
 
 .. math::
 

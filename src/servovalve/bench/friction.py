@@ -1,4 +1,4 @@
-"""Jack dry friction: Borello–Dalla Vedova discontinuous algorithm (SPEC §5 item 5, [std]).
+"""Jack dry friction: Borello–Dalla Vedova discontinuous algorithm (docs/theory.md §7.5, [std]).
 
 * stopped and |F_active| <= F_static      -> stays stopped (friction balances the active force);
 * stopped and |F_active| >  F_static      -> breaks away with F_dynamic·sgn(F_active);

@@ -572,7 +572,7 @@ def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> fl
 
 @njit(cache=True, error_model="numpy")
 def port_derivatives(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, args):
-    """Port-pressure derivatives of the dynamic HF model (SPEC §4).
+    """Port-pressure derivatives of the dynamic HF model (docs/theory.md §5.8).
 
     dP1/dt = β/V1·(Q_S1 − Q_1R − q1_piston − CLk·P12),
     dP2/dt = β/V2·(Q_S2 − Q_2R + q2_piston + CLk·P12).
