@@ -17,8 +17,8 @@ gains GP, GQ, CLk only:
   null bias, supply pressure), or it exists in the gains as well (CLk: the HF leak and the
   simplified CLk are the same physical leak, ``gains.clk`` follows ``hf.clk``);
 * **gains** — the fault changes the HF geometry and the simplified gains are derived from it
-  again: analytically (GP ∝ 1/c_r², docs/theory.md §6.1) or, with ``gains = "fit"``, by the least-squares fit
-  to the worn HF static map;
+  again: analytically (GP ∝ 1/c_r², docs/theory.md §6.1) or, with ``gains = "fit"``, by the
+  least-squares fit to the worn HF static map;
 * **fit only** — land wear (under-lap) has no term in the analytic gains; it reaches a simplified
   model only through the fit to the worn HF map, so it requires ``gains = "fit"`` and is
   rejected with analytic gains (it would otherwise be silently ignored);

@@ -1,4 +1,4 @@
-"""The position-control EHA virtual test bench (docs/theory.md §7): controller, EHSV, valve, jack."""
+"""The position-control EHA virtual test bench (docs/theory.md §7): controller, EHSV, jack."""
 
 from .profiles import Profile
 from .result import Result
