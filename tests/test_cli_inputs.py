@@ -41,10 +41,12 @@ def test_quantities_with_units_give_the_same_map_as_si(tmp_path):
     units, r = char_csv(tmp_path, "u", "--psr", "210 bar", "--xs", "-0.3:0.3:61 mm",
                         "--qj", "-6,0,6 L/min")
     assert "warning" not in r.output
-    pd.testing.assert_frame_equal(si, units, rtol=1e-12)
+    # the converted grid can differ from the SI one in the last bit, and P12 near zero is a
+    # difference of terms of the order of PSR: compare to 1e-12 relative or 1e-6 Pa
+    pd.testing.assert_frame_equal(si, units, rtol=1e-12, atol=1e-6)
     per_item, _ = char_csv(tmp_path, "p", "--psr", "21 MPa", "--xs", "-0.3 mm:0.3 mm:61",
                            "--qj", "-6 L/min,0 L/min,6 L/min")
-    pd.testing.assert_frame_equal(si, per_item, rtol=1e-12)
+    pd.testing.assert_frame_equal(si, per_item, rtol=1e-12, atol=1e-6)
 
 
 @pytest.mark.parametrize(("args", "fragments"), [

@@ -20,8 +20,8 @@ __version__ = "0.1.0"
 
 # batch, fault and study API, imported on first use (keeps `import servovalve` light)
 _LAZY = {
-    "simulate_batch": "batch", "BatchResult": "batch", "Feature": "batch",
-    "features_from_result": "batch",
+    "simulate_batch": "batch", "BatchResult": "batch", "Feature": "features",
+    "features_from_result": "features",
     "FAULTS": "faults", "FaultMode": "faults", "apply_faults": "faults",
     "Study": "study", "load_study": "study", "run_study": "study", "load_results": "study",
 }

@@ -5,10 +5,13 @@ Newton's law for the jack over one step, implicit in the new speed v' (L-stable)
 .. math:: \frac{M_J}{\Delta t}(v' - v) = F_h(v') - C_J v' - F_R - F_F,
 
 where the formulation gives the hydraulic force at the end of the step as an affine, saturated
-function of v', F_h(v') = clip(a − b·v', lo, hi) with b ≥ 0 (pressure models: the valve's flow
+function of v', F_h(v') = clip((a − b·v')/d, lo, hi) with b ≥ 0 and d > 0 (kept as a fraction so
+the step divides once) (pressure models: the valve's flow
 counter-reaction; C5q and HF: the pressure states eliminated from their own implicit update).
 
-Dry friction (Borello–Dalla Vedova, see docs/theory.md) is treated as a set-valued force, so a
+Dry friction (Borello–Dalla Vedova, docs/theory.md §7.5: static friction FSJ, dynamic FDJ, and
+a load-dependent part |FR|·(1/EtO − 1) when the load opposes the motion, |FR|·(1/EtA − 1) when it
+aids it) is treated as a set-valued force, so a
 coarse step neither chatters nor leaves the jack stuck against a force it cannot hold:
 
 * at rest: the jack stays at rest if the force at v' = 0 is within the static friction;
@@ -21,56 +24,69 @@ coarse step neither chatters nor leaves the jack stuck against a force it cannot
 from __future__ import annotations
 
 from .._jit import njit
-from .friction import load_friction
 
 
 @njit(cache=True, inline="always")
-def _solve(rhs, a, b, lo, hi, den):
-    """Root v' of den·v' = rhs + clip(a − b v', lo, hi), with den > 0 and b ≥ 0 [m/s]."""
-    v = (rhs + a) / (den + b)
-    f = a - b * v
-    # the force saturated: it does not depend on v' on that branch
-    v = (rhs + hi) / den if f > hi else v
-    v = (rhs + lo) / den if f < lo else v
+def _solve(rhs, an, bn, d, lo, hi, den, inv_den):
+    """Root v' of den·v' = rhs + clip((an − bn·v')/d, lo, hi), with den, d > 0 and bn ≥ 0 [m/s].
+
+    One division on the linear branch: v' = (rhs·d + an)/(den·d + bn); the saturated branches
+    (the force does not depend on v' there; ``inv_den`` = 1/den is a constant of the run) are
+    computed alongside and selected.
+    """
+    v = (rhs * d + an) / (den * d + bn)
+    fd = an - bn * v  # d times the force
+    v = (rhs + hi) * inv_den if fd > hi * d else v
+    v = (rhs + lo) * inv_den if fd < lo * d else v
     return v
 
 
 @njit(cache=True, inline="always")
-def jack_speed(v, a, b, lo, hi, fr, m_dt, cj, fsj, fdj, eta_opp, eta_aid):
+def _sgn(x):
+    return 1.0 if x > 0.0 else -1.0
+
+
+@njit(cache=True, inline="always")
+def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
     """New jack speed [m/s] for one backward-Euler step with dry friction.
+
+    Written with selects, not branches, so that the batch kernel's lane loop vectorises: both
+    candidate solutions are computed and the valid one is kept.
 
     Parameters
     ----------
     v : float
         Speed at the start of the step [m/s].
-    a, b, lo, hi : float
-        Hydraulic force at the end of the step, clip(a − b·v', lo, hi) [N], b [N s/m] ≥ 0.
+    an, bn, d, lo, hi : float
+        Hydraulic force at the end of the step, clip((an − bn·v')/d, lo, hi) [N], with d > 0
+        and bn/d [N s/m] ≥ 0.
     fr : float
         External load [N] (> 0 opposes motion towards +XJ).
     m_dt : float
         Moving mass over the step, MJ/dt [kg/s].
-    cj, fsj, fdj : float
-        Viscous coefficient [N s/m], static and dynamic dry friction [N].
-    eta_opp, eta_aid : float
-        Efficiencies under opposing and aiding load [-].
+    inv_den, den : float
+        1/(m_dt + cj) [s/kg] and m_dt + cj [kg/s] (cj: viscous coefficient [N s/m]).
+    fsj, fdj : float
+        Static and dynamic dry friction [N].
+    lf_opp, lf_aid : float
+        Load-dependent friction per newton of load, 1/EtO − 1 (opposing) and 1/EtA − 1
+        (aiding) [-].
     """
-    den = m_dt + cj
-    f0 = hi if a > hi else (lo if a < lo else a)  # hydraulic force at v' = 0 (NaN propagates)
-    if v == 0.0:
-        s = 1.0 if f0 - fr > 0.0 else -1.0
-        if abs(f0 - fr) <= fsj + load_friction(fr, s, eta_opp, eta_aid):
-            return 0.0
-    else:
-        s = 1.0 if v > 0.0 else -1.0
-        vn = _solve(m_dt * v - fr - s * (fdj + load_friction(fr, s, eta_opp, eta_aid)), a, b,
-                    lo, hi, den)
-        if s * vn >= 0.0:
-            return vn
-        # the speed would cross zero within the step: stop if friction can hold the jack
-        hold = f0 - fr + m_dt * v
-        s = 1.0 if hold > 0.0 else -1.0
-        if abs(hold) <= fsj + load_friction(fr, s, eta_opp, eta_aid):
-            return 0.0
-    vn = _solve(m_dt * v - fr - s * (fdj + load_friction(fr, s, eta_opp, eta_aid)), a, b, lo, hi,
-                den)
-    return vn if s * vn > 0.0 else 0.0
+    afr = abs(fr)
+    # d times the hydraulic force at v' = 0 (a NaN propagates)
+    f0d = hi * d if an > hi * d else (lo * d if an < lo * d else an)
+    moving = v != 0.0
+    # moving on: dynamic friction against the current motion
+    s1 = _sgn(v)
+    k1 = fdj + afr * (lf_opp if s1 * fr > 0.0 else lf_aid)
+    v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den)
+    keep1 = moving and s1 * v1 >= 0.0
+    # otherwise the jack is (or would come) to rest: it stays there if the static friction can
+    # hold the force (and, if it was moving, its momentum); else it moves the other way
+    hold = f0d + ((m_dt * v if moving else 0.0) - fr) * d
+    s2 = _sgn(hold)
+    ls2 = afr * (lf_opp if s2 * fr > 0.0 else lf_aid)
+    stays = abs(hold) <= (fsj + ls2) * d
+    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den)
+    v2 = v2 if s2 * v2 > 0.0 else 0.0
+    return v1 if keep1 else (0.0 if stays else v2)

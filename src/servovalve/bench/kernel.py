@@ -6,14 +6,16 @@ One step of length dt, from t_n to t_{n+1}, inputs taken at t_{n+1}:
 2. controller + servo-amplifier i = sat(GA (Com − XJ_n), ±imax);
 3. EHSV advanced exactly over the step (zero-order hold on i), spool clamped at its stops;
 4. hydraulics and jack speed **together, implicitly** (backward Euler, L-stable): the
-   formulation gives the hydraulic force at t_{n+1} as clip(a − b·v', lo, hi), the jack update
+   formulation gives the hydraulic force at t_{n+1} as clip((a − b·v')/d, lo, hi), the jack update
    (:func:`~servovalve.bench.jack.jack_speed`, dry friction as a set-valued force) solves for v',
    and the formulation then updates its own states with v' (:mod:`servovalve.formulations`). An
    iterated scheme (HF Newton) repeats the pair until its residual is below tolerance;
 5. XJ by the trapezoidal rule on the speed, inelastic end stops;
 6. a divergence guard: a non-finite state, a pressure beyond ``p_abs`` or a speed beyond
-   ``v_abs`` stops the run at that step with a status code; unconverged steps of an iterated
-   scheme are counted and their worst residual kept.
+   ``v_abs`` (see :func:`~servovalve.bench.run.guard_limits`), or a step in which the jack
+   travels more than a tenth of its stroke (the step cannot resolve the motion) stops the run at
+   that step with a status code; unconverged steps of an iterated scheme are counted and their
+   worst residual kept.
 
 The physics of a step exists once, in :func:`_step`; two loops drive it: :func:`run_chunk` (one
 run, its constants in registers) and :func:`run_lanes` (a batch: ``LANES`` runs side by side in a
@@ -44,8 +46,11 @@ __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATU
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
            "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES"]
 
-STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED = 0, 1, 2
-STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)")
+STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
+STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
+                "step too coarse (the jack moved more than a tenth of its stroke in one step)")
+#: Largest jack travel in one step, as a fraction of the stroke 2·XJmax, of a resolved run.
+MAX_STEP_TRAVEL = 0.1
 
 #: Per-run statistics returned by the kernels: status, failing step, unconverged-step count,
 #: worst residual [Pa].
@@ -84,34 +89,34 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     p12 = p1 = p2 = qj = res = 0.0
     tol = F.tolerance(kind, c, psr)
     for _it in range(F.maxit(kind)):
-        a, b, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
-        vn = jack_speed(v, a, b, lo, hi, fr, prm(c, "m_dt"), prm(c, "cj"), prm(c, "fsj"),
-                        prm(c, "fdj"), prm(c, "eta_opp"), prm(c, "eta_aid"))
+        an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
+        vn = jack_speed(v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"), prm(c, "den"),
+                        prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"), prm(c, "lf_aid"))
         zi, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi)
         if res <= tol:
             break
 
     xj = xj + 0.5 * prm(c, "dt") * (v + vn)
     xmax = prm(c, "xj_max")
-    if xj > xmax:
-        xj = xmax
-        vn = vn if vn < 0.0 else 0.0
-    elif xj < -xmax:
-        xj = -xmax
-        vn = vn if vn > 0.0 else 0.0
+    # inelastic end stops, as selects (the batch lane loop vectorises)
+    vn = (vn if vn < 0.0 else 0.0) if xj > xmax else vn
+    vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn
+    xj = xmax if xj > xmax else xj
+    xj = -xmax if xj < -xmax else xj
     return th, thd, xs, xj, vn, zi, p12, p1, p2, qj, cur, res
 
 
 @njit(cache=True, inline="always")
-def _health(c, th, thd, xs, xj, v, p12, p1, p2):
-    """STATUS_OK, or why the state is not one a valid run can reach."""
-    good = (abs(th + thd + xs + xj) < 1e300) and (abs(v) < prm(c, "v_abs")) and (
-        abs(p12) + abs(p1) + abs(p2) < prm(c, "p_abs"))
-    if good:
-        return STATUS_OK
-    if math.isfinite(th + thd + xs + xj + v + p12 + p1 + p2):
-        return STATUS_DIVERGED
-    return STATUS_NONFINITE
+def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
+    """STATUS_OK, or why the state is not one a valid run can reach (``dxj``: the step's
+    travel [m])."""
+    pa = prm(c, "p_abs")
+    good = (abs(th + thd + xs + xj) < 1e300) & (abs(v) < prm(c, "v_abs")) & (
+        abs(p12) < pa) & (abs(p1) < pa) & (abs(p2) < pa)
+    finite = abs(th + thd + xs + xj + v + p12 + p1 + p2) < math.inf
+    resolved = abs(dxj) <= MAX_STEP_TRAVEL * 2.0 * prm(c, "xj_max")
+    return (STATUS_OK if resolved else STATUS_UNRESOLVED) if good else (
+        STATUS_DIVERGED if finite else STATUS_NONFINITE)
 
 
 @njit(cache=True)
@@ -162,6 +167,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
         com, ic = profile_value(t, tc, vc, sc, ic)
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
+        xj0 = xj
         th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd,
                                                                  xs, xj, v, z)
         if F.maxit(kind) > 1:
@@ -169,7 +175,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
             if res > F.tolerance(kind, c, psr):
                 n_bad += 1
             worst = res if res > worst else worst
-        h = _health(c, th, thd, xs, xj, v, p12, p1, p2)
+        h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)
         if h != STATUS_OK:
             stats[0] = h
             stats[1] = n
@@ -247,11 +253,12 @@ def _ls(w, i, k):
 
 
 @njit(cache=True, inline="always")
-def _lane(kind, w, k, com, fr, psr, n):
-    """Advance lane ``k`` of a block's work array ``w`` by one step (step index ``n``)."""
-    c = (w, k)
+def _lane(kind, w, wa, k, com, fr, psr, n):
+    """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
+    c = (wa, k)
     th, thd, xs = w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)]
     xj, v = w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)]
+    xj0 = xj
     z = (w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)])
     th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd, xs,
                                                              xj, v, z)
@@ -259,9 +266,9 @@ def _lane(kind, w, k, com, fr, psr, n):
         w[_ls(w, L.n_bad, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
         wr = w[_ls(w, L.worst, k)]
         w[_ls(w, L.worst, k)] = res if res > wr else wr
-    h = _health(c, th, thd, xs, xj, v, p12, p1, p2)
+    h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)
     st = w[_ls(w, L.status, k)]
-    first = st == 0.0 and h != STATUS_OK
+    first = (st == 0.0) & (h != STATUS_OK)
     w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
     w[_ls(w, L.status, k)] = h if first else st
     w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)] = th, thd, xs
@@ -300,6 +307,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
     nk = r1 - r0
     nl = min(nl, nk)
     w = np.empty(W_SIZE)
+    wa = w.ctypes.data  # constants are read through this address (see layout.prm)
     for k in range(s):
         r = min(r0 + k, r1 - 1)  # unused lanes hold copies of the last run (never advanced)
         p = prm2[r]
@@ -350,7 +358,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
         for k in range(nl):
-            _lane(kind, w, k, com, fr, psr, n)
+            _lane(kind, w, wa, k, com, fr, psr, n)
 
         for f in range(nfeat):
             if n < fspec[f, 2] or n >= fspec[f, 3]:

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from collections import namedtuple
 
+from llvmlite import ir
 from numba import types
-from numba.extending import overload
+from numba.extending import intrinsic, overload
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .._jit import njit
@@ -66,13 +67,15 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("a2", "m^2", "piston area, chamber 2"),
     ("aj", "m^2", "mean area (A1 + A2)/2"),
     ("m_dt", "kg/s", "mass / dt"),
+    ("den", "kg/s", "mass/dt + cj"),
+    ("inv_den", "s/kg", "1/(mass/dt + cj)"),
     ("xj_max", "m", "end of travel"),
     ("v0", "m^3", "chamber volume at mid-stroke"),
     ("cj", "N s/m", "viscous friction"),
     ("fsj", "N", "static dry friction"),
     ("fdj", "N", "dynamic dry friction"),
-    ("eta_opp", "-", "efficiency, opposing load"),
-    ("eta_aid", "-", "efficiency, aiding load"),
+    ("lf_opp", "-", "load-dependent friction per newton of opposing load, 1/EtO - 1"),
+    ("lf_aid", "-", "load-dependent friction per newton of aiding load, 1/EtA - 1"),
     ("varcap", "-", "1: chamber volumes vary with XJ"),
     # numerics
     ("dt", "s", "solver step"),
@@ -121,11 +124,26 @@ def _prm(c, name):
         raise KeyError(f"prm: {name.literal_value!r} is not a packed parameter (layout.PARAMS)"
                        ) from None
     # a single run holds its constants in a tuple (registers); lane j of a batch block reads
-    # them from the block's lane-fastest work array: c = (work, j)
-    if isinstance(c, types.UniTuple):
+    # them from the block's lane-fastest work array: c = (address of the work array, j) — an
+    # address, not the array, so that building c costs no reference counting in the lane loop
+    if isinstance(c, types.UniTuple) and isinstance(c.dtype, types.Float):
         return lambda c, name: c[k]
     off = k * LANES
-    return lambda c, name: c[0][off + c[1]]
+    return lambda c, name: load_f64(c[0], off + c[1])
+
+
+@intrinsic
+def load_f64(typingctx, addr, idx):
+    """Load float64 number ``idx`` of the buffer at address ``addr`` (no bounds check: the
+    callers index a block's work array with offsets derived from this layout)."""
+    sig = types.float64(types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        a, i = args
+        ptr = builder.inttoptr(a, ir.PointerType(ir.DoubleType()))
+        return builder.load(builder.gep(ptr, [i]))
+
+    return sig, codegen
 
 
 @njit(cache=True, inline="always")

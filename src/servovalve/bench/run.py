@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -10,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..params import ParameterError
-from ..valves.registry import Valve, ValveModel, get_model
+from ..valves.registry import PRESSURE, Valve, ValveModel, get_model
 from . import layout as LY
 from .ehsv import ehsv_discrete
 from .result import SIGNAL_INFO, Result
@@ -33,19 +34,38 @@ def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -
     return Valve(scenario.hf, scenario.fluid, scenario.supply)
 
 
-def guard_limits(scenario: Scenario) -> tuple[float, float]:
-    """Divergence-guard bounds (p_abs [Pa], v_abs [m/s]) of a scenario.
+def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[float, float]:
+    """Divergence-guard bounds (p_abs [Pa], v_abs [m/s]) of a run: a pressure or a speed beyond
+    them is no state a valid run can reach, so the run is stopped as diverged.
 
-    No valid run of these models reaches ten times the highest supply pressure plus ten times the
-    pressure that the largest load and the static friction can induce on the piston, nor a speed
-    of ten times what the largest force could give the mass over the whole stroke (or 100 m/s).
+    * speed: ten times what the largest force (supply on the larger area, load, friction) could
+      give the mass over the whole stroke, and at least 100 m/s;
+    * pressure, every model: ten times the highest supply plus the pressure the largest load
+      and the static friction induce on the smaller area;
+    * plus, for an incompressible (pressure-formulation) model, the largest pressure its law
+      can give: twice max |alpha| over the spool stroke at the highest supply, plus
+      beta·AJ·v_abs (its flow counter-reaction at the guard's speed);
+    * plus, for a compressible model, the water hammer of the guard's speed,
+      v_abs·sqrt(M·beta/V_min).
     """
     j = scenario.jack
-    ps_max = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()))
+    ps_max = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()),
+                                           scenario.supply.psr_nom)
     f_load = max(abs(scenario.fr.min()), abs(scenario.fr.max())) + j.fsj
-    p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(j.a1, j.a2)
     f_max = f_load + max(j.a1, j.a2) * ps_max
     v_abs = max(100.0, 10.0 * math.sqrt(2.0 * f_max * 2.0 * j.xj_max / j.mass))
+    p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(j.a1, j.a2)
+    if model.formulation == PRESSURE:
+        from ..valves.simplified import pressure_affine
+
+        g = valve.gains.kernel_args()
+        psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
+        al, be, _ps = pressure_affine(model.code, scenario.ehsv.xs_stop, psr, *g)
+        al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
+        p_abs += 2.0 * abs(al) + 2.0 * max(be, be0) * j.area * v_abs
+    else:
+        v_min = max(j.v0 - max(j.a1, j.a2) * j.xj_max, 1e-3 * j.v0)
+        p_abs += v_abs * math.sqrt(j.mass * valve.fluid.beta / v_min)
     return p_abs, v_abs
 
 
@@ -64,7 +84,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     g = valve.gains
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
-    p_abs, v_abs = guard_limits(scenario)
+    p_abs, v_abs = guard_limits(model, scenario, valve)
     v = {
         "kind": model.strategy.kind_for(scheme), "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
@@ -75,8 +95,10 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
         "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
+        "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
         "xj_max": j.xj_max, "v0": j.v0, "cj": j.cj, "fsj": j.fsj, "fdj": j.fdj,
-        "eta_opp": j.eta_opp, "eta_aid": j.eta_aid, "varcap": float(num.variable_capacity),
+        "lf_opp": 1.0 / j.eta_opp - 1.0, "lf_aid": 1.0 / j.eta_aid - 1.0,
+        "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
     }
     for r in range(3):
@@ -180,9 +202,10 @@ def failure_message(model: str, st: np.ndarray, stats: np.ndarray, dt: float) ->
     n = int(stats[1])
     names = ("xs", "xj", "dxj", "p12", "p1", "p2")
     state = ", ".join(f"{k} = {st[getattr(LY.S, k)]:.4g}" for k in names)
+    advice = ("use a smaller numerics.dt" if code == 3 else
+              "check the parameters (and numerics.dt)")
     return (f"model {model}: {STATUS_NAMES[code]} at t = {(n + 1) * dt:.6g} s (step {n + 1}); "
-            f"state {state} (SI); the run was stopped — try a smaller numerics.dt or check the "
-            "parameters")
+            f"state {state} (SI); the run was stopped — {advice}")
 
 
 def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, *,
@@ -195,8 +218,9 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     ----------
     model : str or ValveModel
         Registry name (case-insensitive): linear, A, C1, C2, C3, C5, C5q, HF.
-    scenario : Scenario, optional
-        Default: the paper's scenario (:func:`default_scenario`).
+    scenario : Scenario or path, optional
+        A scenario or a scenario TOML file. Default: the paper's scenario
+        (:func:`default_scenario`).
     dt : float, optional
         Solver step [s] (overrides ``numerics.dt``).
     record_dt : float, optional
@@ -225,7 +249,15 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     from .kernel import N_STATS, RUN_CHUNK
 
     m = get_model(model)
-    sc = scenario or default_scenario()
+    if isinstance(scenario, (str, os.PathLike)):
+        from .scenario import load_scenario
+
+        sc = load_scenario(scenario)
+    elif scenario is None or isinstance(scenario, Scenario):
+        sc = scenario or default_scenario()
+    else:
+        raise ParameterError(f"scenario must be a Scenario or a scenario file path, got "
+                             f"{type(scenario).__name__}")
     over: dict[str, Any] = {}
     if dt is not None:
         over["dt"] = dt

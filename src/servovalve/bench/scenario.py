@@ -112,6 +112,35 @@ class Scenario:
         lim = COM_STROKES * self.jack.xj_max
         _bound(self.com, -lim, lim, "m",
                f"{COM_STROKES:g} x jack.xj_max = {COM_STROKES:g} x {self.jack.xj_max:g} m")
+        self._check_oil()
+
+    def _check_oil(self) -> None:
+        """Pressures the oil model can represent: well below the bulk modulus, above the floor.
+
+        The chamber model (linear compressibility, dP = beta dV/V) holds only for pressures
+        well below the bulk modulus; a load or supply that needs a pressure of the order of
+        beta would compress a chamber by more than its volume.
+        """
+        beta = self.fluid.beta
+        ps_max = self.supply.pr + max(self.psr.max(), self.supply.psr_nom)
+        if ps_max > OIL_FRACTION * beta:
+            raise ParameterError(
+                f"supply pressure up to {ps_max:.4g} Pa is beyond {OIL_FRACTION:g} x fluid.beta "
+                f"= {OIL_FRACTION * beta:.4g} Pa: the oil's linear compressibility does not hold "
+                "there; raise fluid.beta or lower the supply (profiles.psr, supply.psr_nom)")
+        f_max = max(abs(self.fr.min()), abs(self.fr.max()))
+        a_min = min(self.jack.a1, self.jack.a2)
+        if f_max / a_min > OIL_FRACTION * beta:
+            raise ParameterError(
+                f"profiles.fr up to {f_max:.4g} N on jack area {a_min:.4g} m^2 needs "
+                f"{f_max / a_min:.4g} Pa, beyond {OIL_FRACTION:g} x fluid.beta = "
+                f"{OIL_FRACTION * beta:.4g} Pa: the oil's linear compressibility does not hold "
+                "there; lower the load or raise jack.a1/jack.a2 or fluid.beta")
+        if self.fluid.p_cav >= self.supply.pr:
+            raise ParameterError(
+                f"the cavitation floor fluid.pvap - 101325 Pa = {self.fluid.p_cav:.6g} Pa "
+                f"(fluid.pvap = {self.fluid.pvap:g} Pa absolute) is not below the return "
+                f"pressure supply.pr = {self.supply.pr:g} Pa: lower fluid.pvap or raise supply.pr")
 
     # ---- construction ------------------------------------------------------------------
     @classmethod
@@ -309,6 +338,10 @@ def _is_float(text: str) -> bool:
         return False
 
 
+#: Largest pressure, as a fraction of the bulk modulus, a scenario may need (supply or load).
+OIL_FRACTION = 0.5
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Read a scenario TOML file (``None``: the paper's default scenario)."""
     if path is None:
@@ -316,6 +349,11 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         where = "paper.toml"
     else:
         p = Path(path)
+        shipped = resources.files("servovalve.scenarios").joinpath(f"{p.name}.toml")
+        if not p.is_file() and p.suffix == "" and p.parent == Path(".") and shipped.is_file():
+            if p.name == "paper":
+                return default_scenario()
+            p = Path(str(shipped))
         if not p.is_file():
             raise ParameterError(f"scenario file {str(p)!r} does not exist")
         text = p.read_text()

@@ -40,7 +40,7 @@ def _entry(kind):
 
 
 def linearize(kind, c, xs, psr, xj, z, zi, v_est):  # pragma: no cover - compiled overload
-    """Hydraulic force at the end of the step as clip(a − b·v', lo, hi) and the terms for
+    """Hydraulic force at the end of the step as clip((a − b·v')/d, lo, hi) and the terms for
     :func:`finish` (see the formulation modules)."""
     raise NotImplementedError
 

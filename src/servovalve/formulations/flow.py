@@ -8,9 +8,9 @@ Continuity of the two chambers (see docs/theory.md):
 with the C5q law Q_J = (P*·xS − K·P12)/g, g = GPQ·xSS, K = max(|xS|, xSS) + CLk·g (written once,
 in :func:`~servovalve.valves.c5q.c5q_terms`). The jack velocity and P12 are advanced together by
 backward Euler (L-stable: the ≈ 340 Hz hydraulic oscillator stays stable at any step, and is
-damped, not amplified, when the step is coarse). Eliminating P12' gives P12' = α − β·v', so the
-piston force is affine in the new speed, and the coupled 2×2 update has a closed form with one
-division. The chamber volumes are taken at the start of the step.
+damped, not amplified, when the step is coarse). Eliminating P12' gives P12' = (na − nb·v')/d, so
+the piston force is affine in the new speed, and the coupled 2×2 update has a closed form with one
+division on the step's dependency chain. The chamber volumes are taken at the start of the step.
 """
 
 from __future__ import annotations
@@ -26,28 +26,29 @@ MAXIT = 1
 
 @njit(cache=True, inline="always")
 def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] (no saturation) and the terms :func:`finish` needs."""
+    """Piston force (an − bn·v')/d [N] (no saturation) and the terms :func:`finish` needs."""
     pstar, k, g = c5q_terms(xs, psr, prm(c, "gp"), prm(c, "gq"), prm(c, "xss"), prm(c, "clk"),
                             prm(c, "pvap"))
     x = xj * prm(c, "varcap")
     aj = prm(c, "aj")
     v1 = prm(c, "v0") + prm(c, "a1") * x
     v2 = prm(c, "v0") - prm(c, "a2") * x
-    # C_h (P' - P)/dt = (P* xS - K P')/g - AJ v', multiplied through by beta (V1 + V2) g
+    # C_h (P' - P)/dt = (P* xS - K P')/g - AJ v', multiplied through by beta (V1 + V2) g:
+    # P' = (na - nb v')/d
     cg = v1 * v2 * g
     wdt = prm(c, "dt") * prm(c, "beta") * (v1 + v2)
-    inv = 1.0 / (cg + wdt * k)
-    al = (cg * z[0] + wdt * pstar * xs) * inv
-    be = wdt * g * aj * inv
+    d = cg + wdt * k
+    na = cg * z[0] + wdt * pstar * xs
+    nb = wdt * g * aj
     inf = 1e300 * 1e300
-    return aj * al, aj * be, -inf, inf, (al, be, pstar, k, g)
+    return aj * na, aj * nb, d, -inf, inf, (na, nb, 1.0 / d, pstar, k, g)
 
 
 @njit(cache=True, inline="always")
 def finish(c, aux, v, xs, psr, xj, z, zi):
     """New P12 slot, P12, P1, P2 (not modelled), QJ = (P*·xS − K·P12')/g, residual 0."""
-    al, be, pstar, k, g = aux
-    p12 = al - be * v
+    na, nb, inv, pstar, k, g = aux
+    p12 = (na - nb * v) * inv  # 1/d was computed alongside the speed's division
     return (p12, z[1], z[2], z[3]), p12, 0.0, 0.0, (pstar * xs - k * p12) / g, 0.0
 
 

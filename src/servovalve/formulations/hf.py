@@ -30,8 +30,7 @@ from __future__ import annotations
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.hf import edge_flow_conductance as _qg
-from ..valves.hf import edge_resistances as _edge_res
+from ..valves.hf import edge_qg
 
 KIND = 2
 KIND_NEWTON = 3
@@ -41,14 +40,14 @@ MAXIT_NEWTON = 20
 
 
 @njit(cache=True, inline="always")
-def _edges(c, xs):
-    """Resistances (R_l, R_t) of the edges S1, 1R, S2, 2R at spool position ``xs``."""
+def _flows(c, xs, ps, pr, p1, p2):
+    """Flows and conductances of the edges S1, 1R, S2, 2R at port pressures ``p1``, ``p2``."""
     kl, kt, kll, c2 = prm(c, "k_lam"), prm(c, "k_t"), prm(c, "k_l"), prm(c, "c2")
-    ls1, ts1 = _edge_res(xs - prm(c, "lap_s1"), kl, kt, kll, c2)
-    l1r, t1r = _edge_res(-xs - prm(c, "lap_1r"), kl, kt, kll, c2)
-    ls2, ts2 = _edge_res(-xs - prm(c, "lap_s2"), kl, kt, kll, c2)
-    l2r, t2r = _edge_res(xs - prm(c, "lap_2r"), kl, kt, kll, c2)
-    return ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r
+    q_s1, g_s1 = edge_qg(xs - prm(c, "lap_s1"), ps - p1, kl, kt, kll, c2)
+    q_1r, g_1r = edge_qg(-xs - prm(c, "lap_1r"), p1 - pr, kl, kt, kll, c2)
+    q_s2, g_s2 = edge_qg(-xs - prm(c, "lap_s2"), ps - p2, kl, kt, kll, c2)
+    q_2r, g_2r = edge_qg(xs - prm(c, "lap_2r"), p2 - pr, kl, kt, kll, c2)
+    return q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r
 
 
 @njit(cache=True, inline="always")
@@ -59,64 +58,64 @@ def _volumes(c, xj):
 
 @njit(cache=True, inline="always")
 def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``.
+    """Piston force (an − bn·v')/d [N] with the ports linearised about the iterate ``zi``.
 
-    A port at the cavitation floor whose free update (at the speed estimate ``v_est``) would go
-    lower is held there (active constraint), the other port solved with it fixed.
+    The port update is P' = P̂ + (D0 + Dv·v')/det (Newton on the backward-Euler residual, the
+    v' term kept symbolic). A port at the cavitation floor whose free update (at the speed
+    estimate ``v_est``) would go lower is held there (active constraint), the other port solved
+    with it fixed.
     """
-    ps = prm(c, "pr") + psr
     pr = prm(c, "pr")
+    ps = pr + psr
     clk = prm(c, "hclk")
     a1, a2 = prm(c, "a1"), prm(c, "a2")
     v1, v2 = _volumes(c, xj)
     kb = prm(c, "dt") * prm(c, "beta")
     k1 = kb / v1
     k2 = kb / v2
-    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _edges(c, xs)
     x1, x2 = zi[0], zi[1]
-    q_s1, g_s1 = _qg(ps - x1, ls1, ts1)
-    q_1r, g_1r = _qg(x1 - pr, l1r, t1r)
-    q_s2, g_s2 = _qg(ps - x2, ls2, ts2)
-    q_2r, g_2r = _qg(x2 - pr, l2r, t2r)
+    q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r = _flows(c, xs, ps, pr, x1, x2)
     ql = clk * (x1 - x2)
-    # Newton on r(P) = P - P_old - k (f(P) + g v'): J d = -r, the v' term kept symbolic
     j11 = 1.0 + k1 * (g_s1 + g_1r + clk)
     j22 = 1.0 + k2 * (g_s2 + g_2r + clk)
     c12 = k1 * clk
     c21 = k2 * clk
     r1 = z[0] - x1 + k1 * (q_s1 - q_1r - ql)  # -r1 at v' = 0
     r2 = z[1] - x2 + k2 * (q_s2 - q_2r + ql)
-    inv = 1.0 / (j11 * j22 - c12 * c21)
-    # d = d0 + dv v': the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2)
-    d10 = (j22 * r1 + c12 * r2) * inv
-    d20 = (c21 * r1 + j11 * r2) * inv
-    d1v = (c12 * k2 * a2 - j22 * k1 * a1) * inv
-    d2v = (j11 * k2 * a2 - c21 * k1 * a1) * inv
+    det = j11 * j22 - c12 * c21
+    # numerators over det; the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2)
+    n10 = j22 * r1 + c12 * r2
+    n20 = c21 * r1 + j11 * r2
+    n1v = c12 * k2 * a2 - j22 * k1 * a1
+    n2v = j11 * k2 * a2 - c21 * k1 * a1
     if prm(c, "cavitation") != 0.0:
         pc = prm(c, "p_cav")
-        pin1 = x1 <= pc and x1 + d10 + d1v * v_est < pc
-        pin2 = x2 <= pc and x2 + d20 + d2v * v_est < pc
+        inv = 1.0 / det
+        pin1 = x1 <= pc and x1 + (n10 + n1v * v_est) * inv < pc
+        pin2 = x2 <= pc and x2 + (n20 + n2v * v_est) * inv < pc
         if pin1 and pin2:
-            d10, d20, d1v, d2v = pc - x1, pc - x2, 0.0, 0.0
+            n10, n20, n1v, n2v = (pc - x1) * det, (pc - x2) * det, 0.0, 0.0
         elif pin2:
-            d20, d2v = pc - x2, 0.0
-            d10, d1v = (r1 + c12 * d20) / j11, -k1 * a1 / j11
+            n20, n2v = (pc - x2) * det, 0.0
+            n10, n1v = (r1 + c12 * (pc - x2)) * det / j11, -k1 * a1 * det / j11
         elif pin1:
-            d10, d1v = pc - x1, 0.0
-            d20, d2v = (r2 + c21 * d10) / j22, k2 * a2 / j22
-    a = a1 * (x1 + d10) - a2 * (x2 + d20)
-    b = a2 * d2v - a1 * d1v
+            n10, n1v = (pc - x1) * det, 0.0
+            n20, n2v = (r2 + c21 * (pc - x1)) * det / j22, k2 * a2 * det / j22
+    an = (a1 * x1 - a2 * x2) * det + a1 * n10 - a2 * n20
+    bn = a2 * n2v - a1 * n1v
     inf = 1e300 * 1e300
-    return a, b, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2)
+    # 1/det and 1/k1 are computed alongside the jack speed's division (off its chain)
+    return an, bn, det, -inf, inf, (x1, x2, n10, n20, n1v, n2v, 1.0 / det, j11, j22, c12, c21,
+                                    r1, r2, k1, k2, v1 / kb)
 
 
 @njit(cache=True, inline="always")
 def _update(c, aux, v):
     """New port pressures for speed ``v``; a port the update takes below the cavitation floor
     is held there and the other port re-solved with it fixed."""
-    x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2 = aux
-    p1 = x1 + d10 + d1v * v
-    p2 = x2 + d20 + d2v * v
+    x1, x2, n10, n20, n1v, n2v, inv, j11, j22, c12, c21, r1, r2, k1, k2, ik1 = aux
+    p1 = x1 + (n10 + n1v * v) * inv
+    p2 = x2 + (n20 + n2v * v) * inv
     if prm(c, "cavitation") != 0.0:
         pc = prm(c, "p_cav")
         if p1 < pc and p2 < pc:
@@ -137,16 +136,12 @@ def _update(c, aux, v):
 def _residual(c, xs, psr, xj, z, p1, p2, v):
     """Backward-Euler residuals of the two ports [Pa] at (P1', P2', v') and the flow out of
     port 1 [m^3/s] there."""
-    ps = prm(c, "pr") + psr
     pr = prm(c, "pr")
+    ps = pr + psr
     clk = prm(c, "hclk")
     v1, v2 = _volumes(c, xj)
     kb = prm(c, "dt") * prm(c, "beta")
-    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _edges(c, xs)
-    q_s1, _g = _qg(ps - p1, ls1, ts1)
-    q_1r, _g = _qg(p1 - pr, l1r, t1r)
-    q_s2, _g = _qg(ps - p2, ls2, ts2)
-    q_2r, _g = _qg(p2 - pr, l2r, t2r)
+    q_s1, _g1, q_1r, _g2, q_s2, _g3, q_2r, _g4 = _flows(c, xs, ps, pr, p1, p2)
     ql = clk * (p1 - p2)
     r1 = p1 - z[0] - kb / v1 * (q_s1 - q_1r - prm(c, "a1") * v - ql)
     r2 = p2 - z[1] - kb / v2 * (q_s2 - q_2r + prm(c, "a2") * v + ql)
@@ -156,10 +151,9 @@ def _residual(c, xs, psr, xj, z, p1, p2, v):
 @njit(cache=True, inline="always")
 def finish(c, aux, v, xs, psr, xj, z, zi):
     """Linearly implicit Euler: the new ports from the one linearisation; no residual."""
-    x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2 = aux
     p1, p2 = _update(c, aux, v)
-    # the reported QJ is the port-1 balance of the linearised update (no extra edge evaluation)
-    qj = (p1 - z[0]) / k1 + prm(c, "a1") * v + prm(c, "hclk") * (p1 - p2)
+    # the reported QJ is the port-1 balance of the update (no extra edge evaluation)
+    qj = (p1 - z[0]) * aux[15] + prm(c, "a1") * v + prm(c, "hclk") * (p1 - p2)
     return (p1, p2, z[2], z[3]), p1 - p2, p1, p2, qj, 0.0
 
 
@@ -191,5 +185,11 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     p1, p2, flag = _hf.static_solve(xs0, 0.0, pr + psr0, pr, _hf.hf_args(valve.geometry,
                                                                           valve.fluid))
     if flag == _hf.NOT_CONVERGED:
-        raise ParameterError(f"HF: no static solution for the initial state (xS = {xs0:g} m)")
+        g = valve.geometry
+        raise ParameterError(
+            f"HF: the static solver found no converged port pressures for the initial state "
+            f"(xS = {xs0:g} m, PSR = {psr0:g} Pa) with hf.c_r = {g.c_r:g} m, hf.w = {g.w:g} m, "
+            f"laps (hf.lap_s1, lap_1r, lap_s2, lap_2r) = ({g.lap_s1:g}, {g.lap_1r:g}, "
+            f"{g.lap_s2:g}, {g.lap_2r:g}) m, hf.clk = {g.clk:g} m^3/(s Pa), fluid.re_cr = "
+            f"{valve.fluid.re_cr:g}: a nearly sealed valve; raise hf.c_r or reduce the laps")
     return {"p1": float(p1), "p2": float(p2)}

@@ -31,7 +31,8 @@ class ChunkResult:
     Attributes
     ----------
     features : DataFrame
-        Design rows of the chunk + feature columns + ``status``, ``t_fail``.
+        Design rows of the chunk + feature columns + ``status``, ``t_fail``,
+        ``n_unconverged``, ``worst_residual``.
     series : DataFrame or None
         Long table (run_id, t, recorded signals), if the study records any.
     kernel_time : float
@@ -66,6 +67,9 @@ def run_chunk(study: Study, i: int, threads: int | None = None) -> ChunkResult:
     feats = pd.concat([feats, b.features.reset_index(drop=True)], axis=1)
     feats["status"] = b.status.astype(np.int64)
     feats["t_fail"] = b.t_fail
+    # solver status of iterated schemes (HF Newton): 0 / 0.0 for closed-form steps
+    feats["n_unconverged"] = b.n_unconverged.astype(np.int64)
+    feats["worst_residual"] = b.worst_residual
     series = _series(ids, [b.records[k] for k in range(len(ids))]) if study.record else None
     return ChunkResult(feats, series, b.wall_time, b.sample_steps)
 

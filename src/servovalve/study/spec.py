@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from ..batch import BATCH_SIGNALS, DEFAULT_FEATURES, Feature, feature_from_dict
 from ..bench.scenario import SECTIONS, Scenario, load_scenario
 from ..faults import FAULTS, get_fault
+from ..features import BATCH_SIGNALS, DEFAULT_FEATURES, Feature, feature_from_dict
 from ..params import ParameterError
 from ..valves.registry import get_model
 from . import design

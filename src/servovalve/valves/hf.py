@@ -44,8 +44,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .._jit import njit
 from ..params import Fluid, HFGeometry, ParameterError, Supply
 
 __all__ = [
@@ -700,3 +700,23 @@ def implicit_port_step(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, d
 edge_constants = _edge_consts
 edge_resistances = _edge_res
 edge_flow_conductance = _qg
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def edge_qg(h, dp, k_lam, k_t, k_l, c2):
+    """Edge flow [m^3/s] and conductance dQ/dΔp [m^3/(s Pa)] from the edge-law constants of
+    :func:`_edge_consts`, with one square root and one division (the bench's form).
+
+    With u = max(h, 0)² + c_r² and κ = k_l + k_lam·max(−h, 0)·u, the resistances are R_l = κ/u
+    and R_t = k_t/u, so sqrt(R_l² + 4 R_t |Δp|) = σ/u with σ = sqrt(κ² + 4 k_t |Δp| u), and
+
+        Q = 2 Δp u / (κ + σ),   dQ/dΔp = 1/sqrt(R_l² + 4 R_t |Δp|) = u / σ,
+
+    identical to :func:`_qg` of :func:`_edge_res` (tested) without their three divisions.
+    """
+    hp = h if h > 0.0 else 0.0
+    u = hp * hp + c2
+    kk = k_l + k_lam * (-h if h < 0.0 else 0.0) * u
+    sq = math.sqrt(kk * kk + 4.0 * k_t * abs(dp) * u)
+    r = 1.0 / (sq * (kk + sq))
+    return 2.0 * dp * u * sq * r, u * (kk + sq) * r

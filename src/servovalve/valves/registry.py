@@ -15,8 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from ..formulations import Formulation, get_formulation
 from ..params import ParameterError
 from .valve import Valve
@@ -70,6 +68,8 @@ class ValveModel:
         flag : ndarray of int8
             0 ok, 1 cavitation floor reached (HF), 2 not converged (HF; never silent).
         """
+        import numpy as np
+
         valve = valve or Valve()
         xs, qj, psr = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xs, qj, psr)))
         if self.formulation == HF:

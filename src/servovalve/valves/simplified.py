@@ -53,8 +53,13 @@ def fmax(a, b):
 
 
 @njit(cache=True, inline="always")
-def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
-    """Affine-saturated form of pressure model ``code``: returns (alpha, beta, psat).
+def pressure_terms(code, xs, psr, gp, gq, xss, clk, pvap):
+    """The valve law of pressure model ``code``, written once, as P12 = clip((na − nb·QJ)/d,
+    ±psat): returns (na, nb, d, psat).
+
+    Numerator and denominator are kept apart so that the bench, which solves the jack speed
+    from this law, divides once per step (a division on the step's dependency chain costs more
+    than the whole model).
 
     Parameters
     ----------
@@ -69,6 +74,43 @@ def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
 
     Returns
     -------
+    na : float
+        d times the zero-flow pressure alpha [Pa·(unit of d)].
+    nb : float
+        d times the counter-reaction beta = dP12/dQJ (magnitude) [Pa s/m^3·(unit of d)].
+    d : float
+        Common denominator, > 0.
+    psat : float
+        Saturation magnitude [Pa] (``inf`` when the model does not saturate).
+    """
+    gpq = gp / gq
+    if code == LINEAR:
+        return gp * xs, gpq, 1.0, math.inf
+    m = fmax(abs(xs), xss)
+    if code == C5:
+        # xSt = xS − QJ·GPQ·xSS/P*;  P12 = xSt·PSR/(max(|xS|, xSS) + GPQ·CLk·xSS)
+        return xs * psr, gpq * xss * (psr / fmax(psr, pvap)), m + gpq * clk * xss, math.inf
+    if code == C3:
+        # saturation inside the leakage block: 1/(1 + GPQ·CLk·xSS/m) = m/(m + GPQ·CLk·xSS)
+        e = m + gpq * clk * xss
+        return xs * psr * m, gpq * xss * m, xss * e, psr * (m / e)
+    # A, C1, C2: u/L with u = xS·PSR/xSS − GPQ·QJ, L = 1 + GPQ·CLk
+    lk = 1.0 + gpq * clk
+    if code == MODEL_A:
+        return xs * psr, gpq * xss, xss * lk, math.inf
+    if code == C2:
+        return xs * psr, gpq * xss, xss * lk, psr
+    # C1: saturation upstream of the leakage block
+    return xs * psr, gpq * xss, xss * lk, psr / lk
+
+
+@njit(cache=True, inline="always")
+def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
+    """Affine-saturated form of pressure model ``code``: returns (alpha, beta, psat), with
+    P12 = clip(alpha − beta·QJ, ±psat) (see :func:`pressure_terms`).
+
+    Returns
+    -------
     alpha : float
         Zero-flow pressure before saturation [Pa].
     beta : float
@@ -76,27 +118,9 @@ def pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap):
     psat : float
         Saturation magnitude [Pa] (``inf`` when the model does not saturate).
     """
-    gpq = gp / gq
-    if code == LINEAR:
-        return gp * xs, gpq, math.inf
-    if code == C5:
-        d = fmax(abs(xs), xss) + gpq * clk * xss
-        # two independent divisions rather than a chain of three: they sit on the latency-bound
-        # dependency chain of the bench step
-        return xs * (psr / d), gpq * xss * psr / (fmax(psr, pvap) * d), math.inf
-    # A, C1, C2, C3 share u/L; one reciprocal instead of three divisions (map throughput)
-    if code == C3:
-        inv = 1.0 / (1.0 + gpq * clk * xss / fmax(abs(xs), xss))
-    else:
-        inv = 1.0 / (1.0 + gpq * clk)
-    alpha = xs * (psr / xss) * inv
-    beta = gpq * inv
-    if code == MODEL_A:
-        return alpha, beta, math.inf
-    if code == C2:
-        return alpha, beta, psr
-    # C1 and C3: saturation upstream of the leakage block
-    return alpha, beta, psr * inv
+    na, nb, d, psat = pressure_terms(code, xs, psr, gp, gq, xss, clk, pvap)
+    r = 1.0 / d
+    return na * r, nb * r, psat
 
 
 @njit(cache=True, inline="always")
