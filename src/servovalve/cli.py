@@ -555,6 +555,78 @@ def _apply_sets(sc, over: dict):
         raise ParameterError(f"--set: {exc}") from None
 
 
+force_option = click.option(
+    "--force", is_flag=True,
+    help="Use a non-empty DIR that holds a previous servovalve output: its files are removed "
+         "first (only files servovalve writes; anything else makes the command refuse).")
+
+
+def _open_out(out: Path, command: str, force: bool):
+    """The run's output folder (:class:`~servovalve.io.OutputFolder`); a clean error if not."""
+    from .io import OutputFolder, OutputFolderError
+
+    try:
+        return OutputFolder.open(out, command, force=force)
+    except OutputFolderError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+# ---- compilation notice -------------------------------------------------------------------
+
+#: Cold compilation of one bench kernel, measured on the 2-core development machine under load
+#: (pressure formulation 11.6 s, flow formulation C5q 7.0 s, HF 19.5 s), as the range printed.
+COMPILE_SECONDS = (5, 20)
+_NOTED: set[str] = set()
+
+
+def _kernel_cached(dispatcher) -> bool | None:
+    """Is a compiled entry point ready: in memory, or in numba's on-disk cache (None: unknown)?
+
+    Reads numba's cache index the way numba does when it loads (same key: signature, target,
+    code and closure hashes), without compiling or loading anything.
+    """
+    if dispatcher.signatures:
+        return True
+    try:
+        cache = dispatcher._cache
+        codegen = dispatcher.targetctx.codegen()
+        index = cache._cache_file._load_index()
+        return any(cache._index_key(key[0], codegen) == key for key in index)
+    except Exception:  # a numba without these internals: say nothing rather than guess
+        return None
+
+
+def _kernel_kind(model, scheme: str = "default") -> int:
+    """Kernel code a model runs with (``scheme`` applies to HF, the model with port states)."""
+    return model.strategy.kind_for(scheme if model.strategy.has_ports else "default")
+
+
+def _cold_models(models, scheme: str = "default") -> list[str]:
+    """Names of ``models`` whose bench kernel is neither compiled nor cached."""
+    from .bench.kernel import RUN_CHUNK
+
+    return [m.name for m in models if _kernel_cached(RUN_CHUNK[_kernel_kind(m, scheme)]) is False]
+
+
+def _note_compilation(models, scheme: str = "default") -> None:
+    """Say once per model (stderr) that its kernel is about to be compiled, and roughly for how
+    long. Costs a look at numba's cache index, nothing per step."""
+    names = set(_cold_models(models, scheme)) - _NOTED
+    cold = [m for m in models if m.name in names]
+    if not cold:
+        return
+    _NOTED.update(m.name for m in cold)
+    n = len({_kernel_kind(m, scheme) for m in cold})
+    lo, hi = COMPILE_SECONDS
+    click.echo(f"note: compiling {n} simulation kernel{'s' * (n > 1)} for "
+               f"{', '.join(m.name for m in cold)}: first run after installing or changing "
+               f"servovalve, about {lo}-{hi} s each, once (later runs load them from the "
+               "cache); the times and rates printed exclude it", err=True)
+
+
+# ---- run status ---------------------------------------------------------------------------
+
+
 def _bench_figures(res, out: Path) -> list[Path]:
     from .plotting import plot_bench, plot_p12_transient
 
@@ -574,6 +646,10 @@ def _bench_figures(res, out: Path) -> list[Path]:
 @click.option("--record-dt", type=FiniteFloat.of("numerics.record_dt"), default=None,
               help="Recording interval [s] or with a unit (\"50 us\") (default: the "
                    "scenario's).")
+@click.option("--scheme", type=click.Choice(["default", "linearly-implicit", "newton"]),
+              default="default", show_default=True,
+              help="HF integration scheme: linearly implicit (the default) or backward Euler "
+                   "solved by Newton (unconverged steps are counted and reported).")
 @set_option
 @gains_option
 @click.option("--parquet", is_flag=True, help="Also write every signal to DIR/<model>.parquet.")
@@ -582,40 +658,92 @@ def _bench_figures(res, out: Path) -> list[Path]:
 @click.option("--progress/--no-progress", default=None,
               help=f"Progress bar (default: on for runs over {LONG_RUN_STEPS:.0e} steps).")
 @out_option()
+@force_option
 @cli_errors
-def simulate(models, scenario_file, dt, record_dt, sets, gains, parquet, plot, progress, out):
+def simulate(models, scenario_file, dt, record_dt, scheme, sets, gains, parquet, plot, progress,
+             out, force):
     """Run the EHA bench -> DIR/<model>.csv (t_s,com_m,fr_n,psr_pa,xs_m,xj_m,dxj_m_s,p12_pa).
 
     The scenario is the paper's, or --scenario FILE (which changes only what it names), then
-    each --set, then --dt/--record-dt.
+    each --set, then --dt/--record-dt. Each model's line gives the solver status (ok, or the
+    number of unconverged steps and the worst residual) and the speed of the compiled loop
+    (compilation excluded). DIR must be new or empty (--force replaces a previous output).
     """
-    from .bench import simulate as run
+    import time
 
+    from .bench import simulate as run
+    from .compare import run_status
+
+    for m in models:
+        try:
+            m.strategy.kind_for(scheme)
+        except ValueError:
+            raise click.BadParameter(f"{scheme!r} is a scheme of model HF only; model {m.name} "
+                                     "has one scheme (use --scheme default)",
+                                     param_hint="'--scheme'") from None
     sc = _scenario(scenario_file, dt, record_dt, sets)
     show = progress if progress is not None else sc.n_steps > LONG_RUN_STEPS
     valve = sc.valve(gains)
-    out = prepare_out(out)
+    folder = _open_out(out, "simulate", force)
+    out = folder.path
     if plot:
         headless_pyplot()
+    _note_compilation(models, scheme)
+    bad = []
     for m in models:
-        res = run(m, sc, valve=valve, progress=show, gains=gains)
+        t0 = time.perf_counter()
+        res = run(m, sc, valve=valve, progress=show, gains=gains, scheme=scheme)
+        setup = time.perf_counter() - t0 - res.wall_time
         written = [res.to_csv(out / f"{m.name.lower()}.csv")]
         if parquet:
             written.append(res.to_parquet(out / f"{m.name.lower()}.parquet"))
         if plot:
             written += _bench_figures(res, out)
-        click.echo(f"{m.name}: {res.n_steps} steps in {res.wall_time * 1e3:.1f} ms "
-                   f"({res.steps_per_second:.3g} steps/s, {res.real_time_factor:.0f}x real "
-                   f"time); wrote {', '.join(str(p) for p in written)}")
+        folder.add(*written, status={m.name: dict(res.status)})
+        ok, status = run_status(res)
+        if not ok:
+            bad.append(m.name)
+        compiled = f"; set-up and compilation {setup:.1f} s, excluded" if setup >= 0.5 else ""
+        click.echo(f"{m.name}: status {status}; {res.n_steps} steps in "
+                   f"{res.wall_time * 1e3:.1f} ms ({res.steps_per_second:.3g} steps/s, "
+                   f"{res.real_time_factor:.0f}x real time, compiled loop only{compiled}); "
+                   f"wrote {', '.join(str(p) for p in written)}")
+    folder.finish()
+    for name in bad:
+        click.echo(f"warning: {name}: the run did not converge at every step (see its status "
+                   "above): its results are not to be trusted; try a smaller --dt", err=True)
 
 
-def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=click.echo):
+def _model_progress(echo_err=None):
+    """Progress callback for :func:`servovalve.compare.compare`: one stderr line per model."""
+    echo_err = echo_err or (lambda msg, nl=True: click.echo(msg, err=True, nl=nl))
+
+    def on_model(i: int, n: int, name: str, res, setup: float) -> None:
+        if res is None:
+            echo_err(f"[{i}/{n}] {name} ...", nl=False)
+            return
+        from .compare import run_status
+
+        ok, status = run_status(res)
+        compiled = f", set-up and compilation {setup:.1f} s" if setup >= 0.5 else ""
+        echo_err(f" {status if ok else 'NOT OK: ' + status} ({res.wall_time * 1e3:.1f} ms"
+                 f"{compiled})")
+
+    return on_model
+
+
+def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click.echo):
     from .compare import compare as run_compare
+    from .compare import run_status
     from .io import atomic_write
+    from .valves import get_model
 
+    out = folder.path
     show = sc.n_steps > LONG_RUN_STEPS
+    _note_compilation([*models, get_model(reference)])
     cmp = run_compare(models=[m.name for m in models], reference=reference,
-                      gains=gains or sc.gains_mode, scenario=sc, progress=show)
+                      gains=gains or sc.gains_mode, scenario=sc, progress=show,
+                      on_model=_model_progress())
     table = cmp.table()
     files = {
         "table_csv": atomic_write(out / "comparison.csv",
@@ -625,6 +753,7 @@ def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=cl
     }
     for name, res in cmp.results.items():
         files[f"csv_{name}"] = res.to_csv(out / f"{name.lower()}.csv")
+    folder.add(*files.values(), status={n: dict(r.status) for n, r in cmp.results.items()})
     if plot:
         headless_pyplot()
         from .plotting import plot_overlay, plot_p12_transient
@@ -637,7 +766,14 @@ def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=cl
         for name, res in cmp.results.items():
             paths = _bench_figures(res, out)
             files[f"fig_{name}"], files[f"zoom_{name}"] = paths
+        folder.add(*files.values())
     echo(cmp.to_markdown())
+    for name, res in cmp.results.items():
+        ok, status = run_status(res)
+        if not ok:
+            click.echo(f"warning: {name}: {status} — its row is not to be trusted"
+                       + (" (it is the reference: every error in the table is suspect)"
+                          if name == cmp.reference else ""), err=True)
     return cmp, files
 
 
@@ -649,30 +785,35 @@ def _run_comparison(models, reference, gains, sc, out: Path, plot: bool, echo=cl
 @set_option
 @click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
 @out_option()
+@force_option
 @cli_errors
-def compare(models, reference, gains, scenario_file, sets, plot, out):
+def compare(models, reference, gains, scenario_file, sets, plot, out, force):
     """Run every model on one scenario and valve; errors against the reference, cost.
 
     Writes DIR/comparison.csv and DIR/comparison.md (RMS and max error of XJ, DXJ, P12; wall
-    time; steps/s; real-time factor), each model's CSV and the overlay figures.
+    time; steps/s; real-time factor; solver status), each model's CSV and the overlay figures.
+    Progress is one line per model on stderr. DIR must be new or empty (--force replaces a
+    previous output).
     """
     from .valves import get_model
 
     get_model(reference)  # a clean error for a bad name before anything runs
     sc = _scenario(scenario_file, sets=sets)
-    out = prepare_out(out)
-    _, files = _run_comparison(models, reference, gains, sc, out, plot)
-    click.echo(f"wrote {files['table_csv']}, {files['table_md']} and figures in {out}")
+    folder = _open_out(out, "compare", force)
+    _, files = _run_comparison(models, reference, gains, sc, folder, plot)
+    folder.finish()
+    click.echo(f"wrote {files['table_csv']}, {files['table_md']} and figures in {folder.path}")
 
 
 @main.command()
 @out_option(default="demo")
+@force_option
 @cli_errors
-def demo(out):
+def demo(out, force):
     """The paper in one command: characteristic grid + bench comparison of all 8 models.
 
     Writes every figure and table into DIR with an index.md that shows the comparison table
-    and links every figure.
+    and links every figure. DIR must be new or empty (--force replaces a previous demo).
     """
     from .bench import default_scenario
     from .characteristics import make_valve, maps_to_frame, pressure_maps
@@ -680,17 +821,25 @@ def demo(out):
     from .plotting import plot_characteristic_grid
     from .valves import parse_models
 
-    out = prepare_out(out)
+    folder = _open_out(out, "demo", force)
+    out = folder.path
     headless_pyplot()
-    maps = pressure_maps(parse_models("all"), valve=make_valve(clk=0.0))
+    models = parse_models("all")
+    _note_compilation(models)
+    click.echo("characteristics of every model (P12-xS, PSR = 20 MPa, CLk = 0) ...", err=True)
+    maps = pressure_maps(models, valve=make_valve(clk=0.0))
     frame = maps_to_frame(maps)
-    atomic_write(out / "characteristic.csv",
-                 lambda p: frame.to_csv(p, index=False, float_format="%.17g"))
-    plot_characteristic_grid(maps, path=out / "characteristic.png")
-    click.echo(f"wrote {out / 'characteristic.png'} and characteristic.csv")
+    csv_path = atomic_write(out / "characteristic.csv",
+                            lambda p: frame.to_csv(p, index=False, float_format="%.17g"))
+    png = out / "characteristic.png"
+    plot_characteristic_grid(maps, path=png)
+    folder.add(csv_path, png)
+    click.echo(f"wrote {png} and characteristic.csv")
+    click.echo(f"bench: {len(models)} models on the paper's scenario ...", err=True)
     sc = default_scenario()
-    cmp, files = _run_comparison(parse_models("all"), "HF", None, sc, out, True)
-    atomic_write(out / "index.md", _demo_index(cmp, files, out))
+    cmp, files = _run_comparison(models, "HF", None, sc, folder, True)
+    folder.add(atomic_write(out / "index.md", _demo_index(cmp, files, out)))
+    folder.finish()
     click.echo(f"wrote {out / 'index.md'} — open it for the table and every figure")
 
 
@@ -799,6 +948,14 @@ def study_run(study_file, out, resume, workers, scheduler, progress, dry_run):
         summary = run_study(st, out, resume=resume, workers=workers, scheduler=scheduler,
                             progress=progress,
                             notify=lambda m: click.echo(f"note: {m}", err=True))
+    except KeyboardInterrupt:
+        # every committed chunk is kept (checksummed); say how to go on, then abort as usual
+        import shlex
+
+        click.echo(f"\ninterrupted: the chunks completed so far are kept in {out}; resume with:"
+                   f"\n  servovalve study {shlex.quote(str(study_file))} --out "
+                   f"{shlex.quote(str(out))} --resume", err=True)
+        raise
     finally:
         signal.signal(signal.SIGTERM, old)
     if summary.n_done_before:

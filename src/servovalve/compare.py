@@ -6,7 +6,8 @@ fitted), so differences are those of the models, not of their parameters.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from .bench import Result, Scenario, default_scenario, simulate
 from .valves.registry import ValveModel, get_model, model_names
 
-__all__ = ["Comparison", "compare", "error_metrics", "METRIC_SIGNALS"]
+__all__ = ["Comparison", "compare", "error_metrics", "run_status", "METRIC_SIGNALS"]
 
 METRIC_SIGNALS = ("XJ", "DXJ", "P12")
 _UNITS = {"XJ": "m", "DXJ": "m/s", "P12": "Pa"}
@@ -39,6 +40,20 @@ def error_metrics(res: Result, ref: Result, signals: Sequence[str] = METRIC_SIGN
     return out
 
 
+def run_status(res: Result) -> tuple[bool, str]:
+    """(ok, text) of a run's solver status: ``(True, "ok")``, or False with what went wrong
+    (``"12 of 100000 steps unconverged (worst residual 3.1e+03 Pa)"``)."""
+    st = res.status
+    name = st.get("status", "ok")
+    if name != "ok":
+        return False, str(name)
+    n = int(st.get("n_unconverged", 0))
+    if n:
+        return False, (f"{n} of {res.n_steps} steps unconverged (worst residual "
+                       f"{float(st.get('worst_residual', float('nan'))):.3g} Pa)")
+    return True, "ok"
+
+
 @dataclass
 class Comparison:
     """Results of several models on one scenario, with a reference.
@@ -60,7 +75,8 @@ class Comparison:
     scenario: Scenario
 
     def table(self):
-        """pandas DataFrame, one row per model: errors vs reference, wall time, speed."""
+        """pandas DataFrame, one row per model: errors vs reference, wall time, speed, solver
+        status (``status`` "ok" or what went wrong, ``n_unconverged``, ``worst_residual_pa``)."""
         import pandas as pd
 
         ref = self.results[self.reference]
@@ -73,6 +89,9 @@ class Comparison:
                 "steps_per_s": r.steps_per_second,
                 "real_time_factor": r.real_time_factor,
                 "cost_vs_reference": r.wall_time / ref.wall_time if ref.wall_time > 0 else np.nan,
+                "status": run_status(r)[1],
+                "n_unconverged": int(r.status.get("n_unconverged", 0)),
+                "worst_residual_pa": float(r.status.get("worst_residual", 0.0)),
             })
             rows.append(row)
         return pd.DataFrame(rows)
@@ -81,8 +100,8 @@ class Comparison:
         """The comparison table in Markdown, with units."""
         df = self.table()
         head = ("| model | RMS XJ [mm] | max XJ [mm] | RMS DXJ [m/s] | max DXJ [m/s] | "
-                "RMS P12 [MPa] | max P12 [MPa] | wall [ms] | steps/s | real-time × |\n"
-                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n")
+                "RMS P12 [MPa] | max P12 [MPa] | wall [ms] | steps/s | real-time × | status |\n"
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
         lines = []
         for _, r in df.iterrows():
             lines.append(
@@ -91,20 +110,30 @@ class Comparison:
                 f"| {r['rms_DXJ']:.4f} | {r['max_DXJ']:.4f} "
                 f"| {r['rms_P12'] / 1e6:.3f} | {r['max_P12'] / 1e6:.3f} "
                 f"| {r['wall_time_s'] * 1e3:.2f} | {r['steps_per_s']:.3g} "
-                f"| {r['real_time_factor']:.0f} |"
+                f"| {r['real_time_factor']:.0f} "
+                f"| {r['status'] if r['status'] == 'ok' else '**NOT OK**: ' + r['status']} |"
             )
         sc = self.scenario
         note = (f"Scenario `{sc.name}`: t_end = {sc.numerics.t_end:g} s, "
                 f"dt = {sc.numerics.dt:g} s, "
                 f"recorded every {sc.rec_every * sc.numerics.dt:g} s; reference {self.reference}; "
                 f"simplified gains: {self.gains_mode}. Errors are against the reference over the "
-                "whole run; wall time is the compiled loop only (warm), one core.\n")
+                "whole run; wall time is the compiled loop only (warm: compilation and first-call "
+                "overhead excluded), one core.\n")
+        bad = [n for n, r in self.results.items() if not run_status(r)[0]]
+        if bad:
+            ref_bad = (f" The reference {self.reference} itself is not converged: every error "
+                       "below is suspect." if self.reference in bad else "")
+            note += (f"\n**Warning**: {', '.join(bad)} did not converge at every step (status "
+                     f"column); their rows are not to be trusted.{ref_bad}\n")
         return note + "\n" + head + "\n".join(lines) + "\n"
 
 
 def compare(models: Iterable[str | ValveModel] | None = None, reference: str = "HF",
             gains: str = "analytic", scenario: Scenario | None = None,
-            progress: bool = False, warm: bool = True) -> Comparison:
+            progress: bool = False, warm: bool = True,
+            on_model: Callable[[int, int, str, Result | None, float], None] | None = None
+            ) -> Comparison:
     """Run ``models`` (default: all) and the reference on one scenario.
 
     Parameters
@@ -120,6 +149,10 @@ def compare(models: Iterable[str | ValveModel] | None = None, reference: str = "
     warm : bool
         Run each model once on a short horizon first so that timings exclude compilation and
         cache loading.
+    on_model : callable, optional
+        Progress: called as ``on_model(i, n, name, None, 0.0)`` before model ``i`` of ``n``
+        runs and ``on_model(i, n, name, result, setup_s)`` after, ``setup_s`` the time of its
+        set-up, compilation and warm-up [s] (not in ``result.wall_time``).
     """
     sc = scenario or default_scenario()
     names = [get_model(m).name for m in (models or model_names())]
@@ -127,9 +160,16 @@ def compare(models: Iterable[str | ValveModel] | None = None, reference: str = "
     if ref not in names:
         names.append(ref)
     valve = sc.valve(gains)
-    if warm:
-        short = sc.updated(numerics={"t_end": min(sc.numerics.t_end, 10 * sc.numerics.dt)})
-        for n in names:
+    short = sc.updated(numerics={"t_end": min(sc.numerics.t_end, 10 * sc.numerics.dt)})
+    results = {}
+    for i, n in enumerate(names, 1):
+        if on_model is not None:
+            on_model(i, len(names), n, None, 0.0)
+        t0 = time.perf_counter()
+        if warm:  # each model warmed just before its timed run
             simulate(n, short, valve=valve)
-    results = {n: simulate(n, sc, valve=valve, progress=progress, gains=gains) for n in names}
+        res = simulate(n, sc, valve=valve, progress=progress, gains=gains)
+        results[n] = res
+        if on_model is not None:
+            on_model(i, len(names), n, res, time.perf_counter() - t0 - res.wall_time)
     return Comparison(results, ref, gains, sc)
