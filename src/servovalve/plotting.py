@@ -127,8 +127,9 @@ def robust_limits(values: Sequence[np.ndarray], reach: float = 0.3, margin: floa
 
     The central range is taken between the quantiles ``q`` and ``1 - q`` of all finite values,
     ``q`` leaving out at least 3 samples of each curve on each side (at least 0.1 %); it is
-    extended to the true extremes when they lie within ``reach`` times that range, and padded
-    by ``margin``. Samples outside are clipped (mark them with :func:`mark_clipped`).
+    extended to the farthest samples that lie within ``reach`` times that range of it (so a
+    real, brief excursion is shown whole, and a spike beyond has no say in the scale), and
+    padded by ``margin``. Samples outside are clipped (mark them with :func:`mark_clipped`).
 
     Returns
     -------
@@ -149,8 +150,8 @@ def robust_limits(values: Sequence[np.ndarray], reach: float = 0.3, margin: floa
     span = hi_c - lo_c
     if span <= 0:
         return None
-    lo = max(y_min, lo_c - reach * span)
-    hi = min(y_max, hi_c + reach * span)
+    lo = float(y[y >= lo_c - reach * span].min())
+    hi = float(y[y <= hi_c + reach * span].max())
     pad = margin * (hi - lo)
     return lo - pad, hi + pad
 
