@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -37,7 +38,7 @@ def test_simulate_writes_the_paper_csv_and_figures(tmp_path):
     assert (tmp_path / "o" / "hf.parquet").stat().st_size > 0
     for f in ("hf.png", "hf_p12_transient.png"):
         assert (tmp_path / "o" / f).read_bytes()[:8] == PNG
-    assert "steps/s" in r.output
+    assert "steps/s" in r.output and "HF: status ok;" in r.output
 
 
 def test_compare_writes_table_for_every_model(tmp_path):
@@ -48,7 +49,11 @@ def test_compare_writes_table_for_every_model(tmp_path):
     tab = pd.read_csv(tmp_path / "c" / "comparison.csv")
     assert list(tab["model"]) == model_names()
     assert {"rms_XJ", "max_XJ", "rms_DXJ", "max_DXJ", "rms_P12", "max_P12", "wall_time_s",
-            "steps_per_s", "real_time_factor"} <= set(tab.columns)
+            "steps_per_s", "real_time_factor", "status", "n_unconverged",
+            "worst_residual_pa"} <= set(tab.columns)
+    assert set(tab["status"]) == {"ok"}
+    for i, name in enumerate(model_names(), 1):  # progress, one line per model, on stderr
+        assert f"[{i}/8] {name} ... ok" in r.stderr
     ref = tab.set_index("model").loc["HF"]
     assert ref["rms_XJ"] == 0.0 and ref["max_P12"] == 0.0
     md = (tmp_path / "c" / "comparison.md").read_text()
@@ -88,3 +93,12 @@ def test_demo_writes_index_table_and_every_figure(tmp_path):
     for f in ("characteristic.png", "overlay.png", "p12_transient.png"):
         assert (out / f).read_bytes()[:8] == PNG and f"({f})" in index
     assert len(pd.read_csv(out / "comparison.csv")) == 8
+    assert "| status |" in index
+    rec = json.loads((out / ".servovalve-run.json").read_text())
+    assert rec["command"] == "demo" and rec["complete"] is True
+    assert sorted(rec["files"]) == sorted(p.name for p in out.iterdir()
+                                          if p.name != ".servovalve-run.json")
+    assert {s["status"] for s in rec["status"].values()} == {"ok"}
+    again = subprocess.run([sys.executable, "-m", "servovalve", "demo", "--out", str(out)],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 1 and "is not empty" in again.stderr and "--force" in again.stderr

@@ -7,7 +7,14 @@ with :func:`os.replace`. If the writer raises, the temporary file is removed and
 version of the target is left untouched.
 
 The temporary name keeps the target's extension, so writers that infer the format from the file
-name (``matplotlib.Figure.savefig``, ``pandas.DataFrame.to_parquet``) still work.
+name (``matplotlib.Figure.savefig``, ``pandas.DataFrame.to_parquet``) still work. A folder that
+cannot be written is named in the error (with the file meant), never the temporary name.
+
+:class:`OutputFolder` keeps the folder of a bench command (``simulate``, ``compare``, ``demo``)
+holding that run's files only: a non-empty folder is refused unless ``force``, and ``force``
+removes only files these commands write (listed in the folder's run record
+:data:`RUN_RECORD`, or named as they name their outputs), refusing — before removing anything —
+if the folder holds anything else.
 """
 
 from __future__ import annotations
