@@ -573,9 +573,10 @@ def _open_out(out: Path, command: str, force: bool):
 
 # ---- compilation notice -------------------------------------------------------------------
 
-#: Cold compilation of one bench kernel, measured on the 2-core development machine under load
-#: (pressure formulation 11.6 s, flow formulation C5q 7.0 s, HF 19.5 s), as the range printed.
-COMPILE_SECONDS = (5, 20)
+#: Cold compilation of one bench kernel, wall clock, measured on the 2-core development machine
+#: (pressure formulation 11.6 s, flow formulation C5q 7.0 s, HF 19.5 s; HF Newton 53.7 s with
+#: the machine under load), as the range printed.
+COMPILE_SECONDS = (10, 60)
 _NOTED: set[str] = set()
 
 
@@ -622,9 +623,6 @@ def _note_compilation(models, scheme: str = "default") -> None:
                f"{', '.join(m.name for m in cold)}: first run after installing or changing "
                f"servovalve, about {lo}-{hi} s each, once (later runs load them from the "
                "cache); the times and rates printed exclude it", err=True)
-
-
-# ---- run status ---------------------------------------------------------------------------
 
 
 def _bench_figures(res, out: Path) -> list[Path]:
