@@ -437,7 +437,8 @@ def characteristic(models, qj, xs, psr, clk, plot, out):
         if m.n_flagged:
             n_cav, n_nc = int(np.sum(m.flag == 1)), int(np.sum(m.flag == 2))
             click.echo(f"note: {m.model}: {n_cav} of {m.p12_pa.size} points at the cavitation "
-                       f"floor, {n_nc} not converged (dotted in the figure)")
+                       f"floor (dotted in the figure), {n_nc} not converged (red crosses: "
+                       "their P12 is not trusted)")
     if plot:
         headless_pyplot()
         from .plotting import plot_characteristic_grid
@@ -850,12 +851,18 @@ def _demo_index(cmp, files: dict[str, Path], out: Path) -> str:
         "",
         "## P12–xS characteristics (paper Figs. 2, 5–7, 11)",
         "",
-        "PSR = 20 MPa, CLk = 0; one curve per regulated flow QJ. Data: "
+        "PSR = 20 MPa, CLk = 0; one curve per regulated flow QJ. A panel whose curves are "
+        "those of another model says so (\"same curves as ...\"). Data: "
         "[characteristic.csv](characteristic.csv).",
         "",
         "![characteristics](characteristic.png)",
         "",
         "## EHA test bench: every model against the HF reference (paper Figs. 8–13)",
+        "",
+        "In every figure a model keeps its colour (HF black, inputs grey); a curve drawn under "
+        "an identical one is marked \"(= X, hidden)\" in the legend; ▲▼ on an axis edge mark "
+        "off-scale samples (the one-sample spikes of incompressible models at the supply "
+        "steps), their reach written above the panel.",
         "",
         cmp.to_markdown(),
         "Table as CSV: [comparison.csv](comparison.csv).",
