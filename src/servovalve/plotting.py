@@ -719,3 +719,100 @@ def _merge_clipped(clipped: list[tuple[str, int, float, float]]
         g[0].append(name)
         g[1] += n
     return [(", ".join(names), n, low, high) for names, n, low, high in groups.values()]
+
+
+# --------------------------------------------------------------------------------------------
+# Studies: fault signatures (how each fault mode shifts the measurable features)
+# --------------------------------------------------------------------------------------------
+
+def _severe_text(fault) -> str:
+    """The value at severity 1 in words: '30 % loss', 'x4', '5 µm', '2e-12 m^3/(s Pa)'."""
+    v = fault.severe
+    if fault.unit == "-":
+        return f"×{v:g}" if fault.healthy == 1.0 else f"{100 * v:g} % loss"
+    if fault.unit == "m":
+        return f"{v * M_TO_UM:g} µm"
+    return f"{v:g} {fault.unit}"
+
+
+#: SI unit -> (display factor, display unit) for study features.
+_DISPLAY_UNITS = {"m": (1e3, "mm"), "Pa": (PA_TO_MPA, "MPa"), "A": (1e3, "mA"),
+                  "s": (1e3, "ms"), "m/s": (1e3, "mm/s"), "m^3/s": (M3S_TO_LPM, "L/min"),
+                  "N": (1e-3, "kN")}
+
+
+def plot_fault_signatures(data, study, path: str | Path | None = None,
+                          features: Sequence[str] | None = None, ncols: int = 3):
+    """Fault-signature figure of a study: one panel per feature, x = normalised fault severity,
+    one line per fault mode (colour) and model (line style).
+
+    Parameters
+    ----------
+    data : pandas.DataFrame
+        A study's dataset (:func:`servovalve.study.load_results`); the rows of its ``sweep``
+        design blocks over ``fault.*`` factors are used.
+    study : Study
+        The study (feature definitions and units).
+    path : str or Path, optional
+        Write the figure there (atomically; format from the extension).
+    features : sequence of str, optional
+        Feature names, one panel each (default: the study's first six).
+    ncols : int
+        Panels per row.
+    """
+    plt = _pyplot()
+    df = data
+    names = list(features or [f.name for f in study.features][:6])
+    fdefs = {f.name: f for f in study.features}
+    sweep = df[df["sweep"].astype(str).str.startswith("fault.")]
+    if sweep.empty:
+        raise ValueError("the study has no sweep block over fault.* factors to plot")
+    modes = list(dict.fromkeys(sweep["sweep"]))
+    models = list(dict.fromkeys(sweep["model"]))
+    cmap = plt.get_cmap("tab10")
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "^", "v"]
+    nrows = math.ceil(len(names) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.5 * nrows + 1.0),
+                             squeeze=False, sharex=True)
+    from .faults import FAULTS
+
+    for ax, name in zip(axes.ravel(), names, strict=False):
+        f = fdefs[name]
+        scale, unit = _DISPLAY_UNITS.get(f.unit, (1.0, f.unit))
+        for ci, mode in enumerate(modes):
+            fault = mode.split(".", 1)[1]
+            for mi, model in enumerate(models):
+                sel = sweep[(sweep["sweep"] == mode) & (sweep["model"] == model)]
+                if sel.empty:
+                    continue
+                sel = sel.sort_values(f"severity.{fault}")
+                ax.plot(sel[f"severity.{fault}"], sel[name] * scale, color=cmap(ci % 10),
+                        ls=styles[mi % 4], marker=markers[mi % 4], ms=3, lw=1.3)
+        ax.set_title(f"{name}: {f.kind} of {f.signal}" +
+                     ("" if f.window is None else f" on [{f.window[0]:g}, {f.window[1]:g}) s"),
+                     fontsize=9)
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("fault severity (0 healthy, 1 severe) [-]")
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=cmap(ci % 10), lw=2,
+                      label=f"{FAULTS[m.split('.', 1)[1]].label} "
+                            f"(1 = {_severe_text(FAULTS[m.split('.', 1)[1]])})")
+               for ci, m in enumerate(modes)]
+    handles += [Line2D([], [], color="0.3", ls=styles[mi % 4], marker=markers[mi % 4], ms=4,
+                       label=f"model {model}") for mi, model in enumerate(models)]
+    fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"Fault signatures — study {study.name!r}, scenario "
+                 f"{study.scenario.name!r}: each fault alone, others healthy "
+                 "(E = Com − XJ, tracking error; I = servo-amplifier current)")
+    fig.tight_layout(rect=(0, 0.04 + 0.025 * math.ceil(len(handles) / 5), 1, 0.97))
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig
