@@ -1,0 +1,339 @@
+"""What runs inside an exported FMU (imported by the FMU's entry script, on the target machine).
+
+The FMU's entry script (written by :func:`servovalve.fmi.export_fmu`) defines one class that
+mixes :class:`SlaveMixin` into pythonfmu's ``Fmi2Slave``. At instantiation it reads
+``resources/servovalve_fmu.json`` (model, component, the full scenario) and builds a
+:class:`BenchRuntime` or a :class:`ValveRuntime`, which hold the physics; the mixin only maps
+FMI calls onto them. Every communication step is one call into compiled code: the bench's
+:meth:`servovalve.model.EHAModel.next_state` (the bench kernel advances all the solver steps of
+the communication step in one call), the EHSV loop :func:`._kernels.ehsv_advance`, the compiled
+valve laws. Python runs once per communication step, never per solver step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ..params import ParameterError
+from ._vars import Var, bench_variables, valve_variables
+
+__all__ = ["CONFIG", "BenchRuntime", "ValveRuntime", "make_runtime", "SlaveMixin",
+           "comm_steps"]
+
+CONFIG = "servovalve_fmu.json"
+FORMAT = 1
+
+
+def comm_steps(h: float, dt: float) -> int:
+    """Solver steps in a communication step ``h`` [s]; a clear error unless a whole multiple."""
+    n = int(round(h / dt)) if math.isfinite(h) and h > 0 else 0
+    if n < 1 or abs(n * dt - h) > 1e-9 * h:
+        raise ParameterError(
+            f"communication step {h!r} s is not a whole multiple of the solver step "
+            f"numerics.dt = {dt:g} s: use a communication step of k x {dt:g} s (k = 1, 2, ...), "
+            "or change the FMU parameter numerics.dt")
+    return n
+
+
+class _Runtime:
+    """Parameters as set by the importer on top of the scenario the FMU was built from."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        from ..bench.scenario import Scenario
+        from ..valves.registry import get_model
+
+        self.model = get_model(cfg["model"])
+        self.base = Scenario.from_dict(cfg["scenario"])
+        self.user: dict[str, Any] = {}
+        self.dirty = False
+        self.t = 0.0
+        self.build()
+        self.variables: list[tuple[Var, Any]] = self._variables(self.sc)
+        self.params = {v.name: v for v, _ in self.variables if v.causality == "parameter"}
+        self.u = {v.name: x for v, x in self.variables if v.causality == "input"}
+        self.in_vars = {v.name: v for v, _ in self.variables if v.causality == "input"}
+
+    # ---- parameters ------------------------------------------------------------------------
+    def scenario(self):
+        """The scenario with every parameter the importer changed."""
+        over: dict[str, dict[str, Any]] = {}
+        for name, v in self.user.items():
+            sec, key = name.split(".")
+            over.setdefault(sec, {})[key] = v
+        return self.base.updated(over) if over else self.base
+
+    def _effective(self) -> dict[str, Any]:
+        return {v.name: x for v, x in self._variables(self.sc) if v.causality == "parameter"}
+
+    def get_param(self, name: str) -> Any:
+        return self.values[name]
+
+    def set_param(self, name: str, value: Any) -> None:
+        """Set a parameter; out of its range is an error at once, the consistency of the whole
+        set is checked at the next step (or at the end of initialization)."""
+        var = self.params[name]
+        if var.kind == "boolean":
+            value = bool(value)
+        else:
+            value = float(value)
+            if not (math.isfinite(value) and var.bounds.contains(value)):
+                raise ParameterError(f"{name} = {value!r} {var.unit} is out of range "
+                                     f"{var.bounds} {var.unit}")
+        if value == self.values[name]:
+            return  # an importer writing back the start value changes nothing (no override)
+        self.user[name] = value
+        self.values[name] = value
+        self.dirty = True
+
+    def set_input(self, name: str, value: float) -> None:
+        self.u[name] = float(value)
+        self.on_input()
+
+    def on_input(self) -> None:
+        pass
+
+    def rebuild(self) -> None:
+        """Apply the parameters changed since the last step (the state is kept)."""
+        self.build()
+        self.dirty = False
+
+    def check_time(self, t: float, h: float) -> int:
+        dt = self.dt
+        if abs(t - self.t) > 1e-6 * dt + 1e-12 * abs(t):
+            raise ParameterError(f"doStep at t = {t!r} s, but the FMU is at t = {self.t!r} s: "
+                                 "communication points must follow each other (no state "
+                                 "restore is supported)")
+        return comm_steps(h, dt)
+
+
+class BenchRuntime(_Runtime):
+    """The EHA bench (controller, EHSV, valve model, jack) stepped by the importer."""
+
+    def build(self) -> None:
+        from ..model import EHAModel
+
+        sc = self.scenario()
+        self.eha = EHAModel(self.model.name, sc)
+        self.sc = sc
+        self.dt = sc.numerics.dt
+        self.values = self._effective()
+        if not hasattr(self, "x"):
+            self.x = self.eha.initialize({"com": sc.com(0.0), "fr": sc.fr(0.0),
+                                          "psr": sc.psr(0.0)})
+
+    def _variables(self, sc) -> list[tuple[Var, Any]]:
+        return bench_variables(sc, self.model, self.eha.valve)
+
+    def output(self, name: str) -> float:
+        return self.x[name]
+
+    def initialize(self, t0: float) -> None:
+        if self.dirty:
+            self.rebuild()
+        self.x = self.eha.initialize(self.u)
+        self.t = t0
+
+    def step(self, t: float, h: float) -> None:
+        if self.dirty:
+            self.rebuild()
+        self.check_time(t, h)
+        # inputs held over the communication step (zero-order hold, FMI co-simulation); the
+        # kernel advances all its solver steps in this one call
+        self.x = self.eha.next_state(self.x, self.u, dt=h)
+        self.t = t + h
+
+
+class ValveRuntime(_Runtime):
+    """The valve alone: steady valve law, with or without the EHSV in front of it."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        self.valve_input = cfg.get("valve_input", "spool")
+        self.ehsv = [0.0, 0.0, 0.0]
+        self._out: dict[str, float] | None = None
+        super().__init__(cfg)
+
+    def build(self) -> None:
+        import numpy as np
+
+        from ..bench.run import run_valve
+        from ..valves.hf import hf_args
+        from ..valves.registry import HF
+
+        sc = self.scenario()
+        valve = run_valve(self.model, sc)
+        self.sc, self.valve = sc, valve
+        self.dt = sc.numerics.dt
+        if self.model.formulation == HF:
+            self.args = hf_args(valve.geometry, valve.fluid)
+        else:
+            self.gains = valve.gains.kernel_args()
+        if self.valve_input == "current":
+            from ..bench.ehsv import ehsv_discrete
+
+            e = sc.ehsv
+            phi, gam = ehsv_discrete(e, self.dt)
+            self.ehsv_consts = (np.ascontiguousarray(phi), np.ascontiguousarray(gam),
+                                e.tm_gain / e.imax, e.xs_bias / e.xs_max, e.imax, e.xs_stop)
+            self.ehsv_state = np.zeros(3)
+        self.values = self._effective()
+        self._out = None
+
+    def _variables(self, sc) -> list[tuple[Var, Any]]:
+        return valve_variables(sc, self.model, self.valve, self.valve_input)
+
+    def on_input(self) -> None:
+        self._out = None  # outputs follow the inputs at once (direct feedthrough)
+
+    def spool(self) -> float:
+        """Spool displacement [m]: the input, or the EHSV state."""
+        return self.u["xs"] if self.valve_input == "spool" else float(self.ehsv_state[2])
+
+    def output(self, name: str) -> float:
+        if self._out is None:
+            self._out = self.evaluate()
+        return self._out[name]
+
+    def evaluate(self) -> dict[str, float]:
+        """The valve law at the present inputs and spool position."""
+        from ..valves.registry import FLOW, HF
+
+        xs = self.spool()
+        u = self.u
+        psr = u["psr"]
+        if psr < 0 or not math.isfinite(psr):
+            raise ParameterError(f"input psr = {psr!r} Pa must be finite and >= 0 Pa")
+        out = {"xs": xs}
+        if self.model.formulation == HF:
+            from ..valves.hf import port_flows
+
+            p1, p2, pr = u["p1"], u["p2"], u["pr"]
+            q_s1, q_1r, q_s2, q_2r = port_flows(xs, p1, p2, psr + pr, pr, self.args)
+            q_l = self.args[10] * (p1 - p2)  # cross-port leakage 1 -> 2 inside the valve
+            out["q1"] = q_s1 - q_1r - q_l
+            out["q2"] = q_s2 - q_2r + q_l
+        elif self.model.formulation == FLOW:
+            from ..valves.c5q import c5q_flow
+
+            qj = c5q_flow(xs, u["p1"] - u["p2"], psr, *self.gains)
+            out["q1"], out["q2"] = qj, -qj
+        else:
+            p12, _flag = self.model.steady_p12(xs, u["qj"], psr, self.valve)
+            out["p12"] = float(p12)
+        return out
+
+    def initialize(self, t0: float) -> None:
+        if self.dirty:
+            self.rebuild()
+        if self.valve_input == "current":
+            _phi, _gam, k_tm, u_bias, imax, stop = self.ehsv_consts
+            i0 = min(max(self.u["current"], -imax), imax)
+            xs0 = self.sc.ehsv.xs_max * (k_tm * i0 + u_bias)
+            self.ehsv_state[:] = (0.0, 0.0, min(max(xs0, -stop), stop))
+        self._out = None
+        self.t = t0
+
+    def step(self, t: float, h: float) -> None:
+        if self.dirty:
+            state = getattr(self, "ehsv_state", None)
+            self.rebuild()
+            if state is not None:
+                self.ehsv_state[:] = state
+        n = self.check_time(t, h)
+        if self.valve_input == "current":
+            from ._kernels import ehsv_advance
+
+            phi, gam, k_tm, u_bias, imax, stop = self.ehsv_consts
+            ehsv_advance(phi, gam, k_tm, u_bias, imax, stop, self.ehsv_state,
+                         self.u["current"], n)
+        self._out = None
+        self.t = t + h
+
+
+def make_runtime(cfg: dict[str, Any]) -> _Runtime:
+    """The runtime an FMU configuration describes."""
+    if cfg.get("format") != FORMAT:
+        raise ParameterError(f"{CONFIG}: format {cfg.get('format')!r} is not the format "
+                             f"{FORMAT} this servovalve reads; export the FMU again")
+    if cfg["component"] == "bench":
+        return BenchRuntime(cfg)
+    if cfg["component"] == "valve":
+        return ValveRuntime(cfg)
+    raise ParameterError(f"{CONFIG}: unknown component {cfg['component']!r}")
+
+
+class SlaveMixin:
+    """FMI co-simulation calls (pythonfmu ``Fmi2Slave``) mapped onto a runtime.
+
+    Mixed in before ``Fmi2Slave`` by the FMU's entry script.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Real
+
+        cfg = json.loads((Path(self.resources) / CONFIG).read_text())
+        self._cfg = cfg
+        self._rt = rt = make_runtime(cfg)
+        self._var_info: dict[str, Var] = {}
+        for var, _start in rt.variables:
+            self._var_info[var.name] = var
+            name = var.name
+            if var.causality == "parameter":
+                kw = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable,
+                          initial=Fmi2Initial.exact,
+                          getter=lambda n=name: rt.get_param(n),
+                          setter=lambda v, n=name: rt.set_param(n, v))
+            elif var.causality == "input":
+                kw = dict(causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                          getter=lambda n=name: rt.u[n],
+                          setter=lambda v, n=name: rt.set_input(n, v))
+            else:
+                kw = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                          initial=Fmi2Initial.calculated, getter=lambda n=name: rt.output(n))
+            cls = Boolean if var.kind == "boolean" else Real
+            self.register_variable(cls(name, description=var.description, **kw), nested=False)
+        import servovalve
+
+        built = cfg.get("servovalve_version")
+        if built != servovalve.__version__:
+            self._log_warning(f"this FMU was exported with servovalve {built}; the target has "
+                              f"servovalve {servovalve.__version__}")
+
+    def _log_warning(self, msg: str) -> None:
+        from pythonfmu import Fmi2Status
+
+        self.log(msg, Fmi2Status.warning)
+
+    def _fail(self, exc: Exception) -> bool:
+        from pythonfmu import Fmi2Status
+
+        self.log(f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+        return False
+
+    def setup_experiment(self, start_time: float, stop_time: float | None,
+                         tolerance: float | None) -> None:
+        self._t0 = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self._rt.initialize(getattr(self, "_t0", 0.0))
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        from ..bench.run import SimulationError
+
+        try:
+            self._rt.step(current_time, step_size)
+        except (ParameterError, SimulationError) as exc:
+            return self._fail(exc)
+        return True
+
+    def to_xml(self, model_options: dict[str, str] | None = None):
+        """pythonfmu's model description, completed: units (UnitDefinitions and each
+        variable's unit), min/max, exact start values, output dependencies, InitialUnknowns."""
+        from ._xml import complete_model_description
+
+        root = super().to_xml(model_options or {})
+        complete_model_description(root, self._var_info, self._rt)
+        return root
