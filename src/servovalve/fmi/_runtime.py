@@ -49,6 +49,9 @@ class _Runtime:
         self.base = Scenario.from_dict(cfg["scenario"])
         self.user: dict[str, Any] = {}
         self.dirty = False
+        #: refused parameter values by name, a failed initialization: the next step fails
+        self.refused: dict[str, str] = {}
+        self.pending_error: str | None = None
         self.t = 0.0
         self.build()
         self.variables: list[tuple[Var, Any]] = self._variables(self.sc)
@@ -131,6 +134,7 @@ class BenchRuntime(_Runtime):
         return self.x[name]
 
     def initialize(self, t0: float) -> None:
+        self.pending_error = None
         if self.dirty:
             self.rebuild()
         self.x = self.eha.initialize(self.u)
@@ -193,7 +197,10 @@ class ValveRuntime(_Runtime):
 
     def output(self, name: str) -> float:
         if self._out is None:
-            self._out = self.evaluate()
+            try:
+                self._out = self.evaluate()
+            except ParameterError:  # a getter must not raise: NaN here, and the step fails
+                return math.nan
         return self._out[name]
 
     def evaluate(self) -> dict[str, float]:
@@ -225,6 +232,7 @@ class ValveRuntime(_Runtime):
         return out
 
     def initialize(self, t0: float) -> None:
+        self.pending_error = None
         if self.dirty:
             self.rebuild()
         if self.valve_input == "current":
@@ -248,7 +256,7 @@ class ValveRuntime(_Runtime):
             phi, gam, k_tm, u_bias, imax, stop = self.ehsv_consts
             ehsv_advance(phi, gam, k_tm, u_bias, imax, stop, self.ehsv_state,
                          self.u["current"], n)
-        self._out = None
+        self._out = self.evaluate()  # the outputs at t + h (and the inputs checked)
         self.t = t + h
 
 
@@ -285,11 +293,11 @@ class SlaveMixin:
                 kw = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable,
                           initial=Fmi2Initial.exact,
                           getter=lambda n=name: rt.get_param(n),
-                          setter=lambda v, n=name: rt.set_param(n, v))
+                          setter=lambda v, n=name: self._guarded(rt.set_param, n, v))
             elif var.causality == "input":
                 kw = dict(causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                           getter=lambda n=name: rt.u[n],
-                          setter=lambda v, n=name: rt.set_input(n, v))
+                          setter=lambda v, n=name: self._guarded(rt.set_input, n, v))
             else:
                 kw = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                           initial=Fmi2Initial.calculated, getter=lambda n=name: rt.output(n))
@@ -302,13 +310,29 @@ class SlaveMixin:
             self._log_warning(f"this FMU was exported with servovalve {built}; the target has "
                               f"servovalve {servovalve.__version__}")
 
+    def _guarded(self, func: Any, name: str, value: Any) -> None:
+        # an exception escaping a pythonfmu setter or getter is fatal to the instance (and
+        # the importer's next call crashes): refuse the value, say why, and fail the next step
+        try:
+            func(name, value)
+        except (ParameterError, TypeError, ValueError) as exc:
+            msg = f"{exc}; the value was refused (the FMU keeps {name} = {self._rt_value(name)})"
+            self._rt.refused[name] = msg
+            self._fail(ParameterError(msg))
+        else:
+            self._rt.refused.pop(name, None)  # a valid value replaces the one refused
+
+    def _rt_value(self, name: str) -> Any:
+        rt = self._rt
+        return rt.values[name] if name in rt.values else rt.u.get(name)
+
     def _log_warning(self, msg: str) -> None:
-        from pythonfmu import Fmi2Status
+        from pythonfmu.enums import Fmi2Status
 
         self.log(msg, Fmi2Status.warning)
 
     def _fail(self, exc: Exception) -> bool:
-        from pythonfmu import Fmi2Status
+        from pythonfmu.enums import Fmi2Status
 
         self.log(f"{type(exc).__name__}: {exc}", Fmi2Status.error)
         return False
@@ -318,13 +342,23 @@ class SlaveMixin:
         self._t0 = float(start_time)
 
     def exit_initialization_mode(self) -> None:
-        self._rt.initialize(getattr(self, "_t0", 0.0))
+        # pythonfmu gives this call no error status: an error is logged now and fails the first
+        # step (an exception here would be fatal to the instance)
+        try:
+            self._rt.initialize(getattr(self, "_t0", 0.0))
+        except ParameterError as exc:
+            self._rt.pending_error = f"at initialization: {exc}"
+            self._fail(exc)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         from ..bench.run import SimulationError
 
+        rt = self._rt
+        if rt.refused or rt.pending_error is not None:
+            return self._fail(ParameterError("; ".join([*rt.refused.values(),
+                                                        *filter(None, [rt.pending_error])])))
         try:
-            self._rt.step(current_time, step_size)
+            rt.step(current_time, step_size)
         except (ParameterError, SimulationError) as exc:
             return self._fail(exc)
         return True

@@ -1,0 +1,574 @@
+"""FMI export: FMUs that a real importer (FMPy) validates, simulates and drives.
+
+Everything that loads an FMU's binary runs in a subprocess (the helper script below): FMPy
+unloads the pythonfmu wrapper library when it frees an instance, and the hosting interpreter can
+then crash in a later garbage collection or at exit. The helper prints one JSON line and leaves
+with ``os._exit``, so such a crash can never fail a test for the wrong reason — and a real
+failure still shows, as a missing or wrong JSON result. Exporting and reading the
+modelDescription.xml need no binary and run in the test process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import pytest
+
+pytest.importorskip("pythonfmu")
+pytest.importorskip("fmpy")
+
+from servovalve.bench import default_scenario  # noqa: E402
+from servovalve.fmi import export_fmu  # noqa: E402
+from servovalve.params import ParameterError, parameter_rows  # noqa: E402
+
+HELPER = textwrap.dedent(r'''
+    import json, math, os, sys
+    import numpy as np
+
+    def open_fmu(path):
+        from ctypes import c_char_p, c_int, c_void_p
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import defaultCallbacks
+        d = extract(path)
+        md = read_model_description(d)
+        msgs = []
+        def log(comp, inst, status, cat, msg):
+            msgs.append(msg.decode())
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = defaultCallbacks.allocateMemory
+        cb.freeMemory = defaultCallbacks.freeMemory
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+        fmu.instantiate(callbacks=cb, loggingOn=True)
+        fmu._keep = (cb, log)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        return fmu, vr, msgs
+
+    def shifted_table(sc, h):
+        # the bench takes the inputs of the step t_n -> t_n+1 at t_n+1; an FMU holds the inputs
+        # set at t_n over [t_n, t_n+1]: the row at t_n carries u(t_n+1)
+        ts = sorted(set(np.concatenate([sc.com.t, sc.fr.t, sc.psr.t, [sc.numerics.t_end]])))
+        rows = []
+        for tb in ts:
+            if tb == 0.0:
+                rows.append((0.0, sc.com(0.0), sc.fr(0.0), sc.psr(0.0)))
+                continue
+            left = [float(p.v[np.searchsorted(p.t, tb, side="left") - 1]
+                          + p.slopes()[np.searchsorted(p.t, tb, side="left") - 1]
+                          * (tb - p.t[np.searchsorted(p.t, tb, side="left") - 1]))
+                    for p in (sc.com, sc.fr, sc.psr)]
+            right = [sc.com(tb), sc.fr(tb), sc.psr(tb)]
+            rows.append((tb - h, *left))
+            if right != left:
+                rows.append((tb - h, *right))
+        return np.array(rows, dtype=[("time", float), ("com", float), ("fr", float),
+                                     ("psr", float)])
+
+    def bench_match(a):
+        from fmpy import simulate_fmu
+        from servovalve.bench import default_scenario, simulate
+        sc = default_scenario().updated(numerics={"t_end": a["t_end"], "record_dt": 1e-5})
+        h = sc.numerics.dt
+        ref = simulate(a["model"], sc)          # before any FMU is loaded
+        sig = shifted_table(sc, h)
+        r = simulate_fmu(a["fmu"], stop_time=sc.numerics.t_end, step_size=h, output_interval=h,
+                         input=sig, output=["xj", "p12", "xs"])
+        n = len(ref.XJ)
+        out = {"n_fmu": len(r), "n_ref": n}
+        for k, ref_sig in (("xj", ref.XJ), ("p12", ref.P12), ("xs", ref.XS)):
+            d = np.abs(r[k][:n] - ref_sig)
+            out[k] = {"max_diff": float(d.max()), "scale": float(np.abs(ref_sig).max())}
+        out["t_match"] = bool(np.allclose(r["time"][:n], ref.t, rtol=0, atol=1e-12))
+        return out
+
+    def comm_steps(a):
+        # the bench FMU at communication steps of k dt vs EHAModel at the same held inputs
+        from servovalve.model import EHAModel
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["psr"]], [20e6])
+        fmu.exitInitializationMode()
+        m = EHAModel(a["model"])
+        x = m.initialize({"com": 0.0, "fr": 0.0, "psr": 20e6})
+        t, worst = 0.0, 0.0
+        for k, h in enumerate(a["steps"]):
+            u = {"com": 0.01 * math.sin(40.0 * t), "fr": 500.0, "psr": 20e6}
+            fmu.setReal([vr["com"], vr["fr"], vr["psr"]], [u["com"], u["fr"], u["psr"]])
+            fmu.doStep(t, h)
+            x = m.next_state(x, u, dt=h)
+            t += h
+            got = fmu.getReal([vr["xj"], vr["p12"]])
+            worst = max(worst, abs(got[0] - x["xj"]) / 0.05, abs(got[1] - x["p12"]) / 20e6)
+        res = {"worst": worst, "t": t, "xj": x["xj"]}
+        try:
+            fmu.doStep(t, a["bad_step"])
+            res["bad"] = "accepted"
+        except Exception as exc:
+            res["bad"] = str(exc)
+        res["log"] = msgs
+        return res
+
+    def tune(a):
+        # a tunable parameter set before initialization, and one out of its range
+        from servovalve.bench import default_scenario
+        from servovalve.model import EHAModel
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["jack.mass"]], [a["mass"]])
+        try:
+            fmu.setReal([vr["jack.mass"]], [-1.0])
+            bad = "accepted"
+        except Exception as exc:
+            bad = str(exc)
+        mass_read = fmu.getReal([vr["jack.mass"]])[0]
+        fmu.setReal([vr["psr"]], [20e6])
+        fmu.exitInitializationMode()
+        try:  # a refused value fails the next step (fmi2Discard: pythonfmu's only non-fatal
+            fmu.doStep(0.0, 1e-3)  # error status), until a valid value replaces it
+            step_after_refusal = "accepted"
+        except Exception as exc:
+            step_after_refusal = str(exc)
+        fmu.setReal([vr["jack.mass"]], [a["mass"]])
+        m = EHAModel(a["model"], default_scenario().updated(jack={"mass": a["mass"]}))
+        x = m.initialize({"com": 0.0, "fr": 0.0, "psr": 20e6})
+        u = {"com": 0.02, "fr": 0.0, "psr": 20e6}
+        fmu.setReal([vr["com"]], [0.02])
+        t = 0.0
+        for _ in range(20):
+            fmu.doStep(t, 1e-3)
+            x = m.next_state(x, u, dt=1e-3)
+            t += 1e-3
+        return {"xj_fmu": fmu.getReal([vr["xj"]])[0], "xj_ref": x["xj"], "bad": bad,
+                "mass_read": mass_read, "step_after_refusal": step_after_refusal, "log": msgs}
+
+    def valve_points(a):
+        # set inputs, read outputs (direct feedthrough), at every sample point
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        rows = []
+        for pt in a["points"]:
+            names = sorted(pt)
+            fmu.setReal([vr[n] for n in names], [pt[n] for n in names])
+            rows.append(fmu.getReal([vr[n] for n in a["outputs"]]))
+        return {"rows": rows, "log": msgs}
+
+    def valve_current(a):
+        # EHSV inside: the spool after k communication steps at a held current
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["current"]], [0.0])
+        fmu.exitInitializationMode()
+        fmu.setReal([vr["current"]], [a["current"]])
+        t, xs = 0.0, []
+        for _ in range(a["n"]):
+            fmu.doStep(t, a["h"])
+            t += a["h"]
+            xs.append(fmu.getReal([vr["xs"]])[0])
+        return {"xs": xs}
+
+    def cosim(a):
+        # a C5q valve FMU (current in, EHSV inside) in a loop with a hand-written controller,
+        # chamber capacity and jack, against the bench
+        from servovalve.bench import default_scenario, simulate
+        sc = default_scenario().updated(a["over"])
+        ref = simulate("C5q", sc)
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["current"], vr["p1"], vr["p2"], vr["psr"]],
+                    [0.0, 0.0, 0.0, sc.psr(0.0)])
+        fmu.exitInitializationMode()
+        j, fl, dt = sc.jack, sc.fluid, sc.numerics.dt
+        aj, ga, imax = 0.5 * (j.a1 + j.a2), sc.controller.ga, sc.ehsv.imax
+        xj = v = 0.0
+        p12 = 0.0  # at rest with xS = 0: the zero-flow pressure
+        dp = 1e6
+        out = [xj]
+        for n in range(sc.n_steps):
+            t1 = (n + 1) * dt
+            com, fr, psr = sc.com(t1), sc.fr(t1), sc.psr(t1)
+            cur = ga * (com - xj)
+            fmu.setReal([vr["current"], vr["psr"], vr["p1"], vr["p2"]], [cur, psr, 0.0, 0.0])
+            fmu.doStep(n * dt, dt)
+            q0 = fmu.getReal([vr["q1"]])[0]                 # valve flow at P12 = 0
+            fmu.setReal([vr["p1"]], [dp])
+            kc = (q0 - fmu.getReal([vr["q1"]])[0]) / dp     # -dQ/dP12 (the law is affine)
+            # backward Euler on C_h dP12/dt = q0 - kc P12 - AJ v and m dv/dt = AJ P12 - fr - cj v
+            v1, v2 = j.v0 + j.a1 * xj, j.v0 - j.a2 * xj
+            ch = v1 * v2 / (fl.beta * (v1 + v2))
+            m_dt = j.mass / dt
+            a11, a12, b1 = ch / dt + kc, aj, ch / dt * p12 + q0
+            a21, a22, b2 = -aj, m_dt + j.cj, m_dt * v - fr
+            det = a11 * a22 - a12 * a21
+            p12n = (b1 * a22 - a12 * b2) / det
+            vn = (a11 * b2 - a21 * b1) / det
+            xj += 0.5 * dt * (v + vn)
+            v, p12 = vn, p12n
+            out.append(xj)
+        out = np.array(out)
+        return {"max_diff": float(np.abs(out - ref.XJ).max()),
+                "scale": float(np.abs(ref.XJ).max()), "log": msgs}
+
+    a = json.loads(sys.argv[1])
+    try:
+        res = globals()[a["task"]](a)
+    except Exception as exc:
+        import traceback
+        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()}
+    sys.stdout.write("RESULT " + json.dumps(res) + "\n")
+    sys.stdout.flush()
+    os._exit(0)
+''')
+
+
+def run_helper(tmp_path: Path, **args) -> dict:
+    """Run one helper task in a fresh interpreter and return its JSON result."""
+    script = tmp_path / "fmu_helper.py"
+    script.write_text(HELPER)
+    env = dict(os.environ)
+    proc = subprocess.run([sys.executable, str(script), json.dumps(args)], capture_output=True,
+                          text=True, timeout=900, env=env)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, f"helper gave no result (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    res = json.loads(lines[-1][len("RESULT "):])
+    assert "error" not in res, res.get("trace", res)
+    return res
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmus")
+    spec = {"c5q_bench": ("C5q", "bench", "spool"), "hf_bench": ("HF", "bench", "spool"),
+            "c5_bench": ("C5", "bench", "spool"),
+            "hf_valve": ("HF", "valve", "spool"), "c5q_valve": ("C5q", "valve", "spool"),
+            "linear_valve": ("linear", "valve", "spool"), "c5_valve": ("C5", "valve", "spool"),
+            "c5q_valve_current": ("C5q", "valve", "current")}
+    return {k: export_fmu(d / f"{k}.fmu", m, component=c, valve_input=vi)
+            for k, (m, c, vi) in spec.items()}
+
+
+def _md(path: Path) -> ElementTree.Element:
+    with zipfile.ZipFile(path) as z:
+        return ElementTree.fromstring(z.read("modelDescription.xml"))
+
+
+def _variables(root) -> dict[str, ElementTree.Element]:
+    return {sv.get("name"): sv for sv in root.find("ModelVariables")}
+
+
+# ---- modelDescription.xml ------------------------------------------------------------------
+
+
+def test_fmpy_validates_every_fmu(fmus):
+    from fmpy.validation import validate_fmu
+
+    for name, path in fmus.items():
+        assert validate_fmu(str(path)) == [], name
+
+
+def test_bench_interface_units_and_variability(fmus):
+    expect = {"com": ("input", "m"), "fr": ("input", "N"), "psr": ("input", "Pa"),
+              "xj": ("output", "m"), "dxj": ("output", "m/s"), "p12": ("output", "Pa"),
+              "xs": ("output", "m")}
+    for key in ("c5q_bench", "hf_bench", "c5_bench"):
+        sv = _variables(_md(fmus[key]))
+        for name, (caus, unit) in expect.items():
+            assert sv[name].get("causality") == caus, (key, name)
+            assert sv[name].get("variability") == "continuous", (key, name)
+            assert sv[name].find("Real").get("unit") == unit, (key, name)
+            if caus == "output":
+                assert sv[name].get("initial") == "calculated"
+                assert sv[name].find("Real").get("start") is None
+        # port pressures exist only where the model has them
+        assert ("p1" in sv and "p2" in sv) == (key == "hf_bench"), key
+
+
+def test_unit_definitions_give_si_base_units(fmus):
+    root = _md(fmus["hf_bench"])
+    units = {u.get("name"): {k: int(v) for k, v in u.find("BaseUnit").attrib.items()}
+             for u in root.find("UnitDefinitions")}
+    # independent: the SI definitions of the derived units
+    assert units["Pa"] == {"kg": 1, "m": -1, "s": -2}
+    assert units["N"] == {"kg": 1, "m": 1, "s": -2}
+    assert units["m3/(s.Pa)"] == {"kg": -1, "m": 4, "s": 1}
+    assert units["N.s/m"] == {"kg": 1, "s": -1}
+    assert units["rad/s"] == {"rad": 1, "s": -1}
+    assert units["1"] == {}
+    used = {r.get("unit") for r in root.iter("Real")}
+    assert used <= set(units)
+    # the schema's order: UnitDefinitions before ModelVariables
+    tags = [c.tag for c in root]
+    assert tags.index("UnitDefinitions") < tags.index("ModelVariables")
+
+
+def test_every_scenario_parameter_is_a_tunable_parameter_with_its_table_entry(fmus):
+    sc = default_scenario()
+    for key, has_gains in (("c5q_bench", True), ("hf_bench", False)):
+        sv = _variables(_md(fmus[key]))
+        params = {n: v for n, v in sv.items() if v.get("causality") == "parameter"}
+        rows = {r["name"]: r for r in parameter_rows(
+            (sc.fluid, sc.supply, sc.hf, sc.valve().gains, sc.ehsv, sc.controller, sc.jack,
+             sc.numerics))}
+        want = {n for n in rows if n not in ("numerics.t_end", "numerics.record_dt")
+                and (has_gains or not n.startswith("gains."))}
+        assert set(params) == want, key
+        for name, v in params.items():
+            row = rows[name]
+            assert v.get("variability") == "tunable" and v.get("initial") == "exact"
+            assert row["description"] in v.get("description")
+            if row["bounds"] == "true/false":
+                assert v.find("Boolean").get("start") == str(row["value"]).lower()
+                continue
+            r = v.find("Real")
+            assert float(r.get("start")) == row["value"], name  # exact, not rounded
+            lo, hi = row["bounds"].strip("[]()").split(",")
+            assert float(r.get("min")) == float(lo) and float(r.get("max")) == float(hi), name
+            assert row["bounds"] in v.get("description")
+            assert r.get("unit") == row["unit"].replace("^", "").replace(" ", ".") or (
+                row["unit"] == "-" and r.get("unit") == "1")
+
+
+def test_valve_interfaces(fmus):
+    def names(key, caus):
+        return {n for n, v in _variables(_md(fmus[key])).items() if v.get("causality") == caus}
+
+    assert names("hf_valve", "input") == {"xs", "p1", "p2", "psr", "pr"}
+    assert names("hf_valve", "output") == {"q1", "q2"}
+    assert names("c5q_valve", "input") == {"xs", "p1", "p2", "psr"}
+    assert names("c5q_valve", "output") == {"q1", "q2"}
+    assert names("linear_valve", "input") == {"xs", "qj", "psr"}
+    assert names("linear_valve", "output") == {"p12"}
+    assert names("c5q_valve_current", "input") == {"current", "p1", "p2", "psr"}
+    assert names("c5q_valve_current", "output") == {"xs", "q1", "q2"}
+    # outputs of a steady law depend directly on the inputs; the spool (a state) on none
+    root = _md(fmus["c5q_valve_current"])
+    order = [sv.get("name") for sv in root.find("ModelVariables")]
+    deps = {order[int(u.get("index")) - 1]: u.get("dependencies")
+            for u in root.find("ModelStructure/Outputs")}
+    assert deps["xs"] == ""
+    assert {order[int(i) - 1] for i in deps["q1"].split()} == {"p1", "p2", "psr"}
+    # the bench's outputs are states: no direct feedthrough
+    root = _md(fmus["c5q_bench"])
+    assert all(u.get("dependencies") == "" for u in root.find("ModelStructure/Outputs"))
+
+
+def test_export_errors_are_parameter_errors(tmp_path):
+    with pytest.raises(ParameterError, match="unknown valve model"):
+        export_fmu(tmp_path / "x.fmu", "C4")
+    with pytest.raises(ParameterError, match="must end in .fmu"):
+        export_fmu(tmp_path / "x.zip", "C5q")
+    with pytest.raises(ParameterError, match="component"):
+        export_fmu(tmp_path / "x.fmu", "C5q", component="jack")
+    with pytest.raises(ParameterError, match="valve_input"):
+        export_fmu(tmp_path / "x.fmu", "C5q", component="valve", valve_input="torque")
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_cli_writes_an_fmu_and_reports_errors(tmp_path):
+    from click.testing import CliRunner
+
+    from servovalve.cli import main
+
+    out = tmp_path / "hf.fmu"
+    r = CliRunner().invoke(main, ["fmu", "--model", "hf", "--component", "valve",
+                                  "--set", "hf.w=5 mm", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "wrote" in r.output and out.is_file()
+    sv = _variables(_md(out))
+    assert float(sv["hf.w"].find("Real").get("start")) == 5e-3
+    r = CliRunner().invoke(main, ["fmu", "--model", "C4", "--out", str(tmp_path / "y.fmu")])
+    assert r.exit_code == 1 and "unknown valve model" in r.output
+    assert "Traceback" not in r.output
+    r = CliRunner().invoke(main, ["fmu", "--valve-input", "current",
+                                  "--out", str(tmp_path / "y.fmu")])
+    assert r.exit_code == 2 and "--valve-input" in r.output
+    assert not (tmp_path / "y.fmu").exists()
+
+
+# ---- simulated by FMPy (subprocess) --------------------------------------------------------
+
+
+def test_fmpy_bench_matches_simulate_on_the_paper_scenario(fmus, tmp_path):
+    """The paper's inputs as an FMPy input table, at the solver step: XJ as simulate's to 1e-9.
+
+    Input timing: the bench's step t_n -> t_n+1 uses the inputs at t_n+1 (implicit step); an FMU
+    holds over [t_n, t_n+1] the inputs set at t_n. The table therefore carries at t_n the value
+    at t_n+1 (each step of the paper's profiles one solver step earlier); without that shift
+    every input step would act one sample late.
+    """
+    res = run_helper(tmp_path, task="bench_match", fmu=str(fmus["c5q_bench"]), model="C5q",
+                     t_end=1.0)
+    assert res["n_fmu"] >= res["n_ref"] == 100_001
+    assert res["t_match"]
+    for k in ("xj", "p12", "xs"):
+        assert res[k]["max_diff"] <= 1e-9 * res[k]["scale"], (k, res[k])
+    assert res["xj"]["scale"] > 0.03  # it followed the 0.04 m command
+
+
+def test_fmu_communication_steps_are_whole_multiples_of_dt(fmus, tmp_path):
+    dt = 1e-5
+    steps = [dt, 100 * dt, 1e-3, 37 * dt, 3e-4]
+    res = run_helper(tmp_path, task="comm_steps", fmu=str(fmus["hf_bench"]), model="HF",
+                     steps=steps, bad_step=1.5e-5)
+    assert res["worst"] <= 1e-12, res
+    assert res["xj"] != 0.0
+    assert res["bad"] != "accepted"
+    assert any("not a whole multiple of the solver step numerics.dt = 1e-05 s" in m
+               for m in res["log"]), res["log"]
+
+
+def test_fmu_parameters_are_tunable_and_checked(fmus, tmp_path):
+    res = run_helper(tmp_path, task="tune", fmu=str(fmus["c5q_bench"]), model="C5q", mass=40.0)
+    assert res["bad"] == "accepted"  # pythonfmu setters have no error status: logged instead
+    assert res["mass_read"] == 40.0  # the refused value was not taken
+    assert "discard" in res["step_after_refusal"]
+    m10 = res["xj_ref"]
+    assert res["xj_fmu"] == pytest.approx(m10, rel=1e-12, abs=0.0)
+    assert any("jack.mass = -1.0 kg is out of range (0, 1e+06] kg" in m and "refused" in m
+               for m in res["log"]), res["log"]
+    # the mass mattered: the default 10 kg moves differently
+    ref10 = run_helper(tmp_path, task="tune", fmu=str(fmus["c5q_bench"]), model="C5q",
+                       mass=10.0)["xj_ref"]
+    assert abs(ref10 - m10) > 1e-6 * abs(m10)
+
+
+def test_valve_fmus_reproduce_the_steady_laws(fmus, tmp_path):
+    import numpy as np
+
+    from servovalve.bench.run import run_valve
+    from servovalve.valves import get_model
+    from servovalve.valves.c5q import c5q_flow
+    from servovalve.valves.hf import hf_args, port_flows
+
+    sc = default_scenario()
+    rng = np.random.default_rng(7)
+    xs = rng.uniform(-5.5e-4, 5.5e-4, 12)
+    p1 = rng.uniform(0.0, 20e6, 12)
+    p2 = rng.uniform(0.0, 20e6, 12)
+    psr = rng.uniform(1e6, 25e6, 12)
+    qj = rng.uniform(-3e-4, 3e-4, 12)
+    pr = rng.uniform(0.0, 5e5, 12)
+
+    # HF: the four edges plus the cross-port leakage; mass is conserved
+    pts = [{"xs": xs[i], "p1": p1[i], "p2": p2[i], "psr": psr[i], "pr": pr[i]}
+           for i in range(12)]
+    rows = run_helper(tmp_path, task="valve_points", fmu=str(fmus["hf_valve"]), points=pts,
+                      outputs=["q1", "q2"])["rows"]
+    v = run_valve(get_model("HF"), sc)
+    args = hf_args(v.geometry, v.fluid)
+    for pt, (q1, q2) in zip(pts, rows, strict=True):
+        qs1, q1r, qs2, q2r = port_flows(pt["xs"], pt["p1"], pt["p2"], pt["psr"] + pt["pr"],
+                                        pt["pr"], args)
+        ql = v.geometry.clk * (pt["p1"] - pt["p2"])
+        assert q1 == pytest.approx(qs1 - q1r - ql, rel=1e-12, abs=1e-18)
+        assert q2 == pytest.approx(qs2 - q2r + ql, rel=1e-12, abs=1e-18)
+        # continuity of the valve: what the supply gives minus what returns goes to the jack
+        assert q1 + q2 == pytest.approx(qs1 + qs2 - q1r - q2r, rel=1e-9,
+                                        abs=1e-12 * (abs(qs1) + abs(qs2)))
+
+    # C5q: QJ = Kq xS - Kc P12 into chamber 1, out of chamber 2
+    pts = [{"xs": xs[i], "p1": p1[i], "p2": p2[i], "psr": psr[i]} for i in range(12)]
+    rows = run_helper(tmp_path, task="valve_points", fmu=str(fmus["c5q_valve"]), points=pts,
+                      outputs=["q1", "q2"])["rows"]
+    g = sc.valve().gains
+    for pt, (q1, q2) in zip(pts, rows, strict=True):
+        ref = c5q_flow(pt["xs"], pt["p1"] - pt["p2"], pt["psr"], *g.kernel_args())
+        assert q1 == pytest.approx(ref, rel=1e-12) and q2 == -q1
+        # closed form (paper §4): P* = max(PSR, Pvap), K = max(|xS|, xSS) + CLk GPQ xSS
+        gpq_xss = g.gp / g.gq * g.xss
+        k = max(abs(pt["xs"]), g.xss) + g.clk * gpq_xss
+        closed = (max(pt["psr"], g.pvap) * pt["xs"] - k * (pt["p1"] - pt["p2"])) / gpq_xss
+        assert q1 == pytest.approx(closed, rel=1e-9)
+
+    # pressure models: the steady P12(xS, QJ, PSR); linear has the closed form GP xS - GPQ QJ
+    pts = [{"xs": xs[i], "qj": qj[i], "psr": psr[i]} for i in range(12)]
+    for key, name in (("linear_valve", "linear"), ("c5_valve", "C5")):
+        rows = run_helper(tmp_path, task="valve_points", fmu=str(fmus[key]), points=pts,
+                          outputs=["p12"])["rows"]
+        m = get_model(name)
+        for pt, (p12,) in zip(pts, rows, strict=True):
+            ref = float(m.steady_p12(pt["xs"], pt["qj"], pt["psr"], sc.valve())[0])
+            assert p12 == pytest.approx(ref, rel=1e-12, abs=1e-6)
+            if name == "linear":
+                assert p12 == pytest.approx(g.gp * pt["xs"] - g.gp / g.gq * pt["qj"],
+                                            rel=1e-9, abs=1e-3)
+
+
+def test_valve_fmu_with_the_ehsv_inside_settles_at_the_static_gain(fmus, tmp_path):
+    sc = default_scenario()
+    e = sc.ehsv
+    i = 0.4 * e.imax
+    res = run_helper(tmp_path, task="valve_current", fmu=str(fmus["c5q_valve_current"]),
+                     current=i, h=1e-3, n=60)
+    xs = res["xs"]
+    # static gain xS = xSmax (tm_gain i/imax + bias/xSmax); the slowest pole is w_sp-ish
+    assert xs[-1] == pytest.approx(e.xs_max * (e.tm_gain * i / e.imax) + e.xs_bias, rel=1e-6)
+    assert 0.0 < xs[0] < xs[-1]
+    # above the rated current the current saturates: the spool ends at xSmax
+    res = run_helper(tmp_path, task="valve_current", fmu=str(fmus["c5q_valve_current"]),
+                     current=5 * e.imax, h=1e-3, n=60)
+    assert res["xs"][-1] == pytest.approx(min(e.xs_max, e.xs_stop), rel=1e-6)
+
+
+def test_valve_fmu_in_a_hand_written_actuator_loop_reproduces_the_bench(fmus, tmp_path):
+    """C5q valve FMU (current in, EHSV inside) + a hand-written controller, chamber capacity
+    and jack (backward Euler, as the bench), one FMPy doStep per solver step.
+
+    Without dry friction (a set-valued force the hand-written jack does not model) the loop is
+    the bench's discretisation written independently: XJ agrees to 1e-9 of its range (the two
+    differ only by rounding and by the valve's flow-pressure coefficient read back from the FMU
+    by a finite difference, exact for the affine law up to rounding).
+    """
+    over = {"jack": {"fsj": 0.0, "fdj": 0.0}, "numerics": {"t_end": 0.3, "record_dt": 1e-5}}
+    res = run_helper(tmp_path, task="cosim", fmu=str(fmus["c5q_valve_current"]), over=over)
+    assert res["scale"] > 0.03
+    assert res["max_diff"] <= 1e-9 * res["scale"], res
+
+
+def test_no_fmu_step_reenters_python_per_solver_step():
+    """An FMU step costs the same Python calls whatever its number of solver steps: the
+    compiled kernel advances them all in one call."""
+    from servovalve.fmi import _config
+    from servovalve.fmi import _runtime as rt
+
+    def python_calls(component, valve_input, n):
+        r = rt.make_runtime(_config("C5q", None, component, valve_input, None))
+        r.initialize(0.0)
+        r.step(0.0, 1e-5)  # compiled (or loaded) outside the count
+        count = [0]
+
+        def prof(frame, event, arg):
+            if event == "call":
+                count[0] += 1
+
+        sys.setprofile(prof)
+        try:
+            r.step(1e-5, n * 1e-5)
+        finally:
+            sys.setprofile(None)
+        return count[0]
+
+    for comp, vi in (("bench", "spool"), ("valve", "current")):
+        c1, c1000 = python_calls(comp, vi, 1), python_calls(comp, vi, 1000)
+        assert c1000 == c1, (comp, c1, c1000)
+
+    r = rt.make_runtime(_config("C5q", None, "bench", "spool", None))
+    r.initialize(0.0)
+    with pytest.raises(ParameterError, match="not a whole multiple of the solver step"):
+        r.step(0.0, 2.5e-5)
+    with pytest.raises(ParameterError, match="communication points must follow"):
+        r.step(1e-3, 1e-5)
