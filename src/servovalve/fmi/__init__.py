@@ -35,7 +35,14 @@ file. Needs a Python with servovalve installed (docs/fmi.md).
 
 from pythonfmu import Fmi2Slave
 
+from servovalve.fmi import _runtime
 from servovalve.fmi._runtime import SlaveMixin
+
+# pythonfmu's wrapper (0.6-0.7) runs this file again at every instantiation and then releases
+# one reference to the module's namespace that it never owned; without the reference added here
+# on every run, the namespace is freed after the first instance and the next instantiation in
+# the same process fails or crashes.
+_runtime.KEEP_ALIVE.append(globals())
 
 
 class {cls}(SlaveMixin, Fmi2Slave):

@@ -26,6 +26,10 @@ __all__ = ["CONFIG", "BenchRuntime", "ValveRuntime", "make_runtime", "SlaveMixin
 CONFIG = "servovalve_fmu.json"
 FORMAT = 1
 
+#: namespaces of the FMU entry scripts loaded in this process, one reference per run of the
+#: script (see the entry script: it balances a reference that pythonfmu's wrapper releases)
+KEEP_ALIVE: list[dict] = []
+
 
 def comm_steps(h: float, dt: float) -> int:
     """Solver steps in a communication step ``h`` [s]; a clear error unless a whole multiple."""
