@@ -235,6 +235,60 @@ HELPER = textwrap.dedent(r'''
 ''')
 
 
+C_HOST = r'''
+/* Minimal non-Python FMI 2.0 co-simulation host: load, step the bench FMU, print xj. */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+typedef void* C;
+typedef void (*Logger)(void*, const char*, int, const char*, const char*, ...);
+typedef struct { Logger logger; void* (*alloc)(size_t, size_t); void (*freem)(void*);
+                 void* stepFinished; void* env; } Callbacks;
+static void logger(void* e, const char* inst, int status, const char* cat, const char* msg, ...) {
+    va_list ap;
+    va_start(ap, msg);
+    printf("[log %d] ", status);
+    vprintf(msg, ap);
+    printf("\n");
+    va_end(ap);
+}
+int main(int argc, char** argv) {
+    /* argv: so path, resource uri, guid, vr_com, vr_xj, n_steps, h */
+    void* lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 2; }
+    C (*inst)(const char*, int, const char*, const char*, const Callbacks*, int, int) =
+        dlsym(lib, "fmi2Instantiate");
+    int (*setup)(C, int, double, double, int, double) = dlsym(lib, "fmi2SetupExperiment");
+    int (*enter)(C) = dlsym(lib, "fmi2EnterInitializationMode");
+    int (*exitm)(C) = dlsym(lib, "fmi2ExitInitializationMode");
+    int (*step)(C, double, double, int) = dlsym(lib, "fmi2DoStep");
+    int (*setr)(C, const unsigned*, size_t, const double*) = dlsym(lib, "fmi2SetReal");
+    int (*getr)(C, const unsigned*, size_t, double*) = dlsym(lib, "fmi2GetReal");
+    void (*freei)(C) = dlsym(lib, "fmi2FreeInstance");
+    Callbacks cb = { logger, calloc, free, NULL, NULL };
+    C c = inst("host", 1, argv[3], argv[2], &cb, 0, 1);
+    if (!c) { printf("instantiate failed\n"); return 3; }
+    unsigned vcom = atoi(argv[4]), vxj = atoi(argv[5]);
+    int n = atoi(argv[6]); double h = atof(argv[7]);
+    setup(c, 0, 0.0, 0.0, 0, 0.0); enter(c); exitm(c);
+    double com = 0.02, xj = 0.0; setr(c, &vcom, 1, &com);
+    for (int k = 0; k < n; k++) {
+        int s = step(c, k * h, h, 1);
+        if (s) { printf("step status %d\n", s); return 4; }
+    }
+    getr(c, &vxj, 1, &xj);
+    printf("xj %.17g\n", xj);
+    fflush(stdout);
+    freei(c);
+    printf("freed\n");
+    fflush(stdout);
+    return 0;
+}
+'''
+
+
 def run_helper(tmp_path: Path, **args) -> dict:
     """Run one helper task in a fresh interpreter and return its JSON result."""
     script = tmp_path / "fmu_helper.py"
@@ -572,3 +626,48 @@ def test_no_fmu_step_reenters_python_per_solver_step():
         r.step(0.0, 2.5e-5)
     with pytest.raises(ParameterError, match="communication points must follow"):
         r.step(1e-3, 1e-5)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux host")
+def test_bench_fmu_runs_in_a_non_python_host(fmus, tmp_path):
+    """A minimal C host (dlopen + the FMI 2.0 calls): the documented target requirements.
+
+    Without libpython preloaded the wrapper cannot be loaded; with it and PYTHONPATH reaching
+    servovalve, the FMU steps exactly as EHAModel does. (The host may abort at exit, when the
+    wrapper finalizes an interpreter that imported numpy: a pythonfmu limitation, documented;
+    only the printed result is asserted.)
+    """
+    import shutil
+    import sysconfig
+
+    from servovalve.model import EHAModel
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    libdir, ldlib = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
+    libpy = Path(libdir or "") / (ldlib or "")
+    if cc is None or not libpy.name.endswith(".so") or not libpy.is_file():
+        pytest.skip("needs a C compiler and a shared libpython")
+    (tmp_path / "host.c").write_text(C_HOST)
+    subprocess.run([cc, "-O1", "-o", str(tmp_path / "host"), str(tmp_path / "host.c"), "-ldl"],
+                   check=True, capture_output=True)
+    d = tmp_path / "fmu"
+    with zipfile.ZipFile(fmus["c5q_bench"]) as z:
+        z.extractall(d)
+    root = ElementTree.parse(d / "modelDescription.xml").getroot()
+    vr = {sv.get("name"): sv.get("valueReference") for sv in root.find("ModelVariables")}
+    so = d / "binaries" / "linux64" / f"{root.get('modelName')}.so"
+    cmd = [str(tmp_path / "host"), str(so), (d / "resources").as_uri(), root.get("guid"),
+           vr["com"], vr["xj"], "100", "1e-3"]
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH")}
+    bare = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert "undefined symbol" in bare.stdout, bare.stdout + bare.stderr
+    env.update(LD_PRELOAD=str(libpy),
+               PYTHONPATH=os.pathsep.join(p for p in sys.path if p and os.path.isdir(p)))
+    run = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    got = [ln for ln in run.stdout.splitlines() if ln.startswith("xj ")]
+    assert got, run.stdout + run.stderr
+    m = EHAModel("C5q")
+    x = m.initialize()
+    for _ in range(100):
+        x = m.next_state(x, {"com": 0.02, "fr": 0.0, "psr": 20e6}, dt=1e-3)
+    assert float(got[0].split()[1]) == x["xj"] and x["xj"] > 0.01
