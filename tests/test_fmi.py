@@ -163,7 +163,12 @@ HELPER = textwrap.dedent(r'''
             names = sorted(pt)
             fmu.setReal([vr[n] for n in names], [pt[n] for n in names])
             rows.append(fmu.getReal([vr[n] for n in a["outputs"]]))
-        return {"rows": rows, "log": msgs}
+        try:  # a steady law has no state: any communication step will do
+            fmu.doStep(0.0, 1.234e-4)
+            free_step = "ok"
+        except Exception as exc:
+            free_step = str(exc)
+        return {"rows": rows, "free_step": free_step, "log": msgs}
 
     def valve_current(a):
         # EHSV inside: the spool after k communication steps at a held current
@@ -520,8 +525,10 @@ def test_valve_fmus_reproduce_the_steady_laws(fmus, tmp_path):
     # HF: the four edges plus the cross-port leakage; mass is conserved
     pts = [{"xs": xs[i], "p1": p1[i], "p2": p2[i], "psr": psr[i], "pr": pr[i]}
            for i in range(12)]
-    rows = run_helper(tmp_path, task="valve_points", fmu=str(fmus["hf_valve"]), points=pts,
-                      outputs=["q1", "q2"])["rows"]
+    res = run_helper(tmp_path, task="valve_points", fmu=str(fmus["hf_valve"]), points=pts,
+                     outputs=["q1", "q2"])
+    assert res["free_step"] == "ok", res
+    rows = res["rows"]
     v = run_valve(get_model("HF"), sc)
     args = hf_args(v.geometry, v.fluid)
     for pt, (q1, q2) in zip(pts, rows, strict=True):

@@ -107,13 +107,17 @@ class _Runtime:
         self.build()
         self.dirty = False
 
-    def check_time(self, t: float, h: float) -> int:
-        dt = self.dt
-        if abs(t - self.t) > 1e-6 * dt + 1e-12 * abs(t):
+    def check_continuity(self, t: float) -> None:
+        """``t`` must be where the previous step ended (no state save/restore)."""
+        if abs(t - self.t) > 1e-6 * self.dt + 1e-12 * abs(t):
             raise ParameterError(f"doStep at t = {t!r} s, but the FMU is at t = {self.t!r} s: "
                                  "communication points must follow each other (no state "
                                  "restore is supported)")
-        return comm_steps(h, dt)
+
+    def check_time(self, t: float, h: float) -> int:
+        """Continuity, then the number of solver steps in ``h``."""
+        self.check_continuity(t)
+        return comm_steps(h, self.dt)
 
 
 class BenchRuntime(_Runtime):
@@ -253,13 +257,18 @@ class ValveRuntime(_Runtime):
             self.rebuild()
             if state is not None:
                 self.ehsv_state[:] = state
-        n = self.check_time(t, h)
         if self.valve_input == "current":
             from ._kernels import ehsv_advance
+
+            n = self.check_time(t, h)
 
             phi, gam, k_tm, u_bias, imax, stop = self.ehsv_consts
             ehsv_advance(phi, gam, k_tm, u_bias, imax, stop, self.ehsv_state,
                          self.u["current"], n)
+        else:  # a steady law has no state: any step will do
+            if not (math.isfinite(h) and h > 0):
+                raise ParameterError(f"communication step {h!r} s must be > 0")
+            self.check_continuity(t)
         self._out = self.evaluate()  # the outputs at t + h (and the inputs checked)
         self.t = t + h
 
