@@ -867,9 +867,10 @@ def study_verify(directory):
 @cli_errors
 def fmu(model, scenario_file, sets, component, valve_input, gains, out):
     """Export an FMI 2.0 co-simulation FMU of the bench or of the valve (needs the extra
-    servovalve[fmi]). Every scenario parameter is a tunable FMU parameter; the communication
-    step must be a whole multiple of numerics.dt. The FMU runs in a Python with servovalve
-    installed (docs/fmi.md).
+    servovalve[fmi]). Every scenario parameter acting on it is a tunable FMU parameter (start
+    values from the scenario, then --set); a communication step with dynamics inside must be a
+    whole multiple of numerics.dt. The FMU runs in a Python with servovalve installed
+    (docs/fmi.md).
     """
     from .fmi import export_fmu
 

@@ -61,7 +61,6 @@ class _Runtime:
         self.variables: list[tuple[Var, Any]] = self._variables(self.sc)
         self.params = {v.name: v for v, _ in self.variables if v.causality == "parameter"}
         self.u = {v.name: x for v, x in self.variables if v.causality == "input"}
-        self.in_vars = {v.name: v for v, _ in self.variables if v.causality == "input"}
 
     # ---- parameters ------------------------------------------------------------------------
     def scenario(self):
