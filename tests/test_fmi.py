@@ -354,6 +354,9 @@ def test_bench_interface_units_and_variability(fmus):
                 assert sv[name].find("Real").get("start") is None
         # port pressures exist only where the model has them
         assert ("p1" in sv and "p2" in sv) == (key == "hf_bench"), key
+        # the importer's default: the scenario's run, a communication step of 100 solver steps
+        de = _md(fmus[key]).find("DefaultExperiment").attrib
+        assert float(de["stopTime"]) == 1.0 and float(de["stepSize"]) == 100 * 1e-5
 
 
 def test_unit_definitions_give_si_base_units(fmus):
