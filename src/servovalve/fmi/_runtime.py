@@ -315,14 +315,17 @@ class SlaveMixin:
                           initial=Fmi2Initial.calculated, getter=lambda n=name: rt.output(n))
             cls = Boolean if var.kind == "boolean" else Real
             self.register_variable(cls(name, description=var.description, **kw), nested=False)
-        from pythonfmu.default_experiment import DefaultExperiment
-
-        # the importer's defaults: the scenario's run length, a communication step of about
-        # 1 ms (a whole number of solver steps)
-        dt = rt.sc.numerics.dt
-        self.default_experiment = DefaultExperiment(
-            start_time=0.0, stop_time=rt.sc.numerics.t_end,
-            step_size=dt * max(1, round(1e-3 / dt)))
+        try:  # pythonfmu >= 0.6.3 (older ones write no DefaultExperiment)
+            from pythonfmu.default_experiment import DefaultExperiment
+        except ImportError:  # pragma: no cover - old pythonfmu
+            DefaultExperiment = None
+        if DefaultExperiment is not None:
+            # the importer's defaults: the scenario's run length, a communication step of about
+            # 1 ms (a whole number of solver steps)
+            dt = rt.sc.numerics.dt
+            self.default_experiment = DefaultExperiment(
+                start_time=0.0, stop_time=rt.sc.numerics.t_end,
+                step_size=dt * max(1, round(1e-3 / dt)))
         import servovalve
 
         built = cfg.get("servovalve_version")
