@@ -315,7 +315,7 @@ class SlaveMixin:
                           initial=Fmi2Initial.calculated, getter=lambda n=name: rt.output(n))
             cls = Boolean if var.kind == "boolean" else Real
             self.register_variable(cls(name, description=var.description, **kw), nested=False)
-        try:  # pythonfmu >= 0.6.3 (older ones write no DefaultExperiment)
+        try:  # older pythonfmu releases have no DefaultExperiment: write none then
             from pythonfmu.default_experiment import DefaultExperiment
         except ImportError:  # pragma: no cover - old pythonfmu
             DefaultExperiment = None
