@@ -391,7 +391,7 @@ def measure_startup(effort: Effort) -> dict:
         t_pass.append(wall(lambda: run_quiet([py, "-c", "pass"])))
         t_imp.append(wall(lambda: run_quiet([py, "-c", "import servovalve"])))
     a, b = summary(t_pass, False), summary(t_imp, False)
-    cmd = [*cli_command(), "simulate", "--model", "C5q", "--no-plot"]
+    cmd = [*cli_command(), "simulate", "--model", "C5q", "--no-plot", "--force"]
     with tempfile.TemporaryDirectory() as d:
         full = [*cmd, "--out", d]
         run_quiet(full)  # warm cache

@@ -547,9 +547,9 @@ def _scenario(scenario_file: Path | None, dt: float | None = None,
 
 def _apply_sets(sc, over: dict):
     """Apply --set values, warning for bare numbers that look like unit mistakes."""
-    from .bench.scenario import _warn_implausible
+    from .bench.scenario import warn_implausible
 
-    _warn_implausible(over)
+    warn_implausible(over)
     try:
         return sc.updated(over)
     except ParameterError as exc:

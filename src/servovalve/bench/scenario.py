@@ -162,7 +162,7 @@ class Scenario:
             raise ParameterError(f"scenario.base = {base!r}: choose \"paper\" (start from the "
                                  "paper's scenario, the default) or \"none\" (start from the "
                                  "parameter-table defaults)")
-        _warn_implausible(data)
+        warn_implausible(data)
         if base == "paper":
             return default_scenario().updated(data)
         sc = cls().updated(data)
@@ -316,7 +316,7 @@ def _bound(p: Profile, lo: float, hi: float, unit: str, why: str) -> None:
         )
 
 
-def _warn_implausible(data: dict[str, Any]) -> None:
+def warn_implausible(data: dict[str, Any]) -> None:
     """Warn for bare numbers of a scenario file that look like a unit mistake."""
     from ..units import ImplausibleValueWarning, check_plausible, is_bare_number
 
