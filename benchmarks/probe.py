@@ -37,10 +37,21 @@ a_k = (DXJ_k - DXJ_{k-1})/dt the jack's acceleration over the step.
   starts (the pressure accelerates the mass; it is not a sustained value). For the two models
   without PSR saturation (linear, A) the zero-flow pressure is PS·|xS|/xSS by their own law
   (their documented defect, the paper's reason for C1-C5), so PS is multiplied by
-  max(1, xs_stop/xSS) for them. HF port pressures: the same bound with PS·(1 + A+/A-) (one
-  chamber's pressure balances the other's through the piston), and >= the cavitation floor
-  Pvap - 101325 Pa when numerics.cavitation is on. Samples at the end stop are held by the stop:
-  there the bound is 1.1·(PS + F/A-) + 0.1 MPa;
+  max(1, xs_stop/xSS) for them. HF (P1 - P2 is no force when A1 != A2): Newton's law on the
+  net force off the end stop, |A1·P1 - A2·P2| <= 1.1·(F + cj·|v_k| + M·|a_k|) + A+·0.1 MPa;
+  each port, which a fast piston can compress far above the supply (an exhausting edge nearly
+  closed) while the other follows, <= 1.1·(PS·(1 + A+/A-) + (F + cj·|v| + M·|a|)/A- +
+  β·A+·2·xj_max/(v0 - A+·xj_max)) + 0.1 MPa (the last term: linear compression of the smallest
+  chamber by a whole stroke, no outflow; not at t = 0, before any motion), and >= the
+  cavitation floor Pvap - 101325 Pa when
+  numerics.cavitation is on. At the end stop the same bound holds: the step that hits the stop
+  stops the mass (a_k = |DXJ_{k-1}|/dt, the single sample where an incompressible model shows
+  the pressure that stopped it), and resting against the stop a_k = 0 leaves PS + F/A-;
+* compressibility (C5q, HF): the pressure swing from the state at rest, |P - P(0)| for P12
+  (C5q) or each port (HF), <= fluid.beta. The capacity law V/β·dP/dt is linear in P; a swing
+  of β would have taken a chamber's whole volume (β is a tangent modulus: the level at rest is
+  its reference, so a supply above β alone is not flagged, only counted in
+  ``supply_above_beta``);
 * speed (flow): the jack cannot outrun the valve's largest flow, at the largest pressure drop
   dP = PS + P_b (P_b = PS·(1 + A+/A-) + F/A-, load pressures included), plus what the
   compressed oil can give back (its energy V·P_b²/(2β) into kinetic energy: P_b·sqrt(V/(β·M)),
@@ -61,7 +72,14 @@ a_k = (DXJ_k - DXJ_{k-1})/dt the jack's acceleration over the step.
   jack back gives its energy back, a hydraulic spring);
 * dt/4: |XJ(dt) - XJ(dt/4)| <= 10·max|DXJ|·dt + 1 µm. A first-order scheme with a one-step
   controller delay and a zero-order hold shifts the trajectory by a few steps (each worth
-  |DXJ|·dt in XJ); ten steps' worth is a gross change.
+  |DXJ|·dt in XJ); ten steps' worth is a gross change. Each gross case is triaged with a dt/16
+  run (``convergence``): d(dt/4, dt/16) about d(dt, dt/4)/4 is first-order convergence (an
+  accuracy problem at dt), a ratio near 1 is no convergence (a threshold such as breakaway
+  friction, or a motion the step cannot resolve).
+
+A failed run's SimulationError is checked to name time, model and state; for the laws without
+PSR saturation (linear, A) a failure whose |P12| is within 1.1·PS·xs_stop/xSS (their own
+zero-flow pressure) is counted as ``spurious`` (the guard stopped a state the law gives).
 
 Usage::
 
@@ -101,7 +119,7 @@ DT_RANGE = (1e-6, 1e-3)
 T_END_RANGE = (0.05, 0.3)
 MAX_STEPS = 60_000          # per run; t_end is shortened for the smallest dt (memory, time)
 RECORD_BUDGET = 3e8         # bytes of full-resolution records per simulate_batch call
-DT4_FRACTION = 0.15
+DT4_FRACTION = 0.3
 CLASSES = ("refused", "refused_unnamed", "crashed", "failed", "ok", "silently_wrong")
 NAMED = re.compile(r"\b(fluid|supply|hf|gains|ehsv|controller|jack|numerics|profiles|scenario)"
                    r"\.[a-z_0-9]+")
@@ -244,19 +262,46 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     # pressure (Newton's law on the piston)
     acc = np.zeros_like(v)
     acc[1:] = np.abs(np.diff(v)) / dt
-    at_stop = np.abs(xj) >= j.xj_max * (1 - 1e-12)
-    at_stop[1:] |= at_stop[:-1]
     dyn = (f_st + j.cj * np.abs(v) + j.mass * acc) / amin
-    bound = np.where(at_stop, 1.1 * (ps_eff + f_st / amin), 1.1 * (ps_eff + dyn)) + 1e5
+    bound = 1.1 * (ps_eff + dyn) + 1e5
     bad = np.abs(p12) > bound
-    if bad.any():
+    if model != "HF" and bad.any():  # HF: P1 - P2 is no force when A1 != A2; ports below
         k = int(np.argmax(np.abs(p12) / bound))
         out.append(f"|P12| = {abs(p12[k]):.4g} Pa at t = {k * dt:.6g} s above the bound "
                    f"{bound[k]:.4g} Pa ({int(bad.sum())} samples)")
     p_b = ps * (1 + amax / amin) + f_st / amin
+    if model in ("C5q", "HF"):
+        # linear compressibility dV/V = dP/beta: beyond |P| = beta a chamber's volume would
+        # have changed by more than itself (negative volume); no such state is physical
+        # (the swing from the initial state: beta is a tangent modulus, its reference level
+        # is the state at rest)
+        if model == "C5q":
+            pk = np.abs(p12 - p12[0])
+        else:
+            pk = np.maximum(np.abs(rec["P1"] - rec["P1"][0]), np.abs(rec["P2"] - rec["P2"][0]))
+        if np.max(pk) > sc.fluid.beta:
+            k = int(np.argmax(pk))
+            out.append(f"pressure swing {pk[k]:.4g} Pa at t = {k * dt:.6g} s beyond the bulk "
+                       f"modulus fluid.beta = {sc.fluid.beta:.4g} Pa (a linearly compressible "
+                       f"chamber would have a negative volume; "
+                       f"{int((pk > sc.fluid.beta).sum())} samples)")
     if model == "HF":
-        bport = np.where(at_stop, 1.1 * (ps * (1 + amax / amin) + f_st / amin),
-                         1.1 * (ps * (1 + amax / amin) + dyn)) + 1e5
+        # Newton's law on the piston, port by port: the net hydraulic force (off the stop)
+        fh = j.a1 * rec["P1"] - j.a2 * rec["P2"]
+        free = np.abs(xj) < j.xj_max * (1 - 1e-12)
+        free[0] = False  # t = 0 is the initial condition (spool at rest), not a step
+        fb = 1.1 * (f_st + j.cj * np.abs(v) + j.mass * acc) + 1e5 * amax
+        badf = free & (np.abs(fh) > fb)
+        if badf.any():
+            k = int(np.argmax(np.where(free, np.abs(fh) / fb, 0.0)))
+            out.append(f"|A1 P1 - A2 P2| = {abs(fh[k]):.4g} N at t = {k * dt:.6g} s above "
+                       f"Newton's bound {fb[k]:.4g} N ({int(badf.sum())} samples)")
+        # a chamber above the supply only by compression: at most beta x (its volume swept
+        # over the whole stroke) / (its smallest volume), on top of the force bound
+        comp = sc.fluid.beta * amax * 2.0 * j.xj_max / (j.v0 - amax * j.xj_max)
+        swept = np.full(v.size, comp)
+        swept[0] = 0.0  # nothing compressed a chamber before the run started
+        bport = 1.1 * (ps * (1 + amax / amin) + dyn + swept) + 1e5
         for name in ("P1", "P2"):
             p = rec[name]
             bad = np.abs(p) > bport
@@ -487,6 +532,7 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
     log(f"{len(cases)} parameter sets x {len(models)} models: {len(runnable)} runs to run")
 
     failed_examples: list[tuple[Case, str]] = []
+    notes = {"supply_above_beta": 0}
     ok_runs: list[tuple[Case, str, float]] = []   # (case, model, vmax) for the dt/4 check
     wall = 0.0
     steps = 0
@@ -509,10 +555,12 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
                 tally(c, m, "failed")
                 if nun > 0 and b.status[r] == 0:
                     unconverged[m] += 1
-                if len(failed_examples) < 12 and b.status[r] != 0:
+                if b.status[r] != 0:
                     failed_examples.append((c, m))
                 continue
             rec = b.records[r]
+            if m in ("C5q", "HF") and c.scenario.psr.max() > c.scenario.fluid.beta:
+                notes["supply_above_beta"] += 1
             why = check_run(m, c.scenario, _gains_of(m, c.scenario), rec)
             if why:
                 tally(c, m, "silently_wrong")
@@ -534,10 +582,12 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
     log(f"ran {len(runnable)} runs, {steps:.3g} steps in {wall:.1f} s of compiled time")
 
     # single runs that failed must raise SimulationError naming time, model and state
-    sim_err = {"checked": 0, "named": 0, "bad": []}
+    # (and a failure is spurious when the state it stops at is one the model's own law gives)
+    sim_err: dict[str, Any] = {"checked": 0, "named": 0, "bad": [], "spurious": 0,
+                               "spurious_examples": []}
     from servovalve.bench import SimulationError, simulate
 
-    for c, m in failed_examples:
+    for c, m in failed_examples[:400]:
         sim_err["checked"] += 1
         try:
             with warnings.catch_warnings():
@@ -551,9 +601,34 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
                 sim_err["named"] += 1
             else:
                 sim_err["bad"].append({"model": m, "case": c.index, "message": msg})
+            legit = _law_pressure(m, c.scenario)
+            got = re.search(r"p12 = (\S+?),", msg)
+            if got and legit is not None and abs(float(got.group(1))) <= legit:
+                sim_err["spurious"] += 1
+                if len(sim_err["spurious_examples"]) < 5:
+                    sim_err["spurious_examples"].append(
+                        {"model": m, "case": c.index, "message": msg,
+                         "law_bound_pa": legit, "toml": to_toml(c.overrides)})
         except Exception as exc:  # noqa: BLE001
             sim_err["bad"].append({"model": m, "case": c.index,
                                    "message": f"{type(exc).__name__}: {exc}"})
+
+    # a failing run through the CLI: non-zero exit, a message, no traceback
+    if failed_examples:
+        from click.testing import CliRunner
+
+        from servovalve.cli import main as cli_main
+
+        c, m = failed_examples[0]
+        with tempfile.TemporaryDirectory() as tmp:
+            f = Path(tmp) / "failing.toml"
+            f.write_text(to_toml(c.overrides))
+            bad: list[dict[str, Any]] = []
+            outcome = _cli(CliRunner(), cli_main, ["simulate", "--model", m, "--scenario", str(f),
+                                                   "--no-plot", "--out", str(Path(tmp) / "o")],
+                           f"failing run {m} case {c.index}", bad)
+        sim_err["cli_failing_run"] = {"model": m, "case": c.index, "outcome": outcome,
+                                      "bad": bad}
 
     # dt/4 comparison on a subsample of the ok runs
     dt4 = dt4_check(rng, ok_runs, dt4_fraction, findings, counts, counts_mode)
@@ -562,8 +637,18 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
             "redraws": sum(c.redraws for c in cases), "unconverged_runs": unconverged,
             "refusals_by_parameter": dict(sorted(refusal_kinds.items(), key=lambda kv: -kv[1])),
             "refusal_examples": refusal_examples, "simulation_error": sim_err, "dt4": dt4,
-            "findings": findings,
+            "findings": findings, "notes": notes,
             "compiled_seconds": wall, "sample_steps": steps, "cpu_seconds": cpu}
+
+
+def _law_pressure(model: str, sc) -> float | None:
+    """Largest |P12| the unsaturated laws (linear, A) give at zero flow: PS·xs_stop/xSS (linear:
+    psr_nom·xs_stop/xSS, whatever the supply), x 1.1 [Pa]; None for the other models."""
+    if model not in ("linear", "A"):
+        return None
+    g = _gains_of(model, sc)
+    ps = g.psr_nom if model == "linear" else max(sc.psr.max(), 0.0)
+    return 1.1 * ps * sc.ehsv.xs_stop / g.xss
 
 
 def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str, Any]:
@@ -596,6 +681,7 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
             n = min(a.size, b.size)
             dt = c.scenario.numerics.dt
             diff = float(np.max(np.abs(a[:n] - b[:n])))
+            out["max_diff_m"] = max(out.get("max_diff_m", 0.0), diff)
             lim = 10.0 * vmax * dt + 1e-6
             ratio = diff / (vmax * dt) if vmax > 0 else 0.0
             ratios.append(ratio)
@@ -610,7 +696,9 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
                 counts_mode[c.mode]["ok"] -= 1
                 counts_mode[c.mode]["silently_wrong"] += 1
                 k = int(np.argmax(np.abs(a[:n] - b[:n])))
+                conv = _convergence(m, c.scenario, b)
                 findings.append({"kind": "dt4", "model": m, "case": c.index, "dt": dt,
+                                 "convergence": conv,
                                  "violations": [f"|XJ(dt) - XJ(dt/4)| = {diff:.4g} m at t = "
                                                 f"{k * dt:.6g} s > {lim:.4g} m "
                                                 f"(10 x max|DXJ| x dt + 1 um; max|DXJ| = "
@@ -620,6 +708,24 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
         out["worst_ratio"] = float(np.max(ratios))
         out["ratio_p99"] = float(np.percentile(ratios, 99))
     return out
+
+
+def _convergence(model: str, sc, fine) -> dict[str, Any]:
+    """Triage of a gross dt/4 difference: a dt/16 run. A first-order scheme that converges gives
+    d(dt, dt/4) / d(dt/4, dt/16) close to 4; a ratio near 1 or below is no convergence."""
+    from servovalve.batch import simulate_batch
+
+    dt = sc.numerics.dt
+    s16 = sc.updated(numerics={"dt": dt / 16, "record_dt": dt})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b16 = simulate_batch([(model, s16)], features=(), record=("XJ", "DXJ"), threads=1)
+    if b16.status[0] != 0:
+        return {"dt16": "failed"}
+    x16 = b16.records[0]["XJ"]
+    n = min(x16.size, fine.size)
+    d416 = float(np.max(np.abs(fine[:n] - x16[:n])))
+    return {"d_dt4_dt16": d416, "vmax_dt16": float(np.max(np.abs(b16.records[0]["DXJ"])))}
 
 
 # ------------------------------------------------------------------------------------------
@@ -884,7 +990,9 @@ def markdown(rep: dict[str, Any]) -> str:
                  f"(max|DXJ| dt) = {d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
     se = rnd["simulation_error"]
     lines.append(f"Single-run SimulationError for failed batch runs: {se['named']} of "
-                 f"{se['checked']} name time, model and state")
+                 f"{se['checked']} name time, model and state; {se['spurious']} stop at a "
+                 "|P12| within the zero-flow pressure of the model's own law (linear, A: "
+                 "spurious divergence)")
     lines.append(f"Compiled time {rnd['compiled_seconds']:.1f} s for {rnd['sample_steps']:.3g} "
                  f"steps; probe CPU {rnd['cpu_seconds']:.1f} s")
     top = list(rnd["refusals_by_parameter"].items())[:10]
@@ -896,10 +1004,15 @@ def markdown(rep: dict[str, Any]) -> str:
                   f"{inv['api_parameters']}, profiles {inv['api_profiles']}, calls "
                   f"{inv['api_calls']}, TOML {inv['toml_api']}, CLI {inv['cli']}, process "
                   f"{inv['process']}; not clean: {len(inv['bad'])}"]
-    lines += ["", f"Findings: {len(rnd['findings'])}"]
-    for f in rnd["findings"][:40]:
+    n_un = sum(f["kind"] == "refused_unnamed" for f in rnd["findings"])
+    lines += ["", f"Findings: {len(rnd['findings'])} ({n_un} refusals naming no parameter, "
+              "listed in the JSON report only)"]
+    for f in [f for f in rnd["findings"] if f["kind"] != "refused_unnamed"][:60]:
+        conv = f.get("convergence")
+        extra = (f" [dt/4 vs dt/16: {conv.get('d_dt4_dt16', conv.get('dt16'))}]" if conv
+                 else "")
         lines.append(f"- {f['kind']} model {f['model']} case {f['case']}: "
-                     + "; ".join(f.get("violations", [f.get("message", "")]))[:400])
+                     + "; ".join(f.get("violations", [f.get("message", "")]))[:400] + extra)
     return "\n".join(lines)
 
 

@@ -66,6 +66,8 @@ def test_report_schema(report, probe):
     assert d["gross"] <= d["compared"]
     se = rnd["simulation_error"]
     assert se["named"] + len(se["bad"]) == se["checked"]
+    assert 0 <= se["spurious"] <= se["checked"]
+    assert set(rnd["notes"]) == {"supply_above_beta"}
     for f in rnd["findings"]:
         assert {"kind", "model", "case", "toml"} <= set(f)
         assert f["model"] in model_names()
@@ -74,8 +76,8 @@ def test_report_schema(report, probe):
 
 def test_report_documents_bounds(report):
     b = report["bounds"]
-    for key in ("finite", "stroke", "pressure", "speed (flow)", "speed (energy)", "load",
-                "dt/4"):
+    for key in ("finite", "stroke", "pressure", "compressibility (C5q, HF)", "speed (flow)",
+                "speed (energy)", "load", "dt/4"):
         assert key in b and len(b[key]) > 10, key
 
 
@@ -149,6 +151,9 @@ def test_checker_flags_broken_physics(probe):
     bad = {k: v.copy() for k, v in rec.items()}
     bad["P2"][10:20] = sc.fluid.p_cav - 1e5  # below the cavitation floor
     assert any("cavitation" in m for m in probe.check_run("HF", sc, None, bad))
+    bad = {k: v.copy() for k, v in rec.items()}
+    bad["P12"][20:30] = 2.0 * sc.fluid.beta  # a chamber would have lost its whole volume
+    assert any("bulk modulus" in m for m in probe.check_run("C5q", sc, gains, bad))
     bad = {k: v.copy() for k, v in rec.items()}
     bad["DXJ"][:] = 100.0  # far beyond the valve's largest flow / area (and constant: a = 0)
     bad["DXJ"][0] = 0.0
