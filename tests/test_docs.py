@@ -36,6 +36,12 @@ def _user_docs() -> list[Path]:
     return files
 
 
+def _all_sources() -> list[Path]:
+    """The prose documents plus every source, test and benchmark file."""
+    return [*_user_docs(), *sorted((ROOT / "src" / "servovalve").rglob("*.py")),
+            *sorted((ROOT / "tests").glob("*.py")), *sorted((ROOT / "benchmarks").glob("*.py"))]
+
+
 # The word is spelled in two parts so that a search of the repository for it finds only real
 # citations, never this test.
 _BRIEF = "SP" + "EC"
@@ -47,14 +53,15 @@ def _spec_citations(text: str) -> list[str]:
 
 
 def test_docs_and_shipped_files_cite_no_internal_brief():
-    bad = {str(p.relative_to(ROOT)): hits for p in _user_docs()
+    bad = {str(p.relative_to(ROOT)): hits for p in _all_sources()
            if (hits := _spec_citations(p.read_text()))}
     assert not bad, f"citing {_BRIEF!r} (state it, or cite docs/theory.md): {bad}"
 
 
 def test_cli_help_cites_no_internal_brief():
     runner = CliRunner()
-    texts = {"servovalve": runner.invoke(main, ["--help"]).output}
+    texts = {"servovalve": runner.invoke(main, ["--help"]).output,
+             "models": runner.invoke(main, ["models"]).output}
     for name in main.commands:
         texts[name] = runner.invoke(main, [name, "--help"]).output
     assert all(len(t) > 50 for t in texts.values()), texts  # the help was really produced
@@ -108,10 +115,8 @@ def test_theory_cites_its_sources_in_full():
                      re.M)
 
 
-# Pending: docs/bench.md, docs/studies.md, docs/development.md and the header of
-# docs/parameters.md say "the paper" without its title; their owners add it this release, then
-# this check covers every document.
-_TITLE_PENDING = {"docs/bench.md", "docs/studies.md", "docs/development.md", "docs/parameters.md"}
+# docs/parameters.md is the generated parameter table ("[paper]" is a provenance tag there).
+_TITLE_PENDING = {"docs/parameters.md"}  # generated table; its header names the paper's tags
 
 
 def test_every_document_that_names_the_paper_gives_its_title():
@@ -124,4 +129,4 @@ def test_every_document_that_names_the_paper_gives_its_title():
         if PAPER_TITLE not in text:
             missing.append(rel)
     assert not missing, f"name the paper by its full title ({PAPER_TITLE!r}) in: {missing}"
-    assert len(_user_docs()) - len(_TITLE_PENDING) >= 5
+    assert len(_user_docs()) - len(_TITLE_PENDING) >= 8

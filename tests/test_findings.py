@@ -1,4 +1,4 @@
-"""The paper's qualitative findings (SPEC §5.3 items 3-4) as assertions on measured quantities.
+"""The paper's qualitative findings (docs/theory.md §8, docs/findings.md) as assertions on measured quantities.
 
 Numbers measured with the default scenario are quoted in docs/findings.md.
 """
@@ -32,7 +32,7 @@ def backdrive(res):
 
 
 def natural_frequency_hz(xj: float) -> float:
-    """SPEC §5.1: ωh = sqrt(β AJ² (1/V1 + 1/V2) / MJ)."""
+    """theory §7.8: ωh = sqrt(β AJ² (1/V1 + 1/V2) / MJ)."""
     sc = default_scenario()
     j, b = sc.jack, sc.fluid.beta
     v1, v2 = j.v0 + j.a1 * xj, j.v0 - j.a2 * xj
@@ -89,7 +89,7 @@ def test_backward_displacement_is_underestimated_by_the_linearised_models(paper_
 
 @pytest.mark.parametrize("model", ["C1", "C2", "C3"])
 def test_psr_capped_models_are_overpowered_into_the_end_stop(paper_run, model):
-    """SPEC §5.2: C1-C3 cap P12 at PSR_low and run back to -XJmax (not the paper's finding)."""
+    """theory §8: C1-C3 cap P12 at PSR_low and run back to -XJmax (not the paper's finding)."""
     r = paper_run(model)
     assert r.XJ[window(r, 0.35, 0.46)].min() == pytest.approx(-0.05, abs=1e-9)
 

@@ -180,7 +180,7 @@ def test_edge_conductance_is_finite_at_zero_dp_and_equals_flow_slope(h):
 
 
 def test_wide_open_stalled_edge_is_stiff_for_explicit_euler():
-    # SPEC §4: beta/V dQ/dΔp ~ 3e5-1e6 1/s; explicit Euler would need dt below 2/that
+    # theory §5.8: beta/V dQ/dΔp ~ 3e5-1e6 1/s; explicit Euler would need dt below 2/that
     _, g0 = hf.edge_flow_g(5e-4, 0.0, *ARGS[:6])
     rate = BETA / V0 * g0
     assert 3e5 <= rate <= 1e6
@@ -321,7 +321,7 @@ def test_zero_flow_curve_is_odd_saturating_and_s_shaped():
     assert np.all(np.diff(p12) >= 0.0)
     assert np.all(np.abs(p12) <= PSR * (1 + 1e-12))
     assert p12[-1] == pytest.approx(PSR, rel=1e-6)
-    # S-shape: 90 % of PSR at ~7 um (SPEC §4; measured 6.72 um), where C5 with the analytic
+    # S-shape: 90 % of PSR at ~7 um (theory §5.5; measured 6.72 um), where C5 with the analytic
     # xSS = 10.9 um would be at 60 %
     x90 = xs[np.argmax(p12 >= 0.9 * PSR)]
     assert 5e-6 <= x90 <= 9e-6

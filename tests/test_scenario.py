@@ -16,7 +16,7 @@ def test_default_scenario_is_the_papers():
     assert sc.com(0.005) == 0 and sc.com(0.1) == 0.02 and sc.com(0.5) == 0.04
     assert sc.com(0.8) == -0.02
     assert sc.n_steps == 100_000
-    # the SPEC's back-drive condition: PSR_low·AJ < FR − FSJ
+    # the scenario's back-drive condition (docs/theory.md §8): PSR_low·AJ < FR − FSJ
     assert sc.psr.min() * sc.jack.area < 4000.0 - sc.jack.fsj
 
 

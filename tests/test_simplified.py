@@ -1,4 +1,4 @@
-"""Physics of the simplified valve models (paper Eq. 1-8, SPEC §2-§3) and the model registry.
+"""Physics of the simplified valve models (paper Eq. 1-8; docs/theory.md §3-§4) and the model registry.
 
 Every identity is checked against an independent oracle: a literal transcription of the paper's
 equations written inside this file, not the library's affine-with-saturation kernels.
@@ -236,7 +236,7 @@ def test_model_a_and_linear_are_unbounded():
 
 
 def c5q_oracle_gains(xs, psr, gp, gq, xss, clk, pvap):
-    """Kq = P*/(GPQ xSS), Kc = max(|xS|, xSS)/(GPQ xSS) + CLk (SPEC §3)."""
+    """Kq = P*/(GPQ xSS), Kc = max(|xS|, xSS)/(GPQ xSS) + CLk (docs/theory.md §4.2)."""
     gpq = gp / gq
     return np.maximum(psr, pvap) / (gpq * xss), np.maximum(np.abs(xs), xss) / (gpq * xss) + clk
 
