@@ -1,4 +1,4 @@
-"""The paper's qualitative findings (docs/theory.md §8, docs/findings.md) as assertions on measured quantities.
+"""The paper's qualitative findings (theory §8, findings.md) as assertions on measured quantities.
 
 Numbers measured with the default scenario are quoted in docs/findings.md.
 """

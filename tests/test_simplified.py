@@ -1,4 +1,4 @@
-"""Physics of the simplified valve models (paper Eq. 1-8; docs/theory.md §3-§4) and the model registry.
+"""Physics of the simplified valve models (paper Eq. 1-8; theory §3-§4) and the model registry.
 
 Every identity is checked against an independent oracle: a literal transcription of the paper's
 equations written inside this file, not the library's affine-with-saturation kernels.
