@@ -115,11 +115,21 @@ class Result:
         return pd.DataFrame(cols)
 
     def to_csv(self, path: str | Path, all_signals: bool = False) -> Path:
-        """Write the paper's signals (``CSV_COLUMNS``) or every signal, atomically."""
-        df = self.to_pandas()
-        if not all_signals:
-            df = df[list(CSV_COLUMNS)]
-        return atomic_write(path, lambda p: df.to_csv(p, index=False, float_format="%.9g"))
+        """Write the paper's signals (``CSV_COLUMNS``) or every signal, atomically.
+
+        Written with numpy (9 significant digits, the same text pandas writes), so that the
+        command line does not import pandas for it.
+        """
+        names = [n for n in (CSV_SIGNALS if not all_signals else self.signals) if n in self.signals]
+        cols = [SIGNAL_INFO[n][2] for n in names]
+        table = np.column_stack([self.signals[n] for n in names])
+
+        def write(p: Path) -> None:
+            with open(p, "w", newline="") as f:
+                np.savetxt(f, table, fmt="%.9g", delimiter=",", header=",".join(cols),
+                           comments="")
+
+        return atomic_write(path, write)
 
     def to_parquet(self, path: str | Path) -> Path:
         """Write every signal to Parquet, atomically (metadata: model, scenario, dt)."""

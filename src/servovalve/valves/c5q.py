@@ -112,13 +112,23 @@ def c5q_dp12dt(xs, p12, psr, q_load, ch, gp, gq, xss, clk, pvap):
     return (c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap) - q_load) / ch
 
 
-@vectorize(_SIG8, cache=True)
-def c5q_flow_ufunc(xs, p12, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
-    """Broadcasting version of :func:`c5q_flow`."""
+def _flow(xs, p12, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
+    """Broadcasting version of :func:`c5q_flow` (``c5q_flow_ufunc``)."""
     return c5q_flow(xs, p12, psr, gp, gq, xss, clk, pvap)
 
 
-@vectorize(_SIG8, cache=True)
-def c5q_steady_p12_ufunc(xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
-    """Broadcasting version of :func:`c5q_steady_p12`."""
+def _steady(xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
+    """Broadcasting version of :func:`c5q_steady_p12` (``c5q_steady_p12_ufunc``)."""
     return c5q_steady_p12(xs, qj, psr, gp, gq, xss, clk, pvap)
+
+
+_UFUNCS = {"c5q_flow_ufunc": _flow, "c5q_steady_p12_ufunc": _steady}
+
+
+def __getattr__(name: str):
+    # built (or loaded from the cache) on first use, not at import (see simplified.py)
+    if name in _UFUNCS:
+        uf = vectorize(_SIG8, cache=True)(_UFUNCS[name])
+        globals()[name] = uf
+        return uf
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -154,8 +154,21 @@ def pressure_p12(code, xs, qj, psr, gp, gq, xss, clk, pvap):
     return clip_pressure(a - b * qj, s)
 
 
-@vectorize(_SIG, cache=True)
-def pressure_p12_ufunc(code, xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
-    """Broadcasting version of :func:`pressure_p12`."""
+def _p12(code, xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
+    """Broadcasting version of :func:`pressure_p12` (``pressure_p12_ufunc``)."""
     a, b, s = pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap)
     return clip_pressure(a - b * qj, s)
+
+
+_UFUNCS = {"pressure_p12_ufunc": (_p12, _SIG)}
+
+
+def __getattr__(name: str):
+    # ufuncs are built (or loaded from the cache) on first use: a ufunc with explicit
+    # signatures compiles at definition, which would put ~0.15 s on every import
+    if name in _UFUNCS:
+        fn, sig = _UFUNCS[name]
+        uf = vectorize(sig, cache=True)(fn)
+        globals()[name] = uf
+        return uf
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
