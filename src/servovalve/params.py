@@ -479,7 +479,11 @@ class Numerics(Component):
                              "recording interval, rounded to whole steps (5e-5: 60 samples per "
                              "340 Hz period)")
     cavitation: bool = param(True, "-", None, "default",
-                             "limit HF port pressures at the cavitation floor Pvap - 101325 Pa")
+                             "limit port pressures (HF, SQ) at the cavitation floor "
+                             "Pvap - 101325 Pa")
+    cavitation_void: bool = param(True, "-", None, "default",
+                                  "at the floor a chamber holds a void volume that its inflow "
+                                  "must refill (mass-conserving); false: clip the pressure")
     variable_capacity: bool = param(True, "-", None, "default",
                                     "chamber volumes vary with XJ (C5q, HF)")
 

@@ -47,8 +47,12 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("lap_2r", "m", "lap of edge 2->R"),
     ("hclk", "m^3/(s Pa)", "cross-port leakage coefficient of the HF valve"),
     ("p_cav", "Pa", "cavitation floor (gauge)"),
-    ("cavitation", "-", "1: clip port pressures at p_cav"),
+    ("cavitation", "-", "1: port pressures have the floor p_cav"),
+    ("cav_void", "-", "1: mass-conserving void volumes at the floor; 0: clip the pressure"),
     ("pr", "Pa", "return pressure"),
+    # SQ valve (per-port square-root orifices with a smooth null band)
+    ("sq_k", "m^3/(s Pa^0.5)", "orifice coefficient per unit opening GQ*sqrt(2/PSR_nom)"),
+    ("sq_dp0", "Pa", "pressure scale of the orifice law's laminar rounding at zero drop"),
     # fluid
     ("beta", "Pa", "effective bulk modulus"),
     # controller, servo-amplifier, EHSV

@@ -52,6 +52,7 @@ def guard_limits(scenario: Scenario) -> tuple[float, float]:
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
+    from ..formulations.sq import DP0_REL as SQ_DP0
     from ..valves.hf import edge_constants
 
     if not model.strategy.has_ports and not scenario.jack.symmetric:
@@ -71,6 +72,9 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "k_lam": k_lam, "k_t": k_t, "k_l": k_l, "c2": c2,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
+        "cav_void": float(num.cavitation_void),
+        "sq_k": g.gq * math.sqrt(2.0 / valve.supply.psr_nom),
+        "sq_dp0": SQ_DP0 * valve.supply.psr_nom,
         "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
         "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,

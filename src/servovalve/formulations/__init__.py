@@ -16,6 +16,7 @@ name       code  states     port signals what it is
 pressure   0     —          no           P12 = f(xS, QJ, PSR), incompressible (linear…C5)
 flow       1     P12        no           QJ = f(xS, P12, PSR) + hydraulic capacity (C5q)
 hf         2, 3  P1, P2     yes          four metering edges, port capacities (HF)
+sq         4     P1, P2     yes          per-port square-root orifices, port capacities (SQ)
 ========== ===== ========== ============ ==================================================
 """
 
@@ -95,6 +96,10 @@ FORMULATIONS: dict[str, Formulation] = {
                      ("newton", 3, "finish_newton", "MAXIT_NEWTON")),
                     "four metering edges; ports and speed by linearly implicit Euler "
                     "(or Newton-solved backward Euler)"),
+        Formulation("sq", "servovalve.formulations.sq", 4, ("p1", "p2"), True, True, True,
+                    (("linearly-implicit", 4, "finish", "MAXIT"),),
+                    "per-port square-root orifices from the simplified gains; ports and speed "
+                    "by linearly implicit Euler"),
     )
 }
 

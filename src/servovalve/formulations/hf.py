@@ -21,9 +21,11 @@ Two schemes share this code:
 * ``KIND_NEWTON``: backward Euler solved by Newton to a residual of 1e-8·PS + 1e-3 Pa; a step
   that reaches :data:`MAXIT_NEWTON` iterations is counted as unconverged and its residual kept.
 
-The cavitation floor P_cav is an active constraint: a port whose update would go below it is held
-at P_cav and the other port (coupled through the cross-port leakage) is solved with it fixed, so
-Newton does not cycle around the floor's kink. Chamber volumes are taken at the start of the step.
+The chamber update, the cavitation floor and the void volumes are shared with every model that
+has port pressures (:mod:`.ports`): by default a chamber whose pressure would fall below P_cav
+holds a void volume (slots z2, z3) and stays at P_cav until its inflow has refilled it, so mass
+is conserved (``numerics.cavitation_void = false`` clips the pressure instead). A port at the
+floor is an active constraint, so Newton does not cycle around the floor's kink.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from .._jit import njit
 from ..bench.layout import prm
 from ..valves.hf import edge_flow_conductance as _qg
 from ..valves.hf import edge_resistances as _edge_res
+from . import ports as _ports
 
 KIND = 2
 KIND_NEWTON = 3
@@ -52,128 +55,67 @@ def _edges(c, xs):
 
 
 @njit(cache=True, inline="always")
-def _volumes(c, xj):
-    x = xj * prm(c, "varcap")
-    return prm(c, "v0") + prm(c, "a1") * x, prm(c, "v0") - prm(c, "a2") * x
-
-
-@njit(cache=True, inline="always")
-def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``.
-
-    A port at the cavitation floor whose free update (at the speed estimate ``v_est``) would go
-    lower is held there (active constraint), the other port solved with it fixed.
-    """
+def _flows(c, xs, psr, x1, x2):
+    """Edge flows and conductances (q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r) at port
+    pressures ``x1``, ``x2``."""
     ps = prm(c, "pr") + psr
     pr = prm(c, "pr")
-    clk = prm(c, "hclk")
-    a1, a2 = prm(c, "a1"), prm(c, "a2")
-    v1, v2 = _volumes(c, xj)
-    kb = prm(c, "dt") * prm(c, "beta")
-    k1 = kb / v1
-    k2 = kb / v2
     ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _edges(c, xs)
-    x1, x2 = zi[0], zi[1]
     q_s1, g_s1 = _qg(ps - x1, ls1, ts1)
     q_1r, g_1r = _qg(x1 - pr, l1r, t1r)
     q_s2, g_s2 = _qg(ps - x2, ls2, ts2)
     q_2r, g_2r = _qg(x2 - pr, l2r, t2r)
-    ql = clk * (x1 - x2)
-    # Newton on r(P) = P - P_old - k (f(P) + g v'): J d = -r, the v' term kept symbolic
-    j11 = 1.0 + k1 * (g_s1 + g_1r + clk)
-    j22 = 1.0 + k2 * (g_s2 + g_2r + clk)
-    c12 = k1 * clk
-    c21 = k2 * clk
-    r1 = z[0] - x1 + k1 * (q_s1 - q_1r - ql)  # -r1 at v' = 0
-    r2 = z[1] - x2 + k2 * (q_s2 - q_2r + ql)
-    inv = 1.0 / (j11 * j22 - c12 * c21)
-    # d = d0 + dv v': the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2)
-    d10 = (j22 * r1 + c12 * r2) * inv
-    d20 = (c21 * r1 + j11 * r2) * inv
-    d1v = (c12 * k2 * a2 - j22 * k1 * a1) * inv
-    d2v = (j11 * k2 * a2 - c21 * k1 * a1) * inv
-    if prm(c, "cavitation") != 0.0:
-        pc = prm(c, "p_cav")
-        pin1 = x1 <= pc and x1 + d10 + d1v * v_est < pc
-        pin2 = x2 <= pc and x2 + d20 + d2v * v_est < pc
-        if pin1 and pin2:
-            d10, d20, d1v, d2v = pc - x1, pc - x2, 0.0, 0.0
-        elif pin2:
-            d20, d2v = pc - x2, 0.0
-            d10, d1v = (r1 + c12 * d20) / j11, -k1 * a1 / j11
-        elif pin1:
-            d10, d1v = pc - x1, 0.0
-            d20, d2v = (r2 + c21 * d10) / j22, k2 * a2 / j22
-    a = a1 * (x1 + d10) - a2 * (x2 + d20)
-    b = a2 * d2v - a1 * d1v
-    inf = 1e300 * 1e300
-    return a, b, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2)
+    return q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r
 
 
 @njit(cache=True, inline="always")
-def _update(c, aux, v):
-    """New port pressures for speed ``v``; a port the update takes below the cavitation floor
-    is held there and the other port re-solved with it fixed."""
-    x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2 = aux
-    p1 = x1 + d10 + d1v * v
-    p2 = x2 + d20 + d2v * v
-    if prm(c, "cavitation") != 0.0:
-        pc = prm(c, "p_cav")
-        if p1 < pc and p2 < pc:
-            p1 = pc
-            p2 = pc
-        elif p2 < pc:
-            p2 = pc
-            p1 = x1 + (r1 - k1 * prm(c, "a1") * v + c12 * (pc - x2)) / j11
-            p1 = p1 if p1 > pc else pc
-        elif p1 < pc:
-            p1 = pc
-            p2 = x2 + (r2 + k2 * prm(c, "a2") * v + c21 * (pc - x1)) / j22
-            p2 = p2 if p2 > pc else pc
-    return p1, p2
+def linearize(c, xs, psr, xj, z, zi, v_est):
+    """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``
+    (:func:`~servovalve.formulations.ports.linearize`)."""
+    q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r = _flows(c, xs, psr, zi[0], zi[1])
+    return _ports.linearize(c, prm(c, "hclk"), q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r,
+                            xj, z, zi, v_est)
 
 
 @njit(cache=True, inline="always")
 def _residual(c, xs, psr, xj, z, p1, p2, v):
-    """Backward-Euler residuals of the two ports [Pa] at (P1', P2', v') and the flow out of
-    port 1 [m^3/s] there."""
-    ps = prm(c, "pr") + psr
-    pr = prm(c, "pr")
+    """Backward-Euler residuals of the two ports [Pa] at (P1', P2', v') with the chambers
+    liquid at the end of the step (the void of the start refilled first), and the flow out of
+    port 1 [m^3/s] there. At a held port the residual is β/V times its void volume."""
     clk = prm(c, "hclk")
-    v1, v2 = _volumes(c, xj)
-    kb = prm(c, "dt") * prm(c, "beta")
-    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _edges(c, xs)
-    q_s1, _g = _qg(ps - p1, ls1, ts1)
-    q_1r, _g = _qg(p1 - pr, l1r, t1r)
-    q_s2, _g = _qg(ps - p2, ls2, ts2)
-    q_2r, _g = _qg(p2 - pr, l2r, t2r)
+    v1, v2 = _ports.volumes(c, xj)
+    dt = prm(c, "dt")
+    kb = dt * prm(c, "beta")
+    q_s1, _g, q_1r, _g, q_s2, _g, q_2r, _g = _flows(c, xs, psr, p1, p2)
     ql = clk * (p1 - p2)
-    r1 = p1 - z[0] - kb / v1 * (q_s1 - q_1r - prm(c, "a1") * v - ql)
-    r2 = p2 - z[1] - kb / v2 * (q_s2 - q_2r + prm(c, "a2") * v + ql)
-    return r1, r2, q_s1 - q_1r
+    r1 = p1 - z[0] - kb / v1 * (q_s1 - q_1r - prm(c, "a1") * v - ql) + kb / v1 * z[2] / dt
+    r2 = p2 - z[1] - kb / v2 * (q_s2 - q_2r + prm(c, "a2") * v + ql) + kb / v2 * z[3] / dt
+    return r1, r2, q_s1 - q_1r, v1 / prm(c, "beta"), v2 / prm(c, "beta")
 
 
 @njit(cache=True, inline="always")
 def finish(c, aux, v, xs, psr, xj, z, zi):
     """Linearly implicit Euler: the new ports from the one linearisation; no residual."""
-    x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2 = aux
-    p1, p2 = _update(c, aux, v)
-    # the reported QJ is the port-1 balance of the linearised update (no extra edge evaluation)
-    qj = (p1 - z[0]) / k1 + prm(c, "a1") * v + prm(c, "hclk") * (p1 - p2)
-    return (p1, p2, z[2], z[3]), p1 - p2, p1, p2, qj, 0.0
+    return _ports.finish(c, aux, v, z)
 
 
 @njit(cache=True, inline="always")
 def finish_newton(c, aux, v, xs, psr, xj, z, zi):
     """Backward Euler by Newton: new iterate and the worst port residual [Pa] (a port held at
-    the floor that still wants to go lower is converged)."""
-    p1, p2 = _update(c, aux, v)
-    r1, r2, qj = _residual(c, xs, psr, xj, z, p1, p2, v)
+    the floor that still wants to go lower is converged; with void cavitation its void volume
+    comes from the nonlinear balance, so mass is conserved to the solver tolerance)."""
+    p1, p2, vv1, vv2 = _ports.update(c, aux, v)
+    r1, r2, qj, c1, c2 = _residual(c, xs, psr, xj, z, p1, p2, v)
     pc = prm(c, "p_cav")
     cav = prm(c, "cavitation") != 0.0
-    e1 = 0.0 if (cav and p1 <= pc and r1 >= 0.0) else abs(r1)
-    e2 = 0.0 if (cav and p2 <= pc and r2 >= 0.0) else abs(r2)
-    return (p1, p2, z[2], z[3]), p1 - p2, p1, p2, qj, e1 if e1 > e2 else e2
+    h1 = cav and p1 <= pc and r1 >= 0.0
+    h2 = cav and p2 <= pc and r2 >= 0.0
+    if prm(c, "cav_void") != 0.0:
+        vv1 = c1 * r1 if h1 else 0.0
+        vv2 = c2 * r2 if h2 else 0.0
+    e1 = 0.0 if h1 else abs(r1)
+    e2 = 0.0 if h2 else abs(r2)
+    return (p1, p2, vv1, vv2), p1 - p2, p1, p2, qj, e1 if e1 > e2 else e2
 
 
 @njit(cache=True, inline="always")

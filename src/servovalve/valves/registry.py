@@ -79,6 +79,11 @@ class ValveModel:
             p1, p2, flag = _hf.static_map(xs, qj, psr + pr, pr, _hf.hf_args(valve.geometry,
                                                                             valve.fluid))
             return p1 - p2, flag
+        if self.formulation not in (PRESSURE, FLOW):  # a formulation with its own static law
+            import importlib
+
+            mod = importlib.import_module(self.strategy.module)
+            return mod.steady_p12(valve, xs, qj, psr)
         g = valve.gains.kernel_args()
         if self.formulation == FLOW:
             from .c5q import c5q_steady_p12_ufunc
@@ -99,6 +104,8 @@ _MODELS = (
     ValveModel("C3", PRESSURE, 4, "paper Eq. 6", "saturation inside the leakage block"),
     ValveModel("C5", PRESSURE, 5, "paper Eq. 7-8", "equivalent spool position; water hammer"),
     ValveModel("C5q", FLOW, -1, "paper §4; theory.md", "flow formulation with hydraulic capacity"),
+    ValveModel("SQ", "sq", -3, "theory.md §5.9",
+               "per-port square-root orifices with a smooth null band; port capacities"),
     ValveModel("HF", HF, -2, "paper §3.1; theory.md", "high-fidelity four-edge valve"),
 )
 MODELS: dict[str, ValveModel] = {m.name.lower(): m for m in _MODELS}

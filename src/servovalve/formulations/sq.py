@@ -1,0 +1,163 @@
+r"""Model SQ: a low-fidelity valve with per-port square-root orifices and two chamber capacities.
+
+The valve is Merritt's critical-centre four-way valve written per metering edge, with the null
+band of a real valve put in as a smooth opening (docs/theory.md §5.9):
+
+.. math::
+
+    Q_{S1} = K\,h_+\,\varphi(P_S - P_1),\quad Q_{1R} = K\,h_-\,\varphi(P_1 - P_R),\quad
+    Q_{S2} = K\,h_-\,\varphi(P_S - P_2),\quad Q_{2R} = K\,h_+\,\varphi(P_2 - P_R),
+
+    h_\pm = \tfrac12\left(\sqrt{x_S^2 + 4x_{SS}^2} \pm x_S\right),\qquad
+    \varphi(\Delta p) = \frac{\Delta p}{\sqrt{|\Delta p| + \Delta p_0}},\qquad
+    K = G_Q\sqrt{2/P_{SR,nom}}.
+
+Far from null (|xS| ≫ xSS) h₊ → |xS| on the opening edges and h₋ → xSS²/|xS| → 0 on the closing
+ones: the ideal turbulent orifice Cd·w·xS·sqrt(2Δp/ρ), so the flow follows the square root of the
+load pressure, reverses through the supply edge when the load drives the jack (water hammer), and
+the port that draws from return meets the cavitation floor. At null the four edges are equal
+(h₊ = h₋ = xSS) and the law has, exactly, Merritt's null coefficients Kq0 = GQ, Kc0 = 1/GPQ and
+pressure gain GP: it is parameterised by the same two gains GQ, xSS = PSR_nom/GP as the simplified
+models (derived from the HF geometry or a data sheet), and the cross-port leakage CLk. Δp0
+(:data:`DP0_REL` of PSR_nom) rounds the orifice law at zero drop, where the ideal square root has
+an infinite conductance; it changes the flow by less than 1 % once |Δp| > 50·Δp0.
+
+The chambers, the cavitation floor with its void volumes and the implicit step are those of HF
+(:mod:`.ports`): the same continuity, capacities V/β and asymmetric areas. The cost is low because
+the four orifice terms depend on the port pressures of the start of the step only (one square root
+and one division each, off the critical path through the spool position), and the opening on one
+square root of xS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import njit
+from ..bench.layout import prm
+from . import ports as _ports
+
+KIND = 4
+STATES: tuple[str, ...] = ("p1", "p2")
+MAXIT = 1
+
+#: Δp0 / PSR_nom: the rounding of the orifice law at zero pressure drop [-]
+DP0_REL = 1e-3
+
+
+@njit(cache=True, inline="always")
+def _orifice(k, dp, dp0):
+    """k·φ(Δp) [m^3/s per m of opening] and its derivative in Δp (module docstring)."""
+    a = abs(dp) + dp0
+    r = 1.0 / math.sqrt(a)
+    return k * dp * r, k * (a - 0.5 * abs(dp)) * (r * r * r)
+
+
+@njit(cache=True, inline="always")
+def openings(xs, xss):
+    """Effective openings (h₊, h₋) [m] of the edges opened and closed by ``xs`` [m]."""
+    s = math.sqrt(xs * xs + 4.0 * xss * xss)
+    return 0.5 * (s + xs), 0.5 * (s - xs)
+
+
+@njit(cache=True, inline="always")
+def linearize(c, xs, psr, xj, z, zi, v_est):
+    """Piston force a − b·v' [N] (:func:`~servovalve.formulations.ports.linearize`)."""
+    pr = prm(c, "pr")
+    ps = pr + psr
+    k, dp0 = prm(c, "sq_k"), prm(c, "sq_dp0")
+    x1, x2 = zi[0], zi[1]
+    # the four orifice terms need only the pressures: computed while the spool is updated
+    qa1, ga1 = _orifice(k, ps - x1, dp0)
+    qb1, gb1 = _orifice(k, x1 - pr, dp0)
+    qa2, ga2 = _orifice(k, ps - x2, dp0)
+    qb2, gb2 = _orifice(k, x2 - pr, dp0)
+    hp, hm = openings(xs, prm(c, "xss"))
+    return _ports.linearize(c, prm(c, "clk"), hp * qa1, hp * ga1, hm * qb1, hm * gb1,
+                            hm * qa2, hm * ga2, hp * qb2, hp * gb2, xj, z, zi, v_est)
+
+
+@njit(cache=True, inline="always")
+def finish(c, aux, v, xs, psr, xj, z, zi):
+    """Linearly implicit Euler, as HF's default scheme (no residual)."""
+    return _ports.finish(c, aux, v, z)
+
+
+# --------------------------------------------------------------------------------------------
+# Static solution (characteristic maps, initial state); numpy, vectorised
+# --------------------------------------------------------------------------------------------
+
+_BISECT = 200  # halvings of a 2e13 Pa bracket: far below one rounding step of any pressure
+
+
+def _phi(dp, dp0):
+    return dp / np.sqrt(np.abs(dp) + dp0)
+
+
+def _port(q, h_in, h_out, ps, pr, k, dp0):
+    """Pressure [Pa] of a port delivering outflow ``q`` through edges of openings ``h_in``
+    (from supply) and ``h_out`` (to return): the root of k·(h_in φ(PS − p) − h_out φ(p − PR)) = q,
+    strictly decreasing in p, by bisection."""
+    lo = np.full(np.shape(q), -1e13)
+    hi = np.full(np.shape(q), 1e13)
+    for _ in range(_BISECT):
+        mid = 0.5 * (lo + hi)
+        f = k * (h_in * _phi(ps - mid, dp0) - h_out * _phi(mid - pr, dp0)) - q
+        up = f > 0.0
+        lo = np.where(up, mid, lo)
+        hi = np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def static_ports(xs, qj, psr, valve):
+    """Steady port pressures (P1, P2) [Pa] of SQ at spool position ``xs`` [m], regulated flow
+    ``qj`` [m^3/s] and supply ``psr`` [Pa] (broadcast arrays), with the cross-port leak, not yet
+    clipped at the floor."""
+    g, sup = valve.gains, valve.supply
+    k = g.gq * math.sqrt(2.0 / sup.psr_nom)
+    dp0 = DP0_REL * sup.psr_nom
+    xs, qj, psr = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xs, qj, psr)))
+    hp, hm = openings_np(xs, g.xss)
+    pr = sup.pr
+    ps = pr + psr
+
+    def ports(ql):
+        return (_port(qj + ql, hp, hm, ps, pr, k, dp0), _port(-qj - ql, hm, hp, ps, pr, k, dp0))
+
+    p1, p2 = ports(0.0)
+    if g.clk > 0.0:
+        # leak flow q_L = CLk·P12(q_L): g(q) = q − CLk·P12(q) is strictly increasing, with its
+        # root between 0 and CLk·P12(0)
+        a = np.zeros(xs.shape)
+        b = g.clk * (p1 - p2)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        for _ in range(_BISECT // 2):
+            mid = 0.5 * (lo + hi)
+            m1, m2 = ports(mid)
+            up = mid - g.clk * (m1 - m2) < 0.0
+            lo = np.where(up, mid, lo)
+            hi = np.where(up, hi, mid)
+        p1, p2 = ports(0.5 * (lo + hi))
+    return p1, p2
+
+
+def openings_np(xs, xss):
+    """:func:`openings` over arrays."""
+    s = np.sqrt(xs * xs + 4.0 * xss * xss)
+    return 0.5 * (s + xs), 0.5 * (s - xs)
+
+
+def steady_p12(valve, xs, qj, psr):
+    """Steady P12 [Pa] and flags (0 ok, 1 a port at the cavitation floor, clipped there)."""
+    p1, p2 = static_ports(xs, qj, psr, valve)
+    pc = valve.fluid.p_cav
+    flag = ((p1 < pc) | (p2 < pc)).astype(np.int8)
+    return np.maximum(p1, pc) - np.maximum(p2, pc), flag
+
+
+def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
+    """Port pressures at rest: the static solution at zero flow."""
+    p1, p2 = static_ports(xs0, 0.0, psr0, valve)
+    return {"p1": float(p1), "p2": float(p2)}
