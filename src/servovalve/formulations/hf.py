@@ -96,7 +96,7 @@ def _residual(c, xs, psr, xj, z, p1, p2, v):
 @njit(cache=True, inline="always")
 def finish(c, aux, v, xs, psr, xj, z, zi):
     """Linearly implicit Euler: the new ports from the one linearisation; no residual."""
-    return _ports.finish(c, aux, v, z)
+    return _ports.finish(c, aux, v, xj, z)
 
 
 @njit(cache=True, inline="always")

@@ -87,8 +87,10 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
     v1, v2 = volumes(c, xj)
     dt = prm(c, "dt")
     kb = dt * prm(c, "beta")
-    k1 = kb / v1
-    k2 = kb / v2
+    # k = dt beta / V for both chambers with one division
+    iv = kb / (v1 * v2)
+    k1 = v2 * iv
+    k2 = v1 * iv
     x1, x2 = zi[0], zi[1]
     ql = clk * (x1 - x2)
     # Newton on r(P) = P - P_old - k (f(P) + g v') + (beta/V) Vv_old: J d = -r, v' symbolic
@@ -105,6 +107,8 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
     d20 = (c21 * r1 + j11 * r2) * inv
     d1v = (c12 * k2 * a2 - j22 * k1 * a1) * inv
     d2v = (j11 * k2 * a2 - c21 * k1 * a1) * inv
+    # the free (liquid) update, kept for the void model's pivoting in :func:`update`
+    d10f, d20f, d1vf, d2vf = d10, d20, d1v, d2v
     if prm(c, "cavitation") != 0.0:
         pc = prm(c, "p_cav")
         if prm(c, "cav_void") != 0.0:
@@ -124,13 +128,15 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
     a = a1 * (x1 + d10) - a2 * (x2 + d20)
     b = a2 * d2v - a1 * d1v
     inf = 1e300 * 1e300
-    return a, b, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk)
+    return a, b, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk,
+                             d10f, d20f, d1vf, d2vf)
 
 
 @njit(cache=True, inline="always")
 def update(c, aux, v):
     """New port pressures [Pa] and void volumes [m^3] for speed ``v`` (module docstring)."""
-    x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk = aux
+    (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk,
+     d10f, d20f, d1vf, d2vf) = aux
     p1 = x1 + d10 + d1v * v
     p2 = x2 + d20 + d2v * v
     vv1 = 0.0
@@ -140,8 +146,11 @@ def update(c, aux, v):
         k1a1 = k1 * prm(c, "a1")
         k2a2 = k2 * prm(c, "a2")
         if prm(c, "cav_void") != 0.0:
-            h1, h2 = _modes(pc, x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1a1,
+            # pivot from the free update (the force's held ports were chosen at the estimate)
+            h1, h2 = _modes(pc, x1, x2, d10f, d20f, d1vf, d2vf, j11, j22, c12, c21, r1, r2, k1a1,
                             k2a2, v, True)
+            p1 = x1 + d10f + d1vf * v
+            p2 = x2 + d20f + d2vf * v
             if h1 and h2:
                 p1 = pc
                 p2 = pc
@@ -175,12 +184,15 @@ def update(c, aux, v):
 
 
 @njit(cache=True, inline="always")
-def finish(c, aux, v, z):
+def finish(c, aux, v, xj, z):
     """Linearly implicit Euler: new slots, P12, P1, P2, QJ and residual 0 (no iteration)."""
-    k1 = aux[12]
     clk = aux[14]
     p1, p2, vv1, vv2 = update(c, aux, v)
     # the reported QJ is the port-1 balance of the linearised update (no extra edge evaluation):
-    # V1/beta (P1' - P1) - (Vv1' - Vv1) = dt (QJ - A1 v' - CLk P12')
-    qj = (p1 - z[0]) / k1 - (vv1 - z[2]) / prm(c, "dt") + prm(c, "a1") * v + clk * (p1 - p2)
+    # V1/beta (P1' - P1) - (Vv1' - Vv1) = dt (QJ - A1 v' - CLk P12'); multiplications by
+    # loop-invariant reciprocals keep divisions off the step
+    idt = 1.0 / prm(c, "dt")
+    v1 = prm(c, "v0") + prm(c, "a1") * (xj * prm(c, "varcap"))
+    qj = ((p1 - z[0]) * (v1 * (1.0 / prm(c, "beta"))) - (vv1 - z[2])) * idt + prm(c, "a1") * v \
+        + clk * (p1 - p2)
     return (p1, p2, vv1, vv2), p1 - p2, p1, p2, qj, 0.0

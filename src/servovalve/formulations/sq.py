@@ -48,11 +48,28 @@ DP0_REL = 1e-3
 
 
 @njit(cache=True, inline="always")
-def _orifice(k, dp, dp0):
-    """k·φ(Δp) [m^3/s per m of opening] and its derivative in Δp (module docstring)."""
-    a = abs(dp) + dp0
-    r = 1.0 / math.sqrt(a)
-    return k * dp * r, k * (a - 0.5 * abs(dp)) * (r * r * r)
+def _phi(k, dp, r):
+    """(k·φ(Δp), k·φ'(Δp)) from r = 1/sqrt(|Δp| + Δp0): φ = Δp·r, φ' = r·(1 − |Δp|·r²/2)."""
+    kr = k * r
+    return dp * kr, kr * (1.0 - 0.5 * abs(dp) * (r * r))
+
+
+@njit(cache=True, inline="always")
+def _orifices(k, d1, d2, d3, d4, dp0):
+    """k·φ(Δp) [m^3/s per m of opening] and k·φ'(Δp) for four drops (module docstring): four
+    square roots and a single division for their four reciprocals."""
+    s1 = math.sqrt(abs(d1) + dp0)
+    s2 = math.sqrt(abs(d2) + dp0)
+    s3 = math.sqrt(abs(d3) + dp0)
+    s4 = math.sqrt(abs(d4) + dp0)
+    s12 = s1 * s2
+    s34 = s3 * s4
+    inv = 1.0 / (s12 * s34)  # s <= sqrt(2e13 Pa): the product stays far from overflow
+    q1, g1 = _phi(k, d1, s2 * s34 * inv)
+    q2, g2 = _phi(k, d2, s1 * s34 * inv)
+    q3, g3 = _phi(k, d3, s4 * s12 * inv)
+    q4, g4 = _phi(k, d4, s3 * s12 * inv)
+    return q1, g1, q2, g2, q3, g3, q4, g4
 
 
 @njit(cache=True, inline="always")
@@ -70,10 +87,8 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     k, dp0 = prm(c, "sq_k"), prm(c, "sq_dp0")
     x1, x2 = zi[0], zi[1]
     # the four orifice terms need only the pressures: computed while the spool is updated
-    qa1, ga1 = _orifice(k, ps - x1, dp0)
-    qb1, gb1 = _orifice(k, x1 - pr, dp0)
-    qa2, ga2 = _orifice(k, ps - x2, dp0)
-    qb2, gb2 = _orifice(k, x2 - pr, dp0)
+    qa1, ga1, qb1, gb1, qa2, ga2, qb2, gb2 = _orifices(k, ps - x1, x1 - pr, ps - x2, x2 - pr,
+                                                      dp0)
     hp, hm = openings(xs, prm(c, "xss"))
     return _ports.linearize(c, prm(c, "clk"), hp * qa1, hp * ga1, hm * qb1, hm * gb1,
                             hm * qa2, hm * ga2, hp * qb2, hp * gb2, xj, z, zi, v_est)
@@ -82,7 +97,7 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
 @njit(cache=True, inline="always")
 def finish(c, aux, v, xs, psr, xj, z, zi):
     """Linearly implicit Euler, as HF's default scheme (no residual)."""
-    return _ports.finish(c, aux, v, z)
+    return _ports.finish(c, aux, v, xj, z)
 
 
 # --------------------------------------------------------------------------------------------
@@ -92,7 +107,7 @@ def finish(c, aux, v, xs, psr, xj, z, zi):
 _BISECT = 200  # halvings of a 2e13 Pa bracket: far below one rounding step of any pressure
 
 
-def _phi(dp, dp0):
+def _phi_np(dp, dp0):
     return dp / np.sqrt(np.abs(dp) + dp0)
 
 
@@ -104,7 +119,7 @@ def _port(q, h_in, h_out, ps, pr, k, dp0):
     hi = np.full(np.shape(q), 1e13)
     for _ in range(_BISECT):
         mid = 0.5 * (lo + hi)
-        f = k * (h_in * _phi(ps - mid, dp0) - h_out * _phi(mid - pr, dp0)) - q
+        f = k * (h_in * _phi_np(ps - mid, dp0) - h_out * _phi_np(mid - pr, dp0)) - q
         up = f > 0.0
         lo = np.where(up, mid, lo)
         hi = np.where(up, hi, mid)
