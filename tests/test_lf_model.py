@@ -1,0 +1,176 @@
+"""Model SQ (per-port square-root orifices with a smooth null band) against closed forms and HF."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from servovalve.bench.run import simulate
+from servovalve.bench.scenario import default_scenario, load_scenario
+from servovalve.compare import error_metrics
+from servovalve.formulations.sq import DP0_REL
+from servovalve.params import ParameterError
+from servovalve.valves.registry import Valve, get_model
+
+ASYM = (__import__("pathlib").Path(__file__).resolve().parents[1] / "src" / "servovalve"
+        / "scenarios" / "asymmetric.toml")
+
+
+def test_sq_is_a_registered_port_model():
+    m = get_model("sq")
+    assert m.name == "SQ"
+    assert m.strategy.has_ports and m.strategy.compressible and m.strategy.needs_gains
+
+
+# ---- the static law against its closed forms -----------------------------------------------
+
+
+def test_null_pressure_gain_is_merritts():
+    """At null the four edges are equal: dP12/dxS = PSR·φ/(xSS·φ'·Δp) at Δp = PSR/2, which is
+    GP = PSR_nom/xSS up to the rounding Δp0 (exact expression below)."""
+    v = Valve()
+    g, psr = v.gains, v.supply.psr_nom
+    h = 1e-3 * g.xss
+    p12, flag = get_model("SQ").steady_p12(np.array([-h, h]), 0.0, psr, v)
+    assert not flag.any()
+    slope = (p12[1] - p12[0]) / (2 * h)
+    dp, d0 = psr / 2, DP0_REL * psr
+    exact = (psr / g.xss) * (1 + d0 / dp) / (1 + 2 * d0 / dp)
+    assert slope == pytest.approx(exact, rel=1e-5)
+    assert slope == pytest.approx(g.gp, rel=3e-3)
+
+
+@pytest.mark.parametrize("load", [0.0, 0.3, 0.6])
+def test_large_opening_is_the_ideal_critical_centre_orifice(load):
+    """|xS| >> xSS: QJ = Cd·w·xS·sqrt((PSR − P12)/ρ) (the closing edges leak xSS²/xS)."""
+    v = Valve()
+    geo, fl, psr = v.geometry, v.fluid, v.supply.psr_nom
+    xs = 5e-4
+    qj = geo.cd * geo.w * xs * math.sqrt((1 - load) * psr / fl.rho)
+    p12, flag = get_model("SQ").steady_p12(xs, qj, psr, v)
+    assert not flag.any()
+    # the rounding Δp0 and the closing edges' leak shift P12 by well under 0.5 % of PSR here
+    assert float(p12[()] if np.ndim(p12) == 0 else p12[0]) == pytest.approx(load * psr,
+                                                                            abs=5e-3 * psr)
+
+
+# ---- against HF on generated scenarios -------------------------------------------------------
+
+
+def generated(seed: int, n: int):
+    """Seeded scenarios unlike the paper's: sine, ramp and step commands, aiding and opposing
+    loads, supply dips of any depth and time, heavier masses, larger volumes, leaky valves and
+    coarser steps."""
+    rng = np.random.default_rng(seed)
+    base = default_scenario()
+    out = []
+    for i in range(n):
+        t_end = 0.6
+        kind = ("sine", "ramp", "steps")[i % 3]
+        amp = rng.uniform(0.005, 0.03)
+        if kind == "sine":
+            t = np.linspace(0, t_end, 241)
+            com = {"t": t.tolist(), "v": (amp * np.sin(2 * np.pi * rng.uniform(1, 8) * t)).tolist()}
+        elif kind == "ramp":
+            t1, t2 = rng.uniform(0.02, 0.1), rng.uniform(0.3, 0.45)
+            com = {"t": [0, t1, t2, t_end], "v": [0, 0, amp, -amp * rng.uniform(0, 1)]}
+        else:
+            ts = np.sort(rng.uniform(0.01, 0.5, 3))
+            com = {"initial": 0.0, "steps": [[float(a), float(b)] for a, b in
+                                             zip(ts, rng.uniform(-0.035, 0.035, 3))]}
+        ps = float(rng.uniform(14e6, 28e6))
+        td, wd = float(rng.uniform(0.15, 0.45)), float(rng.uniform(0.02, 0.12))
+        out.append(base.updated(
+            numerics={"t_end": t_end, "dt": float(rng.choice([1e-5, 2e-5, 5e-5])),
+                      "record_dt": 1e-4},
+            jack={"mass": float(rng.choice([10.0, 30.0, 100.0])),
+                  "v0": float(rng.choice([7e-5, 1.5e-4, 4e-4]))},
+            hf={"clk": float(rng.choice([0.0, 0.0, 2e-12, 1e-11]))},
+            profiles={"com": com,
+                      "fr": {"initial": 0.0, "steps": [[float(rng.uniform(0, 0.3)),
+                                                        float(rng.uniform(-5000, 5000))]]},
+                      "psr": {"initial": ps, "steps": [[td, float(rng.uniform(0.1, 0.6)) * ps],
+                                                       [td + wd, ps]]}}))
+    return out
+
+
+def _errors(sc):
+    ref = simulate("HF", sc)
+    return {m: error_metrics(simulate(m, sc), ref) for m in ("C5q", "SQ")}
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_sq_halves_c5q_error_on_generated_scenarios(k):
+    sc = generated(20261215, 6)[k]
+    e = _errors(sc)
+    sq, c5q = e["SQ"], e["C5q"]
+    assert sq["rms_XJ"] <= 0.5 * c5q["rms_XJ"], e
+    assert sq["rms_DXJ"] < c5q["rms_DXJ"], e
+    assert sq["rms_P12"] <= 1.2 * c5q["rms_P12"], e
+
+
+def test_sq_halves_c5q_error_on_the_paper_scenario():
+    e = _errors(default_scenario())
+    sq, c5q = e["SQ"], e["C5q"]
+    assert sq["rms_XJ"] <= 0.5 * c5q["rms_XJ"]
+    assert sq["rms_DXJ"] < c5q["rms_DXJ"]
+    assert sq["rms_P12"] <= 1.2 * c5q["rms_P12"]
+
+
+# ---- the asymmetric jack ---------------------------------------------------------------------
+
+
+def _steady_speed(a_fed, a_drained, ps, pr, force, xs, sc):
+    """Closed-form steady speed [m/s] of a single-rod jack fed by a critical-centre valve of
+    turbulent orifices (K = Cd·w·sqrt(2/ρ)) open by ``xs``: the fed chamber takes
+    a_fed·v = K·xs·sqrt(PS − P_fed), the drained one gives a_drained·v = K·xs·sqrt(P_dr − PR),
+    and a_fed·P_fed − a_drained·P_dr = F + FDJ + CJ·v, a quadratic in v."""
+    geo, fl, j = sc.hf, sc.fluid, sc.jack
+    kx = geo.cd * geo.w * math.sqrt(2 / fl.rho) * xs
+    s = (a_fed ** 3 + a_drained ** 3) / kx ** 2
+    rhs = a_fed * ps - a_drained * pr - force - j.fdj
+    return (-j.cj + math.sqrt(j.cj ** 2 + 4 * s * rhs)) / (2 * s)
+
+
+@pytest.mark.parametrize("model", ["HF", "SQ"])
+@pytest.mark.parametrize("ratio", [0.6, 0.35])
+def test_asymmetric_steady_speeds_match_the_closed_form(model, ratio):
+    sc = load_scenario(ASYM)
+    sc = sc.updated(jack={"a2": ratio * sc.jack.a1})
+    r = simulate(model, sc)
+    t, v, xs = r.t, r["DXJ"], r["XS"]
+    j, ps, pr = sc.jack, sc.supply.pr + sc.psr(0.0), sc.supply.pr
+    xs_max = sc.ehsv.xs_max
+    # slewing windows of the scenario, after the accelerations, spool at its full opening
+    for (t0, t1), sign, force in (((0.03, 0.045), 1, 0.0), ((0.22, 0.235), -1, 0.0),
+                                  ((0.47, 0.485), 1, 2000.0), ((0.67, 0.685), -1, -2000.0)):
+        w = (t > t0) & (t < t1)
+        assert np.all(np.abs(xs[w]) > 0.999 * xs_max)
+        meas = float(np.mean(v[w]))
+        a_fed, a_dr = (j.a1, j.a2) if sign > 0 else (j.a2, j.a1)
+        ref = sign * _steady_speed(a_fed, a_dr, ps, pr, force, xs_max, sc)
+        # the laminar part of the edges and the null-band leak of the closing edges: < 1 %
+        assert meas == pytest.approx(ref, rel=1e-2), (t0, meas, ref)
+    ext = float(np.mean(v[(t > 0.03) & (t < 0.045)]))
+    ret = float(np.mean(v[(t > 0.22) & (t < 0.235)]))
+    ratio_ref = (_steady_speed(j.a1, j.a2, ps, pr, 0.0, xs_max, sc)
+                 / _steady_speed(j.a2, j.a1, ps, pr, 0.0, xs_max, sc))
+    assert -ext / ret == pytest.approx(ratio_ref, rel=1e-2)
+    assert ratio_ref > 1.0  # the full bore is the faster stroke with one opening for both
+
+
+def test_models_without_ports_refuse_the_asymmetric_jack():
+    sc = load_scenario(ASYM)
+    for name in ("C5q", "C5"):
+        with pytest.raises(ParameterError, match="symmetric jack"):
+            simulate(name, sc)
+
+
+def test_sq_runs_the_asymmetric_jack_close_to_hf():
+    sc = load_scenario(ASYM)
+    hf, sq = simulate("HF", sc), simulate("SQ", sc)
+    e = error_metrics(sq, hf)
+    # both are turbulent orifices at full opening; they differ in the null band only
+    assert e["rms_XJ"] < 0.01 * np.max(np.abs(hf["XJ"]))
