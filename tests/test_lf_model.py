@@ -78,8 +78,9 @@ def generated(seed: int, n: int):
             com = {"t": [0, t1, t2, t_end], "v": [0, 0, amp, -amp * rng.uniform(0, 1)]}
         else:
             ts = np.sort(rng.uniform(0.01, 0.5, 3))
-            com = {"initial": 0.0, "steps": [[float(a), float(b)] for a, b in
-                                             zip(ts, rng.uniform(-0.035, 0.035, 3))]}
+            vs = rng.uniform(-0.035, 0.035, 3)
+            com = {"initial": 0.0,
+                   "steps": [[float(a), float(b)] for a, b in zip(ts, vs, strict=True)]}
         ps = float(rng.uniform(14e6, 28e6))
         td, wd = float(rng.uniform(0.15, 0.45)), float(rng.uniform(0.02, 0.12))
         out.append(base.updated(

@@ -87,7 +87,7 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
     v1, v2 = volumes(c, xj)
     dt = prm(c, "dt")
     kb = dt * prm(c, "beta")
-    # k = dt beta / V for both chambers with one division
+    # k = dt beta / V of both chambers with one division (the divider is the step's bottleneck)
     iv = kb / (v1 * v2)
     k1 = v2 * iv
     k2 = v1 * iv
@@ -189,10 +189,9 @@ def finish(c, aux, v, xj, z):
     clk = aux[14]
     p1, p2, vv1, vv2 = update(c, aux, v)
     # the reported QJ is the port-1 balance of the linearised update (no extra edge evaluation):
-    # V1/beta (P1' - P1) - (Vv1' - Vv1) = dt (QJ - A1 v' - CLk P12'); multiplications by
-    # loop-invariant reciprocals keep divisions off the step
+    # V1/beta (P1' - P1) - (Vv1' - Vv1) = dt (QJ - A1 v' - CLk P12')
+    # (multiplications by loop-invariant reciprocals: no division in the step)
     idt = 1.0 / prm(c, "dt")
-    v1 = prm(c, "v0") + prm(c, "a1") * (xj * prm(c, "varcap"))
-    qj = ((p1 - z[0]) * (v1 * (1.0 / prm(c, "beta"))) - (vv1 - z[2])) * idt + prm(c, "a1") * v \
-        + clk * (p1 - p2)
+    v1b = (prm(c, "v0") + prm(c, "a1") * (xj * prm(c, "varcap"))) * (1.0 / prm(c, "beta"))
+    qj = ((p1 - z[0]) * v1b - (vv1 - z[2])) * idt + prm(c, "a1") * v + clk * (p1 - p2)
     return (p1, p2, vv1, vv2), p1 - p2, p1, p2, qj, 0.0

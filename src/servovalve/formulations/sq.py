@@ -55,21 +55,18 @@ def _phi(k, dp, r):
 
 
 @njit(cache=True, inline="always")
-def _orifices(k, d1, d2, d3, d4, dp0):
-    """k·φ(Δp) [m^3/s per m of opening] and k·φ'(Δp) for four drops (module docstring): four
-    square roots and a single division for their four reciprocals."""
-    s1 = math.sqrt(abs(d1) + dp0)
-    s2 = math.sqrt(abs(d2) + dp0)
-    s3 = math.sqrt(abs(d3) + dp0)
-    s4 = math.sqrt(abs(d4) + dp0)
-    s12 = s1 * s2
-    s34 = s3 * s4
-    inv = 1.0 / (s12 * s34)  # s <= sqrt(2e13 Pa): the product stays far from overflow
-    q1, g1 = _phi(k, d1, s2 * s34 * inv)
-    q2, g2 = _phi(k, d2, s1 * s34 * inv)
-    q3, g3 = _phi(k, d3, s4 * s12 * inv)
-    q4, g4 = _phi(k, d4, s3 * s12 * inv)
-    return q1, g1, q2, g2, q3, g3, q4, g4
+def _phi(k, dp, r):
+    """(k·φ(Δp), k·φ'(Δp)) from r = 1/sqrt(|Δp| + Δp0): φ = Δp·r, φ' = r·(1 − |Δp|·r²/2)."""
+    kr = k * r
+    return dp * kr, kr * (1.0 - 0.5 * abs(dp) * (r * r))
+
+
+@njit(cache=True, inline="always")
+def _orifice(k, dp, dp0):
+    """(k·φ(Δp), k·φ'(Δp)) [m^3/s and m^3/(s Pa), per m of opening]: one square root and one
+    division, independent per edge so that the four overlap (a division shared by the four
+    edges needs fewer operations but lengthens the step's critical path, and measured slower)."""
+    return _phi(k, dp, 1.0 / math.sqrt(abs(dp) + dp0))
 
 
 @njit(cache=True, inline="always")
@@ -87,8 +84,10 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     k, dp0 = prm(c, "sq_k"), prm(c, "sq_dp0")
     x1, x2 = zi[0], zi[1]
     # the four orifice terms need only the pressures: computed while the spool is updated
-    qa1, ga1, qb1, gb1, qa2, ga2, qb2, gb2 = _orifices(k, ps - x1, x1 - pr, ps - x2, x2 - pr,
-                                                      dp0)
+    qa1, ga1 = _orifice(k, ps - x1, dp0)
+    qb1, gb1 = _orifice(k, x1 - pr, dp0)
+    qa2, ga2 = _orifice(k, ps - x2, dp0)
+    qb2, gb2 = _orifice(k, x2 - pr, dp0)
     hp, hm = openings(xs, prm(c, "xss"))
     return _ports.linearize(c, prm(c, "clk"), hp * qa1, hp * ga1, hm * qb1, hm * gb1,
                             hm * qa2, hm * ga2, hp * qb2, hp * gb2, xj, z, zi, v_est)
