@@ -28,16 +28,18 @@ def test_sq_is_a_registered_port_model():
 
 
 def test_null_pressure_gain_is_merritts():
-    """At null the four edges are equal: dP12/dxS = PSR·φ/(xSS·φ'·Δp) at Δp = PSR/2, which is
-    GP = PSR_nom/xSS up to the rounding Δp0 (exact expression below)."""
+    """At null the four edges are equal and each port is a divider: dP12/dxS = φ/(xSS·φ') at
+    Δp = PSR/2, with φ = sqrt(Δp + Δp0) − sqrt(Δp0), φ' = 1/(2·sqrt(Δp + Δp0)); this is
+    GP = PSR_nom/xSS up to the rounding Δp0."""
     v = Valve()
     g, psr = v.gains, v.supply.psr_nom
     h = 1e-3 * g.xss
     p12, flag = get_model("SQ").steady_p12(np.array([-h, h]), 0.0, psr, v)
     assert not flag.any()
     slope = (p12[1] - p12[0]) / (2 * h)
-    dp, d0 = psr / 2, DP0_REL * psr
-    exact = (psr / g.xss) * (1 + d0 / dp) / (1 + 2 * d0 / dp)
+    d0 = DP0_REL * psr
+    s = math.sqrt(psr / 2 + d0)
+    exact = 2 * s * (s - math.sqrt(d0)) / g.xss
     assert slope == pytest.approx(exact, rel=1e-5)
     assert slope == pytest.approx(g.gp, rel=3e-3)
 

@@ -53,6 +53,7 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     # SQ valve (per-port square-root orifices with a smooth null band)
     ("sq_k", "m^3/(s Pa^0.5)", "orifice coefficient per unit opening GQ*sqrt(2/PSR_nom)"),
     ("sq_dp0", "Pa", "pressure scale of the orifice law's laminar rounding at zero drop"),
+    ("sq_s0", "Pa^0.5", "sqrt(sq_dp0)"),
     # fluid
     ("beta", "Pa", "effective bulk modulus"),
     # controller, servo-amplifier, EHSV

@@ -73,8 +73,8 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``
     (:func:`~servovalve.formulations.ports.linearize`)."""
     q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r = _flows(c, xs, psr, zi[0], zi[1])
-    return _ports.linearize(c, prm(c, "hclk"), q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r,
-                            xj, z, zi, v_est)
+    return _ports.linearize(c, prm(c, "hclk"), q_s1 - q_1r, g_s1 + g_1r, 1.0, q_s2 - q_2r,
+                            g_s2 + g_2r, 1.0, xj, z, zi, v_est)
 
 
 @njit(cache=True, inline="always")

@@ -66,16 +66,19 @@ def _modes(pc, x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1a1, k2a
 
 
 @njit(cache=True, inline="always")
-def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi, v_est):
+def linearize(c, clk, f1, n1, s1, f2, n2, s2, xj, z, zi, v_est):
     """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``.
 
     Parameters
     ----------
     clk : float
         Cross-port leakage coefficient [m^3/(s Pa)].
-    q_s1, g_s1, ... : float
-        Edge flows [m^3/s] (each positive in its nominal direction S→1, 1→R, S→2, 2→R) and their
-        conductances dQ/dΔp [m^3/(s Pa)] at the iterate's port pressures.
+    f1, f2 : float
+        Net valve flows into ports 1 and 2 at the iterate, Q_S1 − Q_1R and Q_S2 − Q_2R [m^3/s].
+    n1, s1, n2, s2 : float
+        Their conductances −dQ/dP [m^3/(s Pa)] as fractions n/s with s > 0 (HF: s = 1): each
+        port's equation is solved multiplied by its s, which gives the same update and lets a
+        flow law with a common denominator (SQ) do without a division per edge.
     xj : float
         Jack position at the start of the step [m].
     z, zi : tuple
@@ -85,35 +88,38 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
     """
     a1, a2 = prm(c, "a1"), prm(c, "a2")
     v1, v2 = volumes(c, xj)
-    dt = prm(c, "dt")
-    kb = dt * prm(c, "beta")
+    kb = prm(c, "dt") * prm(c, "beta")
+    idt = 1.0 / prm(c, "dt")  # loop-invariant
     # k = dt beta / V of both chambers with one division (the divider is the step's bottleneck)
     iv = kb / (v1 * v2)
     k1 = v2 * iv
     k2 = v1 * iv
     x1, x2 = zi[0], zi[1]
     ql = clk * (x1 - x2)
-    # Newton on r(P) = P - P_old - k (f(P) + g v') + (beta/V) Vv_old: J d = -r, v' symbolic
-    j11 = 1.0 + k1 * (g_s1 + g_1r + clk)
-    j22 = 1.0 + k2 * (g_s2 + g_2r + clk)
-    c12 = k1 * clk
-    c21 = k2 * clk
+    # Newton on r(P) = P - P_old - k (f(P) + g v') + (beta/V) Vv_old: J d = -r, v' symbolic;
+    # row i multiplied by s_i (exact for s = 1)
+    j11 = s1 + k1 * (n1 + clk * s1)
+    j22 = s2 + k2 * (n2 + clk * s2)
+    c12 = k1 * clk * s1
+    c21 = k2 * clk * s2
+    k1a1 = k1 * a1 * s1
+    k2a2 = k2 * a2 * s2
     # the void of the start of the step is refilled first (its slots stay 0 in clip mode)
-    r1 = z[0] - x1 + k1 * (q_s1 - q_1r - ql) - k1 * z[2] / dt  # -r1 at v' = 0
-    r2 = z[1] - x2 + k2 * (q_s2 - q_2r + ql) - k2 * z[3] / dt
+    r1 = s1 * (z[0] - x1 + k1 * (f1 - ql) - k1 * z[2] * idt)  # -r1 at v' = 0
+    r2 = s2 * (z[1] - x2 + k2 * (f2 + ql) - k2 * z[3] * idt)
     inv = 1.0 / (j11 * j22 - c12 * c21)
     # d = d0 + dv v': the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2)
     d10 = (j22 * r1 + c12 * r2) * inv
     d20 = (c21 * r1 + j11 * r2) * inv
-    d1v = (c12 * k2 * a2 - j22 * k1 * a1) * inv
-    d2v = (j11 * k2 * a2 - c21 * k1 * a1) * inv
+    d1v = (c12 * k2a2 - j22 * k1a1) * inv
+    d2v = (j11 * k2a2 - c21 * k1a1) * inv
     # the free (liquid) update, kept for the void model's pivoting in :func:`update`
     d10f, d20f, d1vf, d2vf = d10, d20, d1v, d2v
     if prm(c, "cavitation") != 0.0:
         pc = prm(c, "p_cav")
         if prm(c, "cav_void") != 0.0:
             pin1, pin2 = _modes(pc, x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2,
-                                k1 * a1, k2 * a2, v_est, True)
+                                k1a1, k2a2, v_est, True)
         else:
             pin1 = x1 <= pc and x1 + d10 + d1v * v_est < pc
             pin2 = x2 <= pc and x2 + d20 + d2v * v_est < pc
@@ -121,30 +127,28 @@ def linearize(c, clk, q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r, xj, z, zi,
             d10, d20, d1v, d2v = pc - x1, pc - x2, 0.0, 0.0
         elif pin2:
             d20, d2v = pc - x2, 0.0
-            d10, d1v = (r1 + c12 * d20) / j11, -k1 * a1 / j11
+            d10, d1v = (r1 + c12 * d20) / j11, -k1a1 / j11
         elif pin1:
             d10, d1v = pc - x1, 0.0
-            d20, d2v = (r2 + c21 * d10) / j22, k2 * a2 / j22
+            d20, d2v = (r2 + c21 * d10) / j22, k2a2 / j22
     a = a1 * (x1 + d10) - a2 * (x2 + d20)
     b = a2 * d2v - a1 * d1v
     inf = 1e300 * 1e300
     return a, b, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk,
-                             d10f, d20f, d1vf, d2vf)
+                             d10f, d20f, d1vf, d2vf, k1a1, k2a2, s1, s2)
 
 
 @njit(cache=True, inline="always")
 def update(c, aux, v):
     """New port pressures [Pa] and void volumes [m^3] for speed ``v`` (module docstring)."""
     (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2, clk,
-     d10f, d20f, d1vf, d2vf) = aux
+     d10f, d20f, d1vf, d2vf, k1a1, k2a2, s1, s2) = aux
     p1 = x1 + d10 + d1v * v
     p2 = x2 + d20 + d2v * v
     vv1 = 0.0
     vv2 = 0.0
     if prm(c, "cavitation") != 0.0:
         pc = prm(c, "p_cav")
-        k1a1 = k1 * prm(c, "a1")
-        k2a2 = k2 * prm(c, "a2")
         if prm(c, "cav_void") != 0.0:
             # pivot from the free update (the force's held ports were chosen at the estimate)
             h1, h2 = _modes(pc, x1, x2, d10f, d20f, d1vf, d2vf, j11, j22, c12, c21, r1, r2, k1a1,
@@ -161,13 +165,13 @@ def update(c, aux, v):
                 p1 = pc
                 p2 = x2 + (r2 + k2a2 * v + c21 * (pc - x1)) / j22
             # a held chamber's void is what its linearised balance leaves unfilled:
-            # Vv' = -(V/beta) rho, rho the liquid residual at the held pressure
+            # Vv' = -(V/beta) rho, rho the liquid residual at the held pressure (row scale s)
             dt = prm(c, "dt")
             if h1:
-                vv1 = (j11 * (pc - x1) - c12 * (p2 - x2) - (r1 - k1a1 * v)) * dt / k1
+                vv1 = (j11 * (pc - x1) - c12 * (p2 - x2) - (r1 - k1a1 * v)) * dt / (k1 * s1)
                 vv1 = vv1 if vv1 > 0.0 else 0.0  # rounding only: the pivoting makes it >= 0
             if h2:
-                vv2 = (j22 * (pc - x2) - c21 * (p1 - x1) - (r2 + k2a2 * v)) * dt / k2
+                vv2 = (j22 * (pc - x2) - c21 * (p1 - x1) - (r2 + k2a2 * v)) * dt / (k2 * s2)
                 vv2 = vv2 if vv2 > 0.0 else 0.0
         elif p1 < pc and p2 < pc:
             p1 = pc

@@ -43,30 +43,9 @@ KIND = 4
 STATES: tuple[str, ...] = ("p1", "p2")
 MAXIT = 1
 
-#: Δp0 / PSR_nom: the rounding of the orifice law at zero pressure drop [-]
-DP0_REL = 1e-3
-
-
-@njit(cache=True, inline="always")
-def _phi(k, dp, r):
-    """(k·φ(Δp), k·φ'(Δp)) from r = 1/sqrt(|Δp| + Δp0): φ = Δp·r, φ' = r·(1 − |Δp|·r²/2)."""
-    kr = k * r
-    return dp * kr, kr * (1.0 - 0.5 * abs(dp) * (r * r))
-
-
-@njit(cache=True, inline="always")
-def _phi(k, dp, r):
-    """(k·φ(Δp), k·φ'(Δp)) from r = 1/sqrt(|Δp| + Δp0): φ = Δp·r, φ' = r·(1 − |Δp|·r²/2)."""
-    kr = k * r
-    return dp * kr, kr * (1.0 - 0.5 * abs(dp) * (r * r))
-
-
-@njit(cache=True, inline="always")
-def _orifice(k, dp, dp0):
-    """(k·φ(Δp), k·φ'(Δp)) [m^3/s and m^3/(s Pa), per m of opening]: one square root and one
-    division, independent per edge so that the four overlap (a division shared by the four
-    edges needs fewer operations but lengthens the step's critical path, and measured slower)."""
-    return _phi(k, dp, 1.0 / math.sqrt(abs(dp) + dp0))
+#: Δp0 / PSR_nom: the rounding of the orifice law at zero pressure drop [-]; 20 Pa at 20 MPa,
+#: the drop below which HF's wide-open edge is laminar (docs/theory.md §5.9)
+DP0_REL = 1e-6
 
 
 @njit(cache=True, inline="always")
@@ -78,19 +57,28 @@ def openings(xs, xss):
 
 @njit(cache=True, inline="always")
 def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] (:func:`~servovalve.formulations.ports.linearize`)."""
+    """Piston force a − b·v' [N] (:func:`~servovalve.formulations.ports.linearize`).
+
+    With s = sqrt(|Δp| + Δp0) per edge, φ = sgn(Δp)·(s − sqrt(Δp0)) needs no division and
+    φ' = 1/(2s); each port's two conductances are passed over their common denominator
+    s_S·s_R, so the whole step has one division (the 2×2 solve) besides the chambers'.
+    """
     pr = prm(c, "pr")
     ps = pr + psr
-    k, dp0 = prm(c, "sq_k"), prm(c, "sq_dp0")
+    k, dp0, s0 = prm(c, "sq_k"), prm(c, "sq_dp0"), prm(c, "sq_s0")
     x1, x2 = zi[0], zi[1]
-    # the four orifice terms need only the pressures: computed while the spool is updated
-    qa1, ga1 = _orifice(k, ps - x1, dp0)
-    qb1, gb1 = _orifice(k, x1 - pr, dp0)
-    qa2, ga2 = _orifice(k, ps - x2, dp0)
-    qb2, gb2 = _orifice(k, x2 - pr, dp0)
+    # the four square roots need only the pressures: computed while the spool is updated
+    da, db, dc, dd = ps - x1, x1 - pr, ps - x2, x2 - pr
+    sa = math.sqrt(abs(da) + dp0)
+    sb = math.sqrt(abs(db) + dp0)
+    sc = math.sqrt(abs(dc) + dp0)
+    sd = math.sqrt(abs(dd) + dp0)
     hp, hm = openings(xs, prm(c, "xss"))
-    return _ports.linearize(c, prm(c, "clk"), hp * qa1, hp * ga1, hm * qb1, hm * gb1,
-                            hm * qa2, hm * ga2, hp * qb2, hp * gb2, xj, z, zi, v_est)
+    kp, km = k * hp, k * hm
+    f1 = kp * math.copysign(sa - s0, da) - km * math.copysign(sb - s0, db)
+    f2 = km * math.copysign(sc - s0, dc) - kp * math.copysign(sd - s0, dd)
+    return _ports.linearize(c, prm(c, "clk"), f1, 0.5 * (kp * sb + km * sa), sa * sb,
+                            f2, 0.5 * (km * sd + kp * sc), sc * sd, xj, z, zi, v_est)
 
 
 @njit(cache=True, inline="always")
@@ -107,7 +95,7 @@ _BISECT = 200  # halvings of a 2e13 Pa bracket: far below one rounding step of a
 
 
 def _phi_np(dp, dp0):
-    return dp / np.sqrt(np.abs(dp) + dp0)
+    return np.sign(dp) * (np.sqrt(np.abs(dp) + dp0) - math.sqrt(dp0))
 
 
 def _port(q, h_in, h_out, ps, pr, k, dp0):
