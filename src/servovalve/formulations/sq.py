@@ -9,24 +9,25 @@ band of a real valve put in as a smooth opening (docs/theory.md §5.9):
     Q_{S2} = K\,h_-\,\varphi(P_S - P_2),\quad Q_{2R} = K\,h_+\,\varphi(P_2 - P_R),
 
     h_\pm = \tfrac12\left(\sqrt{x_S^2 + 4x_{SS}^2} \pm x_S\right),\qquad
-    \varphi(\Delta p) = \frac{\Delta p}{\sqrt{|\Delta p| + \Delta p_0}},\qquad
+    \varphi(\Delta p) = \operatorname{sgn}(\Delta p)
+        \left(\sqrt{|\Delta p| + \Delta p_0} - \sqrt{\Delta p_0}\right),\qquad
     K = G_Q\sqrt{2/P_{SR,nom}}.
 
 Far from null (|xS| ≫ xSS) h₊ → |xS| on the opening edges and h₋ → xSS²/|xS| → 0 on the closing
 ones: the ideal turbulent orifice Cd·w·xS·sqrt(2Δp/ρ), so the flow follows the square root of the
 load pressure, reverses through the supply edge when the load drives the jack (water hammer), and
 the port that draws from return meets the cavitation floor. At null the four edges are equal
-(h₊ = h₋ = xSS) and the law has, exactly, Merritt's null coefficients Kq0 = GQ, Kc0 = 1/GPQ and
-pressure gain GP: it is parameterised by the same two gains GQ, xSS = PSR_nom/GP as the simplified
-models (derived from the HF geometry or a data sheet), and the cross-port leakage CLk. Δp0
-(:data:`DP0_REL` of PSR_nom) rounds the orifice law at zero drop, where the ideal square root has
-an infinite conductance; it changes the flow by less than 1 % once |Δp| > 50·Δp0.
+(h₊ = h₋ = xSS) and the law has Merritt's null coefficients Kq0 = GQ, Kc0 = 1/GPQ and pressure
+gain GP: it is parameterised by the same two gains GQ, xSS = PSR_nom/GP as the simplified models
+(derived from the HF geometry or a data sheet), and the cross-port leakage CLk. Δp0
+(:data:`DP0_REL` of PSR_nom) rounds the square root at zero drop, where its conductance would be
+infinite; the flow is within sqrt(Δp0/|Δp|) of the square root (1 % at 0.2 MPa).
 
 The chambers, the cavitation floor with its void volumes and the implicit step are those of HF
-(:mod:`.ports`): the same continuity, capacities V/β and asymmetric areas. The cost is low because
-the four orifice terms depend on the port pressures of the start of the step only (one square root
-and one division each, off the critical path through the spool position), and the opening on one
-square root of xS.
+(:mod:`.ports`): the same continuity, capacities V/β and asymmetric areas. The step is cheap: the
+four orifice terms need one square root each of the port pressures at the start of the step and no
+division, their conductances 1/(2s) are passed over a common denominator, and the opening needs
+one square root of xS.
 """
 
 from __future__ import annotations
