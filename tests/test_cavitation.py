@@ -97,3 +97,52 @@ def test_void_changes_the_recovery_not_the_run_before_the_dip():
     # jack recovers against less back-pressure than with the oil the clip created
     i = np.searchsorted(void.t, 0.465)
     assert void["XJ"][i] - clip["XJ"][i] > 2e-4
+
+
+# ---- one port step: complementarity and the exact balance, over random states ----------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from servovalve.formulations import ports as P  # noqa: E402
+
+
+def _consts():
+    sc = default_scenario()
+    m = get_model("HF")
+    return tuple(float(x) for x in R.pack(m, sc, R.run_valve(m, sc))), sc
+
+
+_C, _SC = _consts()
+_PC = _SC.fluid.p_cav
+_chamber = st.one_of(
+    st.tuples(st.floats(_PC, 3e7), st.just(0.0)),  # liquid, any pressure above the floor
+    st.tuples(st.just(_PC), st.floats(1e-12, 2e-6)))  # a void at the floor
+
+
+@settings(max_examples=300, deadline=None)
+@given(ch1=_chamber, ch2=_chamber, f1=st.floats(-3e-4, 3e-4), f2=st.floats(-3e-4, 3e-4),
+       g1=st.floats(1e-14, 1e-7), g2=st.floats(1e-14, 1e-7), s1=st.floats(0.5, 1e7),
+       s2=st.floats(0.5, 1e7), clk=st.sampled_from([0.0, 1e-11, 1e-8]),
+       v=st.floats(-0.5, 0.5), xj=st.floats(-0.045, 0.045))
+def test_port_step_is_complementary_and_conserves_mass(ch1, ch2, f1, f2, g1, g2, s1, s2, clk,
+                                                       v, xj):
+    """Either liquid above the floor with no void, or at the floor with a void >= 0, and
+    V/β·(P' − P) − (Vv' − Vv) = Δt·(net inflow at P') in each chamber, whatever the speed."""
+    z = (ch1[0], ch2[0], ch1[1], ch2[1])
+    _a, _b, _lo, _hi, aux = P.linearize(_C, clk, f1, g1 * s1, s1, f2, g2 * s2, s2, xj, z, z, v)
+    p1, p2, vv1, vv2 = P.update(_C, aux, v)
+    j, dt, beta = _SC.jack, _SC.numerics.dt, _SC.fluid.beta
+    for p, vv in ((p1, vv1), (p2, vv2)):
+        assert vv >= 0.0 and p >= _PC - 1e-9 * abs(_PC)
+        assert vv == 0.0 or p == _PC
+    leak = clk * (p1 - p2)
+    flows = ((f1 - g1 * (p1 - z[0]) - leak - j.a1 * v) * dt,
+             (f2 - g2 * (p2 - z[1]) + leak + j.a2 * v) * dt)
+    vols = (j.v0 + j.a1 * xj, j.v0 - j.a2 * xj)
+    for k, (p, vv) in enumerate(((p1, vv1), (p2, vv2))):
+        stored = vols[k] / beta * (p - z[k]) - (vv - z[2 + k])
+        terms = (abs(vols[k] / beta * p) + abs(vols[k] / beta * z[k]) + vv + z[2 + k]
+                 + dt * (abs(f1) + abs(f2) + g1 * abs(p1 - z[0]) + g2 * abs(p2 - z[1])
+                         + abs(leak) + (j.a1 + j.a2) * abs(v)))
+        assert abs(stored - flows[k]) <= 1e-9 * terms, (k, stored, flows[k])
