@@ -87,4 +87,4 @@ def test_demo_writes_index_table_and_every_figure(tmp_path):
         assert f"({name.lower()}.png)" in index
     for f in ("characteristic.png", "overlay.png", "p12_transient.png"):
         assert (out / f).read_bytes()[:8] == PNG and f"({f})" in index
-    assert len(pd.read_csv(out / "comparison.csv")) == 8
+    assert len(pd.read_csv(out / "comparison.csv")) == len(model_names())

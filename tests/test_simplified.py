@@ -164,17 +164,17 @@ def test_c5_saturates_exactly_at_psr_without_flow_or_leakage(g, seed):
 @given(g=gains_st, seed=st.integers(0, 2**32 - 1))
 def test_every_model_is_odd_in_spool_position_and_flow(name, g, seed):
     """f(-xS, -QJ) = -f(xS, QJ): a symmetric valve reversed is the same valve."""
-    if name == "HF":
-        if not hf_available():
+    if get_model(name).strategy.has_ports:  # HF, SQ: port pressures, cavitation flags
+        if name == "HF" and not hf_available():
             pytest.skip("valves/hf.py not available")
-        valve = Valve()  # HF: the default geometry (critical centre, all laps 0)
+        valve = Valve()  # the default geometry (critical centre, all laps 0)
         xs, qj, psr = operating_points(seed, valve.gains, psr_lo=1e6, psr_hi=3e7)
         xs, qj, psr = xs[:64], qj[:64], psr[:64]
         m = get_model(name)
         p, fp = m.steady_p12(xs, qj, psr, valve)
         q, fq = m.steady_p12(-xs, -qj, psr, valve)
         np.testing.assert_array_equal(fp, fq)
-        assert not np.any(fp == 2), "HF static solver did not converge"
+        assert not np.any(fp == 2), f"{name} static solver did not converge"
         np.testing.assert_allclose(q, -p, rtol=1e-9, atol=1e-9 * psr.max())
         return
     gains = make_gains(g)
@@ -363,7 +363,8 @@ def test_capacity_is_largest_at_mid_stroke():
 
 
 def test_registry_lists_the_papers_models_in_order():
-    assert model_names() == ["linear", "A", "C1", "C2", "C3", "C5", "C5q", "HF"]
+    # the paper's models in its order, this library's SQ, the reference last
+    assert model_names() == ["linear", "A", "C1", "C2", "C3", "C5", "C5q", "SQ", "HF"]
     assert [m.name for m in parse_models("all")] == model_names()
     assert [m.name for m in parse_models(None)] == model_names()
 
@@ -391,5 +392,5 @@ def test_parse_models_rejects_unknown_names():
         parse_models("C5,C4")
 
 
-def test_only_flow_and_hf_models_have_capacity():
-    assert {m.name for m in parse_models("all") if m.has_capacity} == {"C5q", "HF"}
+def test_only_flow_and_port_models_have_capacity():
+    assert {m.name for m in parse_models("all") if m.has_capacity} == {"C5q", "SQ", "HF"}
