@@ -8,10 +8,10 @@ Every model with port pressures has the same chamber continuity (docs/theory.md 
     \frac{V_2}{\beta}\dot P_2 - \dot V_{v2} = Q_2(x_S, P_2) + A_2 v + C_{Lk} P_{12},
 
 with Q_1 = Q_S1 − Q_1R, Q_2 = Q_S2 − Q_2R the valve's net flows into the ports, and differs only
-in the valve's flow law. This module takes the four edge flows and conductances at the iterate
-and does the rest: the backward-Euler step of the two ports linearised about the iterate (one 2×2
-solve, the new jack speed v' kept symbolic, so the piston force A1·P1' − A2·P2' is affine in v'),
-the cavitation floor P_cav, and the update once v' is known.
+in the valve's flow law. This module takes each port's net valve flow and its conductance at the
+iterate and does the rest: the backward-Euler step of the two ports linearised about the
+iterate (one 2×2 solve, the new jack speed v' kept symbolic, so the piston force
+A1·P1' − A2·P2' is affine in v'), the cavitation floor P_cav, and the update once v' is known.
 
 **Cavitation** (``cavitation`` = 1) is a complementarity condition per chamber: either the oil is
 liquid (void volume Vv = 0, P ≥ P_cav) or the chamber holds a void (Vv > 0) at P = P_cav.
