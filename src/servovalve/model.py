@@ -44,9 +44,7 @@ class _Outputs:
     def __get__(self, obj: Any, owner: type | None = None) -> tuple[str, ...]:
         if obj is None:
             return self.names
-        from .valves.registry import HF
-
-        if obj.model.formulation == HF:
+        if obj.model.strategy.has_ports:
             return self.names
         return tuple(n for n in self.names if n not in self.ports)
 
@@ -69,9 +67,10 @@ class EHAModel:
         ``com`` position command [m], ``fr`` external load [N], ``psr`` supply pressure [Pa].
     states : tuple of str
         ``theta`` [-], ``theta_dot`` [1/s] (torque motor), ``xs`` [m], ``xj`` [m],
-        ``dxj`` [m/s], the formulation's state slots ``z0``..``z3`` (C5q: z0 = P12 [Pa]; HF:
-        z0 = P1, z1 = P2 [Pa]; unused slots stay 0), and the values of the last step: ``p12``,
-        ``p1``, ``p2`` [Pa], ``qj`` [m^3/s] and ``current`` [A].
+        ``dxj`` [m/s], the formulation's state slots ``z0``..``z3`` (C5q: z0 = P12 [Pa]; HF
+        and SQ: z0 = P1, z1 = P2 [Pa], z2, z3 = their void volumes [m^3]; unused slots stay 0),
+        and the values of the last step: ``p12``, ``p1``, ``p2`` [Pa], ``qj`` [m^3/s] and
+        ``current`` [A].
     outputs : tuple of str
         ``xj``, ``dxj``, ``xs``, ``p12``, ``qj``, ``current``, and the port pressures ``p1``,
         ``p2`` for the models that have them (HF). A model without port pressures (C5q, the

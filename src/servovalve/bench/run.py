@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..params import ParameterError
-from ..valves.registry import PRESSURE, Valve, ValveModel, get_model
+from ..valves.registry import PRESSURE, Valve, ValveModel, get_model, model_names
 from . import layout as LY
 from .ehsv import ehsv_discrete
 from .result import SIGNAL_INFO, Result
@@ -72,12 +72,14 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
+    from ..formulations.sq import DP0_REL as SQ_DP0
     from ..valves.hf import edge_constants
 
     if not model.strategy.has_ports and not scenario.jack.symmetric:
         raise ParameterError(
             f"model {model.name} assumes a symmetric jack (jack.a1 = jack.a2); got a1 = "
-            f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use model HF"
+            f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use a model with port "
+            f"pressures ({', '.join(n for n in model_names() if get_model(n).strategy.has_ports)})"
         )
     num, e, j, fl = scenario.numerics, scenario.ehsv, scenario.jack, valve.fluid
     phi, gam = ehsv_discrete(e, num.dt)
@@ -91,6 +93,10 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "k_lam": k_lam, "k_t": k_t, "k_l": k_l, "c2": c2,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
+        "cav_void": float(num.cavitation_void),
+        "sq_k": g.gq * math.sqrt(2.0 / valve.supply.psr_nom),
+        "sq_dp0": SQ_DP0 * valve.supply.psr_nom,
+        "sq_s0": math.sqrt(SQ_DP0 * valve.supply.psr_nom),
         "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
         "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,

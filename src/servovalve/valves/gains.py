@@ -227,6 +227,9 @@ def _model_kernel(model: str):
                              "model (e.g. 'C5')")
     if m.formulation == FLOW:
         return m, _c5q.c5q_steady_p12_ufunc
+    if m.formulation != "pressure":
+        raise ParameterError(f"model {m.name!r} ({m.formulation} formulation) has no gains to "
+                             "fit to the HF map: fit a pressure-formulation model or C5q")
     code = m.code
 
     def f(xs, qj, psr, gp, gq, xss, clk, pvap):
