@@ -454,13 +454,32 @@ def _order(model, scheme, sc, dts):
 def test_convergence_is_first_order_on_the_paper_scenario(model, scheme):
     """Backward Euler (speed with the pressures) + zero-order hold of the current is first
     order: error ~ C dt. Reference dt = 3.125e-7 (32 times finer than 1e-5, so its own error
-    lowers the measured slope by < 0.02). Band [0.8, 1.3] around 1: the slope drops below 1 where
-    the backward-Euler damping of the 340 Hz ringing is not yet small over the ringing
-    (wh^2 dt t/2 ~ 0.9 at dt = 4e-5, 10 ms into it: expected 0.7-0.95 per halving for C5q and
-    HF), and the dry-friction stick decisions at a reversal are threshold events that add a
-    position ambiguity of about 2 (FSJ - FDJ)/(MJ wh^2) ~ 4 um, independent of dt."""
-    p, err = _order(model, scheme, default_scenario(), CONV_DT)
-    assert 0.8 <= p <= 1.3, (p, err)
+    lowers a measured slope by < 0.02).
+
+    * Incompressible models: slope over dt = 4e-5, 2e-5, 1e-5 in [0.8, 1.3] (1 up to the
+      non-smooth events of the run: valve saturation switching, supply steps).
+    * C5q and HF: after each transient the jack rings on the oil spring (k = MJ wh^2) and
+      sticks; whether it sticks at a reversal is a threshold decision (|F| <= FSJ), and one
+      decision going the other way moves the jack by one stick-slip amplitude,
+      delta = 2 (FSJ - FDJ)/(MJ wh^2) (4.7 um at mid-stroke), whatever dt. So the errors at
+      dt = 4e-5 ... 2.5e-6 must be C dt to within delta for one C > 0, and the coarsest one
+      must be well above delta so that this says something (a dt-independent error of 2 delta
+      fails). The order itself is measured without friction (next test). Measured: the
+      incompressible models 1.02-1.14; C5q 1.8e-5, 1.0e-5, 5.4e-6, 4.2e-6, 2.4e-6 m."""
+    sc = default_scenario()
+    if model not in ("C5q", "HF"):
+        p, err = _order(model, scheme, sc, CONV_DT)
+        assert 0.8 <= p <= 1.3, (p, err)
+        return
+    dts = np.array(CONV_DT + (5e-6, 2.5e-6))
+    _p, err = _order(model, scheme, sc, tuple(dts))
+    j = sc.jack
+    delta = 2.0 * (j.fsj - j.fdj) / (j.mass * omega_h(sc, 0.0) ** 2)
+    e = np.array(err)
+    assert e[0] >= 2.0 * delta, (e, delta)
+    c_lo = np.max((e - delta) / dts)
+    c_hi = np.min((e + delta) / dts)
+    assert 0.0 < c_lo <= c_hi, (e, delta)
 
 
 @pytest.mark.parametrize("model, scheme", MODEL_SCHEMES)
