@@ -396,10 +396,7 @@ def test_pressure_models_on_the_bench_follow_the_papers_equations(model):
     g, xss = r.meta["gains"], r.meta["xss"]
     assert g["clk"] == 2e-13
     aj = sc.jack.a1
-    # the end stops are left out: there the kernel reports the flow of the speed it then zeroes
-    # (see test_a_jack_against_its_end_stop_...)
-    free = np.abs(r.XJ[1:]) < sc.jack.xj_max
-    np.testing.assert_array_equal(r.QJ[1:][free], aj * r.DXJ[1:][free])
+    np.testing.assert_array_equal(r.QJ[1:], aj * r.DXJ[1:])
     p = paper_p12(model, r.XS[1:], r.QJ[1:], r.PSR[1:], g, xss)
     scale = np.abs(r.XS[1:] / xss * r.PSR[1:]) + np.abs(g["gp"] / g["gq"] * r.QJ[1:])
     assert np.all(np.abs(r.P12[1:] - p) <= 1e-12 * scale + 1e-9)
@@ -410,8 +407,6 @@ END_STOP = {"numerics": {"t_end": 0.3},
                          "psr": 20e6}}
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: at an end stop the kernel zeroes DXJ after "
-                   "the pressure update, so P12 and QJ are those of the speed it discards")
 @pytest.mark.parametrize("dt", [1e-5, 1e-3])
 @pytest.mark.parametrize("model", ["C2", "C5", "C5q", "HF"])
 def test_a_jack_against_its_end_stop_stalls_the_valve(model, dt):

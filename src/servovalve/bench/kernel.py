@@ -10,7 +10,8 @@ One step of length dt, from t_n to t_{n+1}, inputs taken at t_{n+1}:
    (:func:`~servovalve.bench.jack.jack_speed`, dry friction as a set-valued force) solves for v',
    and the formulation then updates its own states with v' (:mod:`servovalve.formulations`). An
    iterated scheme (HF Newton) repeats the pair until its residual is below tolerance;
-5. XJ by the trapezoidal rule on the speed, inelastic end stops;
+5. XJ by the trapezoidal rule on the speed, inelastic end stops (a speed into a stop is zeroed
+   before the formulation updates its states, so the valve sees the jack held);
 6. a divergence guard: a non-finite state, a pressure beyond ``p_abs`` or a speed beyond
    ``v_abs`` (see :func:`~servovalve.bench.run.guard_limits`), or a step in which the jack
    travels more than a tenth of its stroke (the step cannot resolve the motion) stops the run at
@@ -86,18 +87,23 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     # hydraulics and jack speed, implicitly together
     zi = z
     vn = v
+    vr = v
     p12 = p1 = p2 = qj = res = 0.0
     tol = F.tolerance(kind, c, psr)
+    xmax = prm(c, "xj_max")
     for _it in range(F.maxit(kind)):
         an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
-        vn = jack_speed(v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"), prm(c, "den"),
+        vr = jack_speed(v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"), prm(c, "den"),
                         prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"), prm(c, "lf_aid"))
+        # an inelastic end stop holds the jack: a step that reaches it ends there at rest, so
+        # the valve and the chambers see v' = 0 (the speed the jack really has)
+        xn = xj + 0.5 * prm(c, "dt") * (v + vr)
+        vn = 0.0 if ((xn > xmax) & (vr > 0.0)) | ((xn < -xmax) & (vr < 0.0)) else vr
         zi, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi)
         if res <= tol:
             break
 
-    xj = xj + 0.5 * prm(c, "dt") * (v + vn)
-    xmax = prm(c, "xj_max")
+    xj = xj + 0.5 * prm(c, "dt") * (v + vr)
     # inelastic end stops, as selects (the batch lane loop vectorises)
     vn = (vn if vn < 0.0 else 0.0) if xj > xmax else vn
     vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn
