@@ -53,7 +53,7 @@ def test_compare_writes_table_for_every_model(tmp_path):
             "worst_residual_pa"} <= set(tab.columns)
     assert set(tab["status"]) == {"ok"}
     for i, name in enumerate(model_names(), 1):  # progress, one line per model, on stderr
-        assert f"[{i}/8] {name} ... ok" in r.stderr
+        assert f"[{i}/{len(model_names())}] {name} ... ok" in r.stderr
     ref = tab.set_index("model").loc["HF"]
     assert ref["rms_XJ"] == 0.0 and ref["max_P12"] == 0.0
     md = (tmp_path / "c" / "comparison.md").read_text()
