@@ -207,7 +207,9 @@ def failure_message(model: str, st: np.ndarray, stats: np.ndarray, dt: float) ->
     code = int(stats[0])
     n = int(stats[1])
     names = ("xs", "xj", "dxj", "p12", "p1", "p2")
-    state = ", ".join(f"{k} = {st[getattr(LY.S, k)]:.4g}" for k in names)
+    ports = get_model(model).strategy.has_ports
+    state = ", ".join(f"{k} = {st[getattr(LY.S, k)]:.4g}" for k in names
+                      if ports or k not in ("p1", "p2"))
     advice = ("use a smaller numerics.dt" if code == 3 else
               "check the parameters (and numerics.dt)")
     return (f"model {model}: {STATUS_NAMES[code]} at t = {(n + 1) * dt:.6g} s (step {n + 1}); "
