@@ -23,6 +23,9 @@ coarse step neither chatters nor leaves the jack stuck against a force it cannot
 
 from __future__ import annotations
 
+from numba import types
+from numba.extending import overload
+
 from .._jit import njit
 
 
@@ -90,3 +93,43 @@ def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, l
     v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den)
     v2 = v2 if s2 * v2 > 0.0 else 0.0
     return v1 if keep1 else (0.0 if stays else v2)
+
+
+@njit(cache=True, inline="always")
+def jack_speed_branch(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+    """:func:`jack_speed` with branches instead of selects, for single runs.
+
+    The same operations on the path taken, so the same bits: a single run's branches are
+    predictable and it then divides once per step, where the select form (for the vectorised
+    batch lanes) always computes both candidate solutions.
+    """
+    afr = abs(fr)
+    f0d = hi * d if an > hi * d else (lo * d if an < lo * d else an)
+    moving = v != 0.0
+    if moving:
+        s1 = _sgn(v)
+        k1 = fdj + afr * (lf_opp if s1 * fr > 0.0 else lf_aid)
+        v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den)
+        if s1 * v1 >= 0.0:
+            return v1
+    hold = f0d + ((m_dt * v if moving else 0.0) - fr) * d
+    s2 = _sgn(hold)
+    ls2 = afr * (lf_opp if s2 * fr > 0.0 else lf_aid)
+    if abs(hold) <= (fsj + ls2) * d:
+        return 0.0
+    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den)
+    return v2 if s2 * v2 > 0.0 else 0.0
+
+
+def jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+    """The jack update for the kernel's context ``c``: branches for a single run (its constants
+    are a tuple of floats), selects for a batch lane."""
+    raise NotImplementedError  # pragma: no cover - replaced by the overload
+
+
+@overload(jack_speed_for, inline="always")
+def _jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+    fn = jack_speed_branch if (isinstance(c, types.UniTuple)
+                               and isinstance(c.dtype, types.Float)) else jack_speed
+    return lambda c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid: fn(
+        v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid)

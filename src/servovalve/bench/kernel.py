@@ -39,7 +39,7 @@ from numba import literally
 
 from .._jit import njit, prange
 from ..formulations import dispatch as F
-from .jack import jack_speed
+from .jack import jack_speed_for
 from .layout import LANES, N_PRM, N_SIG, N_STATE, N_Z, SIGNALS, STATES, G, I, S, consts, prm
 from .profiles import profile_value
 
@@ -93,8 +93,9 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     xmax = prm(c, "xj_max")
     for _it in range(F.maxit(kind)):
         an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
-        vr = jack_speed(v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"), prm(c, "den"),
-                        prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"), prm(c, "lf_aid"))
+        vr = jack_speed_for(c, v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"),
+                            prm(c, "den"), prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"),
+                            prm(c, "lf_aid"))
         # an inelastic end stop holds the jack: a step that reaches it ends there at rest, so
         # the valve and the chambers see v' = 0 (the speed the jack really has)
         xn = xj + 0.5 * prm(c, "dt") * (v + vr)
