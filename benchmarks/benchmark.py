@@ -367,8 +367,15 @@ def measure_maps(models: Sequence[str], effort: Effort) -> dict:
         s = summary([n / t for t in ts], True)
         return {"points": n, "points_per_s": s}
 
-    out = {name: rate(get_model(name), effort.maps_points_hf if _is_hf(name)
-                      else effort.maps_points, valve) for name in models}
+    def points(name: str) -> int:
+        # the port models (HF, SQ) solve each point; SQ's static map is numpy, not compiled
+        if _is_hf(name):
+            return effort.maps_points_hf
+        if get_model(name).strategy.has_ports:
+            return max(effort.maps_points_hf // 100, 200)
+        return effort.maps_points
+
+    out = {name: rate(get_model(name), points(name), valve) for name in models}
     extra = None
     if HF_NAME in models:
         # port-to-port leakage couples the two ports: a 2x2 static solve per point
