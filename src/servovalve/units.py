@@ -85,13 +85,13 @@ class Plausible:
 
 # Keys are parameter paths (``section.name``), profile paths (``profiles.psr``) or the generic
 # quantities of the command line (``qj``, ``xs``).
+_SUPPLY = Plausible("a supply pressure", "Pa", 1e5, 1e8,
+                    "hydraulic supplies run at 0.1 to 100 MPa (1 to 1000 bar)")
+_SPOOL = "servovalve spools travel tens of micrometres to a few millimetres"
 PLAUSIBLE: dict[str, Plausible] = {
-    "supply.psr_nom": Plausible("a supply pressure", "Pa", 1e5, 1e8,
-                                "hydraulic supplies run at 0.1 to 100 MPa (1 to 1000 bar)"),
-    "profiles.psr": Plausible("a supply pressure", "Pa", 1e5, 1e8,
-                              "hydraulic supplies run at 0.1 to 100 MPa (1 to 1000 bar)"),
-    "psr": Plausible("a supply pressure", "Pa", 1e5, 1e8,
-                     "hydraulic supplies run at 0.1 to 100 MPa (1 to 1000 bar)"),
+    "supply.psr_nom": _SUPPLY,
+    "profiles.psr": _SUPPLY,
+    "psr": _SUPPLY,
     "fluid.beta": Plausible("a bulk modulus", "Pa", 1e8, 1e10,
                             "mineral oils with entrained air: 0.1 to 2 GPa; steel walls cap it"),
     "qj": Plausible("a regulated flow", "m^3/s", 0.0, 1e-2,
@@ -106,10 +106,8 @@ PLAUSIBLE: dict[str, Plausible] = {
                              "servo-actuator strokes are millimetres to a metre"),
     "ehsv.imax": Plausible("a servovalve rated current", "A", 0.0, 0.5,
                            "servovalve torque motors are rated at 1 to 200 mA"),
-    "ehsv.xs_max": Plausible("a rated spool travel", "m", 0.0, 5e-3,
-                             "servovalve spools travel tens of micrometres to a few millimetres"),
-    "ehsv.xs_stop": Plausible("a spool end stop", "m", 0.0, 5e-3,
-                              "servovalve spools travel tens of micrometres to a few millimetres"),
+    "ehsv.xs_max": Plausible("a rated spool travel", "m", 0.0, 5e-3, _SPOOL),
+    "ehsv.xs_stop": Plausible("a spool end stop", "m", 0.0, 5e-3, _SPOOL),
 }
 
 # Units a bare SI number is often typed in by mistake, with their SI factor. Factors are exact or
