@@ -653,6 +653,7 @@ def _law_pressure(model: str, sc) -> float | None:
 
 def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str, Any]:
     from servovalve.batch import simulate_batch
+    from servovalve.bench.stability import loop_advisories
 
     pick = [r for r in ok_runs if rng.random() < fraction and r[0].scenario.n_steps * 4 <= 4e5]
     out = {"compared": 0, "gross": 0, "worst_ratio": 0.0, "ratio_p99": 0.0, "by_model": {}}
@@ -688,7 +689,12 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
             out["compared"] += 1
             bm["compared"] += 1
             bm["worst_ratio"] = max(bm["worst_ratio"], ratio)
-            if diff > lim:
+            if diff > lim and loop_advisories(m, c.scenario):
+                # the run was announced as a linearly unstable loop (a limit cycle, sensitive
+                # to dt by nature): warned, not silent
+                out["gross_warned"] = out.get("gross_warned", 0) + 1
+                bm["gross_warned"] = bm.get("gross_warned", 0) + 1
+            elif diff > lim:
                 out["gross"] += 1
                 bm["gross"] += 1
                 counts[m]["ok"] -= 1
@@ -986,8 +992,9 @@ def markdown(rep: dict[str, Any]) -> str:
         f"{w}: " + ", ".join(f"{k} {v}" for k, v in c.items()) for w, c in
         rnd["counts_by_draw"].items()), ""]
     d = rnd["dt4"]
-    lines.append(f"dt/4 comparison: {d['compared']} runs, {d['gross']} gross; worst |dXJ| / "
-                 f"(max|DXJ| dt) = {d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
+    lines.append(f"dt/4 comparison: {d['compared']} runs, {d['gross']} gross (silent), "
+                 f"{d.get('gross_warned', 0)} gross in runs warned as a linearly unstable "
+                 f"position loop; worst |dXJ| / (max|DXJ| dt) = {d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
     se = rnd["simulation_error"]
     lines.append(f"Single-run SimulationError for failed batch runs: {se['named']} of "
                  f"{se['checked']} name time, model and state; {se['spurious']} stop at a "

@@ -29,6 +29,7 @@ import contextlib
 import functools
 import math
 import time
+import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,6 +40,7 @@ from .bench import kernel as K
 from .bench.result import Result
 from .bench.run import first_row, initial_state, pack, profile_arrays, run_valve
 from .bench.scenario import Scenario
+from .bench.stability import loop_advisories
 from .features import (
     BATCH_SIGNALS,
     DEFAULT_FEATURES,
@@ -49,7 +51,7 @@ from .features import (
     finish_feature,
     signal_name,
 )
-from .params import ParameterError
+from .params import InputWarning, ParameterError
 from .valves.registry import Valve, ValveModel, get_model
 
 __all__ = [
@@ -162,6 +164,7 @@ class _Prepared:
     first_row: np.ndarray
     profiles: tuple[np.ndarray, ...]
     key: tuple
+    valve: Valve | None = None
 
 
 @functools.lru_cache(maxsize=4096)
@@ -191,7 +194,7 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     num = scenario.numerics
     key = (int(prm[0]), scenario.n_steps, scenario.rec_every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
-    return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key)
+    return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v)
 
 
 @contextlib.contextmanager
@@ -268,10 +271,17 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
     seen: set[int] = set()
-    for p in prep:  # advisories once per distinct scenario object
+    unstable: list[tuple[int, str]] = []
+    for i, p in enumerate(prep):  # advisories once per distinct scenario object
         if id(p.scenario) not in seen:
             seen.add(id(p.scenario))
             p.scenario.check()
+        unstable += [(i, msg) for msg in loop_advisories(p.model, p.scenario, p.valve)]
+    if unstable:  # one warning for the batch, not one per run
+        i, msg = unstable[0]
+        more = f" ({len(unstable)} of {len(prep)} runs; the first, run {i}: " if len(
+            unstable) > 1 else f" (run {i}: "
+        warnings.warn(f"unstable position loop{more}{msg})", InputWarning, stacklevel=2)
     rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if rec_names else 0
     if rec_bytes > MAX_BATCH_RECORD_BYTES:
         raise ParameterError(

@@ -1,0 +1,115 @@
+r"""Linear stability of the closed position loop, checked before a run (an advisory, not a refusal).
+
+A loop gain the parameter tables allow one by one can make the position loop unstable: the jack
+then rides a large limit cycle set by the current saturation, slams into its end stops and its
+trajectory is sensitive to every detail — including the time step, so it does not converge as dt
+shrinks the way a stable run does. That is the physics of such a bench (an engineer may want to
+see it), not a numerical failure, so it is not refused; but a user must know it before reading the
+numbers.
+
+The check linearises the loop about the centre, neglecting the jack's mass and the oil's
+compliance (both only add phase lag, so they lower the limit further: the check is optimistic,
+it never warns about a loop that is stable):
+
+.. math::
+
+    \dot z = A_E z + B_E u, \quad u = -\frac{k_{TM}\,G_A}{i_{max}}\,x_J, \quad
+    \dot x_J = \frac{K_q}{A_J}\,x_S
+
+with the EHSV state z and matrices (A_E, B_E) of :func:`~servovalve.bench.ehsv.ehsv_matrices`,
+k_TM the torque-motor gain factor and K_q the valve's no-load flow gain at the highest supply of
+the scenario: for the simplified models GQ·max(1, sqrt(PSR/PSR_nom)) (an upper bound, their PSR
+scaling), for the port models the turbulent orifice's Cd·w·sqrt(PSR/ρ). The product
+K_v = G_A·k_TM·x_S,max/i_max·K_q/A_J [1/s] is the loop's velocity gain; the loop is unstable when
+the 4×4 closed-loop matrix has an eigenvalue with a positive real part, and the critical K_v is
+found by bisection on the gain (once per EHSV).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+__all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loop_advisories"]
+
+
+def velocity_gain(model, scenario, valve=None) -> float:
+    """The loop's velocity gain K_v [1/s] at the scenario's highest supply (see module docs)."""
+    from ..valves.registry import get_model
+
+    m = get_model(model)
+    e, j, sc = scenario.ehsv, scenario.jack, scenario
+    psr = max(float(sc.psr.max()), float(sc.supply.psr_nom))
+    if m.strategy.has_ports:
+        kq = sc.hf.cd * sc.hf.w * math.sqrt(psr / sc.fluid.rho)
+    else:
+        g = (valve or sc.valve()).gains
+        kq = g.gq * max(1.0, math.sqrt(psr / g.psr_nom))
+    area = min(j.a1, j.a2)
+    return sc.controller.ga * e.tm_gain * e.xs_max / e.imax * kq / area
+
+
+def closed_loop_matrix(ehsv, kv: float) -> np.ndarray:
+    """The 4×4 matrix of the linearised loop for velocity gain ``kv`` [1/s], states
+    (EHSV z with xS normalised by xS,max, y = k_TM·G_A·x_J/i_max): a balanced matrix, so its
+    eigenvalues are accurate to the round-off of its largest rate."""
+    from .ehsv import ehsv_matrices
+
+    a, b = ehsv_matrices(ehsv)
+    n = a.shape[0]
+    t = np.ones(n)
+    t[n - 1] = 1.0 / ehsv.xs_max  # xS -> xS / xS,max
+    out = np.zeros((n + 1, n + 1))
+    out[:n, :n] = a * t[:, None] / t[None, :]
+    # with y = (k_tm ga / imax) xJ: u = -y and dy/dt = Kv xS / xS,max (only the product Kv
+    # of the gains matters)
+    out[:n, n] = -b * t
+    out[n, n - 1] = kv
+    return out
+
+
+def _unstable(ehsv, kv: float) -> bool:
+    m = closed_loop_matrix(ehsv, kv)
+    # a pole at the origin (kv -> 0) must not count as unstable by round-off
+    return bool(np.max(np.linalg.eigvals(m).real) > 1e-12 * np.max(np.abs(m)))
+
+
+@functools.lru_cache(maxsize=256)
+def critical_velocity_gain(ehsv) -> float:
+    """The velocity gain [1/s] at which the linearised loop of ``ehsv`` loses stability (0 if
+    the EHSV alone is unstable, inf if no gain destabilises it). Bisection in log scale to
+    0.1 %; cached per EHSV, so a batch pays it once per distinct EHSV."""
+    from .ehsv import ehsv_matrices
+
+    poles = np.abs(np.linalg.eigvals(ehsv_matrices(ehsv)[0]))
+    lo, hi = float(np.min(poles)) * 1e-6, float(np.max(poles))
+    if _unstable(ehsv, lo):  # the EHSV alone is unstable (refused elsewhere)
+        return 0.0
+    while not _unstable(ehsv, hi):
+        hi *= 10.0
+        if hi > 1e15:
+            return math.inf
+    while hi / lo > 1.001:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if _unstable(ehsv, mid) else (mid, hi)
+    return lo
+
+
+def loop_advisories(model, scenario, valve=None) -> list[str]:
+    """A warning message if the linearised position loop of ``model`` on ``scenario`` is
+    unstable (see the module docstring), else nothing."""
+    kv = velocity_gain(model, scenario, valve)
+    kc = critical_velocity_gain(scenario.ehsv)
+    if not kv > kc:
+        return []
+    ga = scenario.controller.ga
+    name = getattr(model, "name", model)
+    return [f"model {name}: the closed position loop is linearly unstable: its velocity gain "
+            f"Kv = GA·k_TM·xS,max/imax·Kq/AJ = {kv:.4g} 1/s exceeds the limit {kc:.4g} 1/s set by "
+            f"the EHSV's lag (jack mass and oil compliance neglected, which lower it further). "
+            f"The jack will ride a limit cycle bounded by the current saturation, whose "
+            f"trajectory depends strongly on every detail, the time step included (check it "
+            f"converges as dt shrinks); lower controller.ga below "
+            f"{ga * kc / kv:.4g} A/m for a stable loop"]

@@ -1,0 +1,84 @@
+"""The closed position loop's linear stability check (bench/stability.py).
+
+References: Routh–Hurwitz on the loop's quartic characteristic polynomial (independent of the
+eigenvalue bisection), and the nonlinear bench itself (an incompressible model settles below the
+critical gain and rides a limit cycle above it).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from servovalve.batch import simulate_batch
+from servovalve.bench.run import simulate
+from servovalve.bench.scenario import default_scenario
+from servovalve.bench.stability import critical_velocity_gain, loop_advisories, velocity_gain
+from servovalve.params import EHSV, InputWarning
+
+
+def routh_limit(e: EHSV) -> float:
+    """Largest stable Kv of s^4 + 2ζω s^3 + ω² s² + ω²ωsp s + Kv ω²ωsp (Routh–Hurwitz)."""
+    w, z, ws = e.w_tm, e.zeta_tm, e.w_sp
+    a3, a2, a1 = 2 * z * w, w * w, w * w * ws
+    # quartic s^4 + a3 s^3 + a2 s^2 + a1 s + a0: stable iff a3 a2 > a1 and
+    # a3 a2 a1 > a1^2 + a3^2 a0
+    return (a3 * a2 * a1 - a1 * a1) / (a3 * a3) / (w * w * ws)
+
+
+@settings(max_examples=40, deadline=None)
+@given(w_tm=st.floats(200.0, 5000.0), zeta=st.floats(0.2, 1.5), frac=st.floats(0.02, 0.9))
+def test_critical_gain_matches_routh_hurwitz(w_tm, zeta, frac):
+    # the EHSV itself is stable for w_sp < 2 ζ w_tm
+    e = EHSV(w_tm=w_tm, zeta_tm=zeta, w_sp=frac * 2 * zeta * w_tm)
+    kc = critical_velocity_gain(e)
+    ref = routh_limit(e)
+    assert kc == pytest.approx(ref, rel=2e-3)  # bisection to 0.1 %
+
+
+def test_default_bench_is_stable_with_a_wide_margin():
+    sc = default_scenario()
+    for model in ("linear", "C5", "C5q", "HF"):
+        assert loop_advisories(model, sc) == []
+    # Kv = GA·xS,max/imax·Kq/AJ: 40 1/s against a limit near 1963 1/s
+    assert velocity_gain("C5q", sc) == pytest.approx(40.0, rel=0.02)
+    assert critical_velocity_gain(sc.ehsv) / velocity_gain("C5q", sc) > 10
+
+
+def _late_swing(model: str, ga: float) -> float:
+    sc = default_scenario().updated(controller={"ga": ga}, numerics={"t_end": 0.25})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)
+        r = simulate(model, sc)
+    assert r.status["status"] == "ok"
+    t, xj = r.t, r["xj"]
+    late = (t > 0.2) & (t < 0.25)  # command held constant there
+    return float(np.ptp(xj[late]))
+
+
+def test_nonlinear_bench_oscillates_only_above_the_predicted_gain():
+    """C1 (incompressible) settles at 0.8× the critical gain and rides a limit cycle at 1.25×:
+    the neglected jack mass hardly moves the boundary for it."""
+    sc = default_scenario()
+    ga_crit = sc.controller.ga * critical_velocity_gain(sc.ehsv) / velocity_gain("C1", sc)
+    assert _late_swing("C1", 0.8 * ga_crit) < 10e-6
+    assert _late_swing("C1", 1.25 * ga_crit) > 100e-6
+
+
+def test_unstable_loop_warns_in_simulate_and_once_per_batch():
+    sc = default_scenario()
+    ga_crit = sc.controller.ga * critical_velocity_gain(sc.ehsv) / velocity_gain("C5q", sc)
+    bad = sc.updated(controller={"ga": 2 * ga_crit}, numerics={"t_end": 0.01})
+    with pytest.warns(InputWarning, match="linearly unstable") as rec:
+        simulate("C5q", bad)
+    assert any(f"{ga_crit:.3g}"[:3] in str(w.message) for w in rec)  # names the stable gain
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        simulate_batch([("C5q", bad), ("C5q", bad), ("C5q", sc.updated(numerics={"t_end": 0.01}))],
+                       features=(), threads=1)
+    msgs = [str(w.message) for w in rec if "unstable position loop" in str(w.message)]
+    assert len(msgs) == 1 and "2 of 3 runs" in msgs[0]
