@@ -8,6 +8,9 @@ dips) and a solver step dt in [1e-6, 1e-3] s, runs them with every registered va
 * ``refused``   — construction or preparation raised a ParameterError naming a parameter
   (``refused_unnamed`` if the message names none; ``crashed`` for any other exception);
 * ``failed``    — it ran and reported its failure (status != ok, unconverged steps);
+* ``warned``    — it ran after a warning that its result is sensitive (a linearly unstable
+  position loop, an unresolved hydraulic resonance; ``bench/stability.py``) and a check below
+  flagged it: announced, so not silent;
 * ``ok``        — it ran and says it is good. Every such run is then checked against physical
   plausibility bounds (below) that a silently wrong result would violate, and a subsample is
   re-run at dt/4: a result that changes grossly with dt is wrong at one of the two steps.
@@ -110,6 +113,7 @@ import numpy as np
 
 from servovalve.bench import default_scenario, load_scenario
 from servovalve.bench.scenario import SECTIONS
+from servovalve.bench.stability import run_advisories
 from servovalve.params import Bounds, ParameterError, parameter_rows
 from servovalve.valves.registry import model_names
 
@@ -120,7 +124,7 @@ T_END_RANGE = (0.05, 0.3)
 MAX_STEPS = 60_000          # per run; t_end is shortened for the smallest dt (memory, time)
 RECORD_BUDGET = 3e8         # bytes of full-resolution records per simulate_batch call
 DT4_FRACTION = 0.3
-CLASSES = ("refused", "refused_unnamed", "crashed", "failed", "ok", "silently_wrong")
+CLASSES = ("refused", "refused_unnamed", "crashed", "failed", "ok", "warned", "silently_wrong")
 NAMED = re.compile(r"\b(fluid|supply|hf|gains|ehsv|controller|jack|numerics|profiles|scenario)"
                    r"\.[a-z_0-9]+")
 NO_PARAM_DRAW = {"numerics.dt", "numerics.t_end", "numerics.record_dt"}
@@ -237,6 +241,20 @@ def _ps(sc, model: str, gains) -> float:
     return ps
 
 
+def _ports(model: str) -> bool:
+    """The model has port pressures P1, P2 and the HF geometry's edges (HF, SQ): port bounds."""
+    from servovalve import get_model
+
+    return get_model(model).strategy.has_ports
+
+
+def _compressible(model: str) -> bool:
+    """The model carries hydraulic capacity (C5q, SQ, HF): compressed-oil bounds."""
+    from servovalve import get_model
+
+    return get_model(model).strategy.compressible
+
+
 def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     """Plausibility violations of one "ok" run (empty list: plausible). See the module doc."""
     j, dt = sc.jack, sc.numerics.dt
@@ -265,12 +283,12 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     dyn = (f_st + j.cj * np.abs(v) + j.mass * acc) / amin
     bound = 1.1 * (ps_eff + dyn) + 1e5
     bad = np.abs(p12) > bound
-    if model != "HF" and bad.any():  # HF: P1 - P2 is no force when A1 != A2; ports below
+    if not _ports(model) and bad.any():  # HF: P1 - P2 is no force when A1 != A2; ports below
         k = int(np.argmax(np.abs(p12) / bound))
         out.append(f"|P12| = {abs(p12[k]):.4g} Pa at t = {k * dt:.6g} s above the bound "
                    f"{bound[k]:.4g} Pa ({int(bad.sum())} samples)")
     p_b = ps * (1 + amax / amin) + f_st / amin
-    if model in ("C5q", "HF"):
+    if _compressible(model):
         # linear compressibility dV/V = dP/beta: beyond |P| = beta a chamber's volume would
         # have changed by more than itself (negative volume); no such state is physical
         # (the swing from the initial state: beta is a tangent modulus, its reference level
@@ -285,7 +303,7 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
                        f"modulus fluid.beta = {sc.fluid.beta:.4g} Pa (a linearly compressible "
                        f"chamber would have a negative volume; "
                        f"{int((pk > sc.fluid.beta).sum())} samples)")
-    if model == "HF":
+    if _ports(model):
         # Newton's law on the piston, port by port: the net hydraulic force (off the stop)
         fh = j.a1 * rec["P1"] - j.a2 * rec["P2"]
         free = np.abs(xj) < j.xj_max * (1 - 1e-12)
@@ -317,7 +335,7 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     # speed: flow bound
     dp = ps + p_b
     vmax = float(np.max(np.abs(v)))
-    if model == "HF":
+    if _ports(model):
         g = sc.hf
         h = sc.ehsv.xs_stop + max(0.0, -min(g.laps)) + g.c_r
         q = 2.0 * g.cd * g.w * h * math.sqrt(2.0 * dp / sc.fluid.rho) + g.clk * dp
@@ -336,7 +354,7 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
             if pmin < gains.pvap:
                 q = math.inf
     v_flow = q / amin
-    if model in ("C5q", "HF"):
+    if _compressible(model):
         vol = j.v0 + amax * j.xj_max
         v_flow += 2.0 * p_b * math.sqrt(vol / (sc.fluid.beta * j.mass))
     vchk = np.abs(v)
@@ -349,7 +367,7 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
         out.append(f"|DXJ| = {vchk[k]:.4g} m/s at t = {k * dt:.6g} s above the valve-flow "
                    f"bound {v_flow:.4g} m/s")
     # speed: energy bound (Newton's law on the record)
-    if model == "HF":
+    if _ports(model):
         fh = float(np.max(j.a1 * np.abs(rec["P1"]) + j.a2 * np.abs(rec["P2"])))
     else:
         fh = amax * float(np.max(np.abs(p12)))
@@ -364,7 +382,7 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     sacc[1:] = np.diff(v) / dt
     against = big & (s * sacc > 1e-9 + 1e-6 * np.abs(sacc).max())
     # compressed oil above the supply level gives its energy back (C5q, HF)
-    if model == "HF":
+    if _ports(model):
         against &= np.maximum(np.abs(rec["P1"]), np.abs(rec["P2"])) <= ps
     elif model == "C5q":
         against &= np.abs(p12) <= ps
@@ -474,7 +492,7 @@ def _draw_case(rng, base, i: int, mode: str) -> Case:
 def _gains_of(model: str, sc):
     from servovalve.batch import scenario_valve
 
-    if model == "HF":
+    if _ports(model):
         return None
     return scenario_valve(sc).gains
 
@@ -559,10 +577,17 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
                     failed_examples.append((c, m))
                 continue
             rec = b.records[r]
-            if m in ("C5q", "HF") and c.scenario.psr.max() > c.scenario.fluid.beta:
+            if _compressible(m) and c.scenario.psr.max() > c.scenario.fluid.beta:
                 notes["supply_above_beta"] += 1
             why = check_run(m, c.scenario, _gains_of(m, c.scenario), rec)
-            if why:
+            if why and run_advisories(m, c.scenario):
+                # announced before the run (unstable loop, unresolved resonance): not silent
+                tally(c, m, "warned")
+                findings.append({"kind": "implausible_warned", "model": m, "case": c.index,
+                                 "dt": c.scenario.numerics.dt, "violations": why,
+                                 "advisories": run_advisories(m, c.scenario),
+                                 "toml": to_toml(c.overrides)})
+            elif why:
                 tally(c, m, "silently_wrong")
                 findings.append({"kind": "implausible", "model": m, "case": c.index,
                                  "dt": c.scenario.numerics.dt, "violations": why,
@@ -653,7 +678,6 @@ def _law_pressure(model: str, sc) -> float | None:
 
 def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str, Any]:
     from servovalve.batch import simulate_batch
-    from servovalve.bench.stability import loop_advisories
 
     pick = [r for r in ok_runs if rng.random() < fraction and r[0].scenario.n_steps * 4 <= 4e5]
     out = {"compared": 0, "gross": 0, "worst_ratio": 0.0, "ratio_p99": 0.0, "by_model": {}}
@@ -689,11 +713,15 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
             out["compared"] += 1
             bm["compared"] += 1
             bm["worst_ratio"] = max(bm["worst_ratio"], ratio)
-            if diff > lim and loop_advisories(m, c.scenario):
-                # the run was announced as a linearly unstable loop (a limit cycle, sensitive
-                # to dt by nature): warned, not silent
+            if diff > lim and run_advisories(m, c.scenario):
+                # announced before the run (a linearly unstable loop: a limit cycle, sensitive
+                # to dt by nature; or an unresolved resonance): warned, not silent
                 out["gross_warned"] = out.get("gross_warned", 0) + 1
                 bm["gross_warned"] = bm.get("gross_warned", 0) + 1
+                counts[m]["ok"] -= 1
+                counts[m]["warned"] += 1
+                counts_mode[c.mode]["ok"] -= 1
+                counts_mode[c.mode]["warned"] += 1
             elif diff > lim:
                 out["gross"] += 1
                 bm["gross"] += 1
@@ -993,8 +1021,9 @@ def markdown(rep: dict[str, Any]) -> str:
         rnd["counts_by_draw"].items()), ""]
     d = rnd["dt4"]
     lines.append(f"dt/4 comparison: {d['compared']} runs, {d['gross']} gross (silent), "
-                 f"{d.get('gross_warned', 0)} gross in runs warned as a linearly unstable "
-                 f"position loop; worst |dXJ| / (max|DXJ| dt) = {d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
+                 f"{d.get('gross_warned', 0)} gross in runs warned before the run (unstable "
+                 f"loop, unresolved resonance); worst |dXJ| / (max|DXJ| dt) = "
+                 f"{d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
     se = rnd["simulation_error"]
     lines.append(f"Single-run SimulationError for failed batch runs: {se['named']} of "
                  f"{se['checked']} name time, model and state; {se['spurious']} stop at a "

@@ -17,7 +17,13 @@ from hypothesis import strategies as st
 from servovalve.batch import simulate_batch
 from servovalve.bench.run import simulate
 from servovalve.bench.scenario import default_scenario
-from servovalve.bench.stability import critical_velocity_gain, loop_advisories, velocity_gain
+from servovalve.bench.stability import (
+    critical_velocity_gain,
+    hydraulic_frequency,
+    loop_advisories,
+    resolution_advisories,
+    velocity_gain,
+)
 from servovalve.params import EHSV, InputWarning
 
 
@@ -82,3 +88,19 @@ def test_unstable_loop_warns_in_simulate_and_once_per_batch():
                        features=(), threads=1)
     msgs = [str(w.message) for w in rec if "unstable position loop" in str(w.message)]
     assert len(msgs) == 1 and "2 of 3 runs" in msgs[0]
+
+
+def test_unresolved_resonance_is_noted_for_compressible_models_only():
+    sc = default_scenario()
+    j = sc.jack
+    wh = hydraulic_frequency(sc)
+    # the textbook closed form for a symmetric jack at mid-stroke: sqrt(2 β A² / (V0 M))
+    assert wh == pytest.approx(np.sqrt(2 * sc.fluid.beta * j.a1 ** 2 / (j.v0 * j.mass)), rel=1e-12)
+    fine = sc.updated(numerics={"dt": 0.5 / wh})
+    coarse = sc.updated(numerics={"dt": 2.0 / wh})
+    assert resolution_advisories("C5q", fine) == []
+    for m in ("C5q", "SQ", "HF"):
+        (msg,) = resolution_advisories(m, coarse)
+        assert "does not resolve" in msg and f"{wh / (2 * np.pi):.4g} Hz" in msg
+    for m in ("linear", "A", "C5"):  # no hydraulic capacity, nothing to resolve
+        assert resolution_advisories(m, coarse) == []

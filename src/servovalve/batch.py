@@ -40,7 +40,7 @@ from .bench import kernel as K
 from .bench.result import Result
 from .bench.run import first_row, initial_state, pack, profile_arrays, run_valve
 from .bench.scenario import Scenario
-from .bench.stability import loop_advisories
+from .bench.stability import loop_advisories, resolution_advisories
 from .features import (
     BATCH_SIGNALS,
     DEFAULT_FEATURES,
@@ -271,17 +271,22 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
     seen: set[int] = set()
-    unstable: list[tuple[int, str]] = []
+    noted: dict[str, list[tuple[int, str]]] = {"an unstable position loop": [],
+                                                "an unresolved hydraulic resonance": []}
     for i, p in enumerate(prep):  # advisories once per distinct scenario object
         if id(p.scenario) not in seen:
             seen.add(id(p.scenario))
             p.scenario.check()
-        unstable += [(i, msg) for msg in loop_advisories(p.model, p.scenario, p.valve)]
-    if unstable:  # one warning for the batch, not one per run
-        i, msg = unstable[0]
-        more = f" ({len(unstable)} of {len(prep)} runs; the first, run {i}: " if len(
-            unstable) > 1 else f" (run {i}: "
-        warnings.warn(f"unstable position loop{more}{msg})", InputWarning, stacklevel=2)
+        noted["an unstable position loop"] += [
+            (i, msg) for msg in loop_advisories(p.model, p.scenario, p.valve)]
+        noted["an unresolved hydraulic resonance"] += [
+            (i, msg) for msg in resolution_advisories(p.model, p.scenario)]
+    for what, found in noted.items():  # one warning per kind for the batch, not one per run
+        if found:
+            i, msg = found[0]
+            which = (f"{len(found)} of {len(prep)} runs have {what}; the first, run {i}"
+                     if len(found) > 1 else f"run {i} has {what}")
+            warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
     rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if rec_names else 0
     if rec_bytes > MAX_BATCH_RECORD_BYTES:
         raise ParameterError(

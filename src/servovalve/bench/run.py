@@ -17,7 +17,7 @@ from . import layout as LY
 from .ehsv import ehsv_discrete
 from .result import SIGNAL_INFO, Result
 from .scenario import Scenario, default_scenario
-from .stability import loop_advisories
+from .stability import run_advisories
 
 __all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError",
            "profile_arrays", "run_valve", "guard_limits", "RunStatus"]
@@ -277,7 +277,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         sc = sc.updated(numerics=over)
     sc.check()  # warnings for allowed but suspicious settings (long runs, record_dt < dt, ...)
     vlv = valve or run_valve(m, sc, gains)
-    for msg in loop_advisories(m, sc, vlv):
+    for msg in run_advisories(m, sc, vlv):
         warnings.warn(msg, InputWarning, stacklevel=2)
     prm = pack(m, sc, vlv, scheme)
     run_chunk = RUN_CHUNK[int(prm[LY.I.kind])]

@@ -1,4 +1,4 @@
-r"""Linear stability of the closed position loop, checked before a run (an advisory, not a refusal).
+r"""Checks before a run that warn, not refuse: an unstable position loop, an unresolved resonance.
 
 A loop gain the parameter tables allow one by one can make the position loop unstable: the jack
 then rides a large limit cycle set by the current saturation, slams into its end stops and its
@@ -18,11 +18,17 @@ it never warns about a loop that is stable):
 
 with the EHSV state z and matrices (A_E, B_E) of :func:`~servovalve.bench.ehsv.ehsv_matrices`,
 k_TM the torque-motor gain factor and K_q the valve's no-load flow gain at the highest supply of
-the scenario: for the simplified models GQ·max(1, sqrt(PSR/PSR_nom)) (an upper bound, their PSR
-scaling), for the port models the turbulent orifice's Cd·w·sqrt(PSR/ρ). The product
+the scenario: for the simplified models their own law's no-load flow per spool opening just off
+null (GQ for the linear model, GQ·PSR/PSR_nom for A–C3, GQ·max(PSR, Pvap)/PSR_nom for C5 and
+C5q), for the port models the turbulent orifice's Cd·w·sqrt(PSR/ρ). The product
 K_v = G_A·k_TM·x_S,max/i_max·K_q/A_J [1/s] is the loop's velocity gain; the loop is unstable when
 the 4×4 closed-loop matrix has an eigenvalue with a positive real part, and the critical K_v is
 found by bisection on the gain (once per EHSV).
+
+The second check concerns the models with hydraulic capacity (C5q, SQ, HF): a step longer than
+1/ωh (ωh the jack's hydraulic natural frequency) cannot follow the hydraulic resonance. The
+backward-Euler update stays stable (L-stable) and damps it instead, which keeps XJ accurate to the
+tabulated step-size error but smooths the pressure ringing, so the user is told.
 """
 
 from __future__ import annotations
@@ -32,12 +38,13 @@ import math
 
 import numpy as np
 
-__all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loop_advisories"]
+__all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loop_advisories",
+           "hydraulic_frequency", "resolution_advisories", "run_advisories"]
 
 
 def velocity_gain(model, scenario, valve=None) -> float:
     """The loop's velocity gain K_v [1/s] at the scenario's highest supply (see module docs)."""
-    from ..valves.registry import get_model
+    from ..valves.registry import PRESSURE, get_model
 
     m = get_model(model)
     e, j, sc = scenario.ehsv, scenario.jack, scenario
@@ -45,8 +52,20 @@ def velocity_gain(model, scenario, valve=None) -> float:
     if m.strategy.has_ports:
         kq = sc.hf.cd * sc.hf.w * math.sqrt(psr / sc.fluid.rho)
     else:
+        # the model's own law, written once in valves/: its no-load flow per spool opening,
+        # just off null (inside every model's linear range)
         g = (valve or sc.valve()).gains
-        kq = g.gq * max(1.0, math.sqrt(psr / g.psr_nom))
+        xs = 1e-3 * g.xss
+        if m.formulation == PRESSURE:
+            from ..valves.simplified import pressure_terms
+
+            na, nb, _d, _ps = pressure_terms(m.code, xs, psr, *g.kernel_args())
+            kq = na / nb / xs
+        else:
+            from ..valves.c5q import c5q_terms
+
+            pstar, _k, gg = c5q_terms(xs, psr, *g.kernel_args())
+            kq = pstar / gg
     area = min(j.a1, j.a2)
     return sc.controller.ga * e.tm_gain * e.xs_max / e.imax * kq / area
 
@@ -113,3 +132,36 @@ def loop_advisories(model, scenario, valve=None) -> list[str]:
             f"trajectory depends strongly on every detail, the time step included (check it "
             f"converges as dt shrinks); lower controller.ga below "
             f"{ga * kc / kv:.4g} A/m for a stable loop"]
+
+
+def hydraulic_frequency(scenario) -> float:
+    """Undamped hydraulic natural frequency ωh = sqrt(β·(A1²/V1 + A2²/V2)/M) [rad/s] of the jack
+    at mid-stroke (V1 = V2 = V0): the stiffest motion a compressible model must resolve."""
+    j = scenario.jack
+    return math.sqrt(scenario.fluid.beta * (j.a1 ** 2 + j.a2 ** 2) / j.v0 / j.mass)
+
+
+def resolution_advisories(model, scenario) -> list[str]:
+    """A note if ``model`` carries hydraulic capacity and the step does not resolve its
+    hydraulic resonance (ωh·dt > 1): the implicit update stays stable there, but it damps the
+    ringing numerically instead of following it."""
+    from ..valves.registry import get_model
+
+    m = get_model(model)
+    if not m.strategy.compressible:
+        return []
+    wh = hydraulic_frequency(scenario)
+    dt = scenario.numerics.dt
+    if wh * dt <= 1.0:
+        return []
+    return [f"model {m.name}: the step dt = {dt:.3g} s does not resolve the hydraulic resonance "
+            f"(f_h = sqrt(β·(A1²+A2²)/(V0·M))/2π = {wh / (2 * math.pi):.4g} Hz, ωh·dt = "
+            f"{wh * dt:.3g}): the implicit update stays stable but damps the oscillation "
+            f"numerically, so pressures do not ring as they physically would and fast "
+            f"transients are smoothed (the XJ error per step size is tabulated in "
+            f"docs/bench.md); for the resonance itself use dt <= {1.0 / wh:.3g} s"]
+
+
+def run_advisories(model, scenario, valve=None) -> list[str]:
+    """Every pre-run warning of this module for ``model`` on ``scenario``."""
+    return loop_advisories(model, scenario, valve) + resolution_advisories(model, scenario)
