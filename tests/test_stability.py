@@ -19,6 +19,7 @@ from servovalve.bench.run import simulate
 from servovalve.bench.scenario import default_scenario
 from servovalve.bench.stability import (
     critical_velocity_gain,
+    hydraulic_damping,
     hydraulic_frequency,
     loop_advisories,
     resolution_advisories,
@@ -104,3 +105,30 @@ def test_unresolved_resonance_is_noted_for_compressible_models_only():
         assert "does not resolve" in msg and f"{wh / (2 * np.pi):.4g} Hz" in msg
     for m in ("linear", "A", "C5"):  # no hydraulic capacity, nothing to resolve
         assert resolution_advisories(m, coarse) == []
+
+
+@pytest.mark.parametrize("clk", [0.0, 2e-12])
+def test_c5q_damping_ratio_is_the_textbook_one_at_null(clk):
+    """ζ = (Kc/C_h + CJ/M)/(2 ωh), C_h = V0/(2β) at mid-stroke, Kc = 1/GPQ + CLk in C5q's null
+    band (the form the physics tests use), against Merritt's (Kce/A)·sqrt(βM/Vt) +
+    (CJ/4A)·sqrt(Vt/(βM)) that the module implements."""
+    sc = default_scenario().updated(gains={"clk": clk}) if clk else default_scenario()
+    g = sc.valve().gains
+    kc = 1.0 / g.gpq + g.clk
+    ch = sc.jack.v0 / (2.0 * sc.fluid.beta)
+    ref = (kc / ch + sc.jack.cj / sc.jack.mass) / (2.0 * hydraulic_frequency(sc))
+    assert hydraulic_damping("C5q", sc) == pytest.approx(ref, rel=1e-9)
+
+
+def test_nearly_undamped_resonance_is_noted_and_an_ordinary_one_is_not():
+    sc = default_scenario()
+    wh = hydraulic_frequency(sc)
+    # the paper's bench: ζ ≈ 0.027, numerical ζ ≈ ωh·dt/2 stays below 30× until ωh·dt = 1
+    assert resolution_advisories("HF", sc.updated(numerics={"dt": 0.9 / wh})) == []
+    # no viscous friction and a sealed valve: ζ of a few 1e-3 at most; a step with ωh·dt = 0.5
+    # damps numerically about a hundred times more
+    quiet = sc.updated(jack={"cj": 0.0}, numerics={"dt": 0.5 / wh})
+    zeta = hydraulic_damping("C5q", quiet)
+    assert zeta < 0.005
+    (msg,) = resolution_advisories("C5q", quiet)
+    assert "nearly undamped" in msg and f"{2 * zeta / wh:.3g} s" in msg

@@ -280,7 +280,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         noted["an unstable position loop"] += [
             (i, msg) for msg in loop_advisories(p.model, p.scenario, p.valve)]
         noted["an unresolved hydraulic resonance"] += [
-            (i, msg) for msg in resolution_advisories(p.model, p.scenario)]
+            (i, msg) for msg in resolution_advisories(p.model, p.scenario, p.valve, p.state)]
     for what, found in noted.items():  # one warning per kind for the batch, not one per run
         if found:
             i, msg = found[0]

@@ -8,8 +8,9 @@ see it), not a numerical failure, so it is not refused; but a user must know it 
 numbers.
 
 The check linearises the loop about the centre, neglecting the jack's mass and the oil's
-compliance (both only add phase lag, so they lower the limit further: the check is optimistic,
-it never warns about a loop that is stable):
+compliance (both only add phase lag, so they lower the limit further; the port models' gain
+below is the turbulent orifice's, an upper bound of their small-signal gain at null, so for them
+the warning errs on the safe side):
 
 .. math::
 
@@ -28,7 +29,10 @@ found by bisection on the gain (once per EHSV).
 The second check concerns the models with hydraulic capacity (C5q, SQ, HF): a step longer than
 1/ωh (ωh the jack's hydraulic natural frequency) cannot follow the hydraulic resonance. The
 backward-Euler update stays stable (L-stable) and damps it instead, which keeps XJ accurate to the
-tabulated step-size error but smooths the pressure ringing, so the user is told.
+tabulated step-size error but smooths the pressure ringing, so the user is told. The same holds,
+more subtly, for a resolved but nearly undamped resonance: backward Euler adds a damping ratio of
+about ωh·dt/2, and when that is many times the physical one the ringing — and a stick-slip motion
+it drives against dry friction — decays numerically, and the trajectory converges only slowly.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ import math
 import numpy as np
 
 __all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loop_advisories",
-           "hydraulic_frequency", "resolution_advisories", "run_advisories"]
+           "hydraulic_frequency", "hydraulic_damping", "resolution_advisories", "run_advisories"]
 
 
 def velocity_gain(model, scenario, valve=None) -> float:
@@ -141,10 +145,65 @@ def hydraulic_frequency(scenario) -> float:
     return math.sqrt(scenario.fluid.beta * (j.a1 ** 2 + j.a2 ** 2) / j.v0 / j.mass)
 
 
-def resolution_advisories(model, scenario) -> list[str]:
-    """A note if ``model`` carries hydraulic capacity and the step does not resolve its
-    hydraulic resonance (ωh·dt > 1): the implicit update stays stable there, but it damps the
-    ringing numerically instead of following it."""
+def hydraulic_damping(model, scenario, valve=None, state=None) -> float:
+    """Physical damping ratio [-] of the jack's hydraulic resonance at the initial state.
+
+    Merritt's linearised valve-controlled piston: ζh = (Kce/A)·sqrt(β·M/Vt) +
+    (cj/(4A))·sqrt(Vt/(β·M)), Vt = 2·V0, with Kce the flow-pressure coefficient of the valve at
+    the initial spool position and port pressures (dQL/dPL with QL = (Q1 − Q2)/2, PL = P1 − P2;
+    the C5q law's K/g for C5q) plus the cross-piston leakage; dry friction is not counted (it
+    stops a ringing in finite time, but does not damp it linearly).
+    """
+    from ..valves.registry import get_model
+    from . import layout as LY
+    from .run import initial_state, run_valve
+
+    m = get_model(model)
+    sc = scenario
+    v = valve or run_valve(m, sc)
+    st = initial_state(m, sc, v) if state is None else state
+    xs0 = float(st[LY.S.xs])
+    psr0 = float(sc.psr(0.0))
+    if m.strategy.has_ports:
+        from ..valves import hf as H
+
+        p1, p2 = float(st[LY.S.p1]), float(st[LY.S.p2])
+        pr = sc.supply.pr
+        args = H.hf_args(sc.hf, sc.fluid)
+        d = max(1.0, 1e-6 * psr0)
+
+        def net(k: int, p: float) -> float:
+            q = H.port_flows(xs0, p, p2, pr + psr0, pr, args) if k == 1 else H.port_flows(
+                xs0, p1, p, pr + psr0, pr, args)
+            return q[0] - q[1] if k == 1 else q[2] - q[3]
+
+        g1 = -(net(1, p1 + d) - net(1, p1 - d)) / (2 * d)
+        g2 = -(net(2, p2 + d) - net(2, p2 - d)) / (2 * d)
+        kce = 0.25 * (g1 + g2) + sc.hf.clk
+    else:
+        from ..valves.c5q import c5q_terms
+
+        _pstar, k, g = c5q_terms(xs0, psr0, *v.gains.kernel_args())
+        kce = k / g
+    j = sc.jack
+    vt = 2.0 * j.v0
+    bm = sc.fluid.beta * j.mass
+    return kce / j.area * math.sqrt(bm / vt) + j.cj / (4.0 * j.area) * math.sqrt(vt / bm)
+
+
+#: Backward Euler's numerical damping may exceed the physical one by this factor before a note
+#: (30: the paper's bench, ζ ≈ 0.025, reaches 20 only where ωh·dt = 1 is noted anyway, so a
+#: monitor-rate run of an ordinary bench is not flagged for a ringing it damps a little early).
+NUMERICAL_DAMPING_FACTOR = 30.0
+
+
+def resolution_advisories(model, scenario, valve=None, state=None) -> list[str]:
+    """A note if ``model`` carries hydraulic capacity and the step cannot follow its hydraulic
+    resonance: ωh·dt > 1 (unresolved), or backward Euler's numerical damping ζ_num ≈ ωh·dt/2
+    more than :data:`NUMERICAL_DAMPING_FACTOR` times the physical damping ratio
+    (:func:`hydraulic_damping`) — a nearly undamped ringing then decays numerically, and a
+    trajectory that depends on it (stick-slip against dry friction) converges only slowly as dt
+    shrinks. The update stays stable in both cases."""
     from ..valves.registry import get_model
 
     m = get_model(model)
@@ -152,16 +211,33 @@ def resolution_advisories(model, scenario) -> list[str]:
         return []
     wh = hydraulic_frequency(scenario)
     dt = scenario.numerics.dt
-    if wh * dt <= 1.0:
+    fh = f"{wh / (2 * math.pi):.4g} Hz"
+    if wh * dt > 1.0:
+        return [f"model {m.name}: the step dt = {dt:.3g} s does not resolve the hydraulic "
+                f"resonance (f_h = sqrt(β·(A1²+A2²)/(V0·M))/2π = {fh}, ωh·dt = "
+                f"{wh * dt:.3g}): the implicit update stays stable but damps the oscillation "
+                f"numerically, so pressures do not ring as they physically would and fast "
+                f"transients are smoothed (the XJ error per step size is tabulated in "
+                f"docs/bench.md); for the resonance itself use dt <= {1.0 / wh:.3g} s"]
+    znum = 0.5 * wh * dt
+    j = scenario.jack
+    vt = 2.0 * j.v0
+    zeta_cj = j.cj / (4.0 * j.area) * math.sqrt(vt / (scenario.fluid.beta * j.mass))
+    if znum <= NUMERICAL_DAMPING_FACTOR * zeta_cj:  # the viscous part alone suffices (cheap)
         return []
-    return [f"model {m.name}: the step dt = {dt:.3g} s does not resolve the hydraulic resonance "
-            f"(f_h = sqrt(β·(A1²+A2²)/(V0·M))/2π = {wh / (2 * math.pi):.4g} Hz, ωh·dt = "
-            f"{wh * dt:.3g}): the implicit update stays stable but damps the oscillation "
-            f"numerically, so pressures do not ring as they physically would and fast "
-            f"transients are smoothed (the XJ error per step size is tabulated in "
-            f"docs/bench.md); for the resonance itself use dt <= {1.0 / wh:.3g} s"]
+    zeta = hydraulic_damping(m, scenario, valve, state)
+    if znum <= NUMERICAL_DAMPING_FACTOR * zeta:
+        return []
+    return [f"model {m.name}: the hydraulic resonance (f_h = {fh}) is nearly undamped "
+            f"(ζ = {zeta:.3g} from the valve's flow-pressure coefficient at the initial state, "
+            f"leakage and viscous friction) and the step's numerical damping ζ_num ≈ ωh·dt/2 = "
+            f"{znum:.3g} is {znum / zeta:.3g}× larger: the implicit update stays stable but "
+            f"damps the ringing numerically, so it decays faster than it physically would, and "
+            f"a motion that depends on it (stick-slip against dry friction) converges only "
+            f"slowly as dt shrinks; dt <= {2 * zeta / wh:.3g} s makes the "
+            f"numerical damping no larger than the physical one"]
 
 
 def run_advisories(model, scenario, valve=None) -> list[str]:
     """Every pre-run warning of this module for ``model`` on ``scenario``."""
-    return loop_advisories(model, scenario, valve) + resolution_advisories(model, scenario)
+    return loop_advisories(model, scenario, valve) + resolution_advisories(model, scenario, valve)
