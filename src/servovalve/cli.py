@@ -1052,5 +1052,10 @@ def fmu(model, scenario_file, sets, component, valve_input, gains, out):
                f"numerics.dt = {sc.numerics.dt:g} s)")
 
 
+from .cli_linear import linearize_cmd  # noqa: E402
+
+main.add_command(linearize_cmd)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
