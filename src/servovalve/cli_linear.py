@@ -11,8 +11,18 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .cli import (FiniteFloat, _open_out, _scenario, cli_errors, force_option, gains_option,
-                  headless_pyplot, out_option, scenario_option, set_option)
+from .cli import (
+    FiniteFloat,
+    _open_out,
+    _scenario,
+    cli_errors,
+    force_option,
+    gains_option,
+    headless_pyplot,
+    out_option,
+    scenario_option,
+    set_option,
+)
 
 #: Files the command writes into its folder.
 OUTPUTS = ("linear.json", "linear.csv", "linear_bode.png")
