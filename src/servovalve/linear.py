@@ -243,12 +243,13 @@ def operating_point(model: str = "C5q", scenario=None, *, xj: float = 0.0,
     force = _zero_flow_force(m, sc, vlv, psr)
     lo, hi = -e.xs_stop, e.xs_stop
     f_lo, f_hi = force(lo)[0] - fr, force(hi)[0] - fr
-    if not (f_lo < 0.0 < f_hi) and fr != 0.0:
+    at_null = force(0.0)[0] == fr
+    if not at_null and not (f_lo < 0.0 < f_hi):
         raise ParameterError(
             f"operating point: model {m.name} cannot hold the load fr = {fr:g} N at "
             f"psr = {psr:g} Pa: at zero flow its piston force spans [{f_lo + fr:g}, "
             f"{f_hi + fr:g}] N over the spool stroke ±{e.xs_stop:g} m")
-    if fr == 0.0 and force(0.0)[0] == 0.0:
+    if at_null:
         xs0 = 0.0
     else:
         xs0 = brentq(lambda x: force(x)[0] - fr, lo, hi, xtol=1e-18, rtol=1e-15, maxiter=400)
