@@ -1,0 +1,190 @@
+"""``run_rig``: put one valve model on the virtual test stand and collect what it measures."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..params import EHSV, ParameterError
+from ..valves.registry import Valve, ValveModel, get_model
+from .tests import TEST_ORDER, Context, Quantity, RigSettings, TestOutcome, applicability, \
+    caveat, run_test
+
+__all__ = ["RigResult", "run_rig", "parse_tests", "REQUIRED_QUANTITIES"]
+
+#: The headline quantities of rig.csv (test, quantity, unit).
+REQUIRED_QUANTITIES = (
+    ("no_load", "rated_flow", "m^3/s"), ("no_load", "flow_gain", "m^3/(s A)"),
+    ("no_load", "linearity", "%"), ("no_load", "symmetry", "-"),
+    ("no_load", "hysteresis", "%"), ("threshold", "threshold", "%"),
+    ("no_load", "null_bias", "%"), ("leakage", "null_leakage", "m^3/s"),
+    ("pressure_gain", "pressure_gain", "Pa/A"), ("frequency", "f_3db", "Hz"),
+    ("frequency", "f_90deg", "Hz"), ("step", "t90", "s"),
+)
+
+
+def parse_tests(text: str | None) -> list[str]:
+    """``"all"`` (or None) or a comma-separated list of test names, in rig order."""
+    if text is None or text.strip().lower() == "all":
+        return list(TEST_ORDER)
+    names = [t.strip().lower().replace("-", "_") for t in text.split(",") if t.strip()]
+    alias = {"noload": "no_load", "flow": "no_load", "pressure": "pressure_gain",
+             "load_curves": "load", "frequency_response": "frequency", "bode": "frequency",
+             "step_response": "step", "internal_leakage": "leakage"}
+    out = []
+    for n in names:
+        n = alias.get(n, n)
+        if n not in TEST_ORDER:
+            raise ParameterError(f"unknown rig test {n!r}; choose from {', '.join(TEST_ORDER)} "
+                                 "or 'all'")
+        if n not in out:
+            out.append(n)
+    return [t for t in TEST_ORDER if t in out]
+
+
+@dataclass
+class RigResult:
+    """Everything one rig run measured.
+
+    Attributes
+    ----------
+    model : str
+        Valve model name.
+    outcomes : dict[str, TestOutcome]
+        Per test: quantities, raw curves (``outcome.curves``, equal-length columns) and notes.
+    skipped : dict[str, str]
+        Tests not run, with the reason (a test that has no meaning for this model).
+    settings : RigSettings
+        The stand settings.
+    psr : float
+        Supply minus return of the tests other than the no-load flow [Pa].
+    seconds : float
+        Wall-clock time of the run [s].
+    """
+
+    model: str
+    outcomes: dict[str, TestOutcome]
+    skipped: dict[str, str]
+    settings: RigSettings
+    psr: float
+    imax: float
+    ehsv: EHSV
+    valve: Valve
+    seconds: float = 0.0
+    caveats: dict[str, str] = field(default_factory=dict)
+    spool_model: str = ""
+
+    @property
+    def quantities(self) -> list[Quantity]:
+        """Every measured quantity, in test order."""
+        return [q for o in self.outcomes.values() for q in o.quantities]
+
+    def value(self, name: str, test: str | None = None) -> float:
+        """The value of quantity ``name`` (SI or %, see :meth:`unit`); KeyError if not measured.
+        """
+        for q in self.quantities:
+            if q.name == name and (test is None or q.test == test):
+                return q.value
+        raise KeyError(f"quantity {name!r} was not measured"
+                       + (f" (tests run: {', '.join(self.outcomes)})" if self.outcomes else ""))
+
+    def unit(self, name: str) -> str:
+        for q in self.quantities:
+            if q.name == name:
+                return q.unit
+        raise KeyError(name)
+
+    def __getitem__(self, name: str) -> float:
+        return self.value(name)
+
+    def curves(self, test: str) -> dict[str, np.ndarray]:
+        """Raw curves of ``test`` (columns with units in their names)."""
+        return self.outcomes[test].curves
+
+    def to_frame(self):
+        """Long-form :class:`pandas.DataFrame` ``test, quantity, value, unit``."""
+        import pandas as pd
+
+        return pd.DataFrame([(q.test, q.name, q.value, q.unit) for q in self.quantities],
+                            columns=["test", "quantity", "value", "unit"])
+
+    def plot(self, test: str | None = None, path: str | Path | None = None):
+        """Data-sheet figure of ``test`` (None: all figures in one page); returns the figure."""
+        from . import figures
+
+        return figures.plot(self, test, path)
+
+    def write(self, out: str | Path, spec=None) -> list[Path]:
+        """Write rig.csv, one CSV of raw curves per test, the figures and report.md to ``out``.
+        """
+        from .report import write_outputs
+
+        return write_outputs(self, Path(out), spec)
+
+
+def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EHSV | None = None,
+            tests: str | list[str] | None = None, settings: RigSettings | None = None,
+            scenario=None, strict: bool = False) -> RigResult:
+    """Run the standard servovalve tests on one valve model.
+
+    Parameters
+    ----------
+    model : str or ValveModel
+        Registry name (``"HF"``, ``"SQ"``, ``"C5q"``, ...).
+    valve : Valve, optional
+        The valve; default the scenario's (or ``Valve.from_hf()``).
+    ehsv : EHSV, optional
+        The torque motor / spool stage; default the scenario's (or ``EHSV()``).
+    tests : str or list of str, optional
+        ``"all"`` (default) or names from :data:`~servovalve.rig.tests.TEST_ORDER`.
+    settings : RigSettings, optional
+        Stand settings (rated drop, sweep ranges...).
+    scenario : Scenario, optional
+        Takes the valve, EHSV and supply from a bench scenario.
+    strict : bool
+        With ``True`` a requested test that has no meaning for the model raises
+        :class:`~servovalve.params.ParameterError`; otherwise it is skipped with its reason (a
+        test named explicitly in ``tests`` is always strict).
+
+    Returns
+    -------
+    RigResult
+    """
+    m = get_model(model)
+    if scenario is not None:
+        valve = valve or scenario.valve()
+        ehsv = ehsv or scenario.ehsv
+    valve = valve or Valve.from_hf()
+    ehsv = ehsv or EHSV()
+    settings = settings or RigSettings()
+    explicit = tests is not None and not (isinstance(tests, str) and tests.lower() == "all")
+    names = parse_tests(tests if isinstance(tests, str) or tests is None else ",".join(tests))
+    ctx = Context(m, valve, ehsv, settings)
+    if not math.isfinite(ctx.psr) or ctx.psr <= 0:
+        raise ParameterError(f"rig supply {ctx.psr!r} Pa must be > 0")
+    t0 = time.perf_counter()
+    outcomes: dict[str, TestOutcome] = {}
+    skipped: dict[str, str] = {}
+    caveats: dict[str, str] = {}
+    for n in names:
+        reason = applicability(n, m)
+        if reason:
+            if strict or explicit:
+                raise ParameterError(reason)
+            skipped[n] = reason
+            continue
+        outcomes[n] = run_test(n, ctx)
+        c = caveat(n, m)
+        if c:
+            caveats[n] = c
+    from . import engine
+
+    spool = ("the bench's EHSV step (servovalve.bench.ehsv.spool_response)"
+             if engine.uses_bench_spool_response() else
+             "the bench's exact zero-order-hold EHSV update (linear chain with end stops)")
+    return RigResult(m.name, outcomes, skipped, settings, ctx.psr, ctx.imax, ehsv, valve,
+                     time.perf_counter() - t0, caveats, spool)
