@@ -331,10 +331,29 @@ class EHSV(Component):
                            "torque-motor gain factor (1 = healthy; <1 demagnetisation)")
     xs_bias: float = param(0.0, "m", "[-1e-3, 1e-3]", "default",
                            "spool null bias (offset of the spool's rest position)")
+    # non-idealities, off by default (docs/theory.md §7.2.1); widths as data sheets state them
+    hysteresis: float = param(0.0, "%", "[0, 50]", "default",
+                              "torque-motor hysteresis: width of the current loop (up vs down "
+                              "branch at equal spool position), % of imax; 0 = none")
+    threshold: float = param(0.0, "%", "[0, 50]", "default",
+                             "spool threshold: current reversal needed before the spool moves "
+                             "(dead band on the current increment), % of imax; 0 = none")
+    # the 2nd-order variant: a low-pass (w_2nd, zeta_2nd) on the commanded position xSmax·u
+    order: float = param(3.0, "-", "[2, 3]", "default",
+                         "EHSV model: 3 = torque motor (2nd order) + spool (1st order); 2 = a "
+                         "2nd-order low-pass on xSmax·u (w_2nd, zeta_2nd)")
+    w_2nd: float = param(2 * math.pi * 250, "rad/s", "(0, 1e6]", "default",
+                         "natural frequency of the 2nd-order variant (= its -90 deg frequency)")
+    zeta_2nd: float = param(0.5, "-", "(0, 10]", "default",
+                            "damping ratio of the 2nd-order variant")
 
     def _check_consistency(self) -> None:
         if self.xs_stop < self.xs_max:
             self._fail("xs_stop", f"must be >= ehsv.xs_max = {self.xs_max:g} m")
+        if self.order not in (2.0, 3.0):
+            self._fail("order", "must be 2 (2nd-order low-pass) or 3 (torque motor + spool)")
+        if self.order == 2.0:
+            return  # the torque-motor/spool loop below is not used
         # With y = xS/xSmax the chain is  θ'' + 2ζω θ' + ω² θ = ω² (u - y),  y' = ωSP θ, so
         # (s³ + 2ζω s² + ω² s + ω² ωSP) θ = ω² s u. Routh–Hurwitz for s³ + a2 s² + a1 s + a0
         # (all a > 0) asks a2·a1 > a0: 2ζω·ω² > ω²·ωSP, i.e. ωSP < 2·ζTM·ωTM. At equality a pole

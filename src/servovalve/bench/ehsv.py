@@ -1,35 +1,84 @@
-r"""Third-order EHSV: torque motor / first stage (2nd order) and spool with mechanical feedback.
+r"""The EHSV: torque motor / first stage and spool, its non-idealities, and its one compiled step.
 
-docs/theory.md §7.2 ([std] structure, [default] values):
+docs/theory.md §7.2 ([std] structure, [default] values). Third-order chain (``ehsv.order = 3``):
 
 .. math::
 
     \ddot\theta = \omega_{TM}^2\,(u - x_S/x_{S,max} - \theta) - 2\zeta_{TM}\omega_{TM}\dot\theta,
     \qquad \dot x_S = \omega_{SP}\,x_{S,max}\,\theta
 
-with the normalised command u = k_TM·i/i_max + x_bias/x_S,max (k_TM: torque-motor gain factor,
-1 when healthy; x_bias: spool null bias). Static gain x_S = x_S,max·u. Spool end stops clamp
-x_S at ±x_S,stop (its velocity is then zero because the position is held).
+or the second-order variant (``ehsv.order = 2``), a low-pass on the commanded position:
 
-The chain is linear between its clamps, so the bench advances it with the exact zero-order-hold
-discretisation z_{n+1} = Φ z_n + Γ u_n (one 3×3 matrix exponential, computed once): cheaper and
-more accurate than a Runge–Kutta step, and stable at any dt.
+.. math::
+
+    \ddot x_S = \omega_2^2\,(x_{S,max}\,u - x_S) - 2\zeta_2\omega_2\,\dot x_S
+
+with the normalised command u = k_TM·i_e/i_max + x_bias/x_S,max (k_TM: torque-motor gain factor,
+1 when healthy; x_bias: spool null bias). Static gain x_S = x_S,max·u in both. Spool end stops
+clamp x_S at ±x_S,stop.
+
+The effective current i_e is the coil current i through two rate-independent operators (both
+the identity at their default width 0, docs/theory.md §7.2.1):
+
+* **threshold** (spool): a play (backlash) of half-width r_t on the coil current,
+  p_t = clip(p_t, i − r_t, i + r_t): after a reversal the current must move by
+  2·r_t = ``ehsv.threshold``·imax/100 before anything downstream moves;
+* **hysteresis** (torque motor): a fraction :data:`HYS_MIX` of the torque follows a play of
+  half-width r_h on p_t, the rest follows p_t itself: i_e = p_t + HYS_MIX·(p_h − p_t),
+  p_h = clip(p_h, p_t − r_h, p_t + r_h). After a full swing the up and down branches are
+  2·HYS_MIX·r_h = ``ehsv.hysteresis``·imax/100 apart at equal output; after a reversal the
+  output moves at once (at reduced gain), so hysteresis adds no threshold. The loop a slow
+  full-current cycle shows is the sum of both widths (a dead band is a loop too).
+
+Both chains are linear between the clamps, so the state z = (slot 0, slot 1, xS) is advanced
+with the exact zero-order-hold discretisation z_{n+1} = Φ z_n + Γ u_n (one 3×3 matrix
+exponential, computed once): cheaper and more accurate than a Runge–Kutta step, stable at any
+dt. Slots 0, 1 are (θ, dθ/dt) for order 3 and (0, dxS/dt) for order 2.
+
+:func:`ehsv_step` is the one compiled implementation: the bench's step (``kernel._step``)
+inlines it, and :func:`spool_response` drives it from Python for a current record (the
+virtual test stand).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 from scipy.linalg import expm
 
-from ..params import EHSV
+from .._jit import njit
+from ..params import EHSV, ParameterError
+from .layout import N_PRM, PARAM_NAMES, consts, prm
 
-__all__ = ["ehsv_matrices", "ehsv_discrete"]
+__all__ = ["ehsv_matrices", "ehsv_discrete", "ehsv_values", "ehsv_step", "spool_response",
+           "ehsv_rest_state", "EHSV_STATES", "HYS_MIX", "ehsv_transfer", "f_90deg"]
+
+#: The EHSV's own state, as :func:`spool_response` takes and returns it: slot 0 [-] (θ, order 3;
+#: 0 for order 2), slot 1 [1/s] (dθ/dt) or [m/s] (dxS/dt, order 2), spool position xs [m], and
+#: the hysteresis and threshold play states [A].
+EHSV_STATES = ("theta", "theta_dot", "xs", "i_hys", "i_thr")
+
+#: Fraction of the torque-motor torque that goes through the hysteresis play operator (the rest
+#: follows the current): a loop of width r_h needs a play of half-width r_h / (2·HYS_MIX).
+HYS_MIX = 0.5
 
 
 def ehsv_matrices(e: EHSV) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous state-space (A, B) of the EHSV, state z = (θ, dθ/dt, xS), input u [-]."""
+    """Continuous state-space (A, B) of the EHSV, state z = (slot 0, slot 1, xS), input u [-].
+
+    Order 3: z = (θ, dθ/dt, xS); order 2: z = (0, dxS/dt, xS) (slot 0 stays 0).
+    """
+    if e.order == 2.0:
+        w, z = e.w_2nd, e.zeta_2nd
+        a = np.array([
+            [0.0, 0.0, 0.0],
+            [0.0, -2.0 * z * w, -w * w],
+            [0.0, 1.0, 0.0],
+        ])
+        b = np.array([0.0, w * w * e.xs_max, 0.0])
+        return a, b
     w, z = e.w_tm, e.zeta_tm
     a = np.array([
         [0.0, 1.0, 0.0],
@@ -55,3 +104,149 @@ def ehsv_discrete(e: EHSV, dt: float) -> tuple[np.ndarray, np.ndarray]:
     phi.flags.writeable = False
     gam.flags.writeable = False
     return phi, gam
+
+
+def ehsv_values(e: EHSV, dt: float) -> dict[str, float]:
+    """The EHSV's packed parameters by name (layout ``PARAMS``), for step ``dt`` [s]."""
+    phi, gam = ehsv_discrete(e, dt)
+    v = {
+        "imax": e.imax, "xs_stop": e.xs_stop,
+        "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
+        "hys_r": e.hysteresis / 100.0 * e.imax / (2.0 * HYS_MIX),
+        "thr_r": 0.5 * e.threshold / 100.0 * e.imax,
+        "xs_vstop": 1.0 if e.order == 2.0 else 0.0,
+    }
+    for r in range(3):
+        for c in range(3):
+            v[f"phi{r}{c}"] = phi[r, c]
+        v[f"gam{r}"] = gam[r]
+    return v
+
+
+@njit(cache=True, inline="always")
+def ehsv_step(c, cur, th, thd, xs, ih, it):
+    """Advance the EHSV by one step with the coil current ``cur`` [A] held over it.
+
+    ``c``: the run's constants (read by name, :func:`~.layout.prm`); (th, thd, xs): the chain's
+    state (:data:`EHSV_STATES`); ``ih``, ``it``: the hysteresis and threshold play states [A].
+    No current saturation here (that is the servo-amplifier's, in the bench's step). Returns
+    (th, thd, xs, ih, it) at the end of the step. At zero widths both operators give ``cur``
+    exactly, so the result equals the plain chain's bit for bit.
+    """
+    # play operators as selects written so that a NaN current propagates to the state
+    r = prm(c, "thr_r")  # threshold first: its width is then the coil-current increment
+    lo = cur - r
+    hi = cur + r
+    it = it if it > lo else lo
+    it = it if it < hi else hi
+    r = prm(c, "hys_r")
+    lo = it - r
+    hi = it + r
+    ih = ih if ih > lo else lo
+    ih = ih if ih < hi else hi
+    ie = it + HYS_MIX * (ih - it)
+    u = prm(c, "k_tm") * ie + prm(c, "u_bias")
+
+    # exact update over the step
+    th, thd, xs = (prm(c, "phi00") * th + prm(c, "phi01") * thd + prm(c, "phi02") * xs
+                   + prm(c, "gam0") * u,
+                   prm(c, "phi10") * th + prm(c, "phi11") * thd + prm(c, "phi12") * xs
+                   + prm(c, "gam1") * u,
+                   prm(c, "phi20") * th + prm(c, "phi21") * thd + prm(c, "phi22") * xs
+                   + prm(c, "gam2") * u)
+    # spool end stops; the 2nd-order variant carries the spool speed, zeroed into a stop
+    stop = prm(c, "xs_stop")
+    vs = prm(c, "xs_vstop")
+    thd = (thd if thd < 0.0 else 0.0) if (xs > stop) & (vs > 0.0) else thd
+    thd = (thd if thd > 0.0 else 0.0) if (xs < -stop) & (vs > 0.0) else thd
+    xs = stop if xs > stop else xs
+    xs = -stop if xs < -stop else xs
+    return th, thd, xs, ih, it
+
+
+@njit(cache=True)
+def _ehsv_run(p, current, state, out):
+    c = consts(p)
+    th, thd, xs, ih, it = state[0], state[1], state[2], state[3], state[4]
+    for n in range(current.shape[0]):
+        th, thd, xs, ih, it = ehsv_step(c, current[n], th, thd, xs, ih, it)
+        out[n] = xs
+    state[0], state[1], state[2], state[3], state[4] = th, thd, xs, ih, it
+
+
+def _packed(e: EHSV, dt: float) -> np.ndarray:
+    p = np.zeros(N_PRM)
+    for k, v in ehsv_values(e, dt).items():
+        p[PARAM_NAMES.index(k)] = v
+    return p
+
+
+def ehsv_rest_state(e: EHSV, current: float) -> np.ndarray:
+    """The EHSV at rest for a current held at ``current`` [A] (layout :data:`EHSV_STATES`):
+    spool at its static position (clamped at its stops), plays centred on the current."""
+    xs = e.xs_max * (e.tm_gain * current / e.imax + e.xs_bias / e.xs_max)
+    xs = min(max(xs, -e.xs_stop), e.xs_stop)
+    return np.array([0.0, 0.0, xs, float(current), float(current)])
+
+
+def spool_response(ehsv: EHSV, current, dt: float, state0=None) -> tuple[np.ndarray, np.ndarray]:
+    """Spool position of the EHSV for a coil-current record (the compiled bench step).
+
+    Parameters
+    ----------
+    ehsv : EHSV
+        The EHSV table (order, frequencies, hysteresis, threshold, bias, gain, stops).
+    current : array_like (n,)
+        Coil current [A]; sample k is held over step k, from t = k·dt to (k+1)·dt. It is not
+        saturated here (the servo-amplifier's ±imax limit is the bench's, not the valve's).
+    dt : float
+        Step [s].
+    state0 : array_like (5,), optional
+        Initial state (:data:`EHSV_STATES`); default: at rest for ``current[0]``
+        (:func:`ehsv_rest_state`). Pass the returned state to continue a record.
+
+    Returns
+    -------
+    xs : ndarray (n,)
+        Spool position [m] at t = (k+1)·dt, the end of step k.
+    state : ndarray (5,)
+        The final state (:data:`EHSV_STATES`).
+    """
+    if not isinstance(ehsv, EHSV):
+        raise ParameterError(f"ehsv must be an EHSV table, got {type(ehsv).__name__}")
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r} s must be a finite number > 0 s")
+    cur = np.ascontiguousarray(current, dtype=float)
+    if cur.ndim != 1 or cur.size == 0:
+        raise ParameterError(f"current must be a non-empty 1-D array [A], got shape {cur.shape}")
+    if not np.isfinite(cur).all():
+        raise ParameterError("current holds non-finite values")
+    if state0 is None:
+        st = ehsv_rest_state(ehsv, float(cur[0]))
+    else:
+        st = np.array(state0, dtype=float).reshape(-1)
+        if st.shape != (len(EHSV_STATES),) or not np.isfinite(st).all():
+            raise ParameterError(f"state0 must be {len(EHSV_STATES)} finite numbers "
+                                 f"({', '.join(EHSV_STATES)}), got {state0!r}")
+    out = np.empty(cur.size)
+    _ehsv_run(_packed(ehsv, float(dt)), cur, st, out)
+    return out, st
+
+
+def ehsv_transfer(e: EHSV, f) -> np.ndarray:
+    """Small-signal frequency response xS/(xSmax·u) of the EHSV at frequencies ``f`` [Hz]
+    (complex; widths of hysteresis and threshold do not enter: they are not small-signal)."""
+    s = 2j * math.pi * np.asarray(f, dtype=float)
+    if e.order == 2.0:
+        w, z = e.w_2nd, e.zeta_2nd
+        return w * w / (s * s + 2 * z * w * s + w * w)
+    w, z = e.w_tm, e.zeta_tm
+    return w * w * e.w_sp / (s ** 3 + 2 * z * w * s * s + w * w * s + w * w * e.w_sp)
+
+
+def f_90deg(e: EHSV) -> float:
+    """Frequency [Hz] at which the EHSV's phase is −90°: sqrt(ωTM·ωSP/(2ζTM))/(2π) for order 3
+    (where the real part of the denominator vanishes), ω2/(2π) for order 2."""
+    if e.order == 2.0:
+        return e.w_2nd / (2 * math.pi)
+    return math.sqrt(e.w_tm * e.w_sp / (2 * e.zeta_tm)) / (2 * math.pi)

@@ -4,7 +4,8 @@ One step of length dt, from t_n to t_{n+1}, inputs taken at t_{n+1}:
 
 1. profiles Com, FR, PSR at t_{n+1} (moving index, precomputed slopes);
 2. controller + servo-amplifier i = sat(GA (Com − XJ_n), ±imax);
-3. EHSV advanced exactly over the step (zero-order hold on i), spool clamped at its stops;
+3. EHSV advanced exactly over the step (zero-order hold on i), spool clamped at its stops
+   (:func:`~servovalve.bench.ehsv.ehsv_step`, shared with ``spool_response``);
 4. hydraulics and jack speed **together, implicitly** (backward Euler, L-stable): the
    formulation gives the hydraulic force at t_{n+1} as clip((a − b·v')/d, lo, hi), the jack update
    (:func:`~servovalve.bench.jack.jack_speed`, dry friction as a set-valued force) solves for v',
@@ -39,6 +40,7 @@ from numba import literally
 
 from .._jit import njit, prange
 from ..formulations import dispatch as F
+from .ehsv import ehsv_step
 from .jack import jack_speed_for
 from .layout import LANES, N_PRM, N_SIG, N_STATE, N_Z, SIGNALS, STATES, G, I, S, consts, prm
 from .profiles import profile_value
@@ -60,10 +62,11 @@ N_STATS = len(STATS)
 
 
 @njit(cache=True, inline="always")
-def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
+def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z):
     """The physics of one step t_n -> t_{n+1} (see the module docstring); inputs at t_{n+1}.
 
-    Returns (theta, theta_dot, xs, xj, dxj, slots, p12, p1, p2, qj, current, residual).
+    Returns (theta, theta_dot, xs, i_hys, i_thr, xj, dxj, slots, p12, p1, p2, qj, current,
+    residual).
     """
     # controller + servo-amplifier (uses the measured position of the previous step)
     cur = prm(c, "ga") * (com - xj)
@@ -71,18 +74,9 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     # selects written so that a NaN propagates (it must reach the divergence guard)
     cur = imax if cur > imax else cur
     cur = -imax if cur < -imax else cur
-    u = prm(c, "k_tm") * cur + prm(c, "u_bias")
 
-    # EHSV, exact update over the step; spool end stops
-    th, thd, xs = (prm(c, "phi00") * th + prm(c, "phi01") * thd + prm(c, "phi02") * xs
-                   + prm(c, "gam0") * u,
-                   prm(c, "phi10") * th + prm(c, "phi11") * thd + prm(c, "phi12") * xs
-                   + prm(c, "gam1") * u,
-                   prm(c, "phi20") * th + prm(c, "phi21") * thd + prm(c, "phi22") * xs
-                   + prm(c, "gam2") * u)
-    stop = prm(c, "xs_stop")
-    xs = stop if xs > stop else xs
-    xs = -stop if xs < -stop else xs
+    # EHSV (threshold, hysteresis, exact update over the step, spool end stops): written once
+    th, thd, xs, ih, it = ehsv_step(c, cur, th, thd, xs, ih, it)
 
     # hydraulics and jack speed, implicitly together
     zi = z
@@ -110,7 +104,7 @@ def _step(kind, c, com, fr, psr, th, thd, xs, xj, v, z):
     vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn
     xj = xmax if xj > xmax else xj
     xj = -xmax if xj < -xmax else xj
-    return th, thd, xs, xj, vn, zi, p12, p1, p2, qj, cur, res
+    return th, thd, xs, ih, it, xj, vn, zi, p12, p1, p2, qj, cur, res
 
 
 @njit(cache=True, inline="always")
@@ -161,6 +155,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
     c = consts(prm_vec)
     dt = prm(c, "dt")
     th, thd, xs = state[S.theta], state[S.theta_dot], state[S.xs]
+    ih, it = state[S.i_hys], state[S.i_thr]
     xj, v = state[S.xj], state[S.dxj]
     z = (state[S.z0], state[S.z1], state[S.z2], state[S.z3])
     ic, jf, jp = int(state[S.i_com]), int(state[S.i_fr]), int(state[S.i_psr])
@@ -175,8 +170,8 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
         xj0 = xj
-        th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd,
-                                                                 xs, xj, v, z)
+        th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
+            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z)
         if F.maxit(kind) > 1:
             # off the critical path: only iterated schemes have a residual to account for
             if res > F.tolerance(kind, c, psr):
@@ -207,6 +202,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
     stats[2] += n_bad
     stats[3] = worst
     state[S.theta], state[S.theta_dot], state[S.xs] = th, thd, xs
+    state[S.i_hys], state[S.i_thr] = ih, it
     state[S.xj], state[S.dxj] = xj, v
     state[S.z0], state[S.z1], state[S.z2], state[S.z3] = z
     state[S.i_com], state[S.i_fr], state[S.i_psr] = ic, jf, jp
@@ -232,7 +228,7 @@ N_BSIG = len(BATCH_SIGNALS)
 
 #: Per-lane states kept in the work array (the profile indices are shared by the block).
 LANE_STATES = ("theta", "theta_dot", "xs", "xj", "dxj", "z0", "z1", "z2", "z3", "p12", "p1",
-               "p2", "qj", "current", "status", "n_fail", "n_bad", "worst")
+               "p2", "qj", "current", "i_hys", "i_thr", "status", "n_fail", "n_bad", "worst")
 L = namedtuple("LaneStateIndex", LANE_STATES)(*range(len(LANE_STATES)))
 N_LS = len(LANE_STATES)
 assert N_Z == 4  # the lane and run-state layouts spell the four slots out
@@ -264,11 +260,12 @@ def _lane(kind, w, wa, k, com, fr, psr, n):
     """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
     c = (wa, k)
     th, thd, xs = w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)]
+    ih, it = w[_ls(w, L.i_hys, k)], w[_ls(w, L.i_thr, k)]
     xj, v = w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)]
     xj0 = xj
     z = (w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)])
-    th, thd, xs, xj, v, z, p12, p1, p2, qj, cur, res = _step(kind, c, com, fr, psr, th, thd, xs,
-                                                             xj, v, z)
+    th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
+        kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z)
     if F.maxit(kind) > 1:
         w[_ls(w, L.n_bad, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
         wr = w[_ls(w, L.worst, k)]
@@ -279,6 +276,7 @@ def _lane(kind, w, wa, k, com, fr, psr, n):
     w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
     w[_ls(w, L.status, k)] = h if first else st
     w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)] = th, thd, xs
+    w[_ls(w, L.i_hys, k)], w[_ls(w, L.i_thr, k)] = ih, it
     w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)] = xj, v
     w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)] = z
     w[_ls(w, L.p12, k)], w[_ls(w, L.p1, k)], w[_ls(w, L.p2, k)] = p12, p1, p2
@@ -335,6 +333,8 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         w[_ls(w, L.p2, k)] = st[S.p2]
         w[_ls(w, L.qj, k)] = st[S.qj]
         w[_ls(w, L.current, k)] = st[S.current]
+        w[_ls(w, L.i_hys, k)] = st[S.i_hys]
+        w[_ls(w, L.i_thr, k)] = st[S.i_thr]
         w[_ls(w, L.status, k)] = 0.0
         w[_ls(w, L.n_fail, k)] = -1.0
         w[_ls(w, L.n_bad, k)] = 0.0
@@ -432,6 +432,8 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         st[S.p2] = w[_ls(w, L.p2, k)]
         st[S.qj] = w[_ls(w, L.qj, k)]
         st[S.current] = w[_ls(w, L.current, k)]
+        st[S.i_hys] = w[_ls(w, L.i_hys, k)]
+        st[S.i_thr] = w[_ls(w, L.i_thr, k)]
         st[S.i_com], st[S.i_fr], st[S.i_psr] = ic, jf, jp
         stats[r, 0] = w[_ls(w, L.status, k)]
         stats[r, 1] = w[_ls(w, L.n_fail, k)]

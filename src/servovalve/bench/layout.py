@@ -63,6 +63,9 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("xs_stop", "m", "spool end stop"),
     ("u_bias", "-", "EHSV null bias (fraction of xSmax)"),
     ("k_tm", "1/A", "torque-motor input gain tm_gain/imax"),
+    ("hys_r", "A", "half-width of the torque-motor hysteresis play"),
+    ("thr_r", "A", "half-width of the spool threshold play (dead band)"),
+    ("xs_vstop", "-", "1: EHSV slot 1 is the spool speed, zeroed into an end stop (order 2)"),
     ("phi00", "-", "EHSV exact discrete update, row 0"), ("phi01", "-", ""), ("phi02", "-", ""),
     ("phi10", "-", "row 1"), ("phi11", "-", ""), ("phi12", "-", ""),
     ("phi20", "-", "row 2"), ("phi21", "-", ""), ("phi22", "-", ""),
@@ -100,7 +103,8 @@ N_Z = 4
 
 #: Run state carried between calls (and between the steps of :class:`EHAModel`).
 STATES: tuple[str, ...] = ("theta", "theta_dot", "xs", "xj", "dxj", "z0", "z1", "z2", "z3",
-                           "i_com", "i_fr", "i_psr", "p12", "p1", "p2", "qj", "current")
+                           "i_com", "i_fr", "i_psr", "p12", "p1", "p2", "qj", "current",
+                           "i_hys", "i_thr")
 S = namedtuple("StateIndex", STATES)(*range(len(STATES)))
 N_STATE = len(STATES)
 

@@ -13,7 +13,7 @@ import numpy as np
 from ..params import ParameterError
 from ..valves.registry import PRESSURE, Valve, ValveModel, get_model, model_names
 from . import layout as LY
-from .ehsv import ehsv_discrete
+from .ehsv import ehsv_rest_state, ehsv_values
 from .result import SIGNAL_INFO, Result
 from .scenario import Scenario, default_scenario
 
@@ -82,7 +82,6 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
             f"pressures ({', '.join(n for n in model_names() if get_model(n).strategy.has_ports)})"
         )
     num, e, j, fl = scenario.numerics, scenario.ehsv, scenario.jack, valve.fluid
-    phi, gam = ehsv_discrete(e, num.dt)
     g = valve.gains
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
@@ -98,8 +97,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "sq_dp0": SQ_DP0 * valve.supply.psr_nom,
         "sq_s0": math.sqrt(SQ_DP0 * valve.supply.psr_nom),
         "pr": valve.supply.pr, "beta": fl.beta,
-        "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
-        "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
+        "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
         "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
         "xj_max": j.xj_max, "v0": j.v0, "cj": j.cj, "fsj": j.fsj, "fdj": j.fdj,
@@ -107,10 +105,6 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
     }
-    for r in range(3):
-        for c in range(3):
-            v[f"phi{r}{c}"] = phi[r, c]
-        v[f"gam{r}"] = gam[r]
     return v
 
 
@@ -138,9 +132,10 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     e = scenario.ehsv
     st = empty_state()
     i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
-    xs0 = e.xs_max * (e.tm_gain * i0 / e.imax + e.xs_bias / e.xs_max)
-    xs0 = min(max(xs0, -e.xs_stop), e.xs_stop)
+    es = ehsv_rest_state(e, i0)
+    xs0 = float(es[2])
     st[LY.S.xs] = xs0
+    st[LY.S.i_hys], st[LY.S.i_thr] = es[3], es[4]
     st[LY.S.current] = i0
     psr0 = float(scenario.psr(0.0))
     strat = model.strategy
