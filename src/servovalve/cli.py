@@ -1052,5 +1052,9 @@ def fmu(model, scenario_file, sets, component, valve_input, gains, out):
                f"numerics.dt = {sc.numerics.dt:g} s)")
 
 
+from .cli_rig import rig as _rig_command  # noqa: E402  (the virtual test stand, docs/rig.md)
+
+main.add_command(_rig_command)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -11,8 +11,16 @@ import numpy as np
 
 from ..params import EHSV, ParameterError
 from ..valves.registry import Valve, ValveModel, get_model
-from .tests import TEST_ORDER, Context, Quantity, RigSettings, TestOutcome, applicability, \
-    caveat, run_test
+from .tests import (
+    TEST_ORDER,
+    Context,
+    Quantity,
+    RigSettings,
+    TestOutcome,
+    applicability,
+    caveat,
+    run_test,
+)
 
 __all__ = ["RigResult", "run_rig", "parse_tests", "REQUIRED_QUANTITIES"]
 
@@ -118,12 +126,24 @@ class RigResult:
 
         return figures.plot(self, test, path)
 
-    def write(self, out: str | Path, spec=None) -> list[Path]:
-        """Write rig.csv, one CSV of raw curves per test, the figures and report.md to ``out``.
-        """
+    def check(self, limits) -> list:
+        """Pass/fail of each limit (a list of :class:`~.limits.Limit`, a limits TOML path or
+        its parsed dict)."""
+        from .limits import check_limits, load_limits, parse_limits
+
+        if isinstance(limits, (str, Path)):
+            limits = load_limits(limits)
+        elif isinstance(limits, dict):
+            limits = parse_limits(limits)
+        return check_limits(self, limits)
+
+    def write(self, out: str | Path, limits=None, plot: bool = True) -> list[Path]:
+        """Write rig.csv, one CSV of raw curves per test, the figures and report.md to ``out``
+        (with ``limits``, also limits.csv and the verdicts in the report)."""
         from .report import write_outputs
 
-        return write_outputs(self, Path(out), spec)
+        checks = self.check(limits) if limits is not None else None
+        return write_outputs(self, Path(out), checks, plot=plot)
 
 
 def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EHSV | None = None,
@@ -181,10 +201,7 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
         c = caveat(n, m)
         if c:
             caveats[n] = c
-    from . import engine
-
-    spool = ("the bench's EHSV step (servovalve.bench.ehsv.spool_response)"
-             if engine.uses_bench_spool_response() else
-             "the bench's exact zero-order-hold EHSV update (linear chain with end stops)")
+    spool = (f"the bench's compiled EHSV step (order {ehsv.order:g}, hysteresis "
+             f"{ehsv.hysteresis:g} %, threshold {ehsv.threshold:g} %)")
     return RigResult(m.name, outcomes, skipped, settings, ctx.psr, ctx.imax, ehsv, valve,
                      time.perf_counter() - t0, caveats, spool)

@@ -4,12 +4,12 @@ A test stand drives the servovalve's coil with a current i(t) and measures at fi
 conditions. The rig does the same in two steps:
 
 1. **EHSV.** :func:`spool_response` runs the EHSV chain (torque motor, first stage, spool with
-   its end stops; with the hysteresis and threshold of the EHSV table when the installed bench
-   has them) over the current samples with the same compiled step as the bench
-   (:func:`servovalve.bench.ehsv.spool_response`). Each current sample is held over one step
-   (zero-order hold); the test waveforms sample the current at the middle of each step, which
-   removes the half-step delay of the hold to second order (a phase error below
-   (ω·dt)²/24 rad).
+   its end stops, hysteresis and threshold of the EHSV table) over the current samples with the
+   same compiled step as the bench (:func:`servovalve.bench.ehsv.spool_response`). Each
+   current sample is held over one step (zero-order hold); the test waveforms sample the
+   current at the middle of each step, which puts the fundamental of the held staircase in
+   phase with the sine (its amplitude is sinc(ω·dt/2) of the sine's, which the frequency
+   response divides out).
 2. **Valve.** The valve's static law is evaluated at the spool positions and at the port
    conditions of the test: a load pressure P12 imposed (no load: P12 = 0; load curves: the
    swept P12) → :func:`flow_at_p12`; control ports blocked (QJ = 0) → P12 from the model's own
@@ -45,8 +45,7 @@ from ..valves.hf import port_flows
 from ..valves.registry import FLOW, HF, PRESSURE, Valve, ValveModel
 from ..valves.simplified import pressure_affine
 
-__all__ = ["spool_response", "flow_at_p12", "blocked_p12", "blocked_leakage",
-           "has_edges", "uses_bench_spool_response"]
+__all__ = ["spool_response", "flow_at_p12", "blocked_p12", "blocked_leakage", "has_edges"]
 
 OK, CAVITATED, NOT_CONVERGED, SATURATED = 0, 1, 2, 3
 
@@ -59,72 +58,25 @@ _ROOT_MAXIT = 200
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
-def _zoh_run(phi, gam, u, z0, stop):  # pragma: no cover - compiled
-    n = u.size
-    xs = np.empty(n)
-    th, thd, x = z0[0], z0[1], z0[2]
-    for k in range(n):
-        uk = u[k]
-        th, thd, x = (phi[0, 0] * th + phi[0, 1] * thd + phi[0, 2] * x + gam[0] * uk,
-                      phi[1, 0] * th + phi[1, 1] * thd + phi[1, 2] * x + gam[1] * uk,
-                      phi[2, 0] * th + phi[2, 1] * thd + phi[2, 2] * x + gam[2] * uk)
-        x = stop if x > stop else x
-        x = -stop if x < -stop else x
-        xs[k] = x
-    z = np.empty(3)
-    z[0], z[1], z[2] = th, thd, x
-    return xs, z
-
-
-def _standin_spool_response(ehsv: EHSV, current, dt: float, state0=None):
-    """The bench's EHSV update (exact zero-order hold, end stops) over a current array."""
-    from ..bench.ehsv import ehsv_discrete
-
-    phi, gam = ehsv_discrete(ehsv, float(dt))
-    i = np.ascontiguousarray(current, dtype=float)
-    u = ehsv.tm_gain * i / ehsv.imax + ehsv.xs_bias / ehsv.xs_max
-    if state0 is None:
-        # at rest at the static position of the first sample: θ = θ' = 0, xS = xSmax·u
-        z0 = np.array([0.0, 0.0, float(np.clip(ehsv.xs_max * u[0], -ehsv.xs_stop,
-                                               ehsv.xs_stop))])
-    else:
-        z0 = np.asarray(state0, dtype=float)
-    xs, z = _zoh_run(np.ascontiguousarray(phi), np.ascontiguousarray(gam), u, z0,
-                     float(ehsv.xs_stop))
-    return xs, z
-
-
-def uses_bench_spool_response() -> bool:
-    """True when the installed bench provides ``spool_response`` (EHSV non-idealities)."""
-    from ..bench import ehsv as _e
-
-    return hasattr(_e, "spool_response")
-
-
 def spool_response(ehsv: EHSV, current, dt: float, state0=None):
     """Spool positions [m] for current samples [A], each held over one step ``dt`` [s].
 
-    Uses the bench's compiled EHSV step (``servovalve.bench.ehsv.spool_response``, which has the
-    EHSV table's hysteresis and threshold), or, with a bench that does not provide it, the same
-    exact zero-order-hold update of the linear chain with its end stops.
+    The bench's own compiled EHSV step (:func:`servovalve.bench.ehsv.spool_response`: the
+    chain of order 2 or 3, its end stops, the threshold and hysteresis of the EHSV table), so
+    that the rig measures the valve the bench simulates. ``state0`` None: at rest for the first
+    sample.
 
     Returns
     -------
     xs : ndarray
         Spool position at the end of each step [m].
-    state : object
+    state : ndarray
         The EHSV state after the last step (pass it as ``state0`` to continue).
     """
-    if not (math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"dt = {dt!r} s must be finite and > 0")
-    from ..bench import ehsv as _e
+    from ..bench.ehsv import spool_response as _bench_spool_response
 
-    fn = getattr(_e, "spool_response", None)
-    if fn is not None:
-        xs, state = fn(ehsv, np.asarray(current, dtype=float), float(dt), state0)
-        return np.asarray(xs, dtype=float), state
-    return _standin_spool_response(ehsv, current, dt, state0)
+    xs, state = _bench_spool_response(ehsv, current, float(dt), state0)
+    return np.asarray(xs, dtype=float), state
 
 
 # --------------------------------------------------------------------------------------------

@@ -79,7 +79,7 @@ class RigSettings:
     threshold_amplitude: float = 5.0
     threshold_offset: float = 0.0
     threshold_period: float = 20.0
-    threshold_eps: float = 0.01
+    threshold_eps: float = 0.002
     pgain_span: float = 5.0
     pgain_points: int = 20000
     pgain_window: float = 2.0
@@ -170,7 +170,12 @@ class Context:
 
     def settle_time(self) -> float:
         """Time for the EHSV's slowest pole to decay by e^-12 [s]."""
-        return 12.0 / min(abs(p.real) for p in self.ehsv.poles())
+        e = self.ehsv
+        if e.order == 2.0:
+            poles = np.roots([1.0, 2.0 * e.zeta_2nd * e.w_2nd, e.w_2nd ** 2])
+        else:
+            poles = np.array(e.poles())
+        return 12.0 / float(np.min(np.abs(poles.real)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -240,9 +245,11 @@ def no_load_flow(ctx: Context) -> TestOutcome:
     levels = np.linspace(-0.95 * rated, 0.95 * rated, 381)
     hyst, _, _ = M.hysteresis_width(i_u, q_u, i_d, q_d, levels)
     out.add("rated_flow", rated, "m^3/s",
-            f"mean |flow| at ±100 % rated current, valve drop {s.rated_dp:g} Pa, no load")
+            f"mean magnitude of the flow at ±100 % rated current, valve drop {s.rated_dp:g} Pa, "
+            "no load")
     out.add("rated_flow_pos", abs(q_pos), "m^3/s", "flow at +100 % rated current")
-    out.add("rated_flow_neg", abs(q_neg), "m^3/s", "|flow| at −100 % rated current")
+    out.add("rated_flow_neg", abs(q_neg), "m^3/s",
+            "magnitude of the flow at −100 % rated current")
     out.add("flow_gain", k, "m^3/(s A)", "mean slope of the two gain lines through the null")
     out.add("flow_gain_pos", k_pos, "m^3/(s A)", "gain line, positive currents")
     out.add("flow_gain_neg", k_neg, "m^3/(s A)", "gain line, negative currents")
@@ -328,11 +335,13 @@ def leakage(ctx: Context) -> TestOutcome:
     # the leakage curve has a cusp at null (the closing edges' overlap resistance starts there),
     # so it is evaluated at the null spool position itself rather than interpolated
     (_, x_d), (_, x_u) = _branches(t, i, xs, period)
-    x0 = []
+    x0, inull = [], []
     for ib, pb, xb in ((i_u, p_u, x_u), (i_d[::-1], p_d[::-1], x_d[::-1])):
         i0 = M.zero_crossing(ib, pb)
         if math.isfinite(i0):
             x0.append(float(np.interp(i0, ib, xb)))
+            inull.append(i0)
+    out.extra = {"i_null": float(np.mean(inull)) if inull else math.nan}
     if x0:
         lq, _, _ = E.blocked_leakage(ctx.model, np.array(x0), ctx.psr, ctx.valve)
         at_null = list(lq)

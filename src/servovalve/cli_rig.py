@@ -1,0 +1,126 @@
+"""``servovalve rig``: the virtual servovalve test stand (docs/rig.md).
+
+Registered on the ``servovalve`` group at the end of :mod:`servovalve.cli`. Thin: parse, call
+:func:`servovalve.rig.run_rig`, write the files, print the headline quantities and the verdicts.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+from .cli import (
+    cli_errors,
+    force_option,
+    gains_option,
+    headless_pyplot,
+    scenario_option,
+    set_option,
+)
+from .params import ParameterError
+
+__all__ = ["rig"]
+
+#: Exit status when every test ran but at least one acceptance limit failed.
+EXIT_LIMITS_FAILED = 3
+
+
+def _valve_and_ehsv(scenario_file, sets, gains, datasheet):
+    """The scenario's valve and EHSV, with a data sheet applied when given."""
+    from .cli import _scenario
+
+    sc = _scenario(scenario_file, sets=sets)
+    if datasheet is not None:
+        sc = _apply_datasheet(sc, datasheet)
+    valve = sc.valve(gains)
+    return sc, valve, sc.ehsv
+
+
+def _apply_datasheet(sc, path: Path):
+    """Apply a data-sheet file to the scenario (the bench's data-sheet parameterisation)."""
+    from .bench import scenario as _sc
+
+    fn = getattr(_sc, "apply_datasheet", None)
+    if fn is None:
+        raise ParameterError("--datasheet: this version of servovalve has no data-sheet "
+                             "parameterisation (Valve.from_datasheet)")
+    return fn(sc, path)
+
+
+@click.command("rig")
+@click.option("--model", "-m", "model", default="HF", show_default=True,
+              help="Valve model to put on the stand (servovalve models).")
+@scenario_option
+@click.option("--datasheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Build the valve from a data-sheet TOML file ([datasheet] table).")
+@set_option
+@gains_option
+@click.option("--tests", default="all", show_default=True, metavar="LIST",
+              help="Comma-separated tests: no_load, threshold, leakage, pressure_gain, load, "
+                   "frequency, step (or 'all': the tests that have meaning for the model).")
+@click.option("--spec", "spec", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="LIMITS.toml",
+              help="Acceptance limits ([limits] name = {min=..., max=...}); pass/fail per "
+                   f"limit, exit status {EXIT_LIMITS_FAILED} if any fails.")
+@click.option("--rated-dp", type=float, default=None, metavar="PA",
+              help="Valve drop of the no-load flow test [Pa] (default 7e6, 70 bar).")
+@click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
+@click.option("--out", "out", type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+              required=True, help="Output folder (one run per folder).")
+@force_option
+@cli_errors
+def rig(model, scenario_file, datasheet, sets, gains, tests, spec, rated_dp, plot, out, force):
+    """Run the standard servovalve tests (SAE ARP490, ISO 10770-1/-2) on one valve model.
+
+    Writes DIR/rig.csv (test,quantity,value,unit), one CSV of raw curves per test, data-sheet
+    figures and DIR/report.md. A test that has no meaning for the model (internal leakage of a
+    model without a supply-to-return path) is skipped with its reason under --tests all and
+    refused when named.
+    """
+    from .cli import _open_out
+    from .rig import RigSettings, load_limits, run_rig
+    from .rig.core import parse_tests
+    from .rig.report import write_outputs
+    from .valves.registry import get_model
+
+    m = get_model(model)
+    names = parse_tests(tests)
+    limits = load_limits(spec) if spec is not None else None
+    sc, valve, ehsv = _valve_and_ehsv(scenario_file, sets, gains, datasheet)
+    kw = {} if rated_dp is None else {"rated_dp": rated_dp}
+    if rated_dp is not None and not (math.isfinite(rated_dp) and rated_dp > 0):
+        raise click.BadParameter(f"{rated_dp!r} Pa must be > 0", param_hint="--rated-dp")
+    settings = RigSettings(psr=float(sc.supply.psr_nom), **kw)
+    folder = _open_out(out, "rig", force)
+    res = run_rig(m, valve=valve, ehsv=ehsv, tests=None if tests.strip().lower() == "all"
+                  else names, settings=settings)
+    checks = res.check(limits) if limits is not None else None
+    if plot:
+        headless_pyplot()
+    write_outputs(res, folder.path, checks, folder=folder, plot=plot)
+    folder.finish()
+    click.echo(f"rig {res.model}: {len(res.outcomes)} test(s) in {res.seconds:.2f} s -> "
+               f"{folder.path}")
+    for test, why in res.skipped.items():
+        click.echo(f"  skipped {test}: {why}")
+    from .rig.core import REQUIRED_QUANTITIES
+    from .rig.report import _show
+
+    for test, name, unit in REQUIRED_QUANTITIES:
+        try:
+            v = res.value(name, test)
+        except KeyError:
+            continue
+        click.echo(f"  {name:<14} {_show(v, unit):>18}   ({v:.6g} {unit})")
+    if checks:
+        n_fail = sum(not c.passed for c in checks)
+        for c in checks:
+            click.echo(f"  limit {c.limit.quantity}: {c.value:.6g} {c.limit.unit} in "
+                       f"[{c.limit.lo:.6g}, {c.limit.hi:.6g}]: "
+                       f"{'pass' if c.passed else 'FAIL (' + c.reason + ')'}")
+        click.echo(f"limits: {len(checks) - n_fail} of {len(checks)} passed"
+                   + ("" if n_fail == 0 else f"; {n_fail} FAILED"))
+        if n_fail:
+            raise SystemExit(EXIT_LIMITS_FAILED)
