@@ -455,13 +455,23 @@ def characteristic(models, qj, xs, psr, clk, plot, out):
 
 @main.command()
 @format_option
+@click.option("--scenario", "scenario_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Show this scenario's values instead of the defaults.")
+@click.option("--datasheet", "datasheet_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Show the valve derived from this data-sheet TOML file "
+                                 "(derived values tagged [datasheet]).")
 @cli_errors
-def params(fmt):
-    """Print the default parameters (name, value, unit, allowed range, provenance tag)."""
+def params(fmt, scenario_file, datasheet_file):
+    """Print the parameters (name, value, unit, allowed range, provenance tag): the defaults,
+    or those of --scenario FILE and/or --datasheet FILE (derived values tagged [datasheet])."""
     from .params import parameter_rows
 
-    click.echo(format_table(parameter_rows(),
-                            ("name", "value", "unit", "bounds", "tag", "description"), fmt))
+    if scenario_file is None and datasheet_file is None:
+        rows = parameter_rows()
+    else:
+        rows = _scenario(scenario_file, datasheet=datasheet_file, check=False).parameter_rows()
+    click.echo(format_table(rows, ("name", "value", "unit", "bounds", "tag", "description"),
+                            fmt))
 
 
 # --------------------------------------------------------------------------------------------
@@ -518,15 +528,40 @@ set_option = click.option(
          "profiles.psr=\"150 bar\". Keys as in `servovalve params`.")
 
 
+datasheet_option = click.option(
+    "--datasheet", "datasheet_file", type=click.Path(dir_okay=False, path_type=Path),
+    default=None, metavar="FILE",
+    help="Valve from a data-sheet TOML file (rated_flow, rated_dp, null_leakage, f_90deg, "
+         "f_3db, damping, hysteresis, threshold, null_bias, rated_current, pressure_gain, lap; "
+         "SI or with units): applied after --scenario, before --set; fields not given keep "
+         "the scenario's values (docs/datasheet.md).")
+
+
+def apply_datasheet(sc, datasheet_file: Path | None):
+    """The scenario with the valve of ``--datasheet FILE`` derived into it (or unchanged)."""
+    if datasheet_file is None:
+        return sc
+    from .datasheet import load_datasheet
+
+    try:
+        return sc.with_datasheet(load_datasheet(datasheet_file))
+    except ParameterError as exc:
+        msg = str(exc)
+        raise ParameterError(msg if msg.startswith(str(datasheet_file)) else
+                             f"--datasheet {datasheet_file}: {msg}") from None
+
+
 def _scenario(scenario_file: Path | None, dt: float | None = None,
-              record_dt: float | None = None, sets: dict | None = None):
-    """The scenario of a bench command: file (or the paper's), then --set, then --dt options.
+              record_dt: float | None = None, sets: dict | None = None,
+              datasheet: Path | None = None, check: bool = True):
+    """The scenario of a bench command: file (or the paper's), then --datasheet, then --set,
+    then --dt options.
 
     Its advisories (long run, record_dt < dt, ...) are shown as warnings on stderr.
     """
     from .bench import load_scenario
 
-    sc = load_scenario(scenario_file)
+    sc = apply_datasheet(load_scenario(scenario_file), datasheet)
     over: dict[str, dict] = {k: dict(v) for k, v in (sets or {}).items()}
     if sets:
         sc = _apply_sets(sc, over)
@@ -541,7 +576,8 @@ def _scenario(scenario_file: Path | None, dt: float | None = None,
         num["record_dt"] = record_dt
     if num:
         sc = sc.updated(numerics=num)
-    sc.check()
+    if check:
+        sc.check()
     return sc
 
 
@@ -649,6 +685,7 @@ def _bench_figures(res, out: Path) -> list[Path]:
               default="default", show_default=True,
               help="HF integration scheme: linearly implicit (the default) or backward Euler "
                    "solved by Newton (unconverged steps are counted and reported).")
+@datasheet_option
 @set_option
 @gains_option
 @click.option("--parquet", is_flag=True, help="Also write every signal to DIR/<model>.parquet.")
@@ -659,8 +696,8 @@ def _bench_figures(res, out: Path) -> list[Path]:
 @out_option()
 @force_option
 @cli_errors
-def simulate(models, scenario_file, dt, record_dt, scheme, sets, gains, parquet, plot, progress,
-             out, force):
+def simulate(models, scenario_file, dt, record_dt, scheme, datasheet_file, sets, gains, parquet,
+             plot, progress, out, force):
     """Run the EHA bench -> DIR/<model>.csv (t_s,com_m,fr_n,psr_pa,xs_m,xj_m,dxj_m_s,p12_pa).
 
     The scenario is the paper's, or --scenario FILE (which changes only what it names), then
@@ -680,7 +717,7 @@ def simulate(models, scenario_file, dt, record_dt, scheme, sets, gains, parquet,
             raise click.BadParameter(f"{scheme!r} is a scheme of model HF only; model {m.name} "
                                      "has one scheme (use --scheme default)",
                                      param_hint="'--scheme'") from None
-    sc = _scenario(scenario_file, dt, record_dt, sets)
+    sc = _scenario(scenario_file, dt, record_dt, sets, datasheet=datasheet_file)
     show = progress if progress is not None else sc.n_steps > LONG_RUN_STEPS
     valve = sc.valve(gains)
     folder = _open_out(out, "simulate", force)
@@ -786,12 +823,13 @@ def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click
 @click.option("--reference", default="HF", show_default=True, help="Reference model.")
 @gains_option
 @scenario_option
+@datasheet_option
 @set_option
 @click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
 @out_option()
 @force_option
 @cli_errors
-def compare(models, reference, gains, scenario_file, sets, plot, out, force):
+def compare(models, reference, gains, scenario_file, datasheet_file, sets, plot, out, force):
     """Run every model on one scenario and valve; errors against the reference, cost.
 
     Writes DIR/comparison.csv and DIR/comparison.md (RMS and max error of XJ, DXJ, P12; wall
@@ -802,7 +840,7 @@ def compare(models, reference, gains, scenario_file, sets, plot, out, force):
     from .valves import get_model
 
     get_model(reference)  # a clean error for a bad name before anything runs
-    sc = _scenario(scenario_file, sets=sets)
+    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     folder = _open_out(out, "compare", force)
     _, files = _run_comparison(models, reference, gains, sc, folder, plot)
     folder.finish()

@@ -7,7 +7,8 @@ bad input fails at once instead of producing NaN deep inside a compiled loop. Th
 table and ``servovalve params`` are generated from the same metadata, so they cannot drift.
 
 Provenance tags: ``paper`` stated in the paper, ``std`` textbook physics, ``derived``
-algebra from the paper's equations, ``default`` a chosen, documented default.
+algebra from the paper's equations, ``default`` a chosen, documented default, ``datasheet``
+derived from a valve's data sheet (a value's tag in a scenario, :mod:`servovalve.datasheet`).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ __all__ = [
     "DEFAULT_COMPONENTS",
 ]
 
-TAGS = ("paper", "std", "derived", "default")
+TAGS = ("paper", "std", "derived", "default", "datasheet")
 
 
 class ParameterError(ValueError):
@@ -112,7 +113,7 @@ def param(default: Any, unit: str, bounds: str | None, tag: str, doc: str) -> An
     bounds : str or None
         Allowed interval such as ``"(0, 1]"``; ``None`` for booleans.
     tag : str
-        Provenance: ``paper``, ``std``, ``derived`` or ``default``.
+        Provenance: ``paper``, ``std``, ``derived``, ``default`` (or ``datasheet``).
     doc : str
         One-line description.
     """
@@ -333,8 +334,9 @@ class EHSV(Component):
                            "spool null bias (offset of the spool's rest position)")
     # non-idealities, off by default (docs/theory.md §7.2.1); widths as data sheets state them
     hysteresis: float = param(0.0, "%", "[0, 50]", "default",
-                              "torque-motor hysteresis: width of the current loop (up vs down "
-                              "branch at equal spool position), % of imax; 0 = none")
+                              "torque-motor hysteresis: its loop width (up vs down branch at "
+                              "equal spool position; a slow cycle shows hysteresis + "
+                              "threshold), % of imax; 0 = none")
     threshold: float = param(0.0, "%", "[0, 50]", "default",
                              "spool threshold: current reversal needed before the spool moves "
                              "(dead band on the current increment), % of imax; 0 = none")
@@ -581,19 +583,25 @@ def where_is(key: str, section: str = "") -> str:
     return f"did you mean {section}.{close[0]}?" if close else ""
 
 
-def parameter_rows(components: tuple[Component, ...] | None = None) -> list[dict[str, Any]]:
-    """Rows (section, name, value, unit, bounds, tag, description) for docs and the CLI."""
+def parameter_rows(components: tuple[Component, ...] | None = None,
+                   provenance: dict[str, str] | None = None) -> list[dict[str, Any]]:
+    """Rows (section, name, value, unit, bounds, tag, description) for docs and the CLI.
+
+    ``provenance`` overrides the table's tag per ``section.name`` (e.g. ``datasheet``).
+    """
     comps = components or tuple(c() for c in DEFAULT_COMPONENTS)
+    prov = provenance or {}
     rows = []
     for c in comps:
         for f in dataclasses.fields(c):
             m = f.metadata
+            name = f"{c.section}.{f.name}"
             rows.append({
-                "name": f"{c.section}.{f.name}",
+                "name": name,
                 "value": getattr(c, f.name),
                 "unit": m["unit"],
                 "bounds": str(m["bounds"]) if m["bounds"] else "true/false",
-                "tag": f"[{m['tag']}]",
+                "tag": f"[{prov.get(name, m['tag'])}]",
                 "description": m["doc"],
             })
     return rows

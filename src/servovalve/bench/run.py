@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..params import ParameterError
+from ..params import EHSV, ParameterError
 from ..valves.registry import PRESSURE, Valve, ValveModel, get_model, model_names
 from . import layout as LY
 from .ehsv import ehsv_rest_state, ehsv_values
@@ -32,6 +32,11 @@ def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -
     if model.strategy.needs_gains:
         return scenario.valve(gains)
     return Valve(scenario.hf, scenario.fluid, scenario.supply)
+
+
+def run_ehsv(scenario: Scenario, valve: Valve) -> EHSV:
+    """The EHSV a run uses: the valve's own (a valve from a data sheet) or the scenario's."""
+    return valve.ehsv if valve.ehsv is not None else scenario.ehsv
 
 
 def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[float, float]:
@@ -60,7 +65,7 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
 
         g = valve.gains.kernel_args()
         psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
-        al, be, _ps = pressure_affine(model.code, scenario.ehsv.xs_stop, psr, *g)
+        al, be, _ps = pressure_affine(model.code, run_ehsv(scenario, valve).xs_stop, psr, *g)
         al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
         p_abs += 2.0 * abs(al) + 2.0 * max(be, be0) * j.area * v_abs
     else:
@@ -81,7 +86,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
             f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use a model with port "
             f"pressures ({', '.join(n for n in model_names() if get_model(n).strategy.has_ports)})"
         )
-    num, e, j, fl = scenario.numerics, scenario.ehsv, scenario.jack, valve.fluid
+    num, e, j, fl = scenario.numerics, run_ehsv(scenario, valve), scenario.jack, valve.fluid
     g = valve.gains
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
@@ -129,7 +134,7 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     """Equilibrium at rest at t = 0: spool at its static position, jack at XJ = 0, DXJ = 0."""
     from .kernel import empty_state
 
-    e = scenario.ehsv
+    e = run_ehsv(scenario, valve)
     st = empty_state()
     i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
     es = ehsv_rest_state(e, i0)

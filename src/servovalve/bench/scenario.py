@@ -3,7 +3,11 @@
 A scenario file has one ``[section]`` per parameter table (``fluid``, ``supply``, ``hf``,
 ``gains``, ``ehsv``, ``controller``, ``jack``, ``numerics``; see ``servovalve params``), a
 ``[scenario]`` header (``name``, ``description``, ``gains = "analytic" | "fit"``,
-``base = "paper" | "none"``) and ``[profiles.com|fr|psr]``.
+``base = "paper" | "none"``), ``[profiles.com|fr|psr]`` and optionally ``[datasheet]``: a
+valve's data-sheet figures (rated flow, leakage, −90° frequency, hysteresis, ...; see
+:mod:`servovalve.datasheet`), from which the HF geometry and the EHSV are derived after every
+other table of the file is applied. Derived values carry the provenance ``datasheet``
+(:attr:`Scenario.provenance`); a value written in its own section later wins over them.
 
 A file changes only what it names. By default (``base = "paper"``) it starts from the paper's
 scenario, profiles included, so a file holding only ``[jack] mass = 20.0`` is the paper's run with
@@ -57,6 +61,7 @@ PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
 GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
+DATASHEET = "datasheet"
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
 # * fr: |FR| <= 1e8 N, the bound of the friction forces in the jack table; a larger load cannot
@@ -92,6 +97,8 @@ class Scenario:
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
+    #: Provenance of values that differ from their table's tag: ``{"hf.w": "datasheet"}``.
+    provenance: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.gains_mode not in GAIN_MODES:
@@ -200,7 +207,12 @@ class Scenario:
         over.update(sections)
         # replace only the tables named (each re-validated): batches build thousands of variants
         kw: dict[str, Any] = {}
+        sheet = over.pop(DATASHEET, None)
+        prov = dict(self.provenance)
         for sec, vals in over.items():
+            if sec in SECTIONS and isinstance(vals, dict):
+                for k in vals:  # a value written explicitly is no longer derived
+                    prov.pop(f"{sec}.{k}", None)
             if not isinstance(vals, dict):
                 from ..params import where_is
 
@@ -240,7 +252,51 @@ class Scenario:
                 tip = f" (profiles go under [profiles.{sec}])" if sec in PROFILES else ""
                 raise ParameterError(f"unknown scenario section(s) {sec}; "
                                      f"known: {', '.join(known)}{tip}")
-        return dataclasses.replace(self, **kw)
+        if prov != self.provenance:
+            kw["provenance"] = prov
+        sc = dataclasses.replace(self, **kw) if kw else self
+        if sheet is not None:
+            written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS
+                       for k in vals}
+            sc = sc.with_datasheet(sheet, written=written)
+        return sc
+
+    def with_datasheet(self, sheet: Any, written: set[str] | frozenset = frozenset()
+                       ) -> Scenario:
+        """Copy whose HF geometry and EHSV are derived from a data sheet (a
+        :class:`~servovalve.datasheet.DataSheet` or a mapping of its fields), starting from this
+        scenario's tables; the derived values get the provenance ``datasheet``.
+
+        ``written``: parameters (``section.name``) the same input writes explicitly; a sheet
+        that would derive one of them is over-determined (an error naming both).
+        """
+        from ..datasheet import DataSheet, derive, source_fields
+
+        ds = sheet if isinstance(sheet, DataSheet) else DataSheet.from_dict(sheet)
+        d = derive(ds, self.hf, self.fluid, self.supply, self.ehsv)
+        clash = sorted(set(d.derived) & set(written))
+        if clash:
+            raise ParameterError(
+                f"over-determined: {', '.join(clash)} written in its section and derived from "
+                f"the data sheet ({', '.join(source_fields(ds, clash))}); keep one of them")
+        prov = dict(self.provenance)
+        for name in d.derived:
+            prov[name] = DATASHEET
+        if {"hf.w", "hf.c_r"} & set(d.derived):
+            # the simplified gains follow the derived geometry (unless the file overrides them)
+            for g in ("gp", "gq"):
+                if g not in self.gains_overrides:
+                    prov[f"gains.{g}"] = DATASHEET
+        return dataclasses.replace(self, hf=d.hf, ehsv=d.ehsv, provenance=prov)
+
+    def parameter_rows(self, gains_mode: str | None = None) -> list[dict[str, Any]]:
+        """Rows of ``servovalve params`` for this scenario: its values, with the provenance
+        ``datasheet`` where a data sheet derived them; the gains are the derived valve's."""
+        from ..params import parameter_rows
+
+        comps = tuple(getattr(self, s) if s != "gains" else self.valve(gains_mode).gains
+                      for s in SECTIONS)
+        return parameter_rows(comps, self.provenance)
 
     # ---- checks ------------------------------------------------------------------------
     def run_size(self) -> RunSize:

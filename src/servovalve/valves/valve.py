@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
-from ..params import Fluid, HFGeometry, ParameterError, SimplifiedGains, Supply
+from ..params import EHSV, Fluid, HFGeometry, ParameterError, SimplifiedGains, Supply
 
 __all__ = ["Valve"]
 
@@ -14,13 +15,19 @@ class Valve:
     """One physical valve, seen by every model: HF geometry, oil, supply and simplified gains.
 
     Build it with :meth:`from_hf` so that the simplified gains describe the same valve as the HF
-    geometry (analytic derivation or least-squares fit; see docs/theory.md).
+    geometry (analytic derivation or least-squares fit; see docs/theory.md), or with
+    :meth:`from_datasheet` from a data sheet's figures.
+
+    ``ehsv``: the valve's own EHSV (torque motor and spool) when it has one (a valve from a data
+    sheet); the bench then runs it instead of the scenario's ``[ehsv]`` table. ``None``: the
+    scenario's.
     """
 
     geometry: HFGeometry = field(default_factory=HFGeometry)
     fluid: Fluid = field(default_factory=Fluid)
     supply: Supply = field(default_factory=Supply)
     gains: SimplifiedGains = field(default_factory=SimplifiedGains)
+    ehsv: EHSV | None = None
 
     @classmethod
     def from_hf(cls, geometry: HFGeometry | None = None, fluid: Fluid | None = None,
@@ -45,3 +52,50 @@ class Valve:
         else:
             raise ParameterError(f"gains = {gains!r}: choose 'analytic' or 'fit'")
         return cls(geometry, fluid, supply, g)
+
+    @classmethod
+    def from_datasheet(cls, sheet: Any = None, *, geometry: HFGeometry | None = None,
+                       fluid: Fluid | None = None, supply: Supply | None = None,
+                       ehsv: EHSV | None = None, gains: str = "analytic",
+                       **fields: Any) -> Valve:
+        """Valve (HF geometry, EHSV, simplified gains) from a data sheet's figures.
+
+        Parameters
+        ----------
+        sheet : DataSheet, mapping or path, optional
+            The data sheet (:class:`~servovalve.datasheet.DataSheet`, a mapping of its fields
+            or a TOML file); or give the fields as keywords: ``rated_flow="10 L/min"``,
+            ``null_leakage``, ``f_90deg``, ``hysteresis``, ... (docs/datasheet.md).
+        geometry, fluid, supply, ehsv : optional
+            The valve before the sheet (defaults: the table defaults); fields the sheet does
+            not state keep these values. ``null_leakage`` and ``pressure_gain`` are at
+            ``supply.psr_nom``.
+        gains : {"analytic", "fit"}
+            How the simplified models' gains follow from the derived HF geometry.
+
+        Raises
+        ------
+        ParameterError
+            A field no valve within the parameter ranges can meet (field, value, unit and the
+            reachable range) or conflicting fields (named together).
+        """
+        from pathlib import Path
+
+        from ..datasheet import DataSheet, derive, load_datasheet
+
+        if isinstance(sheet, str | Path):
+            ds = load_datasheet(sheet)
+            if fields:
+                ds = DataSheet.from_dict({**ds.given(), **fields})
+        elif isinstance(sheet, DataSheet):
+            ds = DataSheet.from_dict({**sheet.given(), **fields}) if fields else sheet
+        elif sheet is None or isinstance(sheet, dict):
+            ds = DataSheet.from_dict({**(sheet or {}), **fields})
+        else:
+            raise ParameterError(f"sheet must be a DataSheet, a mapping or a file path, got "
+                                 f"{type(sheet).__name__}")
+        fluid = fluid or Fluid()
+        supply = supply or Supply()
+        d = derive(ds, geometry, fluid, supply, ehsv)
+        v = cls.from_hf(d.hf, fluid, supply, gains=gains)
+        return cls(v.geometry, v.fluid, v.supply, v.gains, d.ehsv)
