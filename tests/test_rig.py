@@ -178,13 +178,13 @@ def test_pressure_gain_of_c5_is_psr_over_xss():
 def test_leakage_null_peak(hf):
     q0 = _null_edge_flow()
     # at null supply feeds both ports' inlet edges, each passing Q0 at PSR/2
-    assert hf["null_leakage"] > 0
-    assert hf["null_leakage"] == pytest.approx(2 * q0, rel=1e-3)
-    # the leakage peaks in the null region: within the current span that swings P12 over
-    # ±40 % of supply, and the peak exceeds the leakage at null by at most a few per cent (the
-    # HF curve has a cusp at null with shoulders where an inlet edge starts to open)
+    assert hf["leakage_at_null"] > 0
+    assert hf["leakage_at_null"] == pytest.approx(2 * q0, rel=1e-3)
+    # the null peak (the data sheet's null leakage) lies in the null region: within the current
+    # span that swings P12 over ±40 % of supply, and it exceeds the leakage at null by at most a
+    # few per cent (the HF curve has a cusp at null with shoulders where an inlet edge opens)
     assert abs(hf["leakage_peak_current"]) <= hf["pressure_span_40"]
-    assert hf["leakage_peak"] <= 1.05 * hf["null_leakage"]
+    assert hf["leakage_at_null"] <= hf["null_leakage"] <= 1.05 * hf["leakage_at_null"]
     assert hf["tare_leakage"] < 0.05 * hf["null_leakage"]
 
 
@@ -347,8 +347,75 @@ def _from_datasheet():
     return getattr(Valve, "from_datasheet", None)
 
 
-@pytest.mark.skipif(_from_datasheet() is None,
-                    reason="Valve.from_datasheet does not exist in this version (data-sheet "
-                           "parameterisation not merged)")
-def test_datasheet_round_trip():  # pragma: no cover - runs once the data-sheet code is in
-    pytest.skip("written against the data-sheet API once it is merged")
+needs_datasheet = pytest.mark.skipif(
+    _from_datasheet() is None,
+    reason="Valve.from_datasheet does not exist in this version (no data-sheet "
+           "parameterisation to round-trip)")
+
+#: An illustrative data sheet (our own numbers, not a catalogue's).
+SHEET = {"rated_flow": "12 L/min", "null_leakage": "0.2 L/min", "f_90deg": "180 Hz"}
+
+
+@needs_datasheet
+def test_datasheet_round_trip_flow_leakage_f90():
+    from servovalve.units import parse_quantity
+
+    v = Valve.from_datasheet(SHEET)
+    r = run_rig("HF", valve=v, tests="no_load,leakage,frequency")
+    assert r["rated_flow"] == pytest.approx(parse_quantity("12 L/min", "m^3/s", "q"), rel=0.02)
+    assert r["null_leakage"] == pytest.approx(parse_quantity("0.2 L/min", "m^3/s", "q"),
+                                              rel=0.02)
+    assert r["f_90deg"] == pytest.approx(180.0, rel=0.02)
+
+
+@needs_datasheet
+def test_datasheet_round_trip_hysteresis_threshold():
+    from servovalve.units import parse_quantity
+
+    v = Valve.from_datasheet({**SHEET, "hysteresis": 2.0, "threshold": 0.4})
+    r = run_rig("HF", valve=v, tests="no_load,threshold,leakage,frequency")
+    assert r["hysteresis"] == pytest.approx(2.0, rel=0.10)
+    assert r["threshold"] == pytest.approx(0.4, rel=0.10)
+    # at the cycle's apex the plays still lag the current by threshold/2 + (hysteresis −
+    # threshold)/2 = 1 % of rated current: the measured rated flow is that much below the
+    # static value the sheet was solved for
+    q_r = parse_quantity("12 L/min", "m^3/s", "q")
+    assert r["rated_flow"] == pytest.approx(q_r * (1 - 0.01), rel=2e-3)
+    assert r["rated_flow"] == pytest.approx(q_r, rel=0.02)
+    assert r["null_leakage"] == pytest.approx(parse_quantity("0.2 L/min", "m^3/s", "q"),
+                                              rel=0.02)
+    # the plays add phase lag at every frequency, more at small amplitude: the measured −90°
+    # frequency falls below the small-signal value the sheet's f_90deg was solved for (by about
+    # 5 % at ±25 %, 1.4 % at ±100 %; docs/rig.md)
+    assert r["f_90deg_spool_25"] < r["f_90deg_spool_100"] < 180.0
+    assert r["f_90deg_spool_100"] == pytest.approx(180.0, rel=0.02)
+
+
+@needs_datasheet
+def test_default_valve_rig_metrics_rebuild_its_parameters(hf):
+    sheet = {k: hf[k] for k in ("rated_flow", "null_leakage", "f_90deg", "f_3db")}
+    v = Valve.from_datasheet(sheet)
+    assert v.geometry.w == pytest.approx(G0.w, rel=0.02)
+    assert v.geometry.c_r == pytest.approx(G0.c_r, rel=0.02)
+    assert v.ehsv.w_sp == pytest.approx(E0.w_sp, rel=0.02)
+    assert v.ehsv.w_tm == pytest.approx(E0.w_tm, rel=0.02)
+    # the sheet's hysteresis and threshold: the triangle's own widening only, ~0.02 %
+    v2 = Valve.from_datasheet({**sheet, "hysteresis": hf["hysteresis"],
+                               "threshold": hf["threshold"]})
+    assert v2.ehsv.hysteresis < 0.05 and v2.ehsv.threshold < 0.01
+
+
+@needs_datasheet
+def test_cli_rig_with_a_datasheet(tmp_path):
+    from servovalve.cli import main
+
+    ds = tmp_path / "sheet.toml"
+    ds.write_text("[datasheet]\n" + "".join(f'{k} = "{v}"\n' for k, v in SHEET.items()))
+    out = tmp_path / "ds"
+    res = CliRunner().invoke(main, ["rig", "--datasheet", str(ds), "--tests",
+                                    "no_load,frequency", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    with open(out / "rig.csv", newline="") as fh:
+        got = {r["quantity"]: float(r["value"]) for r in csv.DictReader(fh)}
+    assert got["rated_flow"] * 6e4 == pytest.approx(12.0, rel=0.02)
+    assert got["f_90deg"] == pytest.approx(180.0, rel=0.02)

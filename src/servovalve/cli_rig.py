@@ -13,13 +13,13 @@ import click
 
 from .cli import (
     cli_errors,
+    datasheet_option,
     force_option,
     gains_option,
     headless_pyplot,
     scenario_option,
     set_option,
 )
-from .params import ParameterError
 
 __all__ = ["rig"]
 
@@ -27,34 +27,11 @@ __all__ = ["rig"]
 EXIT_LIMITS_FAILED = 3
 
 
-def _valve_and_ehsv(scenario_file, sets, gains, datasheet):
-    """The scenario's valve and EHSV, with a data sheet applied when given."""
-    from .cli import _scenario
-
-    sc = _scenario(scenario_file, sets=sets)
-    if datasheet is not None:
-        sc = _apply_datasheet(sc, datasheet)
-    valve = sc.valve(gains)
-    return sc, valve, sc.ehsv
-
-
-def _apply_datasheet(sc, path: Path):
-    """Apply a data-sheet file to the scenario (the bench's data-sheet parameterisation)."""
-    from .bench import scenario as _sc
-
-    fn = getattr(_sc, "apply_datasheet", None)
-    if fn is None:
-        raise ParameterError("--datasheet: this version of servovalve has no data-sheet "
-                             "parameterisation (Valve.from_datasheet)")
-    return fn(sc, path)
-
-
 @click.command("rig")
 @click.option("--model", "-m", "model", default="HF", show_default=True,
               help="Valve model to put on the stand (servovalve models).")
 @scenario_option
-@click.option("--datasheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Build the valve from a data-sheet TOML file ([datasheet] table).")
+@datasheet_option
 @set_option
 @gains_option
 @click.option("--tests", default="all", show_default=True, metavar="LIST",
@@ -71,7 +48,7 @@ def _apply_datasheet(sc, path: Path):
               required=True, help="Output folder (one run per folder).")
 @force_option
 @cli_errors
-def rig(model, scenario_file, datasheet, sets, gains, tests, spec, rated_dp, plot, out, force):
+def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp, plot, out, force):
     """Run the standard servovalve tests (SAE ARP490, ISO 10770-1/-2) on one valve model.
 
     Writes DIR/rig.csv (test,quantity,value,unit), one CSV of raw curves per test, data-sheet
@@ -79,7 +56,7 @@ def rig(model, scenario_file, datasheet, sets, gains, tests, spec, rated_dp, plo
     model without a supply-to-return path) is skipped with its reason under --tests all and
     refused when named.
     """
-    from .cli import _open_out
+    from .cli import _open_out, _scenario
     from .rig import RigSettings, load_limits, run_rig
     from .rig.core import parse_tests
     from .rig.report import write_outputs
@@ -88,7 +65,9 @@ def rig(model, scenario_file, datasheet, sets, gains, tests, spec, rated_dp, plo
     m = get_model(model)
     names = parse_tests(tests)
     limits = load_limits(spec) if spec is not None else None
-    sc, valve, ehsv = _valve_and_ehsv(scenario_file, sets, gains, datasheet)
+    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
+    valve = sc.valve(gains)
+    ehsv = valve.ehsv or sc.ehsv
     kw = {} if rated_dp is None else {"rated_dp": rated_dp}
     if rated_dp is not None and not (math.isfinite(rated_dp) and rated_dp > 0):
         raise click.BadParameter(f"{rated_dp!r} Pa must be > 0", param_hint="--rated-dp")

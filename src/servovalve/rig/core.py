@@ -158,7 +158,8 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     valve : Valve, optional
         The valve; default the scenario's (or ``Valve.from_hf()``).
     ehsv : EHSV, optional
-        The torque motor / spool stage; default the scenario's (or ``EHSV()``).
+        The torque motor / spool stage; default the valve's own (a valve from a data sheet has
+        one), else the scenario's, else ``EHSV()``.
     tests : str or list of str, optional
         ``"all"`` (default) or names from :data:`~servovalve.rig.tests.TEST_ORDER`.
     settings : RigSettings, optional
@@ -177,9 +178,10 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     m = get_model(model)
     if scenario is not None:
         valve = valve or scenario.valve()
-        ehsv = ehsv or scenario.ehsv
+        ehsv = ehsv or valve.ehsv or scenario.ehsv
     valve = valve or Valve.from_hf()
-    ehsv = ehsv or EHSV()
+    # a valve from a data sheet carries its own EHSV
+    ehsv = ehsv or getattr(valve, "ehsv", None) or EHSV()
     settings = settings or RigSettings()
     explicit = tests is not None and not (isinstance(tests, str) and tests.lower() == "all")
     names = parse_tests(tests if isinstance(tests, str) or tests is None else ",".join(tests))

@@ -112,9 +112,12 @@ def fig_leakage(res):
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     ax.plot(c["current_a"][meas] / imax * 100, c["leakage_m3s"][meas] * LPM, lw=1.2)
     qn = _q(res, "null_leakage")
+    ax.plot([_q(res, "leakage_peak_current")], [qn * LPM], "v", color="tab:red",
+            label=f"null peak: {qn * LPM:.4g} L/min ({qn:.3g} m³/s)")
+    q0 = _q(res, "leakage_at_null")
     i0 = res.outcomes["leakage"].extra.get("i_null", 0.0)
-    ax.plot([i0 / imax * 100], [qn * LPM], "o", color="tab:red",
-            label=f"at null: {qn * LPM:.4g} L/min ({qn:.3g} m³/s)")
+    ax.plot([i0 / imax * 100], [q0 * LPM], "o", color="k", ms=4,
+            label=f"at null (P12 = 0): {q0 * LPM:.4g} L/min")
     tare = _q(res, "tare_leakage")
     ax.axhline(tare * LPM, color="0.5", ls=":", lw=0.8,
                label=f"at ±100 %: {tare * LPM:.3g} L/min")

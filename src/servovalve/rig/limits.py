@@ -30,7 +30,7 @@ KNOWN_QUANTITIES = {
     "rated_flow": "m^3/s", "rated_flow_pos": "m^3/s", "rated_flow_neg": "m^3/s",
     "flow_gain": "m^3/(s A)", "flow_gain_pos": "m^3/(s A)", "flow_gain_neg": "m^3/(s A)",
     "linearity": "%", "symmetry": "-", "hysteresis": "%", "null_bias": "%", "threshold": "%",
-    "null_leakage": "m^3/s", "leakage_peak": "m^3/s", "leakage_peak_current": "%",
+    "null_leakage": "m^3/s", "leakage_at_null": "m^3/s", "leakage_peak_current": "%",
     "tare_leakage": "m^3/s", "pressure_gain": "Pa/A", "pressure_span_40": "%",
     "pressure_gain_40": "Pa/A", "pressure_null_shift": "%", "load_flow_ratio": "-",
     "flow_at_supply": "m^3/s", "f_3db": "Hz", "f_90deg": "Hz", "t90": "s", "t90_spool": "s",

@@ -345,12 +345,14 @@ def leakage(ctx: Context) -> TestOutcome:
     if x0:
         lq, _, _ = E.blocked_leakage(ctx.model, np.array(x0), ctx.psr, ctx.valve)
         at_null = list(lq)
-    out.add("null_leakage", float(np.mean(at_null)), "m^3/s",
-            f"internal leakage (supply to return) at null (P12 = 0), ports blocked, supply "
-            f"{ctx.psr:g} Pa")
-    out.add("leakage_peak", ql[k], "m^3/s", "largest internal leakage of the sweep")
+    # the data sheet's "null leakage" is the peak of the curve, which a valve shows at null
+    out.add("null_leakage", ql[k], "m^3/s",
+            f"peak of the internal leakage (supply to return) in the sweep, ports blocked, "
+            f"supply {ctx.psr:g} Pa")
     out.add("leakage_peak_current", i[k] / imax * 100.0, "%",
-            "current of the largest leakage [% rated current]")
+            "current of the leakage peak [% rated current]")
+    out.add("leakage_at_null", float(np.mean(at_null)), "m^3/s",
+            "internal leakage at null (where the blocked-port P12 crosses zero)")
     out.add("tare_leakage", tare, "m^3/s", "internal leakage at ±100 % rated current (the "
                                            "spool's tare: this valve has no pilot-stage flow)")
     return out
