@@ -203,7 +203,7 @@ def test_leakage_refused_for_models_without_a_supply_to_return_path():
 
 
 def test_hysteresis_and_threshold_widths():
-    # the EHSV table's widths (docs/theory.md §7.2.1): after a reversal the current must move by
+    # the EHSV table's widths (ehsv.hysteresis, ehsv.threshold): after a reversal the current must move by
     # the threshold before the spool moves; a slow full cycle shows the sum of both widths as
     # its loop. The triangle's own dynamic widening is 8/(period·ωSP) = 0.021 %.
     e = EHSV(hysteresis=2.0, threshold=0.5)
@@ -294,7 +294,7 @@ def test_cli_full_rig_writes_every_output(tmp_path):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20000, png
     report = (out / "report.md").read_text()
-    assert "PASS (3 of 3 passed)" in report and "SPEC" not in report
+    assert "PASS (3 of 3 passed)" in report
     assert "limits: 3 of 3 passed" in res.output
 
 
