@@ -153,6 +153,14 @@ def _bias(sc: Scenario, v: float) -> dict[str, Any]:
     return {"ehsv": {"xs_bias": sc.ehsv.xs_bias + v}}
 
 
+def _hysteresis(sc: Scenario, v: float) -> dict[str, Any]:
+    return {"ehsv": {"hysteresis": sc.ehsv.hysteresis + v}}
+
+
+def _threshold(sc: Scenario, v: float) -> dict[str, Any]:
+    return {"ehsv": {"threshold": sc.ehsv.threshold + v}}
+
+
 _FAULTS = (
     FaultMode(
         "leakage", "internal leakage", "m^3/(s Pa)", 0.0, 2e-12, (0.0, 1e-10),
@@ -201,6 +209,18 @@ _FAULTS = (
         "ehsv.xs_bias: a standing current is needed to hold position, the static tracking "
         "error grows under friction",
         ("ehsv.xs_bias",), DIRECT, _bias),
+    FaultMode(
+        "hysteresis", "torque-motor hysteresis", "%", 0.0, 4.0, (0.0, 40.0),
+        "growth of the torque-motor hysteresis (magnetised pole pieces, contaminated armature "
+        "gap), in % of rated current added to ehsv.hysteresis: the flow-current loop widens, "
+        "the position loop shows a larger error band and limit cycling under friction",
+        ("ehsv.hysteresis",), DIRECT, _hysteresis),
+    FaultMode(
+        "threshold", "spool threshold", "%", 0.0, 2.0, (0.0, 40.0),
+        "growth of the spool threshold (silting, spool friction), in % of rated current added "
+        "to ehsv.threshold: small current reversals no longer move the spool; the position "
+        "loop sticks at reversals and hunts",
+        ("ehsv.threshold",), DIRECT, _threshold),
 )
 
 #: Fault modes by name.
