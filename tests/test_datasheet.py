@@ -1,0 +1,209 @@
+"""Data sheet -> model: rated flow against the turbulent closed form, round trips sheet -> valve
+-> sheet quantities and default valve -> sheet -> default parameters, clear errors for
+impossible or conflicting sheets, scenario / CLI integration with provenance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from servovalve.bench import default_scenario, simulate
+from servovalve.bench.scenario import Scenario
+from servovalve.cli import main
+from servovalve.datasheet import (
+    DataSheet,
+    derive,
+    f_3db,
+    f_90deg,
+    null_leakage,
+    pressure_gain,
+    rated_flow,
+)
+from servovalve.params import EHSV, Fluid, HFGeometry, ParameterError, Supply
+from servovalve.valves.valve import Valve
+
+LPM = 1.0 / 60000.0  # [m^3/s] per L/min
+
+
+def _turbulent(g: HFGeometry, fl: Fluid, e: EHSV, dp: float = 7e6) -> float:
+    # the 4-way valve's drop splits over two equal lands: Q = Cd·w·xS·sqrt(2·(dp/2)/ρ)
+    return g.cd * g.w * e.xs_max * math.sqrt(dp / fl.rho)
+
+
+# ---- rated flow -------------------------------------------------------------------------------
+
+def test_rated_flow_in_the_turbulent_limit_is_the_closed_form():
+    """c_r -> 1e-10 m (the table's floor) and Re_cr = 0 (floored at 1e-9 in the law): the HF
+    law is the ideal orifice, and the rated flow is Cd·w·xSmax·sqrt(Δp_R/ρ)."""
+    g, fl, e = HFGeometry(c_r=1e-10), Fluid(re_cr=0.0), EHSV()
+    q = rated_flow(g, fl, e)
+    assert q == pytest.approx(_turbulent(g, fl, e), rel=1e-6)
+    assert q == pytest.approx(1.6607e-4, rel=1e-4)  # 9.96 L/min
+
+
+def test_default_law_departs_from_the_turbulent_closed_form_by_its_laminar_part():
+    """At the default c_r = 2.5 µm, Re_cr = 12 the open edge carries a laminar resistance in
+    series (its crossover flow Re_cr·μ·w/(2ρ)) and the closed edges leak: the rated flow is a
+    little below the turbulent value. The series law predicts the open edge's deficit:
+    Q = 2Δp/(R_l + sqrt(R_l² + 4 R_t Δp)) at Δp = 3.5 MPa per land."""
+    g, fl, e = HFGeometry(), Fluid(), EHSV()
+    q = rated_flow(g, fl, e)
+    qt = _turbulent(g, fl, e)
+    a2 = (g.w ** 2) * (e.xs_max ** 2 + g.c_r ** 2)
+    rt = fl.rho / (2 * g.cd ** 2 * a2)
+    rl = fl.re_cr * fl.mu * g.w / (4 * g.cd ** 2 * a2)
+    dp = 3.5e6
+    q_edge = 2 * dp / (rl + math.sqrt(rl * rl + 4 * rt * dp))
+    assert q / qt - 1 == pytest.approx(-1.54e-3, abs=0.2e-3)  # the documented departure
+    assert q == pytest.approx(q_edge, rel=2e-4)  # closed edges' leakage: ~1e-5 of Q_R
+
+
+def test_rated_flow_scales_as_sqrt_of_the_drop_in_the_turbulent_limit():
+    g, fl, e = HFGeometry(c_r=1e-10), Fluid(re_cr=0.0), EHSV()
+    assert rated_flow(g, fl, e, 28e6) / rated_flow(g, fl, e, 7e6) == pytest.approx(2.0, 1e-9)
+
+
+# ---- round trips --------------------------------------------------------------------------
+
+def test_default_valve_as_a_sheet_rebuilds_its_parameters():
+    g, fl, sup, e = HFGeometry(), Fluid(), Supply(), EHSV()
+    sheet = DataSheet(rated_current=e.imax, rated_flow=rated_flow(g, fl, e),
+                      null_leakage=null_leakage(g, fl, sup, e), f_90deg=f_90deg(e),
+                      f_3db=f_3db(e))
+    # start from a different valve, so that nothing is kept by accident
+    start_g = HFGeometry(w=3e-3, c_r=6e-6)
+    start_e = EHSV(imax=0.02, w_tm=2 * math.pi * 800, w_sp=2 * math.pi * 100)
+    d = derive(sheet, start_g, fl, sup, start_e)
+    for got, want in ((d.hf.w, g.w), (d.hf.c_r, g.c_r), (d.ehsv.imax, e.imax),
+                      (d.ehsv.w_tm, e.w_tm), (d.ehsv.w_sp, e.w_sp)):
+        assert got == pytest.approx(want, rel=0.02)
+    assert set(d.derived) >= {"hf.w", "hf.c_r", "ehsv.imax", "ehsv.w_tm", "ehsv.w_sp"}
+
+
+@settings(max_examples=12, deadline=None)
+@given(q_r=st.floats(2.0, 60.0), leak=st.floats(0.05, 1.0), f90=st.floats(60.0, 450.0),
+       cur=st.sampled_from([0.008, 0.015, 0.04]))
+def test_valve_from_a_sheet_meets_the_sheet(q_r, leak, f90, cur):
+    sheet = DataSheet(rated_flow=q_r * LPM, null_leakage=leak * LPM, f_90deg=f90,
+                      rated_current=cur)
+    v = Valve.from_datasheet(sheet)
+    e = v.ehsv
+    assert e.imax == cur
+    assert rated_flow(v.geometry, v.fluid, e) == pytest.approx(q_r * LPM, rel=0.01)
+    assert null_leakage(v.geometry, v.fluid, v.supply, e) == pytest.approx(leak * LPM, rel=0.01)
+    assert f_90deg(e) == pytest.approx(f90, rel=0.01)
+    # the gains of the simplified models follow the derived geometry (Merritt)
+    vel = math.sqrt(v.supply.psr_nom / v.fluid.rho)
+    assert v.gains.gq == pytest.approx(v.geometry.cd * v.geometry.w * vel, rel=1e-12)
+
+
+def test_sheet_with_pressure_gain_meets_it():
+    sheet = DataSheet(rated_flow="15 L/min", pressure_gain="6e10 Pa/A")
+    d = derive(sheet)
+    assert d.achieved["pressure_gain"] == pytest.approx(6e10, rel=0.01)
+    assert pressure_gain(d.hf, Fluid(), Supply(), d.ehsv) == pytest.approx(6e10, rel=0.01)
+
+
+def test_f_3db_and_damping_set_the_torque_motor():
+    d = derive(DataSheet(f_90deg=200.0, f_3db=260.0, damping=0.7))
+    assert d.ehsv.zeta_tm == 0.7
+    assert f_90deg(d.ehsv) == pytest.approx(200.0, rel=1e-6)
+    assert f_3db(d.ehsv) == pytest.approx(260.0, rel=1e-6)
+
+
+def test_second_order_variant_from_the_sheet():
+    e2 = EHSV(order=2)
+    d = derive(DataSheet(f_90deg=150.0, f_3db=180.0), ehsv=e2)
+    assert f_90deg(d.ehsv) == pytest.approx(150.0, rel=1e-6)
+    assert f_3db(d.ehsv) == pytest.approx(180.0, rel=1e-6)
+    with pytest.raises(ParameterError, match="over-determine"):
+        derive(DataSheet(f_90deg=150.0, f_3db=180.0, damping=0.5), ehsv=e2)
+
+
+def test_hysteresis_threshold_and_null_bias_from_the_sheet():
+    d = derive(DataSheet(hysteresis=3.0, threshold=0.5, null_bias=2.0))
+    e = d.ehsv
+    # the loop a slow cycle shows is the torque motor's own plus the threshold's dead band
+    assert (e.hysteresis, e.threshold) == (2.5, 0.5)
+    # zero spool opening at +2 % rated current
+    assert e.tm_gain * 0.02 + e.xs_bias / e.xs_max == pytest.approx(0.0, abs=1e-15)
+
+
+# ---- errors ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fields, pattern", [
+    ({"rated_flow": "5000 L/min"},
+     r"datasheet\.rated_flow = 0\.0833333 m\^3/s cannot be reached: it needs hf\.w outside its "
+     r"range \[1e-05, 1\] m; .* reachable rated_flow is \[.*\] m\^3/s"),
+    ({"null_leakage": "300 L/min"}, r"datasheet\.null_leakage = .* m\^3/s cannot be reached.*"
+                                   r"hf\.c_r.*reachable null_leakage"),
+    ({"f_90deg": "700 Hz"}, r"datasheet\.f_90deg = 700 Hz.*reachable f_90deg is \(0, 500\) Hz"),
+    ({"hysteresis": 0.5, "threshold": 1.0}, r"datasheet\.hysteresis = 0\.5 %.*threshold"),
+    ({"null_leakage": "0.3 L/min", "pressure_gain": 1e12},
+     r"datasheet\.null_leakage and datasheet\.pressure_gain conflict"),
+    ({"rated_dp": 7e6}, r"datasheet\.rated_dp is given without datasheet\.rated_flow"),
+    ({"rated_flw": 1e-4}, r"unknown data-sheet field\(s\) datasheet\.rated_flw"),
+    ({"rated_flow": "10 bar"}, r"datasheet\.rated_flow = '10 bar' is a pressure"),
+    ({"threshold": 80.0}, r"datasheet\.threshold = 80 % is out of range \[0, 50\] %"),
+])
+def test_impossible_or_conflicting_sheets_are_named(fields, pattern):
+    with pytest.raises(ParameterError, match=pattern):
+        Valve.from_datasheet(**fields)
+
+
+def test_a_scenario_that_writes_a_derived_parameter_is_over_determined():
+    with pytest.raises(ParameterError, match=r"over-determined: hf\.w.*datasheet\.rated_flow"):
+        Scenario.from_dict({"hf": {"w": 5e-3}, "datasheet": {"rated_flow": "12 L/min"}})
+
+
+# ---- scenario, provenance, CLI ----------------------------------------------------------------
+
+def test_datasheet_section_derives_the_valve_with_provenance():
+    sc = Scenario.from_dict({"datasheet": {"rated_flow": "12 L/min", "f_90deg": "180 Hz",
+                                           "threshold": 0.5}})
+    assert sc.provenance["hf.w"] == "datasheet" and sc.provenance["ehsv.w_sp"] == "datasheet"
+    assert sc.provenance["gains.gq"] == "datasheet"
+    assert rated_flow(sc.hf, sc.fluid, sc.ehsv) == pytest.approx(12 * LPM, rel=1e-6)
+    rows = {r["name"]: r for r in sc.parameter_rows()}
+    assert rows["hf.w"]["tag"] == "[datasheet]" and rows["hf.c_r"]["tag"] == "[default]"
+    assert rows["gains.gq"]["value"] == pytest.approx(sc.valve().gains.gq)
+    # a value written later wins and is no longer derived
+    sc2 = sc.updated(hf={"w": 5e-3})
+    assert "hf.w" not in sc2.provenance and sc2.hf.w == 5e-3
+
+
+def test_valve_from_a_sheet_runs_its_own_ehsv_on_the_bench():
+    sc = default_scenario().updated(numerics={"t_end": 0.05})
+    v = Valve.from_datasheet(f_90deg=120.0)
+    r_v = simulate("C5q", sc, valve=v)
+    r_s = simulate("C5q", sc.with_datasheet({"f_90deg": 120.0}))
+    assert np.array_equal(r_v.XS, r_s.XS)
+    assert not np.array_equal(r_v.XS, simulate("C5q", sc).XS)
+
+
+def test_cli_datasheet_option_on_params_and_simulate(tmp_path):
+    f = tmp_path / "sheet.toml"
+    f.write_text('[datasheet]\nrated_flow = "12 L/min"\nnull_leakage = "0.3 L/min"\n'
+                 'f_90deg = "180 Hz"\nhysteresis = 3.0\nthreshold = 0.5\n')
+    run = CliRunner().invoke(main, ["params", "--datasheet", str(f)])
+    assert run.exit_code == 0, run.output
+    tagged = {ln.split()[0] for ln in run.output.splitlines() if "[datasheet]" in ln}
+    assert tagged == {"hf.w", "hf.c_r", "gains.gp", "gains.gq", "ehsv.w_sp",
+                      "ehsv.hysteresis", "ehsv.threshold"}
+    out = tmp_path / "sim"
+    run = CliRunner().invoke(main, ["simulate", "-m", "C5q", "--datasheet", str(f),
+                                    "--set", "numerics.t_end=0.02", "--no-plot", "--out",
+                                    str(out)])
+    assert run.exit_code == 0, run.output
+    assert (out / "c5q.csv").is_file()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('rated_flow = "4000 L/min"\n')
+    run = CliRunner().invoke(main, ["simulate", "-m", "C5q", "--datasheet", str(bad),
+                                    "--no-plot", "--out", str(tmp_path / "x")])
+    assert run.exit_code != 0 and "Traceback" not in run.output
+    assert "datasheet.rated_flow" in run.output and "reachable" in run.output
