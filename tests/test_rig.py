@@ -13,6 +13,8 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from servovalve.params import EHSV, Fluid, HFGeometry, ParameterError
 from servovalve.rig import RigSettings, run_rig
@@ -92,6 +94,31 @@ def test_rated_flow_of_the_other_models_follows_their_laws(name):
     assert r["rated_flow"] == pytest.approx(ref, rel=3e-4)
     assert r["symmetry"] == pytest.approx(1.0, abs=1e-9)
     assert abs(r["null_bias"]) < 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# The engine: the flow at an imposed load pressure is the model's own static law inverted
+# --------------------------------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(name=st.sampled_from(["HF", "SQ", "A", "C2", "C5", "C5q", "linear"]),
+       xs=st.floats(-5e-4, 5e-4), p=st.floats(-0.9, 0.9), psr=st.floats(2e6, 3e7))
+def test_flow_at_p12_inverts_the_static_solver(name, xs, p, psr):
+    from servovalve.rig.engine import flow_at_p12
+    from servovalve.valves.registry import get_model
+
+    m = get_model(name)
+    v = Valve.from_hf()
+    q, flag = flow_at_p12(m, np.array([xs]), np.array([p * psr]), psr, v)
+    if flag[0] != 0:  # a port below the cavitation floor: the static solver clips there
+        assert flag[0] == 1
+        return
+    p12, f2 = m.steady_p12(np.array([xs]), q, np.array([psr]), v)
+    if f2[0] != 0:
+        return
+    # both solve the same continuity: agreement to the solvers' tolerances
+    assert p12[0] == pytest.approx(p * psr, abs=1e-6 * psr)
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,9 +230,9 @@ def test_leakage_refused_for_models_without_a_supply_to_return_path():
 
 
 def test_hysteresis_and_threshold_widths():
-    # the EHSV table's widths (ehsv.hysteresis, ehsv.threshold): after a reversal the current must move by
-    # the threshold before the spool moves; a slow full cycle shows the sum of both widths as
-    # its loop. The triangle's own dynamic widening is 8/(period·ωSP) = 0.021 %.
+    # the EHSV table's widths (ehsv.hysteresis, ehsv.threshold): after a reversal the current
+    # must move by the threshold before the spool moves; a slow full cycle shows the sum of
+    # both widths as its loop. The triangle's own dynamic widening is 8/(period·ωSP) = 0.021 %.
     e = EHSV(hysteresis=2.0, threshold=0.5)
     r = run_rig("HF", ehsv=e, tests="no_load,threshold")
     lag = 8 / (RigSettings().cycle_period * E0.w_sp) * 100

@@ -6,12 +6,12 @@ Registered on the ``servovalve`` group at the end of :mod:`servovalve.cli`. Thin
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
 
 from .cli import (
+    FiniteFloat,
     cli_errors,
     datasheet_option,
     force_option,
@@ -41,8 +41,10 @@ EXIT_LIMITS_FAILED = 3
               metavar="LIMITS.toml",
               help="Acceptance limits ([limits] name = {min=..., max=...}); pass/fail per "
                    f"limit, exit status {EXIT_LIMITS_FAILED} if any fails.")
-@click.option("--rated-dp", type=float, default=None, metavar="PA",
-              help="Valve drop of the no-load flow test [Pa] (default 7e6, 70 bar).")
+@click.option("--rated-dp", type=FiniteFloat(lo=0.0, lo_open=True, unit="Pa", check="psr"),
+              default=None, metavar="PA",
+              help="Valve drop of the no-load flow and threshold tests, SI or with a unit "
+                   "(default 7e6 Pa = \"70 bar\").")
 @click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
 @click.option("--out", "out", type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
               required=True, help="Output folder (one run per folder).")
@@ -69,8 +71,6 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
     valve = sc.valve(gains)
     ehsv = valve.ehsv or sc.ehsv
     kw = {} if rated_dp is None else {"rated_dp": rated_dp}
-    if rated_dp is not None and not (math.isfinite(rated_dp) and rated_dp > 0):
-        raise click.BadParameter(f"{rated_dp!r} Pa must be > 0", param_hint="--rated-dp")
     settings = RigSettings(psr=float(sc.supply.psr_nom), **kw)
     folder = _open_out(out, "rig", force)
     res = run_rig(m, valve=valve, ehsv=ehsv, tests=None if tests.strip().lower() == "all"

@@ -92,13 +92,33 @@ def fig_threshold(res):
     plt = _plt()
     c = res.outcomes["threshold"].curves
     imax = res.imax
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    ax.plot(c["current_a"] / imax * 100, c["flow_m3s"] * LPM, lw=1.0)
+    i, q = c["current_a"] / imax * 100, c["flow_m3s"] * LPM
+    th = _q(res, "threshold")
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 4.8))
+    ax.plot(i, q, lw=1.0)
     ax.set_xlabel(_pct_label(res))
     ax.set_ylabel("no-load flow [L/min]")
-    ax.set_title(_title(res, f"threshold: small reversals, threshold "
-                             f"{_q(res, 'threshold'):.3g} %"))
+    ax.set_title(_title(res, f"threshold: small reversals, threshold {th:.3g} %"))
     ax.grid(alpha=0.3)
+    # zoom on the last reversal at the top of the cycle
+    k = int(np.argmax(i[i.size // 2:])) + i.size // 2
+    width = max(4 * th if math.isfinite(th) else 0.0, 0.2)
+    sel = (np.arange(i.size) >= k) & (i >= i[k] - width)
+    stop = np.nonzero(~sel[k:])[0]
+    end = k + (stop[0] if stop.size else i.size - k)
+    j0 = max(k - (end - k), 0)
+    az.plot(i[j0:k + 1], q[j0:k + 1], color="tab:blue", lw=1.2, label="current rising")
+    az.plot(i[k:end], q[k:end], color="tab:red", lw=1.2, ls="--", label="after the reversal")
+    if math.isfinite(th) and th > 0:
+        az.axvspan(i[k] - th, i[k], color="0.85", label=f"threshold {th:.3g} %")
+    az.set_xlim(i[k] - width, i[k] + 0.1 * width)
+    lo, hi = np.nanmin(q[j0:end]), np.nanmax(q[j0:end])
+    az.set_ylim(lo - 0.05 * (hi - lo + 1e-12), hi + 0.05 * (hi - lo + 1e-12))
+    az.set_xlabel(_pct_label(res))
+    az.set_ylabel("no-load flow [L/min]")
+    az.set_title("the reversal at the top, magnified")
+    az.legend(fontsize=8, loc="lower right")
+    az.grid(alpha=0.3)
     fig.tight_layout()
     return fig
 
