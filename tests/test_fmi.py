@@ -361,8 +361,13 @@ def test_bench_interface_units_and_variability(fmus):
 
 def test_unit_definitions_give_si_base_units(fmus):
     root = _md(fmus["hf_bench"])
-    units = {u.get("name"): {k: int(v) for k, v in u.find("BaseUnit").attrib.items()}
+    units = {u.get("name"): {k: int(v) for k, v in u.find("BaseUnit").attrib.items()
+                             if k != "factor"}
              for u in root.find("UnitDefinitions")}
+    factors = {u.get("name"): float(u.find("BaseUnit").get("factor", "1"))
+               for u in root.find("UnitDefinitions")}
+    if "%" in units:  # the EHSV's hysteresis and threshold widths: 1 % = 0.01
+        assert units["%"] == {} and factors["%"] == 0.01
     # independent: the SI definitions of the derived units
     assert units["Pa"] == {"kg": 1, "m": -1, "s": -2}
     assert units["N"] == {"kg": 1, "m": 1, "s": -2}

@@ -185,6 +185,13 @@ class ValveRuntime(_Runtime):
             from ..bench.ehsv import ehsv_discrete
 
             e = sc.ehsv
+            if e.hysteresis or e.threshold or e.order != 3.0:
+                # this FMU's EHSV loop is the plain 3rd-order chain (fmi/_kernels.py)
+                raise ParameterError(
+                    "the valve FMU with valve_input = current runs the plain 3rd-order EHSV: "
+                    f"ehsv.hysteresis = {e.hysteresis:g} %, ehsv.threshold = {e.threshold:g} %"
+                    f", ehsv.order = {e.order:g} are not supported there (set 0, 0, 3, or use "
+                    "the bench FMU)")
             phi, gam = ehsv_discrete(e, self.dt)
             self.ehsv_consts = (np.ascontiguousarray(phi), np.ascontiguousarray(gam),
                                 e.tm_gain / e.imax, e.xs_bias / e.xs_max, e.imax, e.xs_stop)
