@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from ..params import InputWarning, ParameterError
+from ..params import EHSV, InputWarning, ParameterError
 from ..valves.registry import PRESSURE, Valve, ValveModel, get_model, model_names
 from . import layout as LY
-from .ehsv import ehsv_discrete
+from .ehsv import ehsv_rest_state, ehsv_values
 from .result import SIGNAL_INFO, Result
 from .scenario import Scenario, default_scenario
 from .stability import run_advisories
@@ -34,6 +34,11 @@ def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -
     if model.strategy.needs_gains:
         return scenario.valve(gains)
     return Valve(scenario.hf, scenario.fluid, scenario.supply)
+
+
+def run_ehsv(scenario: Scenario, valve: Valve) -> EHSV:
+    """The EHSV a run uses: the valve's own (a valve from a data sheet) or the scenario's."""
+    return valve.ehsv if valve.ehsv is not None else scenario.ehsv
 
 
 def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[float, float]:
@@ -62,7 +67,7 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
 
         g = valve.gains.kernel_args()
         psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
-        al, be, _ps = pressure_affine(model.code, scenario.ehsv.xs_stop, psr, *g)
+        al, be, _ps = pressure_affine(model.code, run_ehsv(scenario, valve).xs_stop, psr, *g)
         al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
         p_abs += 2.0 * abs(al) + 2.0 * max(be, be0) * j.area * v_abs
     else:
@@ -83,8 +88,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
             f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use a model with port "
             f"pressures ({', '.join(n for n in model_names() if get_model(n).strategy.has_ports)})"
         )
-    num, e, j, fl = scenario.numerics, scenario.ehsv, scenario.jack, valve.fluid
-    phi, gam = ehsv_discrete(e, num.dt)
+    num, e, j, fl = scenario.numerics, run_ehsv(scenario, valve), scenario.jack, valve.fluid
     g = valve.gains
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
@@ -100,8 +104,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "sq_dp0": SQ_DP0 * valve.supply.psr_nom,
         "sq_s0": math.sqrt(SQ_DP0 * valve.supply.psr_nom),
         "pr": valve.supply.pr, "beta": fl.beta,
-        "ga": scenario.controller.ga, "imax": e.imax, "xs_stop": e.xs_stop,
-        "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
+        "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
         "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
         "xj_max": j.xj_max, "v0": j.v0, "cj": j.cj, "fsj": j.fsj, "fdj": j.fdj,
@@ -109,10 +112,6 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
     }
-    for r in range(3):
-        for c in range(3):
-            v[f"phi{r}{c}"] = phi[r, c]
-        v[f"gam{r}"] = gam[r]
     return v
 
 
@@ -137,12 +136,13 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     """Equilibrium at rest at t = 0: spool at its static position, jack at XJ = 0, DXJ = 0."""
     from .kernel import empty_state
 
-    e = scenario.ehsv
+    e = run_ehsv(scenario, valve)
     st = empty_state()
     i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
-    xs0 = e.xs_max * (e.tm_gain * i0 / e.imax + e.xs_bias / e.xs_max)
-    xs0 = min(max(xs0, -e.xs_stop), e.xs_stop)
+    es = ehsv_rest_state(e, i0)
+    xs0 = float(es[2])
     st[LY.S.xs] = xs0
+    st[LY.S.i_hys], st[LY.S.i_thr] = es[3], es[4]
     st[LY.S.current] = i0
     psr0 = float(scenario.psr(0.0))
     strat = model.strategy
