@@ -132,3 +132,11 @@ def test_nearly_undamped_resonance_is_noted_and_an_ordinary_one_is_not():
     assert zeta < 0.005
     (msg,) = resolution_advisories("C5q", quiet)
     assert "nearly undamped" in msg and f"{2 * zeta / wh:.3g} s" in msg
+
+
+@settings(max_examples=20, deadline=None)
+@given(w=st.floats(200.0, 5000.0), zeta=st.floats(0.1, 1.5))
+def test_critical_gain_of_the_second_order_variant_matches_routh(w, zeta):
+    """2nd-order EHSV + integrating jack: s³ + 2ζω s² + ω² s + Kv ω², stable iff Kv < 2ζω."""
+    e = EHSV(order=2, w_2nd=w, zeta_2nd=zeta)
+    assert critical_velocity_gain(e) == pytest.approx(2 * zeta * w, rel=2e-3)

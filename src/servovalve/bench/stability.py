@@ -107,6 +107,7 @@ def critical_velocity_gain(ehsv) -> float:
     from .ehsv import ehsv_matrices
 
     poles = np.abs(np.linalg.eigvals(ehsv_matrices(ehsv)[0]))
+    poles = poles[poles > 0.0]  # the 2nd-order variant leaves its unused slot at the origin
     lo, hi = float(np.min(poles)) * 1e-6, float(np.max(poles))
     if _unstable(ehsv, lo):  # the EHSV alone is unstable (refused elsewhere)
         return 0.0
