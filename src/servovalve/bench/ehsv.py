@@ -133,18 +133,26 @@ def ehsv_step(c, cur, th, thd, xs, ih, it):
     (th, thd, xs, ih, it) at the end of the step. At zero widths both operators give ``cur``
     exactly, so the result equals the plain chain's bit for bit.
     """
-    # play operators as selects written so that a NaN current propagates to the state
+    # play operators as selects written so that a NaN current propagates to the state; a
+    # width of 0 (the default) skips them on a branch that is always predicted
     r = prm(c, "thr_r")  # threshold first: its width is then the coil-current increment
-    lo = cur - r
-    hi = cur + r
-    it = it if it > lo else lo
-    it = it if it < hi else hi
+    if r > 0.0:
+        lo = cur - r
+        hi = cur + r
+        it = it if it > lo else lo
+        it = it if it < hi else hi
+    else:
+        it = cur
     r = prm(c, "hys_r")
-    lo = it - r
-    hi = it + r
-    ih = ih if ih > lo else lo
-    ih = ih if ih < hi else hi
-    ie = it + HYS_MIX * (ih - it)
+    if r > 0.0:
+        lo = it - r
+        hi = it + r
+        ih = ih if ih > lo else lo
+        ih = ih if ih < hi else hi
+        ie = it + HYS_MIX * (ih - it)
+    else:
+        ih = it
+        ie = it
     u = prm(c, "k_tm") * ie + prm(c, "u_bias")
 
     # exact update over the step
