@@ -69,8 +69,9 @@ class EHAModel:
         ``theta`` [-], ``theta_dot`` [1/s] (torque motor), ``xs`` [m], ``xj`` [m],
         ``dxj`` [m/s], the formulation's state slots ``z0``..``z3`` (C5q: z0 = P12 [Pa]; HF
         and SQ: z0 = P1, z1 = P2 [Pa], z2, z3 = their void volumes [m^3]; unused slots stay 0),
-        and the values of the last step: ``p12``, ``p1``, ``p2`` [Pa], ``qj`` [m^3/s] and
-        ``current`` [A].
+        the values of the last step: ``p12``, ``p1``, ``p2`` [Pa], ``qj`` [m^3/s] and
+        ``current`` [A], and the EHSV's threshold and hysteresis play states ``i_hys``,
+        ``i_thr`` [A] (equal to the current when their widths are 0).
     outputs : tuple of str
         ``xj``, ``dxj``, ``xs``, ``p12``, ``qj``, ``current``, and the port pressures ``p1``,
         ``p2`` for the models that have them (HF). A model without port pressures (C5q, the
