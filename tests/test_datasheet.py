@@ -207,3 +207,15 @@ def test_cli_datasheet_option_on_params_and_simulate(tmp_path):
                                     "--no-plot", "--out", str(tmp_path / "x")])
     assert run.exit_code != 0 and "Traceback" not in run.output
     assert "datasheet.rated_flow" in run.output and "reachable" in run.output
+
+
+def test_a_stated_lap_is_applied_before_the_leakage_is_met():
+    """An overlap throttles the null leakage, so the same leakage needs a wider clearance than
+    the critical-centre valve; both valves meet the sheet."""
+    base = derive(DataSheet(rated_flow="10 L/min", null_leakage="0.1 L/min"))
+    lapped = derive(DataSheet(rated_flow="10 L/min", null_leakage="0.1 L/min", lap="1 um"))
+    assert lapped.hf.laps == (1e-6,) * 4
+    assert lapped.hf.c_r > base.hf.c_r
+    for d in (base, lapped):
+        assert null_leakage(d.hf, Fluid(), Supply(), d.ehsv) == pytest.approx(0.1 * LPM, 1e-6)
+        assert rated_flow(d.hf, Fluid(), d.ehsv) == pytest.approx(10 * LPM, rel=1e-6)
