@@ -16,6 +16,7 @@ from .cli import (
     _open_out,
     _scenario,
     cli_errors,
+    datasheet_option,
     force_option,
     gains_option,
     headless_pyplot,
@@ -120,6 +121,7 @@ def _jsonable(x):
 @click.option("--model", "-m", "model", default="C5q", show_default=True,
               help="Valve model (linear, A, C1, C2, C3, C5, C5q, SQ, HF).")
 @scenario_option
+@datasheet_option
 @set_option
 @gains_option
 @click.option("--xj", type=FiniteFloat(unit="m"), default=0.0, show_default=True,
@@ -143,8 +145,8 @@ def _jsonable(x):
 @out_option(default="linear")
 @force_option
 @cli_errors
-def linearize_cmd(model, scenario_file, sets, gains, xj, load, psr, dry_friction, dry_velocity,
-                  fmin, fmax, plot, out, force):
+def linearize_cmd(model, scenario_file, datasheet_file, sets, gains, xj, load, psr, dry_friction,
+                  dry_velocity, fmin, fmax, plot, out, force):
     """Small-signal model of the EHSV, EHSV + valve and the position loop around an operating
     point (XJ, load, PSR): prints the valve coefficients, the hydraulic natural frequency and
     damping, gain and phase margins, closed-loop bandwidth and poles; writes DIR/linear.json,
@@ -162,7 +164,7 @@ def linearize_cmd(model, scenario_file, sets, gains, xj, load, psr, dry_friction
     if dry_friction == "equivalent" and dry_velocity is None:
         raise click.BadParameter("--dry-friction equivalent needs --dry-velocity V [m/s]",
                                  param_hint="--dry-velocity")
-    sc = _scenario(scenario_file, sets=sets)
+    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     lin = linearize(model, sc, xj=xj, fr=load, psr=psr, gains=gains, dry_friction=dry_friction,
                     dry_velocity=dry_velocity)
     text = summary_text(lin)
