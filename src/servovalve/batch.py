@@ -380,3 +380,74 @@ def _initial_value(first_row: np.ndarray, name: str) -> float:
     if name == "E":
         return first_row[_FIRST_COL["com"]] - first_row[_FIRST_COL["xj"]]
     return first_row[_FIRST_COL[_KCOL[name]]]
+
+
+def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],
+                 record: Sequence[str], *, rec_every: int = 1, threads: int | None = 1,
+                 gains: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Variants of one scenario (same profiles, dt and length; any parameters) side by side
+    in lanes, in one compiled call, with their records as one array.
+
+    The lean path of :func:`simulate_batch` for callers that evaluate many nearby points (the
+    base run and the finite-difference neighbours of a Jacobian): no feature accumulators,
+    no per-run dictionaries, and no warm-up call (the first call compiles or loads the kernel).
+
+    Parameters
+    ----------
+    model : str or ValveModel
+        One model for every run.
+    scenarios : sequence of Scenario
+        The variants; they must share profiles, ``numerics.dt`` and ``n_steps``.
+    record : sequence of str
+        Signals to record (names of :data:`BATCH_SIGNALS`).
+    rec_every : int
+        Record every this many steps (row j is the state at t = j·rec_every·dt; row 0 the
+        initial state).
+    threads : int, optional
+        Numba threads (default 1; ``None``: all cores).
+    gains : {"analytic", "fit"}, optional
+        Simplified-model gains (default: each scenario's).
+
+    Returns
+    -------
+    rec : ndarray (n_runs, n_steps // rec_every + 1, len(record))
+        Records [SI]; meaningless for a failed run.
+    status : ndarray of int
+        Kernel status per run (0 ok).
+    t_fail : ndarray
+        Time of the first bad step [s] (NaN if none).
+    wall : float
+        Wall time of the compiled call [s].
+    """
+    names, sel = _record_rows(record)
+    if not isinstance(rec_every, int) or rec_every < 1:
+        raise ParameterError(f"rec_every = {rec_every!r} must be a whole number >= 1")
+    prep = [prepare_run(model, sc, gains) for sc in scenarios]
+    if not prep:
+        raise ParameterError("run_variants: no scenario given")
+    kind, n_steps, _re, dt, *_prof = prep[0].key
+    k0 = (kind, n_steps, dt, prep[0].key[4], prep[0].key[5])
+    for i, p in enumerate(prep):
+        if (p.key[0], p.key[1], p.key[3], p.key[4], p.key[5]) != k0:
+            raise ParameterError(f"run_variants: scenario {i} differs from scenario 0 in its "
+                                 "profiles, numerics.dt or length (or model kernel)")
+    nr = len(prep)
+    n_rec = n_steps // rec_every + 1
+    prm2 = np.ascontiguousarray(np.stack([p.prm for p in prep]))
+    states = np.ascontiguousarray(np.stack([p.state for p in prep]))
+    rec = np.empty((nr, n_rec, sel.size))
+    fspec = np.zeros((0, 4), dtype=np.int64)
+    fband = np.zeros(0)
+    facc = np.zeros((nr, 0))
+    st = np.zeros((nr, K.N_STATS))
+    with numba_threads(threads):
+        t0 = time.perf_counter()
+        K.RUN_LANES[kind](K.LANES, prm2, *prep[0].profiles, states, n_steps, rec_every, sel,
+                          rec, fspec, fband, facc, st)
+        wall = time.perf_counter() - t0
+    for r, p in enumerate(prep):
+        for c, name in enumerate(names):
+            rec[r, 0, c] = _initial_value(p.first_row, name)
+    status = st[:, 0].astype(np.int64)
+    t_fail = np.where(status != K.STATUS_OK, (st[:, 1] + 1) * dt, np.nan)
+    return rec, status, t_fail, wall

@@ -1054,3 +1054,7 @@ def fmu(model, scenario_file, sets, component, valve_input, gains, out):
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+from .cli_fit import fit as _fit  # noqa: E402
+
+main.add_command(_fit)
