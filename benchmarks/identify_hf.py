@@ -43,13 +43,18 @@ def main() -> None:
     paper = default_scenario()
     sine = sine_scenario(paper)
     hf = {s.name: simulate("HF", s, record_dt=1e-4) for s in (paper, sine)}
-    free = ["gains.gp", "gains.gq"]
     fits = {}
-    for sig in (["xj"], ["xj", "p12"]):
+    # (label, record fitted, free parameters, signals)
+    plan = [("GP, GQ to XJ", "paper", ["gains.gp", "gains.gq"], ["xj"]),
+            ("GP, GQ to XJ and P12", "paper", ["gains.gp", "gains.gq"], ["xj", "p12"]),
+            ("GQ to XJ and P12", "paper", ["gains.gq"], ["xj", "p12"]),
+            ("GQ to XJ and P12, sine run", "sine", ["gains.gq"], ["xj", "p12"])]
+    for label, on, free, sig in plan:
         t0 = time.perf_counter()
-        f = identify(hf["paper"], model="C5q", free=free, signals=sig, starts=4, seed=0)
-        fits[",".join(sig)] = f
-        print(f"time-domain fit to HF paper run, signals {sig}: {time.perf_counter() - t0:.1f} s, "
+        f = identify(hf[on], model="C5q", free=free, signals=sig, starts=4, seed=0,
+                     inputs="hold")
+        fits[label] = f
+        print(f"time-domain fit ({label}) to the HF {on} run: {time.perf_counter() - t0:.1f} s, "
               f"status {f.status}")
         for p in f.parameters:
             print(f"   {p.name} = {f.values[p.name]:.5g} {p.unit}, 95 % {f.ci[p.name][0]:.4g} .. "
@@ -61,8 +66,8 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|")
     rows = [("analytic (Merritt)", "analytic", {}), ("static-map fit", "fit", {})]
     for key, f in fits.items():
-        rows.append((f"time-domain fit ({key})", "analytic",
-                     {"gains": {"gp": f.values["gains.gp"], "gq": f.values["gains.gq"]}}))
+        rows.append((f"time-domain fit: {key}", "analytic",
+                     {"gains": {k.split(".")[1]: v for k, v in f.values.items()}}))
     for label, mode, over in rows:
         errs = []
         for s in (paper, sine):
@@ -72,7 +77,7 @@ def main() -> None:
         g = sc.valve().gains
         print(f"| {label} | {g.gp:.4g} | {g.gq:.4g} | {errs[0]:.4f} | {errs[1]:.4f} |")
     if args.out:
-        fits["xj,p12"].write(args.out, force=True)
+        fits["GP, GQ to XJ and P12"].write(args.out, force=True)
 
     # cost of a 5-parameter fit: C5q data with noise, 1 s at dt = 1e-5 s, one core
     truth = paper.updated({"jack": {"mass": 12.0, "cj": 1300.0, "fdj": 250.0},
@@ -85,7 +90,7 @@ def main() -> None:
     free5 = ["jack.mass", "jack.cj", "jack.fdj", "gains.gq", "ehsv.w_sp"]
     for starts in (1, 4):
         t0 = time.perf_counter()
-        f = identify(df, model="C5q", free=free5, starts=starts, threads=1)
+        f = identify(df, model="C5q", free=free5, starts=starts, threads=1, inputs="hold")
         wall = time.perf_counter() - t0
         print(f"5-parameter fit, 1 s at dt = 1e-5 s, {starts} start(s): {wall:.2f} s wall "
               f"({f.n_evaluations} lane-batched evaluations, {f.n_runs} runs, compiled loops "

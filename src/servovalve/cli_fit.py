@@ -79,8 +79,9 @@ def _names(ctx, param, value) -> list[str] | None:
               help="Measured inputs between samples: interpolated linearly, or each value held "
                    "until the next sample (exact for step inputs recorded at their sample "
                    "times).")
-@click.option("--starts", type=click.IntRange(min=1), default=4, show_default=True,
-              help="Starting points: the scenario's values, then seeded random ones.")
+@click.option("--starts", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Starting points: the scenario's values, then seeded random ones (each "
+                   "costs about as much as the first).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random starts.")
 @click.option("--spread", type=FiniteFloat(lo=0.0, lo_open=True, hi=10.0), default=1.0,
               show_default=True,

@@ -370,7 +370,7 @@ class _Evaluator:
 def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = (), *,
              scenario=None, signals: list[str] | None = None,
              weights: dict[str, float] | None = None, normalise: str = "auto",
-             noise: dict[str, float] | None = None, starts: int = 4, seed: int | None = 0,
+             noise: dict[str, float] | None = None, starts: int = 1, seed: int | None = 0,
              spread: float = 1.0, dt: float | None = None, fd_step: float = 1e-3,
              max_nfev: int | None = None, threads: int | None = 1, inputs: str = "linear"):
     """Fit free parameters of a model to a measured record (time domain, least squares).
@@ -400,7 +400,8 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
     noise : dict, optional
         Known noise standard deviation per signal [its unit], instead of the estimate.
     starts : int
-        Number of starting points: the scenario's values, then seeded random points.
+        Number of starting points: the scenario's values, then seeded random points (each
+        start costs about as much as the first; 1, the default, starts from the scenario).
     seed : int, optional
         Seed of the random starting points.
     spread : float
@@ -479,6 +480,14 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
                        f"({runs[0]['refused']}); check the scenario and the free parameters' "
                        "start values")
     best = min(ok, key=lambda r: r["cost"])
+    conv = [r for r in ok if r["status"] > 0]
+    if best["status"] <= 0 and conv:
+        # an unconverged start only a statistically meaningless amount lower than a converged
+        # one (1e-3 of the residual variance, in cost units) does not make the fit unconverged
+        bc = min(conv, key=lambda r: r["cost"])
+        dof = max(ev.meas.size - len(prob.params), 1)
+        if bc["cost"] - best["cost"] <= 1e-3 * 2.0 * bc["cost"] / dof:
+            best = bc
     r, jmat = ev.evaluate(best["u"])
     (y_list, recs) = ev.run([best["u"]], keep_record=True)
     y = y_list[0][0]
