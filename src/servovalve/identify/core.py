@@ -145,9 +145,9 @@ def prepare(data: Any, model: str, free: list[str], scenario=None, signals=None,
     n_steps = max(1, math.ceil(t_last / step - 1e-9))
     over = {"dt": step, "t_end": n_steps * step, "record_dt": step}
     try:
+        # replace() validates the measured inputs against the scenario's bounds
         sc = dataclasses.replace(sc.updated(numerics=over), **_profiles(meas, com, inputs),
                                  name="fitted" if sc.name in ("custom", "paper") else sc.name)
-        sc.__post_init__()  # the data's inputs checked against the scenario's bounds
     except ParameterError as exc:
         raise FitError(f"{meas.source}: the measured inputs cannot drive the bench: {exc}"
                        ) from None
@@ -237,6 +237,7 @@ class _Evaluator:
         self.max_cost = 1.0
         self.wall = 0.0
         self.kernel_wall = 0.0
+        self.dead_columns: list[str] = []
         self.meas = np.concatenate([prob.meas.outputs[c] for c in prob.columns])
         self.scale = np.concatenate([np.full(prob.meas.n, prob.weights[c] / prob.sigma[c])
                                      for c in prob.columns])
@@ -367,6 +368,22 @@ class _Evaluator:
         return out
 
 
+def _search(ev: _Evaluator, u0: np.ndarray, lo: np.ndarray, hi: np.ndarray, nfev: int,
+            npar: int):
+    """One trust-region-reflective least-squares search from ``u0`` inside [lo, hi]."""
+    from scipy.optimize import least_squares
+
+    def fun(u):
+        return ev.evaluate(u)[0]
+
+    def jac(u):
+        r, jj = ev.evaluate(u)  # computed with the residual, in the same lane call
+        return jj if jj is not None else np.zeros((r.size, npar))
+
+    return least_squares(fun, u0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+                         ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=nfev)
+
+
 def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = (), *,
              scenario=None, signals: list[str] | None = None,
              weights: dict[str, float] | None = None, normalise: str = "auto",
@@ -430,8 +447,6 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
     FitError
         Bad data, parameters, or a model run that fails at every starting point.
     """
-    from scipy.optimize import least_squares
-
     from .result import FitResult, analyse
 
     t_start = time.perf_counter()
@@ -462,15 +477,7 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
             runs.append({"start": i, "u0": u0, "refused": ev.last_failure})
             continue
 
-        def fun(u):
-            return ev.evaluate(u)[0]
-
-        def jac(u):
-            r, jj = ev.evaluate(u)
-            return jj if jj is not None else np.zeros((r.size, npar))
-
-        sol = least_squares(fun, u0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-                            ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=nfev)
+        sol = _search(ev, u0, lo, hi, nfev, npar)
         runs.append({"start": i, "u0": u0, "u": sol.x, "cost": float(sol.cost),
                      "status": int(sol.status), "message": str(sol.message),
                      "nfev": int(sol.nfev)})
@@ -480,14 +487,14 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
                        f"({runs[0]['refused']}); check the scenario and the free parameters' "
                        "start values")
     best = min(ok, key=lambda r: r["cost"])
-    conv = [r for r in ok if r["status"] > 0]
-    if best["status"] <= 0 and conv:
-        # an unconverged start only a statistically meaningless amount lower than a converged
-        # one (1e-3 of the residual variance, in cost units) does not make the fit unconverged
-        bc = min(conv, key=lambda r: r["cost"])
-        dof = max(ev.meas.size - len(prob.params), 1)
-        if bc["cost"] - best["cost"] <= 1e-3 * 2.0 * bc["cost"] / dof:
-            best = bc
+    if best["status"] <= 0:
+        # the lowest point was reached by a search that ran out of evaluations: continue the
+        # search from there once, with a fresh budget
+        sol = _search(ev, best["u"], lo, hi, nfev, npar)
+        if sol.cost <= best["cost"]:
+            best.update(u=sol.x, cost=float(sol.cost), status=int(sol.status),
+                        message=f"continued from its end point: {sol.message}",
+                        nfev=best["nfev"] + int(sol.nfev))
     r, jmat = ev.evaluate(best["u"])
     (y_list, recs) = ev.run([best["u"]], keep_record=True)
     y = y_list[0][0]

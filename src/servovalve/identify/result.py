@@ -344,8 +344,13 @@ def analyse(cls, prob, ev, runs, best, r, jac, y, record, y_start, wall) -> FitR
     colnorm = np.linalg.norm(jac, axis=0)
     dead = colnorm <= 1e-12 * max(colnorm.max(), 1e-300)
     for j in np.flatnonzero(dead):
-        warns.append(f"{params[j].name} has no effect on the fitted signals (zero sensitivity): "
-                     "it cannot be identified from these data")
+        if params[j].name in ev.dead_columns:
+            warns.append(f"{params[j].name}: the runs of its finite differences failed on both "
+                         f"sides ({ev.last_failure}): its sensitivity is unknown and it cannot be "
+                         "identified here")
+        else:
+            warns.append(f"{params[j].name} has no effect on the fitted signals (zero "
+                         "sensitivity): it cannot be identified from these data")
     alive = np.flatnonzero(~dead)
     sv_n = np.array([])
     if alive.size:
