@@ -71,7 +71,7 @@ def clean():
 def test_intervals_cover_the_true_values_in_at_least_90_percent_of_seeded_trials(clean):
     """Data from the model itself with seeded Gaussian noise on XJ and P12; the fit starts away
     from the truth. A correct 95 % interval contains the truth in 95 % of trials; over 60
-    trials fewer than 54 hits (90 %) would happen by chance with probability 2 %, so this is a
+    trials fewer than 54 hits (90 %) would happen by chance with probability 3 %, so this is a
     real check of the interval formula (and of the noise estimate behind the weights)."""
     truth = {"jack.mass": 10.0, "jack.cj": 1000.0, "jack.fdj": 200.0}
     start = BASE.updated(jack={"mass": 8.0, "cj": 1400.0, "fdj": 150.0})
