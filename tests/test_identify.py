@@ -371,3 +371,24 @@ def test_cli_fit_end_to_end(clean, tmp_path):
                                 str(tmp_path / "out5")])
     assert res5.exit_code == 1 and "jack has no parameter 'weight'" in res5.output
     assert "Traceback" not in res5.output
+
+
+def test_a_record_with_the_current_instead_of_the_command():
+    """Without com_m the command is rebuilt from the current, com = XJ + i/GA: exact when the
+    model follows the record, up to the one step of travel by which the controller's position
+    lags (v·dt = 0.28 m/s × 2e-4 s = 56 µm at full speed, i.e. 80 µA of 10 mA)."""
+    com, fr, psr = step_inputs()
+    sc = dataclasses.replace(BASE.updated(numerics={"t_end": T_END, "record_dt": DT}),
+                             com=com, fr=fr, psr=psr)
+    r = simulate("C5q", sc)
+    idx = np.round(TS / DT).astype(int)
+    d = pd.DataFrame({"t_s": TS, "i_a": r.I[idx], "fr_n": fr(TS), "psr_pa": psr(TS),
+                      "xj_m": r.XJ[idx]})
+    f = identify(d, model="C5q", free=["gains.gq"], scenario=BASE, starts=1, inputs="hold")
+    assert any("rebuilt from the measured current" in n for n in f.notes)
+    assert f.values["gains.gq"] == pytest.approx(BASE.valve().gains.gq, rel=0.02)
+    with pytest.raises(FitError, match="controller.ga cannot be fitted"):
+        identify(d, model="C5q", free=["controller.ga"], scenario=BASE)
+    with pytest.raises(FitError, match="needs the measured position"):
+        identify(d.assign(dxj_m_s=0.0).drop(columns="xj_m"), model="C5q", free=["gains.gq"],
+                 scenario=BASE)
