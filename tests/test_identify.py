@@ -392,3 +392,18 @@ def test_a_record_with_the_current_instead_of_the_command():
     with pytest.raises(FitError, match="needs the measured position"):
         identify(d.assign(dxj_m_s=0.0).drop(columns="xj_m"), model="C5q", free=["gains.gq"],
                  scenario=BASE)
+
+
+def test_weights_and_known_noise(clean):
+    d = clean[["t_s", "com_m", "fr_n", "psr_pa", "xj_m", "p12_pa"]]
+    f = identify(d, model="C5q", free=["jack.mass"], scenario=BASE, inputs="hold",
+                 noise={"xj": 1e-5, "p12_pa": 1e5}, weights={"p12": 0.5})
+    assert f.sigma == {"xj_m": 1e-5, "p12_pa": 1e5}
+    assert f.weights == {"xj_m": 1.0, "p12_pa": 0.5}
+    with pytest.raises(FitError, match="weight of p12_pa"):
+        identify(d, free=["jack.mass"], scenario=BASE, weights={"p12": 0.0})
+    with pytest.raises(FitError, match="not fitted"):
+        identify(d, free=["jack.mass"], scenario=BASE, signals=["xj"], weights={"p12": 1.0})
+    res = CliRunner().invoke(main, ["fit", "x.csv", "--free", "jack.mass", "--weights", "xj",
+                                    "--out", "o"])
+    assert res.exit_code == 2 and "expected SIGNAL=NUMBER" in res.output
