@@ -47,8 +47,8 @@ def test_supply_beyond_the_oil_model_is_refused_naming_it():
 
 
 def test_cavitation_floor_above_return_is_refused():
-    with pytest.raises(ParameterError, match=r"fluid\.pvap"):
-        default_scenario().updated(fluid={"pvap": 1e6})
+    with pytest.raises(ParameterError, match=r"fluid\.p_cav"):
+        default_scenario().updated(fluid={"p_cav": 1e5})
 
 
 def test_a_step_that_cannot_resolve_the_motion_is_reported():

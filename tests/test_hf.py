@@ -344,37 +344,114 @@ def test_static_leakage_lowers_the_pressure_gain():
 
 
 # --------------------------------------------------------------------------------------------
-# Dynamic form
+# Dynamic form: the bench's port update (servovalve.formulations.hf over .ports)
 # --------------------------------------------------------------------------------------------
+#
+# The reference for every step is the chamber continuity V/β·(P' − P) = Δt·(Q_valve − A·v' −
+# CLk·P12') per port, with the edge flows of the static law above (hf.port_flows), evaluated
+# here from the pressures, not from the formulation's code.
+
+A_J = 1e-3  # piston area of the default jack [m^2]: piston flow qp = A_J·v
 
 
-@pytest.mark.parametrize("args", [ARGS, ARGS_LK], ids=["clk0", "clk1e-12"])
-@pytest.mark.parametrize("xs, qj", [(0.0, 0.0), (3e-6, 0.0), (1e-4, 3e-5), (-2e-4, -5e-5),
-                                    (5e-4, 1e-4)])
-def test_port_derivatives_vanish_at_static_solution(args, xs, qj):
-    # symmetric jack moving steadily: q1_piston = q2_piston = QJ
-    p1, p2, flag = hf.static_solve(xs, qj, PS, PR, args)
-    assert flag == 0
-    d1, d2 = hf.port_derivatives(xs, p1, p2, PS, PR, qj, qj, V0, V0, BETA, args)
-    # scale: the rate one edge's flow would give, beta/V Q_edge
-    q_s1, q_1r, q_s2, q_2r = hf.port_flows(xs, p1, p2, PS, PR, args)
-    scale = BETA / V0 * (abs(q_s1) + abs(q_1r) + abs(q_s2) + abs(q_2r) + 1e-12)
-    assert abs(d1) < 1e-9 * scale and abs(d2) < 1e-9 * scale
+def _bench(dt=DT, clk=0.0, void=True, cav=True):
+    """Packed constants of an HF run (jack at mid-stroke: both chambers hold V0)."""
+    from servovalve.bench import run as R
+    from servovalve.bench.scenario import default_scenario
+    from servovalve.valves.registry import get_model
+
+    sc = default_scenario().updated(
+        numerics={"dt": dt, "record_dt": dt, "cavitation": cav, "cavitation_void": void},
+        hf={"clk": clk})
+    assert sc.jack.v0 == V0 and sc.fluid.beta == BETA and sc.jack.a1 == sc.jack.a2 == A_J
+    m = get_model("HF")
+    return tuple(float(x) for x in R.pack(m, sc, R.run_valve(m, sc)))
 
 
-def _run(xs, p1, p2, n, dt=DT, args=ARGS, qp=0.0, cav=True):
-    out = np.empty((n, 3))
+_C = {}
+
+
+def _consts(**kw):
+    key = tuple(sorted(kw.items()))
+    if key not in _C:
+        _C[key] = _bench(**kw)
+    return _C[key]
+
+
+def _port_step(c, xs, z, v, newton=False):
+    """One bench step of the ports at spool position ``xs`` and piston speed ``v`` [m/s]
+    (the kernel's loop with the jack speed given): new slots and the reported QJ."""
+    from servovalve.formulations import hf as FH
+
+    zi = z
+    for _ in range(FH.MAXIT_NEWTON if newton else FH.MAXIT):
+        _a, _b, _d, _lo, _hi, aux = FH.linearize(c, xs, PSR, 0.0, z, zi, v)
+        fin = FH.finish_newton if newton else FH.finish
+        zi, _p12, _p1, _p2, qj, res = fin(c, aux, v, xs, PSR, 0.0, z, zi)
+        if res <= FH.tolerance(c, PSR):
+            break
+    return zi, qj, res
+
+
+def _run(xs, p1, p2, n, dt=DT, qp=0.0, newton=False, **kw):
+    """``n`` port steps from (p1, p2) with piston flow ``qp`` = A·v held: (P1, P2, QJ, Vv1, Vv2)
+    after each step."""
+    c = _consts(dt=dt, **kw)
+    z = (p1, p2, 0.0, 0.0)
+    out = np.empty((n, 5))
     for k in range(n):
-        p1, p2, qj = hf.implicit_port_step(xs(k * dt + dt) if callable(xs) else xs, p1, p2, PS,
-                                           PR, qp, qp, V0, V0, BETA, dt, args, cav)
-        out[k] = p1, p2, qj
+        x = xs(k * dt + dt) if callable(xs) else xs
+        z, qj, _res = _port_step(c, x, z, qp / A_J, newton)
+        out[k] = z[0], z[1], qj, z[2], z[3]
     return out
 
 
+def _continuity_error(xs, old, new, qp, dt, clk=0.0):
+    """|V/β·(P' − P) − Δt·(net inflow at P')| per port, relative to the terms, with the edge
+    flows linearised about the start of the step (the linearly implicit scheme)."""
+    args = hf.hf_args(GEOM.replace(clk=clk), FLUID)
+    law = args[:6]
+    (p1, p2), (n1, n2) = old, new
+    g = [hf.edge_flow_g(h, dp, *law) for h, dp in
+         ((xs, PS - p1), (-xs, p1 - PR), (-xs, PS - p2), (xs, p2 - PR))]
+    q1 = g[0][0] - g[1][0] - (g[0][1] + g[1][1]) * (n1 - p1)
+    q2 = g[2][0] - g[3][0] - (g[2][1] + g[3][1]) * (n2 - p2)
+    leak = clk * (n1 - n2)
+    errs = []
+    for stored, inflow, terms in (
+            (V0 / BETA * (n1 - p1), dt * (q1 - qp - leak),
+             V0 / BETA * (abs(n1) + abs(p1)) + dt * (abs(g[0][0]) + abs(g[1][0]) + abs(qp))),
+            (V0 / BETA * (n2 - p2), dt * (q2 + qp + leak),
+             V0 / BETA * (abs(n2) + abs(p2)) + dt * (abs(g[2][0]) + abs(g[3][0]) + abs(qp)))):
+        errs.append(abs(stored - inflow) / terms)
+    return max(errs)
+
+
+@pytest.mark.parametrize("clk", [0.0, 1e-12], ids=["clk0", "clk1e-12"])
+@pytest.mark.parametrize("xs, qj", [(0.0, 0.0), (3e-6, 0.0), (1e-4, 3e-5), (-2e-4, -5e-5),
+                                    (5e-4, 1e-4)])
+@pytest.mark.parametrize("newton", [False, True], ids=["linimp", "newton"])
+def test_static_solution_is_a_fixed_point_of_the_port_step(clk, xs, qj, newton):
+    # symmetric jack moving steadily (piston flow QJ into chamber 2, out of chamber 1): at the
+    # static solution every port's net inflow is zero, V/β·dP/dt = 0, so a step must not move
+    # the ports, and the reported QJ is the static one
+    args = hf.hf_args(GEOM.replace(clk=clk), FLUID)
+    p1, p2, flag = hf.static_solve(xs, qj, PS, PR, args)
+    assert flag == 0
+    q_s1, q_1r, q_s2, q_2r = hf.port_flows(xs, p1, p2, PS, PR, args)
+    # scale: the pressure change one edge's flow would give in a step, dt·β/V·Q_edge
+    scale = DT * BETA / V0 * (abs(q_s1) + abs(q_1r) + abs(q_s2) + abs(q_2r) + 1e-12)
+    tr = _run(xs, p1, p2, 3, qp=qj, newton=newton, clk=clk)
+    assert np.all(np.abs(tr[:, 0] - p1) < 1e-9 * scale + 1e-6)
+    assert np.all(np.abs(tr[:, 1] - p2) < 1e-9 * scale + 1e-6)
+    assert tr[-1, 2] == pytest.approx(qj + clk * (p1 - p2), rel=1e-9, abs=1e-15)
+
+
 @pytest.mark.parametrize("start", [(0.0, PS), (PS - 1e5, 1e5), (30e6, -5e4)])
-def test_implicit_step_is_stable_and_monotone_at_stalled_wide_open_edge(start):
-    # beta/V dQ/dΔp dt ~ 3.3 here: explicit Euler would oscillate; backward Euler must approach
-    # the static solution monotonically, without overshoot
+def test_port_step_is_stable_and_monotone_at_stalled_wide_open_edge(start):
+    # beta/V dQ/dΔp dt ~ 3.3 here: explicit Euler would oscillate; the L-stable step must
+    # approach the static solution monotonically, without overshoot, each step keeping the
+    # chamber continuity
     xs = 5e-4
     s1, s2, _ = hf.static_solve(xs, 0.0, PS, PR, ARGS)
     tr = _run(xs, *start, 3000)
@@ -385,39 +462,60 @@ def test_implicit_step_is_stable_and_monotone_at_stalled_wide_open_edge(start):
         assert np.all(steps >= -1e-6)  # monotone
         assert np.all((target - path) * direction >= -1e-3)  # no overshoot [Pa]
         assert path[-1] == pytest.approx(target, abs=1e-3)
+    old = start
+    for k in range(0, 50):
+        new = tr[k, 0], tr[k, 1]
+        assert _continuity_error(xs, old, new, 0.0, DT) < 1e-12
+        old = new
 
 
-@pytest.mark.parametrize("args", [ARGS, ARGS_LK, hf.hf_args(GEOM.replace(clk=1e-11), FLUID)],
-                         ids=["clk0", "clk1e-12", "clk1e-11"])
+@pytest.mark.parametrize("clk", [0.0, 1e-12, 1e-11], ids=["clk0", "clk1e-12", "clk1e-11"])
 @pytest.mark.parametrize("xs, qp", [(2e-6, 0.0), (5e-5, 1e-5), (-3e-4, -4e-5)])
-def test_implicit_step_converges_to_static_solution_with_piston_held(args, xs, qp):
+def test_port_step_converges_to_static_solution_with_piston_flow_held(clk, xs, qp):
     # piston flow held constant (qp = 0: piston held still). Near null the port time constant
     # V/(beta dQ/dΔp) is ~1 s, so take long (L-stable) steps
+    args = hf.hf_args(GEOM.replace(clk=clk), FLUID)
     s1, s2, flag = hf.static_solve(xs, qp, PS, PR, args)
     assert flag == 0
-    tr = _run(xs, 1e7, 1e7, 3000, dt=1e-2, args=args, qp=qp)
+    tr = _run(xs, 1e7, 1e7, 3000, dt=1e-2, qp=qp, clk=clk)
     assert tr[-1, 0] == pytest.approx(s1, abs=1.0)
     assert tr[-1, 1] == pytest.approx(s2, abs=1.0)
     q_s1, q_1r, _, _ = hf.port_flows(xs, tr[-1, 0], tr[-1, 1], PS, PR, args)
-    assert tr[-1, 2] == pytest.approx(q_s1 - q_1r, rel=1e-12, abs=1e-18)
-    assert tr[-1, 2] == pytest.approx(qp + args[10] * (s1 - s2), rel=1e-6, abs=1e-12)
+    # the reported QJ is the valve's flow out of port 1 (converged: the linearisation is exact)
+    assert tr[-1, 2] == pytest.approx(q_s1 - q_1r, rel=1e-6, abs=1e-12)
+    assert tr[-1, 2] == pytest.approx(qp + clk * (s1 - s2), rel=1e-6, abs=1e-12)
+    old = (1e7, 1e7)
+    for k in range(20):  # each step keeps the chamber continuity, also far from the solution
+        new = tr[k, 0], tr[k, 1]
+        assert _continuity_error(xs, old, new, qp, 1e-2, clk) < 1e-12
+        old = new
 
 
-def test_implicit_step_stays_at_cavitation_floor_when_enabled():
+@pytest.mark.parametrize("void", [True, False], ids=["void", "clip"])
+def test_port_step_stays_at_cavitation_floor_when_enabled(void):
     # chamber 1 drained by the piston faster than the valve can refill it
-    tr = _run(1e-5, 1e6, 1e6, 500, qp=2e-4)
+    tr = _run(1e-5, 1e6, 1e6, 500, qp=2e-4, void=void)
     assert tr[-1, 0] == P_CAV
     assert np.all(tr[:, 0] >= P_CAV) and np.all(tr[:, 1] >= P_CAV)
+    if void:
+        # the void grows by what the valve does not supply: the drained volume less the inflow
+        q_s1, q_1r, _, _ = hf.port_flows(1e-5, P_CAV, tr[-1, 1], PS, PR, ARGS)
+        growth = tr[-1, 3] - tr[-2, 3]
+        assert growth == pytest.approx(DT * (2e-4 - (q_s1 - q_1r)), rel=1e-9)
+    else:
+        assert np.all(tr[:, 3] == 0.0)
     free = _run(1e-5, 1e6, 1e6, 50, qp=2e-4, cav=False)
     assert free[-1, 0] < P_CAV
+    assert np.all(free[:, 3:] == 0.0)
 
 
-def test_halving_dt_gives_close_trajectories():
+@pytest.mark.parametrize("newton", [False, True], ids=["linimp", "newton"])
+def test_halving_dt_gives_close_trajectories(newton):
     def xs(t):  # spool sweeps through null and out to nearly full opening
         return 4e-4 * math.sin(2 * math.pi * 20.0 * t)
 
-    coarse = _run(xs, 1e7, 1e7, 2500, dt=DT, qp=2e-5)
-    fine = _run(xs, 1e7, 1e7, 5000, dt=DT / 2, qp=2e-5)[1::2]
+    coarse = _run(xs, 1e7, 1e7, 2500, dt=DT, qp=2e-5, newton=newton)
+    fine = _run(xs, 1e7, 1e7, 5000, dt=DT / 2, qp=2e-5, newton=newton)[1::2]
     err = np.max(np.abs(coarse[:, :2] - fine[:, :2]))
     assert err < 0.02 * PSR
     np.testing.assert_allclose(coarse[-1, :2], fine[-1, :2], atol=2e-3 * PSR)
@@ -435,7 +533,7 @@ def test_hf_args_rejects_wrong_types():
 def test_hf_args_packs_twelve_floats_with_cavitation_floor():
     args = hf.hf_args(GEOM, FLUID)
     assert len(args) == 12 and all(isinstance(a, float) for a in args)
-    assert args[11] == pytest.approx(FLUID.pvap - 101325.0)
+    assert args[11] == FLUID.p_cav == FLUID.pvap - 101325.0  # the default floor
 
 
 def _flow(h, dp, w, c_r, cd, rho, mu, re_cr):

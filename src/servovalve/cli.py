@@ -682,7 +682,8 @@ def simulate(models, scenario_file, dt, record_dt, scheme, sets, gains, parquet,
                                      param_hint="'--scheme'") from None
     sc = _scenario(scenario_file, dt, record_dt, sets)
     show = progress if progress is not None else sc.n_steps > LONG_RUN_STEPS
-    valve = sc.valve(gains)
+    # simplified gains only when a model uses them (HF runs valves they cannot represent)
+    valve = sc.valve(gains) if any(m.strategy.needs_gains for m in models) else None
     folder = _open_out(out, "simulate", force)
     out = folder.path
     if plot:

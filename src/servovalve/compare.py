@@ -159,7 +159,9 @@ def compare(models: Iterable[str | ValveModel] | None = None, reference: str = "
     ref = get_model(reference).name
     if ref not in names:
         names.append(ref)
-    valve = sc.valve(gains)
+    # simplified gains only when a model uses them (HF runs valves they cannot represent)
+    valve = (sc.valve(gains) if any(get_model(n).strategy.needs_gains for n in names)
+             else None)
     short = sc.updated(numerics={"t_end": min(sc.numerics.t_end, 10 * sc.numerics.dt)})
     results = {}
     for i, n in enumerate(names, 1):

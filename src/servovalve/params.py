@@ -220,18 +220,23 @@ class Fluid(Component):
     beta: float = param(1.5e9, "Pa", "(1e6, 1e11]", "default", "effective bulk modulus")
     pvap: float = param(
         1e4, "Pa", "(0, 1e6]", "default",
-        "vapour pressure, absolute; also the PSR floor Pvap of models C5/C5q",
+        "vapour pressure, absolute: the PSR floor Pvap of models C5/C5q (the port pressures' "
+        "floor is fluid.p_cav)",
     )
     re_cr: float = param(
         12.0, "-", "[0, 1e4]", "default",
-        "critical Reynolds number of the HF edge law (floored at 1e-9 inside the law; 0 with "
-        "hf.c_r -> 1e-10 m is the ideal turbulent orifice)",
+        "critical Reynolds number of the HF edge law (floored at 1e-9 inside the law); 0 with "
+        "hf.c_r = 1e-10 m is the pure turbulent orifice (within 1e-6)",
     )
-
-    @property
-    def p_cav(self) -> float:
-        """Cavitation floor as a gauge pressure, Pvap - 101325 [Pa]."""
-        return self.pvap - 101325.0
+    # The floor is its own parameter so that it can be set to any gauge value, e.g. to match a
+    # simulator that clips at absolute zero (-101325 Pa) or at another pressure. Its default is
+    # the vapour pressure fluid.pvap's default (1e4 Pa absolute) at sea-level ambient.
+    p_cav: float = param(
+        1e4 - 101325.0, "Pa", "[-101325, 1e6]", "default",
+        "cavitation floor of the port pressures (HF, SQ), gauge: no chamber pressure below it "
+        "(a void volume, or the clip; numerics.cavitation*); must be below supply.pr; default "
+        "1e4 Pa absolute vapour pressure at 101325 Pa ambient; >= -101325 (absolute zero)",
+    )
 
 
 @dataclass(frozen=True)
@@ -480,7 +485,7 @@ class Numerics(Component):
                              "340 Hz period)")
     cavitation: bool = param(True, "-", None, "default",
                              "limit port pressures (HF, SQ) at the cavitation floor "
-                             "Pvap - 101325 Pa")
+                             "fluid.p_cav")
     cavitation_void: bool = param(True, "-", None, "default",
                                   "at the floor a chamber holds a void volume that its inflow "
                                   "must refill (mass-conserving); false: clip the pressure")

@@ -138,9 +138,9 @@ class Scenario:
                 "there; lower the load or raise jack.a1/jack.a2 or fluid.beta")
         if self.fluid.p_cav >= self.supply.pr:
             raise ParameterError(
-                f"the cavitation floor fluid.pvap - 101325 Pa = {self.fluid.p_cav:.6g} Pa "
-                f"(fluid.pvap = {self.fluid.pvap:g} Pa absolute) is not below the return "
-                f"pressure supply.pr = {self.supply.pr:g} Pa: lower fluid.pvap or raise supply.pr")
+                f"the cavitation floor fluid.p_cav = {self.fluid.p_cav:.6g} Pa (gauge) is not "
+                f"below the return pressure supply.pr = {self.supply.pr:g} Pa: lower fluid.p_cav "
+                "or raise supply.pr")
 
     # ---- construction ------------------------------------------------------------------
     @classmethod

@@ -27,13 +27,13 @@ rounding of the pressure drops themselves, 4·eps·(|P_S| + |P_R| + |p|) (then p
 its last bits; only flows too small to change one rounding step of p remain unbalanced). With
 CLk ≠ 0 the outer equation g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)) is strictly
 increasing and is solved the same way. Pressures below the cavitation floor
-P_cav = Pvap − 101325 Pa are clipped there and flagged 1; a point that misses the tolerance
+P_cav (``fluid.p_cav``, gauge; default Pvap − 101325 Pa) are clipped there and flagged 1; a point that misses the tolerance
 within the iteration cap is flagged 2, never returned as good.
 
-**Dynamic form.** The port pressures are states (``port_derivatives``); the bench integrates them
-with ``implicit_port_step``: backward Euler (L-stable), linearly implicit with the analytic edge
-conductance, Newton-corrected only when the residual is not small. The stiffness is real:
-β/V·dQ/dΔp ≈ 3e5–1e6 1/s at a stalled wide-open edge.
+**Dynamic form.** On the bench the port pressures are states; their L-stable implicit step,
+the cavitation floor and the void volumes are in :mod:`servovalve.formulations.hf` and
+:mod:`servovalve.formulations.ports`, which use this module's edge law (:func:`edge_qg`). The
+stiffness is real: β/V·dQ/dΔp ≈ 3e5–1e6 1/s at a stalled wide-open edge.
 
 Kernels use ``error_model="numpy"``: divisions are guarded by construction (R_l > 0), and the
 Python error model's zero-division checks would sit on the latency-bound dependency chain.
@@ -60,8 +60,6 @@ __all__ = [
     "port_flows",
     "static_solve",
     "static_map",
-    "port_derivatives",
-    "implicit_port_step",
     "null_pressure_gain",
 ]
 
@@ -74,7 +72,6 @@ _RESOLVED_RTOL = 1e-10  # leak residual accepted when q_L is resolved to roundin
 _EPS = 2.220446049250313e-16  # double-precision machine epsilon [-]
 _PORT_MAXIT = 200  # safeguarded Newton on one port pressure (2-4 iterations typical)
 _COUPLED_MAXIT = 200  # safeguarded Newton on the leak flow (bisection needs < 110 halvings)
-_STEP_MAXIT = 6  # Newton iterations of the implicit port step (1 is the common case)
 
 
 def hf_args(geometry: HFGeometry, fluid: Fluid) -> tuple:
@@ -91,7 +88,8 @@ def hf_args(geometry: HFGeometry, fluid: Fluid) -> tuple:
     -------
     args : tuple of 12 floats
         (w [m], c_r [m], cd [-], rho [kg/m^3], mu [Pa s], re_cr [-], lap_s1, lap_1r, lap_s2,
-        lap_2r [m], clk [m^3/(s Pa)], p_cav [Pa]) with p_cav = Pvap − 101325 Pa (gauge).
+        lap_2r [m], clk [m^3/(s Pa)], p_cav [Pa]) with p_cav the cavitation floor (gauge,
+        ``fluid.p_cav``).
     """
     if not isinstance(geometry, HFGeometry):
         raise ParameterError(f"geometry must be an HFGeometry, got {type(geometry).__name__}")
@@ -563,137 +561,6 @@ def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> fl
             break
         dx = 1e-3 * supply.psr_nom / s0
     return 2.0 * s0 - secant(2.0 * dx)
-
-
-# --------------------------------------------------------------------------------------------
-# Dynamic form
-# --------------------------------------------------------------------------------------------
-
-
-@njit(cache=True, error_model="numpy")
-def port_derivatives(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, args):
-    """Port-pressure derivatives of the dynamic HF model (docs/theory.md §5.8).
-
-    dP1/dt = β/V1·(Q_S1 − Q_1R − q1_piston − CLk·P12),
-    dP2/dt = β/V2·(Q_S2 − Q_2R + q2_piston + CLk·P12).
-
-    Parameters
-    ----------
-    xs : float
-        Spool displacement [m].
-    p1, p2 : float
-        Port pressures [Pa].
-    ps, pr : float
-        Supply and return pressures [Pa].
-    q1_piston, q2_piston : float
-        A1·DXJ and A2·DXJ [m^3/s]: flow absorbed by chamber 1, delivered by chamber 2.
-    v1, v2 : float
-        Chamber volumes [m^3].
-    beta : float
-        Bulk modulus [Pa].
-    args : tuple
-        From :func:`hf_args`.
-
-    Returns
-    -------
-    dp1dt, dp2dt : float
-        [Pa/s].
-    """
-    q_s1, q_1r, q_s2, q_2r = port_flows(xs, p1, p2, ps, pr, args)
-    ql = args[10] * (p1 - p2)
-    return (beta / v1 * (q_s1 - q_1r - q1_piston - ql),
-            beta / v2 * (q_s2 - q_2r + q2_piston + ql))
-
-
-@njit(cache=True, error_model="numpy")
-def implicit_port_step(xs, p1, p2, ps, pr, q1_piston, q2_piston, v1, v2, beta, dt, args,
-                       cavitation):
-    """One backward-Euler step of the port pressures (L-stable), linearly implicit.
-
-    A Newton step on the coupled 2×2 backward-Euler residual with the analytic edge conductances
-    (the CLk leak couples the ports exactly), then a residual check at the new pressures; further
-    Newton steps (at most a few, damped if the residual grows) only when it is not small.
-
-    Parameters
-    ----------
-    xs : float
-        Spool displacement at the new time [m].
-    p1, p2 : float
-        Port pressures at the old time [Pa].
-    ps, pr : float
-        Supply and return pressures at the new time [Pa].
-    q1_piston, q2_piston : float
-        A1·DXJ and A2·DXJ [m^3/s].
-    v1, v2 : float
-        Chamber volumes [m^3].
-    beta : float
-        Bulk modulus [Pa].
-    dt : float
-        Step [s].
-    args : tuple
-        From :func:`hf_args`.
-    cavitation : bool
-        Clip each port pressure at P_cav = args[11].
-
-    Returns
-    -------
-    p1_new, p2_new : float
-        Port pressures at the new time [Pa].
-    qj : float
-        Q_S1 − Q_1R at the new pressures: flow out of port 1 [m^3/s].
-    """
-    ls1, ts1, l1r, t1r, ls2, ts2, l2r, t2r = _valve_res(xs, args)
-    clk = args[10]
-    p_cav = args[11]
-    k1 = dt * beta / v1
-    k2 = dt * beta / v2
-    tol = 1e-8 * (abs(ps) + abs(pr)) + 1e-3  # [Pa]; 0.2 Pa at 20 MPa, far below any change
-    x1 = p1
-    x2 = p2
-    d1 = 0.0
-    d2 = 0.0
-    r_prev = math.inf
-    qj = 0.0
-    for it in range(_STEP_MAXIT + 1):
-        q_s1, g_s1 = _qg(ps - x1, ls1, ts1)
-        q_1r, g_1r = _qg(x1 - pr, l1r, t1r)
-        q_s2, g_s2 = _qg(ps - x2, ls2, ts2)
-        q_2r, g_2r = _qg(x2 - pr, l2r, t2r)
-        qj = q_s1 - q_1r
-        ql = clk * (x1 - x2)
-        r1 = x1 - p1 - k1 * (qj - q1_piston - ql)
-        r2 = x2 - p2 - k2 * (q_s2 - q_2r + q2_piston + ql)
-        # a port held at the floor is converged if it still wants to go lower (R' > 0)
-        e1 = 0.0 if (cavitation and x1 <= p_cav and r1 >= 0.0) else abs(r1)
-        e2 = 0.0 if (cavitation and x2 <= p_cav and r2 >= 0.0) else abs(r2)
-        rn = max(e1, e2)
-        if it > 0:
-            if rn <= tol or it == _STEP_MAXIT:
-                break
-            if rn > r_prev:
-                # Newton overshot (sqrt-like edge law near Δp = 0): halve the last step
-                d1 *= 0.5
-                d2 *= 0.5
-                x1 += d1
-                x2 += d2
-                if cavitation:
-                    x1 = max(x1, p_cav)
-                    x2 = max(x2, p_cav)
-                continue
-        r_prev = rn
-        j11 = 1.0 + k1 * (g_s1 + g_1r + clk)
-        j22 = 1.0 + k2 * (g_s2 + g_2r + clk)
-        j12 = k1 * clk  # = −∂r1/∂x2
-        j21 = k2 * clk
-        inv = 1.0 / (j11 * j22 - j12 * j21)
-        d1 = (j22 * r1 + j12 * r2) * inv
-        d2 = (j11 * r2 + j21 * r1) * inv
-        x1 -= d1
-        x2 -= d2
-        if cavitation:
-            x1 = max(x1, p_cav)
-            x2 = max(x2, p_cav)
-    return x1, x2, qj
 
 
 # Public names of the edge law for the bench's HF formulation (servovalve.formulations.hf).
