@@ -26,9 +26,9 @@ is below ``STATIC_RTOL`` = 1e-12 of the flows it balances, or when the bracket h
 rounding of the pressure drops themselves, 4·eps·(|P_S| + |P_R| + |p|) (then p is resolved to
 its last bits; only flows too small to change one rounding step of p remain unbalanced). With
 CLk ≠ 0 the outer equation g(q_L) = q_L − CLk·(P1(QJ + q_L) − P2(−QJ − q_L)) is strictly
-increasing and is solved the same way. Pressures below the cavitation floor
-P_cav (``fluid.p_cav``, gauge; default Pvap − 101325 Pa) are clipped there and flagged 1; a point that misses the tolerance
-within the iteration cap is flagged 2, never returned as good.
+increasing and is solved the same way. Pressures below the cavitation floor P_cav
+(``fluid.p_cav``, gauge; default Pvap − 101325 Pa) are clipped there and flagged 1; a point
+that misses the tolerance within the iteration cap is flagged 2, never returned as good.
 
 **Dynamic form.** On the bench the port pressures are states; their L-stable implicit step,
 the cavitation floor and the void volumes are in :mod:`servovalve.formulations.hf` and
