@@ -26,10 +26,11 @@ from servovalve.valves.registry import get_model
 N0, N1 = 34_000, 50_000  # steps 0.34 s .. 0.50 s: the dip (0.35-0.45 s) and the recovery
 
 
-def _balance(void: bool, clk: float):
+def _balance(void: bool, clk: float, floor: float | None = None):
     """Per-step (net inflow volume, change of oil volume, void volumes) of both chambers."""
+    fluid = {} if floor is None else {"p_cav": floor}
     sc = default_scenario().updated(numerics={"cavitation_void": void, "t_end": N1 * 1e-5},
-                                    hf={"clk": clk})
+                                    hf={"clk": clk}, fluid=fluid)
     m = get_model("HF")
     valve = R.run_valve(m, sc)
     prm = R.pack(m, sc, valve)
@@ -69,9 +70,11 @@ def _balance(void: bool, clk: float):
     return inflow, stored, voids
 
 
-@pytest.mark.parametrize("clk", [0.0, 1e-11])
-def test_void_model_conserves_the_oil_volume(clk):
-    inflow, stored, voids = _balance(True, clk)
+@pytest.mark.parametrize("clk, floor", [(0.0, None), (1e-11, None), (0.0, -101325.0),
+                                        (1e-11, -2e4)])
+def test_void_model_conserves_the_oil_volume(clk, floor):
+    # the default floor (Pvap - 101325 Pa), absolute zero, and a floor closer to ambient
+    inflow, stored, voids = _balance(True, clk, floor)
     assert voids[:, 1].max() > 1e-6  # chamber 2 really cavitates: a void of over 1 cm^3
     assert voids[-1].max() == 0.0  # and is refilled after the dip
     scale = np.abs(inflow).sum(axis=0)

@@ -149,3 +149,24 @@ def test_bench_ports_hold_the_floor_through_the_supply_dip(model, void):
     base = simulate(model, default_scenario().updated(numerics={
         "t_end": 0.5, "cavitation_void": void}))
     assert np.minimum(base["P1"], base["P2"]).min() == Fluid().p_cav
+
+
+def test_the_turbulent_limit_runs_hf_alone_from_the_cli(tmp_path):
+    # simulate and compare derive the simplified gains only when a chosen model uses them
+    from click.testing import CliRunner
+
+    from servovalve.cli import main
+
+    common = ["--set", "hf.c_r=1e-10", "--set", "fluid.re_cr=0", "--set",
+              "numerics.t_end=0.002", "--no-plot"]
+    runner = CliRunner()
+    r = runner.invoke(main, ["simulate", "--model", "HF", *common, "--out",
+                             str(tmp_path / "sim")])
+    assert r.exit_code == 0, r.output
+    assert "HF: status ok" in r.output
+    r = runner.invoke(main, ["compare", "--models", "HF", *common, "--out",
+                             str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(main, ["simulate", "--model", "HF,SQ", *common, "--out",
+                             str(tmp_path / "both")])
+    assert r.exit_code != 0 and "hf.c_r" in r.output and "Traceback" not in r.output

@@ -258,7 +258,8 @@ class HFGeometry(Component):
     c_r: float = param(
         2.5e-6, "m", "[1e-10, 1e-3]", "default",
         "spool-sleeve radial clearance; >= 1e-10 m, about one molecule: a thinner oil film is "
-        "no continuum (1e-10 with fluid.re_cr = 0 is the ideal turbulent orifice)",
+        "no continuum (1e-10 with fluid.re_cr = 0: the pure turbulent orifice within 1e-6, "
+        "docs/theory.md §5.11)",
     )
     cd: float = param(0.61, "-", "[0.05, 1]", "default",
                       "discharge coefficient (sharp-edged orifices: 0.6-0.7)")
