@@ -234,8 +234,8 @@ class Fluid(Component):
     p_cav: float = param(
         1e4 - 101325.0, "Pa", "[-101325, 1e6]", "default",
         "cavitation floor of the port pressures (HF, SQ), gauge: no chamber pressure below it "
-        "(a void volume, or the clip; numerics.cavitation*); must be below supply.pr; default "
-        "1e4 Pa absolute vapour pressure at 101325 Pa ambient; >= -101325 (absolute zero)",
+        "(a void volume, or the clip); below supply.pr; default: 1e4 Pa absolute vapour "
+        "pressure at 101325 Pa ambient",
     )
 
 
