@@ -30,10 +30,10 @@ SHARP = {"hf": {"c_r": 1e-10}, "fluid": {"re_cr": 0.0}}
 REL = 1e-6  # the tolerance of the Merritt comparison [-] (see the module docstring)
 
 
-def _slew(com, load, **over):
-    """HF bench slewing to ``com`` [m] against a constant load ``load`` [N] (positive opposes
+def _slew(com, load, model="HF", sharp=True, **over):
+    """Bench slewing to ``com`` [m] against a constant load ``load`` [N] (positive opposes
     extension), supply held at 20 MPa; the current saturates, so xS = xs_max while it slews."""
-    sections = {k: dict(v) for k, v in SHARP.items()}
+    sections = {k: dict(v) for k, v in SHARP.items()} if sharp else {}
     for k, v in over.items():
         sections.setdefault(k, {}).update(v)
     sc = default_scenario().updated(
@@ -41,7 +41,7 @@ def _slew(com, load, **over):
         profiles={"com": {"initial": 0.0, "steps": [[0.001, com]]},
                   "fr": {"initial": load, "steps": []},
                   "psr": {"initial": 20e6, "steps": []}}, **sections)
-    return sc, simulate("HF", sc)
+    return sc, simulate(model, sc)
 
 
 def _merritt(sc, xs, load):
@@ -85,6 +85,41 @@ def test_hf_bench_in_the_turbulent_limit_is_merritts_critical_centre_valve(com, 
     # the flow the bench reports is Merritt's load flow
     q = sc.hf.cd * sc.hf.w * xs * math.sqrt((20e6 - math.copysign(1.0, xs) * p12) / sc.fluid.rho)
     assert r["QJ"][i1] == pytest.approx(q, rel=REL)
+
+
+@pytest.mark.parametrize("com, load", [(0.045, 5000.0), (-0.045, 3000.0), (0.045, -4000.0)])
+def test_sq_bench_slews_at_the_steady_state_of_its_own_orifice_law(com, load):
+    # SQ's bench in steady slewing against its static law (the numpy solver of
+    # formulations.sq, not the kernel): the speed at which A·P12(QJ = A·v) balances the load
+    # and friction. The fixed point of the implicit step is that steady state exactly, so the
+    # tolerance is the transient's remainder, as for HF above. Far from null SQ is Merritt's
+    # valve up to the closing edges' leak, (xSS/xS)^2 = 5e-4 of the flow, and the rounding of
+    # its square root, which lowers each edge's flow by sqrt(Δp0/Δp) = 1.7e-3 at the 7 MPa
+    # drops of the most loaded case: 3e-3 together (measured 1.2e-3 to 1.8e-3).
+    from scipy.optimize import brentq
+
+    from servovalve.formulations.sq import static_ports
+
+    sc, r = _slew(com, load, model="SQ", sharp=False)
+    i0, i1 = np.searchsorted(r.t, [0.08, 0.12])
+    xs = r["XS"][i1]
+    valve = sc.valve()
+    j = sc.jack
+    s = math.copysign(1.0, xs)
+
+    def balance(v):
+        p1, p2 = static_ports(xs, j.a1 * v, 20e6, valve)
+        return j.a1 * float(p1 - p2) - (load + s * (j.fdj + j.cj * abs(v)))
+
+    v_ref = brentq(balance, 0.0, s * 2.0, xtol=1e-14, rtol=1e-13)
+    y = r["DXJ"][i0:i1 + 1]
+    assert np.ptp(y) <= REL * abs(y[-1])
+    assert r["DXJ"][i1] == pytest.approx(v_ref, rel=REL)
+    p1, p2 = static_ports(xs, j.a1 * v_ref, 20e6, valve)
+    assert r["P1"][i1] == pytest.approx(float(p1), abs=REL * 20e6)
+    assert r["P2"][i1] == pytest.approx(float(p2), abs=REL * 20e6)
+    v_merritt, _ = _merritt(sc, xs, load)
+    assert r["DXJ"][i1] == pytest.approx(v_merritt, rel=3e-3)
 
 
 def test_the_default_valve_is_measurably_not_the_turbulent_limit():
