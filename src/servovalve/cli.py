@@ -1091,10 +1091,9 @@ def fmu(model, scenario_file, sets, component, valve_input, gains, out):
                f"numerics.dt = {sc.numerics.dt:g} s)")
 
 
+from .cli_fit import fit as _fit  # noqa: E402  (parameter identification, docs/identify.md)
 from .cli_linear import linearize_cmd  # noqa: E402  (small-signal models, docs/linear.md)
 from .cli_rig import rig as _rig_command  # noqa: E402  (the virtual test stand, docs/rig.md)
-
-from .cli_fit import fit as _fit  # noqa: E402  (parameter identification, docs/identify.md)
 
 main.add_command(linearize_cmd)
 main.add_command(_rig_command)
