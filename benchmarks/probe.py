@@ -138,6 +138,10 @@ def _rows() -> list[dict[str, Any]]:
     return [r for r in parameter_rows() if r["name"] not in NO_PARAM_DRAW]
 
 
+#: Parameters whose declared range holds only these values (drawn uniformly among them).
+DISCRETE = {"ehsv.order": (2.0, 3.0)}
+
+
 def draw_value(rng: np.random.Generator, bounds: str) -> Any:
     """One value inside ``bounds``: uniform, log-uniform over >= 2 decades, booleans 50/50.
 
@@ -181,7 +185,9 @@ def draw_overrides(rng: np.random.Generator, wide: bool) -> dict[str, dict[str, 
     over: dict[str, dict[str, Any]] = {}
     for r in pick:
         sec, name = r["name"].split(".", 1)
-        over.setdefault(sec, {})[name] = draw_value(rng, r["bounds"])
+        choices = DISCRETE.get(r["name"])
+        over.setdefault(sec, {})[name] = (float(choices[int(rng.integers(len(choices)))])
+                                          if choices else draw_value(rng, r["bounds"]))
     return over
 
 

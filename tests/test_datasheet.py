@@ -219,3 +219,17 @@ def test_a_stated_lap_is_applied_before_the_leakage_is_met():
     for d in (base, lapped):
         assert null_leakage(d.hf, Fluid(), Supply(), d.ehsv) == pytest.approx(0.1 * LPM, 1e-6)
         assert rated_flow(d.hf, Fluid(), d.ehsv) == pytest.approx(10 * LPM, rel=1e-6)
+
+
+def test_f90_is_read_at_25_percent_current_when_the_plays_add_lag():
+    """With hysteresis and threshold the spool's phase at ±25 % rated current is −90° at the
+    sheet's f_90deg (measured on the compiled EHSV step, independently of how ωSP was solved),
+    and the small-signal −90° frequency lies above it (the plays only add lag)."""
+    from servovalve.datasheet import DataSheet, derive, f_90deg, spool_phase
+
+    e = derive(DataSheet(f_90deg=180.0, hysteresis=2.0, threshold=0.4)).ehsv
+    assert spool_phase(e, 180.0, 0.25) == pytest.approx(-90.0, abs=0.05)
+    assert f_90deg(e) > 180.0 * 1.01
+    lin = derive(DataSheet(f_90deg=180.0)).ehsv  # no plays: the closed form, no correction
+    assert f_90deg(lin) == pytest.approx(180.0, rel=1e-9)
+    assert spool_phase(lin, 180.0, 0.25) == pytest.approx(-90.0, abs=0.05)

@@ -411,11 +411,11 @@ def test_datasheet_round_trip_hysteresis_threshold():
     assert r["rated_flow"] == pytest.approx(q_r, rel=0.02)
     assert r["null_leakage"] == pytest.approx(parse_quantity("0.2 L/min", "m^3/s", "q"),
                                               rel=0.02)
-    # the plays add phase lag at every frequency, more at small amplitude: the measured −90°
-    # frequency falls below the small-signal value the sheet's f_90deg was solved for (by about
-    # 5 % at ±25 %, 1.4 % at ±100 %; docs/rig.md)
-    assert r["f_90deg_spool_25"] < r["f_90deg_spool_100"] < 180.0
-    assert r["f_90deg_spool_100"] == pytest.approx(180.0, rel=0.02)
+    # the plays add phase lag, more at small amplitude; the sheet's f_90deg is read at ±25 %
+    # rated current (the catalogue condition), so the derived spool is fast enough to give it
+    # there, and at ±100 % (less lag) the −90° frequency lies higher
+    assert r["f_90deg_spool_25"] == pytest.approx(180.0, rel=0.02)
+    assert r["f_90deg_spool_100"] > r["f_90deg_spool_25"]
 
 
 @needs_datasheet

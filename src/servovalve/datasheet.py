@@ -471,7 +471,10 @@ def _dynamics(s: DataSheet, e: EHSV, derived: list[str]) -> EHSV:
                 f"(0, {e.w_tm / (2 * math.pi):.6g}) Hz (raise ehsv.w_tm or state f_3db too)")
         ch["w_sp"] = 2.0 * z * om * om / e.w_tm
         derived.append("ehsv.w_sp")
-        return _replace(e, ch, "f_90deg")
+        e1 = _replace(e, ch, "f_90deg")
+        if e1.hysteresis > 0.0 or e1.threshold > 0.0:
+            e1 = _f90_at_amplitude(e1, f90)
+        return e1
     if f90 is None:  # f_3db alone: ωSP for the kept ωTM, ζTM
         e1 = _replace(e, ch, "damping")
 
@@ -499,6 +502,60 @@ def _dynamics(s: DataSheet, e: EHSV, derived: list[str]) -> EHSV:
     ch["w_sp"] = 2 * z * om * om / w_tm
     derived += ["ehsv.w_tm", "ehsv.w_sp"]
     return _replace(e, ch, "f_90deg, f_3db")
+
+
+#: Current amplitude at which a data sheet's −90° frequency is read [fraction of rated current]
+#: (the usual catalogue condition: ±25 %, ISO 10770-1 frequency response; ±100 % is the other).
+F90_AMPLITUDE = 0.25
+
+
+def spool_phase(e: EHSV, f: float, amplitude: float = F90_AMPLITUDE) -> float:
+    """Phase [deg] of the spool's fundamental against a sine current of ``amplitude`` × rated
+    current at ``f`` [Hz], from the bench's compiled EHSV step (so hysteresis and threshold act
+    as on the bench and the rig): 400 samples per period, the first 4 of 12 periods discarded."""
+    import numpy as np
+
+    from .bench.ehsv import spool_response
+
+    n_per, n_skip, n_tot = 400, 4, 12
+    dt = 1.0 / (f * n_per)
+    t = np.arange(n_tot * n_per) * dt
+    # each sample is held over its step: taken at mid-step, the held current has no half-step lag
+    cur = amplitude * e.imax * np.sin(2 * math.pi * f * (t + 0.5 * dt))
+    xs, _ = spool_response(e, cur, dt)
+    k = slice(n_skip * n_per, None)
+    te = t[k] + dt  # xs[k] is the position at the end of step k
+    y = xs[k] - xs[k].mean()
+    ph = math.atan2(float(np.dot(y, np.cos(2 * math.pi * f * te))),
+                    float(np.dot(y, np.sin(2 * math.pi * f * te))))
+    return math.degrees(ph)
+
+
+def _f90_at_amplitude(e: EHSV, f90: float) -> EHSV:
+    """ωSP such that the spool phase at ±25 % current is −90° at ``f90`` (hysteresis and threshold
+    add phase lag at a finite amplitude, so the small-signal ωSP would read low on a test stand);
+    the stable range ωSP < 2ζTM·ωTM bounds it."""
+    from scipy.optimize import brentq
+
+    w0, w_hi = e.w_sp, 2.0 * e.zeta_tm * e.w_tm * (1.0 - 1e-6)
+
+    def err(w_sp: float) -> float:
+        ph = spool_phase(e.replace(w_sp=w_sp), f90)
+        return ph + 90.0 if ph < 90.0 else ph - 270.0  # unwrap around -90
+
+    lo, hi = w0, w0
+    while err(hi) < 0.0:
+        if hi >= w_hi:
+            raise ParameterError(
+                f"datasheet.f_90deg = {f90:g} Hz cannot be reached at ±25 % rated current with "
+                f"ehsv.hysteresis = {e.hysteresis:g} % and ehsv.threshold = {e.threshold:g} %: "
+                f"their phase lag needs a spool faster than the stable limit ehsv.w_sp < "
+                f"2·ehsv.zeta_tm·ehsv.w_tm = {w_hi:.6g} rad/s; lower the hysteresis/threshold "
+                f"or f_90deg, or raise ehsv.w_tm")
+        lo, hi = hi, min(hi * 1.25, w_hi)
+    if lo == hi:
+        return e
+    return e.replace(w_sp=brentq(err, lo, hi, xtol=1e-9 * hi, rtol=1e-10))
 
 
 def _dynamics_2nd(e, f90, f3, zeta, derived):
