@@ -1059,6 +1059,7 @@ def study_verify(directory):
 @click.option("--model", "-m", "model", default="C5q", show_default=True,
               help="Valve model (see servovalve models).")
 @scenario_option
+@datasheet_option
 @set_option
 @click.option("--component", type=click.Choice(["bench", "valve"]), default="bench",
               show_default=True,
@@ -1071,7 +1072,7 @@ def study_verify(directory):
 @click.option("--out", "out", required=True, metavar="FILE.fmu",
               type=click.Path(dir_okay=False, path_type=Path), help="FMU file to write.")
 @cli_errors
-def fmu(model, scenario_file, sets, component, valve_input, gains, out):
+def fmu(model, scenario_file, datasheet_file, sets, component, valve_input, gains, out):
     """Export an FMI 2.0 co-simulation FMU of the bench or of the valve (needs the extra
     servovalve[fmi]). Every scenario parameter acting on it is a tunable FMU parameter (start
     values from the scenario, then --set); a communication step with dynamics inside must be a
@@ -1082,7 +1083,7 @@ def fmu(model, scenario_file, sets, component, valve_input, gains, out):
 
     if component == "bench" and valve_input != "spool":
         raise click.BadParameter("applies to --component valve only", param_hint="--valve-input")
-    sc = _scenario(scenario_file, sets=sets)
+    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     path = export_fmu(out, model, sc, component=component, valve_input=valve_input,
                       gains=gains)
     from .valves.registry import get_model

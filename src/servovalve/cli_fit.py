@@ -15,6 +15,7 @@ from .cli import (
     FiniteFloat,
     _scenario,
     cli_errors,
+    datasheet_option,
     force_option,
     headless_pyplot,
     scenario_option,
@@ -60,6 +61,7 @@ def _names(ctx, param, value) -> list[str] | None:
               help="Parameters to fit, section.name as in `servovalve params` (e.g. "
                    "jack.mass,gains.gq); bounded by their declared ranges.")
 @scenario_option
+@datasheet_option
 @set_option
 @click.option("--dt", type=FiniteFloat.of("numerics.dt"), default=None,
               help="Solver step [s] or with a unit (default: the scenario's).")
@@ -94,8 +96,8 @@ def _names(ctx, param, value) -> list[str] | None:
               help="Output folder (new or empty; --force replaces a previous output).")
 @force_option
 @cli_errors
-def fit(data, model, free, scenario_file, sets, dt, signals, weights, noise, normalise, inputs,
-        starts, seed, spread, max_nfev, out, force):
+def fit(data, model, free, scenario_file, datasheet_file, sets, dt, signals, weights, noise,
+        normalise, inputs, starts, seed, spread, max_nfev, out, force):
     """Fit free parameters of a model to a measured record DATA (CSV or Parquet with the columns
     `servovalve simulate` writes) -> DIR/fit.csv, correlation.csv, residuals.csv, overlay.png,
     residuals.png, report.md and fitted.toml (a scenario that reproduces the fitted run).
@@ -107,7 +109,7 @@ def fit(data, model, free, scenario_file, sets, dt, signals, weights, noise, nor
     from .identify import identify
     from .io import OutputFolder, OutputFolderError
 
-    sc = _scenario(scenario_file, sets=sets)
+    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     # refuse an unusable output folder before the fit, not after it
     try:
         OutputFolder.open(out, "fit", force=force)
