@@ -149,6 +149,35 @@ class EHAModel:
                                   + " (within this next_state call)")
         return self._to_dict(st)
 
+    def advance(self, st: np.ndarray, u: tuple[float, float, float], n: int,
+                prm: np.ndarray | None = None) -> None:
+        """Advance the kernel state vector ``st`` (layout ``bench.layout.STATES``) in place by
+        ``n`` solver steps with inputs ``u = (com [m], fr [N], psr [Pa])`` held: the step of
+        :meth:`next_state` without the dict conversions, for estimators that step many sigma
+        points or particles. ``prm`` is a packed parameter vector (default: this model's, see
+        :meth:`packed`), so a caller can step with one parameter changed. ``st``'s profile
+        indices must be 0.
+
+        Raises
+        ------
+        SimulationError
+            If the state becomes non-finite or diverges.
+        """
+        p = self._prof
+        p[1][0], p[4][0], p[7][0] = u
+        stats = self._stats
+        stats[:] = 0.0
+        self._run(self._prm if prm is None else prm, *p, st, 0, n, n + 1, self._out, 0, stats)
+        if stats[0] != 0:
+            from .bench.run import SimulationError
+
+            raise SimulationError(failure_message(self.model.name, st, stats, self.dt)
+                                  + " (within this step)")
+
+    def packed(self) -> np.ndarray:
+        """A copy of the packed parameter vector (layout ``bench.layout.PARAMS``)."""
+        return self._prm.copy()
+
     def output(self, x: Mapping[str, float]) -> dict[str, float]:
         """Measurable outputs of state ``x`` (only those of :attr:`outputs`: no ``p1``, ``p2``
         for a model without port pressures)."""
