@@ -49,38 +49,44 @@ def true_leak(t: np.ndarray | float, duration: float) -> np.ndarray | float:
 
 
 def track(duration: float = 3.0, seed: int = 0, monitor_dt: float = MONITOR_DT,
-          truth_dt: float = TRUTH_DT) -> dict[str, np.ndarray]:
-    """Run plant and monitor; return time, true and estimated leakage, its sd, rate and the
-    2×2 covariance of (leakage, rate) at every update."""
+          truth_dt: float = TRUTH_DT, name: str = "leak_coeff",
+          start: float = LEAK0, end: float = LEAK1,
+          threshold: float = LIMIT) -> dict[str, np.ndarray]:
+    """Run plant and monitor while parameter ``name`` (a ``servovalve.interop.TRACKED`` state)
+    drifts linearly from ``start`` to ``end``; return time, true and estimated parameter, its
+    sd, rate and the 2×2 covariance of (parameter, rate) at every update."""
     from servovalve.bench import default_scenario
     from servovalve.interop import progpy_model, progpy_ukf
 
     sc = default_scenario()
-    plant = progpy_model("C5q", sc.updated(numerics={"dt": truth_dt}), track="leakage")
-    mon = progpy_model("C5q", sc.updated(numerics={"dt": monitor_dt}), track="leakage",
-                       drift=True, drift_time=duration, threshold=LIMIT,
+    plant = progpy_model("C5q", sc.updated(numerics={"dt": truth_dt}), track=name)
+    mon = progpy_model("C5q", sc.updated(numerics={"dt": monitor_dt}), track=name,
+                       drift=True, drift_time=duration, threshold=threshold,
                        outputs=list(SENSORS), sensor_noise=SENSORS)
     rng = np.random.default_rng(seed)
     u = plant.InputContainer(duty_cycle(0.0))
     x = plant.initialize(u)
-    x["leak_coeff"] = LEAK0
+    def truth(t: float) -> float:
+        return start + (end - start) * t / duration
+
+    x[name] = start
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ukf = progpy_ukf(mon, mon.initialize(u))
     n = int(round(duration / monitor_dt))
-    il, ir = mon.states.index("leak_coeff"), mon.states.index("leak_coeff_rate")
+    il, ir = mon.states.index(name), mon.states.index(f"{name}_rate")
     out = {k: np.empty(n) for k in ("t", "true", "est", "sd", "rate", "rate_sd")}
     out["cov"] = np.empty((n, 2, 2))
     for k in range(n):
         t = (k + 1) * monitor_dt
         u = plant.InputContainer(duty_cycle(t))
         x = plant.next_state(x, u, monitor_dt)
-        x["leak_coeff"] = true_leak(t, duration)
+        x[name] = truth(t)
         z = plant.output(x)
         zm = {o: z[o] + s * rng.standard_normal() for o, s in SENSORS.items()}
         ukf.estimate(t, u, zm)
         m, p = ukf.filter.x, ukf.filter.P
-        out["t"][k], out["true"][k] = t, true_leak(t, duration)
+        out["t"][k], out["true"][k] = t, truth(t)
         out["est"][k], out["sd"][k] = m[il], np.sqrt(p[il, il])
         out["rate"][k], out["rate_sd"][k] = m[ir], np.sqrt(p[ir, ir])
         out["cov"][k] = p[np.ix_([il, ir], [il, ir])]

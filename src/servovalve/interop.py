@@ -127,6 +127,16 @@ class Tracked:
         elif self.name == "tm_gain":
             prm[I.k_tm] = max(value, 0.0) / base[I.imax]
 
+    def to_fault(self, prm: np.ndarray, value: float) -> float:
+        """Fault value (the unit of :mod:`servovalve.faults`) of state value ``value``."""
+        if self.name == "leak_coeff":
+            return value - self.nominal(prm)
+        if self.name == "beta_factor":
+            return 1.0 - value
+        if self.name == "friction_factor":
+            return value
+        return 1.0 - value / self.nominal(prm)
+
     def from_fault(self, prm: np.ndarray, value: float) -> float:
         """State value for fault value ``value`` (the unit of :mod:`servovalve.faults`)."""
         if self.name == "leak_coeff":
@@ -264,7 +274,9 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
         from ``covariances`` (:func:`progpy_ukf` does), whichever is chosen.
     **params
         progpy parameters. ``x0``: the initial state ``initialize`` returns (a dict keyed by
-        state name; states left out take the rest equilibrium for the inputs ``u``).
+        state name; states left out take the rest equilibrium for the inputs ``u``, with the
+        tracked parameter's value from ``x0`` if it gives one: that value must then lie in the
+        fault's range).
 
     Returns
     -------
@@ -296,7 +308,7 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
     eha = EHAModel(model, scenario)
     vm = eha.model
     tr = _tracked(track)
-    if tr is not None and tr.compressible_only and not vm.compressible:
+    if tr is not None and tr.compressible_only and not vm.has_capacity:
         raise ParameterError(f"track = {tr.name}: model {vm.name} has no bulk modulus (an "
                              "incompressible model); use C5q or HF")
     if (drift or threshold is not None) and tr is None:
@@ -357,15 +369,25 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
         }
 
         def initialize(self, u=None, z=None):
-            r = eha.initialize(dict(u.items()) if u is not None else None)
+            given = self.parameters["x0"]
+            given = {} if given is None else _checked_x0(given, states)
+            ui = dict(u.items()) if u is not None else None
+            if tr is not None and given.get(tr.name, nominal) != nominal:
+                # the rest equilibrium depends on the parameter (C5q's P12 at rest on CLk):
+                # take it from the scenario with that fault, validated like any scenario
+                from .faults import apply_faults
+
+                sc = apply_faults(eha.scenario, {tr.fault: tr.to_fault(base, given[tr.name])},
+                                  model=vm.name)
+                r = EHAModel(vm.name, sc).initialize(ui)
+            else:
+                r = eha.initialize(ui)
             x = {n: r[slot_of[n]] for n in phys}
             if tr is not None:
                 x[tr.name] = nominal
                 if drift:
                     x[f"{tr.name}_rate"] = 0.0
-            given = self.parameters["x0"]
-            if given is not None:
-                x.update(_checked_x0(given, states))
+            x.update(given)
             return self.StateContainer(x)
 
         def next_state(self, x, u, dt):
@@ -480,8 +502,10 @@ def progpy_ukf(m, x0=None, *, P0: Mapping[str, float] | None = None, dt: float |
         tracked parameter (a prior that spans healthy to severe) and that size per
         ``m.drift_time`` for its rate.
     dt : float, optional
-        Prediction step [s] (default the solver step); ``estimate`` may be called at any
-        multiple of it.
+        Interval between ``estimate`` calls [s] (default the solver step; a whole multiple of
+        it): Q is the process noise of one such interval, and each ``estimate`` predicts over
+        the time since the last one in one step (progpy's ``dt`` stays unlimited, so float
+        round-off in accumulated times cannot make it step past the measurement time).
     t0 : float
         Time of ``x0`` [s] (progpy's default -1e-10 would make the first step off the grid).
 
@@ -510,8 +534,7 @@ def progpy_ukf(m, x0=None, *, P0: Mapping[str, float] | None = None, dt: float |
     mean = dict((x0 if x0 is not None else m.initialize()).items())
     dist = MultivariateNormalDist(m.states, [mean[k] for k in m.states],
                                   np.diag([sd[k] ** 2 for k in m.states]))
-    return UnscentedKalmanFilter(m, dist, Q=Q, R=R, dt=h, t0=t0, alpha=1.0, beta=2.0,
-                                 kappa=0.0)
+    return UnscentedKalmanFilter(m, dist, Q=Q, R=R, t0=t0, alpha=1.0, beta=2.0, kappa=0.0)
 
 
 def progpy_degradation_model(m, threshold: float | None = None, **params: Any):
