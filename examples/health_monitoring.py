@@ -161,8 +161,8 @@ def plot(res: dict, preds: list[dict[str, float]], path: Path, tconv: float) -> 
         a1.plot(t, res["est"] * e12, color="tab:blue", lw=1.2, label="estimated (UKF)")
         a1.plot(t, res["true"] * e12, color="k", lw=1.4, ls="--", label="true")
         a1.axhline(LIMIT * e12, color="tab:red", lw=1.2)
-        a1.text(0.02 * dur, LIMIT * e12, f"limit {LIMIT * e12:g}e-12 ({LIMIT * e12 * lpm:.1f} "
-                "L/min at 20 MPa)", color="tab:red", va="bottom", fontsize=8)
+        a1.text(dur, LIMIT * e12, f"limit {LIMIT * e12:g}e-12 ({LIMIT * e12 * lpm:.1f} "
+                "L/min at 20 MPa)", color="tab:red", va="bottom", ha="right", fontsize=8)
         if np.isfinite(tconv):
             a1.axvline(tconv, color="tab:green", lw=1, ls=":")
             a1.text(tconv, 0.15, f" enters and stays within 10 % at {tconv:.2f} s",
@@ -171,7 +171,7 @@ def plot(res: dict, preds: list[dict[str, float]], path: Path, tconv: float) -> 
         a1.set_ylim(0, LIMIT * e12 * 1.15)
         sec = a1.secondary_yaxis("right", functions=(lambda v: v * lpm, lambda v: v / lpm))
         sec.set_ylabel("leakage flow at 20 MPa [L/min]")
-        a1.legend(loc="lower right", ncol=2)
+        a1.legend(loc="upper left", bbox_to_anchor=(0.0, 0.86))
         a1.set_title("Internal leakage of a C5q EHA tracked online: progpy UKF at 1 kHz on "
                      "XJ (5 µm) and P12 (0.05 MPa)")
         a1.grid(alpha=0.3)
