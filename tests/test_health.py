@@ -95,6 +95,26 @@ def test_p12_of_hf_is_the_port_difference_and_unknown_outputs_fail():
         progpy_model("C5", track="air_entrainment")
     with pytest.raises(ParameterError, match="choose one of"):
         progpy_model("C5q", track="rust")
+    with pytest.raises(ParameterError, match="must be finite and differ from the healthy"):
+        progpy_model("C5q", track="leakage", threshold=0.0)
+
+
+def test_limit_event_of_the_tracked_parameter():
+    """Rising (leakage) and falling (torque-motor gain) limits: event state 1 when healthy,
+    0 at the limit, threshold met from the limit on."""
+    m = progpy_model("C5q", track="leakage", threshold=2e-12)
+    x = m.initialize()
+    assert m.events == ["leak_coeff_limit"] and m.event_state(x)["leak_coeff_limit"] == 1.0
+    x["leak_coeff"] = 1e-12
+    assert m.event_state(x)["leak_coeff_limit"] == pytest.approx(0.5)
+    assert not m.threshold_met(x)["leak_coeff_limit"]
+    x["leak_coeff"] = 2e-12
+    assert m.threshold_met(x)["leak_coeff_limit"] and m.event_state(x)["leak_coeff_limit"] == 0
+    g = progpy_model("C5q", track="demagnetisation", threshold=0.6)
+    y = g.initialize()
+    assert y["tm_gain"] == 1.0 and not g.threshold_met(y)["tm_gain_limit"]
+    y["tm_gain"] = 0.59
+    assert g.threshold_met(y)["tm_gain_limit"]
 
 
 # ---- consistency with the bench ---------------------------------------------------------------

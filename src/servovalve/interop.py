@@ -90,8 +90,8 @@ class Tracked:
     def nominal(self, prm: np.ndarray) -> float:
         """Value in the packed parameters ``prm`` (the scenario's, i.e. healthy, value)."""
         I = LY.I
-        if self.name == "leak_coeff":
-            return float(prm[I.clk])
+        if self.name == "leak_coeff":  # HF's own leak; the simplified models' CLk otherwise
+            return float(prm[I.hclk] if int(prm[I.kind]) in (2, 3) else prm[I.clk])
         if self.name == "tm_gain":
             return float(prm[I.k_tm] * prm[I.imax])
         return 1.0  # the factors are relative to the scenario
@@ -327,6 +327,9 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
                              "state)")
     base = eha.packed()
     nominal = None if tr is None else tr.nominal(base)
+    if threshold is not None and (not math.isfinite(threshold) or threshold == nominal):
+        raise ParameterError(f"threshold = {threshold!r} {tr.unit} must be finite and differ "
+                             f"from the healthy {tr.name} = {nominal:g} {tr.unit}")
 
     # process-noise intensities [unit/sqrt(s)]
     q = {n: PROCESS_FRACTION[n] * _state_range(n, eha) for n in phys}
