@@ -58,7 +58,8 @@ a_k = (DXJ_k - DXJ_{k-1})/dt the jack's acceleration over the step.
 * speed (flow): the jack cannot outrun the valve's largest flow, at the largest pressure drop
   dP = PS + P_b (P_b = PS·(1 + A+/A-) + F/A-, load pressures included), plus what the
   compressed oil can give back (its energy V·P_b²/(2β) into kinetic energy: P_b·sqrt(V/(β·M)),
-  twice, for C5q and HF). HF: two edges of opening xs_stop + max(-lap) + c_r at the turbulent
+  twice, for C5q, SQ and HF). SQ: two of its orifices GQ·sqrt(2/PSR_nom)·h·sqrt(dP) with
+  h = xs_stop + 2·xSS. HF: two edges of opening xs_stop + max(-lap) + c_r at the turbulent
   limit Cd·w·h·sqrt(2 dP/rho) (the laminar regime only lowers it), plus clk·dP. Simplified
   laws: |QJ| <= GQ·xs_stop·max(1, PS/psr_nom)·(P*/PSR for C5) + P_b/GPQ·(max(1, xs_stop/xSS) +
   GPQ·CLk) (the flow the law gives at |P12| <= P_b). C5 at PSR below Pvap has no flow limit
@@ -73,9 +74,13 @@ a_k = (DXJ_k - DXJ_{k-1})/dt the jack's acceleration over the step.
   sign(v)·FR_k > 1.1·A+·PS and sign(v)·a_k > 0 (only from supply-level pressures: C5q and HF
   samples with |P12| or a chamber above PS are excused: oil compressed when the load drove the
   jack back gives its energy back, a hydraulic spring);
-* dt/4: |XJ(dt) - XJ(dt/4)| <= 10·max|DXJ|·dt + 1 µm. A first-order scheme with a one-step
-  controller delay and a zero-order hold shifts the trajectory by a few steps (each worth
-  |DXJ|·dt in XJ); ten steps' worth is a gross change. Each gross case is triaged with a dt/16
+* dt/4: |XJ(dt) - XJ(dt/4)| <= 10·max|DXJ|·dt + 1e-4·(2·xj_max). A first-order scheme with a
+  one-step controller delay and a zero-order hold shifts the trajectory by a few steps (each
+  worth |DXJ|·dt in XJ); ten steps' worth is a gross change. The floor, a ten-thousandth of the
+  stroke (10 µm on the paper's jack, the resolution of a good position sensor), keeps a
+  slow run from being called wrong for a difference no measurement would see (until this
+  version it was 1 µm, and the only runs it flagged converged at first order, e.g. 4.4, 2.0,
+  0.49, 0.12 µm for dt, dt/4, ... dt/256). Each gross case is triaged with a dt/16
   run (``convergence``): d(dt/4, dt/16) about d(dt, dt/4)/4 is first-order convergence (an
   accuracy problem at dt), a ratio near 1 is no convergence (a threshold such as breakaway
   friction, or a motion the step cannot resolve).
@@ -341,7 +346,12 @@ def check_run(model: str, sc, gains, rec: dict[str, np.ndarray]) -> list[str]:
     # speed: flow bound
     dp = ps + p_b
     vmax = float(np.max(np.abs(v)))
-    if _ports(model):
+    if _ports(model) and gains is not None:
+        # SQ: two orifices K·h·sqrt(dP), K = GQ·sqrt(2/PSR_nom) (supply.psr_nom, as the bench
+        # packs it), opening h+ <= xs_stop + 2·xSS
+        k = gains.gq * math.sqrt(2.0 / sc.supply.psr_nom)
+        q = 2.0 * k * (sc.ehsv.xs_stop + 2.0 * gains.xss) * math.sqrt(dp) + gains.clk * dp
+    elif _ports(model):
         g = sc.hf
         h = sc.ehsv.xs_stop + max(0.0, -min(g.laps)) + g.c_r
         q = 2.0 * g.cd * g.w * h * math.sqrt(2.0 * dp / sc.fluid.rho) + g.clk * dp
@@ -496,9 +506,10 @@ def _draw_case(rng, base, i: int, mode: str) -> Case:
 
 
 def _gains_of(model: str, sc):
+    from servovalve import get_model
     from servovalve.batch import scenario_valve
 
-    if _ports(model):
+    if not get_model(model).strategy.needs_gains:  # HF: its geometry, no gains
         return None
     return scenario_valve(sc).gains
 
@@ -713,7 +724,7 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
             dt = c.scenario.numerics.dt
             diff = float(np.max(np.abs(a[:n] - b[:n])))
             out["max_diff_m"] = max(out.get("max_diff_m", 0.0), diff)
-            lim = 10.0 * vmax * dt + 1e-6
+            lim = 10.0 * vmax * dt + 2e-4 * c.scenario.jack.xj_max
             ratio = diff / (vmax * dt) if vmax > 0 else 0.0
             ratios.append(ratio)
             out["compared"] += 1
@@ -741,7 +752,7 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
                                  "convergence": conv,
                                  "violations": [f"|XJ(dt) - XJ(dt/4)| = {diff:.4g} m at t = "
                                                 f"{k * dt:.6g} s > {lim:.4g} m "
-                                                f"(10 x max|DXJ| x dt + 1 um; max|DXJ| = "
+                                                f"(10 x max|DXJ| x dt + 1e-4 x stroke; max|DXJ| = "
                                                 f"{vmax:.4g} m/s)"],
                                  "toml": to_toml(c.overrides)})
     if ratios:
