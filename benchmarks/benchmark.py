@@ -455,7 +455,7 @@ def lane_kernel_rate(model: str, n: int, threads: int, repeat: int) -> dict:
     """Sample-steps/s of the compiled lane kernel alone: n default-scenario runs, two features.
 
     INTERNAL API: this is the one place that calls the kernel internals (``bench.kernel``
-    ``RUN_LANES``, ``LANES``, ``B``, ``FEATURE_OPS``, ``N_STATS``; ``bench.layout.I``;
+    ``lanes_entry``, ``LANES``, ``B``, ``FEATURE_OPS``, ``N_STATS``; ``bench.layout.I``;
     ``bench.run`` ``pack``, ``initial_state``, ``profile_arrays``, ``run_valve``). Adapt it when
     they change; until then the caller reports "n/a" and falls back to ``simulate_batch``'s
     compiled-call throughput.
@@ -481,7 +481,7 @@ def lane_kernel_rate(model: str, n: int, threads: int, repeat: int) -> dict:
     ops = K.FEATURE_OPS
     fspec = np.array([[K.B.err, ops.index("sumsq"), 0, sc.n_steps],
                       [K.B.p12, ops.index("maxabs"), 0, sc.n_steps]], dtype=np.int64)
-    run = K.RUN_LANES[int(prm2[0, I.kind])]
+    run = K.lanes_entry(int(prm2[0, I.kind]), prm2)  # the entry simulate_batch takes
 
     def once(rows: int) -> float:
         states = st0[:rows].copy()

@@ -121,6 +121,31 @@ def test_nonfinite_lane_is_flagged_and_leaves_its_neighbours_untouched():
         assert facc[k, 0] == np.abs(r.XJ[1:]).max()
 
 
+def test_plain_lane_entry_is_taken_without_ehsv_extras_and_equals_the_full_one():
+    """Without hysteresis, threshold or the 2nd-order EHSV the batch runs a lane loop with
+    those operators compiled out; it gives the same bits as the full loop."""
+    sc = short(0.05)
+    m = get_model("C5q")
+    v = sc.valve()
+    kind = m.strategy.kind
+    prm2 = np.tile(pack(m, sc, v), (20, 1))
+    prm2[:, I.fsj] = np.linspace(200.0, 400.0, 20)
+    assert K.lanes_entry(kind, prm2) is K.RUN_LANES_PLAIN[kind]
+    out = {}
+    for name, run in (("plain", K.RUN_LANES_PLAIN[kind]), ("full", K.RUN_LANES[kind])):
+        states = np.tile(initial_state(m, sc, v), (20, 1))
+        st = np.zeros((20, K.N_STATS))
+        run(K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1,
+            np.zeros(0, dtype=np.int64), np.zeros((20, 1, 0)), np.zeros((0, 4), dtype=np.int64),
+            np.zeros(0), np.zeros((20, 0)), st)
+        out[name] = states
+    assert np.array_equal(out["plain"], out["full"])
+    for col in (I.hys_r, I.thr_r, I.xs_vstop):
+        wide = prm2.copy()
+        wide[5, col] = 1e-4
+        assert K.lanes_entry(kind, wide) is K.RUN_LANES[kind]
+
+
 def test_failed_run_in_batch_has_nan_features_and_a_time():
     sc = short(0.05)
     b = simulate_batch([("C5q", sc)])

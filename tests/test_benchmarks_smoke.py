@@ -160,9 +160,9 @@ def test_unknown_section_is_a_usage_error():
 def test_lane_kernel_figure_is_na_when_the_kernel_internals_change(harness, monkeypatch):
     from servovalve.bench import kernel as K
 
-    monkeypatch.delattr(K, "RUN_LANES")
+    monkeypatch.delattr(K, "lanes_entry")
     lanes = harness.lanes_or_na("C5q", 32, 1, 1)
-    assert lanes["sample_steps_per_s"] is None and "RUN_LANES" in lanes["error"]
+    assert lanes["sample_steps_per_s"] is None and "lanes_entry" in lanes["error"]
     # the goal then falls back to simulate_batch's compiled-call throughput, and says so
     res = {"batch": {"threads": 2, "c5q_lanes": lanes, "hf_lanes": lanes,
                      "c5q_end_to_end": {"runs": 10_000, "sample_steps_per_s": 6e8,

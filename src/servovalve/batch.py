@@ -355,7 +355,7 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     n_rec = n_steps // rec_every + 1 if rec_names else 1
     rec = np.zeros((nr, n_rec, rec_sel.size))
     st = np.zeros((nr, K.N_STATS))
-    run = K.RUN_LANES[kind]
+    run = K.lanes_entry(kind, prm2)
     args = (K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec, fspec,
             fband, facc, st)
     # compile (or load) outside the timed call: zero steps on a copy of the states
@@ -457,8 +457,8 @@ def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],
     st = np.zeros((nr, K.N_STATS))
     with numba_threads(threads):
         t0 = time.perf_counter()
-        K.RUN_LANES[kind](K.LANES, prm2, *prep[0].profiles, states, n_steps, rec_every, sel,
-                          rec, fspec, fband, facc, st)
+        K.lanes_entry(kind, prm2)(K.LANES, prm2, *prep[0].profiles, states, n_steps,
+                                  rec_every, sel, rec, fspec, fband, facc, st)
         wall = time.perf_counter() - t0
     for r, p in enumerate(prep):
         for c, name in enumerate(names):

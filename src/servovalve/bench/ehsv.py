@@ -46,6 +46,8 @@ import functools
 import math
 
 import numpy as np
+from numba import types
+from numba.extending import overload
 from scipy.linalg import expm
 
 from .._jit import njit
@@ -123,36 +125,81 @@ def ehsv_values(e: EHSV, dt: float) -> dict[str, float]:
     return v
 
 
+def ehsv_plays(plays, c, cur, ih, it):
+    """Threshold and hysteresis operators on the coil current: returns (effective current, new
+    hysteresis play state, new threshold play state) [A].
+
+    ``plays`` is a compile-time switch: a literal 0 compiles them out (for a batch whose runs
+    all have zero widths and order 3, where the EHSV extras cost a fifth of the lane loop); any
+    other value runs them. At zero widths both give ``cur`` exactly, so the two are
+    bit-identical there.
+    """
+    raise NotImplementedError  # pragma: no cover - replaced by the overload
+
+
+@overload(ehsv_plays, prefer_literal=True, inline="always")
+def _ehsv_plays(plays, c, cur, ih, it):
+    if isinstance(plays, types.IntegerLiteral) and plays.literal_value == 0:
+        return lambda plays, c, cur, ih, it: (cur, cur, cur)
+
+    def impl(plays, c, cur, ih, it):
+        # play operators as selects written so that a NaN current propagates to the state; a
+        # width of 0 (the default) skips them on a branch that is always predicted
+        r = prm(c, "thr_r")  # threshold first: its width is then the coil-current increment
+        if r > 0.0:
+            lo = cur - r
+            hi = cur + r
+            it = it if it > lo else lo
+            it = it if it < hi else hi
+        else:
+            it = cur
+        r = prm(c, "hys_r")
+        if r > 0.0:
+            lo = it - r
+            hi = it + r
+            ih = ih if ih > lo else lo
+            ih = ih if ih < hi else hi
+            ie = it + HYS_MIX * (ih - it)
+        else:
+            ih = it
+            ie = it
+        return ie, ih, it
+
+    return impl
+
+
+def ehsv_speed_stop(plays, c, thd, xs, stop):
+    """Slot 1 after the spool stops: the 2nd-order variant's spool speed is zeroed into a stop
+    (``xs_vstop`` = 1); compiled out with ``plays`` = 0 (every run of order 3)."""
+    raise NotImplementedError  # pragma: no cover - replaced by the overload
+
+
+@overload(ehsv_speed_stop, prefer_literal=True, inline="always")
+def _ehsv_speed_stop(plays, c, thd, xs, stop):
+    if isinstance(plays, types.IntegerLiteral) and plays.literal_value == 0:
+        return lambda plays, c, thd, xs, stop: thd
+
+    def impl(plays, c, thd, xs, stop):
+        vs = prm(c, "xs_vstop")
+        thd = (thd if thd < 0.0 else 0.0) if (xs > stop) & (vs > 0.0) else thd
+        return (thd if thd > 0.0 else 0.0) if (xs < -stop) & (vs > 0.0) else thd
+
+    return impl
+
+
 @njit(cache=True, inline="always")
-def ehsv_step(c, cur, th, thd, xs, ih, it):
+def ehsv_step(c, cur, th, thd, xs, ih, it, plays):
     """Advance the EHSV by one step with the coil current ``cur`` [A] held over it.
 
     ``c``: the run's constants (read by name, :func:`~.layout.prm`); (th, thd, xs): the chain's
-    state (:data:`EHSV_STATES`); ``ih``, ``it``: the hysteresis and threshold play states [A].
-    No current saturation here (that is the servo-amplifier's, in the bench's step). Returns
-    (th, thd, xs, ih, it) at the end of the step. At zero widths both operators give ``cur``
-    exactly, so the result equals the plain chain's bit for bit.
+    state (:data:`EHSV_STATES`); ``ih``, ``it``: the hysteresis and threshold play states [A];
+    ``plays``: 0 (a compile-time literal) when every width is known to be 0 and the order 3
+    (:func:`ehsv_plays`, :func:`ehsv_speed_stop`). No current saturation here (that is the
+    servo-amplifier's, in the bench's step). Returns (th, thd, xs, ih, it) at the end of the
+    step. At zero widths both operators give ``cur`` exactly, so the result equals the plain
+    chain's bit for bit.
     """
-    # play operators as selects written so that a NaN current propagates to the state; a
-    # width of 0 (the default) skips them on a branch that is always predicted
-    r = prm(c, "thr_r")  # threshold first: its width is then the coil-current increment
-    if r > 0.0:
-        lo = cur - r
-        hi = cur + r
-        it = it if it > lo else lo
-        it = it if it < hi else hi
-    else:
-        it = cur
-    r = prm(c, "hys_r")
-    if r > 0.0:
-        lo = it - r
-        hi = it + r
-        ih = ih if ih > lo else lo
-        ih = ih if ih < hi else hi
-        ie = it + HYS_MIX * (ih - it)
-    else:
-        ih = it
-        ie = it
+    ie, ih, it = ehsv_plays(plays, c, cur, ih, it)
     u = prm(c, "k_tm") * ie + prm(c, "u_bias")
 
     # exact update over the step
@@ -164,9 +211,7 @@ def ehsv_step(c, cur, th, thd, xs, ih, it):
                    + prm(c, "gam2") * u)
     # spool end stops; the 2nd-order variant carries the spool speed, zeroed into a stop
     stop = prm(c, "xs_stop")
-    vs = prm(c, "xs_vstop")
-    thd = (thd if thd < 0.0 else 0.0) if (xs > stop) & (vs > 0.0) else thd
-    thd = (thd if thd > 0.0 else 0.0) if (xs < -stop) & (vs > 0.0) else thd
+    thd = ehsv_speed_stop(plays, c, thd, xs, stop)
     xs = stop if xs > stop else xs
     xs = -stop if xs < -stop else xs
     return th, thd, xs, ih, it
@@ -177,7 +222,7 @@ def _ehsv_run(p, current, state, out):
     c = consts(p)
     th, thd, xs, ih, it = state[0], state[1], state[2], state[3], state[4]
     for n in range(current.shape[0]):
-        th, thd, xs, ih, it = ehsv_step(c, current[n], th, thd, xs, ih, it)
+        th, thd, xs, ih, it = ehsv_step(c, current[n], th, thd, xs, ih, it, 1)
         out[n] = xs
     state[0], state[1], state[2], state[3], state[4] = th, thd, xs, ih, it
 

@@ -47,7 +47,8 @@ from .profiles import profile_value
 
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
-           "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES"]
+           "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES",
+           "RUN_LANES_PLAIN", "lanes_entry"]
 
 STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
 STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
@@ -62,7 +63,7 @@ N_STATS = len(STATS)
 
 
 @njit(cache=True, inline="always")
-def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z):
+def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays):
     """The physics of one step t_n -> t_{n+1} (see the module docstring); inputs at t_{n+1}.
 
     Returns (theta, theta_dot, xs, i_hys, i_thr, xj, dxj, slots, p12, p1, p2, qj, current,
@@ -76,7 +77,7 @@ def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z):
     cur = -imax if cur < -imax else cur
 
     # EHSV (threshold, hysteresis, exact update over the step, spool end stops): written once
-    th, thd, xs, ih, it = ehsv_step(c, cur, th, thd, xs, ih, it)
+    th, thd, xs, ih, it = ehsv_step(c, cur, th, thd, xs, ih, it, plays)
 
     # hydraulics and jack speed, implicitly together
     zi = z
@@ -171,7 +172,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
         psr, jp = profile_value(t, tp, vp, sp, jp)
         xj0 = xj
         th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
-            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z)
+            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, 1)
         if F.maxit(kind) > 1:
             # off the critical path: only iterated schemes have a residual to account for
             if res > F.tolerance(kind, c, psr):
@@ -256,7 +257,7 @@ def _ls(w, i, k):
 
 
 @njit(cache=True, inline="always")
-def _lane(kind, w, wa, k, com, fr, psr, n):
+def _lane(kind, w, wa, k, com, fr, psr, n, plays):
     """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
     c = (wa, k)
     th, thd, xs = w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)]
@@ -265,7 +266,7 @@ def _lane(kind, w, wa, k, com, fr, psr, n):
     xj0 = xj
     z = (w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)])
     th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
-        kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z)
+        kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays)
     if F.maxit(kind) > 1:
         w[_ls(w, L.n_bad, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
         wr = w[_ls(w, L.worst, k)]
@@ -297,8 +298,8 @@ def _lane(kind, w, wa, k, com, fr, psr, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
-               rec_every, rec_sel, rec, fspec, fband, facc, stats):
+def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states,
+               n_steps, rec_every, rec_sel, rec, fspec, fband, facc, stats):
     """Runs ``r0 .. r1-1`` (at most LANES) side by side; see :func:`run_lanes`.
 
     ``nl`` (= LANES, fewer in a partial block) is the lane-loop trip count, passed at run time
@@ -308,6 +309,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
     overlap.
     """
     literally(kind)
+    literally(plays)
     s = LANES
     nk = r1 - r0
     nl = min(nl, nk)
@@ -365,7 +367,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
         for k in range(nl):
-            _lane(kind, w, wa, k, com, fr, psr, n)
+            _lane(kind, w, wa, k, com, fr, psr, n, plays)
 
         for f in range(nfeat):
             if n < fspec[f, 2] or n >= fspec[f, 3]:
@@ -444,7 +446,7 @@ def _run_block(kind, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, state
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
+def run_lanes(kind, plays, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
               rec_every, rec_sel, rec, fspec, fband, facc, stats):
     """Run a batch of runs of one formulation kernel in lanes of ``LANES``, blocks in parallel.
 
@@ -481,6 +483,7 @@ def run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_s
         A failed lane keeps running (its values are then meaningless); the others are unaffected.
     """
     literally(kind)
+    literally(plays)
     if lanes != LANES:
         raise ValueError("run_lanes: lanes must equal layout.LANES")
     n_runs = prm2.shape[0]
@@ -488,7 +491,7 @@ def run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_s
     for bk in prange(n_blocks):
         r0 = bk * LANES
         r1 = min(n_runs, r0 + LANES)
-        _run_block(kind, lanes, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states,
+        _run_block(kind, plays, lanes, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states,
                    n_steps, rec_every, rec_sel, rec, fspec, fband, facc, stats)
 
 
@@ -509,11 +512,11 @@ def _chunk_entry(kind: int):
     return entry
 
 
-def _lanes_entry(kind: int):
+def _lanes_entry(kind: int, plays: int):
     @njit(cache=True, nogil=True)
     def entry(lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps, rec_every,
               rec_sel, rec, fspec, fband, facc, stats):
-        run_lanes(kind, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
+        run_lanes(kind, plays, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, states, n_steps,
                   rec_every, rec_sel, rec, fspec, fband, facc, stats)
 
     return entry
@@ -521,5 +524,18 @@ def _lanes_entry(kind: int):
 
 #: kernel code -> compiled single-run entry point (arguments of :func:`run_chunk` less ``kind``)
 RUN_CHUNK = {k: _chunk_entry(k) for k in F.KERNELS}
-#: kernel code -> compiled batch entry point (arguments of :func:`run_lanes` less ``kind``)
-RUN_LANES = {k: _lanes_entry(k) for k in F.KERNELS}
+#: kernel code -> compiled batch entry point (arguments of :func:`run_lanes` less ``kind`` and
+#: ``plays``), with the EHSV's threshold and hysteresis operators
+RUN_LANES = {k: _lanes_entry(k, 1) for k in F.KERNELS}
+#: the same without them, for batches whose runs all have zero widths and an EHSV of order 3
+#: (measured: the C5q lane loop 9.4-9.7e7 instead of 8.1-8.3e7 sample-steps/s per thread)
+RUN_LANES_PLAIN = {k: _lanes_entry(k, 0) for k in F.KERNELS}
+
+
+def lanes_entry(kind: int, prm2: np.ndarray):
+    """The batch entry point for runs ``prm2`` (rows of packed parameters) of kernel ``kind``:
+    without the EHSV extras (plays, 2nd-order speed stop) when no run uses them (bit-identical
+    there)."""
+    plain = not (np.any(prm2[:, I.hys_r] != 0.0) or np.any(prm2[:, I.thr_r] != 0.0)
+                 or np.any(prm2[:, I.xs_vstop] != 0.0))
+    return (RUN_LANES_PLAIN if plain else RUN_LANES)[kind]
