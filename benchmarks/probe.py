@@ -862,7 +862,9 @@ BAD_TOML: list[tuple[str, str]] = [
 
 API_CALLS: list[tuple[str, str]] = [
     ("unknown model", "simulate('nomodel', default_scenario())"),
-    ("scenario not a Scenario", "simulate('C5q', 'paper')"),
+    # a shipped name ('paper') or a path is a valid scenario; a number is not
+    ("scenario not a Scenario", "simulate('C5q', 42)"),
+    ("scenario file missing", "simulate('C5q', 'no-such-scenario.toml')"),
     ("dt negative", "simulate('C5q', default_scenario(), dt=-1e-5)"),
     ("dt nan", "simulate('C5q', default_scenario(), dt=float('nan'))"),
     ("dt text", "simulate('C5q', default_scenario(), dt='abc')"),
