@@ -184,8 +184,14 @@ def _loop_width(e: EHSV) -> float:
 @settings(max_examples=8, deadline=None)
 @given(h=st.floats(0.5, 10.0), t=st.sampled_from([0.0, 0.3, 1.5]))
 def test_slow_triangle_shows_a_loop_of_the_set_width(h, t):
-    """Loop width = hysteresis + threshold (a dead band is a loop too), within 10 %."""
-    assert _loop_width(EHSV(hysteresis=h, threshold=t)) == pytest.approx(h + t, rel=0.1)
+    """Loop width = hysteresis + threshold (a dead band is a loop too) + the chain's own lag
+    (0.02 % of rated current at this rate, the closed form of the next test). The lag is known to
+    2 % (4e-4 % of rated current) and the interpolation of a branch at xS = 0 to a fraction of
+    one step's current increment (4e-5 %), so 2e-3 % is a tolerance the physics leaves; a
+    width off by 1 % of its value (>= 5e-3 %) fails it."""
+    e = EHSV(hysteresis=h, threshold=t)
+    lag = 2 * (4 * e.imax / 40.0) * (1 / e.w_sp - 0.5e-4) / e.imax * 100
+    assert _loop_width(e) == pytest.approx(h + t + lag, abs=2e-3)
 
 
 def test_without_hysteresis_or_threshold_the_loop_is_the_chain_lag():

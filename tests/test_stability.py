@@ -140,3 +140,17 @@ def test_critical_gain_of_the_second_order_variant_matches_routh(w, zeta):
     """2nd-order EHSV + integrating jack: s³ + 2ζω s² + ω² s + Kv ω², stable iff Kv < 2ζω."""
     e = EHSV(order=2, w_2nd=w, zeta_2nd=zeta)
     assert critical_velocity_gain(e) == pytest.approx(2 * zeta * w, rel=2e-3)
+
+
+@pytest.mark.parametrize("model", ["C1", "C5q", "HF"])
+def test_velocity_gain_is_proportional_to_each_gain_in_the_loop(model):
+    """Kv = GA·kTM·xS,max/imax·Kq/AJ: halving the torque-motor gain factor or the controller
+    gain halves it, doubling the piston area (and the volume, to keep the jack valid) halves it."""
+    sc = default_scenario()
+    kv = velocity_gain(model, sc)
+    assert velocity_gain(model, sc.updated(ehsv={"tm_gain": 0.5})) == pytest.approx(kv / 2)
+    assert velocity_gain(model, sc.updated(controller={"ga": sc.controller.ga / 2})) == (
+        pytest.approx(kv / 2))
+    j = sc.jack
+    big = sc.updated(jack={"a1": 2 * j.a1, "a2": 2 * j.a2, "v0": 2 * j.v0})
+    assert velocity_gain(model, big) == pytest.approx(kv / 2)
