@@ -386,7 +386,7 @@ def _show_input_warnings(ctx: click.Context) -> None:
 @click.version_option(package_name="servovalve")
 @click.pass_context
 def main(ctx: click.Context) -> None:
-    """Servovalve fluid-dynamic models (linear, A, C1-C5, C5q, HF) and their EHA test bench.
+    """Servovalve fluid-dynamic models (linear, A, C1-C5, C5q, SQ, HF) and their EHA test bench.
 
     Bare numbers are SI (m, m^3/s, Pa, s); a quantity with a unit is converted:
     --psr "210 bar", --qj "-6:6:5 L/min", --xs "-0.3:0.3:601 mm", --dt "10 us".
