@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .io import read_toml
 from .params import EHSV, Fluid, HFGeometry, ParameterError, Supply
 
 __all__ = ["DataSheet", "Derived", "derive", "load_datasheet", "source_fields", "rated_flow",
@@ -120,12 +120,7 @@ class DataSheet:
 def load_datasheet(path: str | Path) -> DataSheet:
     """Read a data-sheet TOML file: the fields at top level or under ``[datasheet]``."""
     p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"data-sheet file {str(p)!r} does not exist")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"{p}: not valid TOML: {e}") from None
+    data = read_toml(p, "data-sheet")
     if "datasheet" in data:
         extra = sorted(set(data) - {"datasheet"})
         if extra:

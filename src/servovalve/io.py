@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 __all__ = ["atomic_path", "atomic_write", "OutputFolder", "OutputFolderError", "output_names",
-           "RUN_RECORD"]
+           "RUN_RECORD", "read_toml", "parse_toml"]
 
 
 def _umask() -> int:
@@ -265,3 +265,26 @@ class OutputFolder:
                "complete": complete, "files": self.files,
                "status": {k: _jsonable(v) for k, v in self.status.items()}}
         atomic_write(self.path / RUN_RECORD, json.dumps(rec, indent=1) + "\n")
+
+
+def parse_toml(text: str, where: str) -> dict:
+    """TOML text as a dict; invalid TOML is a ParameterError naming ``where`` (a file)."""
+    import tomllib
+
+    from .params import ParameterError
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"{where}: not valid TOML: {e}") from None
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """Read the TOML file ``path``; a missing file or invalid TOML is a ParameterError naming
+    it (``what``: the kind of file, e.g. ``"limits"``)."""
+    from .params import ParameterError
+
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"{what} file {str(p)!r} does not exist")
+    return parse_toml(p.read_text(), str(p))

@@ -33,6 +33,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..io import parse_toml
 from ..params import (
     EHSV,
     Component,
@@ -414,10 +415,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
             raise ParameterError(f"scenario file {str(p)!r} does not exist")
         text = p.read_text()
         where = str(p)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"{where}: not valid TOML: {e}") from None
+    data = parse_toml(text, where)
     if path is None:
         return _paper(text)
     try:

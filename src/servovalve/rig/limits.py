@@ -15,10 +15,10 @@ model) fails: an acceptance test that was not done is not passed.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..io import read_toml
 from ..params import ParameterError
 
 __all__ = ["Limit", "LimitCheck", "load_limits", "parse_limits", "check_limits",
@@ -123,14 +123,7 @@ def parse_limits(data: dict, where: str = "limits") -> list[Limit]:
 
 def load_limits(path: str | Path) -> list[Limit]:
     """Read a limits TOML file; a clean :class:`ParameterError` for every user mistake."""
-    p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"limits file {str(p)!r} does not exist")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{p}: not valid TOML: {exc}") from None
-    return parse_limits(data, str(p))
+    return parse_limits(read_toml(path, "limits"), str(Path(path)))
 
 
 def check_limits(result, limits: list[Limit]) -> list[LimitCheck]:
