@@ -218,20 +218,26 @@ def _branches(t, i, y, period: float):
 # --------------------------------------------------------------------------------------------
 
 
+def _slow_cycle(ctx: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slow ±100 % current triangle of the static tests driven through the EHSV: time [s],
+    current [A] and spool position [m], decimated to the recorded points."""
+    period = ctx.settings.cycle_period
+    n, dec = _cycle_steps(ctx, period)
+    t, i, dt = _triangle(ctx.imax, period, n)
+    xs, _ = E.spool_response(ctx.ehsv, i, dt)
+    return t[dec - 1::dec], i[dec - 1::dec], xs[dec - 1::dec]
+
+
 def no_load_flow(ctx: Context) -> TestOutcome:
     """Slow ±100 % current triangle, control ports connected (P12 = 0) at the rated drop."""
     out = TestOutcome("no_load")
     s, imax = ctx.settings, ctx.imax
-    period = s.cycle_period
-    n, dec = _cycle_steps(ctx, period)
-    t, i, dt = _triangle(imax, period, n)
-    xs, _ = E.spool_response(ctx.ehsv, i, dt)
-    t, i, xs = t[dec - 1::dec], i[dec - 1::dec], xs[dec - 1::dec]
+    t, i, xs = _slow_cycle(ctx)
     q, flag = E.flow_at_p12(ctx.model, xs, 0.0, s.rated_dp, ctx.valve)
     out.curves = {"time_s": t, "current_a": i, "xs_m": xs, "flow_m3s": q,
                   "flag": flag.astype(float)}
     _flag_note(out, flag)
-    (i_d, q_d), (i_u, q_u) = _branches(t, i, q, period)
+    (i_d, q_d), (i_u, q_u) = _branches(t, i, q, s.cycle_period)
     grid = np.linspace(-imax, imax, 801)
     qu, qd, qn = M.normal_curve(i_u, q_u, i_d, q_d, grid)
     q_pos = q[np.argmax(i)]
@@ -312,12 +318,8 @@ def leakage(ctx: Context) -> TestOutcome:
     if not E.has_edges(ctx.model):
         raise ParameterError(E_NOT_APPLICABLE["leakage"](ctx.model))
     out = TestOutcome("leakage")
-    s, imax = ctx.settings, ctx.imax
-    period = s.cycle_period
-    n, dec = _cycle_steps(ctx, period)
-    t, i, dt = _triangle(imax, period, n)
-    xs, _ = E.spool_response(ctx.ehsv, i, dt)
-    t, i, xs = t[dec - 1::dec], i[dec - 1::dec], xs[dec - 1::dec]
+    imax, period = ctx.imax, ctx.settings.cycle_period
+    t, i, xs = _slow_cycle(ctx)
     ql, p12, flag = E.blocked_leakage(ctx.model, xs, ctx.psr, ctx.valve)
     out.curves = {"time_s": t, "current_a": i, "xs_m": xs, "leakage_m3s": ql, "p12_pa": p12,
                   "flag": flag.astype(float)}
