@@ -187,9 +187,14 @@ def hydraulic_damping(model, scenario, valve=None, state=None) -> float:
         _pstar, k, g = c5q_terms(xs0, psr0, *v.gains.kernel_args())
         kce = k / g
     j = sc.jack
-    vt = 2.0 * j.v0
-    bm = sc.fluid.beta * j.mass
-    return kce / j.area * math.sqrt(bm / vt) + j.cj / (4.0 * j.area) * math.sqrt(vt / bm)
+    return kce / j.area * math.sqrt(sc.fluid.beta * j.mass / (2.0 * j.v0)) + _viscous_damping(sc)
+
+
+def _viscous_damping(scenario) -> float:
+    """The viscous-friction part (cj/(4A))·sqrt(Vt/(β·M)), Vt = 2·V0, of :func:`hydraulic_damping`
+    [-] (a lower bound of the whole, and needs no valve)."""
+    j = scenario.jack
+    return j.cj / (4.0 * j.area) * math.sqrt(2.0 * j.v0 / (scenario.fluid.beta * j.mass))
 
 
 #: Backward Euler's numerical damping may exceed the physical one by this factor before a note
@@ -221,10 +226,8 @@ def resolution_advisories(model, scenario, valve=None, state=None) -> list[str]:
                 f"transients are smoothed (the XJ error per step size is tabulated in "
                 f"docs/bench.md); for the resonance itself use dt <= {1.0 / wh:.3g} s"]
     znum = 0.5 * wh * dt
-    j = scenario.jack
-    vt = 2.0 * j.v0
-    zeta_cj = j.cj / (4.0 * j.area) * math.sqrt(vt / (scenario.fluid.beta * j.mass))
-    if znum <= NUMERICAL_DAMPING_FACTOR * zeta_cj:  # the viscous part alone suffices (cheap)
+    # the viscous part alone suffices (cheap: no valve, no initial state)
+    if znum <= NUMERICAL_DAMPING_FACTOR * _viscous_damping(scenario):
         return []
     zeta = hydraulic_damping(m, scenario, valve, state)
     if znum <= NUMERICAL_DAMPING_FACTOR * zeta:
