@@ -57,6 +57,13 @@ def openings(xs, xss):
 
 
 @njit(cache=True, inline="always")
+def orifice_phi(dp, dp0, s0):
+    """φ(Δp) = sgn(Δp)·(sqrt(|Δp| + Δp0) − sqrt(Δp0)) [Pa^0.5] of one edge (``s0`` = sqrt(Δp0));
+    the bench's step computes the same with its square roots hoisted."""
+    return math.sqrt(dp + dp0) - s0 if dp >= 0.0 else s0 - math.sqrt(-dp + dp0)
+
+
+@njit(cache=True, inline="always")
 def linearize(c, xs, psr, xj, z, zi, v_est):
     """Piston force a − b·v' [N] (:func:`~servovalve.formulations.ports.linearize`).
 

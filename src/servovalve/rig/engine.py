@@ -39,6 +39,7 @@ import math
 import numpy as np
 
 from .._jit import njit
+from ..formulations.sq import openings, orifice_phi
 from ..params import EHSV, ParameterError
 from ..valves.c5q import c5q_flow
 from ..valves.hf import port_flows
@@ -85,25 +86,17 @@ def spool_response(ehsv: EHSV, current, dt: float, state0=None):
 
 
 @njit(cache=True, inline="always")
-def _sq_phi(dp, dp0, sdp0):
-    if dp >= 0.0:
-        return math.sqrt(dp + dp0) - sdp0
-    return sdp0 - math.sqrt(-dp + dp0)
-
-
-@njit(cache=True, inline="always")
 def _edges(kind, xs, p1, p2, ps, pr, a):
     """Edge flows (S1, 1R, S2, 2R) [m^3/s] of HF (kind 0, a = hf_args) or SQ (kind 1,
     a = (k, xss, dp0))."""
     if kind == 0:
         return port_flows(xs, p1, p2, ps, pr, a)
+    # SQ's edge law, from its formulation module
     k, xss, dp0 = a[0], a[1], a[2]
-    s = math.sqrt(xs * xs + 4.0 * xss * xss)
-    hp = 0.5 * (s + xs)
-    hm = 0.5 * (s - xs)
+    hp, hm = openings(xs, xss)
     sd = math.sqrt(dp0)
-    return (k * hp * _sq_phi(ps - p1, dp0, sd), k * hm * _sq_phi(p1 - pr, dp0, sd),
-            k * hm * _sq_phi(ps - p2, dp0, sd), k * hp * _sq_phi(p2 - pr, dp0, sd))
+    return (k * hp * orifice_phi(ps - p1, dp0, sd), k * hm * orifice_phi(p1 - pr, dp0, sd),
+            k * hm * orifice_phi(ps - p2, dp0, sd), k * hp * orifice_phi(p2 - pr, dp0, sd))
 
 
 @njit(cache=True)
