@@ -146,6 +146,31 @@ def test_plain_lane_entry_is_taken_without_ehsv_extras_and_equals_the_full_one()
         assert K.lanes_entry(kind, wide) is K.RUN_LANES[kind]
 
 
+def test_plain_single_run_entry_is_taken_without_ehsv_extras_and_equals_the_full_one():
+    """The single run does the same: the loop without the EHSV operators is chosen for an
+    ideal EHSV and gives the full loop's bits, state and record."""
+    sc = short(0.05)
+    m = get_model("C5q")
+    v = sc.valve()
+    kind = m.strategy.kind
+    prm = pack(m, sc, v)
+    assert sc.ehsv.ideal and K.chunk_entry(kind, prm) is K.RUN_CHUNK_PLAIN[kind]
+    out = {}
+    for name, run in (("plain", K.RUN_CHUNK_PLAIN[kind]), ("full", K.RUN_CHUNK[kind])):
+        st = initial_state(m, sc, v)
+        rec = np.zeros((sc.n_steps + 1, K.N_SIG))
+        stats = np.zeros(K.N_STATS)
+        run(prm, *profile_arrays(sc), st, 0, sc.n_steps, 1, rec, 1, stats)
+        out[name] = (st, rec)
+    assert np.array_equal(out["plain"][0], out["full"][0])
+    assert np.array_equal(out["plain"][1], out["full"][1])
+    for col, name in ((I.hys_r, "hysteresis"), (I.thr_r, "threshold"), (I.xs_vstop, "order")):
+        wide = prm.copy()
+        wide[col] = 1e-4
+        assert K.chunk_entry(kind, wide) is K.RUN_CHUNK[kind]
+        assert not sc.updated(ehsv={name: 2.0}).ehsv.ideal
+
+
 def test_failed_run_in_batch_has_nan_features_and_a_time():
     sc = short(0.05)
     b = simulate_batch([("C5q", sc)])

@@ -18,7 +18,7 @@ import pytest
 
 from servovalve.bench import layout as LY
 from servovalve.bench import run as R
-from servovalve.bench.kernel import N_STATS, RUN_CHUNK
+from servovalve.bench.kernel import N_STATS, chunk_entry
 from servovalve.bench.scenario import default_scenario
 from servovalve.valves import hf as H
 from servovalve.valves.registry import get_model
@@ -34,7 +34,7 @@ def _balance(void: bool, clk: float, floor: float | None = None):
     m = get_model("HF")
     valve = R.run_valve(m, sc)
     prm = R.pack(m, sc, valve)
-    run = RUN_CHUNK[int(prm[LY.I.kind])]
+    run = chunk_entry(int(prm[LY.I.kind]), prm)
     st = R.initial_state(m, sc, valve)
     profs = R.profile_arrays(sc)
     stats = np.zeros(N_STATS)

@@ -639,17 +639,21 @@ def _kernel_kind(model, scheme: str = "default") -> int:
     return model.strategy.kind_for(scheme if model.strategy.has_ports else "default")
 
 
-def _cold_models(models, scheme: str = "default") -> list[str]:
-    """Names of ``models`` whose bench kernel is neither compiled nor cached."""
-    from .bench.kernel import RUN_CHUNK
+def _cold_models(models, scheme: str = "default", ideal: bool = True) -> list[str]:
+    """Names of ``models`` whose bench kernel is neither compiled nor cached (``ideal``: the
+    kernel of an EHSV without threshold, hysteresis and 2nd order, see ``EHSV.ideal``)."""
+    from .bench.kernel import RUN_CHUNK, RUN_CHUNK_PLAIN
 
-    return [m.name for m in models if _kernel_cached(RUN_CHUNK[_kernel_kind(m, scheme)]) is False]
+    entries = RUN_CHUNK_PLAIN if ideal else RUN_CHUNK
+    return [m.name for m in models if _kernel_cached(entries[_kernel_kind(m, scheme)]) is False]
 
 
-def _note_compilation(models, scheme: str = "default") -> None:
-    """Say once per model (stderr) that its kernel is about to be compiled, and roughly for how
-    long. Costs a look at numba's cache index, nothing per step."""
-    names = set(_cold_models(models, scheme)) - _NOTED
+def _note_compilation(models, scheme: str = "default", sc=None) -> None:
+    """Say once per model (stderr) that its kernel for scenario ``sc`` (default: the paper's)
+    is about to be compiled, and roughly for how long. Costs a look at numba's cache index,
+    nothing per step."""
+    ideal = True if sc is None else sc.ehsv.ideal
+    names = set(_cold_models(models, scheme, ideal)) - _NOTED
     cold = [m for m in models if m.name in names]
     if not cold:
         return
@@ -725,7 +729,7 @@ def simulate(models, scenario_file, dt, record_dt, scheme, datasheet_file, sets,
     out = folder.path
     if plot:
         headless_pyplot()
-    _note_compilation(models, scheme)
+    _note_compilation(models, scheme, sc)
     bad = []
     for m in models:
         t0 = time.perf_counter()
@@ -777,7 +781,7 @@ def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click
 
     out = folder.path
     show = sc.n_steps > LONG_RUN_STEPS
-    _note_compilation([*models, get_model(reference)])
+    _note_compilation([*models, get_model(reference)], sc=sc)
     cmp = run_compare(models=[m.name for m in models], reference=reference,
                       gains=gains or sc.gains_mode, scenario=sc, progress=show,
                       on_model=_model_progress())

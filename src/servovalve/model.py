@@ -90,9 +90,9 @@ class EHAModel:
         self.scenario = scenario or default_scenario()
         self.valve = valve or run_valve(self.model, self.scenario)
         self._prm = pack(self.model, self.scenario, self.valve)
-        from .bench.kernel import N_STATS, RUN_CHUNK
+        from .bench.kernel import N_STATS, chunk_entry
 
-        self._run = RUN_CHUNK[int(self._prm[LY.I.kind])]
+        self._run = chunk_entry(int(self._prm[LY.I.kind]), self._prm)
         self._stats = np.zeros(N_STATS)
         self._out = np.empty((1, LY.N_SIG))
         self._st = np.empty(LY.N_STATE)
@@ -168,7 +168,12 @@ class EHAModel:
         p[1][0], p[4][0], p[7][0] = u
         stats = self._stats
         stats[:] = 0.0
-        self._run(self._prm if prm is None else prm, *p, st, 0, n, n + 1, self._out, 0, stats)
+        if prm is None:
+            self._run(self._prm, *p, st, 0, n, n + 1, self._out, 0, stats)
+        else:  # the caller's parameters may switch the EHSV extras on
+            from .bench.kernel import chunk_entry
+
+            chunk_entry(int(prm[LY.I.kind]), prm)(prm, *p, st, 0, n, n + 1, self._out, 0, stats)
         if stats[0] != 0:
             from .bench.run import SimulationError
 

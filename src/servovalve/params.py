@@ -376,6 +376,11 @@ class EHSV(Component):
                 f"ehsv.zeta_tm or ehsv.w_tm."
             )
 
+    @property
+    def ideal(self) -> bool:
+        """No threshold, no hysteresis, third order: the bench compiles the plays out."""
+        return self.hysteresis == 0.0 and self.threshold == 0.0 and self.order == 3
+
     def poles(self) -> list[complex]:
         """Poles of the torque-motor/spool chain [rad/s] (roots of its characteristic
         polynomial s³ + 2ζTM·ωTM·s² + ωTM²·s + ωTM²·ωSP)."""

@@ -48,7 +48,7 @@ from .profiles import profile_value
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
            "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES",
-           "RUN_LANES_PLAIN", "lanes_entry"]
+           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry"]
 
 STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
 STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
@@ -122,14 +122,17 @@ def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
 
 
 @njit(cache=True)
-def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every, out,
-              row, stats):
+def run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every,
+              out, row, stats):
     """Advance one run from step ``n0`` to ``n1``, recording into ``out`` from ``row``.
 
     Parameters
     ----------
     kind : int
         Formulation kernel code (must equal ``prm_vec[I.kind]``; a compile-time literal).
+    plays : int
+        1: with the EHSV's threshold, hysteresis and 2nd-order speed stop; 0 (a compile-time
+        literal) compiles them out, for a run with zero widths and an EHSV of order 3.
     prm_vec : ndarray (N_PRM,)
         Packed parameters (layout :data:`~.layout.PARAMS`), SI units.
     tc, vc, sc, tf, vf, sf, tp, vp, sp : ndarray
@@ -153,6 +156,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
         Next free row. The run stops at the first unhealthy step (``stats[0]`` != 0).
     """
     literally(kind)
+    literally(plays)
     c = consts(prm_vec)
     dt = prm(c, "dt")
     th, thd, xs = state[S.theta], state[S.theta_dot], state[S.xs]
@@ -172,7 +176,7 @@ def run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, 
         psr, jp = profile_value(t, tp, vp, sp, jp)
         xj0 = xj
         th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
-            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, 1)
+            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays)
         if F.maxit(kind) > 1:
             # off the critical path: only iterated schemes have a residual to account for
             if res > F.tolerance(kind, c, psr):
@@ -502,11 +506,11 @@ def run_lanes(kind, plays, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, stat
 # small compiled entry point that passes its code as a constant, so the call dispatches at once.
 
 
-def _chunk_entry(kind: int):
+def _chunk_entry(kind: int, plays: int):
     @njit(cache=True)
     def entry(prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every, out, row,
               stats):
-        return run_chunk(kind, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1,
+        return run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1,
                          rec_every, out, row, stats)
 
     return entry
@@ -522,8 +526,11 @@ def _lanes_entry(kind: int, plays: int):
     return entry
 
 
-#: kernel code -> compiled single-run entry point (arguments of :func:`run_chunk` less ``kind``)
-RUN_CHUNK = {k: _chunk_entry(k) for k in F.KERNELS}
+#: kernel code -> compiled single-run entry point (arguments of :func:`run_chunk` less ``kind``
+#: and ``plays``), with the EHSV's threshold and hysteresis operators
+RUN_CHUNK = {k: _chunk_entry(k, 1) for k in F.KERNELS}
+#: the same without them (see :func:`chunk_entry`)
+RUN_CHUNK_PLAIN = {k: _chunk_entry(k, 0) for k in F.KERNELS}
 #: kernel code -> compiled batch entry point (arguments of :func:`run_lanes` less ``kind`` and
 #: ``plays``), with the EHSV's threshold and hysteresis operators
 RUN_LANES = {k: _lanes_entry(k, 1) for k in F.KERNELS}
@@ -532,10 +539,21 @@ RUN_LANES = {k: _lanes_entry(k, 1) for k in F.KERNELS}
 RUN_LANES_PLAIN = {k: _lanes_entry(k, 0) for k in F.KERNELS}
 
 
+def _plain(prm2: np.ndarray) -> bool:
+    """True when no run of ``prm2`` (rows, or one packed vector) uses the EHSV extras."""
+    return not (np.any(prm2[..., I.hys_r] != 0.0) or np.any(prm2[..., I.thr_r] != 0.0)
+                or np.any(prm2[..., I.xs_vstop] != 0.0))
+
+
+def chunk_entry(kind: int, prm_vec: np.ndarray):
+    """The single-run entry point for the packed parameters ``prm_vec`` of kernel ``kind``:
+    without the EHSV extras (plays, 2nd-order speed stop) when the run does not use them
+    (bit-identical there, and faster)."""
+    return (RUN_CHUNK_PLAIN if _plain(prm_vec) else RUN_CHUNK)[kind]
+
+
 def lanes_entry(kind: int, prm2: np.ndarray):
     """The batch entry point for runs ``prm2`` (rows of packed parameters) of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when no run uses them (bit-identical
     there)."""
-    plain = not (np.any(prm2[:, I.hys_r] != 0.0) or np.any(prm2[:, I.thr_r] != 0.0)
-                 or np.any(prm2[:, I.xs_vstop] != 0.0))
-    return (RUN_LANES_PLAIN if plain else RUN_LANES)[kind]
+    return (RUN_LANES_PLAIN if _plain(prm2) else RUN_LANES)[kind]

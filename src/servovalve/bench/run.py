@@ -256,7 +256,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     SimulationError
         If the run diverges or a state becomes non-finite (names the time, model and state).
     """
-    from .kernel import N_STATS, RUN_CHUNK
+    from .kernel import N_STATS, chunk_entry
 
     m = get_model(model)
     if isinstance(scenario, (str, os.PathLike)):
@@ -280,7 +280,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     for msg in run_advisories(m, sc, vlv):
         warnings.warn(msg, InputWarning, stacklevel=2)
     prm = pack(m, sc, vlv, scheme)
-    run_chunk = RUN_CHUNK[int(prm[LY.I.kind])]
+    run_chunk = chunk_entry(int(prm[LY.I.kind]), prm)
     st = initial_state(m, sc, vlv)
     profs = profile_arrays(sc)
     n, every = sc.n_steps, sc.rec_every
