@@ -115,7 +115,8 @@ def _plain_chain(e: EHSV, cur: np.ndarray, dt: float, st0) -> np.ndarray:
         u = k_tm * c + ub
         th, thd, xs = (phi[0, 0] * th + phi[0, 1] * thd + phi[0, 2] * xs + gam[0] * u,
                        phi[1, 0] * th + phi[1, 1] * thd + phi[1, 2] * xs + gam[1] * u,
-                       phi[2, 0] * th + phi[2, 1] * thd + phi[2, 2] * xs + gam[2] * u)
+                       (phi[2, 0] * th + phi[2, 1] * thd + phi[2, 2] * xs + gam[2] * ub)
+                       + (gam[2] * k_tm) * c)
         xs = stop if xs > stop else xs
         xs = -stop if xs < -stop else xs
         out[n] = xs

@@ -203,12 +203,16 @@ def ehsv_step(c, cur, th, thd, xs, ih, it, plays):
     u = prm(c, "k_tm") * ie + prm(c, "u_bias")
 
     # exact update over the step
+    # the spool position, on the bench's dependency chain, takes the current through one
+    # multiply-add: gam2·u = gam2·u_bias + (gam2·k_tm)·ie, constants folded (a product of two
+    # run constants, hoisted out of the single run's loop)
+    g2 = prm(c, "gam2")
     th, thd, xs = (prm(c, "phi00") * th + prm(c, "phi01") * thd + prm(c, "phi02") * xs
                    + prm(c, "gam0") * u,
                    prm(c, "phi10") * th + prm(c, "phi11") * thd + prm(c, "phi12") * xs
                    + prm(c, "gam1") * u,
-                   prm(c, "phi20") * th + prm(c, "phi21") * thd + prm(c, "phi22") * xs
-                   + prm(c, "gam2") * u)
+                   (prm(c, "phi20") * th + prm(c, "phi21") * thd + prm(c, "phi22") * xs
+                    + g2 * prm(c, "u_bias")) + (g2 * prm(c, "k_tm")) * ie)
     # spool end stops; the 2nd-order variant carries the spool speed, zeroed into a stop
     stop = prm(c, "xs_stop")
     thd = ehsv_speed_stop(plays, c, thd, xs, stop)

@@ -30,17 +30,20 @@ from .._jit import njit
 
 
 @njit(cache=True, inline="always")
-def _solve(rhs, an, bn, d, lo, hi, den, inv_den):
+def _solve(rhs, an, bn, d, lo, hi, den, inv_den, sat):
     """Root v' of den·v' = rhs + clip((an − bn·v')/d, lo, hi), with den, d > 0 and bn ≥ 0 [m/s].
 
     One division on the linear branch: v' = (rhs·d + an)/(den·d + bn); the saturated branches
     (the force does not depend on v' there; ``inv_den`` = 1/den is a constant of the run) are
-    computed alongside and selected.
+    computed alongside and selected. ``sat``: a compile-time constant, False for a formulation
+    whose force has no bounds (lo, hi = ∓inf): the selects (which then never fire) are left out
+    of the step's dependency chain.
     """
     v = (rhs * d + an) / (den * d + bn)
-    fd = an - bn * v  # d times the force
-    v = (rhs + hi) * inv_den if fd > hi * d else v
-    v = (rhs + lo) * inv_den if fd < lo * d else v
+    if sat:
+        fd = an - bn * v  # d times the force
+        v = (rhs + hi) * inv_den if fd > hi * d else v
+        v = (rhs + lo) * inv_den if fd < lo * d else v
     return v
 
 
@@ -50,7 +53,7 @@ def _sgn(x):
 
 
 @njit(cache=True, inline="always")
-def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid, sat):
     """New jack speed [m/s] for one backward-Euler step with dry friction.
 
     Written with selects, not branches, so that the batch kernel's lane loop vectorises: both
@@ -74,15 +77,17 @@ def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, l
     lf_opp, lf_aid : float
         Load-dependent friction per newton of load, 1/EtO − 1 (opposing) and 1/EtA − 1
         (aiding) [-].
+    sat : bool
+        Compile-time constant: the force has bounds (False: lo, hi = ∓inf, see :func:`_solve`).
     """
     afr = abs(fr)
     # d times the hydraulic force at v' = 0 (a NaN propagates)
-    f0d = hi * d if an > hi * d else (lo * d if an < lo * d else an)
+    f0d = (hi * d if an > hi * d else (lo * d if an < lo * d else an)) if sat else an
     moving = v != 0.0
     # moving on: dynamic friction against the current motion
     s1 = _sgn(v)
     k1 = fdj + afr * (lf_opp if s1 * fr > 0.0 else lf_aid)
-    v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den)
+    v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den, sat)
     keep1 = moving and s1 * v1 >= 0.0
     # otherwise the jack is (or would come) to rest: it stays there if the static friction can
     # hold the force (and, if it was moving, its momentum); else it moves the other way
@@ -90,13 +95,14 @@ def jack_speed(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, l
     s2 = _sgn(hold)
     ls2 = afr * (lf_opp if s2 * fr > 0.0 else lf_aid)
     stays = abs(hold) <= (fsj + ls2) * d
-    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den)
+    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den, sat)
     v2 = v2 if s2 * v2 > 0.0 else 0.0
     return v1 if keep1 else (0.0 if stays else v2)
 
 
 @njit(cache=True, inline="always")
-def jack_speed_branch(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+def jack_speed_branch(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp,
+                      lf_aid, sat):
     """:func:`jack_speed` with branches instead of selects, for single runs.
 
     The same operations on the path taken, so the same bits: a single run's branches are
@@ -104,12 +110,12 @@ def jack_speed_branch(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf
     batch lanes) always computes both candidate solutions.
     """
     afr = abs(fr)
-    f0d = hi * d if an > hi * d else (lo * d if an < lo * d else an)
+    f0d = (hi * d if an > hi * d else (lo * d if an < lo * d else an)) if sat else an
     moving = v != 0.0
     if moving:
         s1 = _sgn(v)
         k1 = fdj + afr * (lf_opp if s1 * fr > 0.0 else lf_aid)
-        v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den)
+        v1 = _solve(m_dt * v - fr - s1 * k1, an, bn, d, lo, hi, den, inv_den, sat)
         if s1 * v1 >= 0.0:
             return v1
     hold = f0d + ((m_dt * v if moving else 0.0) - fr) * d
@@ -117,19 +123,21 @@ def jack_speed_branch(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf
     ls2 = afr * (lf_opp if s2 * fr > 0.0 else lf_aid)
     if abs(hold) <= (fsj + ls2) * d:
         return 0.0
-    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den)
+    v2 = _solve(m_dt * v - fr - s2 * (fdj + ls2), an, bn, d, lo, hi, den, inv_den, sat)
     return v2 if s2 * v2 > 0.0 else 0.0
 
 
-def jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+def jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid,
+                   sat):
     """The jack update for the kernel's context ``c``: branches for a single run (its constants
     are a tuple of floats), selects for a batch lane."""
     raise NotImplementedError  # pragma: no cover - replaced by the overload
 
 
 @overload(jack_speed_for, inline="always")
-def _jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid):
+def _jack_speed_for(c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid,
+                    sat):
     fn = jack_speed_branch if (isinstance(c, types.UniTuple)
                                and isinstance(c.dtype, types.Float)) else jack_speed
-    return lambda c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid: fn(
-        v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid)
+    return (lambda c, v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid,
+            sat: fn(v, an, bn, d, lo, hi, fr, m_dt, inv_den, den, fsj, fdj, lf_opp, lf_aid, sat))

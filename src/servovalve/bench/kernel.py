@@ -86,20 +86,23 @@ def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays):
     p12 = p1 = p2 = qj = res = 0.0
     tol = F.tolerance(kind, c, psr)
     xmax = prm(c, "xj_max")
+    hdt = 0.5 * prm(c, "dt")
+    xjv = xj + hdt * v  # trapezoidal rule, the known half first (off the dependency chain)
+    xn = xj
     for _it in range(F.maxit(kind)):
         an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
         vr = jack_speed_for(c, v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"),
                             prm(c, "den"), prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"),
-                            prm(c, "lf_aid"))
+                            prm(c, "lf_aid"), F.saturates(kind))
         # an inelastic end stop holds the jack: a step that reaches it ends there at rest, so
         # the valve and the chambers see v' = 0 (the speed the jack really has)
-        xn = xj + 0.5 * prm(c, "dt") * (v + vr)
+        xn = xjv + hdt * vr
         vn = 0.0 if ((xn > xmax) & (vr > 0.0)) | ((xn < -xmax) & (vr < 0.0)) else vr
         zi, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi)
         if res <= tol:
             break
 
-    xj = xj + 0.5 * prm(c, "dt") * (v + vr)
+    xj = xn
     # inelastic end stops, as selects (the batch lane loop vectorises)
     vn = (vn if vn < 0.0 else 0.0) if xj > xmax else vn
     vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn

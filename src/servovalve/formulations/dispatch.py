@@ -22,11 +22,12 @@ def _kernels() -> dict[int, tuple]:
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
         for kind, fin, it in f.kernels(mod):
-            table[kind] = (mod.linearize, fin, it, getattr(mod, "tolerance", None))
+            table[kind] = (mod.linearize, fin, it, getattr(mod, "tolerance", None),
+                           mod.SATURATES)
     return table
 
 
-#: kernel code -> (linearize, finish, iteration cap, tolerance or None)
+#: kernel code -> (linearize, finish, iteration cap, tolerance or None, force bounded)
 KERNELS = _kernels()
 
 
@@ -55,6 +56,12 @@ def maxit(kind):  # pragma: no cover - compiled overload
     raise NotImplementedError
 
 
+def saturates(kind):  # pragma: no cover - compiled overload
+    """Whether the formulation's piston force has bounds (``lo``, ``hi`` of :func:`linearize`
+    finite); a compile-time constant."""
+    raise NotImplementedError
+
+
 def tolerance(kind, c, psr):  # pragma: no cover - compiled overload
     """Residual below which an iterated step is converged [Pa]."""
     raise NotImplementedError
@@ -76,6 +83,12 @@ def _finish(kind, c, aux, v, xs, psr, xj, z, zi):
 def _maxit(kind):
     n = _entry(kind)[2]
     return lambda kind: n
+
+
+@overload(saturates, prefer_literal=True, inline="always")
+def _saturates(kind):
+    s = bool(_entry(kind)[4])
+    return lambda kind: s
 
 
 @overload(tolerance, prefer_literal=True, inline="always")

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.c5q import c5q_terms
+from ..valves.c5q import c5q_k_parts, c5q_terms
 
 KIND = 1
 STATES: tuple[str, ...] = ("p12",)
 MAXIT = 1
+#: the piston force has bounds (P12 is a state, unbounded)
+SATURATES = False
 
 
 @njit(cache=True, inline="always")
@@ -37,7 +39,10 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     # P' = (na - nb v')/d
     cg = v1 * v2 * g
     wdt = prm(c, "dt") * prm(c, "beta") * (v1 + v2)
-    d = cg + wdt * k
+    # d = cg + wdt·K with K = max(|xS|, xSS) + CLk·g, split so that the spool position enters
+    # d through one multiply-add (d is on the step's dependency chain)
+    m, kl = c5q_k_parts(xs, prm(c, "xss"), prm(c, "clk"), g)
+    d = (cg + wdt * kl) + wdt * m
     na = cg * z[0] + wdt * pstar * xs
     nb = wdt * g * aj
     inf = 1e300 * 1e300

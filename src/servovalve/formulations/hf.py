@@ -39,6 +39,8 @@ KIND = 2
 KIND_NEWTON = 3
 STATES: tuple[str, ...] = ("p1", "p2")
 MAXIT = 1
+#: the piston force has bounds (port pressures are states, unbounded)
+SATURATES = False
 MAXIT_NEWTON = 20
 
 

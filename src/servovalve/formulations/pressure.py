@@ -23,6 +23,8 @@ from ..valves.simplified import clip_pressure, pressure_terms
 KIND = 0
 STATES: tuple[str, ...] = ()
 MAXIT = 1
+#: the piston force has bounds (the valve laws of C1, C2, C3 saturate P12)
+SATURATES = True
 
 
 @njit(cache=True, inline="always")

@@ -43,6 +43,8 @@ from . import ports as _ports
 KIND = 4
 STATES: tuple[str, ...] = ("p1", "p2")
 MAXIT = 1
+#: the piston force has bounds (port pressures are states, unbounded)
+SATURATES = False
 
 #: Δp0 / PSR_nom: the rounding of the orifice law at zero pressure drop [-]; 20 Pa at 20 MPa,
 #: the drop below which HF's wide-open edge is laminar (docs/theory.md §5.9)

@@ -33,6 +33,12 @@ _SIG8 = ["float64(" + ", ".join(["float64"] * 8) + ")"]
 
 
 @njit(cache=True, inline="always")
+def c5q_k_parts(xs, xss, clk, g):
+    """The two parts of C5q's K = max(|xS|, xSS) + CLk·g [m]: the spool's and the leakage's."""
+    return fmax(abs(xs), xss), clk * g
+
+
+@njit(cache=True, inline="always")
 def c5q_terms(xs, psr, gp, gq, xss, clk, pvap):
     """The C5q law, written once: QJ = (P*·xS − K·P12)/g.
 
@@ -55,7 +61,8 @@ def c5q_terms(xs, psr, gp, gq, xss, clk, pvap):
         g = GPQ·xSS [Pa s/m^2]; Kq = P*/g, Kc = K/g.
     """
     g = gp / gq * xss
-    return fmax(psr, pvap), fmax(abs(xs), xss) + clk * g, g
+    m, kl = c5q_k_parts(xs, xss, clk, g)
+    return fmax(psr, pvap), m + kl, g
 
 
 @njit(cache=True, inline="always")
