@@ -41,9 +41,13 @@ def _solve(rhs, an, bn, d, lo, hi, den, inv_den, sat):
     """
     v = (rhs * d + an) / (den * d + bn)
     if sat:
-        fd = an - bn * v  # d times the force
-        v = (rhs + hi) * inv_den if fd > hi * d else v
-        v = (rhs + lo) * inv_den if fd < lo * d else v
+        # the saturated roots, and which one holds, decided beside the division (off the
+        # step's dependency chain): the force is non-increasing in v', so the linear root lies
+        # beyond a bound iff the force at that bound's root v_hi (v_lo) still exceeds it
+        vh = (rhs + hi) * inv_den
+        vl = (rhs + lo) * inv_den
+        v = vh if an - bn * vh > hi * d else v
+        v = vl if an - bn * vl < lo * d else v
     return v
 
 

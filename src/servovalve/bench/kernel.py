@@ -124,7 +124,10 @@ def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
         STATUS_DIVERGED if finite else STATUS_NONFINITE)
 
 
-@njit(cache=True)
+# numpy's error model (as the batch kernel's): a division by zero gives inf or NaN, which the
+# divergence guard reports as a failed run, instead of a ZeroDivisionError check before every
+# division, which kept LLVM from scheduling SQ's step (measured: 1.2e7 vs 2.3e7 steps/s)
+@njit(cache=True, error_model="numpy")
 def run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every,
               out, row, stats):
     """Advance one run from step ``n0`` to ``n1``, recording into ``out`` from ``row``.

@@ -285,6 +285,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     profs = profile_arrays(sc)
     n, every = sc.n_steps, sc.rec_every
     out = np.empty((n // every + 1, LY.N_SIG))
+    out.fill(np.nan)  # rows never written stay NaN; and the pages are touched before the timed loop
     out[0] = first_row(st, sc)
     row = 1
     stats = np.zeros(N_STATS)

@@ -67,7 +67,7 @@ def _modes(pc, x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1a1, k2a
 
 @njit(cache=True, inline="always")
 def linearize(c, clk, f1, n1, s1, f2, n2, s2, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] with the ports linearised about the iterate ``zi``.
+    """Piston force (a − b·v')/d [N] with the ports linearised about the iterate ``zi``.
 
     Parameters
     ----------
@@ -98,21 +98,33 @@ def linearize(c, clk, f1, n1, s1, f2, n2, s2, xj, z, zi, v_est):
     ql = clk * (x1 - x2)
     # Newton on r(P) = P - P_old - k (f(P) + g v') + (beta/V) Vv_old: J d = -r, v' symbolic;
     # row i multiplied by s_i (exact for s = 1)
-    j11 = s1 + k1 * (n1 + clk * s1)
-    j22 = s2 + k2 * (n2 + clk * s2)
+    # (grouped so that the valve's terms, which wait for the spool position, enter last)
+    j11 = s1 * (1.0 + k1 * clk) + k1 * n1
+    j22 = s2 * (1.0 + k2 * clk) + k2 * n2
     c12 = k1 * clk * s1
     c21 = k2 * clk * s2
     k1a1 = k1 * a1 * s1
     k2a2 = k2 * a2 * s2
     # the void of the start of the step is refilled first (its slots stay 0 in clip mode)
-    r1 = s1 * (z[0] - x1 + k1 * (f1 - ql) - k1 * z[2] * idt)  # -r1 at v' = 0
-    r2 = s2 * (z[1] - x2 + k2 * (f2 + ql) - k2 * z[3] * idt)
-    inv = 1.0 / (j11 * j22 - c12 * c21)
-    # d = d0 + dv v': the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2)
-    d10 = (j22 * r1 + c12 * r2) * inv
-    d20 = (c21 * r1 + j11 * r2) * inv
-    d1v = (c12 * k2a2 - j22 * k1a1) * inv
-    d2v = (j11 * k2a2 - c21 * k1a1) * inv
+    r1 = s1 * (z[0] - x1 - k1 * (ql + z[2] * idt)) + (s1 * k1) * f1  # -r1 at v' = 0
+    r2 = s2 * (z[1] - x2 + k2 * (ql - z[3] * idt)) + (s2 * k2) * f2
+    det = j11 * j22 - c12 * c21
+    inv = 1.0 / det
+    # d = d0 + dv v': the piston flow enters as -k1 A1 v' (port 1) and +k2 A2 v' (port 2);
+    # n.. = det·d.. (Cramer's numerators)
+    n10 = j22 * r1 + c12 * r2
+    n20 = c21 * r1 + j11 * r2
+    n1v = c12 * k2a2 - j22 * k1a1
+    n2v = j11 * k2a2 - c21 * k1a1
+    d10 = n10 * inv
+    d20 = n20 * inv
+    d1v = n1v * inv
+    d2v = n2v * inv
+    # the liquid force over the determinant, (fa - fb v')/det: the jack update then divides
+    # once, and 1/det (for the ports' update) is computed beside it, off the dependency chain
+    fa = (a1 * x1 - a2 * x2) * det + (a1 * n10 - a2 * n20)
+    fb = a2 * n2v - a1 * n1v
+    fd = det
     # the free (liquid) update, kept for the void model's pivoting in :func:`update`
     d10f, d20f, d1vf, d2vf = d10, d20, d1v, d2v
     if prm(c, "cavitation") != 0.0:
@@ -123,19 +135,21 @@ def linearize(c, clk, f1, n1, s1, f2, n2, s2, xj, z, zi, v_est):
         else:
             pin1 = x1 <= pc and x1 + d10 + d1v * v_est < pc
             pin2 = x2 <= pc and x2 + d20 + d2v * v_est < pc
-        if pin1 and pin2:
-            d10, d20, d1v, d2v = pc - x1, pc - x2, 0.0, 0.0
-        elif pin2:
-            d20, d2v = pc - x2, 0.0
-            d10, d1v = (r1 + c12 * d20) / j11, -k1a1 / j11
-        elif pin1:
-            d10, d1v = pc - x1, 0.0
-            d20, d2v = (r2 + c21 * d10) / j22, k2a2 / j22
-    a = a1 * (x1 + d10) - a2 * (x2 + d20)
-    b = a2 * d2v - a1 * d1v
+        if pin1 or pin2:
+            if pin1 and pin2:
+                d10, d20, d1v, d2v = pc - x1, pc - x2, 0.0, 0.0
+            elif pin2:
+                d20, d2v = pc - x2, 0.0
+                d10, d1v = (r1 + c12 * d20) / j11, -k1a1 / j11
+            else:
+                d10, d1v = pc - x1, 0.0
+                d20, d2v = (r2 + c21 * d10) / j22, k2a2 / j22
+            # a held port: the force as (fa - fb v')/1 (this update has divided already)
+            fa = a1 * (x1 + d10) - a2 * (x2 + d20)
+            fb = a2 * d2v - a1 * d1v
+            fd = 1.0
     inf = 1e300 * 1e300
-    # the force as (a - b v')/d with d = 1 (this update has divided already)
-    return a, b, 1.0, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2,
+    return fa, fb, fd, -inf, inf, (x1, x2, d10, d20, d1v, d2v, j11, j22, c12, c21, r1, r2, k1, k2,
                                   clk, d10f, d20f, d1vf, d2vf, k1a1, k2a2, s1, s2)
 
 

@@ -67,7 +67,7 @@ def orifice_phi(dp, dp0, s0):
 
 @njit(cache=True, inline="always")
 def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force a − b·v' [N] (:func:`~servovalve.formulations.ports.linearize`).
+    """Piston force (a − b·v')/d [N] (:func:`~servovalve.formulations.ports.linearize`).
 
     With s = sqrt(|Δp| + Δp0) per edge, φ = sgn(Δp)·(s − sqrt(Δp0)) needs no division and
     φ' = 1/(2s); each port's two conductances are passed over their common denominator
