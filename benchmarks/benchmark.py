@@ -59,7 +59,8 @@ HF_NAME = "HF"
 class Effort:
     """Repeats and sizes of one benchmark run (full or ``--quick``)."""
 
-    bench_repeat: int
+    bench_repeat: int         # repeats per process
+    bench_processes: int      # fresh processes the single-run repeats are spread over
     maps_repeat: int
     maps_points: int          # points per simplified-model map call
     maps_points_hf: int       # points per HF map call (its static solve is iterative)
@@ -72,11 +73,13 @@ class Effort:
     e2e_repeat: int
 
 
-FULL = Effort(bench_repeat=10, maps_repeat=5, maps_points=5_000_000, maps_points_hf=200_000,
-              import_repeat=10, cli_repeat=5, lanes_c5q_runs=10_000, lanes_hf_runs=640,
+FULL = Effort(bench_repeat=4, bench_processes=3, maps_repeat=5, maps_points=5_000_000,
+              maps_points_hf=200_000, import_repeat=10,
+              cli_repeat=5, lanes_c5q_runs=10_000, lanes_hf_runs=640,
               lanes_repeat=3, e2e_runs=10_000, e2e_repeat=3)
-QUICK = Effort(bench_repeat=3, maps_repeat=2, maps_points=500_000, maps_points_hf=20_000,
-               import_repeat=3, cli_repeat=2, lanes_c5q_runs=512, lanes_hf_runs=64,
+QUICK = Effort(bench_repeat=3, bench_processes=1, maps_repeat=2, maps_points=500_000,
+               maps_points_hf=20_000, import_repeat=3,
+               cli_repeat=2, lanes_c5q_runs=512, lanes_hf_runs=64,
                lanes_repeat=1, e2e_runs=500, e2e_repeat=1)
 
 
@@ -317,8 +320,9 @@ def warm_cache() -> None:
 # sections
 # ---------------------------------------------------------------------------------------------
 
-def measure_bench(models: Sequence[str], repeat: int) -> dict:
-    """Steps/s of single runs: default recording vs record_dt = t_end, interleaved repeats."""
+def bench_samples(models: Sequence[str], repeat: int) -> dict:
+    """Raw steps/s samples of single runs in this process: default recording vs record_dt =
+    t_end, interleaved repeats."""
     from servovalve.bench import default_scenario, simulate
 
     sc = default_scenario()
@@ -337,6 +341,31 @@ def measure_bench(models: Sequence[str], repeat: int) -> dict:
         for _ in range(repeat):  # interleaved, so that a load change hits both alike
             rec.append(rate(None))
             norec.append(rate(coarse))
+        out[name] = {"record_default": rec, "record_none": norec}
+    return out
+
+
+def measure_bench(models: Sequence[str], repeat: int, processes: int = 1) -> dict:
+    """Steps/s of single runs, ``repeat`` interleaved repeats in each of ``processes`` fresh
+    processes.
+
+    Fresh processes because the rate of one process is not that of the next: on the
+    development machine about one process in eight ran every repeat of a model 25-35 % slower
+    than the others (same machine code, loaded from the cache; not tied to a core). The best
+    over processes is the machine's rate; ``process_best`` shows the spread between processes.
+    """
+    from servovalve.bench import default_scenario
+
+    sc = default_scenario()
+    code = ("import json, sys; sys.path.insert(0, sys.argv[1]); import benchmark as B; "
+            "print(json.dumps(B.bench_samples(sys.argv[2].split(','), int(sys.argv[3]))))")
+    runs = [json.loads(run_quiet([sys.executable, "-c", code, str(Path(__file__).parent),
+                                  ",".join(models), str(repeat)]).strip().splitlines()[-1])
+            for _ in range(max(1, processes))]
+    out = {}
+    for name in models:
+        rec = [x for r in runs for x in r[name]["record_default"]]
+        norec = [x for r in runs for x in r[name]["record_none"]]
         a, b = summary(rec, True), summary(norec, True)
         out[name] = {
             "record_default": a,
@@ -344,10 +373,11 @@ def measure_bench(models: Sequence[str], repeat: int) -> dict:
             # throughput lost to recording every record_dt: 100 (1 - rate_rec / rate_none) [%]
             "record_cost_pct": (1.0 - a["best"] / b["best"]) * 100.0,
             "run_1s_ms": sc.n_steps / a["best"] * 1e3,
+            "process_best": [max(r[name]["record_default"]) for r in runs],
         }
     return {"scenario": sc.name, "dt": sc.numerics.dt, "t_end": sc.numerics.t_end,
             "n_steps": sc.n_steps, "record_dt_default": sc.numerics.record_dt,
-            "record_dt_none": coarse, "models": out}
+            "record_dt_none": sc.numerics.t_end, "processes": max(1, processes), "models": out}
 
 
 def measure_maps(models: Sequence[str], effort: Effort) -> dict:
@@ -587,7 +617,8 @@ def print_report(r: dict) -> None:
         print()
         if bench:
             print(f"single runs, one core: {bench['scenario']} scenario, {bench['n_steps']} steps "
-                  f"of {bench['dt']:g} s; best of {r['effort']['bench_repeat']} (spread)")
+                  f"of {bench['dt']:g} s; best of {r['effort']['bench_repeat']} repeats in each "
+                  f"of {bench.get('processes', 1)} processes (spread)")
         head = f"  {'model':7s}"
         if bench:
             head += (f" {'rec ' + format(bench['record_dt_default'], 'g') + ' s':>18s}"
@@ -697,7 +728,7 @@ def run(sections: Sequence[str], effort: Effort, quick: bool,
     if set(sections) & {"bench", "maps", "batch"}:
         warm_cache()
     if "bench" in sections:
-        results["bench"] = measure_bench(models, effort.bench_repeat)
+        results["bench"] = measure_bench(models, effort.bench_repeat, effort.bench_processes)
     if "maps" in sections:
         results["maps"] = measure_maps(models, effort)
     if "startup" in sections:
