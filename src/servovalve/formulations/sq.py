@@ -52,9 +52,15 @@ DP0_REL = 1e-6
 
 
 @njit(cache=True, inline="always")
+def opening_root(xs, xss):
+    """s = sqrt(xS² + 4 xSS²) [m], with which h± = (s ± xS)/2."""
+    return math.sqrt(xs * xs + 4.0 * xss * xss)
+
+
+@njit(cache=True, inline="always")
 def openings(xs, xss):
     """Effective openings (h₊, h₋) [m] of the edges opened and closed by ``xs`` [m]."""
-    s = math.sqrt(xs * xs + 4.0 * xss * xss)
+    s = opening_root(xs, xss)
     return 0.5 * (s + xs), 0.5 * (s - xs)
 
 
@@ -83,12 +89,19 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     sb = math.sqrt(abs(db) + dp0)
     sc = math.sqrt(abs(dc) + dp0)
     sd = math.sqrt(abs(dd) + dp0)
-    hp, hm = openings(xs, prm(c, "xss"))
-    kp, km = k * hp, k * hm
-    f1 = kp * math.copysign(sa - s0, da) - km * math.copysign(sb - s0, db)
-    f2 = km * math.copysign(sc - s0, dc) - kp * math.copysign(sd - s0, dd)
-    return _ports.linearize(c, prm(c, "clk"), f1, 0.5 * (kp * sb + km * sa), sa * sb,
-                            f2, 0.5 * (km * sd + kp * sc), sc * sd, xj, z, zi, v_est)
+    # with K h± = (K/2)(s ± xS), s = sqrt(xS² + 4 xSS²) (:func:`openings`), every edge term is
+    # s·P + xS·Q with P, Q from the pressures alone: the spool position, which arrives last,
+    # then takes one multiply-add to reach each port's flow and conductance
+    so = opening_root(xs, prm(c, "xss"))
+    kh = 0.5 * k
+    pa, pb = math.copysign(sa - s0, da), math.copysign(sb - s0, db)
+    pc, pd = math.copysign(sc - s0, dc), math.copysign(sd - s0, dd)
+    f1 = so * (kh * (pa - pb)) + xs * (kh * (pa + pb))  # K h+ φa − K h− φb
+    f2 = so * (kh * (pc - pd)) - xs * (kh * (pc + pd))  # K h− φc − K h+ φd
+    n1 = so * (0.5 * kh * (sb + sa)) + xs * (0.5 * kh * (sb - sa))  # (K h+ sb + K h− sa)/2
+    n2 = so * (0.5 * kh * (sd + sc)) + xs * (0.5 * kh * (sc - sd))  # (K h− sd + K h+ sc)/2
+    return _ports.linearize(c, prm(c, "clk"), f1, n1, sa * sb, f2, n2, sc * sd, xj, z, zi,
+                            v_est)
 
 
 @njit(cache=True, inline="always")
