@@ -38,11 +38,13 @@ def ehsv_advance(phi, gam, k_tm, u_bias, imax, xs_stop, state, current, n):
     cur = imax if current > imax else current
     cur = -imax if cur < -imax else cur
     u = k_tm * cur + u_bias
+    # the spool row grouped as the bench groups it (bench.ehsv.ehsv_step), for the same bits
+    g2b, g2k = gam[2] * u_bias, gam[2] * k_tm
     th, thd, xs = state[0], state[1], state[2]
     for _ in range(n):
         th, thd, xs = (phi[0, 0] * th + phi[0, 1] * thd + phi[0, 2] * xs + gam[0] * u,
                        phi[1, 0] * th + phi[1, 1] * thd + phi[1, 2] * xs + gam[1] * u,
-                       phi[2, 0] * th + phi[2, 1] * thd + phi[2, 2] * xs + gam[2] * u)
+                       (phi[2, 0] * th + phi[2, 1] * thd + phi[2, 2] * xs + g2b) + g2k * cur)
         xs = xs_stop if xs > xs_stop else xs
         xs = -xs_stop if xs < -xs_stop else xs
     state[0], state[1], state[2] = th, thd, xs
