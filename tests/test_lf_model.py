@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from servovalve.bench.run import simulate
 from servovalve.bench.scenario import default_scenario, load_scenario
@@ -177,3 +179,33 @@ def test_sq_runs_the_asymmetric_jack_close_to_hf():
     e = error_metrics(sq, hf)
     # both are turbulent orifices at full opening; they differ in the null band only
     assert e["rms_XJ"] < 0.01 * np.max(np.abs(hf["XJ"]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(xs=st.floats(-6e-4, 6e-4), x1=st.floats(-0.4, 1.4), x2=st.floats(-0.4, 1.4))
+def test_sq_port_terms_are_the_orifice_law_and_its_exact_conductance(xs, x1, x2):
+    """The step's port terms (the edge law regrouped for the dependency chain) equal the law
+    written per edge (``openings``, ``orifice_phi``) and their conductance n/s equals −∂f/∂P by
+    central differences; pressures as fractions of the supply, drops kept beyond 1e4 Pa."""
+    from servovalve.formulations.sq import openings, orifice_phi, port_terms
+
+    ps, pr, k, dp0, xss = 20e6, 0.0, 2.3e-6, 20.0, 5e-6
+    p1, p2 = x1 * ps, x2 * ps
+    assume(min(abs(ps - p1), abs(p1 - pr), abs(ps - p2), abs(p2 - pr)) > 1e4)
+    s0 = math.sqrt(dp0)
+
+    def law(p1, p2):
+        hp, hm = openings(xs, xss)
+        return (k * hp * orifice_phi(ps - p1, dp0, s0) - k * hm * orifice_phi(p1 - pr, dp0, s0),
+                k * hm * orifice_phi(ps - p2, dp0, s0) - k * hp * orifice_phi(p2 - pr, dp0, s0))
+
+    f1, n1, s1, f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, xss)
+    q1, q2 = law(p1, p2)
+    scale = k * 5e-4 * math.sqrt(ps)  # a wide-open edge's flow at the full supply drop
+    assert abs(f1 - q1) <= 1e-12 * scale and abs(f2 - q2) <= 1e-12 * scale
+    h = 1e-6 * min(abs(ps - p1), abs(p1 - pr), abs(ps - p2), abs(p2 - pr))
+    g1 = -(law(p1 + h, p2)[0] - law(p1 - h, p2)[0]) / (2 * h)
+    g2 = -(law(p1, p2 + h)[1] - law(p1, p2 - h)[1]) / (2 * h)
+    # central differences: truncation (h/Δp)² ≤ 1e-12, cancellation ≈ 1e-16·f/(h·f') ≤ 1e-8
+    assert n1 / s1 == pytest.approx(g1, rel=1e-6, abs=1e-9 * scale / ps)
+    assert n2 / s2 == pytest.approx(g2, rel=1e-6, abs=1e-9 * scale / ps)

@@ -72,17 +72,31 @@ def orifice_phi(dp, dp0, s0):
 
 
 @njit(cache=True, inline="always")
-def linearize(c, xs, psr, xj, z, zi, v_est):
-    """Piston force (a − b·v')/d [N] (:func:`~servovalve.formulations.ports.linearize`).
+def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, xss):
+    """Net valve flows into ports 1 and 2 and their conductances, the SQ law of one step.
+
+    Parameters
+    ----------
+    xs : float
+        Spool position [m].
+    x1, x2 : float
+        Port pressures [Pa].
+    ps, pr : float
+        Supply and return pressures [Pa].
+    k, dp0, s0 : float
+        K [m^2/(s Pa^0.5)], Δp0 [Pa] and sqrt(Δp0) [Pa^0.5].
+    xss : float
+        xSS [m].
+
+    Returns
+    -------
+    f1, n1, s1, f2, n2, s2 : float
+        f1 = Q_S1 − Q_1R, f2 = Q_S2 − Q_2R [m^3/s] and −∂f_i/∂P_i = n_i/s_i [m^3/(s Pa)].
 
     With s = sqrt(|Δp| + Δp0) per edge, φ = sgn(Δp)·(s − sqrt(Δp0)) needs no division and
     φ' = 1/(2s); each port's two conductances are passed over their common denominator
     s_S·s_R, so the whole step has one division (the 2×2 solve) besides the chambers'.
     """
-    pr = prm(c, "pr")
-    ps = pr + psr
-    k, dp0, s0 = prm(c, "sq_k"), prm(c, "sq_dp0"), prm(c, "sq_s0")
-    x1, x2 = zi[0], zi[1]
     # the four square roots need only the pressures: computed while the spool is updated
     da, db, dc, dd = ps - x1, x1 - pr, ps - x2, x2 - pr
     sa = math.sqrt(abs(da) + dp0)
@@ -92,7 +106,7 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     # with K h± = (K/2)(s ± xS), s = sqrt(xS² + 4 xSS²) (:func:`openings`), every edge term is
     # s·P + xS·Q with P, Q from the pressures alone: the spool position, which arrives last,
     # then takes one multiply-add to reach each port's flow and conductance
-    so = opening_root(xs, prm(c, "xss"))
+    so = opening_root(xs, xss)
     kh = 0.5 * k
     pa, pb = math.copysign(sa - s0, da), math.copysign(sb - s0, db)
     pc, pd = math.copysign(sc - s0, dc), math.copysign(sd - s0, dd)
@@ -100,8 +114,17 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     f2 = so * (kh * (pc - pd)) - xs * (kh * (pc + pd))  # K h− φc − K h+ φd
     n1 = so * (0.5 * kh * (sb + sa)) + xs * (0.5 * kh * (sb - sa))  # (K h+ sb + K h− sa)/2
     n2 = so * (0.5 * kh * (sd + sc)) + xs * (0.5 * kh * (sc - sd))  # (K h− sd + K h+ sc)/2
-    return _ports.linearize(c, prm(c, "clk"), f1, n1, sa * sb, f2, n2, sc * sd, xj, z, zi,
-                            v_est)
+    return f1, n1, sa * sb, f2, n2, sc * sd
+
+
+@njit(cache=True, inline="always")
+def linearize(c, xs, psr, xj, z, zi, v_est):
+    """Piston force (a − b·v')/d [N] (:func:`~servovalve.formulations.ports.linearize`) with
+    the ports' flows and conductances of :func:`port_terms`."""
+    pr = prm(c, "pr")
+    f1, n1, s1, f2, n2, s2 = port_terms(xs, zi[0], zi[1], pr + psr, pr, prm(c, "sq_k"),
+                                        prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "xss"))
+    return _ports.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est)
 
 
 @njit(cache=True, inline="always")
