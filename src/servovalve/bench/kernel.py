@@ -124,9 +124,10 @@ def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
         STATUS_DIVERGED if finite else STATUS_NONFINITE)
 
 
-# numpy's error model (as the batch kernel's): a division by zero gives inf or NaN, which the
-# divergence guard reports as a failed run, instead of a ZeroDivisionError check before every
-# division, which kept LLVM from scheduling SQ's step (measured: 1.2e7 vs 2.3e7 steps/s)
+# numpy's error model, as the batch kernel's, so that both loops treat every division alike: a
+# division by zero gives inf or NaN, which the divergence guard reports as a failed run (with
+# validated parameters no denominator of the step can vanish). Speed: no measurable difference
+# (SQ, HF, C5q side by side).
 @njit(cache=True, error_model="numpy")
 def run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every,
               out, row, stats):
