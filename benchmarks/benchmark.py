@@ -7,6 +7,7 @@ Run from the repository root (after ``pip install -e .``)::
     python benchmarks/benchmark.py --compile            # also first-run compile times (slow)
     python benchmarks/benchmark.py --quick              # few repeats, small batches (< 1 min)
     python benchmarks/benchmark.py --only bench,maps    # some sections only
+    python benchmarks/benchmark.py --only bench --pin 1 # single runs pinned to CPU 1 (Linux)
 
 What it measures (sections):
 
@@ -345,9 +346,10 @@ def bench_samples(models: Sequence[str], repeat: int) -> dict:
     return out
 
 
-def measure_bench(models: Sequence[str], repeat: int, processes: int = 1) -> dict:
+def measure_bench(models: Sequence[str], repeat: int, processes: int = 1,
+                  pin: int | None = None) -> dict:
     """Steps/s of single runs, ``repeat`` interleaved repeats in each of ``processes`` fresh
-    processes.
+    processes (each pinned to CPU ``pin`` if given: Linux only).
 
     Fresh processes because the rate of one process is not that of the next: on the
     development machine about one process in eight ran every repeat of a model 25-35 % slower
@@ -357,10 +359,12 @@ def measure_bench(models: Sequence[str], repeat: int, processes: int = 1) -> dic
     from servovalve.bench import default_scenario
 
     sc = default_scenario()
-    code = ("import json, sys; sys.path.insert(0, sys.argv[1]); import benchmark as B; "
+    code = ("import json, os, sys; sys.path.insert(0, sys.argv[1]); import benchmark as B; "
+            "pin = int(sys.argv[4]); pin < 0 or os.sched_setaffinity(0, {pin}); "
             "print(json.dumps(B.bench_samples(sys.argv[2].split(','), int(sys.argv[3]))))")
     runs = [json.loads(run_quiet([sys.executable, "-c", code, str(Path(__file__).parent),
-                                  ",".join(models), str(repeat)]).strip().splitlines()[-1])
+                                  ",".join(models), str(repeat),
+                                  str(-1 if pin is None else pin)]).strip().splitlines()[-1])
             for _ in range(max(1, processes))]
     out = {}
     for name in models:
@@ -377,7 +381,8 @@ def measure_bench(models: Sequence[str], repeat: int, processes: int = 1) -> dic
         }
     return {"scenario": sc.name, "dt": sc.numerics.dt, "t_end": sc.numerics.t_end,
             "n_steps": sc.n_steps, "record_dt_default": sc.numerics.record_dt,
-            "record_dt_none": sc.numerics.t_end, "processes": max(1, processes), "models": out}
+            "record_dt_none": sc.numerics.t_end, "processes": max(1, processes), "pin": pin,
+            "models": out}
 
 
 def measure_maps(models: Sequence[str], effort: Effort) -> dict:
@@ -720,7 +725,7 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def run(sections: Sequence[str], effort: Effort, quick: bool,
-        compile_models: Sequence[str]) -> dict:
+        compile_models: Sequence[str], pin: int | None = None) -> dict:
     models = model_list()
     results: dict = {"schema": SCHEMA, "quick": quick, "sections": list(sections),
                      "machine": machine_info(), "effort": dataclasses.asdict(effort),
@@ -728,7 +733,8 @@ def run(sections: Sequence[str], effort: Effort, quick: bool,
     if set(sections) & {"bench", "maps", "batch"}:
         warm_cache()
     if "bench" in sections:
-        results["bench"] = measure_bench(models, effort.bench_repeat, effort.bench_processes)
+        results["bench"] = measure_bench(models, effort.bench_repeat, effort.bench_processes,
+                                         pin)
     if "maps" in sections:
         results["maps"] = measure_maps(models, effort)
     if "startup" in sections:
@@ -753,6 +759,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="models for --compile, comma-separated, or 'all' [default: C5q,HF]")
     ap.add_argument("--only", metavar="SECTIONS",
                     help=f"comma-separated subset of {','.join(SECTIONS)}")
+    ap.add_argument("--pin", type=int, metavar="CPU",
+                    help="pin the single-run processes (section bench) to this CPU (Linux): "
+                         "steadier figures on a virtual machine")
     # the flags of the earlier script, still quoted in docs: shorthands for --only
     for flag, section in (("--bench", "bench"), ("--maps", "maps"), ("--cold", "startup")):
         ap.add_argument(flag, action="append_const", const=section, dest="legacy",
@@ -780,7 +789,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                               if n.strip()]
         except Exception as e:  # noqa: BLE001 -- the registry's message names the model
             ap.error(f"--compile-models: {e}")
-    results = run(sections, QUICK if a.quick else FULL, a.quick, compile_models)
+    if a.pin is not None:
+        if not hasattr(os, "sched_setaffinity"):
+            ap.error("--pin needs os.sched_setaffinity (Linux)")
+        if a.pin not in os.sched_getaffinity(0):
+            ap.error(f"--pin {a.pin}: not one of this process's CPUs "
+                     f"{sorted(os.sched_getaffinity(0))}")
+    results = run(sections, QUICK if a.quick else FULL, a.quick, compile_models, a.pin)
     print_report(results)
     if a.json:
         write_atomic(a.json, json.dumps(results, indent=1, allow_nan=False) + "\n")

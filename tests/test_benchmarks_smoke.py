@@ -174,3 +174,31 @@ def test_lane_kernel_figure_is_na_when_the_kernel_internals_change(harness, monk
     assert "n/a" in rows["batch_c5q_lanes"]["note"]
     assert rows["batch_hf"]["measured"] == 1e7 and rows["batch_hf"]["status"] == "miss"
     assert rows["batch_c5q_10000"]["status"] == "pass"
+
+
+def test_pin_to_a_cpu_this_process_cannot_use_is_a_usage_error():
+    import os
+
+    if not hasattr(os, "sched_getaffinity"):
+        pytest.skip("--pin is Linux only")
+    bad = max(os.sched_getaffinity(0)) + 1000
+    p = subprocess.run([sys.executable, str(SCRIPT), "--only", "bench", "--pin", str(bad)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and f"--pin {bad}" in p.stderr
+
+
+def test_the_quick_report_records_that_it_was_not_pinned(report):
+    r, *_ = report
+    assert r["bench"]["pin"] is None
+
+
+def test_bare_chain_benchmark_runs_and_reports_every_model_against_c5q():
+    script = SCRIPT.parent / "chain.py"
+    p = subprocess.run([sys.executable, str(script), "--models", "C5q,SQ", "--rounds", "1",
+                        "--steps", "2000"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = {ln.split()[0]: ln.split() for ln in p.stdout.splitlines()[2:] if ln.strip()}
+    assert set(rows) == {"C5q", "SQ"}, p.stdout
+    assert float(rows["C5q"][3]) == 1.0
+    for name, (_, rate, ns, ratio) in rows.items():
+        assert float(rate) > 0 and float(ns) > 0 and float(ratio) > 0, (name, p.stdout)
