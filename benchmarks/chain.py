@@ -16,10 +16,11 @@ of two formulations' bare steps says how far apart their own arithmetic is, what
 parts cost.
 
 The command is a step to 1 mm; the loop runs ``--steps`` steps per repeat from the scenario's
-rest state, so after the transient it holds the jack at rest (the same operations as in motion:
-the bare loop has no branches that depend on the state). Rounds alternate the models in this one
-process, so a change in the machine's speed hits them alike; each figure is the best over the
-rounds. This is a benchmark, not a test: the numbers are as noisy as the machine.
+rest state, so after the transient it holds the jack at rest. At rest it does the same operations
+as in motion, except the cavitation floor's held-port branches, which a jack at rest never takes
+(in the full step they cost SQ about 5 %, ``benchmarks/ablate.py``). Rounds alternate the
+models in this one process, so a change in the machine's speed hits them alike; each figure is
+the best over the rounds. This is a benchmark, not a test: the numbers are as noisy as the machine.
 """
 
 from __future__ import annotations
