@@ -353,8 +353,9 @@ def measure_bench(models: Sequence[str], repeat: int, processes: int = 1,
 
     Fresh processes because the rate of one process is not that of the next: on the
     development machine about one process in eight ran every repeat of a model 25-35 % slower
-    than the others (same machine code, loaded from the cache; not tied to a core). The best
-    over processes is the machine's rate; ``process_best`` shows the spread between processes.
+    than the others (same machine code, loaded from the cache). On a 2-vCPU AMD machine, pinning
+    (``pin``) removed most of the slow processes. The best over processes is the machine's rate;
+    ``process_best`` shows the spread between processes.
     """
     from servovalve.bench import default_scenario
 

@@ -60,7 +60,9 @@ def bare_loop(kind, pv, st, n, com, psr):
         cur = -imax if cur < -imax else cur
         xs = keep * xs + gx * cur  # the current enters by one multiply-add, as in the EHSV
         an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, z, v)
-        # m/dt (v' - v) = (an - bn v')/d - cj v': the jack's linear solve, one division
+        # m/dt (v' - v) = (an - bn v')/d - cj v': the jack's linear solve, one division (written
+        # out: jack._solve called with a run-time ``sat`` keeps its saturated branch in the loop,
+        # measured 8-10 ns/step slower; the kernel passes a compile-time constant)
         vn = (prm(c, "m_dt") * v * d + an) / (prm(c, "den") * d + bn)
         z, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, z)
         xj = (xj + hdt * v) + hdt * vn
