@@ -18,8 +18,10 @@ from .valves import MODELS, Valve, ValveModel, get_model, model_names
 
 __version__ = "0.1.0"
 
-# batch, fault and study API, imported on first use (keeps `import servovalve` light)
+# bench, batch, fault and study API, imported on first use (keeps `import servovalve` light)
 _LAZY = {
+    "simulate": "bench", "default_scenario": "bench", "load_scenario": "bench",
+    "Scenario": "bench", "Result": "bench", "SimulationError": "bench",
     "simulate_batch": "batch", "BatchResult": "batch", "Feature": "features",
     "features_from_result": "features",
     "FAULTS": "faults", "FaultMode": "faults", "apply_faults": "faults",
