@@ -62,7 +62,7 @@ def bare_loop(kind, pv, st, n, com, psr):
         an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, z, v)
         # m/dt (v' - v) = (an - bn v')/d - cj v': the jack's linear solve, one division (written
         # out: jack._solve called with a run-time ``sat`` keeps its saturated branch in the loop,
-        # measured 8-10 ns/step slower; the kernel passes a compile-time constant)
+        # which the kernel compiles out with a compile-time constant)
         vn = (prm(c, "m_dt") * v * d + an) / (prm(c, "den") * d + bn)
         z, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, z)
         xj = (xj + hdt * v) + hdt * vn

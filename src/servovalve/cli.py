@@ -386,7 +386,7 @@ def _show_input_warnings(ctx: click.Context) -> None:
 @click.version_option(package_name="servovalve")
 @click.pass_context
 def main(ctx: click.Context) -> None:
-    """Servovalve fluid-dynamic models (linear, A, C1-C5, C5q, SQ, HF) and their EHA test bench.
+    """Servovalve fluid-dynamic models (`servovalve models` lists them) and their EHA bench.
 
     Bare numbers are SI (m, m^3/s, Pa, s); a quantity with a unit is converted:
     --psr "210 bar", --qj "-6:6:5 L/min", --xs "-0.3:0.3:601 mm", --dt "10 us".
@@ -610,9 +610,8 @@ def _open_out(out: Path, command: str, force: bool):
 
 # ---- compilation notice -------------------------------------------------------------------
 
-#: Cold compilation of one bench kernel, wall clock, measured on the 2-core development machine
-#: (pressure formulation 11.6 s, flow formulation C5q 7.0 s, HF 19.5 s; HF Newton 53.7 s with
-#: the machine under load), as the range printed.
+#: The range of seconds the notice quotes for compiling one bench kernel; it spans the
+#: formulations (the figures per kernel are in docs/development.md, Compile cache).
 COMPILE_SECONDS = (10, 60)
 _NOTED: set[str] = set()
 
@@ -857,7 +856,7 @@ def compare(models, reference, gains, scenario_file, datasheet_file, sets, plot,
 @force_option
 @cli_errors
 def demo(out, force):
-    """The paper in one command: characteristic grid + bench comparison of all 8 models.
+    """The paper in one command: characteristic grid + bench comparison of every registered model.
 
     Writes every figure and table into DIR with an index.md that shows the comparison table
     and links every figure. DIR must be new or empty (--force replaces a previous demo).
