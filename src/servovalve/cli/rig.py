@@ -1,6 +1,6 @@
 """``servovalve rig``: the virtual servovalve test stand (docs/rig.md).
 
-Registered on the ``servovalve`` group at the end of :mod:`servovalve.cli`. Thin: parse, call
+Registered on the ``servovalve`` group in :mod:`servovalve.cli`. Thin: parse, call
 :func:`servovalve.rig.run_rig`, write the files, print the headline quantities and the verdicts.
 """
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from .cli import (
+from .options import (
     FiniteFloat,
     cli_errors,
     datasheet_option,
@@ -58,21 +58,21 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
     model without a supply-to-return path) is skipped with its reason under --tests all and
     refused when named.
     """
-    from .cli import _open_out, _scenario
-    from .rig import RigSettings, load_limits, run_rig
-    from .rig.core import parse_tests
-    from .rig.report import write_outputs
-    from .valves.registry import get_model
+    from ..cli import cli_scenario, open_out
+    from ..rig import RigSettings, load_limits, run_rig
+    from ..rig.core import parse_tests
+    from ..rig.report import write_outputs
+    from ..valves.registry import get_model
 
     m = get_model(model)
     names = parse_tests(tests)
     limits = load_limits(spec) if spec is not None else None
-    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
+    sc = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     valve = sc.valve(gains)
     ehsv = valve.ehsv or sc.ehsv
     kw = {} if rated_dp is None else {"rated_dp": rated_dp}
     settings = RigSettings(psr=float(sc.supply.psr_nom), **kw)
-    folder = _open_out(out, "rig", force)
+    folder = open_out(out, "rig", force)
     res = run_rig(m, valve=valve, ehsv=ehsv, tests=None if tests.strip().lower() == "all"
                   else names, settings=settings)
     checks = res.check(limits) if limits is not None else None
@@ -84,8 +84,8 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
                f"{folder.path}")
     for test, why in res.skipped.items():
         click.echo(f"  skipped {test}: {why}")
-    from .rig.core import REQUIRED_QUANTITIES
-    from .rig.report import _show
+    from ..rig.core import REQUIRED_QUANTITIES
+    from ..rig.report import _show
 
     for test, name, unit in REQUIRED_QUANTITIES:
         try:

@@ -1,8 +1,9 @@
 """``servovalve fit``: identify model parameters from a measured record (docs/identify.md).
 
-Registered in :mod:`servovalve.cli` with one line; uses its option helpers. Exit codes: 0 the
-fit is ok; 3 the fit was written but its status is not ok (not converged, not identifiable,
-at a bound: the warnings say why); 1 a user error (bad data, unknown parameter, ...).
+Registered on the ``servovalve`` group in :mod:`servovalve.cli`; uses :mod:`.options`. Exit
+codes: 0 the fit is ok; 3 the fit was written but its status is not ok (not converged, not
+identifiable, at a bound: the warnings say why); 1 a user error (bad data, unknown parameter,
+...).
 """
 
 from __future__ import annotations
@@ -11,17 +12,17 @@ from pathlib import Path
 
 import click
 
-from .cli import (
+from ..params import ParameterError
+from .options import (
     FiniteFloat,
-    _scenario,
     cli_errors,
+    cli_scenario,
     datasheet_option,
     force_option,
     headless_pyplot,
     scenario_option,
     set_option,
 )
-from .params import ParameterError
 
 #: Exit code of a fit that was written but whose status is not "ok".
 EXIT_NOT_OK = 3
@@ -106,10 +107,10 @@ def fit(data, model, free, scenario_file, datasheet_file, sets, dt, signals, wei
     step and is compared with the measured outputs at their sample times. Exit code 3: the fit
     was written but is not trustworthy (not converged, not identifiable, at a bound).
     """
-    from .identify import identify
-    from .io import OutputFolder, OutputFolderError
+    from ..identify import identify
+    from ..io import OutputFolder, OutputFolderError
 
-    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
+    sc = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     # refuse an unusable output folder before the fit, not after it
     try:
         OutputFolder.open(out, "fit", force=force)

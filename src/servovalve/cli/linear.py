@@ -11,15 +11,15 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .cli import (
+from .options import (
     FiniteFloat,
-    _open_out,
-    _scenario,
     cli_errors,
+    cli_scenario,
     datasheet_option,
     force_option,
     gains_option,
     headless_pyplot,
+    open_out,
     out_option,
     scenario_option,
     set_option,
@@ -153,7 +153,7 @@ def linearize_cmd(model, scenario_file, datasheet_file, sets, gains, xj, load, p
     DIR/linear.csv (frequency responses) and DIR/linear_bode.png. The Python API is
     servovalve.linear.linearize (python-control objects); docs/linear.md.
     """
-    from .linear import linearize
+    from ..linear import linearize
 
     if not fmin < fmax:
         raise click.BadParameter(f"--fmin {fmin:g} Hz must be below --fmax {fmax:g} Hz",
@@ -164,13 +164,13 @@ def linearize_cmd(model, scenario_file, datasheet_file, sets, gains, xj, load, p
     if dry_friction == "equivalent" and dry_velocity is None:
         raise click.BadParameter("--dry-friction equivalent needs --dry-velocity V [m/s]",
                                  param_hint="--dry-velocity")
-    sc = _scenario(scenario_file, sets=sets, datasheet=datasheet_file)
+    sc = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     lin = linearize(model, sc, xj=xj, fr=load, psr=psr, gains=gains, dry_friction=dry_friction,
                     dry_velocity=dry_velocity)
     text = summary_text(lin)
     f = np.geomspace(fmin, fmax, 600)
-    folder = _open_out(Path(out), "linearize", force)
-    from .io import atomic_write
+    folder = open_out(Path(out), "linearize", force)
+    from ..io import atomic_write
 
     summ = lin.summary()
     summ["units"] = "SI; frequencies in Hz, margins in dB and degrees"
