@@ -210,7 +210,8 @@ def test_killed_study_second_process_refuses_then_concurrent_resumes_finish_it(t
     assert (out / "features.parquet").read_bytes() == (ref.out / "features.parquet").read_bytes()
 
 
-def test_sigterm_stops_a_study_cleanly_and_releases_the_lock(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_stops_a_study_cleanly_and_releases_the_lock(tmp_path, sig):
     f = tmp_path / "long.toml"
     f.write_text(LONG)
     out = tmp_path / "out"
@@ -222,12 +223,14 @@ def test_sigterm_stops_a_study_cleanly_and_releases_the_lock(tmp_path):
                and len(list((out / "parts").glob("chunk-*.json"))) < 2):
             time.sleep(0.005)
         assert proc.poll() is None, "the study ended before the test could interrupt it"
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 1 and "Aborted!" in err and "Traceback" not in err
+    # the shell's convention for a process ended by a signal: 128 + its number
+    assert proc.returncode == 128 + int(sig) and "Aborted!" in err and "Traceback" not in err
+    assert "--resume" in err
     assert not (out / ".study.lock").exists() and not list(out.rglob(".*.tmp*"))
     r = subprocess.run(cli(f, out, "--resume"), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "stale lock" not in r.stderr and verify(out).ok

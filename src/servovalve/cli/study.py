@@ -29,8 +29,12 @@ class StudyGroup(click.Group):
         return super().parse_args(ctx, args)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, unwound like Ctrl-C (so that the folder's lock is released on the way out)."""
+
+
 def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+    raise _Terminated
 
 
 @click.group(cls=StudyGroup)
@@ -82,14 +86,17 @@ def study_run(study_file, out, resume, workers, scheduler, progress, dry_run):
         summary = run_study(st, out, resume=resume, workers=workers, scheduler=scheduler,
                             progress=progress,
                             notify=lambda m: click.echo(f"note: {m}", err=True))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # every committed chunk is kept (checksummed); say how to go on, then abort as usual
         import shlex
 
         click.echo(f"\ninterrupted: the chunks completed so far are kept in {out}; resume with:"
                    f"\n  servovalve study {shlex.quote(str(study_file))} --out "
                    f"{shlex.quote(str(out))} --resume", err=True)
-        raise
+        # the shell's convention: 128 + the signal's number (130 for Ctrl-C, 143 for SIGTERM)
+        signum = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+        click.echo("Aborted!", err=True)
+        raise SystemExit(128 + int(signum)) from None
     finally:
         signal.signal(signal.SIGTERM, old)
     if summary.n_done_before:
