@@ -172,9 +172,9 @@ def test_datasheet_section_derives_the_valve_with_provenance():
     rows = {r["name"]: r for r in sc.parameter_rows()}
     assert rows["hf.w"]["tag"] == "[datasheet]" and rows["hf.c_r"]["tag"] == "[default]"
     assert rows["gains.gq"]["value"] == pytest.approx(sc.valve().gains.gq)
-    # a value written later wins and is no longer derived
+    # a value written later wins: it is the scenario's, no longer derived
     sc2 = sc.updated(hf={"w": 5e-3})
-    assert "hf.w" not in sc2.provenance and sc2.hf.w == 5e-3
+    assert sc2.provenance["hf.w"] == "scenario" and sc2.hf.w == 5e-3
 
 
 def test_valve_from_a_sheet_runs_its_own_ehsv_on_the_bench():

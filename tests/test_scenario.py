@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import csv
+import io
+
 import pytest
+from click.testing import CliRunner
 
 from servovalve.bench import Scenario, default_scenario, load_scenario
 from servovalve.params import ParameterError
@@ -76,3 +80,23 @@ def test_gains_table_overrides_the_derived_gains():
     v = sc.valve()
     assert v.gains.clk == 1e-12
     assert v.gains.gp == pytest.approx(default_scenario().valve().gains.gp)
+
+
+def test_values_a_scenario_writes_carry_its_provenance_the_papers_keep_their_tags(tmp_path):
+    from servovalve.cli import main
+
+    paper = {r["name"]: r["tag"] for r in default_scenario().parameter_rows()}
+    assert paper["jack.mass"] == "[paper]" and paper["jack.cj"] != "[scenario]"
+    sc = default_scenario().updated(jack={"mass": 20.0})
+    rows = {r["name"]: r for r in sc.parameter_rows()}
+    assert rows["jack.mass"]["tag"] == "[scenario]" and rows["jack.mass"]["value"] == 20.0
+    assert rows["jack.cj"]["tag"] == paper["jack.cj"]  # not written: the table's tag
+    f = tmp_path / "s.toml"
+    f.write_text("[jack]\nmass = 20.0\n")
+    r = CliRunner().invoke(main, ["params", "--format", "csv", "--scenario", str(f),
+                                  "--set", "jack.cj=1600"])
+    assert r.exit_code == 0, r.output
+    tab = {row["name"]: row for row in csv.DictReader(io.StringIO(r.output))}
+    assert tab["jack.mass"]["value"] == "20" and tab["jack.mass"]["tag"] == "[scenario]"
+    assert tab["jack.cj"]["value"] == "1600" and tab["jack.cj"]["tag"] == "[scenario]"
+    assert tab["jack.fsj"]["tag"] == paper["jack.fsj"]

@@ -7,8 +7,10 @@ bad input fails at once instead of producing NaN deep inside a compiled loop. Th
 table and ``servovalve params`` are generated from the same metadata, so they cannot drift.
 
 Provenance tags: ``paper`` stated in the paper, ``std`` textbook physics, ``derived``
-algebra from the paper's equations, ``default`` a chosen, documented default, ``datasheet``
-derived from a valve's data sheet (a value's tag in a scenario, :mod:`servovalve.datasheet`).
+algebra from the paper's equations, ``default`` a chosen, documented default; and, as a value's
+tag in a scenario (:attr:`~servovalve.bench.Scenario.provenance`), ``datasheet`` derived from a
+valve's data sheet (:mod:`servovalve.datasheet`) and ``scenario`` written by a scenario file, a
+``--set`` option or :meth:`~servovalve.bench.Scenario.updated`.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ __all__ = [
     "DEFAULT_COMPONENTS",
 ]
 
-TAGS = ("paper", "std", "derived", "default", "datasheet")
+TAGS = ("paper", "std", "derived", "default", "datasheet", "scenario")
 
 
 class ParameterError(ValueError):

@@ -63,6 +63,7 @@ GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
 DATASHEET = "datasheet"
+WRITTEN = "scenario"  # provenance of a value a scenario file or an override writes
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
 # * fr: |FR| <= 1e8 N, the bound of the friction forces in the jack table; a larger load cannot
@@ -212,8 +213,8 @@ class Scenario:
         prov = dict(self.provenance)
         for sec, vals in over.items():
             if sec in SECTIONS and isinstance(vals, dict):
-                for k in vals:  # a value written explicitly is no longer derived
-                    prov.pop(f"{sec}.{k}", None)
+                for k in vals:  # a value written explicitly is the scenario's, not derived
+                    prov[f"{sec}.{k}"] = WRITTEN
             if not isinstance(vals, dict):
                 from ..params import where_is
 
@@ -426,8 +427,9 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
 
 @functools.lru_cache(maxsize=1)
 def _paper(text: str) -> Scenario:
-    # the shipped file is complete (base = "none"); parsed once, Scenario is immutable
-    return Scenario.from_dict(tomllib.loads(text))
+    # the shipped file is complete (base = "none"); parsed once, Scenario is immutable. Its
+    # values keep their tables' tags: the file is the paper's set-up, not a user's change.
+    return dataclasses.replace(Scenario.from_dict(tomllib.loads(text)), provenance={})
 
 
 def default_scenario() -> Scenario:

@@ -19,6 +19,7 @@ from .options import (
     models_option,
     out_option,
     prepare_out,
+    set_option,
 )
 
 # --------------------------------------------------------------------------------------------
@@ -87,16 +88,19 @@ def characteristic(models, qj, xs, psr, clk, plot, out):
 @click.option("--datasheet", "datasheet_file", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Show the valve derived from this data-sheet TOML file "
                                  "(derived values tagged [datasheet]).")
+@set_option
 @cli_errors
-def params(fmt, scenario_file, datasheet_file):
+def params(fmt, scenario_file, datasheet_file, sets):
     """Print the parameters (name, value, unit, allowed range, provenance tag): the defaults,
-    or those of --scenario FILE and/or --datasheet FILE (derived values tagged [datasheet])."""
+    or those of --scenario FILE, --datasheet FILE and --set (values the scenario file or --set
+    writes tagged [scenario], derived values [datasheet])."""
     from ..params import parameter_rows
 
-    if scenario_file is None and datasheet_file is None:
+    if scenario_file is None and datasheet_file is None and not sets:
         rows = parameter_rows()
     else:
-        rows = cli_scenario(scenario_file, datasheet=datasheet_file, check=False).parameter_rows()
+        rows = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file,
+                            check=False).parameter_rows()
     click.echo(format_table(rows, ("name", "value", "unit", "bounds", "tag", "description"),
                             fmt))
 
