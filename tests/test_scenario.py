@@ -100,3 +100,16 @@ def test_values_a_scenario_writes_carry_its_provenance_the_papers_keep_their_tag
     assert tab["jack.mass"]["value"] == "20" and tab["jack.mass"]["tag"] == "[scenario]"
     assert tab["jack.cj"]["value"] == "1600" and tab["jack.cj"]["tag"] == "[scenario]"
     assert tab["jack.fsj"]["tag"] == paper["jack.fsj"]
+
+
+def test_base_is_read_from_a_file_and_refused_as_an_override(tmp_path):
+    from servovalve.cli import main
+
+    f = tmp_path / "s.toml"
+    f.write_text('[scenario]\nbase = "none"\n[jack]\nmass = 20.0\n')
+    sc = load_scenario(f)
+    assert sc.jack.mass == 20.0 and sc.com.max() == 0.0  # nothing of the paper's profiles
+    with pytest.raises(ParameterError, match=r"scenario\.base = 'none' cannot change"):
+        default_scenario().updated(scenario={"base": "none"})
+    r = CliRunner().invoke(main, ["params", "--set", "scenario.base=none"])
+    assert r.exit_code == 1 and "scenario.base" in r.output and "Traceback" not in r.output

@@ -172,6 +172,8 @@ class Scenario:
                                  "paper's scenario, the default) or \"none\" (start from the "
                                  "parameter-table defaults)")
         warn_implausible(data)
+        # base chooses where the file starts; it is no value of the scenario itself
+        data = {**data, "scenario": {k: v for k, v in head.items() if k != "base"}}
         if base == "paper":
             return default_scenario().updated(data)
         sc = cls().updated(data)
@@ -237,6 +239,11 @@ class Scenario:
                 if bad:
                     raise ParameterError(f"unknown key(s) scenario.{', scenario.'.join(bad)}; "
                                          f"known: {', '.join(SCENARIO_KEYS)}")
+                if "base" in vals:
+                    raise ParameterError(
+                        f"scenario.base = {vals['base']!r} cannot change a scenario that exists: "
+                        "it chooses what a scenario file starts from; write base = \"none\" "
+                        "under [scenario] in the file (or build Scenario.from_dict)")
                 for key, field_name in (("name", "name"), ("description", "description"),
                                         ("gains", "gains_mode")):
                     if key in vals:
