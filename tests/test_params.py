@@ -206,3 +206,19 @@ def test_parameter_rows_show_a_given_component_set():
                        "tag": "[default]", "description": "solver step"}
     assert {r["name"] for r in rows} == {f"numerics.{f.name}"
                                         for f in dataclasses.fields(Numerics)}
+
+
+@pytest.mark.parametrize("dt, record_dt, t_end, msgs", [
+    (1e-5, 5e-5, 1.0, ()),
+    (3e-5, 5e-5, 1.0, ("recorded every 2 steps, i.e. every 6e-05 s",
+                       "last recorded sample is at t = 0.99996 s")),
+    (7e-6, 7e-6, 1.0, ("ends after 142857 steps at t = 0.999999 s",)),
+    (1e-5, 3e-5, 1.0, ("last recorded sample is at t = 0.99999 s",)),
+])
+def test_a_step_or_record_interval_that_does_not_divide_is_advised(dt, record_dt, t_end, msgs):
+    # the bench takes round(t_end / dt) steps and records every round(record_dt / dt) of them
+    adv = " | ".join(Numerics(dt=dt, record_dt=record_dt, t_end=t_end).advisories())
+    for m in msgs:
+        assert m in adv
+    if not msgs:
+        assert adv == ""

@@ -574,7 +574,25 @@ class Numerics(Component):
         if self.record_dt < self.dt:
             out.append(f"numerics.record_dt = {self.record_dt:g} s is below numerics.dt = "
                        f"{self.dt:g} s: every step is recorded (record interval = dt)")
+        elif not _whole(self.record_dt, self.dt):
+            k = self.rec_every
+            out.append(f"numerics.record_dt = {self.record_dt:g} s is not a whole number of "
+                       f"steps numerics.dt = {self.dt:g} s: a sample is recorded every {k} "
+                       f"steps, i.e. every {k * self.dt:.6g} s")
+        if math.isfinite(size.n_steps) and size.n_steps < 1e15:
+            n, k = int(size.n_steps), self.rec_every
+            last = (n // k) * k * self.dt
+            if not _whole(self.t_end, self.dt) or not _whole(n, k):
+                out.append(f"numerics.t_end = {self.t_end:g} s is not a whole number of "
+                           f"recording intervals ({k} x numerics.dt = {k * self.dt:.6g} s): the "
+                           f"run ends after {n} steps at t = {n * self.dt:.9g} s and its last "
+                           f"recorded sample is at t = {last:.9g} s")
         return out
+
+
+def _whole(a: float, b: float) -> bool:
+    """``a`` is a whole multiple of ``b`` to rounding (the bench counts round(a / b) steps)."""
+    return abs(a / b - round(a / b)) <= 1e-9 * max(1.0, a / b)
 
 
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
