@@ -220,3 +220,12 @@ def test_pint_is_not_imported_at_start_up_nor_for_bare_numbers():
 def test_pint_is_imported_when_a_unit_is_written():
     mods = _modules_after("import servovalve.units as u\nu.parse_quantity('2 bar', 'Pa', 'p')")
     assert "pint" in mods
+
+
+@pytest.mark.parametrize("key", ["supply.psr_nom", "gains.psr_nom", "supply.pr"])
+def test_every_bench_pressure_gets_a_unit_hint_for_bar_typed_as_pa(key):
+    from servovalve.bench.scenario import warn_implausible
+
+    sec, name = key.split(".")
+    with pytest.warns(ImplausibleValueWarning, match=rf"{key} 200: .*did you mean 200 bar"):
+        warn_implausible({sec: {name: 200}})

@@ -90,6 +90,9 @@ _SUPPLY = Plausible("a supply pressure", "Pa", 1e5, 1e8,
 _SPOOL = "servovalve spools travel tens of micrometres to a few millimetres"
 PLAUSIBLE: dict[str, Plausible] = {
     "supply.psr_nom": _SUPPLY,
+    "gains.psr_nom": _SUPPLY,
+    "supply.pr": Plausible("a return pressure", "Pa", 1e3, 1e8,
+                           "return lines run at atmospheric to a few MPa (gauge)"),
     "profiles.psr": _SUPPLY,
     "psr": _SUPPLY,
     "fluid.beta": Plausible("a bulk modulus", "Pa", 1e8, 1e10,
