@@ -292,6 +292,6 @@ def test_ctrl_c_in_a_study_says_how_to_resume(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 1 and "Traceback" not in err
+    assert proc.returncode == 130 and "Traceback" not in err  # 128 + SIGINT
     assert "interrupted: the chunks completed so far are kept in" in err
     assert f"servovalve study {f} --out {out} --resume" in err

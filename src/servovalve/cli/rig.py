@@ -58,11 +58,11 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
     model without a supply-to-return path) is skipped with its reason under --tests all and
     refused when named.
     """
-    from ..cli import cli_scenario, open_out
     from ..rig import RigSettings, load_limits, run_rig
     from ..rig.core import parse_tests
     from ..rig.report import write_outputs
     from ..valves.registry import get_model
+    from .options import cli_scenario, open_out
 
     m = get_model(model)
     names = parse_tests(tests)
