@@ -142,7 +142,6 @@ def test_hysteresis_threshold_and_null_bias_from_the_sheet():
      r"range \[1e-05, 1\] m; .* reachable rated_flow is \[.*\] m\^3/s"),
     ({"null_leakage": "300 L/min"}, r"datasheet\.null_leakage = .* m\^3/s cannot be reached.*"
                                    r"hf\.c_r.*reachable null_leakage"),
-    ({"f_90deg": "700 Hz"}, r"datasheet\.f_90deg = 700 Hz.*reachable f_90deg is \(0, 500\) Hz"),
     ({"hysteresis": 0.5, "threshold": 1.0}, r"datasheet\.hysteresis = 0\.5 %.*threshold"),
     ({"null_leakage": "0.3 L/min", "pressure_gain": 1e12},
      r"datasheet\.null_leakage and datasheet\.pressure_gain conflict"),
@@ -193,7 +192,8 @@ def test_cli_datasheet_option_on_params_and_simulate(tmp_path):
     run = CliRunner().invoke(main, ["params", "--datasheet", str(f)])
     assert run.exit_code == 0, run.output
     tagged = {ln.split()[0] for ln in run.output.splitlines() if "[datasheet]" in ln}
-    assert tagged == {"hf.w", "hf.c_r", "gains.gp", "gains.gq", "ehsv.w_sp",
+    # f_90deg alone scales the EHSV's torque motor and spool together
+    assert tagged == {"hf.w", "hf.c_r", "gains.gp", "gains.gq", "ehsv.w_sp", "ehsv.w_tm",
                       "ehsv.hysteresis", "ehsv.threshold"}
     out = tmp_path / "sim"
     run = CliRunner().invoke(main, ["simulate", "-m", "C5q", "--datasheet", str(f),
@@ -233,3 +233,186 @@ def test_f90_is_read_at_25_percent_current_when_the_plays_add_lag():
     lin = derive(DataSheet(f_90deg=180.0)).ehsv  # no plays: the closed form, no correction
     assert f_90deg(lin) == pytest.approx(180.0, rel=1e-9)
     assert spool_phase(lin, 180.0, 0.25) == pytest.approx(-90.0, abs=0.05)
+
+
+# ---- a sheet checked against itself (docs/datasheet.md, "Checks") ----------------------------
+
+#: A catalogue-class two-stage valve (illustrative figures of the kind catalogues state).
+CATALOGUE = {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
+             "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
+             "hysteresis": 3.0, "threshold": 0.5}
+SUPPLY_210 = Supply(psr_nom=210e5)
+
+
+def _no_warnings():
+    import warnings
+
+    from servovalve.params import InputWarning
+
+    ctx = warnings.catch_warnings()
+    ctx.__enter__()
+    warnings.simplefilter("error", InputWarning)
+    return ctx
+
+
+def _tf_frequencies(e: EHSV) -> tuple[float, float]:
+    """(−90°, −3 dB) frequencies [Hz] of xS/(xSmax·u) from the EHSV's state-space matrices,
+    C (jωI − A)⁻¹ B on a fine grid refined by bisection (none of the derivation's formulas)."""
+    from scipy.optimize import brentq
+
+    from servovalve.bench.ehsv import ehsv_matrices
+
+    a, b = ehsv_matrices(e)
+
+    def h(f: float) -> complex:
+        return complex(np.linalg.solve(2j * math.pi * f * np.eye(3) - a, b)[2]) / e.xs_max
+
+    f = np.logspace(0, 4, 4001)
+    hs = np.array([h(x) for x in f])
+    ph = np.unwrap(np.angle(hs))
+    k90 = int(np.argmax(ph < -math.pi / 2))
+    k3 = int(np.argmax(np.abs(hs) < 1 / math.sqrt(2)))
+    f90 = brentq(lambda x: np.angle(h(x)) + math.pi / 2, f[k90 - 1], f[k90], xtol=1e-9)
+    f3 = brentq(lambda x: abs(h(x)) - 1 / math.sqrt(2), f[k3 - 1], f[k3], xtol=1e-9)
+    return f90, f3
+
+
+def test_catalogue_sheet_is_accepted_without_warnings_and_met():
+    from servovalve.datasheet import FREQ_RTOL
+
+    ctx = _no_warnings()
+    try:
+        d = derive(DataSheet.from_dict(CATALOGUE), supply=SUPPLY_210)
+    finally:
+        ctx.__exit__(None, None, None)
+    f90, f3 = _tf_frequencies(d.ehsv)
+    assert f90 == pytest.approx(100.0, rel=FREQ_RTOL)
+    assert f3 == pytest.approx(120.0, rel=FREQ_RTOL)
+    assert rated_flow(d.hf, Fluid(), d.ehsv) == pytest.approx(38 * LPM, rel=1e-6)
+    assert null_leakage(d.hf, Fluid(), SUPPLY_210, d.ehsv) == pytest.approx(1.0 * LPM, rel=1e-6)
+
+
+@pytest.mark.parametrize("fields, names", [
+    # the loop makes the stand read the sheet's rated flow loop/2 % low: 25 % for a 50 % loop
+    ({"rated_flow": "19 L/min", "hysteresis": 50.0},
+     [r"datasheet\.hysteresis = 50 %", r"datasheet\.rated_flow", r"25 % low"]),
+    ({"rated_flow": "19 L/min", "hysteresis": 50.0, "threshold": 49.0},
+     [r"datasheet\.hysteresis = 50 %", r"datasheet\.threshold = 49 %"]),
+    ({"threshold": 12.0}, [r"datasheet\.threshold = 12 %"]),
+    ({"rated_flow": "19 L/min", "null_leakage": "100 L/min"},
+     [r"datasheet\.null_leakage = 0\.00166667 m\^3/s", r"datasheet\.rated_flow",
+      r"supply\.psr_nom", r"3\.11 x the rated flow"]),
+    ({"f_90deg": "160 Hz", "f_3db": "10 Hz"},
+     [r"datasheet\.f_3db = 10 Hz", r"datasheet\.f_90deg = 160 Hz", r"-24 dB"]),
+])
+def test_self_contradicting_sheets_are_refused_naming_every_field(fields, names):
+    with pytest.raises(ParameterError) as exc:
+        derive(DataSheet.from_dict(fields))
+    for pat in names:
+        assert __import__("re").search(pat, str(exc.value)), (pat, str(exc.value))
+
+
+@pytest.mark.parametrize("fields, names", [
+    ({"rated_flow": "19 L/min", "hysteresis": 8.0},
+     [r"datasheet\.hysteresis = 8 %", r"rated flow 4 % below"]),
+    ({"hysteresis": 4.0, "threshold": 3.0}, [r"datasheet\.threshold = 3 %"]),
+    ({"rated_flow": "19 L/min", "null_leakage": "4 L/min"},
+     [r"datasheet\.null_leakage", r"datasheet\.rated_flow", r"0\.125 x the rated flow"]),
+    ({"f_90deg": "160 Hz", "f_3db": "60 Hz"},
+     [r"datasheet\.f_3db = 60 Hz and datasheet\.f_90deg = 160 Hz", r"one real pole"]),
+])
+def test_unusual_sheets_warn_naming_the_fields(fields, names):
+    from servovalve.params import InputWarning
+
+    with pytest.warns(InputWarning) as rec:
+        derive(DataSheet.from_dict(fields))
+    text = " | ".join(str(w.message) for w in rec)
+    for pat in names:
+        assert __import__("re").search(pat, text), (pat, text)
+
+
+def test_f90_alone_scales_the_ehsv_design_and_keeps_a_servovalve_bandwidth():
+    """With only f_90deg the torque motor and the spool are scaled together: the derived valve
+    keeps the default EHSV's ratio f_3db/f_90deg (1.28), not a 26 Hz spool behind a 500 Hz
+    torque motor; no warning."""
+    e0 = EHSV()
+    ctx = _no_warnings()
+    try:
+        e = derive(DataSheet(f_90deg=100.0)).ehsv
+        e7 = derive(DataSheet(f_90deg=700.0)).ehsv  # beyond the default torque motor: scaled
+    finally:
+        ctx.__exit__(None, None, None)
+    f90, f3 = _tf_frequencies(e)
+    assert f90 == pytest.approx(100.0, rel=1e-6)
+    assert f3 / f90 == pytest.approx(f_3db(e0) / f_90deg(e0), rel=1e-6)
+    assert e.w_tm / e.w_sp == pytest.approx(e0.w_tm / e0.w_sp, rel=1e-12)
+    assert f_90deg(e7) == pytest.approx(700.0, rel=1e-6)
+
+
+def test_f90_alone_with_the_users_torque_motor_warns_what_the_stand_reads():
+    from servovalve.params import InputWarning
+
+    with pytest.warns(InputWarning, match=r"datasheet\.f_90deg = 100 Hz.*ehsv\.w_tm = 3141\.6 "
+                                          r"rad/s.*-3 dB at 25\.5[0-9]* Hz.*90 % in"):
+        e = derive(DataSheet(f_90deg=100.0), torque_motor_given=True).ehsv
+    assert e.w_tm == EHSV().w_tm and f_90deg(e) == pytest.approx(100.0, rel=1e-9)
+    with pytest.raises(ParameterError,
+                       match=r"datasheet\.f_90deg = 700 Hz.*reachable f_90deg is \(0, 500\) Hz"):
+        derive(DataSheet(f_90deg=700.0), torque_motor_given=True)
+    # a scenario that writes the torque motor keeps it
+    sc = Scenario.from_dict({"ehsv": {"w_tm": 2 * math.pi * 400}})
+    sc2 = sc.with_datasheet({"f_90deg": 200.0})
+    assert sc2.ehsv.w_tm == 2 * math.pi * 400 and sc2.provenance["ehsv.w_tm"] == "scenario"
+
+
+# ---- the order of --datasheet and --set ---------------------------------------------------------
+
+def _sheet_file(tmp_path):
+    f = tmp_path / "cat.toml"
+    f.write_text("[datasheet]\n" + "".join(
+        f"{k} = {v!r}\n".replace("'", '"') for k, v in CATALOGUE.items()))
+    return f
+
+
+def test_derivation_does_not_depend_on_the_order_of_datasheet_and_set(tmp_path):
+    from servovalve.cli.options import cli_scenario
+    from servovalve.rig import run_rig
+
+    sheet = _sheet_file(tmp_path)
+    scen = tmp_path / "scen.toml"
+    scen.write_text('[supply]\npsr_nom = "210 bar"\n\n' + sheet.read_text())
+    a = cli_scenario(None, sets={"supply": {"psr_nom": "210 bar"}}, datasheet=sheet)
+    b = cli_scenario(scen)
+    # the same sheet, derived at the rating supply and overridden after it (Python API)
+    c = default_scenario().with_datasheet(CATALOGUE).updated(supply={"psr_nom": "210 bar"})
+    for other in (b, c):
+        assert other.supply == a.supply
+        assert other.hf.w == pytest.approx(a.hf.w, rel=1e-9)
+        assert other.hf.c_r == pytest.approx(a.hf.c_r, rel=1e-9)
+        assert other.ehsv.w_sp == pytest.approx(a.ehsv.w_sp, rel=1e-9)
+        assert other.ehsv.w_tm == pytest.approx(a.ehsv.w_tm, rel=1e-9)
+    assert c.provenance["hf.c_r"] == "datasheet" and c.provenance["supply.psr_nom"] == "scenario"
+    r = run_rig("HF", scenario=a, tests="leakage")
+    assert r["null_leakage"] == pytest.approx(1.0 * LPM, rel=0.02)
+
+
+def test_a_set_of_a_derived_value_with_a_datasheet_is_over_determined(tmp_path):
+    sheet = _sheet_file(tmp_path)
+    run = CliRunner().invoke(main, ["params", "--datasheet", str(sheet), "--set", "hf.w=5e-3"])
+    assert run.exit_code != 0 and "Traceback" not in run.output
+    assert "over-determined: hf.w" in run.output and "datasheet.rated_flow" in run.output
+
+
+def test_a_value_written_after_the_sheet_is_kept_when_the_supply_changes():
+    from servovalve.params import InputWarning
+
+    sc = default_scenario().with_datasheet({"rated_flow": "12 L/min",
+                                            "null_leakage": "0.3 L/min"})
+    sc = sc.updated(hf={"w": 5e-3})
+    with pytest.warns(InputWarning, match=r"datasheet\.rated_flow = .* not met.*hf\.w written "
+                                          r"after the data sheet"):
+        sc2 = sc.updated(supply={"psr_nom": "210 bar"})
+    assert sc2.hf.w == 5e-3 and sc2.provenance["hf.w"] == "scenario"
+    # the leakage, stated at the supply, is met at the new one with the kept width
+    assert null_leakage(sc2.hf, sc2.fluid, sc2.supply, sc2.ehsv) == pytest.approx(0.3 * LPM,
+                                                                                  rel=1e-6)

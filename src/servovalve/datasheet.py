@@ -25,16 +25,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .io import read_toml
-from .params import EHSV, Fluid, HFGeometry, ParameterError, Supply
+from .params import EHSV, Fluid, HFGeometry, InputWarning, ParameterError, Supply
 
 __all__ = ["DataSheet", "Derived", "derive", "load_datasheet", "source_fields", "rated_flow",
            "null_leakage", "pressure_gain", "f_90deg", "f_3db", "DATASHEET_FIELDS",
-           "CONSISTENCY_RTOL"]
+           "CONSISTENCY_RTOL", "FREQ_RTOL", "HYSTERESIS_MAX", "HYSTERESIS_WARN",
+           "THRESHOLD_WARN", "LEAKAGE_MAX", "LEAKAGE_WARN", "ZETA_EQ_LOW", "ZETA_EQ_HIGH",
+           "ZETA_EQ_MAX", "ratio_of_damping"]
 
 #: name -> (unit, allowed range, meaning). Units as everywhere: SI numbers or quantity strings.
 DATASHEET_FIELDS: dict[str, tuple[str, str, str]] = {
@@ -57,6 +60,45 @@ RATED_DP_DEFAULT = 7e6  # [Pa] 70 bar total valve drop, the standard's rating co
 #: Relative agreement two redundant fields must show (pressure_gain with null_leakage): the
 #: rounding of a data sheet's figures.
 CONSISTENCY_RTOL = 0.05
+
+# ---- what a sheet may state (docs/datasheet.md, "Checks": the physics of each bound) ----------
+#: Agreement [-] of the derived valve's −90° / −3 dB frequencies with the sheet's (the solves
+#: reach 1e-10; a miss beyond this is a sheet the EHSV cannot represent, refused).
+FREQ_RTOL = 0.01
+#: Loop width (hysteresis, threshold included) [% rated current] above which a sheet is refused:
+#: at the apex of the standard's slow cycle the plays lag the current by half the loop, so the
+#: stand reads the rated flow loop/2 % below the opening it is stated for; beyond
+#: 200·CONSISTENCY_RTOL the sheet's own rated flow is off by more than its rounding.
+HYSTERESIS_MAX = 200.0 * CONSISTENCY_RTOL
+#: Loop width [%] above which a sheet warns (the rated flow reads > 2.5 % low; servovalve sheets
+#: state a few per cent at most).
+HYSTERESIS_WARN = 5.0
+#: Threshold [% rated current] above which a sheet warns (a servovalve's is a fraction of 1 %;
+#: its refusal is the loop's: the threshold is part of the loop).
+THRESHOLD_WARN = 2.0
+#: Null leakage over the rated flow at the leakage's supply, λ = Q_L / (Q_R·sqrt(psr_nom/Δp_R))
+#: [-]: the null leakage crosses two supply and two return edges, the rated flow one of each, so
+#: λ ≈ 2·c/x_R with c the edges' effective opening at null, and the valve is "open" (both edges
+#: of a port passing flow) over ±λ/2 of rated current. Refused above LEAKAGE_MAX (an open-centre
+#: valve over ±25 % of its current, not a critical-centre servovalve), warned above
+#: LEAKAGE_WARN (±5 %).
+LEAKAGE_MAX = 0.5
+LEAKAGE_WARN = 0.1
+#: The ratio f_3db/f_90deg is that of a 2nd-order response of damping ζ_eq
+#: (:func:`ratio_of_damping`). Warned outside [ZETA_EQ_LOW, ZETA_EQ_HIGH] (a resonance peak
+#: above +4.8 dB; or a response dominated by one real pole), refused above ZETA_EQ_MAX: two real
+#: poles more than (ζ + sqrt(ζ² − 1))² ≈ 14 apart, a first-order lag at f_3db whose −90° point is
+#: the far pole's, so the two figures do not describe one spool loop.
+ZETA_EQ_LOW = 0.3
+ZETA_EQ_HIGH = 1.2
+ZETA_EQ_MAX = 2.0
+
+
+def ratio_of_damping(zeta: float) -> float:
+    """f_3db/f_90deg [-] of the 2nd-order response ωn²/(s² + 2ζωn s + ωn²) (its −90° is ωn):
+    r² solves u² + (4ζ² − 2)u − 1 = 0 (from |H(jrωn)|² = 1/2)."""
+    b = 4.0 * zeta * zeta - 2.0
+    return math.sqrt(0.5 * (-b + math.sqrt(b * b + 4.0)))
 
 
 @dataclass(frozen=True)
@@ -262,6 +304,10 @@ _SOURCES = {
 }
 
 
+#: every parameter a sheet can derive (``section.name``)
+DERIVABLE = frozenset(_SOURCES)
+
+
 def source_fields(sheet: DataSheet, params) -> list[str]:
     """The stated sheet fields (``datasheet.name``) that derive the parameters ``params``."""
     given = sheet.given()
@@ -317,8 +363,15 @@ def _solve_log(fun, target: float, lo: float, hi: float, field_name: str, value:
 
 
 def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | None = None,
-           supply: Supply | None = None, ehsv: EHSV | None = None) -> Derived:
+           supply: Supply | None = None, ehsv: EHSV | None = None, *,
+           fixed: frozenset[str] | set[str] = frozenset(),
+           torque_motor_given: bool = False) -> Derived:
     """Derive the HF geometry and the EHSV from a data sheet, starting from the given tables.
+
+    The sheet is first checked against itself and against what a servovalve can be (loop width
+    against the rated flow, null leakage against the rated flow, f_3db against f_90deg; the
+    bounds and their physics are in docs/datasheet.md, "Checks"); after the derivation every
+    stated figure is computed back from the derived valve and compared with the sheet.
 
     Parameters
     ----------
@@ -326,8 +379,15 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
         The stated fields; the others keep the values of the tables below.
     geometry, fluid, supply, ehsv : optional
         The valve before the sheet (defaults: the parameter-table defaults). The discharge
-        coefficient, fluid, supply and the EHSV's torque-motor frequency and damping (unless the
-        sheet states them) are kept.
+        coefficient, fluid, supply and the EHSV's design (the ratio of its torque-motor and
+        spool frequencies, its damping unless ``damping`` is stated) are kept.
+    fixed : set of str, optional
+        Parameters (``section.name``) written after the sheet, which keep their value: a stated
+        figure they serve is then no longer met, with an :class:`InputWarning` saying by how much.
+    torque_motor_given : bool
+        ``ehsv.w_tm`` is the user's: a single frequency (``f_90deg`` or ``f_3db`` alone) sets
+        ``ehsv.w_sp`` only, instead of scaling the EHSV's torque-motor and spool frequencies
+        together.
 
     Returns
     -------
@@ -337,26 +397,38 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
     ------
     ParameterError
         A value that no valve within the parameter ranges can give (names the field, value,
-        unit and the reachable range), or conflicting fields (names them).
+        unit and the reachable range), conflicting fields, or figures no servovalve shows
+        together (names every field and its value).
+
+    Warns
+    -----
+    InputWarning
+        Figures a servovalve rarely shows (naming the fields and what the stand will read).
     """
     geo = geometry or HFGeometry()
     fl = fluid or Fluid()
     sup = supply or Supply()
     e = ehsv or EHSV()
     s = sheet
+    fixed = frozenset(fixed)
     derived: list[str] = []
     ech: dict[str, float] = {}
     hch: dict[str, float] = {}
+    dp = s.rated_dp if s.rated_dp is not None else RATED_DP_DEFAULT
+    _check_frequencies(s, e)
 
     # ---- electrical side and the static EHSV ----------------------------------------------
+    def take(name: str, value: float) -> None:
+        if f"ehsv.{name}" not in fixed:
+            ech[name] = value
+            derived.append(f"ehsv.{name}")
+
     if s.rated_current is not None:
-        ech["imax"] = s.rated_current
-        derived.append("ehsv.imax")
+        take("imax", s.rated_current)
     if s.threshold is not None or s.hysteresis is not None:
         thr = s.threshold if s.threshold is not None else e.threshold
         if s.threshold is not None:
-            ech["threshold"] = thr
-            derived.append("ehsv.threshold")
+            take("threshold", thr)
         if s.hysteresis is not None:
             # the loop a slow cycle shows holds the threshold's dead band as well
             own = s.hysteresis - thr
@@ -366,28 +438,28 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
                     f"({'datasheet.threshold' if s.threshold is not None else 'ehsv.threshold'}"
                     f" = {thr:g} %): the hysteresis loop of a slow cycle includes the "
                     "threshold's dead band, so hysteresis >= threshold")
-            ech["hysteresis"] = max(own, 0.0)
-            derived.append("ehsv.hysteresis")
+            take("hysteresis", max(own, 0.0))
     if s.null_bias is not None:
         # zero flow (xS = 0) at i0 = null_bias·imax/100: u = tm_gain·i0/imax + xs_bias/xs_max = 0
-        ech["xs_bias"] = -s.null_bias / 100.0 * e.xs_max * e.tm_gain
-        derived.append("ehsv.xs_bias")
+        take("xs_bias", -s.null_bias / 100.0 * e.xs_max * e.tm_gain)
     e = e.replace(**ech) if ech else e
+    _check_plays(s, e, dp)
 
     # ---- metering geometry --------------------------------------------------------------
     if s.lap is not None:
         for k in ("lap_s1", "lap_1r", "lap_s2", "lap_2r"):
-            hch[k] = s.lap
-            derived.append(f"hf.{k}")
-        geo = geo.replace(**hch)
-    dp = s.rated_dp if s.rated_dp is not None else RATED_DP_DEFAULT
+            if f"hf.{k}" not in fixed:
+                hch[k] = s.lap
+                derived.append(f"hf.{k}")
+        geo = geo.replace(**hch) if hch else geo
     xs_r = min(e.xs_max * e.tm_gain, e.xs_stop)
     ps, pr = sup.pr + sup.psr_nom, sup.pr
     w_lo, w_hi = _bounds(HFGeometry, "w")
     c_lo, c_hi = _bounds(HFGeometry, "c_r")
+    solve_w = s.rated_flow is not None and "hf.w" not in fixed
 
     def w_for(c_r: float) -> float:
-        if s.rated_flow is None:
+        if not solve_w:
             return geo.w
         return _solve_log(lambda w: _rated_flow_args(_args(geo, fl, w, c_r), xs_r, dp),
                           s.rated_flow, w_lo, w_hi, "rated_flow", s.rated_flow, "m^3/s",
@@ -395,7 +467,9 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
 
     e_tmp = e
     clear_field = None
-    if s.null_leakage is not None:
+    if "hf.c_r" in fixed:
+        c_r = geo.c_r
+    elif s.null_leakage is not None:
         clear_field = "null_leakage"
         c_r = _solve_log(
             lambda c: _null_leakage_args(_args(geo, fl, w_for(c), c), ps, pr, e.xs_max),
@@ -414,7 +488,7 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
         c_r = geo.c_r
     w = w_for(c_r)
     geo = geo.replace(w=w, c_r=c_r)
-    if s.rated_flow is not None:
+    if solve_w:
         derived.append("hf.w")
     if clear_field is not None:
         derived.append("hf.c_r")
@@ -433,53 +507,264 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
                 f"{c_r:.4g} m and a pressure gain of {got:.4g} Pa/A, not the stated "
                 f"{s.pressure_gain:g} Pa/A (more than {CONSISTENCY_RTOL:.0%} apart); state one "
                 "of them")
+    if s.null_leakage is not None:
+        _check_leakage(s, s.null_leakage, geo, fl, sup, e, dp, "datasheet.null_leakage")
+    elif s.pressure_gain is not None:
+        _check_leakage(s, achieved["null_leakage"], geo, fl, sup, e, dp,
+                       "datasheet.pressure_gain (the null leakage it implies)")
 
     # ---- dynamics -----------------------------------------------------------------------
-    e = _dynamics(s, e, derived)
+    e = _dynamics(s, e, derived, fixed, torque_motor_given)
     if s.f_90deg is not None:
         achieved["f_90deg"] = f_90deg(e)
     if s.f_3db is not None:
         achieved["f_3db"] = f_3db(e)
-    return Derived(geo, e, tuple(derived), achieved)
+    d = Derived(geo, e, tuple(derived), achieved)
+    _check_achieved(s, d, fixed)
+    _check_bandwidth(s, e)
+    return d
 
 
-def _dynamics(s: DataSheet, e: EHSV, derived: list[str]) -> EHSV:
+# --------------------------------------------------------------------------------------------
+# The checks (docs/datasheet.md, "Checks")
+# --------------------------------------------------------------------------------------------
+
+
+def _warn(msg: str) -> None:
+    # stacklevel: past derive and its callers inside the package (Valve, Scenario)
+    warnings.warn(msg, InputWarning, stacklevel=4)
+
+
+def _check_frequencies(s: DataSheet, e: EHSV) -> None:
+    """f_3db against f_90deg, both stated: the damping ζ_eq of the 2nd-order response with the
+    same ratio must be one a servovalve's spool loop has."""
+    if s.f_90deg is None or s.f_3db is None:
+        return
+    r = s.f_3db / s.f_90deg
+    r_min = ratio_of_damping(ZETA_EQ_MAX)
+    pair = f"datasheet.f_3db = {s.f_3db:g} Hz and datasheet.f_90deg = {s.f_90deg:g} Hz"
+    if r < r_min:
+        raise ParameterError(
+            f"{pair} contradict each other: f_3db/f_90deg = {r:.3g} is below {r_min:.3g}, the "
+            f"ratio of a response whose equivalent damping exceeds {ZETA_EQ_MAX:g}; the spool "
+            "would be a first-order lag at f_3db and its -90 deg a far, faster stage's: the "
+            f"amplitude at f_90deg would be about {20 * math.log10(r):.0f} dB. Check which "
+            "figure the sheet states (-90 deg at which amplitude, -3 dB of which output)")
+    lo, hi = ratio_of_damping(ZETA_EQ_HIGH), ratio_of_damping(ZETA_EQ_LOW)
+    if not lo <= r <= hi:
+        what = (f"a resonance peak above {_peak_db(ZETA_EQ_LOW):.1f} dB" if r > hi else
+                "a response dominated by one real pole (a first-order lag)")
+        _warn(f"{pair}: f_3db/f_90deg = {r:.3g} is outside [{lo:.3g}, {hi:.3g}] (equivalent "
+              f"damping {ZETA_EQ_LOW:g}-{ZETA_EQ_HIGH:g}); it describes {what}, unusual for "
+              "a servovalve")
+
+
+def _peak_db(zeta: float) -> float:
+    """Resonance peak [dB] of a 2nd-order response of damping ζ < 1/sqrt(2)."""
+    return -20.0 * math.log10(2.0 * zeta * math.sqrt(1.0 - zeta * zeta))
+
+
+def _check_plays(s: DataSheet, e: EHSV, dp: float) -> None:
+    """The loop (hysteresis + threshold of the EHSV) against the rated flow it makes the stand
+    read, and the threshold against a servovalve's."""
+    if s.hysteresis is None and s.threshold is None:
+        return
+    loop = e.hysteresis + e.threshold
+    names = [f"datasheet.{n} = {getattr(s, n):g} %" for n in ("hysteresis", "threshold")
+             if getattr(s, n) is not None]
+    if s.hysteresis is None:
+        names.append(f"ehsv.hysteresis = {e.hysteresis:g} %")
+    flow = ""
+    if s.rated_flow is not None:
+        flow = (f"; datasheet.rated_flow = {s.rated_flow:g} m^3/s would read "
+                f"{s.rated_flow * (1 - loop / 200):.4g} m^3/s at the stand")
+    if loop > HYSTERESIS_MAX:
+        raise ParameterError(
+            f"{', '.join(names)}: the loop of a slow cycle, {loop:g} % of rated current, is "
+            f"beyond {HYSTERESIS_MAX:g} %: at the cycle's apex the plays lag the current by "
+            f"half the loop, so the rated flow the sheet states at rated current would read "
+            f"{loop / 2:g} % low (more than the {CONSISTENCY_RTOL:.0%} a sheet's figures "
+            f"agree to){flow}")
+    if loop > HYSTERESIS_WARN:
+        _warn(f"{', '.join(names)}: a loop of {loop:g} % of rated current is beyond "
+              f"{HYSTERESIS_WARN:g} %, unusual for a servovalve; the stand reads the rated flow "
+              f"{loop / 2:g} % below its static value{flow}")
+    if e.threshold > THRESHOLD_WARN:
+        _warn(f"datasheet.threshold = {e.threshold:g} % of rated current is beyond "
+              f"{THRESHOLD_WARN:g} %, unusual for a servovalve (a fraction of 1 %): the spool "
+              "stays put for that much current after every reversal")
+
+
+def _check_leakage(s: DataSheet, q_l: float, geo: HFGeometry, fl: Fluid, sup: Supply,
+                   e: EHSV, dp: float, what: str) -> None:
+    """Null leakage against the rated flow at the leakage's supply (LEAKAGE_MAX)."""
+    if s.rated_flow is not None:
+        q_r = s.rated_flow * math.sqrt(sup.psr_nom / dp)
+        ref = (f"datasheet.rated_flow = {s.rated_flow:g} m^3/s at {dp:g} Pa, "
+               f"{q_r:.4g} m^3/s at supply.psr_nom = {sup.psr_nom:g} Pa")
+    else:
+        q_r = rated_flow(geo, fl, e, sup.psr_nom)
+        ref = (f"the rated flow of hf.w = {geo.w:g} m (no datasheet.rated_flow), {q_r:.4g} "
+               f"m^3/s at supply.psr_nom = {sup.psr_nom:g} Pa")
+    lam = q_l / q_r
+    msg = (f"{what} = {q_l:g} m^3/s is {lam:.3g} x the rated flow at the same supply ({ref}): "
+           f"the valve would pass flow through both edges of a port over +-{50 * lam:.3g} % "
+           "of rated current")
+    if lam > LEAKAGE_MAX:
+        raise ParameterError(f"{msg}, an open-centre valve rather than a servovalve (refused "
+                             f"above {LEAKAGE_MAX:g} x); check the leakage's unit and pressure")
+    if lam > LEAKAGE_WARN:
+        _warn(f"{msg}; above {LEAKAGE_WARN:g} x, unusual for a servovalve")
+
+
+#: which parameters each stated figure is met through (a later-written one breaks it)
+_MET_BY = {
+    "rated_flow": ("hf.w",), "null_leakage": ("hf.c_r", "hf.w"),
+    "pressure_gain": ("hf.c_r", "hf.w", "ehsv.imax"),
+    "f_90deg": ("ehsv.w_tm", "ehsv.w_sp", "ehsv.zeta_tm", "ehsv.w_2nd", "ehsv.zeta_2nd"),
+    "f_3db": ("ehsv.w_tm", "ehsv.w_sp", "ehsv.zeta_tm", "ehsv.w_2nd", "ehsv.zeta_2nd"),
+}
+_UNITS = {"rated_flow": "m^3/s", "null_leakage": "m^3/s", "pressure_gain": "Pa/A",
+          "f_90deg": "Hz", "f_3db": "Hz"}
+
+
+def _check_achieved(s: DataSheet, d: Derived, fixed: frozenset[str]) -> None:
+    """Every stated figure computed back from the derived valve, against the sheet."""
+    e = d.ehsv
+    for name, got in d.achieved.items():
+        want = getattr(s, name)
+        if want is None:
+            continue
+        if name == "f_90deg" and s.f_3db is None and not (e.hysteresis == 0.0
+                                                          and e.threshold == 0.0
+                                                          or e.order == 2.0):
+            # met at ±25 % current with the plays, where the stand reads it
+            ph = spool_phase(e, want)
+            ok = abs(ph + 90.0) <= 90.0 * FREQ_RTOL
+            got_txt = f"a phase of {ph:.3g} deg at {want:g} Hz, +-25 % rated current"
+        else:
+            rtol = FREQ_RTOL if name in ("f_90deg", "f_3db") else CONSISTENCY_RTOL
+            ok = abs(got / want - 1.0) <= rtol
+            got_txt = f"{got:.5g} {_UNITS[name]}"
+        if ok:
+            continue
+        later = [p for p in _MET_BY[name] if p in fixed]
+        msg = (f"datasheet.{name} = {want:g} {_UNITS[name]} is not met by the derived valve, "
+               f"which gives {got_txt}")
+        if later:
+            _warn(f"{msg}: {', '.join(later)} written after the data sheet keeps its value")
+        else:
+            stated = ", ".join(f"datasheet.{k} = {v:g}" for k, v in s.given().items())
+            raise ParameterError(f"{msg}; the sheet's figures cannot all be met by this valve "
+                                 f"({stated})")
+
+
+def _check_bandwidth(s: DataSheet, e: EHSV) -> None:
+    """The bandwidth a single stated frequency implies, with the rest of the EHSV kept: warn
+    when the derived response is not a servovalve's (the same bound as for a stated pair)."""
+    if (s.f_90deg is None) == (s.f_3db is None):
+        return
+    f90, f3 = f_90deg(e), f_3db(e)
+    r = f3 / f90
+    lo, hi = ratio_of_damping(ZETA_EQ_HIGH), ratio_of_damping(ZETA_EQ_LOW)
+    if lo <= r <= hi:
+        return
+    given = "f_90deg" if s.f_90deg is not None else "f_3db"
+    kept = ("ehsv.w_2nd, ehsv.zeta_2nd" if e.order == 2.0 else
+            f"ehsv.w_tm = {e.w_tm:.5g} rad/s, ehsv.zeta_tm = {e.zeta_tm:g}")
+    _warn(f"datasheet.{given} = {getattr(s, given):g} Hz with the EHSV's {kept}: the derived "
+          f"valve has -90 deg at {f90:.4g} Hz and -3 dB at {f3:.4g} Hz (f_3db/f_90deg = "
+          f"{r:.3g}, outside [{lo:.3g}, {hi:.3g}]) and a step reaching 90 % in "
+          f"{_t90(e) * 1e3:.3g} ms; the stand will read these. State both frequencies (or "
+          "leave the torque motor to the sheet)")
+
+
+def _t90(e: EHSV) -> float:
+    """Time [s] for the spool to reach 90 % of a small current step (the transfer function's
+    step response, no plays)."""
+    import numpy as np
+    from scipy.linalg import expm
+
+    from .bench.ehsv import ehsv_matrices
+
+    a, b = ehsv_matrices(e)
+    if e.order == 2.0:
+        slow = e.zeta_2nd * e.w_2nd
+    else:
+        slow = min(abs(p.real) for p in e.poles())
+    dt = 1e-3 / slow
+    m = np.zeros((4, 4))
+    m[:3, :3], m[:3, 3] = a * dt, b * dt
+    em = expm(m)
+    z = np.zeros(3)
+    for k in range(1, 40001):
+        z = em[:3, :3] @ z + em[:3, 3]
+        if z[2] >= 0.9 * e.xs_max:
+            return k * dt
+    return math.inf
+
+
+# --------------------------------------------------------------------------------------------
+# The EHSV's frequencies
+# --------------------------------------------------------------------------------------------
+
+_FREQ_PARAMS = {"ehsv.w_sp", "ehsv.zeta_tm", "ehsv.w_2nd", "ehsv.zeta_2nd"}
+
+
+def _dynamics(s: DataSheet, e: EHSV, derived: list[str], fixed: frozenset[str] = frozenset(),
+              torque_motor_given: bool = False) -> EHSV:
     """EHSV frequencies from f_90deg / f_3db / damping (module docstring, docs/datasheet.md)."""
     f90, f3, zeta = s.f_90deg, s.f_3db, s.damping
     if f90 is None and f3 is None and zeta is None:
         return e
+    if fixed & _FREQ_PARAMS or ("ehsv.w_tm" in fixed and f90 is not None and f3 is not None):
+        return e  # a frequency written after the sheet wins (_check_achieved says what it costs)
     if e.order == 2.0:
         return _dynamics_2nd(e, f90, f3, zeta, derived)
+    keep_tm = torque_motor_given or "ehsv.w_tm" in fixed
     ch: dict[str, Any] = {}
     if zeta is not None:
         ch["zeta_tm"] = zeta
         derived.append("ehsv.zeta_tm")
     z = zeta if zeta is not None else e.zeta_tm
+    plays = e.hysteresis > 0.0 or e.threshold > 0.0
     if f90 is not None and f3 is None:
-        # phase −90° where the real part of the denominator vanishes: Ω² = ωTM·ωSP/(2ζTM)
         om = 2 * math.pi * f90
-        if not om < e.w_tm:
-            raise ParameterError(
-                f"datasheet.f_90deg = {f90:g} Hz cannot be reached with the torque-motor "
-                f"frequency ehsv.w_tm = {e.w_tm:g} rad/s ({e.w_tm / (2 * math.pi):g} Hz): the "
-                f"3rd-order chain is stable only for f_90deg < w_tm/(2π); reachable f_90deg is "
-                f"(0, {e.w_tm / (2 * math.pi):.6g}) Hz (raise ehsv.w_tm or state f_3db too)")
-        ch["w_sp"] = 2.0 * z * om * om / e.w_tm
-        derived.append("ehsv.w_sp")
+        if keep_tm:
+            # phase −90° where the real part of the denominator vanishes: Ω² = ωTM·ωSP/(2ζTM)
+            if not om < e.w_tm:
+                raise ParameterError(
+                    f"datasheet.f_90deg = {f90:g} Hz cannot be reached with the torque-motor "
+                    f"frequency ehsv.w_tm = {e.w_tm:g} rad/s ({e.w_tm / (2 * math.pi):g} Hz): "
+                    f"the 3rd-order chain is stable only for f_90deg < w_tm/(2π); reachable "
+                    f"f_90deg is (0, {e.w_tm / (2 * math.pi):.6g}) Hz (raise ehsv.w_tm or "
+                    "state f_3db too)")
+            ch["w_sp"] = 2.0 * z * om * om / e.w_tm
+            derived.append("ehsv.w_sp")
+        else:
+            # the EHSV's design scaled in frequency: ωTM and ωSP by the same factor keep the
+            # ratio f_3db/f_90deg (and stability, ωSP < 2ζTM·ωTM) of the scenario's EHSV
+            k = om / math.sqrt(e.w_tm * e.w_sp / (2.0 * z))
+            ch["w_tm"], ch["w_sp"] = k * e.w_tm, k * e.w_sp
+            derived += ["ehsv.w_tm", "ehsv.w_sp"]
         e1 = _replace(e, ch, "f_90deg")
-        if e1.hysteresis > 0.0 or e1.threshold > 0.0:
-            e1 = _f90_at_amplitude(e1, f90)
+        if plays:
+            e1 = _f90_at_amplitude(e1, f90, scale_tm=not keep_tm)
         return e1
-    if f90 is None:  # f_3db alone: ωSP for the kept ωTM, ζTM
+    if f90 is None:  # f_3db alone
         e1 = _replace(e, ch, "damping")
+        if keep_tm:
+            def f3_of(w_sp):
+                return f_3db(e1.replace(w_sp=w_sp))
 
-        def f3_of(w_sp):
-            return f_3db(e1.replace(w_sp=w_sp))
-
-        hi = 2 * z * e1.w_tm * (1 - 1e-6)
-        ch["w_sp"] = _solve_log(f3_of, f3, 1e-6 * hi, hi, "f_3db", f3, "Hz", "ehsv.w_sp",
-                                "rad/s", rtol=1e-10)
-        derived.append("ehsv.w_sp")
+            hi = 2 * z * e1.w_tm * (1 - 1e-6)
+            ch["w_sp"] = _solve_log(f3_of, f3, 1e-6 * hi, hi, "f_3db", f3, "Hz", "ehsv.w_sp",
+                                    "rad/s", rtol=1e-10)
+            derived.append("ehsv.w_sp")
+        else:
+            k = f3 / f_3db(e1)  # the amplitude ratio scales with frequency: exact
+            ch["w_tm"], ch["w_sp"] = k * e1.w_tm, k * e1.w_sp
+            derived += ["ehsv.w_tm", "ehsv.w_sp"]
         return _replace(e, ch, "f_3db")
     # f_90deg and f_3db: ωTM and ωSP (ζTM kept or stated); ωSP = 2ζΩ²/ωTM keeps the −90° point
     om = 2 * math.pi * f90
@@ -526,31 +811,45 @@ def spool_phase(e: EHSV, f: float, amplitude: float = F90_AMPLITUDE) -> float:
     return math.degrees(ph)
 
 
-def _f90_at_amplitude(e: EHSV, f90: float) -> EHSV:
-    """ωSP such that the spool phase at ±25 % current is −90° at ``f90`` (hysteresis and threshold
-    add phase lag at a finite amplitude, so the small-signal ωSP would read low on a test stand);
-    the stable range ωSP < 2ζTM·ωTM bounds it."""
+def _f90_at_amplitude(e: EHSV, f90: float, scale_tm: bool = False) -> EHSV:
+    """The EHSV made faster until the spool phase at ±25 % current is −90° at ``f90``
+    (hysteresis and threshold add phase lag at a finite amplitude, so the small-signal design
+    would read low on a test stand): ωSP alone (bounded by the stable range ωSP < 2ζTM·ωTM), or
+    with ``scale_tm`` ωTM and ωSP by one factor (bounded by the range of ehsv.w_tm)."""
     from scipy.optimize import brentq
 
-    w0, w_hi = e.w_sp, 2.0 * e.zeta_tm * e.w_tm * (1.0 - 1e-6)
+    if scale_tm:
+        x_hi = _bounds(EHSV, "w_tm")[1] / e.w_tm
 
-    def err(w_sp: float) -> float:
-        ph = spool_phase(e.replace(w_sp=w_sp), f90)
+        def make(x: float) -> EHSV:
+            return e.replace(w_tm=x * e.w_tm, w_sp=x * e.w_sp)
+
+        limit = f"ehsv.w_tm <= {_bounds(EHSV, 'w_tm')[1]:g} rad/s"
+    else:
+        x_hi = 2.0 * e.zeta_tm * e.w_tm * (1.0 - 1e-6) / e.w_sp
+
+        def make(x: float) -> EHSV:
+            return e.replace(w_sp=x * e.w_sp)
+
+        limit = (f"ehsv.w_sp < 2·ehsv.zeta_tm·ehsv.w_tm = "
+                 f"{2.0 * e.zeta_tm * e.w_tm:.6g} rad/s")
+
+    def err(x: float) -> float:
+        ph = spool_phase(make(x), f90)
         return ph + 90.0 if ph < 90.0 else ph - 270.0  # unwrap around -90
 
-    lo, hi = w0, w0
+    lo, hi = 1.0, 1.0
     while err(hi) < 0.0:
-        if hi >= w_hi:
+        if hi >= x_hi:
             raise ParameterError(
                 f"datasheet.f_90deg = {f90:g} Hz cannot be reached at ±25 % rated current with "
                 f"ehsv.hysteresis = {e.hysteresis:g} % and ehsv.threshold = {e.threshold:g} %: "
-                f"their phase lag needs a spool faster than the stable limit ehsv.w_sp < "
-                f"2·ehsv.zeta_tm·ehsv.w_tm = {w_hi:.6g} rad/s; lower the hysteresis/threshold "
-                f"or f_90deg, or raise ehsv.w_tm")
-        lo, hi = hi, min(hi * 1.25, w_hi)
+                f"their phase lag needs a spool faster than the limit {limit}; lower the "
+                "hysteresis/threshold or f_90deg, or raise ehsv.w_tm")
+        lo, hi = hi, min(hi * 1.25, x_hi)
     if lo == hi:
         return e
-    return e.replace(w_sp=brentq(err, lo, hi, xtol=1e-9 * hi, rtol=1e-10))
+    return make(brentq(err, lo, hi, xtol=1e-9 * hi, rtol=1e-10))
 
 
 def _dynamics_2nd(e, f90, f3, zeta, derived):

@@ -63,6 +63,9 @@ GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
 DATASHEET = "datasheet"
+#: What a data sheet's figures are stated at: changed after the sheet, the valve is derived again
+#: (a change of the valve itself, or of the oil it runs on, applies to the derived valve).
+RATING_KEYS = frozenset({"supply.psr_nom"})
 WRITTEN = "scenario"  # provenance of a value a scenario file or an override writes
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
@@ -101,6 +104,9 @@ class Scenario:
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
     #: Provenance of values that differ from their table's tag: ``{"hf.w": "datasheet"}``.
     provenance: dict[str, str] = field(default_factory=dict)
+    #: The data sheet (:class:`~servovalve.datasheet.DataSheet`) the valve was derived from, kept
+    #: so that a later change of the supply it is stated at derives the valve again.
+    datasheet: Any = None
 
     def __post_init__(self) -> None:
         if self.gains_mode not in GAIN_MODES:
@@ -268,6 +274,9 @@ class Scenario:
             written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS
                        for k in vals}
             sc = sc.with_datasheet(sheet, written=written)
+        elif self.datasheet is not None and RATING_KEYS & {
+                f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS for k in vals}:
+            sc = sc._rederive()
         return sc
 
     def with_datasheet(self, sheet: Any, written: set[str] | frozenset = frozenset()
@@ -282,12 +291,20 @@ class Scenario:
         from ..datasheet import DataSheet, derive, source_fields
 
         ds = sheet if isinstance(sheet, DataSheet) else DataSheet.from_dict(sheet)
-        d = derive(ds, self.hf, self.fluid, self.supply, self.ehsv)
+        # a torque motor the user wrote is kept by a single stated frequency
+        tm_given = "ehsv.w_tm" in written or self.provenance.get("ehsv.w_tm") == WRITTEN
+        d = derive(ds, self.hf, self.fluid, self.supply, self.ehsv, torque_motor_given=tm_given)
         clash = sorted(set(d.derived) & set(written))
         if clash:
             raise ParameterError(
                 f"over-determined: {', '.join(clash)} written in its section and derived from "
                 f"the data sheet ({', '.join(source_fields(ds, clash))}); keep one of them")
+        # the sheet kept for a later change of its rating supply: this one over any earlier
+        kept = (ds if self.datasheet is None else
+                DataSheet.from_dict({**self.datasheet.given(), **ds.given()}))
+        return self._with_derived(d, kept)
+
+    def _with_derived(self, d, sheet) -> Scenario:
         prov = dict(self.provenance)
         for name in d.derived:
             prov[name] = DATASHEET
@@ -296,7 +313,18 @@ class Scenario:
             for g in ("gp", "gq"):
                 if g not in self.gains_overrides:
                     prov[f"gains.{g}"] = DATASHEET
-        return dataclasses.replace(self, hf=d.hf, ehsv=d.ehsv, provenance=prov)
+        return dataclasses.replace(self, hf=d.hf, ehsv=d.ehsv, provenance=prov, datasheet=sheet)
+
+    def _rederive(self) -> Scenario:
+        """The valve derived again from the kept data sheet, at this scenario's supply: its
+        null leakage and pressure gain are stated at ``supply.psr_nom``. A derived parameter
+        written after the sheet (tagged ``scenario``) keeps its value."""
+        from ..datasheet import DERIVABLE, derive
+
+        fixed = {n for n, tag in self.provenance.items() if tag == WRITTEN and n in DERIVABLE}
+        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+                   torque_motor_given=self.provenance.get("ehsv.w_tm") == WRITTEN)
+        return self._with_derived(d, self.datasheet)
 
     def parameter_rows(self, gains_mode: str | None = None) -> list[dict[str, Any]]:
         """Rows of ``servovalve params`` for this scenario: its values, with the provenance

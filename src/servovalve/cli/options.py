@@ -389,18 +389,24 @@ datasheet_option = click.option(
     default=None, metavar="FILE",
     help="Valve from a data-sheet TOML file (rated_flow, rated_dp, null_leakage, f_90deg, "
          "f_3db, damping, hysteresis, threshold, null_bias, rated_current, pressure_gain, lap; "
-         "SI or with units): applied after --scenario, before --set; fields not given keep "
-         "the scenario's values (docs/datasheet.md).")
+         "SI or with units): derived after --scenario and every --set, whatever their order "
+         "(as a scenario file's [datasheet]); fields not given keep the scenario's values, and "
+         "a --set of a value the sheet derives is refused as over-determined "
+         "(docs/datasheet.md).")
 
 
-def apply_datasheet(sc, datasheet_file: Path | None):
-    """The scenario with the valve of ``--datasheet FILE`` derived into it (or unchanged)."""
+def apply_datasheet(sc, datasheet_file: Path | None, written=frozenset()):
+    """The scenario with the valve of ``--datasheet FILE`` derived into it (or unchanged).
+
+    ``written``: the parameters (``section.name``) the same command line sets with ``--set``; a
+    sheet that derives one of them is over-determined (refused, naming both).
+    """
     if datasheet_file is None:
         return sc
     from ..datasheet import load_datasheet
 
     try:
-        return sc.with_datasheet(load_datasheet(datasheet_file))
+        return sc.with_datasheet(load_datasheet(datasheet_file), written=written)
     except ParameterError as exc:
         msg = str(exc)
         raise ParameterError(msg if msg.startswith(str(datasheet_file)) else
@@ -410,17 +416,24 @@ def apply_datasheet(sc, datasheet_file: Path | None):
 def cli_scenario(scenario_file: Path | None, dt: float | None = None,
               record_dt: float | None = None, sets: dict | None = None,
               datasheet: Path | None = None, check: bool = True):
-    """The scenario of a bench command: file (or the paper's), then --datasheet, then --set,
+    """The scenario of a bench command: file (or the paper's), then --set, then --datasheet,
     then --dt options.
 
-    Its advisories (long run, record_dt < dt, ...) are shown as warnings on stderr.
+    The sheet is derived last, as a scenario file's ``[datasheet]`` is after the file's tables:
+    the valve is the same whatever the order of ``--datasheet`` and ``--set`` on the line (the
+    sheet's leakage is met at a ``--set supply.psr_nom``), and a ``--set`` of a value the sheet
+    derives is over-determined. Its advisories (long run, record_dt < dt, ...) are shown as
+    warnings on stderr.
     """
     from ..bench import load_scenario
+    from ..bench.scenario import SECTIONS
 
-    sc = apply_datasheet(load_scenario(scenario_file), datasheet)
+    sc = load_scenario(scenario_file)
     over: dict[str, dict] = {k: dict(v) for k, v in (sets or {}).items()}
     if sets:
         sc = _apply_sets(sc, over)
+    written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS for k in vals}
+    sc = apply_datasheet(sc, datasheet, written)
     num = {}
     if dt is not None:
         num["dt"] = dt
