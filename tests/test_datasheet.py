@@ -304,6 +304,8 @@ def test_catalogue_sheet_is_accepted_without_warnings_and_met():
       r"supply\.psr_nom", r"3\.11 x the rated flow"]),
     ({"f_90deg": "160 Hz", "f_3db": "10 Hz"},
      [r"datasheet\.f_3db = 10 Hz", r"datasheet\.f_90deg = 160 Hz", r"-24 dB"]),
+    # 12 % of 0.5 mm on top of the rated travel passes the 0.55 mm end stop
+    ({"null_bias": 12.0}, [r"datasheet\.null_bias = 12 %", r"ehsv\.xs_stop = 0\.00055 m"]),
 ])
 def test_self_contradicting_sheets_are_refused_naming_every_field(fields, names):
     with pytest.raises(ParameterError) as exc:

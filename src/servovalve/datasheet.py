@@ -15,10 +15,16 @@ spool geometry the models need. This module turns the one into the other (docs/d
   ``lap`` -> the four laps.
 
 Every simplified model's gains then follow from the derived HF geometry as for any valve
-(:meth:`~servovalve.valves.valve.Valve.from_hf`). Missing fields keep the scenario's values. A
-sheet that asks for an impossible valve names the field, its value and unit and the reachable
-range; conflicting fields are named together. Derived parameters carry the provenance tag
-``datasheet`` (``servovalve params --datasheet FILE`` shows them).
+(:meth:`~servovalve.valves.valve.Valve.from_hf`). Missing fields keep the scenario's values; a
+single stated frequency scales the EHSV's torque motor and spool together. A sheet that asks for
+an impossible valve names the field, its value and unit and the reachable range; conflicting
+fields are named together. The sheet is checked against itself and against what a servovalve can
+be (loop width against the rated flow, null bias against the spool's travel, null leakage against
+the rated flow, f_3db against f_90deg, and the derived valve against every stated figure):
+refused with every field named, or warned (:class:`~servovalve.params.InputWarning`) where
+possible but unusual; the bounds and their physics are in docs/datasheet.md, "Checks". Derived
+parameters carry the provenance tag ``datasheet`` (``servovalve params --datasheet FILE`` shows
+them).
 """
 
 from __future__ import annotations
@@ -444,6 +450,7 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
         take("xs_bias", -s.null_bias / 100.0 * e.xs_max * e.tm_gain)
     e = e.replace(**ech) if ech else e
     _check_plays(s, e, dp)
+    _check_bias(s, e)
 
     # ---- metering geometry --------------------------------------------------------------
     if s.lap is not None:
@@ -593,6 +600,20 @@ def _check_plays(s: DataSheet, e: EHSV, dp: float) -> None:
         _warn(f"datasheet.threshold = {e.threshold:g} % of rated current is beyond "
               f"{THRESHOLD_WARN:g} %, unusual for a servovalve (a fraction of 1 %): the spool "
               "stays put for that much current after every reversal")
+
+
+def _check_bias(s: DataSheet, e: EHSV) -> None:
+    """The null bias against the spool's travel: at rated current of the polarity it adds to,
+    the spool must not reach its end stop, or that polarity's rated flow is cut."""
+    if s.null_bias is None:
+        return
+    need = (1.0 + abs(s.null_bias) / 100.0) * e.xs_max * e.tm_gain
+    if need > e.xs_stop:
+        raise ParameterError(
+            f"datasheet.null_bias = {s.null_bias:g} % shifts the spool by {abs(s.null_bias):g} % "
+            f"of its travel: at rated current it would need {need:.4g} m, beyond its end stop "
+            f"ehsv.xs_stop = {e.xs_stop:g} m (ehsv.xs_max = {e.xs_max:g} m), so one polarity "
+            "could not reach the rated flow; raise ehsv.xs_stop or check the bias")
 
 
 def _check_leakage(s: DataSheet, q_l: float, geo: HFGeometry, fl: Fluid, sup: Supply,

@@ -7,7 +7,9 @@ A scenario file has one ``[section]`` per parameter table (``fluid``, ``supply``
 valve's data-sheet figures (rated flow, leakage, −90° frequency, hysteresis, ...; see
 :mod:`servovalve.datasheet`), from which the HF geometry and the EHSV are derived after every
 other table of the file is applied. Derived values carry the provenance ``datasheet``
-(:attr:`Scenario.provenance`); a value written in its own section later wins over them.
+(:attr:`Scenario.provenance`); a value written in its own section later wins over them. The
+scenario keeps its sheet (:attr:`Scenario.datasheet`) and derives the valve again when the supply
+the sheet is stated at, ``supply.psr_nom``, is changed later (docs/datasheet.md, "Order").
 
 A file changes only what it names. By default (``base = "paper"``) it starts from the paper's
 scenario, profiles included, so a file holding only ``[jack] mass = 20.0`` is the paper's run with
@@ -297,7 +299,8 @@ class Scenario:
         clash = sorted(set(d.derived) & set(written))
         if clash:
             raise ParameterError(
-                f"over-determined: {', '.join(clash)} written in its section and derived from "
+                f"over-determined: {', '.join(clash)} written explicitly (in its section, or "
+                f"by --set) and derived from "
                 f"the data sheet ({', '.join(source_fields(ds, clash))}); keep one of them")
         # the sheet kept for a later change of its rating supply: this one over any earlier
         kept = (ds if self.datasheet is None else
