@@ -387,7 +387,9 @@ def test_derivation_does_not_depend_on_the_order_of_datasheet_and_set(tmp_path):
     b = cli_scenario(scen)
     # the same sheet, derived at the rating supply and overridden after it (Python API)
     c = default_scenario().with_datasheet(CATALOGUE).updated(supply={"psr_nom": "210 bar"})
-    for other in (b, c):
+    # a file's [datasheet] with a --set of the supply: derived again at the new supply
+    d = cli_scenario(sheet, sets={"supply": {"psr_nom": "210 bar"}})
+    for other in (b, c, d):
         assert other.supply == a.supply
         assert other.hf.w == pytest.approx(a.hf.w, rel=1e-9)
         assert other.hf.c_r == pytest.approx(a.hf.c_r, rel=1e-9)
@@ -418,3 +420,13 @@ def test_a_value_written_after_the_sheet_is_kept_when_the_supply_changes():
     # the leakage, stated at the supply, is met at the new one with the kept width
     assert null_leakage(sc2.hf, sc2.fluid, sc2.supply, sc2.ehsv) == pytest.approx(0.3 * LPM,
                                                                                   rel=1e-6)
+
+
+def test_cli_prints_a_sheets_warning_and_runs(tmp_path):
+    f = tmp_path / "loose.toml"
+    f.write_text('rated_flow = "19 L/min"\nhysteresis = 8.0\n')
+    run = CliRunner().invoke(main, ["params", "--datasheet", str(f)])
+    assert run.exit_code == 0, run.output
+    err = getattr(run, "stderr", "") or run.output
+    assert "warning: datasheet.hysteresis = 8 %" in err
+    assert "rated flow 4 % below its static value" in err
