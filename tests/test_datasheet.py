@@ -430,3 +430,18 @@ def test_cli_prints_a_sheets_warning_and_runs(tmp_path):
     err = getattr(run, "stderr", "") or run.output
     assert "warning: datasheet.hysteresis = 8 %" in err
     assert "rated flow 4 % below its static value" in err
+
+
+def test_a_second_sheet_replaces_the_first_ones_related_fields():
+    """A second sheet's rated flow is at its own drop (70 bar unless stated), also when the
+    valve is derived again for a new supply."""
+    sc = default_scenario().with_datasheet({"rated_flow": "10 L/min", "rated_dp": "100 bar",
+                                            "null_leakage": "0.2 L/min"})
+    sc = sc.with_datasheet({"rated_flow": "20 L/min"})
+    assert sc.datasheet.rated_dp is None and sc.datasheet.null_leakage == pytest.approx(
+        0.2 * LPM)
+    for s2 in (sc, sc.updated(supply={"psr_nom": "150 bar"})):
+        # both sheets' figures hold: the leakage is solved again with the new width
+        assert rated_flow(s2.hf, s2.fluid, s2.ehsv) == pytest.approx(20 * LPM, rel=1e-6)
+        assert null_leakage(s2.hf, s2.fluid, s2.supply, s2.ehsv) == pytest.approx(0.2 * LPM,
+                                                                                  rel=1e-6)

@@ -310,10 +310,6 @@ _SOURCES = {
 }
 
 
-#: every parameter a sheet can derive (``section.name``)
-DERIVABLE = frozenset(_SOURCES)
-
-
 def source_fields(sheet: DataSheet, params) -> list[str]:
     """The stated sheet fields (``datasheet.name``) that derive the parameters ``params``."""
     given = sheet.given()

@@ -293,19 +293,32 @@ class Scenario:
         from ..datasheet import DataSheet, derive, source_fields
 
         ds = sheet if isinstance(sheet, DataSheet) else DataSheet.from_dict(sheet)
+        # over a valve already derived from a sheet, both are derived together (the new one's
+        # fields first); what was written after the first keeps its value unless the new one
+        # states it
+        eff = _merged_sheet(self.datasheet, ds)
+        fixed = {p for p in self._written_after_sheet() if not source_fields(ds, [p])}
         # a torque motor the user wrote is kept by a single stated frequency
         tm_given = "ehsv.w_tm" in written or self.provenance.get("ehsv.w_tm") == WRITTEN
-        d = derive(ds, self.hf, self.fluid, self.supply, self.ehsv, torque_motor_given=tm_given)
+        d = derive(eff, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+                   torque_motor_given=tm_given)
         clash = sorted(set(d.derived) & set(written))
         if clash:
             raise ParameterError(
                 f"over-determined: {', '.join(clash)} written explicitly (in its section, or "
                 f"by --set) and derived from "
-                f"the data sheet ({', '.join(source_fields(ds, clash))}); keep one of them")
-        # the sheet kept for a later change of its rating supply: this one over any earlier
-        kept = (ds if self.datasheet is None else
-                DataSheet.from_dict({**self.datasheet.given(), **ds.given()}))
-        return self._with_derived(d, kept)
+                f"the data sheet ({', '.join(source_fields(eff, clash))}); keep one of them")
+        return self._with_derived(d, eff)
+
+    def _written_after_sheet(self) -> set[str]:
+        """Parameters the kept sheet derives that were written after it (tagged ``scenario``:
+        the sheet tagged what it derived ``datasheet``)."""
+        if self.datasheet is None:
+            return set()
+        from ..datasheet import source_fields
+
+        return {p for p, tag in self.provenance.items()
+                if tag == WRITTEN and source_fields(self.datasheet, [p])}
 
     def _with_derived(self, d, sheet) -> Scenario:
         prov = dict(self.provenance)
@@ -322,10 +335,10 @@ class Scenario:
         """The valve derived again from the kept data sheet, at this scenario's supply: its
         null leakage and pressure gain are stated at ``supply.psr_nom``. A derived parameter
         written after the sheet (tagged ``scenario``) keeps its value."""
-        from ..datasheet import DERIVABLE, derive
+        from ..datasheet import derive
 
-        fixed = {n for n, tag in self.provenance.items() if tag == WRITTEN and n in DERIVABLE}
-        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv,
+                   fixed=self._written_after_sheet(),
                    torque_motor_given=self.provenance.get("ehsv.w_tm") == WRITTEN)
         return self._with_derived(d, self.datasheet)
 
@@ -397,6 +410,25 @@ class Scenario:
     def rec_every(self) -> int:
         """Steps between recorded samples (a record_dt below dt records every step)."""
         return self.numerics.rec_every
+
+
+#: Data-sheet fields that qualify one another: a later sheet stating one of a group replaces the
+#: earlier sheet's whole group (a new rated flow is at its own drop, 70 bar unless stated).
+_SHEET_GROUPS = (("rated_flow", "rated_dp"), ("null_leakage", "pressure_gain"),
+                 ("f_90deg", "f_3db", "damping"), ("hysteresis", "threshold"))
+
+
+def _merged_sheet(old, new):
+    """The sheet a scenario keeps after ``new`` is applied over a valve derived from ``old``:
+    the fields ``new`` states, and those of ``old`` in the groups ``new`` does not touch."""
+    if old is None:
+        return new
+    from ..datasheet import DataSheet
+
+    stated = new.given()
+    keep = {k: v for k, v in old.given().items()
+            if not any(k in g and stated.keys() & set(g) for g in _SHEET_GROUPS)}
+    return DataSheet.from_dict({**keep, **stated})
 
 
 def _bound(p: Profile, lo: float, hi: float, unit: str, why: str) -> None:
