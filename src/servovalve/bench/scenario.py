@@ -7,7 +7,9 @@ A scenario file has one ``[section]`` per parameter table (``fluid``, ``supply``
 valve's data-sheet figures (rated flow, leakage, −90° frequency, hysteresis, ...; see
 :mod:`servovalve.datasheet`), from which the HF geometry and the EHSV are derived after every
 other table of the file is applied. Derived values carry the provenance ``datasheet``
-(:attr:`Scenario.provenance`); a value written in its own section later wins over them.
+(:attr:`Scenario.provenance`); a value written in its own section later wins over them. The
+scenario keeps its sheet (:attr:`Scenario.datasheet`) and derives the valve again when the supply
+the sheet is stated at, ``supply.psr_nom``, is changed later (docs/datasheet.md, "Order").
 
 A file changes only what it names. By default (``base = "paper"``) it starts from the paper's
 scenario, profiles included, so a file holding only ``[jack] mass = 20.0`` is the paper's run with
@@ -63,6 +65,9 @@ GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
 DATASHEET = "datasheet"
+#: What a data sheet's figures are stated at: changed after the sheet, the valve is derived again
+#: (a change of the valve itself, or of the oil it runs on, applies to the derived valve).
+RATING_KEYS = frozenset({"supply.psr_nom"})
 WRITTEN = "scenario"  # provenance of a value a scenario file or an override writes
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
@@ -101,6 +106,9 @@ class Scenario:
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
     #: Provenance of values that differ from their table's tag: ``{"hf.w": "datasheet"}``.
     provenance: dict[str, str] = field(default_factory=dict)
+    #: The data sheet (:class:`~servovalve.datasheet.DataSheet`) the valve was derived from, kept
+    #: so that a later change of the supply it is stated at derives the valve again.
+    datasheet: Any = None
 
     def __post_init__(self) -> None:
         if self.gains_mode not in GAIN_MODES:
@@ -268,6 +276,9 @@ class Scenario:
             written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS
                        for k in vals}
             sc = sc.with_datasheet(sheet, written=written)
+        elif self.datasheet is not None and RATING_KEYS & {
+                f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS for k in vals}:
+            sc = sc._rederive()
         return sc
 
     def with_datasheet(self, sheet: Any, written: set[str] | frozenset = frozenset()
@@ -282,12 +293,34 @@ class Scenario:
         from ..datasheet import DataSheet, derive, source_fields
 
         ds = sheet if isinstance(sheet, DataSheet) else DataSheet.from_dict(sheet)
-        d = derive(ds, self.hf, self.fluid, self.supply, self.ehsv)
+        # over a valve already derived from a sheet, both are derived together (the new one's
+        # fields first); what was written after the first keeps its value unless the new one
+        # states it
+        eff = _merged_sheet(self.datasheet, ds)
+        fixed = {p for p in self._written_after_sheet() if not source_fields(ds, [p])}
+        # a torque motor the user wrote is kept by a single stated frequency
+        tm_given = "ehsv.w_tm" in written or self.provenance.get("ehsv.w_tm") == WRITTEN
+        d = derive(eff, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+                   torque_motor_given=tm_given)
         clash = sorted(set(d.derived) & set(written))
         if clash:
             raise ParameterError(
-                f"over-determined: {', '.join(clash)} written in its section and derived from "
-                f"the data sheet ({', '.join(source_fields(ds, clash))}); keep one of them")
+                f"over-determined: {', '.join(clash)} written explicitly (in its section, or "
+                f"by --set) and derived from "
+                f"the data sheet ({', '.join(source_fields(eff, clash))}); keep one of them")
+        return self._with_derived(d, eff)
+
+    def _written_after_sheet(self) -> set[str]:
+        """Parameters the kept sheet derives that were written after it (tagged ``scenario``:
+        the sheet tagged what it derived ``datasheet``)."""
+        if self.datasheet is None:
+            return set()
+        from ..datasheet import source_fields
+
+        return {p for p, tag in self.provenance.items()
+                if tag == WRITTEN and source_fields(self.datasheet, [p])}
+
+    def _with_derived(self, d, sheet) -> Scenario:
         prov = dict(self.provenance)
         for name in d.derived:
             prov[name] = DATASHEET
@@ -296,7 +329,18 @@ class Scenario:
             for g in ("gp", "gq"):
                 if g not in self.gains_overrides:
                     prov[f"gains.{g}"] = DATASHEET
-        return dataclasses.replace(self, hf=d.hf, ehsv=d.ehsv, provenance=prov)
+        return dataclasses.replace(self, hf=d.hf, ehsv=d.ehsv, provenance=prov, datasheet=sheet)
+
+    def _rederive(self) -> Scenario:
+        """The valve derived again from the kept data sheet, at this scenario's supply: its
+        null leakage and pressure gain are stated at ``supply.psr_nom``. A derived parameter
+        written after the sheet (tagged ``scenario``) keeps its value."""
+        from ..datasheet import derive
+
+        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv,
+                   fixed=self._written_after_sheet(),
+                   torque_motor_given=self.provenance.get("ehsv.w_tm") == WRITTEN)
+        return self._with_derived(d, self.datasheet)
 
     def parameter_rows(self, gains_mode: str | None = None) -> list[dict[str, Any]]:
         """Rows of ``servovalve params`` for this scenario: its values, with the provenance
@@ -366,6 +410,25 @@ class Scenario:
     def rec_every(self) -> int:
         """Steps between recorded samples (a record_dt below dt records every step)."""
         return self.numerics.rec_every
+
+
+#: Data-sheet fields that qualify one another: a later sheet stating one of a group replaces the
+#: earlier sheet's whole group (a new rated flow is at its own drop, 70 bar unless stated).
+_SHEET_GROUPS = (("rated_flow", "rated_dp"), ("null_leakage", "pressure_gain"),
+                 ("f_90deg", "f_3db", "damping"), ("hysteresis", "threshold"))
+
+
+def _merged_sheet(old, new):
+    """The sheet a scenario keeps after ``new`` is applied over a valve derived from ``old``:
+    the fields ``new`` states, and those of ``old`` in the groups ``new`` does not touch."""
+    if old is None:
+        return new
+    from ..datasheet import DataSheet
+
+    stated = new.given()
+    keep = {k: v for k, v in old.given().items()
+            if not any(k in g and stated.keys() & set(g) for g in _SHEET_GROUPS)}
+    return DataSheet.from_dict({**keep, **stated})
 
 
 def _bound(p: Profile, lo: float, hi: float, unit: str, why: str) -> None:
