@@ -50,10 +50,10 @@ class Ablation:
 ABLATIONS = (
     Ablation("guard", "no divergence guard (states, speed, pressures, step travel)", (
         ("bench/kernel.py",
-         "        h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)\n        if h",
+         "        h = _health(c, s, s.xj - xj0)\n        if h",
          "        h = STATUS_OK\n        if h"),
         ("bench/kernel.py",
-         "    h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)\n    st =",
+         "    h = _health(c, s, s.xj - xj0)\n    st =",
          "    h = STATUS_OK\n    st ="),
     )),
     Ablation("friction", "jack without dry friction: one linear solve for the speed", (
@@ -81,15 +81,17 @@ ABLATIONS = (
     )),
     Ablation("ehsv", "static EHSV: the spool at xSmax·u at once (no torque-motor dynamics)", (
         ("bench/kernel.py",
-         "    th, thd, xs, ih, it = ehsv_step(c, cur, th, thd, xs, ih, it, plays)\n",
+         "    th, thd, xs, ih, it = ehsv_step(c, cur, s.theta, s.theta_dot, s.xs, s.i_hys, "
+         "s.i_thr, plays)\n",
+         "    th, thd, ih, it = s.theta, s.theta_dot, s.i_hys, s.i_thr\n"
          "    xs = 5e-4 * (prm(c, \"k_tm\") * cur + prm(c, \"u_bias\"))\n"),
     )),
     Ablation("cavitation", "no cavitation floor (models with port pressures)", (
         ("formulations/ports.py", "if prm(c, \"cavitation\") != 0.0:", "if False:", 2),
     )),
     Ablation("signals", "batch lanes: no per-step signal rows (records and features)", (
-        ("bench/kernel.py", "    b = OFF_B + k\n    w[b + B.com * LANES] = com\n",
-         "    b = OFF_B + k\n    if b >= 0:\n        return\n    w[b + B.com * LANES] = com\n"),
+        ("bench/kernel.py",
+         "    LY.store_lane_signals(w, k, s, com=com, fr=fr, psr=psr, err=com - s.xj)\n", ""),
     )),
 )
 

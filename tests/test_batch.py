@@ -86,6 +86,32 @@ def test_batch_features_equal_full_resolution_single_run_bit_for_bit():
         assert b.features.loc[i, "settle"] == pytest.approx(t[w][out[-1] + 1] - 0.25, abs=1e-12)
 
 
+@pytest.mark.parametrize("model", ["C5q", "HF"])
+def test_lane_final_states_and_stats_equal_single_runs(model):
+    """The lanes load, carry and store every state through the layout's accessors: the final
+    state vectors (profile indices included) and statistics equal the single runs' bit for bit."""
+    sc = short(0.05)
+    m = get_model(model)
+    v = sc.valve()
+    n = 19  # a full block and a partial one
+    prm2 = np.tile(pack(m, sc, v), (n, 1))
+    prm2[:, I.fsj] = np.linspace(200.0, 400.0, n)
+    states = np.tile(initial_state(m, sc, v), (n, 1))
+    st = np.zeros((n, K.N_STATS))
+    K.lanes_entry(m.strategy.kind, prm2)(
+        K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1, np.zeros(0, dtype=np.int64),
+        np.zeros((n, 1, 0)), np.zeros((0, 4), dtype=np.int64), np.zeros(0), np.zeros((n, 0)), st)
+    for r in (0, 7, 15, 16, 18):
+        one = initial_state(m, sc, v)
+        stats = np.zeros(K.N_STATS)
+        rec = np.zeros((sc.n_steps + 1, K.N_SIG))
+        K.chunk_entry(m.strategy.kind, prm2[r])(prm2[r], *profile_arrays(sc), one, 0, sc.n_steps,
+                                                1, rec, 1, stats)
+        assert np.array_equal(states[r], one), r
+        assert stats[0] == st[r, 0] == K.STATUS_OK and st[r, 1] == -1
+        assert np.array_equal(stats[2:], st[r, 2:]), r
+
+
 def test_results_do_not_depend_on_threads_or_batch_composition():
     runs = _mixed_runs()
     one = simulate_batch(runs, record=("XJ",), record_dt=1e-3, threads=1)

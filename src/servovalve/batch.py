@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from .bench import kernel as K
-from .bench.result import Result
+from .bench.result import SIGNAL_INFO, Result
 from .bench.run import first_row, initial_state, pack, profile_arrays, run_valve
 from .bench.scenario import Scenario
 from .bench.stability import loop_advisories, resolution_advisories
@@ -192,7 +192,7 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     st = initial_state(m, scenario, v)
     profs = profile_arrays(scenario)
     num = scenario.numerics
-    key = (int(prm[0]), scenario.n_steps, scenario.rec_every, num.dt,
+    key = (int(prm[K.I.kind]), scenario.n_steps, scenario.rec_every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
     return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v)
 
@@ -387,14 +387,14 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
 
 
 _FIRST_COL = {n: i for i, n in enumerate(K.SIGNALS)}
-_KCOL = {"Com": "com", "FR": "fr", "PSR": "psr", "I": "current", "XS": "xs", "XJ": "xj",
-         "DXJ": "dxj", "P12": "p12", "P1": "p1", "P2": "p2", "QJ": "qj"}
 
 
 def _initial_value(first_row: np.ndarray, name: str) -> float:
-    if name == "E":
+    """Batch signal ``name`` (a :data:`BATCH_SIGNALS` name) at t = 0, from the single run's
+    first recorded row."""
+    if name == "E":  # the tracking error, as the kernel's batch signal "err"
         return first_row[_FIRST_COL["com"]] - first_row[_FIRST_COL["xj"]]
-    return first_row[_FIRST_COL[_KCOL[name]]]
+    return first_row[_FIRST_COL[SIGNAL_INFO[name][0]]]
 
 
 def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],

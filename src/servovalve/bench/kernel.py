@@ -33,16 +33,37 @@ controller reading XJ_n, zero-order hold on the current). Measured convergence: 
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 import numpy as np
 from numba import literally
 
 from .._jit import njit, prange
 from ..formulations import dispatch as F
+from . import layout as LY
 from .ehsv import ehsv_step
 from .jack import jack_speed_for
-from .layout import LANES, N_PRM, N_SIG, N_STATE, N_Z, SIGNALS, STATES, G, I, S, consts, prm
+from .layout import (
+    BATCH_SIGNALS,
+    LANES,
+    N_PRM,
+    N_SIG,
+    N_STATE,
+    N_STATS,
+    OFF_B,
+    OFF_C,
+    OFF_S,
+    SIGNALS,
+    STATES,
+    STATS,
+    W_SIZE,
+    B,
+    I,
+    L,
+    S,
+    T,
+    consts,
+    prm,
+)
 from .profiles import profile_value
 
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
@@ -56,19 +77,15 @@ STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
 #: Largest jack travel in one step, as a fraction of the stroke 2·XJmax, of a resolved run.
 MAX_STEP_TRAVEL = 0.1
 
-#: Per-run statistics returned by the kernels: status, failing step, unconverged-step count,
-#: worst residual [Pa].
-STATS = ("status", "n_fail", "n_unconverged", "worst_residual")
-N_STATS = len(STATS)
-
 
 @njit(cache=True, inline="always")
-def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays):
+def _step(kind, c, com, fr, psr, s, plays):
     """The physics of one step t_n -> t_{n+1} (see the module docstring); inputs at t_{n+1}.
 
-    Returns (theta, theta_dot, xs, i_hys, i_thr, xj, dxj, slots, p12, p1, p2, qj, current,
-    residual).
+    ``s`` is the step state at t_n (:data:`~.layout.StepState`, fields by name). Returns (the
+    step state at t_{n+1}, the residual of the step).
     """
+    xj, v = s.xj, s.dxj
     # controller + servo-amplifier (uses the measured position of the previous step)
     cur = prm(c, "ga") * (com - xj)
     imax = prm(c, "imax")
@@ -77,9 +94,10 @@ def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays):
     cur = -imax if cur < -imax else cur
 
     # EHSV (threshold, hysteresis, exact update over the step, spool end stops): written once
-    th, thd, xs, ih, it = ehsv_step(c, cur, th, thd, xs, ih, it, plays)
+    th, thd, xs, ih, it = ehsv_step(c, cur, s.theta, s.theta_dot, s.xs, s.i_hys, s.i_thr, plays)
 
     # hydraulics and jack speed, implicitly together
+    z = LY.slots(s)
     zi = z
     vn = v
     vr = v
@@ -108,13 +126,16 @@ def _step(kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays):
     vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn
     xj = xmax if xj > xmax else xj
     xj = -xmax if xj < -xmax else xj
-    return th, thd, xs, ih, it, xj, vn, zi, p12, p1, p2, qj, cur, res
+    return LY.step_state(theta=th, theta_dot=thd, xs=xs, xj=xj, dxj=vn, z=zi, p12=p12, p1=p1,
+                         p2=p2, qj=qj, current=cur, i_hys=ih, i_thr=it), res
 
 
 @njit(cache=True, inline="always")
-def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
-    """STATUS_OK, or why the state is not one a valid run can reach (``dxj``: the step's
-    travel [m])."""
+def _health(c, s, dxj):
+    """STATUS_OK, or why the step state ``s`` is not one a valid run can reach (``dxj``: the
+    step's travel [m])."""
+    th, thd, xs, xj, v = s.theta, s.theta_dot, s.xs, s.xj, s.dxj
+    p12, p1, p2 = s.p12, s.p1, s.p2
     pa = prm(c, "p_abs")
     good = (abs(th + thd + xs + xj) < 1e300) & (abs(v) < prm(c, "v_abs")) & (
         abs(p12) < pa) & (abs(p1) < pa) & (abs(p2) < pa)
@@ -126,8 +147,7 @@ def _health(c, th, thd, xs, xj, v, p12, p1, p2, dxj):
 
 # numpy's error model, as the batch kernel's, so that both loops treat every division alike: a
 # division by zero gives inf or NaN, which the divergence guard reports as a failed run (with
-# validated parameters no denominator of the step can vanish). Speed: no measurable difference
-# (SQ, HF, C5q side by side).
+# validated parameters no denominator of the step can vanish).
 @njit(cache=True, error_model="numpy")
 def run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n0, n1, rec_every,
               out, row, stats):
@@ -166,60 +186,37 @@ def run_chunk(kind, plays, prm_vec, tc, vc, sc, tf, vf, sf, tp, vp, sp, state, n
     literally(plays)
     c = consts(prm_vec)
     dt = prm(c, "dt")
-    th, thd, xs = state[S.theta], state[S.theta_dot], state[S.xs]
-    ih, it = state[S.i_hys], state[S.i_thr]
-    xj, v = state[S.xj], state[S.dxj]
-    z = (state[S.z0], state[S.z1], state[S.z2], state[S.z3])
+    s = LY.load_state(state)
     ic, jf, jp = int(state[S.i_com]), int(state[S.i_fr]), int(state[S.i_psr])
-    p12, p1, p2 = state[S.p12], state[S.p1], state[S.p2]
-    qj, cur = state[S.qj], state[S.current]
     n_bad = 0
-    worst = stats[3]
+    worst = stats[T.worst_residual]
     countdown = rec_every - (n0 % rec_every) if n0 % rec_every else rec_every
     for n in range(n0, n1):
         t = (n + 1) * dt
         com, ic = profile_value(t, tc, vc, sc, ic)
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
-        xj0 = xj
-        th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
-            kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays)
+        xj0 = s.xj
+        s, res = _step(kind, c, com, fr, psr, s, plays)
         if F.maxit(kind) > 1:
             # off the critical path: only iterated schemes have a residual to account for
             if res > F.tolerance(kind, c, psr):
                 n_bad += 1
             worst = res if res > worst else worst
-        h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)
+        h = _health(c, s, s.xj - xj0)
         if h != STATUS_OK:
-            stats[0] = h
-            stats[1] = n
+            stats[T.status] = h
+            stats[T.n_fail] = n
             break
         countdown -= 1
         if countdown == 0:
             countdown = rec_every
-            o = out[row]
-            o[G.t] = t
-            o[G.com] = com
-            o[G.fr] = fr
-            o[G.psr] = psr
-            o[G.current] = cur
-            o[G.xs] = xs
-            o[G.xj] = xj
-            o[G.dxj] = v
-            o[G.p12] = p12
-            o[G.p1] = p1
-            o[G.p2] = p2
-            o[G.qj] = qj
+            LY.store_signals(out[row], s, t=t, com=com, fr=fr, psr=psr)
             row += 1
-    stats[2] += n_bad
-    stats[3] = worst
-    state[S.theta], state[S.theta_dot], state[S.xs] = th, thd, xs
-    state[S.i_hys], state[S.i_thr] = ih, it
-    state[S.xj], state[S.dxj] = xj, v
-    state[S.z0], state[S.z1], state[S.z2], state[S.z3] = z
+    stats[T.n_unconverged] += n_bad
+    stats[T.worst_residual] = worst
+    LY.store_state(state, s)
     state[S.i_com], state[S.i_fr], state[S.i_psr] = ic, jf, jp
-    state[S.p12], state[S.p1], state[S.p2] = p12, p1, p2
-    state[S.qj], state[S.current] = qj, cur
     return row
 
 
@@ -232,24 +229,8 @@ def empty_state() -> np.ndarray:
 # Lane-batched kernel
 # ============================================================================================
 
-#: Signals of a batch step (rows of the per-step signal block); "err" is the tracking error.
-BATCH_SIGNALS = ("com", "fr", "psr", "current", "xs", "xj", "dxj", "p12", "p1", "p2", "qj",
-                 "err")
-B = namedtuple("BatchSignalIndex", BATCH_SIGNALS)(*range(len(BATCH_SIGNALS)))
-N_BSIG = len(BATCH_SIGNALS)
-
-#: Per-lane states kept in the work array (the profile indices are shared by the block).
-LANE_STATES = ("theta", "theta_dot", "xs", "xj", "dxj", "z0", "z1", "z2", "z3", "p12", "p1",
-               "p2", "qj", "current", "i_hys", "i_thr", "status", "n_fail", "n_bad", "worst")
-L = namedtuple("LaneStateIndex", LANE_STATES)(*range(len(LANE_STATES)))
-N_LS = len(LANE_STATES)
-assert N_Z == 4  # the lane and run-state layouts spell the four slots out
-
-# work-array layout, every row LANES long: constants | lane states | signals
-OFF_C = 0
-OFF_S = N_PRM * LANES
-OFF_B = OFF_S + N_LS * LANES
-W_SIZE = OFF_B + N_BSIG * LANES
+# The work array of a batch block (constants | lane states | signals, every row LANES long), its
+# lane states and its batch signals are laid out by :mod:`.layout`.
 
 #: On-the-fly feature accumulators: op code -> name. Each runs over a window [m0, m1) of steps
 #: (step n is the sample at t = (n + 1) dt) and reduces one batch signal x:
@@ -267,45 +248,28 @@ def _ls(w, i, k):
     return OFF_S + i * LANES + k
 
 
+#: the lane-state rows of the per-run statistics, in :data:`~.layout.STATS` order
+_LANE_STAT_ROWS = tuple(getattr(L, n) for n in STATS)
+
+
 @njit(cache=True, inline="always")
 def _lane(kind, w, wa, k, com, fr, psr, n, plays):
     """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
     c = (wa, k)
-    th, thd, xs = w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)]
-    ih, it = w[_ls(w, L.i_hys, k)], w[_ls(w, L.i_thr, k)]
-    xj, v = w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)]
-    xj0 = xj
-    z = (w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)])
-    th, thd, xs, ih, it, xj, v, z, p12, p1, p2, qj, cur, res = _step(
-        kind, c, com, fr, psr, th, thd, xs, ih, it, xj, v, z, plays)
+    s = LY.load_lane(w, k)
+    xj0 = s.xj
+    s, res = _step(kind, c, com, fr, psr, s, plays)
     if F.maxit(kind) > 1:
-        w[_ls(w, L.n_bad, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
-        wr = w[_ls(w, L.worst, k)]
-        w[_ls(w, L.worst, k)] = res if res > wr else wr
-    h = _health(c, th, thd, xs, xj, v, p12, p1, p2, xj - xj0)
+        w[_ls(w, L.n_unconverged, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
+        wr = w[_ls(w, L.worst_residual, k)]
+        w[_ls(w, L.worst_residual, k)] = res if res > wr else wr
+    h = _health(c, s, s.xj - xj0)
     st = w[_ls(w, L.status, k)]
     first = (st == 0.0) & (h != STATUS_OK)
     w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
     w[_ls(w, L.status, k)] = h if first else st
-    w[_ls(w, L.theta, k)], w[_ls(w, L.theta_dot, k)], w[_ls(w, L.xs, k)] = th, thd, xs
-    w[_ls(w, L.i_hys, k)], w[_ls(w, L.i_thr, k)] = ih, it
-    w[_ls(w, L.xj, k)], w[_ls(w, L.dxj, k)] = xj, v
-    w[_ls(w, L.z0, k)], w[_ls(w, L.z1, k)], w[_ls(w, L.z2, k)], w[_ls(w, L.z3, k)] = z
-    w[_ls(w, L.p12, k)], w[_ls(w, L.p1, k)], w[_ls(w, L.p2, k)] = p12, p1, p2
-    w[_ls(w, L.qj, k)], w[_ls(w, L.current, k)] = qj, cur
-    b = OFF_B + k
-    w[b + B.com * LANES] = com
-    w[b + B.fr * LANES] = fr
-    w[b + B.psr * LANES] = psr
-    w[b + B.current * LANES] = cur
-    w[b + B.xs * LANES] = xs
-    w[b + B.xj * LANES] = xj
-    w[b + B.dxj * LANES] = v
-    w[b + B.p12 * LANES] = p12
-    w[b + B.p1 * LANES] = p1
-    w[b + B.p2 * LANES] = p2
-    w[b + B.qj * LANES] = qj
-    w[b + B.err * LANES] = com - xj
+    LY.store_lane(w, k, s)
+    LY.store_lane_signals(w, k, s, com=com, fr=fr, psr=psr, err=com - s.xj)
 
 
 @njit(cache=True, error_model="numpy")
@@ -331,27 +295,11 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
         p = prm2[r]
         for i in range(N_PRM):
             w[OFF_C + i * s + k] = p[i]
-        st = states[r]
-        w[_ls(w, L.theta, k)] = st[S.theta]
-        w[_ls(w, L.theta_dot, k)] = st[S.theta_dot]
-        w[_ls(w, L.xs, k)] = st[S.xs]
-        w[_ls(w, L.xj, k)] = st[S.xj]
-        w[_ls(w, L.dxj, k)] = st[S.dxj]
-        w[_ls(w, L.z0, k)] = st[S.z0]
-        w[_ls(w, L.z1, k)] = st[S.z1]
-        w[_ls(w, L.z2, k)] = st[S.z2]
-        w[_ls(w, L.z3, k)] = st[S.z3]
-        w[_ls(w, L.p12, k)] = st[S.p12]
-        w[_ls(w, L.p1, k)] = st[S.p1]
-        w[_ls(w, L.p2, k)] = st[S.p2]
-        w[_ls(w, L.qj, k)] = st[S.qj]
-        w[_ls(w, L.current, k)] = st[S.current]
-        w[_ls(w, L.i_hys, k)] = st[S.i_hys]
-        w[_ls(w, L.i_thr, k)] = st[S.i_thr]
+        LY.store_lane(w, k, LY.load_state(states[r]))
         w[_ls(w, L.status, k)] = 0.0
         w[_ls(w, L.n_fail, k)] = -1.0
-        w[_ls(w, L.n_bad, k)] = 0.0
-        w[_ls(w, L.worst, k)] = 0.0
+        w[_ls(w, L.n_unconverged, k)] = 0.0
+        w[_ls(w, L.worst_residual, k)] = 0.0
     nfeat = fspec.shape[0]
     acc = np.empty((nfeat, s))
     for f in range(nfeat):
@@ -431,27 +379,10 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
     for k in range(nk):
         r = r0 + k
         st = states[r]
-        st[S.theta] = w[_ls(w, L.theta, k)]
-        st[S.theta_dot] = w[_ls(w, L.theta_dot, k)]
-        st[S.xs] = w[_ls(w, L.xs, k)]
-        st[S.xj] = w[_ls(w, L.xj, k)]
-        st[S.dxj] = w[_ls(w, L.dxj, k)]
-        st[S.z0] = w[_ls(w, L.z0, k)]
-        st[S.z1] = w[_ls(w, L.z1, k)]
-        st[S.z2] = w[_ls(w, L.z2, k)]
-        st[S.z3] = w[_ls(w, L.z3, k)]
-        st[S.p12] = w[_ls(w, L.p12, k)]
-        st[S.p1] = w[_ls(w, L.p1, k)]
-        st[S.p2] = w[_ls(w, L.p2, k)]
-        st[S.qj] = w[_ls(w, L.qj, k)]
-        st[S.current] = w[_ls(w, L.current, k)]
-        st[S.i_hys] = w[_ls(w, L.i_hys, k)]
-        st[S.i_thr] = w[_ls(w, L.i_thr, k)]
+        LY.store_state(st, LY.load_lane(w, k))
         st[S.i_com], st[S.i_fr], st[S.i_psr] = ic, jf, jp
-        stats[r, 0] = w[_ls(w, L.status, k)]
-        stats[r, 1] = w[_ls(w, L.n_fail, k)]
-        stats[r, 2] = w[_ls(w, L.n_bad, k)]
-        stats[r, 3] = w[_ls(w, L.worst, k)]
+        for i in range(N_STATS):
+            stats[r, i] = w[_ls(w, _LANE_STAT_ROWS[i], k)]
         for f in range(nfeat):
             facc[r, f] = acc[f, k]
 
@@ -542,7 +473,7 @@ RUN_CHUNK_PLAIN = {k: _chunk_entry(k, 0) for k in F.KERNELS}
 #: ``plays``), with the EHSV's threshold and hysteresis operators
 RUN_LANES = {k: _lanes_entry(k, 1) for k in F.KERNELS}
 #: the same without them, for batches whose runs all have zero widths and an EHSV of order 3
-#: (measured: the C5q lane loop 9.4-9.7e7 instead of 8.1-8.3e7 sample-steps/s per thread)
+#: (a lane loop without the plays' branches and selects vectorises better)
 RUN_LANES_PLAIN = {k: _lanes_entry(k, 0) for k in F.KERNELS}
 
 

@@ -1,14 +1,18 @@
 """The one declaration of what the compiled bench reads: parameters, states and signals.
 
 Every run is packed into one float64 vector laid out as :data:`PARAMS` says, and its state into
-one vector laid out as :data:`STATES`. Everything else — the packing in :mod:`.run`, the index
-constants the kernels use (``I.dt``, ``S.xj``), the lane-block offsets of the batch kernel, the
-state names of :class:`~servovalve.model.EHAModel` — is derived from these tuples, so a name can be
-added, removed or moved here and nowhere else. The tests pack a scenario, read every entry back by
-name and compare it with the value it came from, so a misordering cannot stay silent.
+one vector laid out as :data:`STATES`. Everything else is derived from these tuples: the packing
+in :mod:`.run`, the index constants the kernels use (``I.dt``, ``S.xj``), the lane states, batch
+signals and lane-block offsets of the batch kernel, the state names of
+:class:`~servovalve.model.EHAModel`, and every load and store of a state or a signal in the
+kernels (:data:`StepState` and the generated accessors below). A name can be added, removed or
+moved here and nowhere else; the order of the declarations is free (a test reverses them and gets
+the same bits).
 
 Index constants are namedtuples of ints: numba freezes global tuples, so ``w[I.dt]`` compiles to
-a constant offset.
+a constant offset. The accessors are generated as Python source, one line per field with its
+offset as a literal, and inlined into the kernels: the machine code is that of hand-written
+loads and stores, in whatever order the declaration has.
 """
 
 from __future__ import annotations
@@ -22,8 +26,12 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .._jit import njit
 
-__all__ = ["PARAMS", "I", "N_PRM", "STATES", "S", "N_STATE", "SIGNALS", "G", "N_SIG",
-           "N_Z", "LANES", "prm", "consts"]
+__all__ = ["PARAMS", "I", "N_PRM", "STATES", "S", "N_STATE", "STEP_STATES", "StepState",
+           "PROFILE_STATES", "Z_STATES", "SIGNALS", "G", "N_SIG", "STATS", "T", "N_STATS",
+           "LANE_STATES", "L", "BATCH_SIGNALS", "B", "INPUTS", "BATCH_INPUTS", "N_Z", "LANES",
+           "OFF_C", "OFF_S", "OFF_B", "W_SIZE", "prm", "consts", "step_state", "slots",
+           "load_state", "store_state", "load_lane", "store_lane", "store_signals",
+           "store_lane_signals"]
 
 #: Packed parameters: (name, unit, meaning). Groups: model selection, simplified gains, HF valve,
 #: fluid, controller and EHSV, jack, numerics. Derived values are packed too (never recomputed in
@@ -100,19 +108,147 @@ LANES = 16
 
 #: Formulation state slots: what they hold is the formulation's business (C5q: P12; HF: P1, P2).
 N_Z = 4
+Z_STATES: tuple[str, ...] = tuple(f"z{i}" for i in range(N_Z))
+
+#: Breakpoint indices of the Com, FR and PSR profiles (moving look-up). They belong to the
+#: profiles, not to the physics: the loops carry them as ints, and the lanes of a batch block
+#: share them.
+PROFILE_STATES: tuple[str, ...] = ("i_com", "i_fr", "i_psr")
 
 #: Run state carried between calls (and between the steps of :class:`EHAModel`).
-STATES: tuple[str, ...] = ("theta", "theta_dot", "xs", "xj", "dxj", "z0", "z1", "z2", "z3",
-                           "i_com", "i_fr", "i_psr", "p12", "p1", "p2", "qj", "current",
-                           "i_hys", "i_thr")
+STATES: tuple[str, ...] = ("theta", "theta_dot", "xs", "xj", "dxj", *Z_STATES, *PROFILE_STATES,
+                           "p12", "p1", "p2", "qj", "current", "i_hys", "i_thr")
 S = namedtuple("StateIndex", STATES)(*range(len(STATES)))
 N_STATE = len(STATES)
 
-#: Signals of one step, in the order the kernels record them.
+#: The states one step advances: :data:`STATES` less the profile indices, in the same order.
+STEP_STATES: tuple[str, ...] = tuple(n for n in STATES if n not in PROFILE_STATES)
+#: The step state in compiled code, fields by name (``s.xj``); numba compiles it to a tuple of
+#: floats in registers.
+StepState = namedtuple("StepState", STEP_STATES)
+
+#: Signals of one step, in the order the kernels record them. A signal with the name of a step
+#: state records that state; the others are the step's inputs (time, profile values).
 SIGNALS: tuple[str, ...] = ("t", "com", "fr", "psr", "current", "xs", "xj", "dxj", "p12", "p1",
                             "p2", "qj")
 G = namedtuple("SignalIndex", SIGNALS)(*range(len(SIGNALS)))
 N_SIG = len(SIGNALS)
+
+#: Per-run statistics returned by the kernels: status, failing step, unconverged-step count,
+#: worst residual [Pa].
+STATS: tuple[str, ...] = ("status", "n_fail", "n_unconverged", "worst_residual")
+T = namedtuple("StatIndex", STATS)(*range(len(STATS)))
+N_STATS = len(STATS)
+
+#: Per-lane rows of a batch block's work array: the step state and the run's statistics (the
+#: profile indices are the block's).
+LANE_STATES: tuple[str, ...] = STEP_STATES + STATS
+L = namedtuple("LaneStateIndex", LANE_STATES)(*range(len(LANE_STATES)))
+N_LS = len(LANE_STATES)
+
+#: Signals of a batch step (rows of a block's per-step signal rows): the signals less the time
+#: (one for the block), plus the tracking error "err" = com - xj.
+BATCH_SIGNALS: tuple[str, ...] = tuple(n for n in SIGNALS if n != "t") + ("err",)
+B = namedtuple("BatchSignalIndex", BATCH_SIGNALS)(*range(len(BATCH_SIGNALS)))
+N_BSIG = len(BATCH_SIGNALS)
+
+# a batch block's work array, every row LANES long: constants | lane states | signals
+OFF_C = 0
+OFF_S = N_PRM * LANES
+OFF_B = OFF_S + N_LS * LANES
+W_SIZE = OFF_B + N_BSIG * LANES
+
+
+def _check_declarations() -> None:
+    """Refuse a declaration the accessors cannot serve (at import: a layout edit fails fast)."""
+    for what, names in (("PARAMS", PARAM_NAMES), ("STATES", STATES), ("SIGNALS", SIGNALS),
+                        ("STATS", STATS), ("LANE_STATES", LANE_STATES),
+                        ("BATCH_SIGNALS", BATCH_SIGNALS)):
+        if len(set(names)) != len(names):
+            raise ValueError(f"layout.{what} names a field twice: {names}")
+    if not set(Z_STATES) | set(PROFILE_STATES) <= set(STATES):
+        raise ValueError("layout.STATES must hold the formulation slots and the profile indices")
+
+
+_check_declarations()
+
+
+# ---- generated accessors ---------------------------------------------------------------------
+# numba cannot build a tuple in a loop, and a loop over a tuple of offsets would leave the
+# unrolling to LLVM (before or after its vectoriser looks at the lane loop); a generated function
+# with one statement per field compiles to exactly the hand-written loads and stores.
+
+
+def _compile(name: str, lines: list[str], params: list[str], glb: dict | None = None):
+    """Compile the generated function ``name(params)`` with body ``lines`` for inlining."""
+    src = f"def {name}({', '.join(params)}):\n" + "".join(f"    {ln}\n" for ln in lines)
+    ns = {"StepState": StepState, **(glb or {})}
+    exec(compile(src, f"<servovalve.bench.layout.{name}>", "exec"), ns)  # noqa: S102
+    fn = ns[name]
+    fn.__doc__ = src  # the generated source, for the curious reader
+    return njit(inline="always")(fn)
+
+
+def gen_step_state(fields: tuple[str, ...] = STEP_STATES, slots: tuple[str, ...] = Z_STATES):
+    """``step_state(name=value, ..., z=slots)``: a :data:`StepState` from its fields by name (call
+    it with keywords), the formulation slots given as one tuple ``z``."""
+    params = ["z" if n in slots else n for n in fields]
+    params = [p for i, p in enumerate(params) if p not in params[:i]]
+    args = [f"z[{slots.index(n)}]" if n in slots else n for n in fields]
+    return _compile("step_state", [f"return StepState({', '.join(args)})"], params)
+
+
+def gen_slots(slots: tuple[str, ...] = Z_STATES):
+    """``slots(s)``: the formulation slots of step state ``s`` as a tuple (z0, z1, ...)."""
+    return _compile("slots", [f"return ({''.join(f's.{n}, ' for n in slots)})"], ["s"])
+
+
+def gen_load(name: str, offset: dict[str, int], lane: bool,
+             fields: tuple[str, ...] = STEP_STATES):
+    """``name(a)`` (``name(a, k)`` if ``lane``): a :data:`StepState` whose field ``n`` is
+    ``a[offset[n]]`` (``a[offset[n] + k]``)."""
+    k = " + k" if lane else ""
+    args = ", ".join(f"a[{offset[n]}{k}]" for n in fields)
+    return _compile(name, [f"return StepState({args})"], ["a", "k"] if lane else ["a"])
+
+
+def gen_store(name: str, offset: dict[str, int], lane: bool, values: tuple[str, ...],
+              fields: tuple[str, ...] = STEP_STATES):
+    """``name(a, s, *values)`` (``name(a, k, s, *values)`` if ``lane``): store every field of
+    ``offset`` at ``a[offset[n]]`` (``+ k``): step-state field ``n`` of ``s``, or else the
+    argument ``n`` (one of ``values``; call with keywords)."""
+    k = " + k" if lane else ""
+    unknown = set(offset) - set(fields) - set(values)
+    if unknown:
+        raise ValueError(f"layout: no value for {sorted(unknown)}")
+    lines = [f"a[{off}{k}] = {'s.' if n in fields else ''}{n}" for n, off in offset.items()]
+    return _compile(name, lines, (["a", "k"] if lane else ["a"]) + ["s", *values])
+
+
+def _offsets(names: tuple[str, ...], base: int = 0, stride: int = 1,
+             only: tuple[str, ...] | None = None) -> dict[str, int]:
+    return {n: base + i * stride for i, n in enumerate(names) if only is None or n in only}
+
+
+#: ``step_state(theta=..., ..., z=slots)``: the step state, by name
+step_state = gen_step_state()
+#: ``slots(s)``: the formulation slots of a step state as a tuple
+slots = gen_slots()
+#: ``load_state(state)`` / ``store_state(state, s)``: a step state from / into a run-state vector
+load_state = gen_load("load_state", _offsets(STATES, only=STEP_STATES), False)
+store_state = gen_store("store_state", _offsets(STATES, only=STEP_STATES), False, ())
+#: ``load_lane(w, k)`` / ``store_lane(w, k, s)``: lane ``k``'s step state in a block's work array
+_LANE_OFF = _offsets(LANE_STATES, OFF_S, LANES, only=STEP_STATES)
+load_lane = gen_load("load_lane", _LANE_OFF, True)
+store_lane = gen_store("store_lane", _LANE_OFF, True, ())
+#: the signals that are no step state: arguments of the record stores (by keyword)
+INPUTS: tuple[str, ...] = tuple(n for n in SIGNALS if n not in STEP_STATES)
+BATCH_INPUTS: tuple[str, ...] = tuple(n for n in BATCH_SIGNALS if n not in STEP_STATES)
+#: ``store_signals(row, s, t=..., com=..., ...)``: one recorded row of a single run
+store_signals = gen_store("store_signals", _offsets(SIGNALS), False, INPUTS)
+#: ``store_lane_signals(w, k, s, com=..., ..., err=...)``: lane ``k``'s batch signals of a step
+store_lane_signals = gen_store("store_lane_signals", _offsets(BATCH_SIGNALS, OFF_B, LANES),
+                               True, BATCH_INPUTS)
 
 
 def prm(c, name):  # pragma: no cover - replaced by the overload in compiled code

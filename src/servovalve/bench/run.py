@@ -160,15 +160,14 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
 
 
 def first_row(st: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """The recorded row at t = 0 (layout ``layout.SIGNALS``)."""
-    row = np.zeros(LY.N_SIG)
-    vals = {"t": 0.0, "com": scenario.com(0.0), "fr": scenario.fr(0.0),
-            "psr": scenario.psr(0.0), "current": st[LY.S.current], "xs": st[LY.S.xs],
-            "xj": st[LY.S.xj], "dxj": st[LY.S.dxj], "p12": st[LY.S.p12], "p1": st[LY.S.p1],
-            "p2": st[LY.S.p2], "qj": st[LY.S.qj]}
-    for i, name in enumerate(LY.SIGNALS):
-        row[i] = vals[name]
-    return row
+    """The recorded row at t = 0 (layout ``layout.SIGNALS``): the inputs at t = 0 and, for every
+    other signal, the initial state of its name."""
+    inputs = {"t": 0.0, "com": scenario.com(0.0), "fr": scenario.fr(0.0),
+              "psr": scenario.psr(0.0)}
+    if set(inputs) != set(LY.INPUTS):  # a signal added to the layout that is no state
+        raise AssertionError(f"first_row: inputs {sorted(inputs)} != layout {sorted(LY.INPUTS)}")
+    return np.array([inputs[n] if n in inputs else st[getattr(LY.S, n)] for n in LY.SIGNALS],
+                    dtype=float)
 
 
 def signals_from_table(out: np.ndarray, model: ValveModel) -> dict[str, np.ndarray]:
