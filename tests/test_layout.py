@@ -82,7 +82,8 @@ def test_compiled_reads_by_name_return_the_packed_values():
     assert got[_NAMES.index("dt")] == 2e-5
     assert got[_NAMES.index("m_dt")] == 12.5 / 2e-5
     assert got[_NAMES.index("fsj")] == 321.0 and got[_NAMES.index("fdj")] == 123.0
-    assert got[_NAMES.index("cj")] == 812.0
+    assert got[_NAMES.index("den")] == 12.5 / 2e-5 + 812.0  # cj enters through den only
+    assert got[_NAMES.index("inv_den")] == 1.0 / (12.5 / 2e-5 + 812.0)
 
 
 def test_lane_reads_match_the_lane_fastest_layout():
