@@ -145,8 +145,8 @@ LANE_STATES: tuple[str, ...] = STEP_STATES + STATS
 L = namedtuple("LaneStateIndex", LANE_STATES)(*range(len(LANE_STATES)))
 N_LS = len(LANE_STATES)
 
-#: Signals of a batch step (rows of a block's per-step signal rows): the signals less the time
-#: (one for the block), plus the tracking error "err" = com - xj.
+#: Signals of a batch step (a block's per-step signal rows): the signals less the time (one for
+#: the block), plus the tracking error "err" = com - xj.
 BATCH_SIGNALS: tuple[str, ...] = tuple(n for n in SIGNALS if n != "t") + ("err",)
 B = namedtuple("BatchSignalIndex", BATCH_SIGNALS)(*range(len(BATCH_SIGNALS)))
 N_BSIG = len(BATCH_SIGNALS)
@@ -178,10 +178,10 @@ _check_declarations()
 # with one statement per field compiles to exactly the hand-written loads and stores.
 
 
-def _compile(name: str, lines: list[str], params: list[str], glb: dict | None = None):
+def _compile(name: str, lines: list[str], params: list[str]):
     """Compile the generated function ``name(params)`` with body ``lines`` for inlining."""
     src = f"def {name}({', '.join(params)}):\n" + "".join(f"    {ln}\n" for ln in lines)
-    ns = {"StepState": StepState, **(glb or {})}
+    ns = {"StepState": StepState}
     exec(compile(src, f"<servovalve.bench.layout.{name}>", "exec"), ns)  # noqa: S102
     fn = ns[name]
     fn.__doc__ = src  # the generated source, for the curious reader
