@@ -312,7 +312,9 @@ def test_reversed_declarations_give_bit_identical_results(tmp_path):
     lay = dst / "bench" / "layout.py"
     lay.write_text(_reverse_declarations(lay.read_text()))
     code = textwrap.dedent(inspect.getsource(_outcome)) + "\nimport sys\n_outcome(sys.argv[1])\n"
-    env = {**os.environ, "PYTHONPATH": str(tmp_path / "src"), "MPLBACKEND": "Agg"}
+    # a cache of its own: the permuted kernels must neither meet nor displace the real ones
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "src"), "MPLBACKEND": "Agg",
+           "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     env.pop("NUMBA_DISABLE_JIT", None)
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "rev.npz")], env=env, check=True,
                    timeout=1200, cwd=tmp_path)
