@@ -289,3 +289,38 @@ def test_state_carries_over_between_calls():
 def test_fault_modes_degrade_hysteresis_and_threshold():
     sc = apply_faults(default_scenario(), {"hysteresis": 3.0, "threshold": 1.0})
     assert (sc.ehsv.hysteresis, sc.ehsv.threshold) == (3.0, 1.0)
+
+
+# ---- end stops ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("order", [3, 2])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_spool_rests_on_each_end_stop_and_never_passes_it(order, sign):
+    """A held current of 1.5 imax commands xS = ±1.5 xSmax, beyond the stops at ±1.1 xSmax:
+    the spool ends on the stop of the current's sign, exactly, and never goes beyond either."""
+    e = EHSV(order=order)
+    assert e.xs_stop < 1.5 * e.xs_max
+    xs, _ = spool_response(e, np.full(20000, sign * 1.5 * e.imax), 1e-5, state0=np.zeros(5))
+    assert xs[-1] == sign * e.xs_stop
+    assert np.all(np.abs(xs) <= e.xs_stop)
+    # a current within the stops is not clamped: the static gain xS = xSmax·i/imax
+    xs, _ = spool_response(e, np.full(20000, sign * 0.8 * e.imax), 1e-5, state0=np.zeros(5))
+    assert xs[-1] == pytest.approx(sign * 0.8 * e.xs_max, rel=1e-9)
+
+
+def test_bench_spool_reaches_both_stops_on_large_commands():
+    """With a torque-motor gain of 1.5 the saturated servo-amplifier current (±imax) commands
+    xS = ±1.5 xSmax: a large positive then negative jack command drives the bench's spool onto
+    +xs_stop, then onto −xs_stop, and never past either."""
+    from servovalve.bench.profiles import Profile
+
+    sc = default_scenario().updated(
+        numerics={"t_end": 0.04, "record_dt": 1e-5},
+        ehsv={"tm_gain": 1.5},
+        profiles={"com": Profile.steps(0.0, [(0.001, 0.05), (0.02, -0.05)], "profiles.com"),
+                  "fr": Profile.constant(0.0, "profiles.fr")})
+    r = simulate("C5q", sc)
+    stop = sc.ehsv.xs_stop
+    first = r.t < 0.02
+    assert r.XS[first].max() == stop and r.XS[~first].min() == -stop
+    assert np.all(np.abs(r.XS) <= stop)

@@ -157,6 +157,8 @@ HELPER = textwrap.dedent(r'''
         fmu, vr, msgs = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        for name, value in a.get("params", {}).items():
+            fmu.setReal([vr[name]], [value])
         fmu.exitInitializationMode()
         rows = []
         for pt in a["points"]:
@@ -175,6 +177,8 @@ HELPER = textwrap.dedent(r'''
         fmu, vr, msgs = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        for name, value in a.get("params", {}).items():
+            fmu.setReal([vr[name]], [value])
         fmu.setReal([vr["current"]], [0.0])
         fmu.exitInitializationMode()
         fmu.setReal([vr["current"]], [a["current"]])
@@ -591,6 +595,50 @@ def test_valve_fmu_with_the_ehsv_inside_settles_at_the_static_gain(fmus, tmp_pat
     res = run_helper(tmp_path, task="valve_current", fmu=str(fmus["c5q_valve_current"]),
                      current=5 * e.imax, h=1e-3, n=60)
     assert res["xs"][-1] == pytest.approx(min(e.xs_max, e.xs_stop), rel=1e-6)
+
+
+
+def test_valve_fmu_spool_rests_on_each_end_stop(fmus, tmp_path):
+    """With a torque-motor gain of 1.5 set in the FMU, a current beyond rated (saturated at
+    ±imax) commands xS = ±1.5 xSmax, beyond the stops at ±xs_stop: the FMU's spool ends on the
+    stop of the current's sign, exactly, and never passes either."""
+    e = default_scenario().ehsv
+    assert e.xs_stop < 1.5 * e.xs_max
+    for sign in (1.0, -1.0):
+        xs = run_helper(tmp_path, task="valve_current", fmu=str(fmus["c5q_valve_current"]),
+                        params={"ehsv.tm_gain": 1.5}, current=sign * 5 * e.imax, h=1e-3,
+                        n=60)["xs"]
+        assert xs[-1] == sign * e.xs_stop
+        assert max(abs(x) for x in xs) <= e.xs_stop
+
+
+def test_valve_fmus_cross_port_leak_takes_clk_p12_from_port_1_to_port_2(fmus, tmp_path):
+    """A cross-port leakage CLk inside the valve carries CLk·(P1 − P2) from port 1 to port 2:
+    at the same inputs the FMU's port-1 flow drops by exactly that and its port-2 flow rises by
+    it (HF: hf.clk; C5q: gains.clk, whose K gains CLk·GPQ·xSS, i.e. QJ loses CLk·P12), with
+    P1 above P2 at some points and below at others so that the sign matters."""
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    n = 10
+    xs = rng.uniform(-5e-4, 5e-4, n)
+    p1 = rng.uniform(0.0, 20e6, n)
+    p2 = rng.uniform(0.0, 20e6, n)
+    assert (p1 > p2).any() and (p1 < p2).any()
+    psr = rng.uniform(5e6, 25e6, n)
+    for key, param, clk, extra in (("hf_valve", "hf.clk", 2e-11, {"pr": 2e5}),
+                                   ("c5q_valve", "gains.clk", 3e-12, {})):
+        pts = [{"xs": xs[i], "p1": p1[i], "p2": p2[i], "psr": psr[i], **extra}
+               for i in range(n)]
+        tight = run_helper(tmp_path, task="valve_points", fmu=str(fmus[key]), points=pts,
+                           outputs=["q1", "q2"])["rows"]
+        leaky = run_helper(tmp_path, task="valve_points", fmu=str(fmus[key]), points=pts,
+                           outputs=["q1", "q2"], params={param: clk})["rows"]
+        for pt, (q1, q2), (q1l, q2l) in zip(pts, tight, leaky, strict=True):
+            ql = clk * (pt["p1"] - pt["p2"])  # the leak from port 1 to port 2 [m^3/s]
+            scale = abs(q1) + abs(q2) + abs(ql)
+            assert q1l - q1 == pytest.approx(-ql, rel=1e-9, abs=1e-12 * scale), key
+            assert q2l - q2 == pytest.approx(ql, rel=1e-9, abs=1e-12 * scale), key
 
 
 def test_valve_fmu_in_a_hand_written_actuator_loop_reproduces_the_bench(fmus, tmp_path):

@@ -148,11 +148,33 @@ def test_x0_is_honoured_for_physical_and_tracked_states():
     x = m.initialize()
     assert x["xj"] == 0.004 and x["leak_coeff"] == 1e-12 and x["leak_coeff_rate"] == 2e-13
     x1 = m.next_state(x, m.InputContainer({"com": 0.004, "fr": 0.0, "psr": 20e6}), 1e-3)
-    assert x1["leak_coeff"] == pytest.approx(1e-12 + 2e-13 * 1e-3, rel=1e-12)  # drift
+    # abs=0: approx's default absolute tolerance (1e-12) is the size of the coefficient
+    assert x1["leak_coeff"] == pytest.approx(1e-12 + 2e-13 * 1e-3, rel=1e-12, abs=0)  # drift
     ukf = progpy_ukf(m, x)
     assert ukf.x.mean["leak_coeff"] == 1e-12 and ukf.x.mean["xj"] == 0.004
     with pytest.raises(ParameterError, match="unknown state.*p1"):
         progpy_model("C5q", x0={"p1": 1e6})
+
+
+
+@pytest.mark.parametrize("k", [1, 7, 40])
+def test_drift_after_time_t_is_value0_plus_rate_t_whatever_progpy_dt(k):
+    """A constant-rate drift reaches value0 + rate·T after time T, whether progpy steps at the
+    solver step or at k of them: the parameter integrates progpy's dt, not the solver's."""
+    v0, rate = 1e-12, 2e-13
+    m = progpy_model("C5q", track="leakage", drift=True,
+                     x0={"leak_coeff": v0, "leak_coeff_rate": rate})
+    dt = k * m.eha.dt
+    n = 280 // k
+    u = m.InputContainer({"com": 0.002, "fr": 0.0, "psr": 20e6})
+    x = m.initialize()
+    for _ in range(n):
+        x = m.next_state(x, u, dt)
+    big_t = n * dt
+    # n additions of rate·dt in floating point: a few ulps of the value, far below rate·T
+    assert x["leak_coeff"] == pytest.approx(v0 + rate * big_t, rel=1e-13, abs=0)
+    assert x["leak_coeff_rate"] == rate
+    assert rate * big_t > 1e3 * 1e-13 * v0  # the drift itself is well above the tolerance
 
 
 # ---- progpy's UKF -----------------------------------------------------------------------------

@@ -446,3 +446,43 @@ def test_cli_rig_with_a_datasheet(tmp_path):
         got = {r["quantity"]: float(r["value"]) for r in csv.DictReader(fh)}
     assert got["rated_flow"] * 6e4 == pytest.approx(12.0, rel=0.02)
     assert got["f_90deg"] == pytest.approx(180.0, rel=0.02)
+
+
+def test_report_figures_are_the_csv_values_converted_by_hand(hf, tmp_path):
+    """report.md's data-sheet column shows rig.csv's value in data-sheet units, converted here
+    from the unit definitions (1 L = 1e-3 m^3, 1 min = 60 s, 1 bar = 1e5 Pa, 1 mA = 1e-3 A,
+    1 ms = 1e-3 s), to its 4 significant digits (half a unit of the 4th: 5e-4 of the value);
+    the SI column and the per-test tables show it to 6 (5e-6)."""
+    from servovalve.rig.report import write_outputs
+
+    write_outputs(hf, tmp_path, plot=False)
+    with open(tmp_path / "rig.csv", newline="") as fh:
+        csv_rows = {(r["test"], r["quantity"]): (float(r["value"]), r["unit"])
+                    for r in csv.DictReader(fh)}
+    by_hand = {"m^3/s": ("L/min", 1e3 * 60.0), "m^3/(s A)": ("L/(min mA)", 1e3 * 60.0 * 1e-3),
+               "Pa/A": ("bar/mA", 1e-5 * 1e-3), "s": ("ms", 1e3)}
+    report = (tmp_path / "report.md").read_text()
+    sheet = report.split("## Data-sheet quantities", 1)[1].split("\n## ", 1)[0]
+    seen = set()
+    for line in sheet.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 4 or (cells[0], cells[1]) not in csv_rows:
+            continue
+        value, unit = csv_rows[(cells[0], cells[1])]
+        shown_num, shown_unit = cells[2].split(" ", 1)
+        si_num, si_unit = cells[3].split(" ", 1)
+        assert si_unit == unit and float(si_num) == pytest.approx(value, rel=5e-6, abs=0)
+        want_unit, factor = by_hand.get(unit, (unit, 1.0))
+        assert shown_unit == want_unit, cells
+        assert float(shown_num) == pytest.approx(value * factor, rel=5e-4, abs=0), cells
+        seen.add((cells[1], unit))
+    assert {("pressure_gain", "Pa/A"), ("rated_flow", "m^3/s"), ("flow_gain", "m^3/(s A)"),
+            ("null_leakage", "m^3/s"), ("t90", "s")} <= seen
+    # the per-test tables: the SI value of every quantity of rig.csv
+    for (test, name), (value, unit) in csv_rows.items():
+        section = report.split(f"\n## {test}\n", 1)[1].split("\n## ", 1)[0]
+        row = next(ln for ln in section.splitlines() if ln.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip().strip("|").split("|")]
+        assert cells[2] == unit
+        if math.isfinite(value):
+            assert float(cells[1]) == pytest.approx(value, rel=5e-6, abs=0), (test, name)
