@@ -81,7 +81,7 @@ def test_fit_recovers_known_leakage_from_synthetic_map():
     assert fit.success
     assert fit.gains.xss == pytest.approx(xss, rel=1e-5)
     assert fit.gains.gq == pytest.approx(gq, rel=1e-5)
-    assert fit.gains.clk == pytest.approx(clk, rel=1e-4)
+    assert fit.gains.clk == pytest.approx(clk, rel=1e-4, abs=0)
 
 
 def test_fit_to_hf_map_succeeds_with_gq_near_analytic():

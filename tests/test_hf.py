@@ -145,16 +145,16 @@ def test_overlapped_edge_follows_laminar_clearance_law(h_mag, dp):
     # size R_t Q / R_l < 0.1 % at these Δp. Both only reduce the flow, so 2 % below is the bound.
     entrance = re_cr * c_r / (48.0 * CD**2 * h_mag)
     assert q <= q_lam
-    assert q == pytest.approx(q_lam, rel=entrance + 1e-3)
-    assert q == pytest.approx(q_lam, rel=0.02)
+    assert q == pytest.approx(q_lam, rel=entrance + 1e-3, abs=0)
+    assert q == pytest.approx(q_lam, rel=0.02, abs=0)
 
 
 @pytest.mark.parametrize("dp", [-2e7, -1e5, -10.0, 10.0, 1e5, 2e7])
 def test_edge_flow_is_continuous_across_zero_opening(dp):
     q0 = _edge(0.0, dp)
     for eps in (1e-12, 1e-10):
-        assert _edge(eps, dp) == pytest.approx(q0, rel=1e-4)
-        assert _edge(-eps, dp) == pytest.approx(q0, rel=1e-4)
+        assert _edge(eps, dp) == pytest.approx(q0, rel=1e-4, abs=0)
+        assert _edge(-eps, dp) == pytest.approx(q0, rel=1e-4, abs=0)
 
 
 @given(h=st.floats(-5e-4, 5e-4), dp=st.floats(1.0, 5e7), ddp=st.floats(1e-3, 1e6))
@@ -176,7 +176,7 @@ def test_edge_conductance_is_finite_at_zero_dp_and_equals_flow_slope(h):
         assert q == pytest.approx(_edge(h, dp), rel=1e-14, abs=0.0)
         d = 1e-6 * max(abs(dp), 1.0)
         slope = (_edge(h, dp + d) - _edge(h, dp - d)) / (2.0 * d)
-        assert g == pytest.approx(slope, rel=1e-5)
+        assert g == pytest.approx(slope, rel=1e-5, abs=0)
 
 
 def test_wide_open_stalled_edge_is_stiff_for_explicit_euler():
@@ -501,7 +501,7 @@ def test_port_step_stays_at_cavitation_floor_when_enabled(void):
         # the void grows by what the valve does not supply: the drained volume less the inflow
         q_s1, q_1r, _, _ = hf.port_flows(1e-5, P_CAV, tr[-1, 1], PS, PR, ARGS)
         growth = tr[-1, 3] - tr[-2, 3]
-        assert growth == pytest.approx(DT * (2e-4 - (q_s1 - q_1r)), rel=1e-9)
+        assert growth == pytest.approx(DT * (2e-4 - (q_s1 - q_1r)), rel=1e-9, abs=0)
     else:
         assert np.all(tr[:, 3] == 0.0)
     free = _run(1e-5, 1e6, 1e6, 50, qp=2e-4, cav=False)

@@ -290,7 +290,7 @@ def test_c5q_gains_are_the_operating_point_coefficients():
             kq, kc = c5q_mod.c5q_gains(xs, psr, *args)
             ekq, ekc = c5q_oracle_gains(xs, psr, *args)
             assert kq == pytest.approx(ekq, rel=1e-14)
-            assert kc == pytest.approx(ekc, rel=1e-14)
+            assert kc == pytest.approx(ekc, rel=1e-14, abs=0)
 
 
 ch_st = st.floats(1e-15, 1e-10)  # hydraulic capacity [m^3/Pa]; default valve ~2.3e-14
@@ -339,15 +339,16 @@ def test_capacity_is_two_chambers_in_series(v0, beta, a1, a2, frac):
     xj = frac * xj_max
     v1, v2 = v0 + a1 * xj, v0 - a2 * xj
     expected = 1.0 / (beta * (1.0 / v1 + 1.0 / v2))
-    assert c5q_mod.capacity(xj, a1, a2, v0, beta, True) == pytest.approx(expected, rel=1e-12)
+    assert c5q_mod.capacity(xj, a1, a2, v0, beta, True) == pytest.approx(expected, rel=1e-12,
+                                                                          abs=0)
     # constant-capacity option: mid-stroke value V0/(2 beta) wherever the jack is
     assert c5q_mod.capacity(xj, a1, a2, v0, beta, False) == pytest.approx(v0 / (2 * beta),
-                                                                          rel=1e-14)
+                                                                          rel=1e-14, abs=0)
 
 
 def test_capacity_at_mid_stroke_is_v0_over_two_beta():
     assert c5q_mod.capacity(0.0, 1e-3, 1e-3, 7e-5, 1.5e9, True) == pytest.approx(7e-5 / 3e9,
-                                                                                 rel=1e-15)
+                                                                                 rel=1e-15, abs=0)
 
 
 def test_capacity_is_largest_at_mid_stroke():
