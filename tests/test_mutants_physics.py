@@ -184,3 +184,40 @@ def test_c5q_plant_pressure_row_is_the_capacity_balance(xj):
     from servovalve.valves.c5q import capacity
 
     assert capacity(xj, j.a1, j.a2, j.v0, fl.beta, True) == pytest.approx(ch, rel=1e-14, abs=0)
+
+
+def test_recorded_current_is_the_saturated_controller_law():
+    """Each step's current is i = sat(GA·(Com − XJ), ±imax) with the command at the step's end
+    and the jack position measured at its start (the digital controller's one-sample hold)."""
+    from servovalve.bench import simulate
+
+    sc = default_scenario().updated(numerics={"t_end": 0.05, "record_dt": 1e-5})
+    assert sc.numerics.dt == 1e-5
+    r = simulate("C5q", sc)
+    ga, imax = sc.controller.ga, sc.ehsv.imax
+    want = np.clip(ga * (r.Com[1:] - r.XJ[:-1]), -imax, imax)
+    assert np.abs(r.I[1:]).max() == imax and (np.abs(r.I[1:]) < imax).any()  # both branches
+    assert r.I[1:] == pytest.approx(want, rel=1e-12, abs=1e-15 * imax)
+
+
+@pytest.mark.parametrize("name", [n for n in model_names()
+                                  if get_model(n).formulation in ("hf", "sq")])
+def test_reported_flow_closes_the_port_1_balance_with_a_leak(name):
+    """Port 1's oil balance, step by step: QJ = V1/β·dP1/dt + A1·v + CLk·(P1 − P2) (backward
+    Euler, chamber volume at the start of the step), with a cross-port leak and no void."""
+    from servovalve.bench import simulate
+
+    sc = SC.updated(numerics={"t_end": 0.05, "record_dt": 1e-5})
+    h = sc.numerics.dt
+    assert h == 1e-5
+    r = simulate(name, sc)
+    j, fl = sc.jack, sc.fluid
+    assert r.P1.min() > sc.fluid.p_cav and r.P2.min() > sc.fluid.p_cav  # liquid throughout
+    v1 = j.v0 + j.a1 * r.XJ[:-1]
+    want = (v1 / fl.beta * np.diff(r.P1) / h + j.a1 * r.DXJ[1:]
+            + CLK * (r.P1[1:] - r.P2[1:]))
+    scale = np.abs(r.QJ).max()
+    assert scale > 1e-5
+    # the recorded signals are the step's own: the identity holds to rounding
+    assert r.QJ[1:] == pytest.approx(want, rel=0, abs=1e-12 * scale)
+    assert np.abs(CLK * (r.P1 - r.P2)).max() > 1e-3 * scale  # the leak is not negligible
