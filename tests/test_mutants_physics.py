@@ -221,3 +221,18 @@ def test_reported_flow_closes_the_port_1_balance_with_a_leak(name):
     # the recorded signals are the step's own: the identity holds to rounding
     assert r.QJ[1:] == pytest.approx(want, rel=0, abs=1e-12 * scale)
     assert np.abs(CLK * (r.P1 - r.P2)).max() > 1e-3 * scale  # the leak is not negligible
+
+
+@pytest.mark.parametrize("name", [n for n in model_names()
+                                  if get_model(n).formulation in ("hf", "sq")])
+@pytest.mark.parametrize("void", [True, False])
+def test_port_pressures_never_go_below_the_cavitation_floor(name, void):
+    """Through the paper's supply dip chamber 2 cavitates: with the void model or with clipping,
+    no recorded port pressure is below the floor P_cav, and chamber 2 reaches it."""
+    from servovalve.bench import simulate
+
+    sc = default_scenario().updated(numerics={"cavitation_void": void, "t_end": 0.5})
+    r = simulate(name, sc)
+    pc = sc.fluid.p_cav
+    assert r.P1.min() >= pc and r.P2.min() >= pc
+    assert r.P2.min() == pc
