@@ -1,4 +1,4 @@
-"""Physics checks that kill mutations the rest of the suite let through.
+"""Physics checks of the valve laws, their linearisation and the bench that a mutated law fails.
 
 Each reference is independent of the code under test: a closed form of the law, a finite
 difference of the valve's own flow law written here, or a conservation balance. Comparisons of
