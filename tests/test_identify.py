@@ -407,3 +407,130 @@ def test_weights_and_known_noise(clean):
     res = CliRunner().invoke(main, ["fit", "x.csv", "--free", "jack.mass", "--weights", "xj",
                                     "--out", "o"])
     assert res.exit_code == 2 and "expected SIGNAL=NUMBER" in res.output
+
+
+# --------------------------------------------------------------------------------------------
+# inputs between samples: steps found in the record (inputs="auto", the default)
+# --------------------------------------------------------------------------------------------
+
+
+def test_step_changes_finds_isolated_jumps_and_leaves_ramps_linear():
+    from servovalve.identify.data import step_changes
+
+    steps = np.array([0.0, 0.0, 0.0, 2.0, 2.0, 2.0, -1.0, -1.0])
+    np.testing.assert_array_equal(step_changes(steps), [3, 6])
+    ramp = np.array([0.0, 0.0, 1.0, 2.0, 3.0, 3.0, 3.0])
+    assert step_changes(ramp).size == 0
+    mixed = np.r_[ramp, 7.0, 7.0]  # a ramp, then a jump between constant runs
+    np.testing.assert_array_equal(step_changes(mixed), [7])
+    assert step_changes(np.array([0.0, 1.0, 1.0]))[0] == 1  # the record's ends count as constant
+    noisy = np.random.default_rng(1).normal(size=50)
+    assert step_changes(noisy).size == 0
+    np.testing.assert_array_equal(step_changes(ramp, "hold"), [2, 3, 4])
+    assert step_changes(steps, "linear").size == 0
+
+
+@pytest.mark.parametrize("record_dt", [1e-3, 5e-5])
+def test_auto_inputs_reproduce_what_simulate_saw(record_dt, tmp_path):
+    """simulate records each input at the sample time after its step evaluation, so a step
+    at t_s on the recording grid first shows at the sample t_k = t_s; the profiles rebuilt by
+    inputs="auto" then drive the model exactly as in the run that wrote the record, and the
+    residual of the true parameters is the CSV's 9-digit rounding. Linear interpolation
+    instead makes each step a ramp over one sample."""
+    sc = default_scenario().updated(numerics={"record_dt": record_dt})
+    path = simulate("C5q", sc).to_csv(tmp_path / "c5q.csv")
+    worst = {}
+    for mode in ("auto", "linear"):
+        prob = prepare(path, "C5q", ["jack.mass"], sc, inputs=mode)
+        ev = _Evaluator(prob)
+        (y, msg), = ev.run([np.array([prob.params[0].to_u(10.0)])])
+        assert msg == ""
+        n = prob.meas.n
+        worst[mode] = {c: float(np.abs(y[i * n:(i + 1) * n] - prob.meas.outputs[c]).max()
+                                / np.ptp(prob.meas.outputs[c]))
+                       for i, c in enumerate(prob.columns)}
+        if mode == "auto":
+            assert any("com 3 steps, fr 1 step, psr 2 steps held" in x for x in prob.notes)
+    assert max(worst["auto"].values()) < 1e-8, worst["auto"]  # rounding of the CSV only
+    assert max(worst["linear"].values()) > 1e-3, worst["linear"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["C5q", "C1"])
+@pytest.mark.parametrize("record_dt", [1e-3, 5e-5])
+def test_noise_free_simulate_record_is_fitted_to_the_truth(model, record_dt, tmp_path):
+    """The defaults of `fit` on simulate's own CSV (paper's scenario) recover the parameters
+    it was made with from a start 20 % away: within 0.1 % (the target; the residual floor is
+    the 9-digit CSV, so the errors are far smaller)."""
+    free = ["jack.mass", "jack.cj", "jack.fdj", "ehsv.w_sp"]
+    sc = default_scenario().updated(numerics={"record_dt": record_dt})
+    path = simulate(model, sc).to_csv(tmp_path / "r.csv")
+    truth = {"jack.mass": sc.jack.mass, "jack.cj": sc.jack.cj, "jack.fdj": sc.jack.fdj,
+             "ehsv.w_sp": sc.ehsv.w_sp}
+    start = sc.updated(jack={k.split(".")[1]: 1.2 * v for k, v in truth.items()
+                             if k.startswith("jack")}, ehsv={"w_sp": 1.2 * sc.ehsv.w_sp})
+    f = identify(path, model=model, free=free, scenario=start)
+    for p, v in truth.items():
+        assert f.values[p] == pytest.approx(v, rel=1e-3), (p, f.values[p], v)
+    assert "not converged" not in f.problems
+
+
+# --------------------------------------------------------------------------------------------
+# coverage benchmark (benchmarks/fit_coverage.py): the machinery on a few trials
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_fit_coverage_benchmark_machinery():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "fit_coverage", Path(__file__).resolve().parents[1] / "benchmarks" / "fit_coverage.py")
+    fc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fc)
+    kw = dict(model="C5q", trials=3, record_dt=1e-3, dt=1e-4, t_end=0.3,
+              free=["jack.mass", "jack.cj"], seed=11, verbose=False)
+    r = fc.run_trials(**kw)
+    assert r["n"] == 3 and set(r["hits"]) == {"jack.mass", "jack.cj"}
+    assert all(0 <= h <= 3 for h in r["hits"].values())
+    assert r["truth"] == {"jack.mass": 10.0, "jack.cj": 1000.0}
+    # seeded: the same trials give the same fits
+    assert fc.run_trials(**{**kw, "trials": 1})["values"]["jack.mass"][0] == \
+        r["values"]["jack.mass"][0]
+    # the fits are near the truth (20 µm on a 60 mm stroke): within 2 % of the mass
+    assert abs(np.mean(r["values"]["jack.mass"]) - 10.0) < 0.2
+    text = fc.summary(r)
+    assert "jack.mass" in text and "covered" in text and "time per fit" in text
+
+
+# --------------------------------------------------------------------------------------------
+# unit hints: ms time, bar pressures
+# --------------------------------------------------------------------------------------------
+
+
+def test_time_in_ms_is_refused_with_a_unit_hint(clean):
+    from servovalve.identify.data import load_measurements
+
+    ms = clean.assign(t_s=clean.t_s * 1000.0)
+    with pytest.raises(ParameterError, match=r"column t_s.*1 s apart.*did you mean 1 ms"):
+        load_measurements(ms)
+    slow = clean.assign(t_s=clean.t_s * 20.0)
+    from servovalve.units import ImplausibleValueWarning
+    with pytest.warns(ImplausibleValueWarning, match=r"column t_s.*0\.02 s apart"):
+        load_measurements(slow)
+
+
+def test_pressures_in_bar_get_unit_hints(clean):
+    from servovalve.identify.data import load_measurements
+    from servovalve.units import ImplausibleValueWarning
+
+    bar = clean.assign(psr_pa=clean.psr_pa / 1e5)
+    with pytest.raises(ParameterError, match=r"column psr_pa.*200.*did you mean 200 bar"):
+        load_measurements(bar)
+    p12 = clean.assign(p12_pa=clean.p12_pa / 1e5)
+    with pytest.warns(ImplausibleValueWarning, match=r"column p12_pa.*bar"):
+        load_measurements(p12)
+    mm = clean.assign(xj_m=clean.xj_m * 1e3)
+    with pytest.warns(ImplausibleValueWarning, match=r"column xj_m"):
+        load_measurements(mm)

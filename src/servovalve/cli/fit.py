@@ -77,11 +77,12 @@ def _names(ctx, param, value) -> list[str] | None:
               show_default=True,
               help="Divide residuals by each signal's noise estimate, its range, or the noise "
                    "unless the signal looks noise-free (auto).")
-@click.option("--inputs", type=click.Choice(["linear", "hold"]), default="linear",
+@click.option("--inputs", type=click.Choice(["auto", "linear", "hold"]), default="auto",
               show_default=True,
-              help="Measured inputs between samples: interpolated linearly, or each value held "
-                   "until the next sample (exact for step inputs recorded at their sample "
-                   "times).")
+              help="Measured inputs between samples: auto (a jump between constant runs is a "
+                   "step at the first sample showing the new value, other changes linear; "
+                   "exact for a `simulate` record), linear (every change interpolated) or "
+                   "hold (each value held until the next sample).")
 @click.option("--starts", type=click.IntRange(min=1), default=1, show_default=True,
               help="Starting points: the scenario's values, then seeded random ones (each "
                    "costs about as much as the first).")

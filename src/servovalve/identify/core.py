@@ -1,6 +1,7 @@
 """Time-domain identification: least squares on the bench driven by measured inputs.
 
-The model is run on the measured inputs (piecewise-linear profiles through the samples) at the
+The model is run on the measured inputs (profiles through the samples, steps where an input
+jumps between constant runs, see :func:`.data.step_changes`) at the
 scenario's solver step and compared with the measured outputs at their sample times. Each
 evaluation runs the base point and every finite-difference neighbour of the Jacobian side by
 side in the lane kernel (:func:`servovalve.batch.simulate_batch`, one compiled call), so a
@@ -10,6 +11,7 @@ The derivation of the intervals and of the identifiability warnings is in docs/i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -19,7 +21,14 @@ from typing import Any
 import numpy as np
 
 from ..params import InputWarning, ParameterError
-from .data import Measurements, load_measurements, noise_estimate, signal_key
+from .data import (
+    INPUT_MODES,
+    Measurements,
+    load_measurements,
+    noise_estimate,
+    signal_key,
+    step_changes,
+)
 from .space import FreeParameter, free_parameters, start_points
 
 __all__ = ["identify", "FitError", "SIGNAL_OF", "prepare"]
@@ -28,6 +37,8 @@ __all__ = ["identify", "FitError", "SIGNAL_OF", "prepare"]
 SIGNAL_OF = {"xj_m": "XJ", "dxj_m_s": "DXJ", "p12_pa": "P12", "p1_pa": "P1", "p2_pa": "P2",
              "xs_m": "XS"}
 _PORT_SIGNALS = ("p1_pa", "p2_pa")
+#: Signals of the first stage of a staged search (the positions).
+_POSITION_SIGNALS = ("xj_m", "xs_m")
 _MAX_RECORD_BYTES = 2e9  # lanes x samples x signals of one evaluation
 #: Near-singular combination: smallest singular value of the column-normalised Jacobian below
 #: this fraction of the largest (columns closer than 1e-6 in angle squared: the data cannot
@@ -37,6 +48,9 @@ SINGULAR_TOL = 1e-3
 #: coordinates exceeds this (a factor e = 2.7 for a log parameter, 100 % of the start value's
 #: scale for a linear one).
 WIDE_TOL = 1.0
+#: Half-span of the secant Jacobian behind the intervals, in standard errors
+#: (:func:`interval_jacobian`).
+SECANT_SPAN = 3.0
 #: Lag-1 autocorrelation of a signal's residuals above which the errors are not independent.
 AUTOCORR_TOL = 0.5
 
@@ -64,20 +78,23 @@ class _Problem:
     notes: list[str]
 
 
-def _profiles(meas: Measurements, com: np.ndarray, inputs: str) -> dict[str, Any]:
-    """Input profiles through the samples: ``linear`` interpolates between samples, ``hold``
-    keeps each sample's value until the next one (a step at the sample where a value first
-    appears: exact for a record of step inputs, like a controller's zero-order hold).
-    Interior points of constant runs are dropped: no value the bench evaluates changes, so the
-    profile is exact and the scenario file small."""
+def _profiles(meas: Measurements, com: np.ndarray, inputs: str
+              ) -> tuple[dict[str, Any], dict[str, int]]:
+    """Input profiles through the samples, and the number of steps placed in each.
+
+    A change of value between samples k − 1 and k is either a ramp (linear interpolation) or a
+    step at t_k, the first sample that shows the new value (:func:`.data.step_changes` decides
+    which for ``inputs``). Interior points of constant runs are dropped: no value the bench
+    evaluates changes, so the profile is exact and the scenario file small."""
     from ..bench.profiles import Profile
     from ..bench.scenario import PROFILES
 
-    out = {}
+    out, n_steps = {}, {}
     for name, v in (("com", com), ("fr", meas.inputs["fr"]), ("psr", meas.inputs["psr"])):
         t = meas.t
-        if inputs == "hold":
-            ch = np.flatnonzero(v[1:] != v[:-1]) + 1  # samples where the value changes
+        ch = step_changes(v, inputs)
+        n_steps[name] = int(ch.size)
+        if ch.size:
             t = np.insert(t, ch, t[ch])
             v = np.insert(v, ch, v[ch - 1])
         keep = np.ones(v.size, dtype=bool)
@@ -86,25 +103,25 @@ def _profiles(meas: Measurements, com: np.ndarray, inputs: str) -> dict[str, Any
         if np.all(vv == vv[0]):
             t, vv = t[:1], vv[:1]
         out[name] = Profile(t, vv, f"profiles.{name}", PROFILES[name][0])
-    return out
+    return out, n_steps
 
 
 def prepare(data: Any, model: str, free: list[str], scenario=None, signals=None,
             weights: dict[str, float] | None = None, normalise: str = "auto",
             noise: dict[str, float] | None = None, dt: float | None = None,
-            fd_step: float = 1e-3, threads: int | None = 1, inputs: str = "linear"
+            fd_step: float = 1e-3, threads: int | None = 1, inputs: str = "auto"
             ) -> _Problem:
     """Validate everything a fit needs (data, model, parameters, weights) before any run."""
-    import dataclasses
 
     from ..bench.run import run_valve
     from ..bench.scenario import Scenario, load_scenario
     from ..valves.registry import get_model
 
     m = get_model(model)
-    if inputs not in ("linear", "hold"):
-        raise FitError(f"inputs = {inputs!r}: choose linear (interpolate between samples) or "
-                       "hold (each value held until the next sample)")
+    if inputs not in INPUT_MODES:
+        raise FitError(f"inputs = {inputs!r}: choose auto (a step where a value jumps between "
+                       "constant runs, linear elsewhere), linear (interpolate between samples) "
+                       "or hold (each value held until the next sample)")
     meas = data if isinstance(data, Measurements) else load_measurements(data, signals)
     notes = list(meas.notes)
     if scenario is None or not isinstance(scenario, Scenario):
@@ -146,11 +163,18 @@ def prepare(data: Any, model: str, free: list[str], scenario=None, signals=None,
     over = {"dt": step, "t_end": n_steps * step, "record_dt": step}
     try:
         # replace() validates the measured inputs against the scenario's bounds
-        sc = dataclasses.replace(sc.updated(numerics=over), **_profiles(meas, com, inputs),
+        profs, n_held = _profiles(meas, com, inputs)
+        sc = dataclasses.replace(sc.updated(numerics=over), **profs,
                                  name="fitted" if sc.name in ("custom", "paper") else sc.name)
     except ParameterError as exc:
         raise FitError(f"{meas.source}: the measured inputs cannot drive the bench: {exc}"
                        ) from None
+    if inputs == "auto":
+        held = [f"{name} {n} step{'s' if n != 1 else ''}" for name, n in n_held.items() if n]
+        notes.append("inputs auto: a value that jumps between constant runs is a step at the "
+                     "first sample showing the new value, any other change is interpolated "
+                     "linearly" + (f" ({', '.join(held)} held)" if held else
+                                   " (no step found: every input linear)"))
     if sc.n_steps != n_steps:
         raise FitError(f"internal: {n_steps} steps expected, scenario has {sc.n_steps}")
     n_lanes = 1 + 2 * len(free)
@@ -368,6 +392,96 @@ class _Evaluator:
         return out
 
 
+def secant_jacobian(ev: _Evaluator, u: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Central-difference Jacobian at ``u`` with a step ``h[j]`` per parameter (inside the
+    box), all neighbours in one lane call; the names of parameters whose both sides failed."""
+    prob = ev.p
+    npar = len(prob.params)
+    lo = np.array([p.u_bounds[0] for p in prob.params])
+    hi = np.array([p.u_bounds[1] for p in prob.params])
+    u = np.asarray(u, dtype=float)
+    pts, pairs = [u.copy()], []
+    for j in range(npar):
+        a, b = max(u[j] - h[j], lo[j]), min(u[j] + h[j], hi[j])
+        ia = ib = 0
+        for side in (a, b):
+            if side != u[j]:
+                q = u.copy()
+                q[j] = side
+                pts.append(q)
+                if side == a:
+                    ia = len(pts) - 1
+                else:
+                    ib = len(pts) - 1
+        pairs.append((ia, ib))
+    res = ev.run(pts)
+    y0 = res[0][0]
+    jac = np.zeros((ev.meas.size, npar))
+    dead = []
+    for j, (ia, ib) in enumerate(pairs):
+        ya = res[ia][0] if ia else y0
+        yb = res[ib][0] if ib else y0
+        ua = pts[ia][j] if ia else u[j]
+        ub = pts[ib][j] if ib else u[j]
+        if ya is None and yb is not None and ib:
+            ya, ua = y0, u[j]
+        if yb is None and ya is not None and ia:
+            yb, ub = y0, u[j]
+        if ya is None or yb is None or y0 is None or ub <= ua:
+            dead.append(prob.params[j].name)
+            continue
+        jac[:, j] = (yb - ya) * ev.scale / (ub - ua)
+    return jac, dead
+
+
+def _std_u(jac: np.ndarray, s2: float) -> np.ndarray:
+    """Standard errors in internal coordinates, s²·(JᵀJ)⁻¹ (inf where J is singular)."""
+    _uu, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    if not sv.size or not sv.max() > 0:
+        return np.full(jac.shape[1], np.inf)
+    ok = sv > sv.max() * 1e-13
+    var = (vt[ok] ** 2 / sv[ok, None] ** 2).sum(axis=0) * s2
+    undetermined = (np.abs(vt[~ok]) > 1e-8).any(axis=0)
+    return np.where(undetermined, np.inf, np.sqrt(var))
+
+
+def interval_jacobian(ev: _Evaluator, u: np.ndarray, r: np.ndarray, jac: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The Jacobian the intervals are computed from: a secant over ± :data:`SECANT_SPAN`
+    standard errors.
+
+    A fixed-step run moves its events (a jack that sticks, a stick-slip burst) by whole steps,
+    so the cost is rough on small scales, and a derivative over the search's step ``fd_step``
+    can see more sensitivity than the data have over the width of an interval (the cost is
+    flatter there than its local slopes say). A secant over ± a few standard errors measures
+    the change across the interval itself, its ends and a little beyond; its step is found by
+    fixed-point iteration (at most three secants), never below ``fd_step`` (a smooth cost
+    gives the same intervals).
+
+    Returns
+    -------
+    jac : ndarray
+        The Jacobian at ``u`` (normalised residuals, internal coordinates).
+    h : ndarray
+        The step used per parameter (internal coordinates).
+    """
+    prob = ev.p
+    npar = len(prob.params)
+    s2 = float(r @ r) / max(r.size - npar, 1)
+    h = np.full(npar, prob.fd_step)
+    for _ in range(3):
+        sd = _std_u(jac, s2)
+        h_new = np.clip(np.where(np.isfinite(sd), SECANT_SPAN * sd, 0.1), prob.fd_step, 0.1)
+        if np.all(np.abs(np.log(h_new / h)) < math.log(1.5)):
+            break
+        h = h_new
+        jac_new, dead = secant_jacobian(ev, u, h)
+        if dead:  # a secant that fails: keep the local derivative
+            break
+        jac = jac_new
+    return jac, h
+
+
 def _search(ev: _Evaluator, u0: np.ndarray, lo: np.ndarray, hi: np.ndarray, nfev: int,
             npar: int):
     """One trust-region-reflective least-squares search from ``u0`` inside [lo, hi]."""
@@ -389,7 +503,8 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
              weights: dict[str, float] | None = None, normalise: str = "auto",
              noise: dict[str, float] | None = None, starts: int = 1, seed: int | None = 0,
              spread: float = 1.0, dt: float | None = None, fd_step: float = 1e-3,
-             max_nfev: int | None = None, threads: int | None = 1, inputs: str = "linear"):
+             max_nfev: int | None = None, threads: int | None = 1, inputs: str = "auto",
+             staged: bool = True):
     """Fit free parameters of a model to a measured record (time domain, least squares).
 
     Parameters
@@ -432,9 +547,16 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
         Evaluations per start (default 30 + 15 × number of parameters).
     threads : int, optional
         Numba threads (default 1; ``None``: all cores).
-    inputs : {"linear", "hold"}
-        Measured inputs between samples: interpolated linearly, or each value held until the
-        next sample (step inputs recorded at their sample times are then exact).
+    inputs : {"auto", "linear", "hold"}
+        Measured inputs between samples. ``auto``: an isolated jump between constant runs is a
+        step at the first sample that shows the new value, every other change is interpolated
+        linearly (exact for the step and ramp profiles of a ``simulate`` record whose steps lie
+        on its recording grid); ``linear``: every change interpolated; ``hold``: each value
+        held until the next sample.
+
+    staged : bool
+        Search each start on the position signals (``xj_m``, ``xs_m``) first, then on all the
+        fitted signals from there (when both kinds are fitted).
 
     Returns
     -------
@@ -461,6 +583,9 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
     lo = np.array([p.u_bounds[0] for p in prob.params])
     hi = np.array([p.u_bounds[1] for p in prob.params])
     nfev = max_nfev or (30 + 15 * npar)
+    stage1 = [c for c in prob.columns if c in _POSITION_SIGNALS]
+    ev1 = (_Evaluator(dataclasses.replace(prob, columns=stage1))
+           if staged and 0 < len(stage1) < len(prob.columns) else None)
     runs = []
     pts = start_points(prob.params, starts, seed, spread)
     rng = np.random.default_rng(None if seed is None else seed + 7919)
@@ -477,6 +602,12 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
             runs.append({"start": i, "u0": u0, "refused": ev.last_failure})
             continue
 
+        if ev1 is not None:
+            # positions first: they integrate the stick-slip bursts that make the velocity and
+            # pressure costs rough far from the truth (docs/identify.md, Search)
+            sol1 = _search(ev1, u0, lo, hi, nfev, npar)
+            if ev.evaluate(sol1.x)[1] is not None:
+                u0 = sol1.x
         sol = _search(ev, u0, lo, hi, nfev, npar)
         runs.append({"start": i, "u0": u0, "u": sol.x, "cost": float(sol.cost),
                      "status": int(sol.status), "message": str(sol.message),
@@ -495,7 +626,23 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
             best.update(u=sol.x, cost=float(sol.cost), status=int(sol.status),
                         message=f"continued from its end point: {sol.message}",
                         nfev=best["nfev"] + int(sol.nfev))
-    r, jmat = ev.evaluate(best["u"])
+    u = np.asarray(best["u"], dtype=float)
+    r, jmat = ev.evaluate(u)
+    h_ci = None
+    if jmat is not None:
+        jmat, h_ci = interval_jacobian(ev, u, r, jmat)
+        # Gauss-Newton steps on the secant while they lower the cost: the descent at the scale
+        # of the intervals, which the rough local slopes can hide from the search
+        for _ in range(3):
+            step = np.linalg.lstsq(jmat, -r, rcond=None)[0]
+            un = np.clip(u + step, lo, hi)
+            rn, jn = ev.evaluate(un)
+            if jn is None or not float(rn @ rn) < float(r @ r):
+                break
+            u, r = un, rn
+            jmat, h_ci = interval_jacobian(ev, u, r, jn)
+        if u is not best["u"]:
+            best.update(u=u, cost=0.5 * float(r @ r))
     (y_list, recs) = ev.run([best["u"]], keep_record=True)
     y = y_list[0][0]
     if y is None or jmat is None:  # the best point is a penalised (failed) run
@@ -503,4 +650,4 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
                        f"({ev.last_failure})")
     y_start_list = ev.run([ok[0]["u0"]])
     return analyse(FitResult, prob, ev, runs, best, r, jmat, y, recs.get(0),
-                   y_start_list[0][0], time.perf_counter() - t_start)
+                   y_start_list[0][0], time.perf_counter() - t_start, h_ci)

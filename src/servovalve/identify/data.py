@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,10 @@ from ..bench.result import SIGNAL_INFO
 from ..params import ParameterError
 
 __all__ = ["Measurements", "load_measurements", "OUTPUT_COLUMNS", "INPUT_COLUMNS",
-           "noise_estimate", "signal_key"]
+           "noise_estimate", "signal_key", "step_changes", "INPUT_MODES"]
+
+#: How the inputs are rebuilt between samples (:func:`step_changes`).
+INPUT_MODES = ("auto", "linear", "hold")
 
 #: Input columns: file column -> (profile, unit).
 INPUT_COLUMNS = {"com_m": ("com", "m"), "fr_n": ("fr", "N"), "psr_pa": ("psr", "Pa")}
@@ -204,6 +208,7 @@ def load_measurements(data: Any, signals: list[str] | None = None) -> Measuremen
         k = int(np.argmax(inputs["psr"] < 0))
         raise ParameterError(f"{source}: {_where(k, line0)}: psr_pa = {inputs['psr'][k]:g} Pa is "
                              "negative; the supply minus return pressure must be >= 0")
+    _check_units(t, inputs, current, outputs, source)
     xj_cmd = None
     if inputs["com"] is None and "xj_m" in cols and "xj_m" not in outputs:
         xj_cmd = _column(df, "xj_m", source, line0)
@@ -237,3 +242,105 @@ def noise_estimate(y: np.ndarray) -> tuple[float, bool]:
     den = float(dc @ dc)
     ac = float(dc[1:] @ dc[:-1]) / den if den > 0 else 0.0
     return float(sigma), ac < -1.0 / 3.0
+
+
+def step_changes(v: np.ndarray, mode: str = "auto") -> np.ndarray:
+    """Samples k at which an input steps (its value jumps at t_k) rather than ramps.
+
+    Between samples the value is interpolated linearly, except where it steps: it keeps the
+    value of sample k − 1 up to t_k and jumps there. A record sampled every Δt cannot tell a
+    step from a ramp inside one interval; the choice decides where the model sees the change.
+
+    Parameters
+    ----------
+    v : ndarray
+        Input samples [its unit].
+    mode : {"auto", "linear", "hold"}
+        ``hold``: every change is a step (a zero-order hold). ``linear``: none is. ``auto``: a
+        change is a step when the value is constant on both sides of it (sample k − 2 equals
+        k − 1 and k equals k + 1; the record's ends count as constant), i.e. an isolated jump
+        between constant runs, as a step profile recorded on a grid through its step times
+        shows it (``servovalve simulate`` records the value at each sample time, so a step at
+        t_s first appears at the first sample t_k ≥ t_s, exactly at t_s when it lies on the
+        grid). A ramp or any smooth or noisy signal changes at consecutive samples and stays
+        linear.
+
+    Returns
+    -------
+    ndarray of int
+        Indices k (1 ≤ k < len(v)), increasing.
+    """
+    v = np.asarray(v, dtype=float)
+    ch = np.flatnonzero(v[1:] != v[:-1]) + 1
+    if mode == "linear" or ch.size == 0:
+        return ch[:0]
+    if mode == "hold":
+        return ch
+    if mode != "auto":
+        raise ParameterError(f"inputs = {mode!r}: choose among {', '.join(INPUT_MODES)}")
+    n = v.size
+    before = (ch == 1) | (v[np.maximum(ch - 1, 0)] == v[np.maximum(ch - 2, 0)])
+    after = (ch == n - 1) | (v[np.minimum(ch + 1, n - 1)] == v[ch])
+    return ch[before & after]
+
+
+#: Sample intervals [s] of a bench record: above the first a warning, above the second a
+#: refusal (the jack's dynamics, 10 to 1000 Hz, cannot be followed at that rate).
+SAMPLE_INTERVAL_WARN = 1e-2
+SAMPLE_INTERVAL_MAX = 0.1
+#: Quantity (key of ``units.PLAUSIBLE``) of each column checked for a unit typed wrong.
+_PLAUSIBLE_KEY = {"com_m": "profiles.com", "xj_m": "jack.xj_max", "xs_m": "xs",
+                  "i_a": "ehsv.imax", "p12_pa": "", "p1_pa": "", "p2_pa": ""}
+
+
+def _check_units(t: np.ndarray, inputs: dict[str, np.ndarray | None],
+                 current: np.ndarray | None, outputs: dict[str, np.ndarray],
+                 source: str) -> None:
+    """Unit hints for columns whose numbers do not look SI (ms time, bar pressures, mm).
+
+    The column names promise SI units; a record exported from an acquisition system often
+    carries ms, bar or mm instead, and a fit to it would run and return a wrong number. The
+    time and the supply pressure are refused when they cannot be SI for a bench test (they
+    decide how the model is driven); the other columns warn (:class:`ImplausibleValueWarning`)
+    naming the column, the value and the likely unit, as the command line does for bare
+    numbers.
+    """
+    from ..units import ImplausibleValueWarning, check_plausible, unit_hint
+
+    dt = float(np.median(np.diff(t)))
+    if dt > SAMPLE_INTERVAL_WARN:
+        fits = (lambda v: v <= SAMPLE_INTERVAL_WARN)  # noqa: E731
+        hint = unit_hint(dt, "s", fits, 1)
+        msg = (f"{source}: column t_s: the samples are {dt:.6g} s apart (the record spans "
+               f"{t[-1] - t[0]:.6g} s); a servovalve bench record is sampled every 1e-2 s or "
+               f"faster (its dynamics run at 10 to 1000 Hz)"
+               + (f"; {hint} Write t_s in seconds." if hint else "."))
+        if dt >= SAMPLE_INTERVAL_MAX:
+            raise ParameterError(msg)
+        warnings.warn(msg, ImplausibleValueWarning, stacklevel=3)
+    psr = inputs["psr"]
+    top = float(np.max(np.abs(psr)))
+    if top > 0:
+        msg = check_plausible("psr", top, f"{source}: column psr_pa: maximum")
+        if msg is not None:
+            if top < 1e5:  # no supply below 1 bar drives a servovalve
+                raise ParameterError(msg + " A supply below 1 bar cannot drive the bench.")
+            warnings.warn(msg, ImplausibleValueWarning, stacklevel=3)
+    cols = {"com_m": inputs["com"], "i_a": current, **outputs}
+    for col, key in _PLAUSIBLE_KEY.items():
+        y = cols.get(col)
+        if y is None:
+            continue
+        top = float(np.max(np.abs(y)))
+        if col in ("p12_pa", "p1_pa", "p2_pa"):
+            # a pressure measured in bar or MPa reads small; large is a load, not a unit
+            if 0 < top < 1e5:
+                hint = unit_hint(top, "Pa", lambda v: 1e5 <= v <= 1e8)
+                warnings.warn(f"{source}: column {col}: maximum |value| {top:.6g} Pa is "
+                              "implausible for a pressure of a loaded hydraulic jack (below "
+                              f"1 bar); {hint} Write {col} in pascals.",
+                              ImplausibleValueWarning, stacklevel=3)
+            continue
+        msg = check_plausible(key, top, f"{source}: column {col}: maximum |value|")
+        if msg is not None:
+            warnings.warn(msg, ImplausibleValueWarning, stacklevel=3)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import AUTOCORR_TOL, SINGULAR_TOL, WIDE_TOL, FitError
+from .core import AUTOCORR_TOL, SECANT_SPAN, SINGULAR_TOL, WIDE_TOL, FitError
 from .space import FreeParameter
 
 __all__ = ["FitResult", "to_toml"]
@@ -279,8 +279,12 @@ def _combination(params: list[FreeParameter], du: np.ndarray) -> str:
     return text
 
 
-def analyse(cls, prob, ev, runs, best, r, jac, y, record, y_start, wall) -> FitResult:
-    """Covariance, intervals, identifiability and residual diagnostics at the solution."""
+def analyse(cls, prob, ev, runs, best, r, jac, y, record, y_start, wall, h_ci=None
+            ) -> FitResult:
+    """Covariance, intervals, identifiability and residual diagnostics at the solution.
+
+    ``jac`` is the Jacobian the intervals use (:func:`.core.interval_jacobian`, secant steps
+    ``h_ci``)."""
     from scipy.special import stdtrit
 
     params = prob.params
@@ -295,6 +299,11 @@ def analyse(cls, prob, ev, runs, best, r, jac, y, record, y_start, wall) -> FitR
     problems: list[str] = []
     warns: list[str] = []
     notes = list(prob.notes)
+    if h_ci is not None and np.any(h_ci > 1.01 * prob.fd_step):
+        notes.append(f"intervals from a secant Jacobian over ± {SECANT_SPAN:g} standard errors "
+                     "(steps "
+                     + ", ".join(f"{p.name} {h:.2g}" for p, h in zip(params, h_ci, strict=True))
+                     + " in internal coordinates): the cost is rough on the scale of fd_step")
 
     # --- covariance from the SVD of J (pseudo-inverse; a zero singular value -> infinite) ---
     _uu, sv, vt = np.linalg.svd(jac, full_matrices=False)
