@@ -81,8 +81,9 @@ def _names(ctx, param, value) -> list[str] | None:
               show_default=True,
               help="Measured inputs between samples: auto (a jump between constant runs is a "
                    "step at the first sample showing the new value, other changes linear; "
-                   "exact for a `simulate` record), linear (every change interpolated) or "
-                   "hold (each value held until the next sample).")
+                   "exact for a `simulate` record whose steps lie on its recording grid), "
+                   "linear (every change interpolated) or hold (each value held until the "
+                   "next sample).")
 @click.option("--starts", type=click.IntRange(min=1), default=1, show_default=True,
               help="Starting points: the scenario's values, then seeded random ones (each "
                    "costs about as much as the first).")
