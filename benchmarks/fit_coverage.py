@@ -1,7 +1,8 @@
 """Coverage of the 95 % intervals of ``servovalve fit`` over seeded noisy trials.
 
     python benchmarks/fit_coverage.py [--model C5q] [--trials 50] [--record-dt 5e-5]
-        [--dt 1e-5] [--free jack.mass,jack.cj,jack.fdj,gains.gq] [--seed 0] [--json FILE]
+        [--dt 1e-5] [--free jack.mass,jack.cj,jack.fdj,gains.gq] [--seed 0]
+        [--starts 1] [--spread 1.0] [--json FILE]
 
 The record is ``servovalve simulate``'s own run of the paper's scenario (the truth: the
 scenario's values), sampled every ``record_dt``; each trial adds seeded Gaussian sensor noise
@@ -79,7 +80,7 @@ def run_trials(model: str = "C5q", trials: int = 50, record_dt: float = 5e-5,
                dt: float | None = None, t_end: float | None = None,
                free: tuple[str, ...] | list[str] = FREE, seed: int = 0, offset: float = 0.2,
                noise: dict[str, float] | None = None, signals: list[str] | None = None,
-               verbose: bool = True) -> dict[str, Any]:
+               starts: int = 1, spread: float = 1.0, verbose: bool = True) -> dict[str, Any]:
     """Fit ``trials`` noisy copies of the record; count the intervals that contain the truth.
 
     Parameters
@@ -89,6 +90,8 @@ def run_trials(model: str = "C5q", trials: int = 50, record_dt: float = 5e-5,
     noise : dict, optional
         Noise standard deviation per column [SI] (default :data:`NOISE`); a column without an
         entry stays noise-free.
+    starts, spread : int, float
+        Starting points and their spread, as ``servovalve fit --starts --spread``.
 
     Returns
     -------
@@ -117,7 +120,8 @@ def run_trials(model: str = "C5q", trials: int = 50, record_dt: float = 5e-5,
             if c in noise:
                 d[c] = d[c] + rng.normal(0.0, noise[c], len(d))
         t0 = time.perf_counter()
-        f = identify(d, model=model, free=free, scenario=start, signals=signals)
+        f = identify(d, model=model, free=free, scenario=start, signals=signals,
+                     starts=starts, spread=spread)
         seconds.append(time.perf_counter() - t0)
         ok += f.ok
         line = []
@@ -133,14 +137,15 @@ def run_trials(model: str = "C5q", trials: int = 50, record_dt: float = 5e-5,
     cov = {p: h / trials for p, h in hits.items()}
     return {"model": model, "record_dt": record_dt, "dt": sc.numerics.dt, "truth": truth,
             "hits": hits, "coverage": cov, "n": trials, "ok": ok, "seconds": seconds,
-            "values": values, "noise": noise}
+            "values": values, "noise": noise, "starts": starts, "spread": spread}
 
 
 def summary(r: dict[str, Any]) -> str:
     """Coverage per parameter with its binomial standard error, and the time per fit."""
     n = r["n"]
     lines = [f"{r['model']}: {n} trials, record every {r['record_dt']:g} s, solver step "
-             f"{r['dt']:g} s; status ok in {r['ok']} of {n}"]
+             f"{r['dt']:g} s, {r['starts']} start(s) (spread {r['spread']:g}); status ok in "
+             f"{r['ok']} of {n}"]
     for p, c in r["coverage"].items():
         se = math.sqrt(c * (1.0 - c) / n)
         v = np.asarray(r["values"][p])
@@ -163,11 +168,14 @@ def main() -> None:
     ap.add_argument("--free", default=",".join(FREE))
     ap.add_argument("--signals", default=None, help="fitted outputs (default all)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--starts", type=int, default=1, help="starting points per fit")
+    ap.add_argument("--spread", type=float, default=1.0, help="spread of the random starts")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     a = ap.parse_args()
     r = run_trials(a.model, a.trials, a.record_dt, a.dt, a.t_end,
                    [s for s in a.free.split(",") if s], a.seed,
-                   signals=a.signals.split(",") if a.signals else None)
+                   signals=a.signals.split(",") if a.signals else None, starts=a.starts,
+                   spread=a.spread)
     print(summary(r))
     if a.json:
         with open(a.json, "w") as fh:
