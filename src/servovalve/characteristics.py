@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .params import HFGeometry, ParameterError
-from .valves.registry import FLOW, Valve, ValveModel, get_model
+from .valves.registry import Valve, ValveModel, get_model
 
 __all__ = [
     "CharacteristicMap",
@@ -235,17 +235,18 @@ def flow_map(model: str | ValveModel, xs_values, qj=None, p12=None, psr: float |
     if qj is not None and p12 is not None:
         raise ParameterError("give qj (flow sweep) or p12 (pressure sweep), not both")
     if p12 is not None:
-        if m.formulation != FLOW:
-            raise ParameterError(
-                f"model {m.name} is a {m.formulation}-formulation model: sweep qj, not p12 "
-                "(only flow-formulation models such as C5q take P12 as input)")
-        from .valves.c5q import c5q_flow_ufunc
-
+        why = m.refusal("p12_sweep")
+        if why:
+            raise ParameterError(why)
         p1 = _as_1d(p12, "p12", "Pa")
         p2d, xs2 = np.meshgrid(p1, xs1)
-        q2 = c5q_flow_ufunc(xs2, p2d, np.full(xs2.shape, p), *g.kernel_args())
-        return CharacteristicMap(m.name, FLOW_MAP, xs2, np.asarray(q2, dtype=float), p2d,
-                                 np.zeros(xs2.shape, dtype=np.int8), p, g.clk, g.xss)
+        # the formulation's flow law at an imposed P12 (flat arrays in)
+        q1, f1 = m.strategy.hooks.flow_at_p12(m, valve, np.ascontiguousarray(xs2).ravel(),
+                                              np.ascontiguousarray(p2d).ravel(), p)
+        q2 = np.asarray(q1, dtype=float).reshape(xs2.shape)
+        return CharacteristicMap(m.name, FLOW_MAP, xs2, q2, p2d,
+                                 np.asarray(f1, dtype=np.int8).reshape(xs2.shape), p, g.clk,
+                                 g.xss)
     if qj is None:
         qmax = 1.5 * g.gq * max(float(np.max(np.abs(xs1))), g.xss) * math.sqrt(
             p / g.psr_nom)

@@ -802,11 +802,12 @@ def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click
         files["overlay"] = out / "overlay.png"
         plot_overlay(cmp.results, path=files["overlay"], reference=cmp.reference)
         files["transient"] = out / "p12_transient.png"
-        # two incompressible models (no ringing) and every model with hydraulic capacity
+        # the showcase incompressible models (no ringing) and every model with hydraulic
+        # capacity, as their registry entries say
         from .valves.registry import get_model
 
-        names = [n for n in ("C5", "C2") if n in cmp.results] + [
-            n for n in cmp.results if n not in ("C5", "C2") and get_model(n).strategy.compressible]
+        names = [n for n in cmp.results
+                 if get_model(n).showcase or get_model(n).strategy.compressible]
         pick = [cmp.results[n] for n in names]
         plot_p12_transient(pick or list(cmp.results.values()), path=files["transient"])
         for name, res in cmp.results.items():

@@ -35,7 +35,7 @@ from typing import Any
 
 from .bench.scenario import Scenario
 from .params import ParameterError
-from .valves.registry import FLOW, HF, PRESSURE, ValveModel, get_model
+from .valves.registry import MODELS, ValveModel, get_model
 
 __all__ = ["FaultMode", "FAULTS", "get_fault", "fault_names", "apply_faults", "fault_rows"]
 
@@ -102,11 +102,13 @@ class FaultMode:
     def supports(self, model: str | ValveModel, gains_mode: str) -> str | None:
         """``None`` if the fault applies to ``model``; else the reason it does not."""
         m = get_model(model)
-        if m.formulation == HF:
-            return None
-        if self.mapping == COMPRESSIBLE and m.formulation == PRESSURE:
+        f = m.strategy
+        if self.mapping == COMPRESSIBLE and not f.compressible:
             return (f"fault.{self.name} changes the bulk modulus, which model {m.name} does not "
-                    "have (an incompressible pressure-formulation model); use C5q or HF")
+                    f"have (an incompressible {f.name}-formulation model); use one of "
+                    f"{_compressible_models()}")
+        if not f.needs_gains:  # its valve is the HF geometry itself: every fault reaches it
+            return None
         if self.mapping == FIT_ONLY and gains_mode != "fit":
             return (f"fault.{self.name} (under-lap of the metering edges) has no analytic-gain "
                     f"meaning for model {m.name}: set gains = \"fit\" so the simplified gains are "
@@ -281,7 +283,7 @@ def apply_faults(scenario: Scenario, faults: Mapping[str, float],
             if why:
                 raise ParameterError(why)
         if f.mapping in (GAINS, FIT_ONLY) and scenario.gains_overrides and \
-                (model is None or get_model(model).formulation in (PRESSURE, FLOW)):
+                (model is None or get_model(model).strategy.needs_gains):
             raise ParameterError(
                 f"fault.{f.name} acts through the gains derived from the HF geometry, but the "
                 f"scenario overrides gains.{', gains.'.join(sorted(scenario.gains_overrides))}"
@@ -305,6 +307,15 @@ def fault_rows() -> list[dict[str, Any]]:
              "changes": ", ".join(f.changes), "description": f.description} for f in _FAULTS]
 
 
+def _compressible_models() -> str:
+    return ", ".join(m.name for m in MODELS.values() if m.strategy.compressible)
+
+
+def _geometry_models() -> str:
+    return ", ".join(m.name for m in MODELS.values() if not m.strategy.needs_gains)
+
+
 # model formulations a fault applies to, for documentation
 APPLIES_TO = {DIRECT: "all", GAINS: "all (gains re-derived)",
-              FIT_ONLY: "HF; simplified with gains = fit", COMPRESSIBLE: "C5q, HF"}
+              FIT_ONLY: f"{_geometry_models()}; simplified with gains = fit",
+              COMPRESSIBLE: _compressible_models()}

@@ -52,13 +52,12 @@ PROCESS_FRACTION: dict[str, float] = {"theta": 0.05, "theta_dot": 0.03, "xs": 0.
                                       "xj": 2e-4, "dxj": 0.03, "p12": 0.1, "p1": 0.1,
                                       "p2": 0.1, "void1": 0.01, "void2": 0.01}
 
-# kernel slots of the formulations' states, by formulation name -> (state name, slot, unit)
-_SLOTS = {
-    "pressure": (),
-    "flow": (("p12", "z0"),),
-    "hf": (("p1", "z0"), ("p2", "z1"), ("void1", "z2"), ("void2", "z3")),
-    "sq": (("p1", "z0"), ("p2", "z1"), ("void1", "z2"), ("void2", "z3")),
-}
+
+
+def _slots(model) -> tuple[tuple[str, str], ...]:
+    """(state name, kernel slot) of the formulation's states (its ``PROGPY_SLOTS`` hook)."""
+    return tuple(model.strategy.hooks.PROGPY_SLOTS)
+
 _MECH = (("theta", "theta"), ("theta_dot", "theta_dot"), ("xs", "xs"), ("xj", "xj"),
          ("dxj", "dxj"))
 
@@ -185,7 +184,7 @@ def estimator_states(model: str = "C5q", scenario: Scenario | None = None) -> tu
 
     m = get_model(model)
     sc = scenario or default_scenario()
-    slots = _SLOTS[m.formulation]
+    slots = _slots(m)
     if not sc.numerics.cavitation_void:
         slots = tuple(s for s in slots if not s[0].startswith("void"))
     return tuple(n for n, _ in _MECH) + tuple(n for n, _ in slots)
@@ -196,9 +195,7 @@ def estimator_outputs(model: str = "C5q") -> tuple[str, ...]:
     are states (C5q ``p12``; HF and SQ ``p1``, ``p2`` and ``p12 = p1 - p2``)."""
     from .valves.registry import get_model
 
-    f = get_model(model).formulation
-    return ("xj", "dxj", "xs") + {"pressure": (), "flow": ("p12",),
-                                  "hf": ("p12", "p1", "p2"), "sq": ("p12", "p1", "p2")}[f]
+    return ("xj", "dxj", "xs") + tuple(get_model(model).strategy.hooks.PROGPY_OUTPUTS)
 
 
 def _state_range(name: str, eha: EHAModel) -> float:
@@ -309,12 +306,15 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
     vm = eha.model
     tr = _tracked(track)
     if tr is not None and tr.compressible_only and not vm.has_capacity:
+        from .valves.registry import MODELS
+
+        comp = ", ".join(m.name for m in MODELS.values() if m.has_capacity)
         raise ParameterError(f"track = {tr.name}: model {vm.name} has no bulk modulus (an "
-                             "incompressible model); use C5q or HF")
+                             f"incompressible model); use one of {comp}")
     if (drift or threshold is not None) and tr is None:
         raise ParameterError("drift and threshold need a tracked parameter (track = ...)")
     phys = estimator_states(vm.name, eha.scenario)
-    slot_of = dict(_MECH + _SLOTS[vm.formulation])
+    slot_of = dict(_MECH + _slots(vm))
     idx = np.array([LY.STATES.index(slot_of[n]) for n in phys])
     aug = () if tr is None else ((tr.name,) + ((f"{tr.name}_rate",) if drift else ()))
     states = list(phys + aug)

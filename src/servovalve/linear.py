@@ -153,41 +153,9 @@ def _valve_of(model, sc, gains, valve):
 
 
 def _zero_flow_force(model, sc, valve, psr: float):
-    """F(xS) = piston force at zero load flow [N] and the port pressures, for the model's law."""
-    j = sc.jack
-    form = model.formulation
-    pr = valve.supply.pr
-    if form == "hf":
-        from .valves import hf as _hf
-
-        args = _hf.hf_args(valve.geometry, valve.fluid)
-
-        def f(xs):
-            p1, p2, flag = _hf.static_solve(xs, 0.0, pr + psr, pr, args)
-            return j.a1 * p1 - j.a2 * p2, p1, p2, int(flag)
-    elif form == "sq":
-        from .formulations.sq import static_ports
-
-        def f(xs):
-            p1, p2 = static_ports(xs, 0.0, psr, valve)
-            p1, p2 = float(p1), float(p2)
-            flag = int(min(p1, p2) < valve.fluid.p_cav)
-            return j.a1 * p1 - j.a2 * p2, p1, p2, flag
-    elif form == "flow":
-        from .valves.c5q import c5q_steady_p12
-
-        g = valve.gains.kernel_args()
-
-        def f(xs):
-            return j.area * c5q_steady_p12(xs, 0.0, psr, *g), math.nan, math.nan, 0
-    else:
-        from .valves.simplified import pressure_p12
-
-        g = valve.gains.kernel_args()
-
-        def f(xs):
-            return j.area * pressure_p12(model.code, xs, 0.0, psr, *g), math.nan, math.nan, 0
-    return f
+    """F(xS) = piston force at zero load flow [N] and the port pressures, for the model's law
+    (its formulation's ``zero_flow_force`` hook)."""
+    return model.strategy.hooks.zero_flow_force(model, valve, sc.jack, psr)
 
 
 def operating_point(model: str = "C5q", scenario=None, *, xj: float = 0.0,
@@ -259,13 +227,8 @@ def operating_point(model: str = "C5q", scenario=None, *, xj: float = 0.0,
             f"operating point: model {m.name} has a port at the cavitation floor (or its static "
             f"solver did not converge) at xS = {xs0:g} m, fr = {fr:g} N, psr = {psr:g} Pa: "
             "no small-signal model there")
-    if m.strategy.has_ports:
-        p12 = p1 - p2
-    else:
-        p12 = f0 / j.area
-        # a saturated pressure law holds its pressure at any flow: no flow response
-        if m.formulation == "pressure":
-            _pressure_partials(m, vlv, xs0, 0.0, psr)
+    # the formulation's P12 there; a law with no small-signal model there refuses
+    p12 = m.strategy.hooks.operating_p12(m, vlv, j, xs0, psr, (f0, p1, p2, flag))
     if e.tm_gain == 0.0:
         raise ParameterError("operating point: ehsv.tm_gain = 0: the current does not move the "
                              "spool (no loop to linearise)")
@@ -280,110 +243,11 @@ def operating_point(model: str = "C5q", scenario=None, *, xj: float = 0.0,
                           float(p1), float(p2))
 
 
-def _pressure_partials(m, valve, xs: float, qj: float, psr: float):
-    """Analytic (∂P12/∂xS, ∂P12/∂QJ, ∂P12/∂PSR) of pressure model ``m`` (theory.md §3.4).
-
-    With m = max(|xS|, xSS) (dm/dxS = sgn(xS) beyond the null band, 0 inside) and
-    P* = max(PSR, Pvap). Raises if the law is saturated there (P12 does not depend on QJ).
-    """
-    from .valves import simplified as S
-
-    gp, gq, xss, clk, pvap = valve.gains.kernel_args()
-    gpq = gp / gq
-    code = m.code
-    na, nb, d, psat = S.pressure_terms(code, xs, psr, gp, gq, xss, clk, pvap)
-    p_free = (na - nb * qj) / d
-    if abs(p_free) >= psat:
-        raise ParameterError(
-            f"model {m.name} is saturated at the operating point (|P12| = {psat:g} Pa at "
-            f"xS = {xs:g} m, QJ = {qj:g} m^3/s, PSR = {psr:g} Pa): its pressure does not depend "
-            "on the flow there, so it has no small-signal flow response")
-    mm = max(abs(xs), xss)
-    dm = math.copysign(1.0, xs) if abs(xs) > xss else 0.0
-    if code == S.LINEAR:
-        return gp, -gpq, 0.0
-    if code == S.C5:
-        pst = max(psr, pvap)
-        dpst = 1.0 if psr > pvap else 0.0
-        dd = mm + gpq * clk * xss
-        nbv = gpq * xss * psr / pst
-        dnb = gpq * xss * (1.0 / pst - psr * dpst / (pst * pst))
-        return (psr - p_free * dm) / dd, -nbv / dd, (xs - qj * dnb) / dd
-    if code == S.C3:
-        ee = mm + gpq * clk * xss
-        fx = (psr * mm + xs * psr * dm - gpq * xss * dm * qj) / (xss * ee) - p_free * dm / ee
-        return fx, -gpq * mm / ee, xs * mm / (xss * ee)
-    lk = 1.0 + gpq * clk  # A, C1, C2
-    return psr / (xss * lk), -gpq / lk, xs / (xss * lk)
-
-
-def _hf_edge(h: float, dp: float, k_lam: float, k_t: float, k_l: float, c2: float):
-    """HF edge flow q, ∂q/∂Δp and ∂q/∂h, analytic (theory.md §5.2).
-
-    Δp = R_l·q + R_t·q·|q| gives ∂q/∂R_l = −q/s, ∂q/∂R_t = −q|q|/s and ∂q/∂Δp = 1/s with
-    s = sqrt(R_l² + 4·R_t·|Δp|) = R_l + 2·R_t·|q|. At h = 0 (a critical-centre edge at null) the
-    overlap term max(−h, 0) has a kink; the mean of the two one-sided slopes is used, which is
-    the exact slope of the port flow at a symmetric null (both one-sided slopes of the port
-    agree there, theory.md §5.4).
-    """
-    hp = max(h, 0.0)
-    u = hp * hp + c2
-    rl = k_l / u + k_lam * max(-h, 0.0)
-    rt = k_t / u
-    s = math.sqrt(rl * rl + 4.0 * rt * abs(dp))
-    q = 2.0 * dp / (rl + s)
-    du = 2.0 * hp
-    drl_right = -k_l * du / (u * u)
-    drt = -k_t * du / (u * u)
-    if h > 0.0:
-        drl = drl_right
-    elif h < 0.0:
-        drl = -k_lam
-    else:
-        drl = -0.5 * k_lam
-    dqdh = -(q * drl + q * abs(q) * drt) / s
-    return q, 1.0 / s, dqdh
-
-
 def _port_partials(m, valve, xs: float, p1: float, p2: float, psr: float) -> dict[str, float]:
-    """Analytic partials of the net valve flows into the ports (HF four-edge law, SQ orifices)."""
-    pr = valve.supply.pr
-    ps = pr + psr
-    if m.formulation == "hf":
-        from .valves.hf import edge_constants
-
-        g, fl = valve.geometry, valve.fluid
-        k = edge_constants(g.w, g.c_r, g.cd, fl.rho, fl.mu, fl.re_cr)
-        _q, g_s1, h_s1 = _hf_edge(xs - g.lap_s1, ps - p1, *k)
-        _q, g_1r, h_1r = _hf_edge(-xs - g.lap_1r, p1 - pr, *k)
-        _q, g_s2, h_s2 = _hf_edge(-xs - g.lap_s2, ps - p2, *k)
-        _q, g_2r, h_2r = _hf_edge(xs - g.lap_2r, p2 - pr, *k)
-        # Q1 = q_S1(h = xS − o, PS − P1) − q_1R(h = −xS − o, P1 − PR); Q2 likewise
-        return {"dq1_dxs": h_s1 + h_1r, "dq1_dp1": -(g_s1 + g_1r), "dq1_dps": g_s1,
-                "dq2_dxs": -(h_s2 + h_2r), "dq2_dp2": -(g_s2 + g_2r), "dq2_dps": g_s2,
-                "clk": g.clk}
-    from .formulations.sq import DP0_REL
-
-    gn, sup = valve.gains, valve.supply
-    kk = gn.gq * math.sqrt(2.0 / sup.psr_nom)
-    dp0 = DP0_REL * sup.psr_nom
-    s = math.sqrt(xs * xs + 4.0 * gn.xss * gn.xss)
-    hp, hm = 0.5 * (s + xs), 0.5 * (s - xs)
-    dhp, dhm = 0.5 * (xs / s + 1.0), 0.5 * (xs / s - 1.0)
-
-    def phi(dp):
-        r = math.sqrt(abs(dp) + dp0)
-        return math.copysign(r - math.sqrt(dp0), dp), 0.5 / r
-
-    f_s1, d_s1 = phi(ps - p1)
-    f_1r, d_1r = phi(p1 - pr)
-    f_s2, d_s2 = phi(ps - p2)
-    f_2r, d_2r = phi(p2 - pr)
-    return {"dq1_dxs": kk * (f_s1 * dhp - f_1r * dhm),
-            "dq1_dp1": -kk * (hp * d_s1 + hm * d_1r), "dq1_dps": kk * hp * d_s1,
-            "dq2_dxs": kk * (f_s2 * dhm - f_2r * dhp),
-            "dq2_dp2": -kk * (hm * d_s2 + hp * d_2r), "dq2_dps": kk * hm * d_s2,
-            "clk": gn.clk}
+    """Analytic partials of the net valve flows into the ports (the model's
+    ``valve_coefficients`` hook at port pressures ``p1``, ``p2``)."""
+    op = OperatingPoint(m.name, 0.0, 0.0, psr, xs, 0.0, 0.0, p1 - p2, p1, p2)
+    return m.strategy.hooks.valve_coefficients(m, valve, op)[4]
 
 
 def valve_coefficients(model: str, op: OperatingPoint, scenario=None, *,
@@ -404,30 +268,8 @@ def valve_coefficients(model: str, op: OperatingPoint, scenario=None, *,
     m = get_model(model)
     sc = _scenario_of(scenario)
     vlv = _valve_of(m, sc, gains, valve)
-    xs, psr = op.xs, op.psr
-    if m.formulation == "pressure":
-        fx, fq, fp = _pressure_partials(m, vlv, xs, 0.0, psr)
-        return ValveCoefficients(-fx / fq, -1.0 / fq, -fp / fq,
-                                 "analytic (closed-form pressure law P12 = f(xS, QJ, PSR), "
-                                 "solved for QJ)")
-    if m.formulation == "flow":
-        gp, gq, xss, clk, pvap = vlv.gains.kernel_args()
-        g = gp / gq * xss
-        pst = max(psr, pvap)
-        dm = math.copysign(1.0, xs) if abs(xs) > xss else 0.0
-        k = max(abs(xs), xss) + clk * g
-        return ValveCoefficients((pst - op.p12 * dm) / g, k / g,
-                                 (xs if psr > pvap else 0.0) / g,
-                                 "analytic (closed-form C5q flow law)")
-    d = _port_partials(m, vlv, xs, op.p1, op.p2, psr)
-    law = "four-edge law" if m.formulation == "hf" else "square-root orifice law"
-    # load flow QL = (Q1 − Q2)/2 − CLk·P12 with P1 = Pm + P12/2, P2 = Pm − P12/2
-    kq = 0.5 * (d["dq1_dxs"] - d["dq2_dxs"])
-    kc = -0.25 * (d["dq1_dp1"] + d["dq2_dp2"]) + d["clk"]
-    kpsr = 0.5 * (d["dq1_dps"] - d["dq2_dps"])
-    return ValveCoefficients(kq, kc, kpsr,
-                             f"analytic ({m.name} {law}; static port pressures from the "
-                             "library's static solver)", d)
+    kq, kc, kpsr, method, ports = m.strategy.hooks.valve_coefficients(m, vlv, op)
+    return ValveCoefficients(kq, kc, kpsr, method, ports)
 
 
 # --------------------------------------------------------------------------------------------
@@ -791,7 +633,7 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     vlv = _valve_of(m, sc, gains, valve)
     op = operating_point(m, sc, xj=xj, fr=fr, psr=psr, valve=vlv)
     vc = valve_coefficients(m, op, sc, valve=vlv)
-    e, j, fl = sc.ehsv, sc.jack, vlv.fluid
+    e, j = sc.ehsv, sc.jack
     if dry_friction not in DRY_FRICTION:
         raise ParameterError(f"dry_friction = {dry_friction!r}: choose one of "
                              f"{', '.join(DRY_FRICTION)}")
@@ -809,13 +651,8 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     cv = j.cj + c_eq
     ae, be = _ehsv_parts(e)
     # states: θ, dθ/dt, xS, XJ, DXJ, hydraulic states
-    if m.formulation == "pressure":
-        fx, fq, fp = _pressure_partials(m, vlv, op.xs, 0.0, op.psr)
-        hyd = ()
-    elif m.formulation == "flow":
-        hyd = ("p12",)
-    else:
-        hyd = ("p1", "p2")
+    hooks = m.strategy.hooks
+    hyd = tuple(m.strategy.states)  # the formulation's states are the plant's hydraulic states
     n = 5 + len(hyd)
     a = np.zeros((n, n))
     b = np.zeros((n, 3))  # inputs i, fr, psr
@@ -823,47 +660,11 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     b[:3, 0] = be
     a[3, 4] = 1.0
     b[4, 1] = -1.0 / j.mass
-    outs = ["xs", "xj", "dxj", "p12", "qj"] + (["p1", "p2"] if hyd == ("p1", "p2") else [])
+    outs = ["xs", "xj", "dxj", "p12", "qj", *hooks.LINEAR_OUTPUTS]
     c = np.zeros((len(outs), n))
     d = np.zeros((len(outs), 3))
     c[0, 2] = c[1, 3] = c[2, 4] = 1.0
-    aj = j.area
-    if m.formulation == "pressure":
-        # δP12 = fx·δxS + fq·AJ·δv + fp·δPSR (fq < 0: the counter-reaction)
-        a[4, 2] = aj * fx / j.mass
-        a[4, 4] = (aj * aj * fq - cv) / j.mass
-        b[4, 2] = aj * fp / j.mass
-        c[3, 2], c[3, 4], d[3, 2] = fx, fq * aj, fp
-        c[4, 4] = aj
-    elif m.formulation == "flow":
-        from .valves.c5q import capacity
-
-        ch = capacity(op.xj, j.a1, j.a2, j.v0, fl.beta, sc.numerics.variable_capacity)
-        a[4, 4] = -cv / j.mass
-        a[4, 5] = aj / j.mass
-        a[5, 2] = vc.kq / ch
-        a[5, 4] = -aj / ch
-        a[5, 5] = -vc.kc / ch
-        b[5, 2] = vc.kpsr / ch
-        c[3, 5] = 1.0
-        c[4, 2], c[4, 5], d[4, 2] = vc.kq, -vc.kc, vc.kpsr
-    else:
-        p = vc.ports
-        x = op.xj if sc.numerics.variable_capacity else 0.0
-        v1, v2 = j.v0 + j.a1 * x, j.v0 - j.a2 * x
-        k1, k2, lk = fl.beta / v1, fl.beta / v2, p["clk"]
-        a[4, 4] = -cv / j.mass
-        a[4, 5], a[4, 6] = j.a1 / j.mass, -j.a2 / j.mass
-        a[5, 2], a[5, 4] = k1 * p["dq1_dxs"], -k1 * j.a1
-        a[5, 5], a[5, 6] = k1 * (p["dq1_dp1"] - lk), k1 * lk
-        b[5, 2] = k1 * p["dq1_dps"]
-        a[6, 2], a[6, 4] = k2 * p["dq2_dxs"], k2 * j.a2
-        a[6, 5], a[6, 6] = k2 * lk, k2 * (p["dq2_dp2"] - lk)
-        b[6, 2] = k2 * p["dq2_dps"]
-        c[3, 5], c[3, 6] = 1.0, -1.0
-        # the bench's QJ signal is the valve's flow out of port 1, Q_S1 − Q_1R
-        c[4, 2], c[4, 5], d[4, 2] = p["dq1_dxs"], p["dq1_dp1"], p["dq1_dps"]
-        c[5, 5] = c[6, 6] = 1.0
+    hooks.linear_rows(m, vlv, sc, op, vc, cv, a, b, c, d)
     states = ["theta", "dtheta", "xs", "xj", "dxj", *hyd]
     plant = control.ss(a, b, c, d, inputs=["i", "fr", "psr"], outputs=outs, states=states,
                        name=f"{m.name}_plant")

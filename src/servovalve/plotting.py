@@ -16,7 +16,7 @@ Sections
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -97,12 +97,28 @@ def _clk_text(clk: float) -> str:
     return "CLk = 0" if clk == 0 else f"CLk = {clk:.3g} m³/(s·Pa)"
 
 
-#: One colour per model, used by every figure (HF, the reference, in black). Inputs (Com, FR,
-#: PSR) are drawn in :data:`INPUT_COLOR`.
-MODEL_COLORS = {
-    "linear": "tab:blue", "A": "tab:orange", "C1": "tab:olive", "C2": "tab:red",
-    "C3": "tab:purple", "C5": "tab:brown", "C5q": "tab:green", "HF": "black",
-}
+class _ModelColours(Mapping):
+    """Model name -> colour, read from the registry entries (``ValveModel.colour``) at the time
+    of the lookup, so a model registered at run time has its own."""
+
+    def _table(self) -> dict[str, str]:
+        from .valves.registry import MODELS
+
+        return {m.name: m.colour for m in MODELS.values() if m.colour is not None}
+
+    def __getitem__(self, name: str) -> str:
+        return self._table()[name]
+
+    def __iter__(self):
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
+
+
+#: One colour per model, used by every figure (HF, the reference, in black), from the registry.
+#: Inputs (Com, FR, PSR) are drawn in :data:`INPUT_COLOR`.
+MODEL_COLORS: Mapping[str, str] = _ModelColours()
 INPUT_COLOR = "0.45"
 _SPARE_COLORS = ("tab:cyan", "tab:pink", "tab:gray", "gold", "navy", "teal")
 
@@ -113,6 +129,14 @@ def model_color(name: str):
     if name in MODEL_COLORS:
         return MODEL_COLORS[name]
     return _SPARE_COLORS[sum(map(ord, name)) % len(_SPARE_COLORS)]
+
+
+def _line_width(name: str) -> float:
+    """Line width of model ``name``'s curves [pt] (its registry entry's; 1.2 outside it)."""
+    from .valves.registry import MODELS
+
+    m = MODELS.get(name.lower())
+    return m.line_width if m is not None else 1.2
 
 
 #: Two curves closer than this fraction of the axis span everywhere are drawn one over the
@@ -600,7 +624,7 @@ def plot_p12_transient(results, path: str | Path | None = None,
     hidden = hidden_under([(n, [y]) for n, _t, y in curves], [lim])
     clipped = []
     for name, t, y in curves:
-        lw = 1.8 if name == "HF" else 1.2
+        lw = _line_width(name)
         ax.plot(t, y, color=model_color(name), lw=lw, label=hidden_label(name, hidden))
         n, lo, hi = mark_clipped(ax, t, y, lim, model_color(name))
         if n:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..params import EHSV, InputWarning, ParameterError
-from ..valves.registry import PRESSURE, Valve, ValveModel, get_model, model_names
+from ..valves.registry import Valve, ValveModel, get_model, model_names
 from . import layout as LY
 from .ehsv import ehsv_rest_state, ehsv_values
 from .result import SIGNAL_INFO, Result
@@ -49,11 +49,9 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
       give the mass over the whole stroke, and at least 100 m/s;
     * pressure, every model: ten times the highest supply plus the pressure the largest load
       and the static friction induce on the smaller area;
-    * plus, for an incompressible (pressure-formulation) model, the largest pressure its law
-      can give: twice max |alpha| over the spool stroke at the highest supply, plus
-      beta·AJ·v_abs (its flow counter-reaction at the guard's speed);
-    * plus, for a compressible model, the water hammer of the guard's speed,
-      v_abs·sqrt(M·beta/V_min).
+    * plus the formulation's ``guard_pressure`` hook: for an incompressible model the largest
+      pressure its law can give at the guard's speed, for a compressible one the water hammer
+      of that speed, v_abs·sqrt(M·beta/V_min).
     """
     j = scenario.jack
     ps_max = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()),
@@ -62,24 +60,16 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
     f_max = f_load + max(j.a1, j.a2) * ps_max
     v_abs = max(100.0, 10.0 * math.sqrt(2.0 * f_max * 2.0 * j.xj_max / j.mass))
     p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(j.a1, j.a2)
-    if model.formulation == PRESSURE:
-        from ..valves.simplified import pressure_affine
-
-        g = valve.gains.kernel_args()
-        psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
-        al, be, _ps = pressure_affine(model.code, run_ehsv(scenario, valve).xs_stop, psr, *g)
-        al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
-        p_abs += 2.0 * abs(al) + 2.0 * max(be, be0) * j.area * v_abs
-    else:
-        v_min = max(j.v0 - max(j.a1, j.a2) * j.xj_max, 1e-3 * j.v0)
-        p_abs += v_abs * math.sqrt(j.mass * valve.fluid.beta / v_min)
+    # the formulation's own bound: its law's largest pressure, or its water hammer
+    p_abs += model.strategy.hooks.guard_pressure(model, scenario, valve, v_abs,
+                                                 run_ehsv(scenario, valve).xs_stop)
     return p_abs, v_abs
 
 
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
-    from ..formulations.sq import DP0_REL as SQ_DP0
+    from ..formulations.sq import orifice_constants
     from ..valves.hf import edge_constants
 
     if not model.strategy.has_ports and not scenario.jack.symmetric:
@@ -93,6 +83,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
     p_abs, v_abs = guard_limits(model, scenario, valve)
+    sq_k, sq_dp0, sq_s0 = orifice_constants(valve)
     v = {
         "kind": model.strategy.kind_for(scheme), "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
@@ -100,9 +91,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
         "cav_void": float(num.cavitation_void),
-        "sq_k": g.gq * math.sqrt(2.0 / valve.supply.psr_nom),
-        "sq_dp0": SQ_DP0 * valve.supply.psr_nom,
-        "sq_s0": math.sqrt(SQ_DP0 * valve.supply.psr_nom),
+        "sq_k": sq_k, "sq_dp0": sq_dp0, "sq_s0": sq_s0,
         "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,

@@ -48,28 +48,14 @@ __all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loo
 
 def velocity_gain(model, scenario, valve=None) -> float:
     """The loop's velocity gain K_v [1/s] at the scenario's highest supply (see module docs)."""
-    from ..valves.registry import PRESSURE, get_model
+    from ..valves.registry import get_model
 
     m = get_model(model)
     e, j, sc = scenario.ehsv, scenario.jack, scenario
     psr = max(float(sc.psr.max()), float(sc.supply.psr_nom))
-    if m.strategy.has_ports:
-        kq = sc.hf.cd * sc.hf.w * math.sqrt(psr / sc.fluid.rho)
-    else:
-        # the model's own law, written once in valves/: its no-load flow per spool opening,
-        # just off null (inside every model's linear range)
-        g = (valve or sc.valve()).gains
-        xs = 1e-3 * g.xss
-        if m.formulation == PRESSURE:
-            from ..valves.simplified import pressure_terms
-
-            na, nb, _d, _ps = pressure_terms(m.code, xs, psr, *g.kernel_args())
-            kq = na / nb / xs
-        else:
-            from ..valves.c5q import c5q_terms
-
-            pstar, _k, gg = c5q_terms(xs, psr, *g.kernel_args())
-            kq = pstar / gg
+    # the model's own law (its formulation's no_load_kq hook): the no-load flow per spool
+    # opening just off null
+    kq = m.strategy.hooks.no_load_kq(m, sc, valve, psr)
     area = min(j.a1, j.a2)
     return sc.controller.ga * e.tm_gain * e.xs_max / e.imax * kq / area
 

@@ -170,17 +170,13 @@ class ValveRuntime(_Runtime):
         import numpy as np
 
         from ..bench.run import run_valve
-        from ..valves.hf import hf_args
-        from ..valves.registry import HF
 
         sc = self.scenario()
         valve = run_valve(self.model, sc)
         self.sc, self.valve = sc, valve
         self.dt = sc.numerics.dt
-        if self.model.formulation == HF:
-            self.args = hf_args(valve.geometry, valve.fluid)
-        else:
-            self.gains = valve.gains.kernel_args()
+        # the formulation's valve law: (xs, inputs) -> its VALVE_FMU_OUTPUTS
+        self.law = self.model.strategy.hooks.valve_fmu_law(self.model, valve)
         if self.valve_input == "current":
             from ..bench.ehsv import ehsv_discrete
 
@@ -219,30 +215,13 @@ class ValveRuntime(_Runtime):
 
     def evaluate(self) -> dict[str, float]:
         """The valve law at the present inputs and spool position."""
-        from ..valves.registry import FLOW, HF
-
         xs = self.spool()
         u = self.u
         psr = u["psr"]
         if psr < 0 or not math.isfinite(psr):
             raise ParameterError(f"input psr = {psr!r} Pa must be finite and >= 0 Pa")
         out = {"xs": xs}
-        if self.model.formulation == HF:
-            from ..valves.hf import port_flows
-
-            p1, p2, pr = u["p1"], u["p2"], u["pr"]
-            q_s1, q_1r, q_s2, q_2r = port_flows(xs, p1, p2, psr + pr, pr, self.args)
-            q_l = self.args[10] * (p1 - p2)  # cross-port leakage 1 -> 2 inside the valve
-            out["q1"] = q_s1 - q_1r - q_l
-            out["q2"] = q_s2 - q_2r + q_l
-        elif self.model.formulation == FLOW:
-            from ..valves.c5q import c5q_flow
-
-            qj = c5q_flow(xs, u["p1"] - u["p2"], psr, *self.gains)
-            out["q1"], out["q2"] = qj, -qj
-        else:
-            p12, _flag = self.model.steady_p12(xs, u["qj"], psr, self.valve)
-            out["p12"] = float(p12)
+        out.update(self.law(xs, u))
         return out
 
     def initialize(self, t0: float) -> None:

@@ -106,11 +106,17 @@ def _io(name: str, causality: str, unit: str, text: str, lo: float = -math.inf,
     return Var(name, causality, unit, f"{text} [{unit}]{_range_text(b)}", "real", b)
 
 
+def _hook_io(causality: str, spec: tuple) -> Var:
+    """A connector from a formulation's (name, unit, description, min or None, max or None)."""
+    name, unit, text, lo, hi = spec
+    return _io(name, causality, unit, text, -math.inf if lo is None else lo,
+               math.inf if hi is None else hi)
+
+
 def io_layout(component: str, model: Any, valve_input: str = "spool"
               ) -> tuple[list[Var], list[Var]]:
-    """(inputs, outputs) of an FMU of ``component`` for the registered valve ``model``."""
-    from ..valves.registry import FLOW, HF, PRESSURE
-
+    """(inputs, outputs) of an FMU of ``component`` for the registered valve ``model`` (the
+    valve's own connectors are its formulation's ``VALVE_FMU_INPUTS`` / ``VALVE_FMU_OUTPUTS``)."""
     if component == "bench":
         ins = [_io("com", "input", "m", "position command"),
                _io("fr", "input", "N", "external load on the rod, > 0 opposes xj > 0",
@@ -120,7 +126,7 @@ def io_layout(component: str, model: Any, valve_input: str = "spool"
                 _io("dxj", "output", "m/s", "jack speed"),
                 _io("p12", "output", "Pa", "load pressure P1 - P2"),
                 _io("xs", "output", "m", "spool displacement")]
-        if model.formulation == HF:
+        if model.strategy.has_ports:
             outs += [_io("p1", "output", "Pa", "chamber-1 pressure (gauge)"),
                      _io("p2", "output", "Pa", "chamber-2 pressure (gauge)")]
         outs += [_io("qj", "output", "m^3/s", "valve flow to the jack (chamber-1 side)"),
@@ -137,18 +143,11 @@ def io_layout(component: str, model: Any, valve_input: str = "spool"
         ins = [_io("current", "input", "A", "torque-motor current (saturated at ehsv.imax)")]
     outs = [] if valve_input == "spool" else [
         _io("xs", "output", "m", "spool displacement (EHSV inside the FMU)")]
-    if model.formulation in (FLOW, HF):
-        ins += [_io("p1", "input", "Pa", "chamber-1 (port A) pressure (gauge)"),
-                _io("p2", "input", "Pa", "chamber-2 (port B) pressure (gauge)")]
-        outs += [_io("q1", "output", "m^3/s", "flow from the valve into chamber 1"),
-                 _io("q2", "output", "m^3/s", "flow from the valve into chamber 2")]
-    elif model.formulation == PRESSURE:
-        ins += [_io("qj", "input", "m^3/s", "flow delivered to the jack (chamber-1 side)")]
-        outs += [_io("p12", "output", "Pa", "steady load pressure P1 - P2")]
-    ins.append(_io("psr", "input", "Pa", "supply minus return pressure", 0.0, _PSR_MAX))
-    if model.formulation == HF:
-        # the simplified laws see the pressure difference psr only: pr is an input of HF only
-        ins.append(_io("pr", "input", "Pa", "return pressure (gauge)", -1e5, 1e8))
+    hooks = model.strategy.hooks
+    psr = _io("psr", "input", "Pa", "supply minus return pressure", 0.0, _PSR_MAX)
+    for spec in hooks.VALVE_FMU_INPUTS:
+        ins.append(psr if spec == "psr" else _hook_io("input", spec))
+    outs += [_hook_io("output", spec) for spec in hooks.VALVE_FMU_OUTPUTS]
     return ins, outs
 
 

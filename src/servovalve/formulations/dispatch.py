@@ -3,41 +3,63 @@
 The bench kernels are written once for every formulation; they call :func:`linearize`,
 :func:`finish`, :func:`maxit` and :func:`tolerance` with the run's ``kind`` as a compile-time
 literal, and these overloads pick the formulation module's functions while numba types the
-kernel (no function pointers, everything inlined). The table :data:`KERNELS` is derived from
-:data:`servovalve.formulations.FORMULATIONS`: a new formulation is one module plus one entry there.
+kernel (no function pointers, everything inlined). The kernel code is looked up in
+:data:`servovalve.formulations.FORMULATIONS` when numba types the call, not in a table frozen at
+import: a formulation registered at run time (:func:`servovalve.formulations.register`), from any
+module, compiles into the bench kernels like the built-in ones.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterator, Mapping
 
 from numba import types
 from numba.extending import overload
 
-from . import FORMULATIONS
+from . import kind_owner
 
 
-def _kernels() -> dict[int, tuple]:
-    table = {}
-    for f in FORMULATIONS.values():
-        mod = importlib.import_module(f.module)
-        for kind, fin, it in f.kernels(mod):
-            table[kind] = (mod.linearize, fin, it, getattr(mod, "tolerance", None),
-                           mod.SATURATES)
-    return table
+def kernel_entry(code: int) -> tuple:
+    """(linearize, finish, iteration cap, tolerance or None, force bounded, module) of kernel
+    code ``code``, from the formulation registered with it."""
+    owner = kind_owner(int(code))
+    if owner is None:
+        raise ValueError(f"no formulation has kernel code {code}")
+    f, (_name, _code, fin, cap) = owner
+    mod = importlib.import_module(f.module)
+    return (mod.linearize, getattr(mod, fin), getattr(mod, cap), getattr(mod, "tolerance", None),
+            mod.SATURATES, mod)
 
 
-#: kernel code -> (linearize, finish, iteration cap, tolerance or None, force bounded)
-KERNELS = _kernels()
+class _Kernels(Mapping):
+    """Kernel code -> :func:`kernel_entry`, over the formulations registered at the time of the
+    lookup (a live view: iterating it after a :func:`~servovalve.formulations.register` includes
+    the new codes)."""
+
+    def __getitem__(self, code: int) -> tuple:
+        try:
+            return kernel_entry(code)
+        except ValueError:
+            raise KeyError(code) from None
+
+    def __iter__(self) -> Iterator[int]:
+        from . import FORMULATIONS
+
+        return iter([s[1] for f in FORMULATIONS.values() for s in f.schemes])
+
+    def __len__(self) -> int:
+        return len(list(iter(self)))
+
+
+#: kernel code -> (linearize, finish, iteration cap, tolerance or None, force bounded, module)
+KERNELS: Mapping[int, tuple] = _Kernels()
 
 
 def _entry(kind):
     if not isinstance(kind, types.IntegerLiteral):
         raise TypeError("formulation kind must be a compile-time literal (use numba.literally)")
-    try:
-        return KERNELS[kind.literal_value]
-    except KeyError:
-        raise ValueError(f"no formulation has kernel code {kind.literal_value}") from None
+    return kernel_entry(kind.literal_value)
 
 
 def linearize(kind, c, xs, psr, xj, z, zi, v_est):  # pragma: no cover - compiled overload
@@ -64,6 +86,11 @@ def saturates(kind):  # pragma: no cover - compiled overload
 
 def tolerance(kind, c, psr):  # pragma: no cover - compiled overload
     """Residual below which an iterated step is converged [Pa]."""
+    raise NotImplementedError
+
+
+def edge_flows(kind, xs, p1, p2, ps, pr, a):  # pragma: no cover - compiled overload
+    """Edge flows (S1, 1R, S2, 2R) [m^3/s] of a formulation with four metering edges."""
     raise NotImplementedError
 
 
@@ -97,3 +124,12 @@ def _tolerance(kind, c, psr):
     if fn is None:
         return lambda kind, c, psr: 0.0
     return lambda kind, c, psr: fn(c, psr)
+
+
+@overload(edge_flows, prefer_literal=True, inline="always")
+def _edge_flows(kind, xs, p1, p2, ps, pr, a):
+    mod = _entry(kind)[5]
+    fn = getattr(mod, "edge_flows", None)
+    if fn is None:
+        raise ValueError(f"formulation module {mod.__name__} has no edge_flows hook")
+    return lambda kind, xs, p1, p2, ps, pr, a: fn(xs, p1, p2, ps, pr, a)

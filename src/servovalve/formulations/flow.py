@@ -15,6 +15,8 @@ division on the step's dependency chain. The chamber volumes are taken at the st
 
 from __future__ import annotations
 
+import math
+
 from .._jit import njit
 from ..bench.layout import prm
 from ..valves.c5q import c5q_k_parts, c5q_terms
@@ -62,3 +64,129 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     from ..valves.c5q import c5q_steady_p12
 
     return {"p12": float(c5q_steady_p12(xs0, 0.0, psr0, *valve.gains.kernel_args()))}
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks of the features (see servovalve.formulations); Python, numpy
+# --------------------------------------------------------------------------------------------
+
+REFUSALS = {
+    "leakage": ("model {model} has no supply-to-return path: its leak CLk·P12 runs between the "
+                "control ports and vanishes at null, so it has no internal-leakage curve; the "
+                "models with four metering edges have one"),
+}
+LINEAR_OUTPUTS: tuple[str, ...] = ()
+PROGPY_SLOTS: tuple[tuple[str, str], ...] = (("p12", "z0"),)
+PROGPY_OUTPUTS: tuple[str, ...] = ("p12",)
+#: port connectors of a valve FMU whose law gives the flows into the ports (C5q, HF, SQ)
+VALVE_FMU_INPUTS = (("p1", "Pa", "chamber-1 (port A) pressure (gauge)", None, None),
+                    ("p2", "Pa", "chamber-2 (port B) pressure (gauge)", None, None),
+                    "psr")
+VALVE_FMU_OUTPUTS = (("q1", "m^3/s", "flow from the valve into chamber 1", None, None),
+                     ("q2", "m^3/s", "flow from the valve into chamber 2", None, None))
+
+
+def steady_p12(model, valve, xs, qj, psr):
+    """Steady P12 [Pa] of the C5q law over broadcast arrays, flags 0."""
+    import numpy as np
+
+    from ..valves.c5q import c5q_steady_p12_ufunc
+
+    p12 = c5q_steady_p12_ufunc(xs, qj, psr, *valve.gains.kernel_args())
+    return p12, np.zeros(np.shape(p12), dtype=np.int8)
+
+
+def zero_flow_force(model, valve, jack, psr: float):
+    """xs -> (AJ·P12(xs, QJ = 0) [N], NaN, NaN, 0)."""
+    import math
+
+    from ..valves.c5q import c5q_steady_p12
+
+    g = valve.gains.kernel_args()
+
+    def f(xs):
+        return jack.area * c5q_steady_p12(xs, 0.0, psr, *g), math.nan, math.nan, 0
+    return f
+
+
+def operating_p12(model, valve, jack, xs: float, psr: float, point) -> float:
+    """P12 = F/AJ."""
+    return point[0] / jack.area
+
+
+def valve_coefficients(model, valve, op):
+    """Kq, Kc, Kpsr of the C5q flow law (:func:`~servovalve.valves.c5q.c5q_partials`)."""
+    from ..valves.c5q import c5q_partials
+
+    kq, kc, kpsr = c5q_partials(op.xs, op.p12, op.psr, *valve.gains.kernel_args())
+    return kq, kc, kpsr, "analytic (closed-form C5q flow law)", {}
+
+
+def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
+    """C_h(XJ)·dP12/dt = Kq·δxS − Kc·δP12 + Kpsr·δPSR − AJ·δv; the jack sees AJ·δP12."""
+    from ..valves.c5q import capacity
+
+    j = scenario.jack
+    aj = j.area
+    ch = capacity(op.xj, j.a1, j.a2, j.v0, valve.fluid.beta, scenario.numerics.variable_capacity)
+    a[4, 4] = -cv / j.mass
+    a[4, 5] = aj / j.mass
+    a[5, 2] = vc.kq / ch
+    a[5, 4] = -aj / ch
+    a[5, 5] = -vc.kc / ch
+    b[5, 2] = vc.kpsr / ch
+    c[3, 5] = 1.0
+    c[4, 2], c[4, 5], d[4, 2] = vc.kq, -vc.kc, vc.kpsr
+
+
+def no_load_kq(model, scenario, valve, psr: float) -> float:
+    """No-load flow per spool opening just off null, P*/g [m^2/s]."""
+    from ..valves.c5q import c5q_terms
+
+    g = (valve or scenario.valve()).gains  # valve None: the scenario's
+    pstar, _k, gg = c5q_terms(1e-3 * g.xss, psr, *g.kernel_args())
+    return pstar / gg
+
+
+def guard_pressure(model, scenario, valve, v_abs: float, xs_stop: float) -> float:
+    """The water hammer of the guard's speed, v_abs·sqrt(M·beta/V_min) [Pa] (every model with
+    hydraulic capacity)."""
+    j = scenario.jack
+    v_min = max(j.v0 - max(j.a1, j.a2) * j.xj_max, 1e-3 * j.v0)
+    return v_abs * math.sqrt(j.mass * valve.fluid.beta / v_min)
+
+
+def flow_at_p12(model, valve, xs, p12, psr: float):
+    """QJ = (P*·xS − K·P12)/g directly, flags 0."""
+    import numpy as np
+
+    from ..valves.c5q import c5q_flow_ufunc
+
+    qj = np.asarray(c5q_flow_ufunc(xs, p12, np.full(xs.size, float(psr)),
+                                   *valve.gains.kernel_args()), dtype=float)
+    return qj, np.zeros(xs.size, dtype=np.int8)
+
+
+def rig_caveat(model) -> str | None:
+    """The C5q flow does not follow an orifice's square root."""
+    return ("this model's flow scales linearly with the valve drop (not as its square root), so "
+            "its rated flow at the rated drop is not an orifice's")
+
+
+def gain_fit_law(model):
+    """The C5q steady P12 f(xs, qj, psr, gp, gq, xss, clk, pvap)."""
+    from ..valves.c5q import c5q_steady_p12_ufunc
+
+    return c5q_steady_p12_ufunc
+
+
+def valve_fmu_law(model, valve):
+    """(xs, inputs) -> flows into the ports, q1 = QJ(xS, P1 − P2), q2 = −q1."""
+    from ..valves.c5q import c5q_flow
+
+    g = valve.gains.kernel_args()
+
+    def law(xs, u):
+        qj = c5q_flow(xs, u["p1"] - u["p2"], u["psr"], *g)
+        return {"q1": qj, "q2": -qj}
+    return law

@@ -33,6 +33,8 @@ from __future__ import annotations
 from .._jit import njit
 from ..bench.layout import prm
 from ..valves.hf import edge_qg
+from ..valves.hf import port_flows as _port_flows
+from . import flow as _flow
 from . import ports as _ports
 
 KIND = 2
@@ -131,3 +133,94 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
             f"{g.lap_s2:g}, {g.lap_2r:g}) m, hf.clk = {g.clk:g} m^3/(s Pa), fluid.re_cr = "
             f"{valve.fluid.re_cr:g}: a nearly sealed valve; raise hf.c_r or reduce the laps")
     return {"p1": float(p1), "p2": float(p2)}
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks of the features (see servovalve.formulations); Python, numpy
+# --------------------------------------------------------------------------------------------
+
+# delegated to the implementations shared by the formulations with port pressures
+guard_pressure = _flow.guard_pressure  # the water hammer of every compressible model
+LINEAR_OUTPUTS = _ports.LINEAR_OUTPUTS
+PROGPY_OUTPUTS = _ports.PROGPY_OUTPUTS
+PROGPY_SLOTS = _ports.PROGPY_SLOTS
+VALVE_FMU_INPUTS = _ports.VALVE_FMU_INPUTS
+VALVE_FMU_OUTPUTS = _ports.VALVE_FMU_OUTPUTS
+flow_at_p12 = _ports.flow_at_p12
+linear_rows = _ports.linear_rows
+no_load_kq = _ports.no_load_kq
+operating_p12 = _ports.operating_p12
+rig_caveat = _ports.rig_caveat
+valve_fmu_law = _ports.edge_fmu_law
+
+REFUSALS = {
+    "fit": "model {model} is the HF reference itself; fit a simplified model (e.g. 'C5')",
+    "p12_sweep": ("model {model} is a hf-formulation model: sweep qj, not p12 (only "
+                  "flow-formulation models take P12 as input)"),
+}
+
+
+@njit(cache=True, inline="always")
+def edge_flows(xs, p1, p2, ps, pr, a):
+    """Edge flows (S1, 1R, S2, 2R) [m^3/s] of the four-edge law, ``a`` = :func:`edge_args`."""
+    return _port_flows(xs, p1, p2, ps, pr, a)
+
+
+def edge_args(valve):
+    """(packed edge-law arguments for :func:`edge_flows`, cross-port leak [m^3/(s Pa)])."""
+    import numpy as np
+
+    from ..valves.hf import hf_args
+
+    return np.array(hf_args(valve.geometry, valve.fluid)), float(valve.geometry.clk)
+
+
+def _static_ports(model, valve, xs, qj, psr):
+    """Steady port pressures (P1, P2) [Pa] and flags of the HF static solver (arrays)."""
+    from ..valves import hf as _hf
+
+    pr = valve.supply.pr
+    return _hf.static_map(xs, qj, psr + pr, pr, _hf.hf_args(valve.geometry, valve.fluid))
+
+
+def steady_p12(model, valve, xs, qj, psr):
+    """Steady P12 [Pa] and flags (1 cavitation floor, 2 not converged) of the static solver."""
+    p1, p2, flag = _static_ports(model, valve, xs, qj, psr)
+    return p1 - p2, flag
+
+
+def zero_flow_force(model, valve, jack, psr: float):
+    """xs -> (A1·P1 − A2·P2 [N], P1, P2, flag) of the static solution at QJ = 0."""
+    from ..valves import hf as _hf
+    from .ports import port_force
+
+    pr = valve.supply.pr
+    args = _hf.hf_args(valve.geometry, valve.fluid)
+
+    def f(xs):
+        p1, p2, flag = _hf.static_solve(xs, 0.0, pr + psr, pr, args)
+        return port_force(jack, p1, p2, int(flag))
+    return f
+
+
+def valve_coefficients(model, valve, op):
+    """Kq, Kc, Kpsr of the load flow from the edge law's partials
+    (:func:`~servovalve.valves.hf.port_partials`)."""
+    from ..valves.hf import port_partials
+    from .ports import coefficients
+
+    pr = valve.supply.pr
+    d = port_partials(op.xs, op.p1, op.p2, pr + op.psr, pr, valve.geometry, valve.fluid)
+    return (*coefficients(d), f"analytic ({model.name} four-edge law; static port pressures "
+            "from the library's static solver)", d)
+
+
+def blocked_leakage(model, valve, xs, psr: float):
+    """(Q_S1 + Q_S2 [m^3/s], P12 [Pa], flag) with the ports blocked (static solution)."""
+    import numpy as np
+
+    from .ports import leakage
+
+    p1, p2, flag = _static_ports(model, valve, xs, 0.0, float(psr))
+    qs = leakage(model, valve, xs, psr, p1, p2)
+    return qs, np.asarray(p1 - p2, dtype=float), np.asarray(flag, dtype=np.int8)

@@ -36,8 +36,13 @@ Chamber volumes are taken at the start of the step.
 
 from __future__ import annotations
 
+import math
+
+from numba import literally
+
 from .._jit import njit
 from ..bench.layout import prm
+from . import dispatch as _D
 
 
 @njit(cache=True, inline="always")
@@ -214,3 +219,200 @@ def finish(c, aux, v, xj, z):
     v1b = (prm(c, "v0") + prm(c, "a1") * (xj * prm(c, "varcap"))) * (1.0 / prm(c, "beta"))
     qj = ((p1 - z[0]) * v1b - (vv1 - z[2])) * idt + prm(c, "a1") * v + clk * (p1 - p2)
     return (p1, p2, vv1, vv2), p1 - p2, p1, p2, qj, 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks shared by the formulations with port pressures (see servovalve.formulations)
+# --------------------------------------------------------------------------------------------
+
+LINEAR_OUTPUTS: tuple[str, ...] = ("p1", "p2")
+PROGPY_SLOTS: tuple[tuple[str, str], ...] = (("p1", "z0"), ("p2", "z1"), ("void1", "z2"),
+                                             ("void2", "z3"))
+PROGPY_OUTPUTS: tuple[str, ...] = ("p12", "p1", "p2")
+#: valve FMU connectors of a valve with four metering edges: port pressures in, flows out, and
+#: the return pressure (its supply is pr + psr)
+VALVE_FMU_INPUTS = (("p1", "Pa", "chamber-1 (port A) pressure (gauge)", None, None),
+                    ("p2", "Pa", "chamber-2 (port B) pressure (gauge)", None, None),
+                    "psr", ("pr", "Pa", "return pressure (gauge)", -1e5, 1e8))
+VALVE_FMU_OUTPUTS = (("q1", "m^3/s", "flow from the valve into chamber 1", None, None),
+                     ("q2", "m^3/s", "flow from the valve into chamber 2", None, None))
+
+
+def port_force(jack, p1: float, p2: float, flag: int):
+    """(A1·P1 − A2·P2 [N], P1, P2, flag) of a static port solution."""
+    return jack.a1 * p1 - jack.a2 * p2, p1, p2, flag
+
+
+def operating_p12(model, valve, jack, xs: float, psr: float, point) -> float:
+    """P12 = P1 − P2 of the static port solution."""
+    return point[1] - point[2]
+
+
+def coefficients(d: dict[str, float]) -> tuple[float, float, float]:
+    """(Kq, Kc, Kpsr) of the load flow QL = (Q1 − Q2)/2 − CLk·P12 with P1 = Pm + P12/2,
+    P2 = Pm − P12/2, from the port partials ``d`` (keys dq1_dxs, dq1_dp1, dq1_dps, dq2_dxs,
+    dq2_dp2, dq2_dps, clk)."""
+    kq = 0.5 * (d["dq1_dxs"] - d["dq2_dxs"])
+    kc = -0.25 * (d["dq1_dp1"] + d["dq2_dp2"]) + d["clk"]
+    kpsr = 0.5 * (d["dq1_dps"] - d["dq2_dps"])
+    return kq, kc, kpsr
+
+
+def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
+    """V1/β·dP1/dt = Q1 − A1·DXJ − CLk·P12, V2/β·dP2/dt = Q2 + A2·DXJ + CLk·P12 with the port
+    partials of ``vc.ports``; outputs p12, qj (the valve's flow out of port 1), p1, p2."""
+    j, fl = scenario.jack, valve.fluid
+    p = vc.ports
+    x = op.xj if scenario.numerics.variable_capacity else 0.0
+    v1, v2 = j.v0 + j.a1 * x, j.v0 - j.a2 * x
+    k1, k2, lk = fl.beta / v1, fl.beta / v2, p["clk"]
+    a[4, 4] = -cv / j.mass
+    a[4, 5], a[4, 6] = j.a1 / j.mass, -j.a2 / j.mass
+    a[5, 2], a[5, 4] = k1 * p["dq1_dxs"], -k1 * j.a1
+    a[5, 5], a[5, 6] = k1 * (p["dq1_dp1"] - lk), k1 * lk
+    b[5, 2] = k1 * p["dq1_dps"]
+    a[6, 2], a[6, 4] = k2 * p["dq2_dxs"], k2 * j.a2
+    a[6, 5], a[6, 6] = k2 * lk, k2 * (p["dq2_dp2"] - lk)
+    b[6, 2] = k2 * p["dq2_dps"]
+    c[3, 5], c[3, 6] = 1.0, -1.0
+    # the bench's QJ signal is the valve's flow out of port 1, Q_S1 − Q_1R
+    c[4, 2], c[4, 5], d[4, 2] = p["dq1_dxs"], p["dq1_dp1"], p["dq1_dps"]
+    c[5, 5] = c[6, 6] = 1.0
+
+
+def no_load_kq(model, scenario, valve, psr: float) -> float:
+    """Turbulent orifice flow gain of the HF geometry, Cd·w·sqrt(PSR/ρ) [m^2/s]."""
+    import math
+
+    sc = scenario
+    return sc.hf.cd * sc.hf.w * math.sqrt(psr / sc.fluid.rho)
+
+
+def rig_caveat(model) -> str | None:
+    """The orifice laws need no caveat."""
+    return None
+
+
+# ---- the rig with an imposed P12, and the internal leakage (compiled) ------------------------
+# ``kind`` is the formulation's kernel code, a compile-time literal: the edge law is its
+# ``edge_flows`` hook (servovalve.formulations.dispatch.edge_flows)
+
+_ROOT_RTOL = 1e-12  # port balance: residual relative to the flows it balances [-]
+_ROOT_MAXIT = 200
+
+
+@njit(cache=True)
+def _edge_flow_kernel(kind, xs, p12, ps, pr, a, clk, p_cav, qj, p1o, flag):  # pragma: no cover
+    literally(kind)
+    for j in range(xs.size):
+        x, d = xs[j], p12[j]
+        span = abs(ps - pr) + abs(d) + 1.0
+        lo = min(pr, pr + d) - span
+        hi = max(ps, ps + d) + span
+        # f(p1) = port 1 net inflow + port 2 net inflow, strictly decreasing in p1
+        a1, b1, c1, e1 = _D.edge_flows(kind, x, lo, lo - d, ps, pr, a)
+        flo = a1 - b1 + c1 - e1
+        a1, b1, c1, e1 = _D.edge_flows(kind, x, hi, hi - d, ps, pr, a)
+        fhi = a1 - b1 + c1 - e1
+        it = 0
+        while flo < 0.0 and it < 60:
+            lo -= span
+            span *= 2.0
+            a1, b1, c1, e1 = _D.edge_flows(kind, x, lo, lo - d, ps, pr, a)
+            flo = a1 - b1 + c1 - e1
+            it += 1
+        it = 0
+        while fhi > 0.0 and it < 60:
+            hi += span
+            span *= 2.0
+            a1, b1, c1, e1 = _D.edge_flows(kind, x, hi, hi - d, ps, pr, a)
+            fhi = a1 - b1 + c1 - e1
+            it += 1
+        ok = False
+        side = 0
+        p = 0.5 * (lo + hi)
+        for _ in range(_ROOT_MAXIT):
+            if flo == fhi:
+                p = 0.5 * (lo + hi)
+            else:
+                p = hi - fhi * (hi - lo) / (fhi - flo)
+                if not (lo < p < hi):
+                    p = 0.5 * (lo + hi)
+            a1, b1, c1, e1 = _D.edge_flows(kind, x, p, p - d, ps, pr, a)
+            f = a1 - b1 + c1 - e1
+            scale = abs(a1) + abs(b1) + abs(c1) + abs(e1) + 1e-300
+            if abs(f) <= _ROOT_RTOL * scale or hi - lo <= 4e-16 * (abs(ps) + abs(pr) + abs(p)):
+                ok = True
+                break
+            if f > 0.0:
+                lo, flo = p, f
+                if side == 1:
+                    fhi *= 0.5  # Illinois: keep the stale end from stalling the secant
+                side = 1
+            else:
+                hi, fhi = p, f
+                if side == -1:
+                    flo *= 0.5
+                side = -1
+        a1, b1, c1, e1 = _D.edge_flows(kind, x, p, p - d, ps, pr, a)
+        qj[j] = a1 - b1 - clk * d
+        p1o[j] = p
+        if not ok or not math.isfinite(qj[j]):
+            flag[j] = 2
+        elif p <= p_cav or p - d <= p_cav:
+            flag[j] = 1
+        else:
+            flag[j] = 0
+
+
+@njit(cache=True)
+def _leak_kernel(kind, xs, p1, p2, ps, pr, a, qs):  # pragma: no cover - compiled
+    literally(kind)
+    for j in range(xs.size):
+        q_s1, q_1r, q_s2, q_2r = _D.edge_flows(kind, xs[j], p1[j], p2[j], ps, pr, a)
+        qs[j] = q_s1 + q_s2
+
+
+def flow_at_p12(model, valve, xs, p12, psr: float):
+    """With P2 = P1 − P12 the flow out of port 1 must return into port 2,
+    Q_S1 − Q_1R + Q_S2 − Q_2R = 0: every term falls as P1 rises, so it has one root, found by a
+    bracketed Illinois (regula-falsi) iteration to 1e-12 of the flows it balances; then
+    QJ = Q_S1 − Q_1R − CLk·P12 (the formulation's ``edge_flows`` and ``edge_args`` hooks)."""
+    import numpy as np
+
+    hooks = model.strategy.hooks
+    a, clk = hooks.edge_args(valve)
+    qj = np.empty(xs.size)
+    p1o = np.empty(xs.size)
+    flag = np.zeros(xs.size, dtype=np.int8)
+    pr = float(valve.supply.pr)
+    _edge_flow_kernel(model.strategy.kind, xs, p12, pr + float(psr), pr, a, clk,
+                      float(valve.fluid.p_cav), qj, p1o, flag)
+    return qj, flag
+
+
+def leakage(model, valve, xs, psr: float, p1, p2):
+    """Supply flow Q_S1 + Q_S2 [m^3/s] at the port pressures ``p1``, ``p2`` [Pa]."""
+    import numpy as np
+
+    a, _clk = model.strategy.hooks.edge_args(valve)
+    pr = float(valve.supply.pr)
+    qs = np.empty(xs.size)
+    _leak_kernel(model.strategy.kind, xs, np.ascontiguousarray(p1, dtype=float),
+                 np.ascontiguousarray(p2, dtype=float), pr + float(psr), pr, a, qs)
+    return qs
+
+
+def edge_fmu_law(model, valve):
+    """(xs, inputs p1, p2, psr, pr) -> flows into the ports q1, q2 [m^3/s] of a valve with four
+    metering edges, the cross-port leak 1 -> 2 included."""
+    hooks = model.strategy.hooks
+    a, clk = hooks.edge_args(valve)
+    edges = hooks.edge_flows
+
+    def law(xs, u):
+        p1, p2, pr = u["p1"], u["p2"], u["pr"]
+        q_s1, q_1r, q_s2, q_2r = edges(xs, p1, p2, u["psr"] + pr, pr, a)
+        q_l = clk * (p1 - p2)
+        return {"q1": q_s1 - q_1r - q_l, "q2": q_s2 - q_2r + q_l}
+    return law

@@ -16,9 +16,11 @@ own: the formulation slots are unused.
 
 from __future__ import annotations
 
+import math
+
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.simplified import clip_pressure, pressure_terms
+from ..valves.simplified import clip_pressure, pressure_affine, pressure_terms
 
 KIND = 0
 STATES: tuple[str, ...] = ()
@@ -48,3 +50,165 @@ def finish(c, aux, v, xs, psr, xj, z, zi):
 def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     """No state of its own."""
     return {}
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks of the features (see servovalve.formulations); Python, numpy
+# --------------------------------------------------------------------------------------------
+
+#: features this formulation refuses, with the reason
+REFUSALS = {
+    "leakage": ("model {model} has no supply-to-return path: its leak CLk·P12 runs between the "
+                "control ports and vanishes at null, so it has no internal-leakage curve; the "
+                "models with four metering edges have one"),
+    "p12_sweep": ("model {model} is a pressure-formulation model: sweep qj, not p12 (only "
+                  "flow-formulation models take P12 as input)"),
+}
+LINEAR_OUTPUTS: tuple[str, ...] = ()
+#: no state: the estimator carries none of this formulation's slots
+PROGPY_SLOTS: tuple[tuple[str, str], ...] = ()
+PROGPY_OUTPUTS: tuple[str, ...] = ()
+VALVE_FMU_INPUTS = (("qj", "m^3/s", "flow delivered to the jack (chamber-1 side)", None, None),
+                    "psr")
+VALVE_FMU_OUTPUTS = (("p12", "Pa", "steady load pressure P1 - P2", None, None),)
+
+
+def steady_p12(model, valve, xs, qj, psr):
+    """Steady P12 [Pa] of the model's pressure law over broadcast arrays, flags 0."""
+    import numpy as np
+
+    from ..valves.simplified import pressure_p12_ufunc
+
+    p12 = pressure_p12_ufunc(model.code, xs, qj, psr, *valve.gains.kernel_args())
+    return p12, np.zeros(np.shape(p12), dtype=np.int8)
+
+
+def zero_flow_force(model, valve, jack, psr: float):
+    """xs -> (AJ·P12(xs, QJ = 0) [N], NaN, NaN, 0)."""
+    import math
+
+    from ..valves.simplified import pressure_p12
+
+    g = valve.gains.kernel_args()
+
+    def f(xs):
+        return jack.area * pressure_p12(model.code, xs, 0.0, psr, *g), math.nan, math.nan, 0
+    return f
+
+
+def partials(model, valve, xs: float, qj: float, psr: float):
+    """(∂P12/∂xS, ∂P12/∂QJ, ∂P12/∂PSR) of the model's law
+    (:func:`~servovalve.valves.simplified.pressure_partials`); raises where the law is
+    saturated (P12 does not depend on QJ there)."""
+    from ..params import ParameterError
+    from ..valves.simplified import pressure_partials
+
+    fx, fq, fp, p_free, psat = pressure_partials(model.code, xs, qj, psr,
+                                                 *valve.gains.kernel_args())
+    if abs(p_free) >= psat:
+        raise ParameterError(
+            f"model {model.name} is saturated at the operating point (|P12| = {psat:g} Pa at "
+            f"xS = {xs:g} m, QJ = {qj:g} m^3/s, PSR = {psr:g} Pa): its pressure does not depend "
+            "on the flow there, so it has no small-signal flow response")
+    return fx, fq, fp
+
+
+def operating_p12(model, valve, jack, xs: float, psr: float, point) -> float:
+    """P12 = F/AJ; a saturated law holds its pressure at any flow: refused (no flow response)."""
+    partials(model, valve, xs, 0.0, psr)
+    return point[0] / jack.area
+
+
+def valve_coefficients(model, valve, op):
+    """Kq, Kc, Kpsr of the pressure law solved for QJ."""
+    fx, fq, fp = partials(model, valve, op.xs, 0.0, op.psr)
+    return (-fx / fq, -1.0 / fq, -fp / fq,
+            "analytic (closed-form pressure law P12 = f(xS, QJ, PSR), solved for QJ)", {})
+
+
+def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
+    """δP12 = fx·δxS + fq·AJ·δv + fp·δPSR acts on the jack (fq < 0: the counter-reaction)."""
+    j = scenario.jack
+    fx, fq, fp = partials(model, valve, op.xs, 0.0, op.psr)
+    aj = j.area
+    a[4, 2] = aj * fx / j.mass
+    a[4, 4] = (aj * aj * fq - cv) / j.mass
+    b[4, 2] = aj * fp / j.mass
+    c[3, 2], c[3, 4], d[3, 2] = fx, fq * aj, fp
+    c[4, 4] = aj
+
+
+def no_load_kq(model, scenario, valve, psr: float) -> float:
+    """No-load flow per spool opening just off null (inside every law's linear range) [m^2/s]."""
+    from ..valves.simplified import pressure_terms
+
+    g = (valve or scenario.valve()).gains  # valve None: the scenario's
+    xs = 1e-3 * g.xss
+    na, nb, _d, _ps = pressure_terms(model.code, xs, psr, *g.kernel_args())
+    return na / nb / xs
+
+
+def guard_pressure(model, scenario, valve, v_abs: float, xs_stop: float) -> float:
+    """The largest pressure the law can give: twice max |alpha| over the spool stroke at the
+    highest supply, plus beta·AJ·v_abs (its flow counter-reaction at the guard's speed) [Pa]."""
+    from ..valves.simplified import pressure_affine
+
+    g = valve.gains.kernel_args()
+    psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
+    al, be, _ps = pressure_affine(model.code, xs_stop, psr, *g)
+    _al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
+    return 2.0 * abs(al) + 2.0 * max(be, be0) * scenario.jack.area * v_abs
+
+
+@njit(cache=True)
+def _flow_kernel(code, xs, p12, psr, gp, gq, xss, clk, pvap, qj, flag):  # pragma: no cover
+    for j in range(xs.size):
+        al, r, psat = pressure_affine(code, xs[j], psr[j], gp, gq, xss, clk, pvap)
+        if abs(p12[j]) < psat:
+            qj[j] = (al - p12[j]) / r
+            flag[j] = 0
+        else:
+            qj[j] = math.nan
+            flag[j] = 3
+
+
+def flow_at_p12(model, valve, xs, p12, psr: float):
+    """QJ = (alpha − P12)/beta where |P12| < Psat; at or beyond the saturation the flow is not
+    determined by P12: NaN, flag 3."""
+    import numpy as np
+
+    qj = np.empty(xs.size)
+    flag = np.zeros(xs.size, dtype=np.int8)
+    _flow_kernel(model.code, xs, p12, np.full(xs.size, float(psr)), *valve.gains.kernel_args(),
+                 qj, flag)
+    return qj, flag
+
+
+def rig_caveat(model) -> str | None:
+    """The flow of these laws does not follow an orifice's square root."""
+    from ..valves.simplified import LINEAR
+
+    if model.code == LINEAR:
+        return ("the linear model's flow does not depend on the supply or the load drop as an "
+                "orifice's does (QJ = GQ·xS − P12/GPQ)")
+    return ("this model's flow scales linearly with the valve drop (not as its square root), so "
+            "its rated flow at the rated drop is not an orifice's")
+
+
+def gain_fit_law(model):
+    """P12 evaluator f(xs, qj, psr, gp, gq, xss, clk, pvap) of the model's law."""
+    from ..valves import simplified as _s
+
+    code = model.code
+
+    def f(xs, qj, psr, gp, gq, xss, clk, pvap):
+        return _s.pressure_p12_ufunc(code, xs, qj, psr, gp, gq, xss, clk, pvap)
+    return f
+
+
+def valve_fmu_law(model, valve):
+    """(xs, inputs) -> {"p12": steady P12 at the delivered flow qj}."""
+    def law(xs, u):
+        p12, _flag = steady_p12(model, valve, xs, u["qj"], u["psr"])
+        return {"p12": float(p12)}
+    return law

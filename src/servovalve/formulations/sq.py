@@ -38,6 +38,7 @@ import numpy as np
 
 from .._jit import njit
 from ..bench.layout import prm
+from . import flow as _flow
 from . import ports as _ports
 
 KIND = 4
@@ -49,6 +50,14 @@ SATURATES = False
 #: Δp0 / PSR_nom: the rounding of the orifice law at zero pressure drop [-]; 20 Pa at 20 MPa,
 #: the drop below which HF's wide-open edge is laminar (docs/theory.md §5.9)
 DP0_REL = 1e-6
+
+
+def orifice_constants(valve) -> tuple[float, float, float]:
+    """The orifice constants of SQ, written once: K = GQ·sqrt(2/PSR_nom) [m^2/(s Pa^0.5)],
+    Δp0 = DP0_REL·PSR_nom [Pa] and sqrt(Δp0) [Pa^0.5]."""
+    psr_nom = valve.supply.psr_nom
+    dp0 = DP0_REL * psr_nom
+    return valve.gains.gq * math.sqrt(2.0 / psr_nom), dp0, math.sqrt(dp0)
 
 
 @njit(cache=True, inline="always")
@@ -164,8 +173,7 @@ def static_ports(xs, qj, psr, valve):
     ``qj`` [m^3/s] and supply ``psr`` [Pa] (broadcast arrays), with the cross-port leak, not yet
     clipped at the floor."""
     g, sup = valve.gains, valve.supply
-    k = g.gq * math.sqrt(2.0 / sup.psr_nom)
-    dp0 = DP0_REL * sup.psr_nom
+    k, dp0, _s0 = orifice_constants(valve)
     xs, qj, psr = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xs, qj, psr)))
     hp, hm = openings_np(xs, g.xss)
     pr = sup.pr
@@ -197,7 +205,7 @@ def openings_np(xs, xss):
     return 0.5 * (s + xs), 0.5 * (s - xs)
 
 
-def steady_p12(valve, xs, qj, psr):
+def steady_p12(model, valve, xs, qj, psr):
     """Steady P12 [Pa] and flags (0 ok, 1 a port at the cavitation floor, clipped there)."""
     p1, p2 = static_ports(xs, qj, psr, valve)
     pc = valve.fluid.p_cav
@@ -209,3 +217,100 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     """Port pressures at rest: the static solution at zero flow."""
     p1, p2 = static_ports(xs0, 0.0, psr0, valve)
     return {"p1": float(p1), "p2": float(p2)}
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks of the features (see servovalve.formulations); Python, numpy
+# --------------------------------------------------------------------------------------------
+
+# delegated to the implementations shared by the formulations with port pressures
+guard_pressure = _flow.guard_pressure  # the water hammer of every compressible model
+LINEAR_OUTPUTS = _ports.LINEAR_OUTPUTS
+PROGPY_OUTPUTS = _ports.PROGPY_OUTPUTS
+PROGPY_SLOTS = _ports.PROGPY_SLOTS
+VALVE_FMU_INPUTS = _ports.VALVE_FMU_INPUTS
+VALVE_FMU_OUTPUTS = _ports.VALVE_FMU_OUTPUTS
+flow_at_p12 = _ports.flow_at_p12
+linear_rows = _ports.linear_rows
+no_load_kq = _ports.no_load_kq
+operating_p12 = _ports.operating_p12
+rig_caveat = _ports.rig_caveat
+valve_fmu_law = _ports.edge_fmu_law
+
+REFUSALS = {
+    "fit": ("model {model} (sq formulation) has no gains to fit to the HF map: fit a "
+            "pressure-formulation model or C5q"),
+    "p12_sweep": ("model {model} is a sq-formulation model: sweep qj, not p12 (only "
+                  "flow-formulation models take P12 as input)"),
+}
+
+
+@njit(cache=True, inline="always")
+def edge_flows(xs, p1, p2, ps, pr, a):
+    """Edge flows (S1, 1R, S2, 2R) [m^3/s] of the SQ orifices, ``a`` = (K, xSS, Δp0)
+    (:func:`edge_args`)."""
+    k, xss, dp0 = a[0], a[1], a[2]
+    hp, hm = openings(xs, xss)
+    sd = math.sqrt(dp0)
+    return (k * hp * orifice_phi(ps - p1, dp0, sd), k * hm * orifice_phi(p1 - pr, dp0, sd),
+            k * hm * orifice_phi(ps - p2, dp0, sd), k * hp * orifice_phi(p2 - pr, dp0, sd))
+
+
+def edge_args(valve):
+    """((K, xSS, Δp0) for :func:`edge_flows`, cross-port leak CLk [m^3/(s Pa)])."""
+    k, dp0, _s0 = orifice_constants(valve)
+    return np.array([k, valve.gains.xss, dp0]), float(valve.gains.clk)
+
+
+def orifice_dphi(dp: float, dp0: float) -> float:
+    """dφ/dΔp = 1/(2·sqrt(|Δp| + Δp0)) [Pa^-0.5] of :func:`orifice_phi`."""
+    return 0.5 / math.sqrt(abs(dp) + dp0)
+
+
+def port_partials(xs: float, p1: float, p2: float, ps: float, pr: float, valve
+                  ) -> dict[str, float]:
+    """Partials of the net flows into the ports of :func:`port_terms` (SI): their
+    conductances −∂f_i/∂P_i = n_i/s_i are :func:`port_terms`' own; ∂/∂xS from the openings'
+    slopes dh±/dxS = (xS/s ± 1)/2; ∂/∂PS from :func:`orifice_dphi`; and ``clk``."""
+    k, dp0, s0 = orifice_constants(valve)
+    xss = valve.gains.xss
+    _f1, n1, s1, _f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, xss)
+    hp, hm = openings(xs, xss)
+    so = opening_root(xs, xss)
+    dhp, dhm = 0.5 * (xs / so + 1.0), 0.5 * (xs / so - 1.0)
+    f_s1, f_1r = orifice_phi(ps - p1, dp0, s0), orifice_phi(p1 - pr, dp0, s0)
+    f_s2, f_2r = orifice_phi(ps - p2, dp0, s0), orifice_phi(p2 - pr, dp0, s0)
+    return {"dq1_dxs": k * (f_s1 * dhp - f_1r * dhm), "dq1_dp1": -n1 / s1,
+            "dq1_dps": k * hp * orifice_dphi(ps - p1, dp0),
+            "dq2_dxs": k * (f_s2 * dhm - f_2r * dhp), "dq2_dp2": -n2 / s2,
+            "dq2_dps": k * hm * orifice_dphi(ps - p2, dp0), "clk": valve.gains.clk}
+
+
+def zero_flow_force(model, valve, jack, psr: float):
+    """xs -> (A1·P1 − A2·P2 [N], P1, P2, flag 1 if a port is below the cavitation floor)."""
+    from .ports import port_force
+
+    def f(xs):
+        p1, p2 = static_ports(xs, 0.0, psr, valve)
+        p1, p2 = float(p1), float(p2)
+        return port_force(jack, p1, p2, int(min(p1, p2) < valve.fluid.p_cav))
+    return f
+
+
+def valve_coefficients(model, valve, op):
+    """Kq, Kc, Kpsr of the load flow from :func:`port_partials`."""
+    from .ports import coefficients
+
+    pr = valve.supply.pr
+    d = port_partials(op.xs, op.p1, op.p2, pr + op.psr, pr, valve)
+    return (*coefficients(d), f"analytic ({model.name} square-root orifice law; static port "
+            "pressures from the library's static solver)", d)
+
+
+def blocked_leakage(model, valve, xs, psr: float):
+    """(Q_S1 + Q_S2 [m^3/s], P12 [Pa], flag 0) with the ports blocked (static solution)."""
+    from .ports import leakage
+
+    p1, p2 = static_ports(xs, 0.0, float(psr), valve)
+    qs = leakage(model, valve, xs, psr, p1, p2)
+    return qs, np.asarray(p1 - p2, dtype=float), np.zeros(xs.size, dtype=np.int8)

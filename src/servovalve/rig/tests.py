@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import EHSV, ParameterError
-from ..valves.registry import PRESSURE, Valve, ValveModel
+from ..valves.registry import Valve, ValveModel
 from . import engine as E
 from . import metrics as M
 
@@ -556,11 +556,17 @@ def _flag_note(out: TestOutcome, flag) -> None:
             out.notes.append(note)
 
 
+def _edge_models() -> str:
+    from ..valves.registry import MODELS
+
+    return ", ".join(m.name for m in MODELS.values() if E.has_edges(m))
+
+
 E_NOT_APPLICABLE = {
     "leakage": lambda m: (
         f"the internal-leakage test does not apply to model {m.name}: it has no "
         "supply-to-return path (its leak CLk·P12 runs between the control ports and vanishes at "
-        "null); the models with four metering edges, HF and SQ, have one"),
+        f"null); the models with four metering edges, {_edge_models()}, have one"),
 }
 
 #: test name -> procedure, in the order of a full rig.
@@ -586,12 +592,7 @@ def applicability(test: str, model: ValveModel) -> str | None:
 def caveat(test: str, model: ValveModel) -> str | None:
     """What a test on this model measures that differs from a physical valve (for the report)."""
     if test in ("no_load", "threshold", "load", "frequency", "step"):
-        if model.name == "linear":
-            return ("the linear model's flow does not depend on the supply or the load drop "
-                    "as an orifice's does (QJ = GQ·xS − P12/GPQ)")
-        if model.formulation in (PRESSURE, "flow"):
-            return ("this model's flow scales linearly with the valve drop (not as its square "
-                    "root), so its rated flow at the rated drop is not an orifice's")
+        return model.strategy.hooks.rig_caveat(model)
     return None
 
 

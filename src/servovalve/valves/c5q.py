@@ -26,6 +26,8 @@ equivalently τ dP12/dt + P12 = P12_C5(xS, QJ = AJ DXJ) with τ = C_h/K_c — th
 
 from __future__ import annotations
 
+import math
+
 from .._jit import njit, vectorize
 from .simplified import fmax
 
@@ -85,6 +87,17 @@ def c5q_steady_p12(xs, qj, psr, gp, gq, xss, clk, pvap):
     """Steady-state P12 of C5q [Pa] at delivered flow ``qj`` [m^3/s]: (P*·xS − g·QJ)/K."""
     pstar, k, g = c5q_terms(xs, psr, gp, gq, xss, clk, pvap)
     return (pstar * xs - g * qj) / k
+
+
+def c5q_partials(xs, p12, psr, gp, gq, xss, clk, pvap):
+    """Partials of :func:`c5q_flow`, written beside it: (∂QJ/∂xS [m^2/s],
+    −∂QJ/∂P12 [m^3/(s Pa)], ∂QJ/∂PSR [m^3/(s Pa)]) (dm/dxS = sgn(xS) beyond the null band,
+    0 inside; ∂P*/∂PSR = 1 above Pvap, 0 below)."""
+    g = gp / gq * xss
+    pst = max(psr, pvap)
+    dm = math.copysign(1.0, xs) if abs(xs) > xss else 0.0
+    k = max(abs(xs), xss) + clk * g
+    return (pst - p12 * dm) / g, k / g, (xs if psr > pvap else 0.0) / g
 
 
 @njit(cache=True)

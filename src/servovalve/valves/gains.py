@@ -26,10 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import Bounds, Fluid, HFGeometry, ParameterError, SimplifiedGains, Supply
-from . import c5q as _c5q
 from . import hf as _hf
-from . import simplified as _s
-from .registry import FLOW, HF, get_model
+from .registry import get_model
 
 __all__ = ["analytic_gains", "GainFit", "fit_gains", "fit_gains_to_data", "default_fit_grid",
            "derive_gains", "needs_gains"]
@@ -66,7 +64,7 @@ def _valve_text(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> str:
 
 def needs_gains(model) -> bool:
     """Whether ``model`` (name or :class:`ValveModel`) uses simplified gains (all but HF)."""
-    return get_model(model).formulation != HF
+    return get_model(model).strategy.needs_gains
 
 
 def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
@@ -222,20 +220,10 @@ def _axis(values, name: str, unit: str) -> np.ndarray:
 def _model_kernel(model: str):
     """P12 evaluator ``f(xs, qj, psr, gp, gq, xss, clk, pvap)`` of a simplified model."""
     m = get_model(model)
-    if m.formulation == HF:
-        raise ParameterError(f"model {m.name!r} is the HF reference itself; fit a simplified "
-                             "model (e.g. 'C5')")
-    if m.formulation == FLOW:
-        return m, _c5q.c5q_steady_p12_ufunc
-    if m.formulation != "pressure":
-        raise ParameterError(f"model {m.name!r} ({m.formulation} formulation) has no gains to "
-                             "fit to the HF map: fit a pressure-formulation model or C5q")
-    code = m.code
-
-    def f(xs, qj, psr, gp, gq, xss, clk, pvap):
-        return _s.pressure_p12_ufunc(code, xs, qj, psr, gp, gq, xss, clk, pvap)
-
-    return m, f
+    why = m.refusal("fit")
+    if why:
+        raise ParameterError(why)
+    return m, m.strategy.hooks.gain_fit_law(m)
 
 
 def fit_gains_to_data(xs, qj, psr, p12_target, model: str = "C5", fit_clk: bool = False,

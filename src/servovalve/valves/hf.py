@@ -152,6 +152,49 @@ def _dp(q, rl, rt):
     return q * (rl + rt * abs(q))
 
 
+def edge_partials(h: float, dp: float, k_lam: float, k_t: float, k_l: float, c2: float):
+    """Edge flow q [m^3/s] and its partials ∂q/∂Δp [m^3/(s Pa)], ∂q/∂h [m^2/s], from the edge
+    law's own resistances (:func:`_edge_res`) and flow (:func:`_qg`); theory.md §5.2.
+
+    Δp = R_l·q + R_t·q·|q| gives ∂q/∂R_l = −q/s, ∂q/∂R_t = −q|q|/s and ∂q/∂Δp = 1/s with
+    s = sqrt(R_l² + 4·R_t·|Δp|). With u = max(h, 0)² + c_r², ∂R_l/∂h = −k_l·2h/u² (h > 0) or
+    −k_lam (h < 0) and ∂R_t/∂h = −k_t·2max(h, 0)/u². At h = 0 (a critical-centre edge at null)
+    the overlap term max(−h, 0) has a kink; the mean of the two one-sided slopes is used, which
+    is the exact slope of the port flow at a symmetric null (both one-sided slopes of the port
+    agree there, theory.md §5.4).
+    """
+    rl, rt = _edge_res(h, k_lam, k_t, k_l, c2)
+    q, g = _qg(dp, rl, rt)
+    hp = max(h, 0.0)
+    u = hp * hp + c2
+    du = 2.0 * hp
+    drt = -k_t * du / (u * u)
+    if h > 0.0:
+        drl = -k_l * du / (u * u)
+    elif h < 0.0:
+        drl = -k_lam
+    else:
+        drl = -0.5 * k_lam
+    return q, g, -(q * drl + q * abs(q) * drt) * g
+
+
+def port_partials(xs: float, p1: float, p2: float, ps: float, pr: float, geometry, fluid
+                  ) -> dict[str, float]:
+    """Partials of the net valve flows into the ports, Q1 = q_S1 − q_1R and Q2 = q_S2 − q_2R
+    (:func:`port_flows`), from :func:`edge_partials`: ∂Q1/∂xS, ∂Q1/∂P1, ∂Q1/∂PS, ∂Q2/∂xS,
+    ∂Q2/∂P2, ∂Q2/∂PS (SI) and the cross-port leak ``clk`` [m^3/(s Pa)]."""
+    g = geometry
+    k = _edge_consts(g.w, g.c_r, g.cd, fluid.rho, fluid.mu, fluid.re_cr)
+    _q, g_s1, h_s1 = edge_partials(xs - g.lap_s1, ps - p1, *k)
+    _q, g_1r, h_1r = edge_partials(-xs - g.lap_1r, p1 - pr, *k)
+    _q, g_s2, h_s2 = edge_partials(-xs - g.lap_s2, ps - p2, *k)
+    _q, g_2r, h_2r = edge_partials(xs - g.lap_2r, p2 - pr, *k)
+    # Q1 = q_S1(h = xS − o, PS − P1) − q_1R(h = −xS − o, P1 − PR); Q2 likewise
+    return {"dq1_dxs": h_s1 + h_1r, "dq1_dp1": -(g_s1 + g_1r), "dq1_dps": g_s1,
+            "dq2_dxs": -(h_s2 + h_2r), "dq2_dp2": -(g_s2 + g_2r), "dq2_dps": g_s2,
+            "clk": g.clk}
+
+
 @njit(cache=True, error_model="numpy")
 def edge_flow(h, dp, w, c_r, cd, rho, mu, re_cr):
     """Flow through one metering edge (default law: laminar and turbulent resistance in series).

@@ -154,6 +154,54 @@ def pressure_p12(code, xs, qj, psr, gp, gq, xss, clk, pvap):
     return clip_pressure(a - b * qj, s)
 
 
+def pressure_partials(code, xs, qj, psr, gp, gq, xss, clk, pvap):
+    """Partials of the pressure law of :func:`pressure_terms`, written beside it (theory.md §3.4).
+
+    With m = max(|xS|, xSS) (dm/dxS = sgn(xS) beyond the null band, 0 inside) and
+    P* = max(PSR, Pvap); valid where the law is not saturated (|P12| < psat).
+
+    Returns
+    -------
+    dp_dxs : float
+        ∂P12/∂xS [Pa/m].
+    dp_dqj : float
+        ∂P12/∂QJ [Pa s/m^3] (< 0: the counter-reaction).
+    dp_dpsr : float
+        ∂P12/∂PSR [-].
+    p_free : float
+        P12 before saturation [Pa].
+    psat : float
+        Saturation magnitude [Pa].
+
+    Raises
+    ------
+    ValueError
+        ``code`` is no pressure law's code.
+    """
+    if code not in (LINEAR, MODEL_A, C1, C2, C3, C5):
+        raise ValueError(f"no pressure law has code {code}")
+    gpq = gp / gq
+    na, nb, d, psat = pressure_terms(code, xs, psr, gp, gq, xss, clk, pvap)
+    p_free = (na - nb * qj) / d
+    mm = max(abs(xs), xss)
+    dm = math.copysign(1.0, xs) if abs(xs) > xss else 0.0
+    if code == LINEAR:
+        return gp, -gpq, 0.0, p_free, psat
+    if code == C5:
+        pst = max(psr, pvap)
+        dpst = 1.0 if psr > pvap else 0.0
+        dd = mm + gpq * clk * xss
+        nbv = gpq * xss * psr / pst
+        dnb = gpq * xss * (1.0 / pst - psr * dpst / (pst * pst))
+        return (psr - p_free * dm) / dd, -nbv / dd, (xs - qj * dnb) / dd, p_free, psat
+    if code == C3:
+        ee = mm + gpq * clk * xss
+        fx = (psr * mm + xs * psr * dm - gpq * xss * dm * qj) / (xss * ee) - p_free * dm / ee
+        return fx, -gpq * mm / ee, xs * mm / (xss * ee), p_free, psat
+    lk = 1.0 + gpq * clk  # A, C1, C2: u/L
+    return psr / (xss * lk), -gpq / lk, xs / (xss * lk), p_free, psat
+
+
 def _p12(code, xs, qj, psr, gp, gq, xss, clk, pvap):  # pragma: no cover - compiled
     """Broadcasting version of :func:`pressure_p12` (``pressure_p12_ufunc``)."""
     a, b, s = pressure_affine(code, xs, psr, gp, gq, xss, clk, pvap)
