@@ -14,6 +14,7 @@ from servovalve.bench import default_scenario, simulate
 from servovalve.faults import FAULTS, apply_faults, fault_names, get_fault
 from servovalve.params import ParameterError
 from servovalve.valves import model_names
+from servovalve.valves.registry import MODELS
 
 
 def _flat(sc):
@@ -72,9 +73,13 @@ def test_land_wear_needs_fitted_gains_for_simplified_models():
     assert g1.gp < g0.gp  # an under-lapped valve has a lower fitted null pressure gain
 
 
-@pytest.mark.parametrize("model", ["linear", "A", "C1", "C2", "C3", "C5"])
+@pytest.mark.parametrize("model", [m.name for m in MODELS.values() if not m.has_capacity])
 def test_bulk_modulus_drop_is_rejected_by_incompressible_models(model):
-    with pytest.raises(ParameterError, match=rf"air_entrainment.*model {model}.*C5q or HF"):
+    # the reason names the model and every model that has a bulk modulus
+    comp = ", ".join(m.name for m in MODELS.values() if m.has_capacity)
+    assert comp == "C5q, SQ, HF"
+    with pytest.raises(ParameterError, match=rf"air_entrainment.*model {model}.*use one of "
+                                             rf"{comp}"):
         apply_faults(default_scenario(), {"air_entrainment": 0.5}, model=model)
 
 

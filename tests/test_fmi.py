@@ -315,7 +315,8 @@ def fmus(tmp_path_factory):
             "c5_bench": ("C5", "bench", "spool"),
             "hf_valve": ("HF", "valve", "spool"), "c5q_valve": ("C5q", "valve", "spool"),
             "linear_valve": ("linear", "valve", "spool"), "c5_valve": ("C5", "valve", "spool"),
-            "c5q_valve_current": ("C5q", "valve", "current")}
+            "c5q_valve_current": ("C5q", "valve", "current"),
+            "sq_valve": ("SQ", "valve", "spool"), "sq_bench": ("SQ", "bench", "spool")}
     return {k: export_fmu(d / f"{k}.fmu", m, component=c, valve_input=vi)
             for k, (m, c, vi) in spec.items()}
 
@@ -419,6 +420,10 @@ def test_valve_interfaces(fmus):
     assert names("c5q_valve", "output") == {"q1", "q2"}
     assert names("linear_valve", "input") == {"xs", "qj", "psr"}
     assert names("linear_valve", "output") == {"p12"}
+    # SQ has port pressures like HF: the same connectors (its formulation's hooks)
+    assert names("sq_valve", "input") == {"xs", "p1", "p2", "psr", "pr"}
+    assert names("sq_valve", "output") == {"q1", "q2"}
+    assert {"p1", "p2"} <= names("sq_bench", "output")
     assert names("c5q_valve_current", "input") == {"current", "p1", "p2", "psr"}
     assert names("c5q_valve_current", "output") == {"xs", "q1", "q2"}
     # outputs of a steady law depend directly on the inputs; the spool (a state) on none
@@ -575,6 +580,54 @@ def test_valve_fmus_reproduce_the_steady_laws(fmus, tmp_path):
             if name == "linear":
                 assert p12 == pytest.approx(g.gp * pt["xs"] - g.gp / g.gq * pt["qj"],
                                             rel=1e-9, abs=1e-3)
+
+
+def test_sq_valve_fmu_is_valid_and_reproduces_its_orifice_law(tmp_path):
+    """The SQ valve FMU (a CLI export, as a user writes it): FMPy accepts it, and simulated it
+    gives the SQ orifices plus the cross-port leak, whose sign a non-zero CLk tests."""
+    import numpy as np
+    from fmpy.validation import validate_fmu
+
+    from servovalve.bench.run import run_valve
+    from servovalve.formulations import sq
+    from servovalve.valves import get_model
+
+    sc = default_scenario().updated(hf={"clk": 3e-12})
+    fmu = export_fmu(tmp_path / "sq.fmu", "SQ", sc, component="valve")
+    assert validate_fmu(str(fmu)) == []
+    v = run_valve(get_model("SQ"), sc)
+    assert v.gains.clk == pytest.approx(3e-12)
+    a, clk = sq.edge_args(v)
+    rng = np.random.default_rng(11)
+    pts = [{"xs": float(rng.uniform(-5e-4, 5e-4)), "p1": float(rng.uniform(0.0, 20e6)),
+            "p2": float(rng.uniform(0.0, 20e6)), "psr": float(rng.uniform(1e6, 25e6)),
+            "pr": float(rng.uniform(0.0, 5e5))} for _ in range(10)]
+    res = run_helper(tmp_path, task="valve_points", fmu=str(fmu), points=pts,
+                     outputs=["q1", "q2"])
+    assert res["free_step"] == "ok", res
+    for pt, (q1, q2) in zip(pts, res["rows"], strict=True):
+        qs1, q1r, qs2, q2r = sq.edge_flows(pt["xs"], pt["p1"], pt["p2"], pt["psr"] + pt["pr"],
+                                           pt["pr"], a)
+        ql = clk * (pt["p1"] - pt["p2"])  # 1 -> 2 inside the valve
+        assert abs(ql) > 1e-9 * (abs(qs1) + abs(q1r))  # the leak is seen
+        assert q1 == pytest.approx(qs1 - q1r - ql, rel=1e-12, abs=1e-18)
+        assert q2 == pytest.approx(qs2 - q2r + ql, rel=1e-12, abs=1e-18)
+
+
+def test_cli_sq_valve_fmu_has_outputs(tmp_path):
+    """``servovalve fmu --model SQ --component valve`` writes an FMU FMPy accepts, with outputs."""
+    from click.testing import CliRunner
+    from fmpy.validation import validate_fmu
+
+    from servovalve.cli import main
+
+    out = tmp_path / "x.fmu"
+    r = CliRunner().invoke(main, ["fmu", "--model", "SQ", "--component", "valve", "--out",
+                                  str(out)])
+    assert r.exit_code == 0, r.output
+    assert validate_fmu(str(out)) == []
+    outs = {n for n, v in _variables(_md(out)).items() if v.get("causality") == "output"}
+    assert outs == {"q1", "q2"}
 
 
 def test_valve_fmu_with_the_ehsv_inside_settles_at_the_static_gain(fmus, tmp_path):

@@ -126,7 +126,7 @@ def _tolerance(kind, c, psr):
     return lambda kind, c, psr: fn(c, psr)
 
 
-@overload(edge_flows, prefer_literal=True, inline="always")
+@overload(edge_flows, prefer_literal=True)
 def _edge_flows(kind, xs, p1, p2, ps, pr, a):
     mod = _entry(kind)[5]
     fn = getattr(mod, "edge_flows", None)

@@ -97,8 +97,9 @@ def flow_at_p12(model: ValveModel, xs, p12, psr: float, valve: Valve):
     """
     xs, p12 = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(p12, dtype=float))
     shape = xs.shape
-    xs1 = np.ascontiguousarray(xs, dtype=float).ravel()
-    p1 = np.ascontiguousarray(p12, dtype=float).ravel()
+    # owned copies: a broadcast view handed to a compiled hook warns (its writeable flag)
+    xs1 = np.array(xs, dtype=float).ravel()
+    p1 = np.array(p12, dtype=float).ravel()
     qj, flag = model.strategy.hooks.flow_at_p12(model, valve, xs1, p1, float(psr))
     return (np.asarray(qj, dtype=float).reshape(shape),
             np.asarray(flag, dtype=np.int8).reshape(shape))
