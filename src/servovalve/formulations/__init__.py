@@ -268,8 +268,19 @@ def register(formulation: Formulation) -> Formulation:
     ValueError
         Duplicate name or kernel code, or a hook missing.
     """
+    import sys
+
     _validate(formulation)
     FORMULATIONS[formulation.name] = formulation
+    kernel = sys.modules.get("servovalve.bench.kernel")
+    if kernel is not None:
+        # its entry points were made for the codes registered when it was imported: add ours
+        for _n, code, _fin, _cap in formulation.schemes:
+            for table, plays, make in (("RUN_CHUNK", 1, "_chunk_entry"),
+                                       ("RUN_CHUNK_PLAIN", 0, "_chunk_entry"),
+                                       ("RUN_LANES", 1, "_lanes_entry"),
+                                       ("RUN_LANES_PLAIN", 0, "_lanes_entry")):
+                getattr(kernel, table)[code] = getattr(kernel, make)(code, plays)
     return formulation
 
 
