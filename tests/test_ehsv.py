@@ -133,25 +133,35 @@ def test_zero_widths_reproduce_the_plain_exact_update_bit_for_bit():
 
 
 def test_fmu_ehsv_moves_the_spool_bit_for_bit_like_the_bench():
-    """The valve FMU's own EHSV loop (current input) and the bench's step give the same bits
-    at a held current (within the rated current, which the FMU saturates and the bare EHSV does
-    not), into a stop (gain 1.2: xS would reach 1.2 xSmax) and back."""
-    from servovalve.fmi._kernels import ehsv_advance
+    """The valve FMU's EHSV (current input) and the bench's step give the same bits at a held
+    current (within the rated current, which the FMU saturates and the bare EHSV does not),
+    into a stop (gain 1.2: xS would reach 1.2 xSmax) and back, and with a hysteresis and a
+    threshold (the FMU runs the bench's own step, its whole table)."""
+    from servovalve.fmi import _config
+    from servovalve.fmi import _runtime as rt
 
-    e = EHSV(xs_bias=1e-5, tm_gain=1.2)
-    phi, gam = ehsv_discrete(e, 1e-5)
-    st = np.zeros(3)
-    out = []
-    for c in (0.3, 1.0, -0.7):
-        for _ in range(40):
-            ehsv_advance(np.ascontiguousarray(phi), np.ascontiguousarray(gam),
-                         e.tm_gain / e.imax, e.xs_bias / e.xs_max, e.imax, e.xs_stop, st,
-                         c * e.imax, 5)
-            out.append(st[2])
-    cur = np.repeat(np.array([0.3, 1.0, -0.7]) * e.imax, 200)
-    xs, _ = spool_response(e, cur, 1e-5, state0=np.zeros(5))
-    assert xs.max() == e.xs_stop  # the stop was reached
-    assert np.array_equal(np.array(out), xs[4::5])
+    for extra in ({}, {"hysteresis": 4.0, "threshold": 1.0}):
+        sc = default_scenario().updated(ehsv={"xs_bias": 1e-5, "tm_gain": 1.2, **extra})
+        e = sc.ehsv
+        r = rt.make_runtime(_config("C5q", sc, "valve", "current", None))
+        r.set_input("current", 0.0)
+        r.initialize(0.0)
+        out, t = [], 0.0
+        for c in (0.3, 1.0, -0.7):
+            r.set_input("current", c * e.imax)
+            for _ in range(40):
+                r.step(t, 5 * e_dt(sc))
+                t += 5 * e_dt(sc)
+                out.append(r.spool())
+        cur = np.repeat(np.array([0.3, 1.0, -0.7]) * e.imax, 200)
+        xs, _ = spool_response(e, cur, e_dt(sc), state0=ehsv_rest_state(e, 0.0))
+        assert xs.max() == e.xs_stop  # the stop was reached
+        assert xs.min() < 0.0  # and the other side
+        assert np.array_equal(np.array(out), xs[4::5]), extra
+
+
+def e_dt(sc) -> float:
+    return sc.numerics.dt
 
 
 def test_bench_at_zero_widths_runs_the_plain_exact_update_bit_for_bit():

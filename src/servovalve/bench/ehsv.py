@@ -238,6 +238,21 @@ def _packed(e: EHSV, dt: float) -> np.ndarray:
     return p
 
 
+def ehsv_packed(e: EHSV, dt: float) -> np.ndarray:
+    """The EHSV's packed constants (layout ``PARAMS``) for :func:`spool_held`, step ``dt`` [s]."""
+    return _packed(e, float(dt))
+
+
+def spool_held(packed: np.ndarray, current: float, n: int, state: np.ndarray) -> float:
+    """Advance the EHSV ``n`` steps with the coil current held at ``current`` [A], by the bench's
+    own step (:func:`ehsv_step`: threshold, hysteresis, order, stops); ``state``
+    (:data:`EHSV_STATES`) is updated in place, ``packed`` from :func:`ehsv_packed`. One
+    compiled call whatever ``n``. Returns the spool position at the end [m]."""
+    out = np.empty(int(n))
+    _ehsv_run(packed, np.full(int(n), float(current)), state, out)
+    return float(out[-1])
+
+
 def ehsv_rest_state(e: EHSV, current: float) -> np.ndarray:
     """The EHSV at rest for a current held at ``current`` [A] (layout :data:`EHSV_STATES`):
     spool at its static position (clamped at its stops), plays centred on the current."""

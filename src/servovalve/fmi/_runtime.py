@@ -6,8 +6,9 @@ mixes :class:`SlaveMixin` into pythonfmu's ``Fmi2Slave``. At instantiation it re
 :class:`BenchRuntime` or a :class:`ValveRuntime`, which hold the physics; the mixin only maps
 FMI calls onto them. Every communication step is one call into compiled code: the bench's
 :meth:`servovalve.model.EHAModel.next_state` (the bench kernel advances all the solver steps of
-the communication step in one call), the EHSV loop :func:`._kernels.ehsv_advance`, the compiled
-valve laws. Python runs once per communication step, never per solver step.
+the communication step in one call), the bench's EHSV step
+(:func:`~servovalve.bench.ehsv.spool_held`), the compiled valve laws. Python runs once per
+communication step, never per solver step.
 """
 
 from __future__ import annotations
@@ -178,20 +179,11 @@ class ValveRuntime(_Runtime):
         # the formulation's valve law: (xs, inputs) -> its VALVE_FMU_OUTPUTS
         self.law = self.model.strategy.hooks.valve_fmu_law(self.model, valve)
         if self.valve_input == "current":
-            from ..bench.ehsv import ehsv_discrete
+            from ..bench.ehsv import EHSV_STATES, ehsv_packed
 
-            e = sc.ehsv
-            if e.hysteresis or e.threshold or e.order != 3.0:
-                # this FMU's EHSV loop is the plain 3rd-order chain (fmi/_kernels.py)
-                raise ParameterError(
-                    "the valve FMU with valve_input = current runs the plain 3rd-order EHSV: "
-                    f"ehsv.hysteresis = {e.hysteresis:g} %, ehsv.threshold = {e.threshold:g} %"
-                    f", ehsv.order = {e.order:g} are not supported there (set 0, 0, 3, or use "
-                    "the bench FMU)")
-            phi, gam = ehsv_discrete(e, self.dt)
-            self.ehsv_consts = (np.ascontiguousarray(phi), np.ascontiguousarray(gam),
-                                e.tm_gain / e.imax, e.xs_bias / e.xs_max, e.imax, e.xs_stop)
-            self.ehsv_state = np.zeros(3)
+            # the bench's EHSV step (bench.ehsv.spool_held), its whole table included
+            self.ehsv_packed = ehsv_packed(sc.ehsv, self.dt)
+            self.ehsv_state = np.zeros(len(EHSV_STATES))
         self.values = self._effective()
         self._out = None
 
@@ -200,6 +192,12 @@ class ValveRuntime(_Runtime):
 
     def on_input(self) -> None:
         self._out = None  # outputs follow the inputs at once (direct feedthrough)
+
+    def _current(self) -> float:
+        """The coil current [A]: the input saturated at ±ehsv.imax (the servo-amplifier's
+        limit; the EHSV step itself does not saturate)."""
+        imax = self.sc.ehsv.imax
+        return min(max(self.u["current"], -imax), imax)
 
     def spool(self) -> float:
         """Spool displacement [m]: the input, or the EHSV state."""
@@ -229,10 +227,9 @@ class ValveRuntime(_Runtime):
         if self.dirty:
             self.rebuild()
         if self.valve_input == "current":
-            _phi, _gam, k_tm, u_bias, imax, stop = self.ehsv_consts
-            i0 = min(max(self.u["current"], -imax), imax)
-            xs0 = self.sc.ehsv.xs_max * (k_tm * i0 + u_bias)
-            self.ehsv_state[:] = (0.0, 0.0, min(max(xs0, -stop), stop))
+            from ..bench.ehsv import ehsv_rest_state
+
+            self.ehsv_state[:] = ehsv_rest_state(self.sc.ehsv, self._current())
         self._out = None
         self.t = t0
 
@@ -243,13 +240,10 @@ class ValveRuntime(_Runtime):
             if state is not None:
                 self.ehsv_state[:] = state
         if self.valve_input == "current":
-            from ._kernels import ehsv_advance
+            from ..bench.ehsv import spool_held
 
             n = self.check_time(t, h)
-
-            phi, gam, k_tm, u_bias, imax, stop = self.ehsv_consts
-            ehsv_advance(phi, gam, k_tm, u_bias, imax, stop, self.ehsv_state,
-                         self.u["current"], n)
+            spool_held(self.ehsv_packed, self._current(), n, self.ehsv_state)
         else:  # a steady law has no state: any step will do
             if not (math.isfinite(h) and h > 0):
                 raise ParameterError(f"communication step {h!r} s must be > 0")
