@@ -23,9 +23,12 @@ from servovalve.linear import (
     valve_coefficients,
 )
 from servovalve.params import EHSV, ParameterError
-from servovalve.valves.registry import Valve, get_model
+from servovalve.valves.registry import MODELS, Valve, get_model
 
 SC = default_scenario()
+#: from the registry: a model added there is linearised and checked too
+PRESSURE_MODELS = [m.name for m in MODELS.values() if m.formulation == "pressure"]
+CAPACITY_MODELS = [m.name for m in MODELS.values() if m.has_capacity]
 
 
 def _valve(model):
@@ -72,7 +75,7 @@ def test_ehsv_minus_90_frequency_property(w_tm, zeta, ratio):
 # ---- valve coefficients: analytic against differences of the compiled laws -------------------
 
 
-@pytest.mark.parametrize("model", ["linear", "A", "C1", "C2", "C3", "C5"])
+@pytest.mark.parametrize("model", PRESSURE_MODELS)
 @pytest.mark.parametrize("fr", [0.0, 1500.0, -8000.0])
 def test_pressure_model_coefficients_against_differences(model, fr):
     from servovalve.valves.simplified import pressure_p12
@@ -187,7 +190,7 @@ def test_hf_null_pressure_gain_is_kq_over_kc():
 # ---- hydraulic natural frequency ------------------------------------------------------------
 
 
-@pytest.mark.parametrize("model", ["C5q", "HF", "SQ"])
+@pytest.mark.parametrize("model", CAPACITY_MODELS)
 @pytest.mark.parametrize("xj", [0.0, 0.02, -0.035])
 def test_hydraulic_natural_frequency(model, xj):
     j, beta = SC.jack, SC.fluid.beta

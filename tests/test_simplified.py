@@ -14,8 +14,10 @@ from hypothesis import strategies as st
 from servovalve.params import ParameterError, SimplifiedGains
 from servovalve.valves import Valve, get_model, model_names, parse_models
 from servovalve.valves import c5q as c5q_mod
+from servovalve.valves.registry import MODELS
 
-PRESSURE_MODELS = ("linear", "A", "C1", "C2", "C3", "C5")
+#: from the registry: a model added there is checked too
+PRESSURE_MODELS = tuple(m.name for m in MODELS.values() if m.formulation == "pressure")
 SETTINGS = settings(max_examples=40, deadline=None)
 N = 256  # points per hypothesis example
 
