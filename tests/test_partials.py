@@ -22,6 +22,12 @@ from servovalve.valves.registry import MODELS, Valve
 REL = 1e-5  # central differences of these smooth laws agree to ~1e-8; 1 % is far outside
 G = SimplifiedGains()
 ARGS = G.kernel_args()
+GPQ = G.gp / G.gq
+
+
+def _args(leak: float) -> tuple:
+    """Kernel gains with a cross-port leak CLk = leak·0.5/GPQ (GPQ·CLk up to 0.5)."""
+    return (G.gp, G.gq, G.xss, leak * 0.5 / GPQ, G.pvap)
 PRESSURE_MODELS = [m.name for m in MODELS.values() if m.formulation == "pressure"]
 
 
@@ -35,10 +41,12 @@ def test_the_pressure_models_are_found():
 
 @pytest.mark.parametrize("name", PRESSURE_MODELS)
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-@given(u=st.floats(-1.0, 1.0), q=st.floats(-1.0, 1.0), s=st.floats(0.2, 1.3))
-def test_pressure_law_partials_match_differences(name, u, q, s):
+@given(u=st.floats(-1.0, 1.0), q=st.floats(-1.0, 1.0), s=st.floats(0.2, 1.3),
+       leak=st.sampled_from([0.0, 0.3, 1.0]))
+def test_pressure_law_partials_match_differences(name, u, q, s, leak):
     from servovalve.valves.simplified import pressure_p12, pressure_partials
 
+    args = _args(leak)
     code = MODELS[name.lower()].code
     xss = G.xss
     # a flow near the one the opening passes at zero load, so that the law is mostly unsaturated
@@ -46,11 +54,11 @@ def test_pressure_law_partials_match_differences(name, u, q, s):
     qj = G.gq * (xs * psr / G.psr_nom + 0.8 * q * xss * s)
     hx, hq, hp = 1e-4 * xss, 1e-10, 1e-3 * psr
     assume(abs(abs(xs) - xss) > 4 * hx)  # the kink of max(|xS|, xSS)
-    fx, fq, fp, p_free, psat = pressure_partials(code, xs, qj, psr, *ARGS)
+    fx, fq, fp, p_free, psat = pressure_partials(code, xs, qj, psr, *args)
     assume(abs(p_free) < 0.98 * psat)  # the law is saturated beyond
 
     def p(x, qq, pp):
-        return pressure_p12(code, x, qq, pp, *ARGS)
+        return pressure_p12(code, x, qq, pp, *args)
 
     scale = abs(p(xs, qj, psr)) + psr
     assert _close(fx, (p(xs + hx, qj, psr) - p(xs - hx, qj, psr)) / (2 * hx), scale / xss)
@@ -66,19 +74,21 @@ def test_an_unknown_pressure_law_code_raises():
 
 
 @settings(max_examples=80, deadline=None)
-@given(u=st.floats(-1.0, 1.0), p=st.floats(-1.0, 1.0), s=st.floats(0.2, 1.3))
-def test_c5q_partials_match_differences(u, p, s):
+@given(u=st.floats(-1.0, 1.0), p=st.floats(-1.0, 1.0), s=st.floats(0.2, 1.3),
+       leak=st.sampled_from([0.0, 0.3, 1.0]))
+def test_c5q_partials_match_differences(u, p, s, leak):
     from servovalve.valves.c5q import c5q_flow, c5q_partials
 
+    args = _args(leak)
     xss = G.xss
     xs, p12, psr = 8.0 * xss * u, 0.9 * G.psr_nom * p, G.psr_nom * s
     hx, hp, hs = 1e-4 * xss, 1e-3 * G.psr_nom, 1e-3 * psr
     assume(abs(abs(xs) - xss) > 4 * hx)
 
     def f(x, pp, ss):
-        return c5q_flow(x, pp, ss, *ARGS)
+        return c5q_flow(x, pp, ss, *args)
 
-    kq, kc, kpsr = c5q_partials(xs, p12, psr, *ARGS)
+    kq, kc, kpsr = c5q_partials(xs, p12, psr, *args)
     scale = G.gq * xss
     assert _close(kq, (f(xs + hx, p12, psr) - f(xs - hx, p12, psr)) / (2 * hx), scale / xss)
     assert _close(kc, -(f(xs, p12 + hp, psr) - f(xs, p12 - hp, psr)) / (2 * hp), scale / psr)
