@@ -174,7 +174,8 @@ def test_port_partials_against_differences(model, fr):
     # O(h) error there (theory.md §5.4); elsewhere it is smooth
     tol = 1e-3 if (model == "HF" and op.xs == 0.0) else 1e-6
     for k_, val in fd.items():
-        assert d[k_] == pytest.approx(val, rel=tol), k_
+        # abs = 0: the conductances are ~1e-13 m^3/(s Pa), below approx's default abs 1e-12
+        assert d[k_] == pytest.approx(val, rel=tol, abs=0.0), k_
 
 
 def test_hf_null_pressure_gain_is_kq_over_kc():
