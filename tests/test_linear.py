@@ -392,3 +392,40 @@ def test_cli_linearize_errors(tmp_path, args, msg):
     assert r.exit_code != 0
     assert msg in r.output
     assert "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
+def test_port_models_cross_port_leak_adds_to_kc(model):
+    """Kc of the load flow QL = (Q1 − Q2)/2 − CLk·P12 carries + CLk, at the same point."""
+    import dataclasses
+
+    from servovalve.linear import OperatingPoint
+
+    v0 = _valve(model)
+    op = operating_point(model, SC, fr=2000.0, valve=v0)
+    clk = 2e-12
+    v1 = dataclasses.replace(v0, geometry=dataclasses.replace(v0.geometry, clk=clk),
+                             gains=dataclasses.replace(v0.gains, clk=clk))
+    pt = OperatingPoint(model, 0.0, 2000.0, op.psr, op.xs, 0.0, 0.0, op.p12, op.p1, op.p2)
+    c0 = valve_coefficients(model, pt, SC, valve=v0)
+    c1 = valve_coefficients(model, pt, SC, valve=v1)
+    assert c1.kc - c0.kc == pytest.approx(clk, rel=1e-6)
+    assert c1.ports["clk"] == clk and c1.kq == c0.kq
+
+
+@pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
+@pytest.mark.parametrize("clk", [0.0, 2e-12])
+def test_port_plant_qj_channel_is_chamber_1_continuity(model, clk):
+    """The plant's qj (the valve's flow out of port 1) obeys chamber 1's continuity at every
+    frequency, QJ = A1·DXJ + V1/β·s·P1 + CLk·P12, with and without the cross-port leak."""
+    lm = linearize(model, SC.updated(hf={"clk": clk}), fr=2000.0)
+    assert lm.valve.ports["clk"] == clk
+    j, beta = SC.jack, SC.fluid.beta
+    f = np.array([0.5, 20.0, 300.0, 2000.0])
+    s = 2j * np.pi * f
+    for inp in ("i", "fr", "psr"):
+        q = lm.response("plant", "qj", inp, f)
+        rhs = (j.a1 * lm.response("plant", "dxj", inp, f)
+               + j.v0 / beta * s * lm.response("plant", "p1", inp, f)
+               + lm.valve.ports["clk"] * lm.response("plant", "p12", inp, f))
+        np.testing.assert_allclose(q, rhs, rtol=1e-8, atol=1e-12 * np.abs(q).max())
