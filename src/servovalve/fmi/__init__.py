@@ -118,7 +118,8 @@ def export_fmu(path: str | os.PathLike, model: str = "C5q", scenario: Any = None
         not used: the FMU's inputs replace them.
     component : {"bench", "valve"}
         ``bench``: inputs com [m], fr [N], psr [Pa]; outputs xj, dxj, p12, xs (and p1, p2 for
-        HF), qj, current. ``valve``: the valve law alone (see docs/fmi.md for its connectors).
+        the models with port pressures, HF and SQ), qj, current. ``valve``: the valve law alone
+        (see docs/fmi.md for its connectors).
     valve_input : {"spool", "current"}
         Valve FMU only: the spool position is an input, or the current is and the EHSV is
         inside the FMU.
