@@ -23,9 +23,12 @@ from servovalve.linear import (
     valve_coefficients,
 )
 from servovalve.params import EHSV, ParameterError
-from servovalve.valves.registry import Valve, get_model
+from servovalve.valves.registry import MODELS, Valve, get_model
 
 SC = default_scenario()
+#: from the registry: a model added there is linearised and checked too
+PRESSURE_MODELS = [m.name for m in MODELS.values() if m.formulation == "pressure"]
+CAPACITY_MODELS = [m.name for m in MODELS.values() if m.has_capacity]
 
 
 def _valve(model):
@@ -72,7 +75,7 @@ def test_ehsv_minus_90_frequency_property(w_tm, zeta, ratio):
 # ---- valve coefficients: analytic against differences of the compiled laws -------------------
 
 
-@pytest.mark.parametrize("model", ["linear", "A", "C1", "C2", "C3", "C5"])
+@pytest.mark.parametrize("model", PRESSURE_MODELS)
 @pytest.mark.parametrize("fr", [0.0, 1500.0, -8000.0])
 def test_pressure_model_coefficients_against_differences(model, fr):
     from servovalve.valves.simplified import pressure_p12
@@ -171,7 +174,8 @@ def test_port_partials_against_differences(model, fr):
     # O(h) error there (theory.md §5.4); elsewhere it is smooth
     tol = 1e-3 if (model == "HF" and op.xs == 0.0) else 1e-6
     for k_, val in fd.items():
-        assert d[k_] == pytest.approx(val, rel=tol), k_
+        # abs = 0: the conductances are ~1e-13 m^3/(s Pa), below approx's default abs 1e-12
+        assert d[k_] == pytest.approx(val, rel=tol, abs=0.0), k_
 
 
 def test_hf_null_pressure_gain_is_kq_over_kc():
@@ -187,7 +191,7 @@ def test_hf_null_pressure_gain_is_kq_over_kc():
 # ---- hydraulic natural frequency ------------------------------------------------------------
 
 
-@pytest.mark.parametrize("model", ["C5q", "HF", "SQ"])
+@pytest.mark.parametrize("model", CAPACITY_MODELS)
 @pytest.mark.parametrize("xj", [0.0, 0.02, -0.035])
 def test_hydraulic_natural_frequency(model, xj):
     j, beta = SC.jack, SC.fluid.beta
@@ -388,3 +392,40 @@ def test_cli_linearize_errors(tmp_path, args, msg):
     assert r.exit_code != 0
     assert msg in r.output
     assert "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
+def test_port_models_cross_port_leak_adds_to_kc(model):
+    """Kc of the load flow QL = (Q1 − Q2)/2 − CLk·P12 carries + CLk, at the same point."""
+    import dataclasses
+
+    from servovalve.linear import OperatingPoint
+
+    v0 = _valve(model)
+    op = operating_point(model, SC, fr=2000.0, valve=v0)
+    clk = 2e-12
+    v1 = dataclasses.replace(v0, geometry=dataclasses.replace(v0.geometry, clk=clk),
+                             gains=dataclasses.replace(v0.gains, clk=clk))
+    pt = OperatingPoint(model, 0.0, 2000.0, op.psr, op.xs, 0.0, 0.0, op.p12, op.p1, op.p2)
+    c0 = valve_coefficients(model, pt, SC, valve=v0)
+    c1 = valve_coefficients(model, pt, SC, valve=v1)
+    assert c1.kc - c0.kc == pytest.approx(clk, rel=1e-6)
+    assert c1.ports["clk"] == clk and c1.kq == c0.kq
+
+
+@pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
+@pytest.mark.parametrize("clk", [0.0, 2e-12])
+def test_port_plant_qj_channel_is_chamber_1_continuity(model, clk):
+    """The plant's qj (the valve's flow out of port 1) obeys chamber 1's continuity at every
+    frequency, QJ = A1·DXJ + V1/β·s·P1 + CLk·P12, with and without the cross-port leak."""
+    lm = linearize(model, SC.updated(hf={"clk": clk}), fr=2000.0)
+    assert lm.valve.ports["clk"] == clk
+    j, beta = SC.jack, SC.fluid.beta
+    f = np.array([0.5, 20.0, 300.0, 2000.0])
+    s = 2j * np.pi * f
+    for inp in ("i", "fr", "psr"):
+        q = lm.response("plant", "qj", inp, f)
+        rhs = (j.a1 * lm.response("plant", "dxj", inp, f)
+               + j.v0 / beta * s * lm.response("plant", "p1", inp, f)
+               + lm.valve.ports["clk"] * lm.response("plant", "p12", inp, f))
+        np.testing.assert_allclose(q, rhs, rtol=1e-8, atol=1e-12 * np.abs(q).max())

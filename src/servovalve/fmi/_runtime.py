@@ -6,8 +6,9 @@ mixes :class:`SlaveMixin` into pythonfmu's ``Fmi2Slave``. At instantiation it re
 :class:`BenchRuntime` or a :class:`ValveRuntime`, which hold the physics; the mixin only maps
 FMI calls onto them. Every communication step is one call into compiled code: the bench's
 :meth:`servovalve.model.EHAModel.next_state` (the bench kernel advances all the solver steps of
-the communication step in one call), the EHSV loop :func:`._kernels.ehsv_advance`, the compiled
-valve laws. Python runs once per communication step, never per solver step.
+the communication step in one call), the bench's EHSV step
+(:func:`~servovalve.bench.ehsv.spool_held`), the compiled valve laws. Python runs once per
+communication step, never per solver step.
 """
 
 from __future__ import annotations
@@ -170,32 +171,19 @@ class ValveRuntime(_Runtime):
         import numpy as np
 
         from ..bench.run import run_valve
-        from ..valves.hf import hf_args
-        from ..valves.registry import HF
 
         sc = self.scenario()
         valve = run_valve(self.model, sc)
         self.sc, self.valve = sc, valve
         self.dt = sc.numerics.dt
-        if self.model.formulation == HF:
-            self.args = hf_args(valve.geometry, valve.fluid)
-        else:
-            self.gains = valve.gains.kernel_args()
+        # the formulation's valve law: (xs, inputs) -> its VALVE_FMU_OUTPUTS
+        self.law = self.model.strategy.hooks.valve_fmu_law(self.model, valve)
         if self.valve_input == "current":
-            from ..bench.ehsv import ehsv_discrete
+            from ..bench.ehsv import EHSV_STATES, ehsv_packed
 
-            e = sc.ehsv
-            if e.hysteresis or e.threshold or e.order != 3.0:
-                # this FMU's EHSV loop is the plain 3rd-order chain (fmi/_kernels.py)
-                raise ParameterError(
-                    "the valve FMU with valve_input = current runs the plain 3rd-order EHSV: "
-                    f"ehsv.hysteresis = {e.hysteresis:g} %, ehsv.threshold = {e.threshold:g} %"
-                    f", ehsv.order = {e.order:g} are not supported there (set 0, 0, 3, or use "
-                    "the bench FMU)")
-            phi, gam = ehsv_discrete(e, self.dt)
-            self.ehsv_consts = (np.ascontiguousarray(phi), np.ascontiguousarray(gam),
-                                e.tm_gain / e.imax, e.xs_bias / e.xs_max, e.imax, e.xs_stop)
-            self.ehsv_state = np.zeros(3)
+            # the bench's EHSV step (bench.ehsv.spool_held), its whole table included
+            self.ehsv_packed = ehsv_packed(sc.ehsv, self.dt)
+            self.ehsv_state = np.zeros(len(EHSV_STATES))
         self.values = self._effective()
         self._out = None
 
@@ -204,6 +192,12 @@ class ValveRuntime(_Runtime):
 
     def on_input(self) -> None:
         self._out = None  # outputs follow the inputs at once (direct feedthrough)
+
+    def _current(self) -> float:
+        """The coil current [A]: the input saturated at ±ehsv.imax (the servo-amplifier's
+        limit; the EHSV step itself does not saturate)."""
+        imax = self.sc.ehsv.imax
+        return min(max(self.u["current"], -imax), imax)
 
     def spool(self) -> float:
         """Spool displacement [m]: the input, or the EHSV state."""
@@ -219,30 +213,13 @@ class ValveRuntime(_Runtime):
 
     def evaluate(self) -> dict[str, float]:
         """The valve law at the present inputs and spool position."""
-        from ..valves.registry import FLOW, HF
-
         xs = self.spool()
         u = self.u
         psr = u["psr"]
         if psr < 0 or not math.isfinite(psr):
             raise ParameterError(f"input psr = {psr!r} Pa must be finite and >= 0 Pa")
         out = {"xs": xs}
-        if self.model.formulation == HF:
-            from ..valves.hf import port_flows
-
-            p1, p2, pr = u["p1"], u["p2"], u["pr"]
-            q_s1, q_1r, q_s2, q_2r = port_flows(xs, p1, p2, psr + pr, pr, self.args)
-            q_l = self.args[10] * (p1 - p2)  # cross-port leakage 1 -> 2 inside the valve
-            out["q1"] = q_s1 - q_1r - q_l
-            out["q2"] = q_s2 - q_2r + q_l
-        elif self.model.formulation == FLOW:
-            from ..valves.c5q import c5q_flow
-
-            qj = c5q_flow(xs, u["p1"] - u["p2"], psr, *self.gains)
-            out["q1"], out["q2"] = qj, -qj
-        else:
-            p12, _flag = self.model.steady_p12(xs, u["qj"], psr, self.valve)
-            out["p12"] = float(p12)
+        out.update(self.law(xs, u))
         return out
 
     def initialize(self, t0: float) -> None:
@@ -250,10 +227,9 @@ class ValveRuntime(_Runtime):
         if self.dirty:
             self.rebuild()
         if self.valve_input == "current":
-            _phi, _gam, k_tm, u_bias, imax, stop = self.ehsv_consts
-            i0 = min(max(self.u["current"], -imax), imax)
-            xs0 = self.sc.ehsv.xs_max * (k_tm * i0 + u_bias)
-            self.ehsv_state[:] = (0.0, 0.0, min(max(xs0, -stop), stop))
+            from ..bench.ehsv import ehsv_rest_state
+
+            self.ehsv_state[:] = ehsv_rest_state(self.sc.ehsv, self._current())
         self._out = None
         self.t = t0
 
@@ -264,13 +240,10 @@ class ValveRuntime(_Runtime):
             if state is not None:
                 self.ehsv_state[:] = state
         if self.valve_input == "current":
-            from ._kernels import ehsv_advance
+            from ..bench.ehsv import spool_held
 
             n = self.check_time(t, h)
-
-            phi, gam, k_tm, u_bias, imax, stop = self.ehsv_consts
-            ehsv_advance(phi, gam, k_tm, u_bias, imax, stop, self.ehsv_state,
-                         self.u["current"], n)
+            spool_held(self.ehsv_packed, self._current(), n, self.ehsv_state)
         else:  # a steady law has no state: any step will do
             if not (math.isfinite(h) and h > 0):
                 raise ParameterError(f"communication step {h!r} s must be > 0")
