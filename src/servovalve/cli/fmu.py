@@ -28,8 +28,9 @@ from .options import (
 @set_option
 @click.option("--component", type=click.Choice(["bench", "valve"]), default="bench",
               show_default=True,
-              help="bench: inputs com, fr, psr -> xj, dxj, p12, xs (p1, p2 for HF); valve: the "
-                   "valve law alone (spool or current, port pressures or flow -> flows or P12).")
+              help="bench: inputs com, fr, psr -> xj, dxj, p12, xs (and p1, p2 for the models "
+                   "with port pressures); valve: the valve law alone (spool or current, port "
+                   "pressures or flow -> flows or P12; docs/fmi.md lists them per model).")
 @click.option("--valve-input", type=click.Choice(["spool", "current"]), default="spool",
               show_default=True,
               help="Valve FMU: the spool position is the input, or the current (EHSV inside).")
