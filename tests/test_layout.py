@@ -102,22 +102,3 @@ def test_bench_edge_law_equals_the_resistance_form(h, dp, c_r, re_cr):
     assert math.isclose(q, q0, rel_tol=1e-12, abs_tol=1e-300)
     assert math.isclose(g, g0, rel_tol=1e-12)
 
-
-def test_cache_key_changes_with_any_source(tmp_path, monkeypatch):
-    from servovalve import _jit
-
-    (tmp_path / "a.py").write_text("x = 1\n")
-    (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "b.py").write_text("y = 2\n")
-    monkeypatch.setattr(_jit, "_PKG", tmp_path)
-    h0 = _jit.source_hash()
-    assert _jit.source_hash() == h0
-    (tmp_path / "sub" / "b.py").write_text("y = 3\n")  # an edit in another file than the kernel
-    assert _jit.source_hash() != h0
-
-
-def test_kernels_are_cached_under_the_source_hash():
-    from servovalve import _jit
-
-    assert _jit._TAG.split("-")[1] == _jit.source_hash()
-    assert _jit._HASH in str(_jit.cache_dir())

@@ -1,109 +1,381 @@
-"""numba, with an on-disk cache that can never serve a stale kernel.
+"""numba, with an on-disk cache keyed per module on the sources its kernels can see.
 
 numba's own cache checks only the source file of the function it compiles: an edit in a helper
 that a kernel inlines from another file is not noticed, and the old machine code is served. Here
-every servovalve function is cached in a folder keyed by the package version and a hash of *all*
-the package's Python sources, so any edit anywhere recompiles everything, and a fresh install or
-an upgrade never meets an old cache. Import numba's decorators from this module (``from .._jit
-import njit``) so that the locator is installed before the first function is decorated.
+every function compiled from a servovalve module ``m`` is cached under a *stamp* of ``m``: a hash
+of ``m``'s own file and of every servovalve module it imports, transitively, together with the
+versions of the package, Python, numba, llvmlite and numpy. An edit to a helper changes the stamp
+of every module that can inline it, and nothing else: an edit to the CLI or the plotting code
+(which no kernel module imports) recompiles nothing. Import numba's decorators from this module
+(``from .._jit import njit``) so that the locator is installed before the first function is
+decorated.
 
-The cache folder is ``$NUMBA_CACHE_DIR/servovalve-<version>-<hash>`` when ``NUMBA_CACHE_DIR`` is
-set, else ``__pycache__/numba-<version>-<hash>`` inside the package (the user-wide cache folder if
-that is not writable).
+What counts as an import (:func:`module_imports`): every ``import`` / ``from … import`` of the
+module, at any depth (also inside functions), relative ones resolved, ``from pkg import name``
+counting ``pkg`` and, if it is one, the submodule ``pkg.name``; and every string constant that
+names a servovalve module (``"servovalve.formulations.sq"``), because registries name the
+modules they load with :func:`importlib.import_module` (the formulation table and its compile-time
+dispatch do). Over-counting costs a recompile; under-counting could serve a stale kernel.
+
+Where: ``<root>/<module>/<stamp>/`` with ``<root>`` = ``$NUMBA_CACHE_DIR/servovalve`` when
+``NUMBA_CACHE_DIR`` is set, else the user cache directory (``platformdirs``, e.g.
+``~/.cache/servovalve/numba``), outside the installed package, so reinstalling it or installing
+an extra keeps the cache. A stamp folder holds only code compiled from one set of sources, so a
+kernel compiled from other sources is never in it; numba's index stores the stamp too and
+discards entries of another stamp. The folders of a module's old stamps are pruned when a new one
+is made: the :data:`KEEP` most recently used ones stay (two checkouts or branches in turn stay
+warm), and so does any used within :data:`KEEP_RECENT` seconds (another process may be using it).
+
+Formulations registered at run time from outside the package (e.g. a toy model in a test) are
+compiled into package kernels through the dispatch on their kernel code. A kernel signature that
+holds the code of such a formulation as a literal is cached under a key that includes a hash of
+that formulation's source file (or not cached, if it has none), so an edit to it is never served
+stale either. Functions defined outside the package are cached by numba's own locators.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
 from pathlib import Path
 
+import llvmlite
 import numba
-from numba import njit, prange, vectorize  # noqa: F401  (re-exported)
-from numba.core import caching, config
+import numpy
+from numba import prange, vectorize  # noqa: F401  (re-exported)
+from numba.core import caching, config, types
+from numba.core.dispatcher import Dispatcher
 
-__all__ = ["njit", "prange", "vectorize", "source_hash", "cache_dir"]
+__all__ = ["njit", "prange", "vectorize", "module_imports", "module_deps", "source_stamp",
+           "cache_root", "KEEP", "KEEP_RECENT"]
 
 _PKG = Path(__file__).resolve().parent
+_NAME = "servovalve"
+
+#: Stamp folders of one module kept however old (the most recently used ones).
+KEEP = 4
+#: Stamp folders used within this many seconds are never pruned [s].
+KEEP_RECENT = 3600.0
 
 
-def source_hash() -> str:
-    """SHA-256 (first 16 hex digits) of every ``.py`` file of the package, in path order."""
-    h = hashlib.sha256()
-    for p in sorted(_PKG.rglob("*.py")):
-        if "__pycache__" in p.parts:
-            continue
-        h.update(p.relative_to(_PKG).as_posix().encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+def _module_file(name: str, root: Path) -> Path | None:
+    """Source file of servovalve module ``name`` under package folder ``root``, or None."""
+    parts = name.split(".")
+    if parts[0] != _NAME:
+        return None
+    base = root.joinpath(*parts[1:])
+    for p in (base.with_suffix(".py"), base / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
 
 
-def _version() -> str:
+def module_imports(name: str, root: Path = _PKG) -> set[str]:
+    """The servovalve modules that module ``name`` imports directly (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Dotted module name, e.g. ``"servovalve.bench.kernel"``.
+    root : Path
+        Folder of the ``servovalve`` package whose sources are read.
+    """
+    path = _module_file(name, root)
+    if path is None:
+        return set()
+    st = path.stat()
+    return set(_module_imports(name, root, path, st.st_mtime_ns, st.st_size))
+
+
+@functools.lru_cache(maxsize=4096)
+def _module_imports(name: str, root: Path, path: Path, mtime_ns: int, size: int) -> frozenset:
+    # memoised on the file's mtime and size as well, so that an edit is seen in one process
+    src = path.read_bytes()
+    key = hashlib.sha256(b"%s\0%d\0" % (name.encode(), path.name == "__init__.py") + src)
+    key = key.hexdigest()[:24]
+    names = _import_graph().get(key)
+    if names is None:
+        names = _import_graph()[key] = _candidates(name, path.name == "__init__.py", src)
+        _import_graph.dirty = True
+    return frozenset(m for m in names if m != name and _module_file(m, root) is not None)
+
+
+def _candidates(name: str, is_package: bool, src: bytes) -> list[str]:
+    """Every dotted name that module ``name`` (source ``src``) may import (see the module
+    docstring), whether a module of that name exists or not."""
+    package = name if is_package else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.startswith(_NAME))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith(_NAME):
+                out.add(target)
+                out.update(f"{target}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            if node.value.startswith(_NAME + ".") and node.value.isascii():
+                out.add(node.value)
+    return sorted(out)
+
+
+def _graph_file() -> Path:
+    return cache_root() / "imports.json"
+
+
+def _import_graph() -> dict[str, list[str]]:
+    """Imports of each module source, by a hash of that source: parsing every module on each
+    start would cost more than the rest of the import."""
+    if _import_graph.graph is None:
+        try:
+            _import_graph.graph = json.loads(_graph_file().read_text())
+        except (OSError, ValueError):
+            _import_graph.graph = {}
+    return _import_graph.graph
+
+
+_import_graph.graph = None
+_import_graph.dirty = False
+#: Entries of the import graph file kept (the newest).
+_GRAPH_ENTRIES = 2000
+
+
+def _save_import_graph() -> None:
+    if not _import_graph.dirty:
+        return
+    _import_graph.dirty = False
+    graph = dict(list(_import_graph.graph.items())[-_GRAPH_ENTRIES:])
+    try:
+        path = _graph_file()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            json.dump(graph, fh)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def module_deps(name: str, root: Path = _PKG) -> list[str]:
+    """Module ``name`` and every servovalve module it imports, transitively, sorted."""
+    seen = {name}
+    todo = [name]
+    while todo:
+        for dep in module_imports(todo.pop(), root):
+            if dep not in seen:
+                seen.add(dep)
+                todo.append(dep)
+    return sorted(m for m in seen if _module_file(m, root) is not None)
+
+
+def _versions() -> str:
     try:
         from importlib.metadata import version
 
-        return version("servovalve")
-    except Exception:  # not installed (source checkout on sys.path)
-        return "0"
+        pkg = version(_NAME)
+    except Exception:  # not installed (a source tree on sys.path)
+        pkg = "0"
+    return (f"{_NAME} {pkg}; python {platform.python_version()} {sys.implementation.cache_tag}"
+            f"{getattr(sys, 'abiflags', '')}; numba {numba.__version__}; "
+            f"llvmlite {llvmlite.__version__}; numpy {numpy.__version__}")
 
 
-_HASH = source_hash()
-_TAG = f"{_version()}-{_HASH}-numba{numba.__version__}"
+_VERSIONS = _versions()
 
 
-def cache_dir() -> Path:
-    """Folder of this build's compiled kernels."""
+def source_stamp(name: str, root: Path = _PKG) -> str:
+    """Stamp (16 hex digits) of the kernels compiled from module ``name``: a SHA-256 of the
+    versions (package, Python, numba, llvmlite, numpy) and of the path and bytes of every module
+    of :func:`module_deps`."""
+    h = hashlib.sha256(_VERSIONS.encode())
+    for mod in module_deps(name, root):
+        path = _module_file(mod, root)
+        st = path.stat()
+        h.update(b"\0" + mod.encode() + b"\0" + _file_digest(path, st.st_mtime_ns, st.st_size))
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=4096)
+def _file_digest(path: Path, mtime_ns: int, size: int) -> bytes:
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
+def cache_root() -> Path:
+    """Folder holding the compiled kernels of every servovalve module (one sub-folder each)."""
     if config.CACHE_DIR:
-        return Path(config.CACHE_DIR) / f"servovalve-{_TAG}"
-    in_tree = _PKG / "__pycache__" / f"numba-{_TAG}"
-    try:
-        in_tree.mkdir(parents=True, exist_ok=True)
-        probe = in_tree / ".write-probe"
-        probe.touch()
-        probe.unlink()
-        return in_tree
-    except OSError:
-        from numba.misc.appdirs import AppDirs
+        return Path(config.CACHE_DIR) / _NAME
+    from platformdirs import user_cache_dir
 
-        return Path(AppDirs(appname="numba", appauthor=False).user_cache_dir) / f"servovalve-{_TAG}"
+    return Path(user_cache_dir(_NAME, appauthor=False)) / "numba"
+
+
+def _usable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+        return True
+    except OSError:
+        return False
+
+
+def _prune(module_dir: Path, keep: Path) -> None:
+    """Remove the stamp folders of ``module_dir`` beyond :data:`KEEP` that have not been used for
+    :data:`KEEP_RECENT` seconds (``keep`` is the one in use)."""
+    try:
+        dirs = [d for d in module_dir.iterdir() if d.is_dir() and d != keep]
+        dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    now = time.time()
+    for d in dirs[KEEP - 1:]:
+        try:
+            if now - d.stat().st_mtime > KEEP_RECENT:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
+
+
+_STAMPS: dict[str, str] = {}
+_DIRS: dict[str, Path | None] = {}
+
+
+def _stamp_dir(module: str) -> Path | None:
+    """The folder of module ``module``'s kernels for the current sources, made, marked as used
+    and its old siblings pruned once per process; None if no folder is writable."""
+    if module not in _DIRS:
+        stamp = _STAMPS.setdefault(module, source_stamp(module))
+        _save_import_graph()
+        tmp = Path(tempfile.gettempdir()) / f"{_NAME}-numba-{getattr(os, 'getuid', lambda: 0)()}"
+        d = None
+        for root in (cache_root(), tmp):
+            cand = root / module / stamp
+            if _usable(cand):
+                d = cand
+                try:
+                    os.utime(cand)  # its mtime says when it was last used (for the pruning)
+                except OSError:
+                    pass
+                _prune(cand.parent, cand)
+                break
+        _DIRS[module] = d
+    return _DIRS[module]
+
+
+def _module_name(py_file: str) -> str | None:
+    """Dotted name of the servovalve module whose source is ``py_file``, or None."""
+    try:
+        rel = Path(py_file).resolve().relative_to(_PKG)
+    except ValueError:
+        return None
+    parts = list(rel.with_suffix("").parts)
+    if parts and parts[-1] == "__init__":
+        parts.pop()
+    return ".".join([_NAME, *parts])
 
 
 class _PackageLocator(caching._CacheLocator):
     """Cache locator for the functions defined in this package (see the module docstring)."""
 
-    _dir: Path | None = None
-
-    def __init__(self, py_func, py_file):
-        self._py_file = py_file
+    def __init__(self, py_func, module: str, path: Path):
         self._lineno = py_func.__code__.co_firstlineno
-        rel = Path(py_file).resolve().relative_to(_PKG)
-        if _PackageLocator._dir is None:
-            _PackageLocator._dir = cache_dir()
-        # one sub-folder per source file keeps same-named functions of two modules apart
-        sub = rel.with_suffix("").as_posix().replace("/", ".")
-        self._cache_path = str(_PackageLocator._dir / sub)
+        self._module = module
+        self._cache_path = str(path)
 
     def get_cache_path(self):
         return self._cache_path
 
     def get_source_stamp(self):
-        return _HASH
+        return _STAMPS[self._module]
 
     def get_disambiguator(self):
         return str(self._lineno)
 
     @classmethod
     def from_function(cls, py_func, py_file):
-        try:
-            Path(py_file).resolve().relative_to(_PKG)
-        except ValueError:
+        module = _module_name(py_file)
+        if module is None:
             return None
-        self = cls(py_func, py_file)
-        try:
-            self.ensure_cache_path()
-        except OSError:
+        path = _stamp_dir(module)
+        if path is None:  # nowhere to write: numba's own locators decide
             return None
-        return self
+        return cls(py_func, module, path)
 
 
 if _PackageLocator not in caching.CacheImpl._locator_classes:
     caching.CacheImpl._locator_classes.insert(0, _PackageLocator)
+
+
+def _external_key(sig) -> tuple | None:
+    """Sources of the run-time registered formulations from outside the package whose kernel
+    code is a literal of ``sig``: () if none, None if one has no source file (do not cache)."""
+    forms = getattr(sys.modules.get(f"{_NAME}.formulations"), "FORMULATIONS", None)
+    if not forms:
+        return ()
+    literals = {a.literal_value for a in sig if isinstance(a, types.IntegerLiteral)}
+    if not literals:
+        return ()
+    key = []
+    for f in forms.values():
+        mod = getattr(f, "module", "")
+        if not isinstance(mod, str) or mod.startswith(_NAME + "."):
+            continue
+        codes = {getattr(f, "kind", None)} | {s[1] for s in getattr(f, "schemes", ())}
+        if not codes & literals:
+            continue
+        src = getattr(sys.modules.get(mod), "__file__", None)
+        if not src or not os.path.isfile(src):
+            return None
+        with open(src, "rb") as fh:
+            key.append((mod, hashlib.sha256(fh.read()).hexdigest()))
+    return tuple(sorted(key))
+
+
+class _PackageFunctionCache(caching.FunctionCache):
+    """numba's function cache whose index key also covers run-time registered formulations."""
+
+    def _index_key(self, sig, codegen):
+        ext = _external_key(sig)
+        base = super()._index_key(sig, codegen)
+        return base if ext == () else (*base, ext)
+
+    def load_overload(self, sig, target_context):
+        if _external_key(sig) is None:
+            return None
+        return super().load_overload(sig, target_context)
+
+    def save_overload(self, sig, data):
+        if _external_key(sig) is None:
+            return
+        super().save_overload(sig, data)
+
+
+def _adopt(disp):
+    cache = getattr(disp, "_cache", None)
+    if type(cache) is caching.FunctionCache and isinstance(cache._impl.locator, _PackageLocator):
+        cache.__class__ = _PackageFunctionCache
+    return disp
+
+
+def njit(*args, **kws):
+    """:func:`numba.njit`, with the package's cache (see the module docstring)."""
+    res = numba.njit(*args, **kws)
+    if isinstance(res, Dispatcher):
+        return _adopt(res)
+
+    def wrap(fn):
+        return _adopt(res(fn))
+
+    return wrap
