@@ -96,7 +96,12 @@ class EHAModel:
         self._stats = np.zeros(N_STATS)
         self._out = np.empty((1, LY.N_SIG))
         self._st = np.empty(LY.N_STATE)
-        self._prof = [np.zeros(1) for _ in range(9)]  # three constant one-point profiles
+        # three constant one-point profiles, handed to the kernel read-only like a scenario's
+        # profiles (so both share one compiled specialisation) and written through their bases
+        self._prof_w = [np.zeros(1) for _ in range(9)]
+        self._prof = [a.view() for a in self._prof_w]
+        for a in self._prof:
+            a.flags.writeable = False
 
     @property
     def dt(self) -> float:
@@ -138,8 +143,8 @@ class EHAModel:
         st = self._st
         for i, name in enumerate(LY.STATES):
             st[i] = 0.0 if name in _AUX else float(x[name])
-        p = self._prof
-        p[1][0], p[4][0], p[7][0] = u["com"], u["fr"], u["psr"]
+        p, w = self._prof, self._prof_w
+        w[1][0], w[4][0], w[7][0] = u["com"], u["fr"], u["psr"]
         stats = self._stats
         stats[:] = 0.0
         self._run(self._prm, *p, st, 0, n, n + 1, self._out, 0, stats)
@@ -164,8 +169,8 @@ class EHAModel:
         SimulationError
             If the state becomes non-finite or diverges.
         """
-        p = self._prof
-        p[1][0], p[4][0], p[7][0] = u
+        p, w = self._prof, self._prof_w
+        w[1][0], w[4][0], w[7][0] = u
         stats = self._stats
         stats[:] = 0.0
         if prm is None:
