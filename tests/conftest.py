@@ -29,3 +29,41 @@ def window(res, t0: float, t1: float) -> slice:
     """Index slice of recorded samples with t0 <= t < t1."""
     i0, i1 = np.searchsorted(res.t, [t0, t1])
     return slice(int(i0), int(i1))
+
+
+# The heaviest tests, run by `.ci/run` (`python -m pytest -m slow`) and skipped by the quick
+# default (`python -m pytest`, see pyproject.toml's addopts). A test is here when it is slow in a
+# warm process (subprocesses, a whole FMU, a study killed and resumed, the benchmark harness) or
+# when it is the only user of a kernel specialisation that every other test can do without (the
+# HF Newton scheme; lanes of the HF kernel). Patterns are matched (fnmatch) against node ids.
+SLOW = (
+    # the benchmark and probe harnesses: many kernels in fresh subprocesses
+    "tests/test_benchmarks_smoke.py::*",
+    "tests/test_probe_smoke.py::*",
+    # studies killed, interrupted and resumed in real processes; the Dask cluster
+    "tests/test_study_kill.py::*",
+    "tests/test_study.py::test_study_killed_by_sigkill_resumes_without_losing_or_repeating_a_run",
+    "tests/test_study.py::test_dask_local_cluster_gives_the_same_dataset_as_the_local_path",
+    "tests/test_cli_output.py::test_ctrl_c_in_a_study_says_how_to_resume",
+    # compiles a model from an empty cache on purpose
+    "tests/test_cli_output.py::test_a_cold_cache_is_announced_once_and_a_warm_one_is_silent",
+    # the README's main job (.ci/run also runs it as a smoke test) and every model in a process
+    "tests/test_cli_bench.py::test_demo_writes_index_table_and_every_figure",
+    "tests/test_cli.py::test_characteristic_all_models_in_a_real_process",
+    # FMUs built, then simulated by FMPy in subprocesses
+    "tests/test_fmi.py::*",
+    # the progpy adapter and its estimators
+    "tests/test_health.py::*",
+    # the HF Newton scheme (its own kernel code)
+    "*newton*",
+    "tests/test_physics.py::test_hf_linearly_implicit_is_as_accurate_as_converged_backward_euler",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    import fnmatch
+
+    slow = pytest.mark.slow
+    for item in items:
+        if any(fnmatch.fnmatchcase(item.nodeid, p) for p in SLOW):
+            item.add_marker(slow)
