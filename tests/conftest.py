@@ -31,11 +31,11 @@ def window(res, t0: float, t1: float) -> slice:
     return slice(int(i0), int(i1))
 
 
-# The heaviest tests, run by `.ci/run` (`python -m pytest -m slow`) and skipped by the quick
-# default (`python -m pytest`, see pyproject.toml's addopts). A test is here when it is slow in a
-# warm process (subprocesses, a whole FMU, a study killed and resumed, the benchmark harness) or
-# when it is the only user of a kernel specialisation that every other test can do without (the
-# HF Newton scheme; lanes of the HF kernel). Patterns are matched (fnmatch) against node ids.
+# The heaviest tests. `python -m pytest` (no paths, no -m) skips them; `python -m pytest -m slow`
+# runs them (`.ci/run` runs both), and so does naming their files or `tests`. A test is here when
+# it is slow in a warm process (subprocesses, a whole FMU, a study killed and resumed, the
+# benchmark harness) or when it is the only user of a kernel specialisation every other test can
+# do without (the HF Newton scheme). Patterns are matched (fnmatch) against node ids.
 SLOW = (
     # the benchmark and probe harnesses: many kernels in fresh subprocesses
     "tests/test_benchmarks_smoke.py::*",
@@ -63,7 +63,11 @@ SLOW = (
 def pytest_collection_modifyitems(config, items):
     import fnmatch
 
-    slow = pytest.mark.slow
-    for item in items:
-        if any(fnmatch.fnmatchcase(item.nodeid, p) for p in SLOW):
-            item.add_marker(slow)
+    slow = [it for it in items if any(fnmatch.fnmatchcase(it.nodeid, p) for p in SLOW)]
+    for item in slow:
+        item.add_marker(pytest.mark.slow)
+    default_run = config.args_source == pytest.Config.ArgsSource.TESTPATHS
+    if slow and default_run and not config.option.markexpr:
+        config.hook.pytest_deselected(items=slow)
+        keep = set(map(id, slow))
+        items[:] = [it for it in items if id(it) not in keep]
