@@ -35,7 +35,7 @@ def window(res, t0: float, t1: float) -> slice:
 # runs them (`.ci/run` runs both), and so does naming their files or `tests`. A test is here when
 # it is slow in a warm process (subprocesses, a whole FMU, a study killed and resumed, the
 # benchmark harness) or when it is the only user of a kernel specialisation every other test can
-# do without (the HF Newton scheme). Patterns are matched (fnmatch) against node ids.
+# do without (the HF Newton scheme). A pattern is a node id, ``*`` standing for anything.
 SLOW = (
     # the benchmark and probe harnesses: many kernels in fresh subprocesses
     "tests/test_benchmarks_smoke.py::*",
@@ -57,13 +57,22 @@ SLOW = (
     # the HF Newton scheme (its own kernel code)
     "*newton*",
     "tests/test_physics.py::test_hf_linearly_implicit_is_as_accurate_as_converged_backward_euler",
+    # the lane kernels of the other formulations than the flow one (see QUICK)
+    "tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[*]",
+    "tests/test_batch.py::test_batch_records_are_bit_identical_to_single_runs",
 )
+#: Exceptions to SLOW: the flow formulation's lane kernel stays in the quick run (the batch
+#: tests of the quick run compile it anyway).
+QUICK = ("tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[C5q]",)
 
 
 def pytest_collection_modifyitems(config, items):
-    import fnmatch
+    import re
 
-    slow = [it for it in items if any(fnmatch.fnmatchcase(it.nodeid, p) for p in SLOW)]
+    def matches(item, patterns):
+        return any(re.fullmatch(re.escape(p).replace(r"\*", ".*"), item.nodeid) for p in patterns)
+
+    slow = [it for it in items if matches(it, SLOW) and not matches(it, QUICK)]
     for item in slow:
         item.add_marker(pytest.mark.slow)
     default_run = config.args_source == pytest.Config.ArgsSource.TESTPATHS
