@@ -57,9 +57,12 @@ SLOW = (
     # the HF Newton scheme (its own kernel code)
     "*newton*",
     "tests/test_physics.py::test_hf_linearly_implicit_is_as_accurate_as_converged_backward_euler",
-    # the lane kernels of the other formulations than the flow one (see QUICK)
+    # the lane kernels of the pressure and SQ formulations (the quick run keeps the flow and HF
+    # ones, see QUICK): the mixed-formulation batches
     "tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[*]",
     "tests/test_batch.py::test_batch_records_are_bit_identical_to_single_runs",
+    "tests/test_batch.py::test_batch_features_equal_full_resolution_single_run_bit_for_bit",
+    "tests/test_batch.py::test_results_do_not_depend_on_threads_or_batch_composition",
 )
 #: Exceptions to SLOW: the flow formulation's lane kernel stays in the quick run (the batch
 #: tests of the quick run compile it anyway).
