@@ -161,6 +161,13 @@ def test_run_time_formulations_from_outside_are_keyed_on_their_source(tmp_path, 
     assert _jit._external_key(sig_pkg) == ()
     toy.write_text("X = 2\n")
     assert _jit._external_key(sig_toy) != k0
+
+    def entry_of(kind):
+        return lambda x: kind + x  # an entry point holds its kernel code in its closure
+
+    k1 = _jit._external_key((types.float64,), entry_of(97))
+    assert k1 and k1[0][0] == "toy_formulation"
+    assert _jit._external_key((types.float64,), entry_of(0)) == ()
     monkeypatch.delitem(sys.modules, "toy_formulation")
     assert _jit._external_key(sig_toy) is None  # no source to key on: not cached
 

@@ -28,7 +28,8 @@ warm), and so does any used within :data:`KEEP_RECENT` seconds (another process 
 
 Formulations registered at run time from outside the package (e.g. a toy model in a test) are
 compiled into package kernels through the dispatch on their kernel code. A kernel signature that
-holds the code of such a formulation as a literal is cached under a key that includes a hash of
+holds the code of such a formulation as a literal (or a function that closes over it, as the
+entry points do) is cached under a key that includes a hash of
 that formulation's source file (or not cached, if it has none), so an edit to it is never served
 stale either. Functions defined outside the package are cached by numba's own locators.
 """
@@ -318,13 +319,21 @@ if _PackageLocator not in caching.CacheImpl._locator_classes:
     caching.CacheImpl._locator_classes.insert(0, _PackageLocator)
 
 
-def _external_key(sig) -> tuple | None:
+def _external_key(sig, py_func=None) -> tuple | None:
     """Sources of the run-time registered formulations from outside the package whose kernel
-    code is a literal of ``sig``: () if none, None if one has no source file (do not cache)."""
+    code is a literal of ``sig`` or an integer the function ``py_func`` closes over (the entry
+    points hold their code so): () if none, None if one has no source file (do not cache)."""
     forms = getattr(sys.modules.get(f"{_NAME}.formulations"), "FORMULATIONS", None)
     if not forms:
         return ()
     literals = {a.literal_value for a in sig if isinstance(a, types.IntegerLiteral)}
+    for cell in getattr(py_func, "__closure__", None) or ():
+        try:
+            value = cell.cell_contents
+        except ValueError:  # an empty cell
+            continue
+        if type(value) is int:
+            literals.add(value)
     if not literals:
         return ()
     key = []
@@ -347,17 +356,17 @@ class _PackageFunctionCache(caching.FunctionCache):
     """numba's function cache whose index key also covers run-time registered formulations."""
 
     def _index_key(self, sig, codegen):
-        ext = _external_key(sig)
+        ext = _external_key(sig, self._py_func)
         base = super()._index_key(sig, codegen)
         return base if ext == () else (*base, ext)
 
     def load_overload(self, sig, target_context):
-        if _external_key(sig) is None:
+        if _external_key(sig, self._py_func) is None:
             return None
         return super().load_overload(sig, target_context)
 
     def save_overload(self, sig, data):
-        if _external_key(sig) is None:
+        if _external_key(sig, self._py_func) is None:
             return
         super().save_overload(sig, data)
 
