@@ -29,3 +29,57 @@ def window(res, t0: float, t1: float) -> slice:
     """Index slice of recorded samples with t0 <= t < t1."""
     i0, i1 = np.searchsorted(res.t, [t0, t1])
     return slice(int(i0), int(i1))
+
+
+# The heaviest tests. `python -m pytest` (no paths, no -m) skips them; `python -m pytest -m slow`
+# runs them (`.ci/run` runs both), and so does naming their files or `tests`. A test is here when
+# it is slow in a warm process (subprocesses, a whole FMU, a study killed and resumed, the
+# benchmark harness) or when it is the only user of a kernel specialisation every other test can
+# do without (the HF Newton scheme). A pattern is a node id, ``*`` standing for anything.
+SLOW = (
+    # the benchmark and probe harnesses: many kernels in fresh subprocesses
+    "tests/test_benchmarks_smoke.py::*",
+    "tests/test_probe_smoke.py::*",
+    # studies killed, interrupted and resumed in real processes; the Dask cluster
+    "tests/test_study_kill.py::*",
+    "tests/test_study.py::test_study_killed_by_sigkill_resumes_without_losing_or_repeating_a_run",
+    "tests/test_study.py::test_dask_local_cluster_gives_the_same_dataset_as_the_local_path",
+    "tests/test_cli_output.py::test_ctrl_c_in_a_study_says_how_to_resume",
+    # compiles a model from an empty cache on purpose
+    "tests/test_cli_output.py::test_a_cold_cache_is_announced_once_and_a_warm_one_is_silent",
+    # the README's main job (.ci/run also runs it as a smoke test) and every model in a process
+    "tests/test_cli_bench.py::test_demo_writes_index_table_and_every_figure",
+    "tests/test_cli.py::test_characteristic_all_models_in_a_real_process",
+    # FMUs built, then simulated by FMPy in subprocesses
+    "tests/test_fmi.py::*",
+    # the progpy adapter and its estimators
+    "tests/test_health.py::*",
+    # the HF Newton scheme (its own kernel code)
+    "*newton*",
+    "tests/test_physics.py::test_hf_linearly_implicit_is_as_accurate_as_converged_backward_euler",
+    # the lane kernels of the pressure and SQ formulations (the quick run keeps the flow and HF
+    # ones, see QUICK): the mixed-formulation batches
+    "tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[*]",
+    "tests/test_batch.py::test_batch_records_are_bit_identical_to_single_runs",
+    "tests/test_batch.py::test_batch_features_equal_full_resolution_single_run_bit_for_bit",
+    "tests/test_batch.py::test_results_do_not_depend_on_threads_or_batch_composition",
+)
+#: Exceptions to SLOW: the flow formulation's lane kernel stays in the quick run (the batch
+#: tests of the quick run compile it anyway).
+QUICK = ("tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[C5q]",)
+
+
+def pytest_collection_modifyitems(config, items):
+    import re
+
+    def matches(item, patterns):
+        return any(re.fullmatch(re.escape(p).replace(r"\*", ".*"), item.nodeid) for p in patterns)
+
+    slow = [it for it in items if matches(it, SLOW) and not matches(it, QUICK)]
+    for item in slow:
+        item.add_marker(pytest.mark.slow)
+    default_run = config.args_source == pytest.Config.ArgsSource.TESTPATHS
+    if slow and default_run and not config.option.markexpr:
+        config.hook.pytest_deselected(items=slow)
+        keep = set(map(id, slow))
+        items[:] = [it for it in items if id(it) not in keep]
