@@ -54,6 +54,8 @@ SLOW = (
     "tests/test_fmi.py::*",
     # the progpy adapter and its estimators
     "tests/test_health.py::*",
+    # a copy of the package with every layout declaration reversed, compiled in a subprocess
+    "tests/test_layout.py::test_reversed_declarations_give_bit_identical_results",
     # the HF Newton scheme (its own kernel code)
     "*newton*",
     "tests/test_physics.py::test_hf_linearly_implicit_is_as_accurate_as_converged_backward_euler",
@@ -75,7 +77,9 @@ def pytest_collection_modifyitems(config, items):
     def matches(item, patterns):
         return any(re.fullmatch(re.escape(p).replace(r"\*", ".*"), item.nodeid) for p in patterns)
 
-    slow = [it for it in items if matches(it, SLOW) and not matches(it, QUICK)]
+    # listed here, or marked @pytest.mark.slow where it is written
+    slow = [it for it in items if (matches(it, SLOW) or it.get_closest_marker("slow"))
+            and not matches(it, QUICK)]
     for item in slow:
         item.add_marker(pytest.mark.slow)
     default_run = config.args_source == pytest.Config.ArgsSource.TESTPATHS
