@@ -1,0 +1,512 @@
+"""Conformance matrix: every registered valve model × every feature of the library.
+
+The rows come from the registry (:func:`servovalve.valves.registry.model_names`), never from a
+list written here, so a model added to the registry is run through every feature. A cell either
+works and passes a physics check made independently of the code path it exercises (a force
+balance, a symmetry, a null, a limit, a fitted value against the truth, a second code path giving
+the same bits), or the feature refuses the model: it raises :class:`~servovalve.params.
+ParameterError` naming the model and the reason. Which refusals are expected is not written here
+either: the model's formulation declares them (:meth:`Formulation.refusal`), so an undeclared
+refusal fails its cell, and so does a declared refusal that a feature does not raise.
+
+The cell functions (``CELLS``) take the model's name and a scratch directory and return a short
+note of what they checked; ``tests/test_toy_model.py`` runs them on a model registered at run
+time, and ``benchmarks/conformance.py`` prints the matrix as a Markdown table. The expensive
+cells (both FMUs, the fit, the rig of a valve solved from its geometry) are marked ``slow``.
+
+Everything that loads an FMU's binary runs in a subprocess, as in ``tests/test_fmi.py`` (FMPy
+unloads the pythonfmu wrapper when it frees an instance, and the hosting interpreter can crash
+later): the helper prints one JSON line and leaves with ``os._exit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servovalve.bench import Profile, default_scenario, simulate
+from servovalve.params import ParameterError
+from servovalve.valves.registry import get_model, model_names
+
+#: constant inputs of the short bench runs: a held command, an opposing load, nominal supply
+COM, FR, PSR = 0.01, 2000.0, 20e6
+SIGS = ("XJ", "DXJ", "P12", "I", "XS", "QJ")
+
+
+def held(t_end: float, dt: float | None = None, **over):
+    """The paper's parameters with constant inputs (COM [m], FR [N], PSR [Pa]) for ``t_end`` [s]."""
+    num = {"t_end": t_end}
+    if dt is not None:
+        num["dt"] = dt
+    return default_scenario().updated(
+        numerics=num,
+        profiles={"com": Profile.constant(COM, "profiles.com", "m"),
+                  "fr": Profile.constant(FR, "profiles.fr", "N"),
+                  "psr": Profile.constant(PSR, "profiles.psr", "Pa")}, **over)
+
+
+def expected_refusal(model: str, feature: str) -> str | None:
+    """The reason the model's formulation declares for refusing ``feature`` (None: it applies)."""
+    m = get_model(model)
+    refusal = getattr(m.strategy, "refusal", None)
+    return refusal(feature, m) if refusal is not None else None
+
+
+def _finite(*arrays) -> bool:
+    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+# ---- cells: one function per feature --------------------------------------------------------
+
+
+def cell_simulate(model: str, tmp: Path) -> str:
+    """The bench holding a command against a load: status ok, finite, at the end the jack's force
+    balance AJ·P12 = FR + CJ·v + dry friction (FDJ·sign v sliding, at most FSJ stuck)."""
+    sc = held(0.3)
+    r = simulate(model, sc)
+    assert r.status.ok, r.status
+    assert _finite(*(r[s] for s in SIGS))
+    j = sc.jack
+    aj = 0.5 * (j.a1 + j.a2)
+    v = float(r.DXJ[-1])
+    dry = aj * float(r.P12[-1]) - FR - j.cj * v
+    if v == 0.0:
+        assert abs(dry) <= j.fsj, dry
+    else:
+        # creeping at a steady speed: the residual is the (tiny) inertial force
+        assert abs(dry - math.copysign(j.fdj, v)) <= 1e-2 * j.fdj, (dry, v)
+    assert abs(float(r.XJ[-1]) - COM) < 0.05 * COM  # the position loop holds the command
+    return "force balance at rest"
+
+
+def cell_characteristic(model: str, tmp: Path) -> str:
+    """P12–xS map: finite and converged (a port may reach the cavitation floor), through the null
+    (P12(0, 0) = 0), odd in (xS, QJ), increasing in xS at zero flow, and a flow out of port 1
+    lowers P12; equal to the model's own steady law."""
+    from servovalve.characteristics import pressure_map
+
+    xs = np.linspace(-3e-4, 3e-4, 61)
+    q = 2e-5
+    cm = pressure_map(model, xs, [-q, 0.0, q], psr=PSR)
+    p = cm.p12_pa
+    assert _finite(p) and cm.n_not_converged == 0, cm.flag_summary()
+    assert np.all(cm.flag[1, 20:41] == 0)  # near null at zero flow no port cavitates
+    scale = float(np.max(np.abs(p)))
+    assert scale > 0.5 * PSR
+    assert abs(p[1, 30]) <= 1e-9 * scale  # the null
+    assert np.allclose(p[1], -p[1, ::-1], rtol=0, atol=1e-9 * scale)  # odd at zero flow
+    assert np.allclose(p[2], -p[0, ::-1], rtol=0, atol=1e-9 * scale)  # P12(x, q) = −P12(−x, −q)
+    assert np.all(np.diff(p[1]) >= -1e-9 * scale)
+    assert np.all(p[2] <= p[1] + 1e-9 * scale) and np.any(p[2] < p[1])
+    # the map and the model's own steady law are one source
+    m = get_model(model)
+    from servovalve.valves.valve import Valve
+
+    ref, _ = m.steady_p12(xs, 0.0, PSR, Valve())
+    assert np.array_equal(ref, p[1])
+    return "null, odd, monotone, flow sign"
+
+
+def cell_compare(model: str, tmp: Path) -> str:
+    """compare() against its default reference: every run ok, the reference's own error 0, the
+    model's XJ within 10 % of the command step of the reference's."""
+    from servovalve.compare import compare
+
+    sc = default_scenario().updated(numerics={"t_end": 0.1})
+    c = compare([model], scenario=sc, warm=False)
+    t = c.table().set_index("model")
+    name = get_model(model).name
+    assert name in t.index and (t["status"] == "ok").all(), t["status"]
+    assert t.loc[c.reference, "max_XJ"] == 0.0
+    assert math.isfinite(t.loc[name, "rms_XJ"])
+    assert t.loc[name, "max_XJ"] < 0.1 * 0.02, t.loc[name, "max_XJ"]
+    return f"vs {c.reference}: max |ΔXJ| {t.loc[name, 'max_XJ'] * 1e3:.2g} mm"
+
+
+def cell_rig(model: str, tmp: Path) -> str:
+    """The rig's no-load flow and pressure-gain tests: positive gains, a symmetric valve centred
+    on null; the internal-leakage test runs (positive leakage at null) or is refused by name as
+    the formulation declares."""
+    from servovalve.rig import run_rig
+
+    r = run_rig(model, tests=["no_load", "pressure_gain"], strict=True)
+    assert r.value("rated_flow") > 0 and r.value("flow_gain") > 0
+    assert r.value("symmetry") == pytest.approx(1.0, abs=1e-3)
+    assert abs(r.value("null_bias")) < 0.1  # % of rated current
+    assert r.value("pressure_gain") > 0
+    assert abs(r.value("pressure_null_shift")) < 0.1
+    why = expected_refusal(model, "leakage")
+    if why is None and not hasattr(get_model(model).strategy, "refusal"):
+        from servovalve.rig.tests import applicability  # the rig's own table, before the hook
+
+        why = applicability("leakage", get_model(model))
+    if why:
+        with pytest.raises(ParameterError) as e:
+            run_rig(model, tests=["leakage"])
+        assert get_model(model).name in str(e.value) and why in str(e.value)
+        return "leakage refused (declared)"
+    lk = run_rig(model, tests=["leakage"])
+    vals = {q.name: q.value for q in lk.quantities}
+    assert all(math.isfinite(v) for v in vals.values()), vals
+    assert vals["leakage_at_null"] > 0
+    assert vals["tare_leakage"] < vals["null_leakage"]  # an opened spool covers the other edges
+    return "leakage measured"
+
+
+def cell_linearize(model: str, tmp: Path) -> str:
+    """Operating point holding a load: AJ·P12 = FR; the law's Kq > 0, Kc >= 0; the closed loop
+    stable with a unit static gain from the command to the position (an integrating plant);
+    Kq/Kc equal to the slope of the model's own static map (central differences)."""
+    from servovalve.linear import linearize
+
+    sc = default_scenario()
+    lm = linearize(model, sc, fr=FR, psr=PSR)
+    op, vc = lm.point, lm.valve
+    j = sc.jack
+    assert 0.5 * (j.a1 + j.a2) * op.p12 == pytest.approx(FR, rel=1e-9)
+    assert vc.kq > 0 and vc.kc >= 0
+    poles = lm.poles("closed_loop")
+    assert _finite(poles.real) and np.all(poles.real < 0), poles
+    h0 = lm.response("closed_loop", "xj", "com", [1e-4])[0]
+    assert abs(h0 - 1.0) < 1e-3, h0
+    m, v = get_model(model), sc.valve()
+    h = 1e-7
+    pp, _ = m.steady_p12(op.xs + h, 0.0, op.psr, v)
+    pm, _ = m.steady_p12(op.xs - h, 0.0, op.psr, v)
+    assert vc.kp == pytest.approx(float(pp - pm) / (2 * h), rel=1e-3)
+    return "AJ·P12 = FR, stable, unit DC gain"
+
+
+def cell_fit(model: str, tmp: Path) -> str:
+    """identify() on a record of the model's own simulate output, one free parameter (the jack's
+    mass, started 30 % off): recovers the truth."""
+    from servovalve.identify import identify
+
+    dt, fs, t_end = 2e-4, 1e-3, 0.15
+    com = Profile.steps(0.0, [[0.01, 0.005], [0.08, -0.003]], "profiles.com", "m")
+    fr = Profile.steps(0.0, [[0.05, 2000.0]], "profiles.fr", "N")
+    psr = Profile.constant(PSR, "profiles.psr", "Pa")
+    base = default_scenario().updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
+    sc = dataclasses.replace(base, com=com, fr=fr, psr=psr)
+    r = simulate(model, sc)
+    ts = np.round(np.arange(0.0, t_end + fs / 2, fs), 12)
+    idx = np.round(ts / dt).astype(int)
+    data = {"t_s": ts, "com_m": com(ts), "fr_n": fr(ts), "psr_pa": psr(ts),
+            "xj_m": r.XJ[idx], "p12_pa": r.P12[idx]}
+    truth = sc.jack.mass
+    f = identify(data, model=model, free=["jack.mass"],
+                 scenario=sc.updated(jack={"mass": 1.3 * truth}), inputs="hold")
+    assert f.values["jack.mass"] == pytest.approx(truth, rel=1e-5), f.values
+    return f"mass {f.values['jack.mass']:.6g} kg (truth {truth:g})"
+
+
+def cell_study(model: str, tmp: Path) -> str:
+    """A two-run study (jack mass 9 and 11 kg): both runs ok, each run's features equal a
+    single simulate() of its (model, scenario) to the bit."""
+    import pandas as pd  # noqa: F401  (the study's dataset)
+
+    from servovalve.batch import features_from_result
+    from servovalve.study import Study, load_results, run_study
+
+    text = textwrap.dedent(f"""
+        [study]
+        name = "conformance"
+        models = ["{get_model(model).name}"]
+        scenario = "paper"
+        seed = 1
+        [overrides.numerics]
+        t_end = 0.05
+        [[design]]
+        type = "grid"
+        [design.factors]
+        "jack.mass" = [9.0, 11.0]
+        [features]
+        e_rms = {{ kind = "rms", signal = "E" }}
+        p12_peak = {{ kind = "peak", signal = "P12" }}
+        """)
+    st = Study.from_text(text)
+    s = run_study(st, tmp / "study")
+    d = load_results(s.out)
+    assert d.complete and len(d.features) == 2 and (d.features.status == 0).all()
+    for k in range(2):
+        m, sc = st.run_setup(k)
+        ref = features_from_result(simulate(m, sc, record_dt=sc.numerics.dt), st.features)
+        for name, v in ref.items():
+            assert d.features.loc[k, name] == v, (k, name)
+    assert d.features.loc[0, "e_rms"] != d.features.loc[1, "e_rms"]  # the mass mattered
+    return "features = simulate, bit for bit"
+
+
+def cell_progpy(model: str, tmp: Path) -> str:
+    """progpy's simulate_to over a few steps with held inputs equals a bench run to the bit, and
+    the jack moves towards the command."""
+    pytest.importorskip("progpy")
+    from servovalve.interop import progpy_model
+
+    u = {"com": COM, "fr": FR, "psr": PSR}
+    sc = held(0.005).updated(numerics={"record_dt": 1e-4})
+    m = progpy_model(model, sc)
+    res = m.simulate_to(0.005, lambda t, x=None: m.InputContainer(u), dt=1e-4, save_freq=1e-4,
+                        x=m.initialize(m.InputContainer(u)))
+    ref = simulate(model, sc)
+    n = ref.t.size
+    assert [o["xj"] for o in res.outputs][:n] == list(ref.XJ)
+    assert ref.XJ[-1] > 0.0
+    return f"{n - 1} progpy steps = bench"
+
+
+def cell_lanes(model: str, tmp: Path) -> str:
+    """simulate_batch lanes (two runs that differ) give a single run's records to the bit."""
+    from servovalve.batch import simulate_batch
+
+    runs = [(model, held(0.05, jack={"mass": mass})) for mass in (9.0, 11.0)]
+    b = simulate_batch(runs, record=SIGS, record_dt=2e-4, threads=1)
+    assert b.ok.all()
+    for i, (m, sc) in enumerate(runs):
+        r = simulate(m, sc, record_dt=2e-4)
+        for s in ("t",) + SIGS:
+            assert np.array_equal(r[s], b.records[i][s]), (i, s)
+    assert not np.array_equal(b.records[0]["XJ"], b.records[1]["XJ"])
+    return "lanes = single, bit for bit"
+
+
+# ---- FMUs (binary in a subprocess) ----------------------------------------------------------
+
+HELPER = textwrap.dedent(r'''
+    import importlib, json, os, sys
+    import numpy as np
+
+    def open_fmu(path):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        d = extract(path)
+        md = read_model_description(d)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+        fmu.instantiate()
+        return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+    def bench(a):
+        # held inputs over n communication steps of h; the FMU's outputs at each step
+        fmu, vr = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        names = sorted(a["inputs"])
+        fmu.setReal([vr[k] for k in names], [a["inputs"][k] for k in names])
+        fmu.exitInitializationMode()
+        t, rows = 0.0, []
+        for _ in range(a["n"]):
+            fmu.doStep(t, a["h"])
+            t += a["h"]
+            rows.append(fmu.getReal([vr[k] for k in a["outputs"]]))
+        return {"rows": rows}
+
+    def valve(a):
+        # set the inputs of each point, read the outputs (a steady law: direct feedthrough)
+        fmu, vr = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        rows = []
+        for pt in a["points"]:
+            names = sorted(pt)
+            fmu.setReal([vr[k] for k in names], [pt[k] for k in names])
+            rows.append(fmu.getReal([vr[k] for k in a["outputs"]]))
+        return {"rows": rows}
+
+    a = json.loads(sys.argv[1])
+    try:
+        if a.get("setup"):  # a model registered at run time: register it in this process too
+            path, mod, fn = a["setup"]
+            sys.path.insert(0, path)
+            getattr(importlib.import_module(mod), fn)()
+        res = globals()[a["task"]](a)
+    except Exception as exc:
+        import traceback
+        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()}
+    sys.stdout.write("RESULT " + json.dumps(res) + "\n")
+    sys.stdout.flush()
+    os._exit(0)
+''')
+
+#: (directory, module, function) that registers run-time models in the FMU subprocess; set by a
+#: test that registers a model (tests/test_toy_model.py)
+FMU_SETUP: list[tuple[str, str, str]] = []
+
+
+def run_helper(tmp: Path, **args) -> dict:
+    """One helper task in a fresh interpreter; its JSON result."""
+    script = tmp / "conformance_fmu_helper.py"
+    script.write_text(HELPER)
+    if FMU_SETUP:
+        args["setup"] = list(FMU_SETUP[-1])
+    proc = subprocess.run([sys.executable, str(script), json.dumps(args)], capture_output=True,
+                          text=True, timeout=900, env=dict(os.environ))
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, f"helper gave no result (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    res = json.loads(lines[-1][len("RESULT "):])
+    assert "error" not in res, res.get("trace", res)
+    return res
+
+
+def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list, list]:
+    """Export an FMU, have FMPy validate it, return it with its (inputs, outputs) names."""
+    pytest.importorskip("pythonfmu")
+    pytest.importorskip("fmpy")
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from servovalve.fmi import export_fmu
+
+    path = export_fmu(tmp / f"{get_model(model).name}_{component}.fmu", model,
+                      component=component)
+    problems = validate_fmu(str(path))
+    assert problems == [], problems
+    md = read_model_description(str(path))
+    ins = [v.name for v in md.modelVariables if v.causality == "input"]
+    outs = [v.name for v in md.modelVariables if v.causality == "output"]
+    assert ins and outs, (ins, outs)
+    return path, ins, outs
+
+
+def cell_bench_fmu(model: str, tmp: Path) -> str:
+    """The bench FMU, validated by FMPy, stepped by FMPy with held inputs: its position and load
+    pressure equal simulate()'s at every communication point (to 1e-9 of their range)."""
+    path, ins, outs = _export_validated(tmp, model, "bench")
+    assert set(ins) == {"com", "fr", "psr"} and {"xj", "p12", "xs"} <= set(outs)
+    h, n = 1e-3, 30
+    res = run_helper(tmp, task="bench", fmu=str(path), n=n, h=h,
+                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"])
+    ref = simulate(model, held(n * h).updated(numerics={"record_dt": h}))
+    got = np.array(res["rows"])
+    for k, sig in enumerate(("XJ", "P12")):
+        want = ref[sig][1:]
+        assert np.max(np.abs(got[:, k] - want)) <= 1e-9 * np.max(np.abs(want)), sig
+    assert ref.XJ[-1] > 0.0
+    return f"{n} FMPy steps = simulate"
+
+
+def cell_valve_fmu(model: str, tmp: Path) -> str:
+    """The valve FMU, validated by FMPy, evaluated at a few points through FMPy. A P12 output
+    equals the model's steady law; flow outputs at load pressure P12 with P1 + P2 = PS + PR are a
+    load flow (Q2 = −Q1) that the model's steady law maps back to that P12."""
+    from servovalve.valves.valve import Valve
+
+    path, ins, outs = _export_validated(tmp, model, "valve")
+    m, v = get_model(model), Valve()
+    xs = [-2e-4, -5e-5, 0.0, 5e-5, 2e-4]
+    if "p12" in outs:
+        qj = [1e-5, -2e-5, 0.0, 2e-5, -1e-5]
+        pts = [{"xs": x, "qj": q, "psr": PSR} for x, q in zip(xs, qj, strict=True)]
+        rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["p12"])["rows"]
+        for pt, (p12,) in zip(pts, rows, strict=True):
+            ref = float(m.steady_p12(pt["xs"], pt["qj"], PSR, v)[0])
+            assert p12 == pytest.approx(ref, rel=1e-12, abs=1e-6), pt
+        return "P12 = steady law"
+    assert {"q1", "q2"} <= set(outs), outs
+    pr = 2e5 if "pr" in ins else 0.0
+    mid = 0.5 * (PSR + pr + pr)  # (PS + PR)/2 with PS = PSR + PR
+    dp = [3e6, -2e6, 0.0, 0.0, -3e6]
+    pts = []
+    for x, d in zip(xs, dp, strict=True):
+        pt = {"xs": x, "psr": PSR, "p1": mid + 0.5 * d, "p2": mid - 0.5 * d}
+        if "pr" in ins:
+            pt["pr"] = pr
+        pts.append({k: val for k, val in pt.items() if k in ins})
+    rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["q1", "q2"])["rows"]
+    for pt, d, (q1, q2) in zip(pts, dp, rows, strict=True):
+        assert _finite(q1, q2)
+        assert q2 == pytest.approx(-q1, rel=1e-9, abs=1e-15), pt
+        if pt["xs"] == 0.0 and d == 0.0:
+            assert abs(q1) <= 1e-15
+            continue
+        p12, flag = m.steady_p12(pt["xs"], q1, PSR, v)
+        assert int(flag) == 0 and float(p12) == pytest.approx(d, rel=1e-6, abs=1e-6 * PSR)
+        if d == 0.0:  # no load: a spool opened towards port 1 sends flow into port 1
+            assert math.copysign(1.0, q1) == math.copysign(1.0, pt["xs"])
+    return "load flow ↔ steady law"
+
+
+# ---- the matrix -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One feature of the matrix: its check and whether it is expensive for a model."""
+
+    run: Callable[[str, Path], str]
+    slow: Callable[[str], bool]
+
+
+def _always(model: str) -> bool:
+    return True
+
+
+def _never(model: str) -> bool:
+    return False
+
+
+def _solved_from_geometry(model: str) -> bool:
+    # a valve evaluated from its geometry (no simplified gains) solves a static equation per
+    # rig sample: its rig is an expensive cell
+    return not get_model(model).strategy.needs_gains
+
+
+CELLS: dict[str, Cell] = {
+    "simulate": Cell(cell_simulate, _never),
+    "characteristic": Cell(cell_characteristic, _never),
+    "compare": Cell(cell_compare, _never),
+    "rig": Cell(cell_rig, _solved_from_geometry),
+    "linearize": Cell(cell_linearize, _never),
+    "fit": Cell(cell_fit, _always),
+    "study": Cell(cell_study, _never),
+    "progpy": Cell(cell_progpy, _never),
+    "lanes": Cell(cell_lanes, _never),
+    "bench_fmu": Cell(cell_bench_fmu, _always),
+    "valve_fmu": Cell(cell_valve_fmu, _always),
+}
+
+
+def check_cell(model: str, feature: str, tmp: Path) -> str:
+    """Run one cell: ``"pass: <note>"``, or ``"refuses: <reason>"`` when the model's formulation
+    declares that it refuses the feature (and the feature then raised exactly that)."""
+    why = expected_refusal(model, feature)
+    if why:
+        with pytest.raises(ParameterError) as e:
+            CELLS[feature].run(model, tmp)
+        msg = str(e.value)
+        assert get_model(model).name in msg and why in msg, msg
+        return f"refuses: {why}"
+    return f"pass: {CELLS[feature].run(model, tmp)}"
+
+
+def matrix_params(models=None):
+    """pytest params (model, feature) of the matrix, the expensive cells marked ``slow``."""
+    out = []
+    for model in models or model_names():
+        for feature, cell in CELLS.items():
+            marks = [pytest.mark.slow] if cell.slow(model) else []
+            out.append(pytest.param(model, feature, marks=marks, id=f"{model}-{feature}"))
+    return out
+
+
+@pytest.mark.parametrize(("model", "feature"), matrix_params())
+def test_cell(model, feature, tmp_path, record_property):
+    outcome = check_cell(model, feature, tmp_path)
+    record_property("outcome", outcome)
+
+
+def test_the_matrix_covers_every_registered_model_and_feature():
+    ids = {(p.values[0], p.values[1]) for p in matrix_params()}
+    assert ids == {(m, f) for m in model_names() for f in CELLS}
+    assert len(CELLS) == 11
