@@ -154,7 +154,7 @@ def cell_rig(model: str, tmp: Path) -> str:
         with pytest.raises(ParameterError) as e:
             run_rig(model, tests=["leakage"])
         assert get_model(model).name in str(e.value) and why in str(e.value)
-        return "leakage refused (declared)"
+        return f"leakage test refused: {why}"
     lk = run_rig(model, tests=["leakage"])
     vals = {q.name: q.value for q in lk.quantities}
     assert all(math.isfinite(v) for v in vals.values()), vals
