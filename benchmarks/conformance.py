@@ -16,6 +16,7 @@ import argparse
 import sys
 import tempfile
 import time
+import traceback
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,6 +46,9 @@ def run_matrix(models: list[str], fast: bool) -> tuple[dict, dict]:
                     if isinstance(e, KeyboardInterrupt):
                         raise
                     first = (str(e).strip().splitlines() or [""])[0]
+                    if not first:  # a bare assert: where it failed
+                        fr = traceback.extract_tb(e.__traceback__)[-1]
+                        first = f"{Path(fr.filename).name}:{fr.lineno}: {fr.line}"
                     out[model, feature] = ("FAIL", f"{type(e).__name__}: {first}"[:300])
             secs[model, feature] = time.perf_counter() - t0
             print(f"{model:>8} {feature:<15} {out[model, feature][0]:<8} "

@@ -57,9 +57,7 @@ def held(t_end: float, dt: float | None = None, **over):
 
 def expected_refusal(model: str, feature: str) -> str | None:
     """The reason the model's formulation declares for refusing ``feature`` (None: it applies)."""
-    m = get_model(model)
-    refusal = getattr(m.strategy, "refusal", None)
-    return refusal(feature, m) if refusal is not None else None
+    return get_model(model).refusal(feature)
 
 
 def _finite(*arrays) -> bool:
@@ -112,9 +110,26 @@ def cell_characteristic(model: str, tmp: Path) -> str:
     m = get_model(model)
     from servovalve.valves.valve import Valve
 
-    ref, _ = m.steady_p12(xs, 0.0, PSR, Valve())
+    v = Valve()
+    ref, _ = m.steady_p12(xs, 0.0, PSR, v)
     assert np.array_equal(ref, p[1])
-    return "null, odd, monotone, flow sign"
+    # the flow–pressure map with P12 imposed: the steady law maps its flows back to that P12,
+    # or the sweep is refused by name as the formulation declares
+    from servovalve.characteristics import flow_map
+
+    xc, pc = [-1e-4, 5e-5, 2e-4], np.linspace(-0.5 * PSR, 0.5 * PSR, 11)
+    why = expected_refusal(model, "p12_sweep")
+    if why:
+        with pytest.raises(ParameterError) as e:
+            flow_map(model, xc, p12=pc, psr=PSR, valve=v)
+        assert m.name in str(e.value) and why in str(e.value)
+        return f"null, odd, monotone, flow sign; P12 sweep refused: {why}"
+    fm = flow_map(model, xc, p12=pc, psr=PSR, valve=v)
+    assert np.all(fm.flag == 0) and _finite(fm.qj_m3s)
+    back, _ = m.steady_p12(fm.xs_m, fm.qj_m3s, PSR, v)
+    assert np.allclose(back, fm.p12_pa, rtol=1e-9, atol=1e-9 * PSR)
+    assert np.all(np.sign(fm.qj_m3s[:, 5]) == np.sign(xc))  # at P12 = 0 the flow follows xS
+    return "null, odd, monotone, flow sign; P12 sweep round trip"
 
 
 def cell_compare(model: str, tmp: Path) -> str:
@@ -146,10 +161,6 @@ def cell_rig(model: str, tmp: Path) -> str:
     assert r.value("pressure_gain") > 0
     assert abs(r.value("pressure_null_shift")) < 0.1
     why = expected_refusal(model, "leakage")
-    if why is None and not hasattr(get_model(model).strategy, "refusal"):
-        from servovalve.rig.tests import applicability  # the rig's own table, before the hook
-
-        why = applicability("leakage", get_model(model))
     if why:
         with pytest.raises(ParameterError) as e:
             run_rig(model, tests=["leakage"])
@@ -187,7 +198,7 @@ def cell_linearize(model: str, tmp: Path) -> str:
     return "AJ·P12 = FR, stable, unit DC gain"
 
 
-def cell_fit(model: str, tmp: Path) -> str:
+def cell_identify(model: str, tmp: Path) -> str:
     """identify() on a record of the model's own simulate output, one free parameter (the jack's
     mass, started 30 % off): recovers the truth."""
     from servovalve.identify import identify
@@ -468,7 +479,8 @@ CELLS: dict[str, Cell] = {
     "compare": Cell(cell_compare, _never),
     "rig": Cell(cell_rig, _solved_from_geometry),
     "linearize": Cell(cell_linearize, _never),
-    "fit": Cell(cell_fit, _always),
+    # the key is the library's feature name ("fit" names the gains' fit to the HF map there)
+    "identify": Cell(cell_identify, _always),
     "study": Cell(cell_study, _never),
     "progpy": Cell(cell_progpy, _never),
     "lanes": Cell(cell_lanes, _never),
