@@ -176,26 +176,35 @@ def cell_rig(model: str, tmp: Path) -> str:
 
 def cell_linearize(model: str, tmp: Path) -> str:
     """Operating point holding a load: AJ·P12 = FR; the law's Kq > 0, Kc >= 0; the closed loop
-    stable with a unit static gain from the command to the position (an integrating plant);
-    Kq/Kc equal to the slope of the model's own static map (central differences)."""
+    stable, with the static gains of an integrating plant (command to position 1, load to P12
+    1/AJ, load to spool 1/(AJ·Kp)); Kp = Kq/Kc equal to the slope of the model's own static map
+    (central differences)."""
     from servovalve.linear import linearize
 
     sc = default_scenario()
     lm = linearize(model, sc, fr=FR, psr=PSR)
     op, vc = lm.point, lm.valve
     j = sc.jack
-    assert 0.5 * (j.a1 + j.a2) * op.p12 == pytest.approx(FR, rel=1e-9)
+    aj = 0.5 * (j.a1 + j.a2)
+    assert aj * op.p12 == pytest.approx(FR, rel=1e-9)
     assert vc.kq > 0 and vc.kc >= 0
     poles = lm.poles("closed_loop")
     assert _finite(poles.real) and np.all(poles.real < 0), poles
-    h0 = lm.response("closed_loop", "xj", "com", [1e-4])[0]
-    assert abs(h0 - 1.0) < 1e-3, h0
+
+    def dc(output, input):  # the closed loop's static gain (at 1e-6 Hz)
+        return lm.response("closed_loop", output, input, [1e-6])[0]
+
+    assert abs(dc("xj", "com") - 1.0) < 1e-5
+    # a load step, held: the load pressure carries it (δP12 = δFR/AJ) and the spool sits where
+    # the law gives that pressure at zero flow (δxS = δP12/Kp)
+    assert abs(dc("p12", "fr") * aj - 1.0) < 1e-5
+    assert abs(dc("xs", "fr") * aj * vc.kp - 1.0) < 1e-5
     m, v = get_model(model), sc.valve()
     h = 1e-7
     pp, _ = m.steady_p12(op.xs + h, 0.0, op.psr, v)
     pm, _ = m.steady_p12(op.xs - h, 0.0, op.psr, v)
     assert vc.kp == pytest.approx(float(pp - pm) / (2 * h), rel=1e-3)
-    return "AJ·P12 = FR, stable, unit DC gain"
+    return "AJ·P12 = FR, stable, static gains of the loop"
 
 
 def cell_identify(model: str, tmp: Path) -> str:
@@ -218,7 +227,9 @@ def cell_identify(model: str, tmp: Path) -> str:
     f = identify(data, model=model, free=["jack.mass"],
                  scenario=sc.updated(jack={"mass": 1.3 * truth}), inputs="hold")
     assert f.values["jack.mass"] == pytest.approx(truth, rel=1e-5), f.values
-    return f"mass {f.values['jack.mass']:.6g} kg (truth {truth:g})"
+    assert f.n_evaluations >= 2  # it moved from the start
+    return (f"mass {f.values['jack.mass']:.6g} kg from {1.3 * truth:g} (truth {truth:g}), "
+            f"{f.n_evaluations} evaluations")
 
 
 def cell_study(model: str, tmp: Path) -> str:
