@@ -149,17 +149,25 @@ def cell_compare(model: str, tmp: Path) -> str:
 
 
 def cell_rig(model: str, tmp: Path) -> str:
-    """The rig's no-load flow and pressure-gain tests: positive gains, a symmetric valve centred
-    on null; the internal-leakage test runs (positive leakage at null) or is refused by name as
-    the formulation declares."""
+    """The rig's no-load flow, pressure-gain and load tests: positive gains, a symmetric valve
+    centred on null, load curves on the model's steady law; the internal-leakage test runs
+    (positive leakage at null) or is refused by name as the formulation declares."""
     from servovalve.rig import run_rig
 
-    r = run_rig(model, tests=["no_load", "pressure_gain"], strict=True)
+    r = run_rig(model, tests=["no_load", "pressure_gain", "load"], strict=True)
     assert r.value("rated_flow") > 0 and r.value("flow_gain") > 0
     assert r.value("symmetry") == pytest.approx(1.0, abs=1e-3)
     assert abs(r.value("null_bias")) < 0.1  # % of rated current
     assert r.value("pressure_gain") > 0
     assert abs(r.value("pressure_null_shift")) < 0.1
+    # the load curves (flow at an imposed P12): the model's steady law maps each flow back to
+    # its P12, and a load opposing the flow lowers it
+    lc = r.curves("load")
+    ok = lc["flag"] == 0
+    assert ok.sum() > 0.5 * ok.size
+    back, _ = get_model(model).steady_p12(lc["xs_m"][ok], lc["flow_m3s"][ok], r.psr, r.valve)
+    assert np.allclose(back, lc["p12_pa"][ok], rtol=1e-6, atol=1e-6 * r.psr)
+    assert 0.0 < r.value("load_flow_ratio") < 1.0
     why = expected_refusal(model, "leakage")
     if why:
         with pytest.raises(ParameterError) as e:
