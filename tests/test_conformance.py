@@ -185,8 +185,8 @@ def cell_rig(model: str, tmp: Path) -> str:
 def cell_linearize(model: str, tmp: Path) -> str:
     """Operating point holding a load: AJ·P12 = FR; the law's Kq > 0, Kc >= 0; the closed loop
     stable, with the static gains of an integrating plant (command to position 1, load to P12
-    1/AJ, load to spool 1/(AJ·Kp)); Kp = Kq/Kc equal to the slope of the model's own static map
-    (central differences)."""
+    1/AJ, load to spool 1/(AJ·Kp)); the point on the model's own static map, and Kp = Kq/Kc its
+    slope (central differences)."""
     from servovalve.linear import linearize
 
     sc = default_scenario()
@@ -208,6 +208,9 @@ def cell_linearize(model: str, tmp: Path) -> str:
     assert abs(dc("p12", "fr") * aj - 1.0) < 1e-5
     assert abs(dc("xs", "fr") * aj * vc.kp - 1.0) < 1e-5
     m, v = get_model(model), sc.valve()
+    # the operating point lies on the model's static law: P12(xS, QJ = 0) = FR/AJ
+    p_op, _ = m.steady_p12(op.xs, 0.0, op.psr, v)
+    assert float(p_op) == pytest.approx(op.p12, rel=1e-6)
     h = 1e-7
     pp, _ = m.steady_p12(op.xs + h, 0.0, op.psr, v)
     pm, _ = m.steady_p12(op.xs - h, 0.0, op.psr, v)
