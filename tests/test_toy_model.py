@@ -89,3 +89,13 @@ def test_the_features_evaluate_the_scaled_law(toy_model):
     sc = default_scenario().updated(numerics={"t_end": 0.3})
     rt, rb = simulate(toy_model, sc), simulate(base, sc)
     assert rt.status.ok and not np.array_equal(rt.P12, rb.P12)
+
+
+def test_a_declared_refusal_that_is_not_raised_fails_its_cell(toy_model, monkeypatch, tmp_path):
+    """The matrix takes the expected refusals from the formulation: declaring one that the
+    feature does not raise fails the cell (and the declared reason names the model)."""
+    why = "model {model} runs in no lanes (a test's declaration)"
+    monkeypatch.setattr(toy, "REFUSALS", {**toy.REFUSALS, "lanes": why})
+    assert toy_model.refusal("lanes") == why.format(model=toy.MODEL)
+    with pytest.raises(pytest.fail.Exception, match="DID NOT RAISE"):
+        check_cell(toy_model.name, "lanes", tmp_path)
