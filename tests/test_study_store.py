@@ -117,6 +117,14 @@ def _swap(out):
     b.write_bytes(da)
 
 
+def _edit_commit(out, edit):
+    """Change a commit record's content as a bit flip could, keeping it valid JSON."""
+    p = out / "parts/chunk-00000.json"
+    rec = json.loads(p.read_text())
+    edit(rec["files"]["series-00000.parquet"])
+    p.write_text(json.dumps(rec, indent=2) + "\n")
+
+
 DAMAGE = {  # what is done to a complete dataset -> the chunks that must be computed again
     "bit flip, features part": (lambda o: flip(o / "parts/features-00002.parquet", 8 * 300 + 3),
                                 [2]),
@@ -128,6 +136,11 @@ DAMAGE = {  # what is done to a complete dataset -> the chunks that must be comp
     "deleted part": (lambda o: (o / "parts/features-00001.parquet").unlink(), [1]),
     "deleted commit record": (lambda o: (o / "parts/chunk-00002.json").unlink(), [2]),
     "swapped parts": (_swap, [1, 2]),
+    # values no check reads on their own: the record's checksum catches them
+    "row count of a series part": (
+        lambda o: _edit_commit(o, lambda r: r.update(rows=r["rows"] + 1)), [0]),
+    "renamed key in a commit record": (
+        lambda o: _edit_commit(o, lambda r: r.update(sows=r.pop("rows"))), [0]),
 }
 
 
@@ -250,6 +263,9 @@ def test_a_part_whose_checksum_matches_but_is_not_parquet_is_a_one_line_error(re
 
     rec["files"]["features-00001.parquet"].update(sha256=hashlib.sha256(junk).hexdigest(),
                                                   bytes=len(junk))
+    # a consistent forgery: the record's own checksum over the rest of it, too
+    body = {k: v for k, v in rec.items() if k != "checksum"}
+    rec["checksum"] = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     rec_path.write_text(json.dumps(rec))
     with pytest.raises(StudyError, match=r"features-00001.parquet is not a readable Parquet "
                                          r"file") as e:

@@ -173,6 +173,7 @@ def new_manifest(study: Study, files: dict[str, dict[str, Any]]) -> dict[str, An
 
 
 def _manifest_sum(man: dict[str, Any]) -> str:
+    """sha256 of a JSON record without its own ``checksum`` (the manifest, a commit record)."""
     body = {k: v for k, v in man.items() if k != "checksum"}
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
@@ -271,6 +272,9 @@ def commit_chunk(out: Path, man: dict[str, Any], i: int, feats: Any, series: Any
         files[part_name(kind, i)] = file_record(data, len(frames[kind]))
     record = {"format": FORMAT, "study_hash": man["hash"], "chunk": i,
               "run_ids": _chunk_range(man, i), "files": files}
+    # its own checksum: a changed value that the checks below do not read (a part's row count,
+    # a key's name) still marks the record damaged, and the chunk is computed again
+    record["checksum"] = _manifest_sum(record)
     _write_json(out / PARTS / commit_name(i), record)
 
 
@@ -288,6 +292,8 @@ def _read_commit(out: Path, man: dict[str, Any], i: int) -> dict[str, Any] | Non
             "run_ids": _chunk_range(man, i)}
     if not isinstance(rec, dict) or any(rec.get(k) != v for k, v in want.items()):
         return f"{path} is damaged or belongs to another chunk or study"
+    if rec.get("checksum") != _manifest_sum(rec):
+        return f"{path} is damaged (it does not match its own checksum)"
     names = {part_name(k, i) for k in _kinds(man)}
     if not isinstance(rec.get("files"), dict) or set(rec["files"]) != names:
         return f"{path} is damaged (it does not list the chunk's parts)"
