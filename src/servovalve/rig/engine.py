@@ -40,7 +40,7 @@ import numpy as np
 from ..params import EHSV, ParameterError
 from ..valves.registry import Valve, ValveModel
 
-__all__ = ["spool_response", "flow_at_p12", "blocked_p12", "blocked_leakage", "has_edges"]
+__all__ = ["spool_response", "flow_at_p12", "blocked_p12", "blocked_leakage"]
 
 OK, CAVITATED, NOT_CONVERGED, SATURATED = 0, 1, 2, 3
 
@@ -74,12 +74,6 @@ def spool_response(ehsv: EHSV, current, dt: float, state0=None):
 # --------------------------------------------------------------------------------------------
 # Valve at an imposed load pressure (the formulation's hooks)
 # --------------------------------------------------------------------------------------------
-
-
-def has_edges(model: ValveModel) -> bool:
-    """True for the models with four metering edges (a supply-to-return path): those whose
-    formulation does not refuse the internal-leakage test."""
-    return model.refusal("leakage") is None
 
 
 def flow_at_p12(model: ValveModel, xs, p12, psr: float, valve: Valve):

@@ -315,8 +315,9 @@ def threshold(ctx: Context) -> TestOutcome:
 
 def leakage(ctx: Context) -> TestOutcome:
     """Control ports blocked, slow ±100 % current triangle: supply-to-return flow vs current."""
-    if not E.has_edges(ctx.model):
-        raise ParameterError(E_NOT_APPLICABLE["leakage"](ctx.model))
+    why = _not_applicable("leakage", ctx.model)
+    if why:
+        raise ParameterError(why)
     out = TestOutcome("leakage")
     imax, period = ctx.imax, ctx.settings.cycle_period
     t, i, xs = _slow_cycle(ctx)
@@ -556,18 +557,17 @@ def _flag_note(out: TestOutcome, flag) -> None:
             out.notes.append(note)
 
 
-def _edge_models() -> str:
+def _not_applicable(test: str, model: ValveModel) -> str | None:
+    """The formulation's reason for refusing ``test`` (its ``REFUSALS``), with the registered
+    models that do take it; None if it applies."""
+    why = model.refusal(test)
+    if why is None:
+        return None
     from ..valves.registry import MODELS
 
-    return ", ".join(m.name for m in MODELS.values() if E.has_edges(m))
+    takers = [m.name for m in MODELS.values() if m.refusal(test) is None]
+    return why + (f" ({', '.join(takers)})" if takers else "")
 
-
-E_NOT_APPLICABLE = {
-    "leakage": lambda m: (
-        f"the internal-leakage test does not apply to model {m.name}: it has no "
-        "supply-to-return path (its leak CLk·P12 runs between the control ports and vanishes at "
-        f"null); the models with four metering edges, {_edge_models()}, have one"),
-}
 
 #: test name -> procedure, in the order of a full rig.
 TESTS = {
@@ -584,9 +584,7 @@ TEST_ORDER = tuple(TESTS)
 
 def applicability(test: str, model: ValveModel) -> str | None:
     """None if ``test`` has meaning for ``model``, else the reason it has not."""
-    if test == "leakage" and not E.has_edges(model):
-        return E_NOT_APPLICABLE["leakage"](model)
-    return None
+    return _not_applicable(test, model)
 
 
 def caveat(test: str, model: ValveModel) -> str | None:
