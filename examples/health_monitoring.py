@@ -3,10 +3,10 @@
 A C5q actuator runs a repeated duty cycle (a slow position sine against a ±3 kN load that
 changes sign) while its port-to-port leakage coefficient CLk grows linearly. A monitor samples
 the jack position (5 µm noise) and the load pressure P12 (0.05 MPa noise) at 1 kHz and runs
-progpy's UnscentedKalmanFilter on :func:`servovalve.interop.progpy_model` with the leakage and
-its drift rate as augmented states. From the estimate (mean and covariance of leakage and rate)
-progpy's UnscentedTransformPredictor gives the time until the leakage reaches its limit, which
-is compared with the truth.
+progpy's UnscentedKalmanFilter on :func:`servovalve.progpy_adapter.progpy_model` with the
+leakage and its drift rate as augmented states. From the estimate (mean and covariance of
+leakage and rate) progpy's UnscentedTransformPredictor gives the time until the leakage reaches
+its limit, which is compared with the truth.
 
 The "plant" is the same bench at a ten times finer step (1e-4 s), so the monitor's 1-ms model
 has the discretisation error a real monitor would have. Time is compressed: the leakage grows
@@ -52,11 +52,11 @@ def track(duration: float = 3.0, seed: int = 0, monitor_dt: float = MONITOR_DT,
           truth_dt: float = TRUTH_DT, name: str = "leak_coeff",
           start: float = LEAK0, end: float = LEAK1,
           threshold: float = LIMIT) -> dict[str, np.ndarray]:
-    """Run plant and monitor while parameter ``name`` (a ``servovalve.interop.TRACKED`` state)
-    drifts linearly from ``start`` to ``end``; return time, true and estimated parameter, its
+    """Run plant and monitor while parameter ``name`` (a ``servovalve.progpy_adapter.TRACKED``
+    state) drifts linearly from ``start`` to ``end``; return time, true and estimated parameter, its
     sd, rate and the 2×2 covariance of (parameter, rate) at every update."""
     from servovalve.bench import default_scenario
-    from servovalve.interop import progpy_model, progpy_ukf
+    from servovalve.progpy_adapter import progpy_model, progpy_ukf
 
     sc = default_scenario()
     plant = progpy_model("C5q", sc.updated(numerics={"dt": truth_dt}), track=name)
@@ -111,7 +111,7 @@ def predict(res: dict, times: list[float]) -> list[dict[str, float]]:
     from progpy.predictors import UnscentedTransformPredictor
     from progpy.uncertain_data import MultivariateNormalDist
 
-    from servovalve.interop import progpy_degradation_model
+    from servovalve.progpy_adapter import progpy_degradation_model
 
     deg = progpy_degradation_model(res["mon"])
     dt = 0.01 * res["duration"]  # the parameter moves slowly: 100 prediction steps per run

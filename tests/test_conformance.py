@@ -284,7 +284,7 @@ def cell_progpy(model: str, tmp: Path) -> str:
     """progpy's simulate_to over a few steps with held inputs equals a bench run to the bit, and
     the jack moves towards the command."""
     pytest.importorskip("progpy")
-    from servovalve.interop import progpy_model
+    from servovalve.progpy_adapter import progpy_model
 
     u = {"com": COM, "fr": FR, "psr": PSR}
     sc = held(0.005).updated(numerics={"record_dt": 1e-4})

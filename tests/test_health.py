@@ -16,14 +16,14 @@ from servovalve.bench import default_scenario, simulate  # noqa: E402
 from servovalve.bench import layout as LY  # noqa: E402
 from servovalve.bench.profiles import Profile  # noqa: E402
 from servovalve.faults import apply_faults  # noqa: E402
-from servovalve.interop import (  # noqa: E402
+from servovalve.model import EHAModel  # noqa: E402
+from servovalve.params import ParameterError  # noqa: E402
+from servovalve.progpy_adapter import (  # noqa: E402
     TRACKED,
     estimator_states,
     progpy_model,
     progpy_ukf,
 )
-from servovalve.model import EHAModel  # noqa: E402
-from servovalve.params import ParameterError  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "health_monitoring.py"
 

@@ -22,9 +22,9 @@ def __getattr__(name: str):
 
         return getattr(core, name)
     if name in ("RigSettings", "TEST_ORDER"):
-        from . import tests
+        from . import procedures
 
-        return getattr(tests, name)
+        return getattr(procedures, name)
     if name in ("load_limits", "check_limits"):
         from . import limits
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..params import EHSV, ParameterError
 from ..valves.registry import Valve, ValveModel, get_model
-from .tests import (
+from .procedures import (
     TEST_ORDER,
     Context,
     Quantity,
@@ -161,7 +161,7 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
         The torque motor / spool stage; default the valve's own (a valve from a data sheet has
         one), else the scenario's, else ``EHSV()``.
     tests : str or list of str, optional
-        ``"all"`` (default) or names from :data:`~servovalve.rig.tests.TEST_ORDER`.
+        ``"all"`` (default) or names from :data:`~servovalve.rig.procedures.TEST_ORDER`.
     settings : RigSettings, optional
         Stand settings (rated drop, sweep ranges...).
     scenario : Scenario, optional

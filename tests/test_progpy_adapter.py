@@ -8,7 +8,7 @@ pytest.importorskip("progpy")  # an optional extra; the test extra installs it
 
 from servovalve.bench import default_scenario, simulate  # noqa: E402
 from servovalve.bench.profiles import Profile  # noqa: E402
-from servovalve.interop import progpy_model  # noqa: E402
+from servovalve.progpy_adapter import progpy_model  # noqa: E402
 
 
 def test_progpy_simulation_reproduces_the_bench():
