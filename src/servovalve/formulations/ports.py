@@ -28,8 +28,8 @@ liquid (void volume Vv = 0, P ≥ P_cav) or the chamber holds a void (Vv > 0) at
   held pair is kept unless one of its voids comes out negative, in which case that chamber is
   liquid (Chandrasekaran's pivoting, which terminates in one step for two chambers).
 * ``cav_void`` = 0, **clip**: a port whose update would go below P_cav is held there with no void
-  recorded: the oil the chamber would have needed is created (the earlier behaviour, kept for
-  comparisons).
+  recorded: the oil the chamber would have needed is created (not mass-conserving; kept to
+  compare with tools that clip a port at the vapour pressure).
 
 Chamber volumes are taken at the start of the step.
 """
