@@ -42,3 +42,18 @@ def test_import_is_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == ""
+
+
+def test_a_signal_is_reached_by_its_name_its_kernel_column_or_its_file_column():
+    import numpy as np
+
+    from servovalve.bench.result import SIGNAL_INFO, Result
+
+    sig = {k: np.full(3, float(i)) for i, k in enumerate(SIGNAL_INFO)}
+    res = Result("C5q", "paper", sig, 1e-5, 2, 0.0)
+    for name, (col, _unit, fcol, _doc) in SIGNAL_INFO.items():
+        for alias in (name, name.lower(), col, fcol):
+            assert res[alias] is sig[name], alias
+    assert res.current is res.I and res.com is res.Com and res.i_a is res.I
+    with pytest.raises(KeyError, match="no signal 'volts'"):
+        res["volts"]

@@ -23,20 +23,12 @@ from .params import ParameterError
 __all__ = ["Feature", "FEATURE_KINDS", "BATCH_SIGNALS", "DEFAULT_FEATURES", "feature_from_dict",
            "features_from_result", "signal_name", "finish_feature"]
 
-#: Signals a feature or a record can use: canonical name -> (kernel batch row, unit, meaning).
+#: Signals a feature or a record can use: canonical name -> (kernel batch row, unit, meaning);
+#: the tracking error and every recorded signal of the batch layout, named as in results.
 BATCH_SIGNALS: dict[str, tuple[int, str, str]] = {
     "E": (K.B.err, "m", "tracking error Com - XJ"),
-    "Com": (K.B.com, "m", SIGNAL_INFO["Com"][3]),
-    "FR": (K.B.fr, "N", SIGNAL_INFO["FR"][3]),
-    "PSR": (K.B.psr, "Pa", SIGNAL_INFO["PSR"][3]),
-    "I": (K.B.current, "A", SIGNAL_INFO["I"][3]),
-    "XS": (K.B.xs, "m", SIGNAL_INFO["XS"][3]),
-    "XJ": (K.B.xj, "m", SIGNAL_INFO["XJ"][3]),
-    "DXJ": (K.B.dxj, "m/s", SIGNAL_INFO["DXJ"][3]),
-    "P12": (K.B.p12, "Pa", SIGNAL_INFO["P12"][3]),
-    "P1": (K.B.p1, "Pa", SIGNAL_INFO["P1"][3]),
-    "P2": (K.B.p2, "Pa", SIGNAL_INFO["P2"][3]),
-    "QJ": (K.B.qj, "m^3/s", SIGNAL_INFO["QJ"][3]),
+    **{name: (getattr(K.B, col), unit, doc) for name, (col, unit, _f, doc) in SIGNAL_INFO.items()
+       if col in K.B._fields},
 }
 _SIG_LOOKUP = {k.lower(): k for k in BATCH_SIGNALS}
 

@@ -34,7 +34,10 @@ SIGNAL_INFO: dict[str, tuple[str, str, str, str]] = {
 }
 CSV_SIGNALS = ("t", "Com", "FR", "PSR", "XS", "XJ", "DXJ", "P12")
 CSV_COLUMNS = tuple(SIGNAL_INFO[s][2] for s in CSV_SIGNALS)
-_LOOKUP = {k.lower(): k for k in SIGNAL_INFO}
+#: lower-case canonical name, kernel column or file column -> canonical name (res.xj, res.I,
+#: res.current and res["i_a"] are one signal)
+_LOOKUP = {alias.lower(): k for k, (col, _u, fcol, _d) in SIGNAL_INFO.items()
+           for alias in (k, col, fcol)}
 
 
 @dataclass
