@@ -148,7 +148,7 @@ class EHAModel:
         stats = self._stats
         stats[:] = 0.0
         self._run(self._prm, *p, st, 0, n, n + 1, self._out, 0, stats)
-        if stats[0] != 0:
+        if stats[LY.T.status] != 0:
             from .bench.run import SimulationError
 
             raise SimulationError(failure_message(self.model.name, st, stats, self.dt)
@@ -179,7 +179,7 @@ class EHAModel:
             from .bench.kernel import chunk_entry
 
             chunk_entry(int(prm[LY.I.kind]), prm)(prm, *p, st, 0, n, n + 1, self._out, 0, stats)
-        if stats[0] != 0:
+        if stats[LY.T.status] != 0:
             from .bench.run import SimulationError
 
             raise SimulationError(failure_message(self.model.name, st, stats, self.dt)

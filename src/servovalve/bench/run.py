@@ -184,18 +184,19 @@ def status_of(stats: np.ndarray, dt: float, scheme: str) -> RunStatus:
     """A :class:`RunStatus` from the kernel's statistics vector."""
     from .kernel import STATUS_NAMES
 
-    code = int(stats[0])
+    code = int(stats[LY.T.status])
     return RunStatus(status=STATUS_NAMES[code],
-                     t_fail=(stats[1] + 1) * dt if code else math.nan,
-                     n_unconverged=int(stats[2]), worst_residual=float(stats[3]), scheme=scheme)
+                     t_fail=(stats[LY.T.n_fail] + 1) * dt if code else math.nan,
+                     n_unconverged=int(stats[LY.T.n_unconverged]),
+                     worst_residual=float(stats[LY.T.worst_residual]), scheme=scheme)
 
 
 def failure_message(model: str, st: np.ndarray, stats: np.ndarray, dt: float) -> str:
     """One line naming the time, model and state of a failed run."""
     from .kernel import STATUS_NAMES
 
-    code = int(stats[0])
-    n = int(stats[1])
+    code = int(stats[LY.T.status])
+    n = int(stats[LY.T.n_fail])
     names = ("xs", "xj", "dxj", "p12", "p1", "p2")
     ports = get_model(model).strategy.has_ports
     state = ", ".join(f"{k} = {st[getattr(LY.S, k)]:.4g}" for k in names
@@ -291,12 +292,12 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         row = run_chunk(prm, *profs, st, n0, n1, every, out, row, stats)
         if bar is not None:
             bar.update(n1 - n0)
-        if stats[0] != 0:
+        if stats[LY.T.status] != 0:
             break
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    if stats[0] != 0:
+    if stats[LY.T.status] != 0:
         raise SimulationError(failure_message(m.name, st, stats, sc.numerics.dt))
     meta = {"gains": vlv.gains.as_dict(), "xss": vlv.gains.xss,
             "gains_mode": (gains or sc.gains_mode) if m.strategy.needs_gains else "n/a",
