@@ -47,13 +47,14 @@ def _append(path: Path, text: str) -> None:
     path.write_text(path.read_text() + text)
 
 
-@pytest.mark.parametrize("edited", ["cli.py", "plotting.py", "compare.py"])
+@pytest.mark.parametrize("edited", ["cli/bench.py", "cli/__init__.py", "plotting.py",
+                                    "compare.py"])
 def test_an_edit_no_kernel_imports_changes_no_stamp(tree, edited):
     before = _stamps(tree)
     _append(tree / edited, '\n\nHELP_TEXT = "an edited help string"\n')
     assert _stamps(tree) == before
-    assert _jit.source_stamp(f"servovalve.{edited[:-3]}", tree) != _jit.source_stamp(
-        f"servovalve.{edited[:-3]}", SRC)
+    mod = "servovalve." + edited[:-3].removesuffix("/__init__").replace("/", ".")
+    assert _jit.source_stamp(mod, tree) != _jit.source_stamp(mod, SRC)
 
 
 def test_an_edit_to_an_inlined_helper_changes_the_stamps_of_its_importers(tree):
@@ -64,9 +65,10 @@ def test_an_edit_to_an_inlined_helper_changes_the_stamps_of_its_importers(tree):
     # the kernels that inline valves/simplified.py's helpers
     assert {"servovalve.valves.simplified", "servovalve.formulations.pressure",
             "servovalve.bench.kernel"} <= changed
-    # modules that do not import it keep their compiled code
+    # modules that do not import it keep their compiled code (formulations.ports does: its rig
+    # kernel reaches every formulation's edge law through the dispatch)
     assert not changed & {"servovalve.valves.hf", "servovalve.bench.jack",
-                          "servovalve.bench.layout", "servovalve.formulations.ports"}
+                          "servovalve.bench.layout"}
     for m in changed:
         assert "servovalve.valves.simplified" in _jit.module_deps(m, tree)
 
@@ -85,14 +87,18 @@ def test_relative_imports_are_resolved(tmp_path):
     pkg = tmp_path / "servovalve"
     (pkg / "sub").mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
-    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("def helper():\n    return 1\n")
     (pkg / "a.py").write_text("X = 1\n")
     (pkg / "b.py").write_text("Y = 'servovalve.a'\n")  # a module named by a string
     (pkg / "sub" / "c.py").write_text("Z = 3\n")
     (pkg / "sub" / "d.py").write_text(
         "from . import c\nfrom .. import a as _a\n\ndef f():\n    from ..b import Y\n")
+    # a submodule imported from its package: the submodule, not the package's __init__
     assert _jit.module_imports("servovalve.sub.d", pkg) == {
-        "servovalve.sub", "servovalve.sub.c", "servovalve", "servovalve.a", "servovalve.b"}
+        "servovalve.sub.c", "servovalve.a", "servovalve.b"}
+    # a name the package's __init__ defines: the __init__
+    (pkg / "sub" / "e.py").write_text("from . import helper\n")
+    assert _jit.module_imports("servovalve.sub.e", pkg) == {"servovalve.sub"}
     assert "servovalve.a" in _jit.module_deps("servovalve.b", pkg)
 
 
@@ -209,7 +215,7 @@ def test_a_kernel_is_reused_across_unrelated_edits_and_never_stale(tree, tmp_pat
     assert (first["value"], first["misses"], first["hits"]) == (5.0, 1, 0)
     assert Path(first["path"]).is_relative_to(cache)
     assert _probe(tree, cache)["hits"] == 1
-    _append(tree / "cli.py", "\n# an edit no kernel imports\n")
+    _append(tree / "cli" / "bench.py", "\n# an edit no kernel imports\n")
     assert _probe(tree, cache)["hits"] == 1
     # the helper is inlined from another file: numba's own cache would serve 5.0 here
     helper = tree / "zz_helper.py"

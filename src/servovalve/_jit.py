@@ -12,7 +12,9 @@ decorated.
 
 What counts as an import (:func:`module_imports`): every ``import`` / ``from … import`` of the
 module, at any depth (also inside functions), relative ones resolved, ``from pkg import name``
-counting ``pkg`` and, if it is one, the submodule ``pkg.name``; and every string constant that
+counting the submodule ``pkg.name`` if there is one, else ``pkg`` (whose ``__init__`` defines the
+name; a package's ``__init__`` that only re-exports its submodules is then no dependency of a
+module that imports one of them); and every string constant that
 names a servovalve module (``"servovalve.formulations.sq"``), because registries name the
 modules they load with :func:`importlib.import_module` (the formulation table and its compile-time
 dispatch do). Over-counting costs a recompile; under-counting could serve a stale kernel.
@@ -100,18 +102,26 @@ def module_imports(name: str, root: Path = _PKG) -> set[str]:
 def _module_imports(name: str, root: Path, path: Path, mtime_ns: int, size: int) -> frozenset:
     # memoised on the file's mtime and size as well, so that an edit is seen in one process
     src = path.read_bytes()
-    key = hashlib.sha256(b"%s\0%d\0" % (name.encode(), path.name == "__init__.py") + src)
+    key = hashlib.sha256(b"v2\0%s\0%d\0" % (name.encode(), path.name == "__init__.py") + src)
     key = key.hexdigest()[:24]
     names = _import_graph().get(key)
     if names is None:
         names = _import_graph()[key] = _candidates(name, path.name == "__init__.py", src)
         _import_graph.dirty = True
-    return frozenset(m for m in names if m != name and _module_file(m, root) is not None)
+    out = set()
+    for m in names:
+        pkg, sep, sub = m.partition(":")  # "pkg:name" from ``from pkg import name``
+        if sep:
+            m = f"{pkg}.{sub}" if _module_file(f"{pkg}.{sub}", root) is not None else pkg
+        if m != name and _module_file(m, root) is not None:
+            out.add(m)
+    return frozenset(out)
 
 
 def _candidates(name: str, is_package: bool, src: bytes) -> list[str]:
     """Every dotted name that module ``name`` (source ``src``) may import (see the module
-    docstring), whether a module of that name exists or not."""
+    docstring), whether a module of that name exists or not; ``from pkg import x`` as
+    ``"pkg:x"`` (resolved against the files by :func:`_module_imports`)."""
     package = name if is_package else name.rpartition(".")[0]
     out: set[str] = set()
     for node in ast.walk(ast.parse(src)):
@@ -125,8 +135,7 @@ def _candidates(name: str, is_package: bool, src: bytes) -> list[str]:
             else:
                 target = node.module or ""
             if target.startswith(_NAME):
-                out.add(target)
-                out.update(f"{target}.{a.name}" for a in node.names)
+                out.update(f"{target}:{a.name}" for a in node.names)
         elif isinstance(node, ast.Constant) and isinstance(node.value, str):
             if node.value.startswith(_NAME + ".") and node.value.isascii():
                 out.add(node.value)
