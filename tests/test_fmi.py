@@ -11,6 +11,7 @@ modelDescription.xml need no binary and run in the test process.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -232,6 +233,42 @@ HELPER = textwrap.dedent(r'''
         return {"max_diff": float(np.abs(out - ref.XJ).max()),
                 "scale": float(np.abs(ref.XJ).max()), "log": msgs}
 
+    def bad_inputs(a):
+        # each bad input value: the step is refused with a logged reason, the outputs of a
+        # direct-feedthrough law are never a finite-looking result, and once the value is
+        # restored the FMU steps as before
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        good = a["good"]
+        names = sorted(good)
+        init = good | a.get("init", {})
+        fmu.setReal([vr[n] for n in names], [init[n] for n in names])
+        fmu.exitInitializationMode()
+        fmu.setReal([vr[n] for n in names], [good[n] for n in names])
+        outs = [vr[n] for n in a["outputs"]]
+        t, h = 0.0, a["h"]
+        fmu.doStep(t, h)
+        t += h
+        before = fmu.getReal(outs)
+        cases = []
+        for name, value in a["cases"]:
+            n0 = len(msgs)
+            fmu.setReal([vr[name]], [value])
+            read = fmu.getReal(outs) if a["feedthrough"] else None
+            try:
+                fmu.doStep(t, h)
+                status = "ok"
+                t += h
+            except Exception as exc:
+                status = str(exc)
+            fmu.setReal([vr[name]], [good[name]])
+            cases.append({"name": name, "value": repr(value), "status": status,
+                          "read": None if read is None else [repr(x) for x in read],
+                          "log": msgs[n0:]})
+        fmu.doStep(t, h)
+        return {"cases": cases, "before": before, "after": fmu.getReal(outs)}
+
     a = json.loads(sys.argv[1])
     try:
         res = globals()[a["task"]](a)
@@ -440,6 +477,129 @@ def test_valve_interfaces(fmus):
     # the bench's outputs are states: no direct feedthrough
     root = _md(fmus["c5q_bench"])
     assert all(u.get("dependencies") == "" for u in root.find("ModelStructure/Outputs"))
+
+
+# ---- bad inputs ----------------------------------------------------------------------------
+
+
+def _bad_cases(fmu_path, component, model, valve_input="spool", extra=()):
+    """(name, value) pairs: NaN, inf and a value beyond the physical range of every input."""
+    from servovalve.bench.run import run_valve
+    from servovalve.fmi._vars import input_limits
+    from servovalve.valves import get_model
+
+    sc = default_scenario()
+    m = get_model(model)
+    good = {n: float(v.get("start")) for n, v in ((n, sv.find("Real"))
+            for n, sv in _variables(_md(fmu_path)).items()
+            if sv.get("causality") == "input")}
+    lim = input_limits(component, m, sc, run_valve(m, sc), good, valve_input)
+    assert set(lim) == set(good)
+    cases = []
+    for name, (lo, hi, _why) in lim.items():
+        beyond = hi + max(abs(hi), 1.0) if math.isfinite(hi) else lo - max(abs(lo), 1.0)
+        cases += [(name, math.nan), (name, math.inf), (name, -math.inf), (name, beyond)]
+    return good, lim, cases + list(extra)
+
+
+def _check_refusals(res, lim, units, ref=None):
+    for c in res["cases"]:
+        name, value = c["name"], float(c["value"])
+        assert "discard" in c["status"], c
+        lo, hi, why = lim[name]
+        text = "not finite" if not math.isfinite(value) else "out of range"
+        want = f"input {name} = {value!r} {units[name]} is {text}"
+        assert any(want in m for m in c["log"]), (want, c)
+        if math.isfinite(value):
+            assert any(f"[{lo:.6g}, {hi:.6g}] {units[name]}: {why}" in m for m in c["log"]), c
+        if c["read"] is not None:  # direct feedthrough: the outputs read are NaN, never a value
+            assert all(math.isnan(float(x)) for x in c["read"]), c
+    # the valid inputs restored, the FMU steps as before: as a steady law at the same inputs,
+    # or (a state inside) as the same FMU run without the refused steps
+    assert res["after"] == (res["before"] if ref is None else ref["after"])
+    assert all(math.isfinite(x) for x in res["after"])
+
+
+def _units(component, model, valve_input="spool"):
+    """The inputs' units as the FMU's messages write them (the parameter tables' syntax)."""
+    from servovalve.fmi import io_layout
+    from servovalve.valves import get_model
+
+    return {v.name: v.unit for v in io_layout(component, get_model(model), valve_input)[0]}
+
+
+def test_bench_fmu_refuses_non_finite_and_out_of_range_inputs(fmus, tmp_path):
+    good, lim, cases = _bad_cases(fmus["c5q_bench"], "bench", "C5q",
+                                  extra=[("com", 1e6), ("psr", 1e12)])
+    assert lim["com"][1] == pytest.approx(10 * default_scenario().jack.xj_max)
+    good.update({"com": 0.01, "fr": 500.0})  # the jack moves: the state matters
+    args = dict(task="bad_inputs", fmu=str(fmus["c5q_bench"]), good=good,
+                outputs=["xj", "p12", "xs"], h=1e-3, feedthrough=False)
+    res = run_helper(tmp_path, cases=cases, **args)
+    ref = run_helper(tmp_path, cases=[], **args)
+    assert ref["after"] != ref["before"]
+    _check_refusals(res, lim, _units("bench", "C5q"), ref)
+
+
+@pytest.mark.parametrize("key,model", [("c5_valve", "C5"), ("c5q_valve", "C5q"),
+                                       ("sq_valve", "SQ"), ("hf_valve", "HF")])
+def test_valve_fmu_refuses_non_finite_and_out_of_range_inputs(fmus, tmp_path, key, model):
+    extra = [("xs", 1e-2), ("psr", 1e12)]
+    if model == "C5":  # the user's measured case: qj = 1e3 m^3/s gave -3.6e14 Pa with OK
+        extra.append(("qj", 1e3))
+    else:  # below the cavitation floor: no oil holds a gauge pressure under it
+        extra.append(("p1", -2e5))
+    good, lim, cases = _bad_cases(fmus[key], "valve", model, extra=extra)
+    good.update({"xs": 2e-4, "psr": 20e6})
+    outs = sorted(n for n, sv in _variables(_md(fmus[key])).items()
+                  if sv.get("causality") == "output")
+    res = run_helper(tmp_path, task="bad_inputs", fmu=str(fmus[key]), good=good, cases=cases,
+                     outputs=outs, h=1e-3, feedthrough=True)
+    _check_refusals(res, lim, _units("valve", model))
+    assert all(math.isfinite(x) and x != 0.0 for x in res["before"])  # an open valve flows
+
+
+def test_valve_fmu_with_the_ehsv_inside_refuses_bad_currents(fmus, tmp_path):
+    good, lim, cases = _bad_cases(fmus["c5q_valve_current"], "valve", "C5q", "current")
+    args = dict(task="bad_inputs", fmu=str(fmus["c5q_valve_current"]),
+                good=good | {"current": 0.3 * default_scenario().ehsv.imax},
+                init={"current": 0.0}, outputs=["xs", "q1"], h=1e-3, feedthrough=False)
+    res = run_helper(tmp_path, cases=[c for c in cases if c[0] == "current"], **args)
+    ref = run_helper(tmp_path, cases=[], **args)
+    assert ref["after"] != ref["before"]  # the spool is moving
+    _check_refusals(res, lim, _units("valve", "C5q", "current"), ref)
+
+
+def test_input_ranges_are_declared_where_no_tunable_parameter_moves_them(fmus):
+    sc = default_scenario()
+    p_oil = 0.5 * sc.fluid.beta
+
+    def rng(key):
+        return {n: (sv.find("Real").get("min"), sv.find("Real").get("max"))
+                for n, sv in _variables(_md(fmus[key])).items() if sv.get("causality") == "input"}
+
+    v = rng("sq_valve")
+    stop = sc.ehsv.xs_stop
+    assert v["xs"] == (repr(-stop), repr(stop))
+    assert v["psr"] == ("0.0", repr(p_oil))
+    assert v["p1"] == v["p2"] == ("-101325.0", repr(p_oil))
+    assert v["pr"] == ("-100000.0", "100000000.0")
+    # the flow bound moves with the tunable gains: checked at every step, not declared
+    assert rng("c5_valve")["qj"] == (None, None)
+    # the command's bound moves with the tunable jack.xj_max; the current's with ehsv.imax
+    b = rng("c5q_bench")
+    assert b["com"] == (None, None) and b["fr"] == ("-100000000.0", "100000000.0")
+    assert rng("c5q_valve_current")["current"] == (None, None)
+
+
+def test_fmu_file_has_the_permissions_of_every_other_output(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = export_fmu(tmp_path / "c5.fmu", "C5", component="valve")
+    finally:
+        os.umask(old)
+    assert (path.stat().st_mode & 0o777) == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ["c5.fmu"]  # no temporary left
 
 
 def test_export_errors_are_parameter_errors(tmp_path):

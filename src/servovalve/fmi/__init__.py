@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from ..io import atomic_path
 from ..params import ParameterError
 from ._vars import COMPONENTS, VALVE_INPUTS, Var, io_layout
 
@@ -163,15 +164,13 @@ def export_fmu(path: str | os.PathLike, model: str = "C5q", scenario: Any = None
                                          version=__version__, description=desc))
         proj = tmpd / "servovalve_fmu.json"
         proj.write_text(json.dumps(cfg, indent=1))
-        fd, part = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".fmu", dir=out.parent)
-        os.close(fd)
         try:
-            pfmu.FmuBuilder.build_FMU(script, dest=part, project_files=[proj],
-                                      needsExecutionTool="true")
-            os.replace(part, out)
+            # written beside the target and moved over it, with the permissions of every other
+            # output (0666 less the umask)
+            with atomic_path(out) as part:
+                pfmu.FmuBuilder.build_FMU(script, dest=part, project_files=[proj],
+                                          needsExecutionTool="true")
         finally:
-            if os.path.exists(part):
-                os.unlink(part)
             # the builder imports the entry script from the temporary folder: forget it
             sys.modules.pop(ident, None)
             while str(tmpd) in sys.path:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..params import ParameterError
-from ._vars import Var, bench_variables, valve_variables
+from ._vars import Var, bench_variables, check_inputs, input_limits, valve_variables
 
 __all__ = ["CONFIG", "BenchRuntime", "ValveRuntime", "make_runtime", "SlaveMixin",
            "comm_steps"]
@@ -62,6 +62,22 @@ class _Runtime:
         self.variables: list[tuple[Var, Any]] = self._variables(self.sc)
         self.params = {v.name: v for v, _ in self.variables if v.causality == "parameter"}
         self.u = {v.name: x for v, x in self.variables if v.causality == "input"}
+        self.units = {v.name: v.unit for v, x in self.variables if v.causality != "parameter"}
+        #: why the outputs read last are NaN (a bad input), for the FMU's log; None if they are not
+        self.output_error: str | None = None
+
+    def check_inputs(self, names: Any = None) -> None:
+        """Every input (or those of ``names``) finite and within its physical range."""
+        check_inputs(self.limits(), self.u, self.units, names)
+
+    def check_outputs(self, out: dict[str, float]) -> None:
+        """An output that is not finite is an error, never a result."""
+        bad = {k: v for k, v in out.items() if k in self.units and not math.isfinite(v)}
+        if bad:
+            inputs = ", ".join(f"{k} = {v!r} {self.units[k]}" for k, v in self.u.items())
+            raise ParameterError(
+                "output " + ", ".join(f"{k} = {v!r} {self.units[k]}" for k, v in bad.items())
+                + f" is not finite at inputs {inputs}")
 
     # ---- parameters ------------------------------------------------------------------------
     def scenario(self):
@@ -138,6 +154,9 @@ class BenchRuntime(_Runtime):
     def _variables(self, sc) -> list[tuple[Var, Any]]:
         return bench_variables(sc, self.model, self.eha.valve)
 
+    def limits(self) -> dict[str, tuple[float, float, str]]:
+        return input_limits("bench", self.model, self.sc, self.eha.valve, self.u)
+
     def output(self, name: str) -> float:
         return self.x[name]
 
@@ -145,16 +164,22 @@ class BenchRuntime(_Runtime):
         self.pending_error = None
         if self.dirty:
             self.rebuild()
-        self.x = self.eha.initialize(self.u)
+        self.check_inputs()  # the state at rest is computed from them
+        x = self.eha.initialize(self.u)
+        self.check_outputs(x)
+        self.x = x
         self.t = t0
 
     def step(self, t: float, h: float) -> None:
         if self.dirty:
             self.rebuild()
         self.check_time(t, h)
+        self.check_inputs()
         # inputs held over the communication step (zero-order hold, FMI co-simulation); the
         # kernel advances all its solver steps in this one call
-        self.x = self.eha.next_state(self.x, self.u, dt=h)
+        x = self.eha.next_state(self.x, self.u, dt=h)
+        self.check_outputs(x)  # the state stays where it was if the step fails
+        self.x = x
         self.t = t + h
 
 
@@ -190,8 +215,12 @@ class ValveRuntime(_Runtime):
     def _variables(self, sc) -> list[tuple[Var, Any]]:
         return valve_variables(sc, self.model, self.valve, self.valve_input)
 
+    def limits(self) -> dict[str, tuple[float, float, str]]:
+        return input_limits("valve", self.model, self.sc, self.valve, self.u, self.valve_input)
+
     def on_input(self) -> None:
         self._out = None  # outputs follow the inputs at once (direct feedthrough)
+        self.output_error = None
 
     def _current(self) -> float:
         """The coil current [A]: the input saturated at ±ehsv.imax (the servo-amplifier's
@@ -207,19 +236,18 @@ class ValveRuntime(_Runtime):
         if self._out is None:
             try:
                 self._out = self.evaluate()
-            except ParameterError:  # a getter must not raise: NaN here, and the step fails
+            except ParameterError as exc:  # a getter must not raise: NaN, logged, step fails
+                self.output_error = str(exc)
                 return math.nan
         return self._out[name]
 
     def evaluate(self) -> dict[str, float]:
         """The valve law at the present inputs and spool position."""
+        self.check_inputs()
         xs = self.spool()
-        u = self.u
-        psr = u["psr"]
-        if psr < 0 or not math.isfinite(psr):
-            raise ParameterError(f"input psr = {psr!r} Pa must be finite and >= 0 Pa")
         out = {"xs": xs}
-        out.update(self.law(xs, u))
+        out.update(self.law(xs, self.u))
+        self.check_outputs(out)
         return out
 
     def initialize(self, t0: float) -> None:
@@ -229,6 +257,7 @@ class ValveRuntime(_Runtime):
         if self.valve_input == "current":
             from ..bench.ehsv import ehsv_rest_state
 
+            self.check_inputs(("current",))  # the EHSV starts at rest for it
             self.ehsv_state[:] = ehsv_rest_state(self.sc.ehsv, self._current())
         self._out = None
         self.t = t0
@@ -243,6 +272,7 @@ class ValveRuntime(_Runtime):
             from ..bench.ehsv import spool_held
 
             n = self.check_time(t, h)
+            self.check_inputs()  # before the EHSV state moves: a refused step leaves it
             spool_held(self.ehsv_packed, self._current(), n, self.ehsv_state)
         else:  # a steady law has no state: any step will do
             if not (math.isfinite(h) and h > 0):
@@ -292,7 +322,7 @@ class SlaveMixin:
                           setter=lambda v, n=name: self._guarded(rt.set_input, n, v))
             else:
                 kw = dict(causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                          initial=Fmi2Initial.calculated, getter=lambda n=name: rt.output(n))
+                          initial=Fmi2Initial.calculated, getter=lambda n=name: self._output(n))
             cls = Boolean if var.kind == "boolean" else Real
             self.register_variable(cls(name, description=var.description, **kw), nested=False)
         try:  # older pythonfmu releases have no DefaultExperiment: write none then
@@ -324,6 +354,16 @@ class SlaveMixin:
             self._fail(ParameterError(msg))
         else:
             self._rt.refused.pop(name, None)  # a valid value replaces the one refused
+
+    def _output(self, name: str) -> float:
+        # a NaN output read after a bad input is logged once, with the reason (a getter has no
+        # error status); the next doStep refuses the input
+        rt = self._rt
+        value = rt.output(name)
+        if rt.output_error is not None and rt.output_error != getattr(self, "_logged", None):
+            self._logged = rt.output_error
+            self._fail(ParameterError(rt.output_error))
+        return value
 
     def _rt_value(self, name: str) -> Any:
         rt = self._rt

@@ -13,7 +13,8 @@ from typing import Any
 from ..params import Bounds, ParameterError, parameter_rows
 
 __all__ = ["Var", "COMPONENTS", "VALVE_INPUTS", "bench_variables", "valve_variables",
-           "parameter_variables", "fmi_unit", "io_layout"]
+           "parameter_variables", "fmi_unit", "io_layout", "input_limits", "FLOW_MARGIN",
+           "CURRENT_MARGIN", "P_ABS_ZERO", "check_inputs"]
 
 COMPONENTS = ("bench", "valve")
 VALVE_INPUTS = ("spool", "current")
@@ -22,9 +23,15 @@ VALVE_INPUTS = ("spool", "current")
 #: points take the place of the run length and of the recording interval.
 _NOT_EXPOSED = {"numerics.t_end", "numerics.record_dt"}
 
-# physical bounds of the bench inputs (the scenario's profile bounds)
-_FR_MAX = 1e8
-_PSR_MAX = 1e9
+#: a delivered flow beyond this many times the valve's full-open no-load flow at the supply
+#: needs, through an orifice (Q ~ sqrt(dP)), more than its square times the supply pressure drop:
+#: beyond the oil model's range for any supply the scenario accepts
+FLOW_MARGIN = 10.0
+#: a current beyond this many times the rated current is a unit mistake (mA typed as A), as a
+#: command beyond COM_STROKES strokes is
+CURRENT_MARGIN = 10.0
+#: absolute zero as a gauge pressure [Pa]: no oil pressure is below it (the lowest fluid.p_cav)
+P_ABS_ZERO = -101325.0
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,8 @@ def parameter_variables(components: tuple[Any, ...]) -> list[tuple[Var, Any]]:
 
 def _io(name: str, causality: str, unit: str, text: str, lo: float = -math.inf,
         hi: float = math.inf) -> Var:
+    # lo/hi: the declared min/max, only bounds that no tunable parameter moves (an FMI min/max
+    # is fixed at export); the FMU checks the tighter bounds of input_limits at every step
     b = Bounds(lo, hi, False, False) if (math.isfinite(lo) or math.isfinite(hi)) else None
     return Var(name, causality, unit, f"{text} [{unit}]{_range_text(b)}", "real", b)
 
@@ -113,15 +122,20 @@ def _hook_io(causality: str, spec: tuple) -> Var:
                math.inf if hi is None else hi)
 
 
-def io_layout(component: str, model: Any, valve_input: str = "spool"
+def io_layout(component: str, model: Any, valve_input: str = "spool", scenario: Any = None
               ) -> tuple[list[Var], list[Var]]:
     """(inputs, outputs) of an FMU of ``component`` for the registered valve ``model`` (the
-    valve's own connectors are its formulation's ``VALVE_FMU_INPUTS`` / ``VALVE_FMU_OUTPUTS``)."""
+    valve's own connectors are its formulation's ``VALVE_FMU_INPUTS`` / ``VALVE_FMU_OUTPUTS``).
+
+    ``scenario`` (default the paper's) gives the declared ranges that depend on parameters the
+    valve FMU does not expose (``fluid.beta``, and ``ehsv.xs_stop`` with the spool as input)."""
+    from ..bench.scenario import FR_MAX, OIL_FRACTION, PSR_MAX
+
     if component == "bench":
         ins = [_io("com", "input", "m", "position command"),
                _io("fr", "input", "N", "external load on the rod, > 0 opposes xj > 0",
-                   -_FR_MAX, _FR_MAX),
-               _io("psr", "input", "Pa", "supply minus return pressure", 0.0, _PSR_MAX)]
+                   -FR_MAX, FR_MAX),
+               _io("psr", "input", "Pa", "supply minus return pressure", 0.0, PSR_MAX)]
         outs = [_io("xj", "output", "m", "jack position from mid-stroke"),
                 _io("dxj", "output", "m/s", "jack speed"),
                 _io("p12", "output", "Pa", "load pressure P1 - P2"),
@@ -137,16 +151,30 @@ def io_layout(component: str, model: Any, valve_input: str = "spool"
     if valve_input not in VALVE_INPUTS:
         raise ParameterError(f"valve input = {valve_input!r}: choose one of "
                              f"{', '.join(VALVE_INPUTS)}")
+    if scenario is None:
+        from ..bench.scenario import default_scenario
+
+        scenario = default_scenario()
+    p_oil = OIL_FRACTION * scenario.fluid.beta
     if valve_input == "spool":
-        ins = [_io("xs", "input", "m", "spool displacement, > 0 opens S->1 and 2->R")]
+        stop = scenario.ehsv.xs_stop
+        ins = [_io("xs", "input", "m", "spool displacement, > 0 opens S->1 and 2->R", -stop,
+                   stop)]
     else:
         ins = [_io("current", "input", "A", "torque-motor current (saturated at ehsv.imax)")]
     outs = [] if valve_input == "spool" else [
         _io("xs", "output", "m", "spool displacement (EHSV inside the FMU)")]
     hooks = model.strategy.hooks
-    psr = _io("psr", "input", "Pa", "supply minus return pressure", 0.0, _PSR_MAX)
+    psr = _io("psr", "input", "Pa", "supply minus return pressure", 0.0, min(PSR_MAX, p_oil))
     for spec in hooks.VALVE_FMU_INPUTS:
-        ins.append(psr if spec == "psr" else _hook_io("input", spec))
+        if spec == "psr":
+            ins.append(psr)
+            continue
+        if spec[1] == "Pa":  # a port or return pressure: within the oil model's range
+            name, unit, text, lo, hi = spec
+            spec = (name, unit, text, P_ABS_ZERO if lo is None else max(lo, P_ABS_ZERO),
+                    p_oil if hi is None else min(hi, p_oil))
+        ins.append(_hook_io("input", spec))
     outs += [_hook_io("output", spec) for spec in hooks.VALVE_FMU_OUTPUTS]
     return ins, outs
 
@@ -179,7 +207,7 @@ _VALVE_UNUSED = {"fluid.beta", "supply.pr", "numerics.cavitation", "numerics.var
 def valve_variables(scenario: Any, model: Any, valve: Any, valve_input: str
                     ) -> list[tuple[Var, Any]]:
     """Every variable of a valve FMU with its start value (None for outputs)."""
-    ins, outs = io_layout("valve", model, valve_input)
+    ins, outs = io_layout("valve", model, valve_input, scenario)
     start = {"xs": 0.0, "current": 0.0, "p1": 0.0, "p2": 0.0, "qj": 0.0,
              "psr": scenario.supply.psr_nom, "pr": scenario.supply.pr}
     secs = ("fluid", "supply", "hf", "gains") + (("ehsv", "numerics")
@@ -187,3 +215,101 @@ def valve_variables(scenario: Any, model: Any, valve: Any, valve_input: str
     params = [(v, x) for v, x in parameter_variables(_components(scenario, model, valve, secs))
               if v.name not in _VALVE_UNUSED]
     return [(v, float(start[v.name])) for v in ins] + [(v, None) for v in outs] + params
+
+
+def input_limits(component: str, model: Any, scenario: Any, valve: Any, u: dict[str, float],
+                 valve_input: str = "spool") -> dict[str, tuple[float, float, str]]:
+    """The physical range of every input of an FMU at the present parameters, with its reason.
+
+    Parameters
+    ----------
+    component : {"bench", "valve"}
+        FMU component.
+    model : Model
+        Registered valve model.
+    scenario : Scenario
+        The parameters in effect (the importer's changes included).
+    valve : Any
+        The valve the scenario gives (:func:`servovalve.bench.run.run_valve`).
+    u : dict
+        Present input values (the flow bound is taken at the present supply pressure).
+    valve_input : {"spool", "current"}
+        Valve FMU only.
+
+    Returns
+    -------
+    dict
+        name -> (lowest, highest value [the input's unit], what bounds it).
+    """
+    from ..bench.scenario import COM_STROKES, FR_MAX, OIL_FRACTION, PSR_MAX
+
+    sc = scenario
+    p_oil = OIL_FRACTION * sc.fluid.beta
+    if component == "bench":
+        xj = COM_STROKES * sc.jack.xj_max
+        f_oil = p_oil * min(sc.jack.a1, sc.jack.a2)
+        return {
+            "com": (-xj, xj, f"{COM_STROKES:g} x jack.xj_max = {COM_STROKES:g} x "
+                    f"{sc.jack.xj_max:g} m: a command beyond ten strokes is a unit mistake"),
+            "fr": (-min(FR_MAX, f_oil), min(FR_MAX, f_oil),
+                   f"the bound of the jack's friction forces ({FR_MAX:g} N) and the load that "
+                   f"{OIL_FRACTION:g} x fluid.beta on the smaller jack area balances "
+                   f"({f_oil:.4g} N), the oil's linear range"),
+            "psr": (0.0, min(PSR_MAX, p_oil - sc.supply.pr),
+                    f"0 (supply lost) to the range of supply.psr_nom ({PSR_MAX:g} Pa) and "
+                    f"{OIL_FRACTION:g} x fluid.beta - supply.pr, the oil's linear range"),
+        }
+    lim: dict[str, tuple[float, float, str]] = {}
+    if valve_input == "spool":
+        stop = sc.ehsv.xs_stop
+        lim["xs"] = (-stop, stop, f"the spool end stop ehsv.xs_stop = {stop:g} m")
+    else:
+        i = CURRENT_MARGIN * sc.ehsv.imax
+        lim["current"] = (-i, i, f"{CURRENT_MARGIN:g} x the rated current ehsv.imax = "
+                          f"{sc.ehsv.imax:g} A: beyond it, a unit mistake (the FMU saturates "
+                          "the current at ehsv.imax)")
+    lim["psr"] = (0.0, min(PSR_MAX, p_oil),
+                  f"0 (supply lost) to the range of supply.psr_nom ({PSR_MAX:g} Pa) and "
+                  f"{OIL_FRACTION:g} x fluid.beta, the oil's linear range")
+    hooks = model.strategy.hooks
+    for spec in hooks.VALVE_FMU_INPUTS:
+        if spec == "psr":
+            continue
+        name, unit, _text, lo, hi = spec
+        lo = -math.inf if lo is None else lo
+        hi = math.inf if hi is None else hi
+        if unit == "Pa":
+            p_cav = sc.fluid.p_cav
+            lim[name] = (max(lo, p_cav), min(hi, p_oil),
+                         f"the oil model's range: the cavitation floor fluid.p_cav = {p_cav:g} "
+                         f"Pa to {OIL_FRACTION:g} x fluid.beta = {p_oil:g} Pa"
+                         + (f", within the connector's range [{lo:g}, {hi:g}] Pa"
+                            if math.isfinite(lo) or math.isfinite(hi) else ""))
+        elif unit == "m^3/s":
+            psr = u.get("psr", sc.supply.psr_nom)
+            psr = max(psr if math.isfinite(psr) else 0.0, sc.supply.psr_nom)
+            stop = sc.ehsv.xs_stop
+            q = FLOW_MARGIN * hooks.no_load_kq(model, sc, valve, psr) * stop
+            lim[name] = (max(lo, -q), min(hi, q),
+                         f"{FLOW_MARGIN:g} x the valve's no-load flow at full opening "
+                         f"(ehsv.xs_stop = {stop:g} m) at the supply pressure {psr:g} Pa; "
+                         "forcing more through its orifices needs a pressure drop beyond the "
+                         "oil model's range")
+        else:  # pragma: no cover - a formulation's connector of another unit
+            lim[name] = (lo, hi, f"the formulation's declared range of {name}")
+    return lim
+
+
+def check_inputs(limits: dict[str, tuple[float, float, str]], u: dict[str, float],
+                 units: dict[str, str], names: Any = None) -> None:
+    """Raise :class:`ParameterError` naming the first input (of ``names``, default all) that is
+    not finite or out of its range, with its value, unit and the range's reason."""
+    for name in (limits if names is None else names):
+        x, unit = u[name], units[name]
+        lo, hi, why = limits[name]
+        if not math.isfinite(x):
+            raise ParameterError(f"input {name} = {x!r} {unit} is not finite (allowed "
+                                 f"[{lo:.6g}, {hi:.6g}] {unit})")
+        if not lo <= x <= hi:
+            raise ParameterError(f"input {name} = {x!r} {unit} is out of range [{lo:.6g}, "
+                                 f"{hi:.6g}] {unit}: {why}")
