@@ -86,22 +86,10 @@ def partials(model, valve, xs: float, qj: float, psr: float):
     return SCALE * fx, SCALE * fq, SCALE * fp
 
 
-def valve_coefficients(model, valve, op):
-    """Kq and Kpsr of the base law, Kc divided by k (the law solved for QJ)."""
-    kq, kc, kpsr, method, ports = P.valve_coefficients(model, valve, op)
-    return kq, kc / SCALE, kpsr, f"{method}; P12 scaled by {SCALE:g}", ports
-
-
-def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
-    """δP12 = fx·δxS + fq·AJ·δv + fp·δPSR on the jack, with this law's partials."""
-    j = scenario.jack
-    fx, fq, fp = partials(model, valve, op.xs, 0.0, op.psr)
-    aj = j.area
-    a[4, 2] = aj * fx / j.mass
-    a[4, 4] = (aj * aj * fq - cv) / j.mass
-    b[4, 2] = aj * fp / j.mass
-    c[3, 2], c[3, 4], d[3, 2] = fx, fq * aj, fp
-    c[4, 4] = aj
+# the pressure formulation's linearisation reads the model's own ``partials`` (above): Kq and
+# Kpsr come out as the base law's, Kc divided by k, and the jack's rows carry k
+valve_coefficients = P.valve_coefficients
+linear_rows = P.linear_rows
 
 
 def no_load_kq(model, scenario, valve, psr: float) -> float:

@@ -65,6 +65,11 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           (``point`` = ``zero_flow_force``'s
                                                           value); raises ParameterError where the
                                                           law has no small-signal model
+``partials(model, valve, xs, qj, psr)`` (optional)       (∂P12/∂xS [Pa/m], ∂P12/∂QJ [Pa·s/m³],
+                                                          ∂P12/∂PSR [-]) of a law P12 = f(xS, QJ,
+                                                          PSR); the pressure formulation's
+                                                          linearisation reads the model's own, so
+                                                          a law wrapping it supplies only this
 ``valve_coefficients(model, valve, op)``                  (Kq [m²/s], Kc [m³/(s·Pa)], Kpsr
                                                           [m³/(s·Pa)], method text, port partials
                                                           dict) at the operating point ``op``
@@ -135,8 +140,8 @@ HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial
          "PROGPY_OUTPUTS", "REFUSALS")
 
 #: Optional hooks -> the feature a module without it must refuse (``None``: no feature needs it).
-OPTIONAL_HOOKS = {"tolerance": None, "edge_flows": "leakage", "edge_args": "leakage",
-                  "blocked_leakage": "leakage", "gain_fit_law": "fit"}
+OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "edge_flows": "leakage",
+                  "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit"}
 
 
 @dataclass(frozen=True)

@@ -113,15 +113,21 @@ def partials(model, valve, xs: float, qj: float, psr: float):
     return fx, fq, fp
 
 
+def _partials_of(model):
+    # the model's own formulation's ``partials``: a formulation that wraps this one's law (and
+    # delegates the hooks below) supplies only its partials
+    return model.strategy.hook("partials")
+
+
 def operating_p12(model, valve, jack, xs: float, psr: float, point) -> float:
     """P12 = F/AJ; a saturated law holds its pressure at any flow: refused (no flow response)."""
-    partials(model, valve, xs, 0.0, psr)
+    _partials_of(model)(model, valve, xs, 0.0, psr)
     return point[0] / jack.area
 
 
 def valve_coefficients(model, valve, op):
     """Kq, Kc, Kpsr of the pressure law solved for QJ."""
-    fx, fq, fp = partials(model, valve, op.xs, 0.0, op.psr)
+    fx, fq, fp = _partials_of(model)(model, valve, op.xs, 0.0, op.psr)
     return (-fx / fq, -1.0 / fq, -fp / fq,
             "analytic (closed-form pressure law P12 = f(xS, QJ, PSR), solved for QJ)", {})
 
@@ -129,7 +135,7 @@ def valve_coefficients(model, valve, op):
 def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
     """δP12 = fx·δxS + fq·AJ·δv + fp·δPSR acts on the jack (fq < 0: the counter-reaction)."""
     j = scenario.jack
-    fx, fq, fp = partials(model, valve, op.xs, 0.0, op.psr)
+    fx, fq, fp = _partials_of(model)(model, valve, op.xs, 0.0, op.psr)
     aj = j.area
     a[4, 2] = aj * fx / j.mass
     a[4, 4] = (aj * aj * fq - cv) / j.mass
