@@ -170,3 +170,23 @@ def test_profiles_steps_and_tables():
         Profile([0.0, 0.2, 0.1], [0, 1, 2], "profiles.fr")
     with pytest.raises(ParameterError, match="finite"):
         Profile([0.0, math.nan], [0, 1], "profiles.fr")
+
+
+@pytest.mark.parametrize("model,choices", [("C5q", "'default' \\(model HF offers "),
+                                           ("HF", "'default' or 'linearly-implicit' or 'newton'")])
+def test_a_scheme_error_names_the_clis_choices(model, choices):
+    with pytest.raises(ParameterError, match=rf"scheme = 'rk4' is not a scheme of model {model}; "
+                                             rf"choose {choices}") as exc:
+        simulate(model, scheme="rk4")
+    assert "implicit'" not in str(exc.value).replace("linearly-implicit'", "")
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"valve": "HF"}, r"valve = 'HF' \(str\) must be a servovalve Valve"),
+    ({"model": 3}, r"model = 3 \(int\) must be a model name"),
+    ({"gains": 3}, r"gains = 3: choose 'analytic' or 'fit'"),
+    ({"scheme": 3}, r"scheme = 3 is not a scheme of model"),
+])
+def test_a_wrong_argument_is_a_parameter_error_naming_it(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        simulate(**{"model": "A", **kw})

@@ -71,3 +71,54 @@ def test_string_scenario_names_a_shipped_file():
     with pytest.raises(ParameterError, match="Scenario or a scenario file"):
         simulate("C5q", 3.0)
     assert math.isfinite(r.XJ[-1])
+
+
+def test_a_non_finite_initial_state_is_refused_naming_model_time_and_state(monkeypatch):
+    from servovalve.bench import run as run_mod
+
+    real = run_mod.initial_state
+
+    def nan_rest(model, scenario, valve):
+        st = real(model, scenario, valve)
+        st[run_mod.LY.S.p12] = math.nan
+        return st
+
+    monkeypatch.setattr(run_mod, "initial_state", nan_rest)
+    sc = default_scenario().updated(numerics={"t_end": 0.001})
+    with pytest.raises(SimulationError, match=r"model C1: non-finite state at t = 0 s .*p12 = nan"):
+        simulate("C1", sc)
+
+
+def test_a_non_finite_recorded_value_is_named():
+    from servovalve.bench.run import nonfinite_message
+
+    t = np.array([0.0, 1e-5, 2e-5])
+    sig = {"t": t, "XJ": np.zeros(3), "P12": np.array([0.0, 1.0, math.inf])}
+    msg = nonfinite_message("A", sig)
+    assert msg.startswith("model A: non-finite state at t = 2e-05 s") and "P12 = inf" in msg
+    assert nonfinite_message("A", dict(sig, P12=np.zeros(3))) is None
+
+
+@pytest.mark.parametrize("model", ["linear", "A"])
+def test_an_unbounded_law_beyond_twice_the_supply_is_flagged(model):
+    from servovalve.params import InputWarning
+
+    sc = default_scenario().updated(numerics={"t_end": 0.005, "dt": 1e-6},
+                                    profiles={"com": {"initial": 0.01, "steps": []}})
+    with pytest.warns(InputWarning, match=rf"model {model}: \|P12\| reaches .* Pa at t = "):
+        r = simulate(model, sc)
+    assert r.status["status"] == "ok" and "supply plus the load" in r.status["warning"]
+
+
+@pytest.mark.parametrize("model", ["A", "C1"])
+def test_no_flag_on_the_paper_scenario_or_on_a_saturating_law(model):
+    import warnings
+
+    sc = default_scenario().updated(numerics={"t_end": 0.005, "dt": 1e-6},
+                                    profiles={"com": {"initial": 0.01, "steps": []}})
+    for s in ((default_scenario(),) if model == "A" else (sc,)):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            r = simulate(model, s)
+        assert "warning" not in r.status
+        assert not [x for x in w if "|P12| reaches" in str(x.message)]

@@ -222,3 +222,31 @@ def test_a_step_or_record_interval_that_does_not_divide_is_advised(dt, record_dt
         assert m in adv
     if not msgs:
         assert adv == ""
+
+
+@pytest.mark.parametrize("where,value", [
+    ("gains.psr_nom", 1e-200), ("gains.psr_nom", 5e-324), ("gains.gp", 1e-200),
+    ("gains.gq", 5e-324), ("supply.psr_nom", 1e-200),
+])
+def test_a_value_the_models_cannot_run_is_outside_its_range(where, value):
+    # found by benchmarks/range_probe.py: NaN rest pressures, a ZeroDivisionError, 1e13 Pa ports
+    section, name = where.split(".")
+    cls = {"gains": SimplifiedGains, "supply": Supply}[section]
+    with pytest.raises(ParameterError, match=rf"{where} = .* is out of range"):
+        cls(**{name: value})
+
+
+def test_bar_typed_as_pascal_gets_a_unit_hint_for_the_gains_pressure_too():
+    with pytest.raises(ParameterError, match=r"gains.psr_nom = 200 Pa .*did you mean 200 bar"):
+        SimplifiedGains(psr_nom=200)
+
+
+def test_range_probe_finds_no_silent_or_crashed_run_at_the_gains_range_ends():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "range_probe.py"
+    spec = importlib.util.spec_from_file_location("range_probe", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    assert probe.main(["--only", "gains"]) == 0

@@ -247,7 +247,10 @@ class Supply(Component):
     """Nominal supply and return pressures."""
 
     section: ClassVar[str] = "supply"
-    psr_nom: float = param(20e6, "Pa", "(0, 1e9]", "paper", "nominal supply - return pressure")
+    psr_nom: float = param(20e6, "Pa", "[1e5, 1e9]", "paper",
+                           "nominal supply - return pressure; >= 1e5 Pa (1 bar), below any "
+                           "servovalve's rating; the analytic gains are stated at it "
+                           "(gains.psr_nom)")
     pr: float = param(0.0, "Pa", "[-1e5, 1e8]", "default", "return pressure (gauge)")
 
 
@@ -288,10 +291,20 @@ class SimplifiedGains(Component):
     """
 
     section: ClassVar[str] = "gains"
-    gp: float = param(1.8299393847367e12, "Pa/m", "(0, 1e16]", "derived", "pressure gain GP")
-    gq: float = param(0.56141837183628, "m^2/s", "(0, 1e3]", "derived", "flow gain GQ")
+    # lower bounds: below them xSS = PSR_nom/GP and the laws' xS/xSS, Q/GQ lose every digit or
+    # overflow (a NaN rest pressure, a division by zero), far below any real valve
+    gp: float = param(1.8299393847367e12, "Pa/m", "[1, 1e16]", "derived",
+                      "pressure gain GP; >= 1 Pa/m, so that xSS = PSR_nom/GP stays below 1e9 m, "
+                      "whose square SQ's openings take (1 Pa/m: a valve that neither pushes nor "
+                      "damps)")
+    gq: float = param(0.56141837183628, "m^2/s", "[1e-7, 1e3]", "derived",
+                      "flow gain GQ; >= 1e-7 m^2/s, below the narrowest edge the HF table "
+                      "allows (hf.w 10 um, hf.cd 0.05, 1e5 Pa: about 3e-6 m^2/s)")
     clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "paper", "leakage coefficient CLk")
-    psr_nom: float = param(20e6, "Pa", "(0, 1e9]", "paper", "PSR at which xSS is defined")
+    psr_nom: float = param(20e6, "Pa", "[1e5, 1e9]", "paper",
+                           "PSR at which xSS is defined: the rating pressure drop of the gains; "
+                           ">= 1e5 Pa (1 bar), below any servovalve's rating (catalogues rate "
+                           "at 35-210 bar)")
     pvap: float = param(1e4, "Pa", "(0, 1e6]", "default", "PSR floor Pvap of models C5/C5q")
 
     @property

@@ -24,6 +24,12 @@ __all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError"
 
 _CHUNK = 200_000  # steps per kernel call when progress is shown
 
+#: A law whose P12 is unbounded (its zero-flow pressure at the spool stop exceeds the supply:
+#: linear, A) is flagged when a run's |P12| exceeds this multiple of the supply plus the pressure
+#: the largest load and the breakaway friction induce on the smaller area; no real valve gives
+#: more than its supply plus what the load induces (docs/bench.md, "Unbounded laws").
+UNBOUNDED_P12_FACTOR = 2.0
+
 
 class SimulationError(RuntimeError):
     """A run diverged or produced a non-finite state (named, with its time, model and state)."""
@@ -66,6 +72,72 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
     return p_abs, v_abs
 
 
+def scheme_names(model: ValveModel) -> tuple[str, ...]:
+    """The scheme names a user may give for ``model`` (the CLI's ``--scheme`` choices): "default"
+    and, for a formulation with several schemes, each scheme's name."""
+    schemes = model.strategy.schemes
+    return ("default",) + (tuple(s[0] for s in schemes) if len(schemes) > 1 else ())
+
+
+def scheme_kind(model: ValveModel, scheme: str) -> int:
+    """Kernel code of ``scheme`` for ``model``; a ParameterError naming the choices otherwise."""
+    if isinstance(scheme, str):
+        try:
+            return model.strategy.kind_for(scheme)
+        except ValueError:
+            pass
+    own = set(scheme_names(model))
+    others = [f"model {n} offers {', '.join(map(repr, extra))}" for n in model_names()
+              if (extra := [x for x in scheme_names(get_model(n)) if x not in own])]
+    rest = f" ({'; '.join(others)})" if others else ""
+    raise ParameterError(
+        f"scheme = {scheme!r} is not a scheme of model {model.name}; choose "
+        f"{' or '.join(map(repr, scheme_names(model)))}{rest}")
+
+
+def supply_and_load_pressure(scenario: Scenario) -> float:
+    """The highest supply (return pressure included) plus the pressure the largest load and the
+    breakaway friction induce on the smaller piston area [Pa]: what a real valve's P12 stays
+    within."""
+    j = scenario.jack
+    ps = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()),
+                                       scenario.supply.psr_nom)
+    f_load = max(abs(scenario.fr.min()), abs(scenario.fr.max())) + j.fsj
+    return ps + f_load / min(j.a1, j.a2)
+
+
+def unbounded_law(model: ValveModel, scenario: Scenario, valve: Valve) -> bool:
+    """The model's P12 is its law's value (the formulation's ``SATURATES`` hook: no chamber) and
+    that law's zero-flow pressure at the spool stop exceeds the highest supply: nothing but the
+    law bounds its pressure (linear, A)."""
+    if not model.strategy.hooks.SATURATES:
+        return False
+    psr = max(abs(scenario.psr.max()), scenario.supply.psr_nom)
+    xs_stop = run_ehsv(scenario, valve).xs_stop
+    p = model.steady_p12(np.array([-xs_stop, xs_stop]), 0.0, psr, valve)[0]
+    return bool(np.nanmax(np.abs(p)) > psr * (1.0 + 1e-9))
+
+
+def unbounded_warning(model: ValveModel, scenario: Scenario, valve: Valve,
+                      sig: dict[str, np.ndarray]) -> str | None:
+    """The warning for a run of an unbounded law whose |P12| exceeds
+    :data:`UNBOUNDED_P12_FACTOR` × :func:`supply_and_load_pressure` (naming the model, the time
+    and the value), or None."""
+    p = np.abs(sig["P12"])
+    ref = supply_and_load_pressure(scenario)
+    if p.size == 0 or not p.max() > UNBOUNDED_P12_FACTOR * ref:
+        return None
+    if not unbounded_law(model, scenario, valve):
+        return None
+    k = int(np.argmax(p))
+    bounded = [n for n in model_names() if not unbounded_law(get_model(n), scenario, valve)]
+    return (f"model {model.name}: |P12| reaches {p[k]:.3g} Pa at t = {sig['t'][k]:.6g} s, "
+            f"{p[k] / ref:.3g} x the supply plus the load's pressure ({ref:.3g} Pa; flagged "
+            f"above {UNBOUNDED_P12_FACTOR:g} x): this model's law does not bound P12 (a stalled "
+            f"jack with the spool open), so the result is beyond any real valve — use a model "
+            f"that bounds it ({', '.join(bounded)})")
+
+
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
@@ -85,7 +157,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     p_abs, v_abs = guard_limits(model, scenario, valve)
     sq_k, sq_dp0, sq_s0 = orifice_constants(valve)
     v = {
-        "kind": model.strategy.kind_for(scheme), "code": model.code,
+        "kind": scheme_kind(model, scheme), "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
         "k_lam": k_lam, "k_t": k_t, "k_l": k_l, "c2": c2,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
@@ -207,6 +279,43 @@ def failure_message(model: str, st: np.ndarray, stats: np.ndarray, dt: float) ->
             f"state {state} (SI); the run was stopped — {advice}")
 
 
+def initial_state_problem(model: ValveModel, st: np.ndarray, prm: np.ndarray) -> str | None:
+    """Why the initial state ``st`` is none a valid run can start from (the guard's test of every
+    later step: finite, pressures below ``p_abs``), as one line naming the model and state; None
+    when it is healthy."""
+    names = ["xs", "xj", "dxj", "p12"] + (["p1", "p2"] if model.strategy.has_ports else [])
+    vals = {k: float(st[getattr(LY.S, k)]) for k in names}
+    p_abs = float(prm[LY.I.p_abs])
+    if all(math.isfinite(v) for v in vals.values()):
+        worst = max(abs(vals[k]) for k in names if k.startswith("p"))
+        if worst < p_abs:
+            return None
+        what = f"diverged (absurd state): a pressure of {worst:.4g} Pa beyond the guard's " \
+               f"{p_abs:.4g} Pa"
+    else:
+        what = "non-finite state"
+    state = ", ".join(f"{k} = {v:.4g}" for k, v in vals.items())
+    return (f"model {model.name}: {what} at t = 0 s (the initial state at rest); state {state} "
+            f"(SI); the run was not started — check the parameters")
+
+
+def nonfinite_message(model: str, sig: dict[str, np.ndarray]) -> str | None:
+    """One line naming the first recorded sample with a non-finite signal (its time, model and
+    recorded state), or None when every recorded value is finite."""
+    bad = np.zeros(sig["t"].size, dtype=bool)
+    for v in sig.values():
+        bad |= ~np.isfinite(v)
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    names = [n for n in ("XS", "XJ", "DXJ", "P12", "P1", "P2", "QJ") if n in sig]
+    state = ", ".join(f"{n} = {sig[n][k]:.4g}" for n in names)
+    which = ", ".join(n for n, v in sig.items() if not math.isfinite(v[k]))
+    return (f"model {model}: non-finite state at t = {sig['t'][k]:.6g} s (recorded sample {k}; "
+            f"{which}); state {state} (SI); the run was stopped — check the parameters (and "
+            f"numerics.dt)")
+
+
 def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, *,
              dt: float | None = None, record_dt: float | None = None,
              gains: str | None = None, valve: Valve | None = None, scheme: str = "default",
@@ -247,7 +356,19 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     """
     from .kernel import N_STATS, chunk_entry
 
+    if not isinstance(model, (str, ValveModel)):
+        raise ParameterError(f"model = {model!r} ({type(model).__name__}) must be a model name "
+                             f"({', '.join(model_names())}) or a ValveModel")
     m = get_model(model)
+    if valve is not None and not isinstance(valve, Valve):
+        raise ParameterError(
+            f"valve = {valve!r} ({type(valve).__name__}) must be a servovalve Valve (e.g. "
+            f"Scenario.valve() or Valve.from_hf(...)) or None; to choose the model, pass its "
+            f"name as model=")
+    if gains is not None and gains not in ("analytic", "fit"):
+        raise ParameterError(f"gains = {gains!r}: choose 'analytic' or 'fit' (or None: the "
+                             f"scenario's)")
+    scheme_kind(m, scheme)
     if isinstance(scenario, (str, os.PathLike)):
         from .scenario import load_scenario
 
@@ -271,6 +392,9 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     prm = pack(m, sc, vlv, scheme)
     run_chunk = chunk_entry(int(prm[LY.I.kind]), prm)
     st = initial_state(m, sc, vlv)
+    msg = initial_state_problem(m, st, prm)
+    if msg is not None:
+        raise SimulationError(msg)
     profs = profile_arrays(sc)
     n, every = sc.n_steps, sc.rec_every
     out = np.empty((n // every + 1, LY.N_SIG))
@@ -302,7 +426,16 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     meta = {"gains": vlv.gains.as_dict(), "xss": vlv.gains.xss,
             "gains_mode": (gains or sc.gains_mode) if m.strategy.needs_gains else "n/a",
             "record_dt": every * sc.numerics.dt}
-    res = Result(m.name, sc.name, signals_from_table(out[:row], m), sc.numerics.dt, n, wall,
-                 meta)
+    sig = signals_from_table(out[:row], m)
+    # the guard checks each new state; the initial one (and any recorded value) is checked here
+    # so that no non-finite value is ever returned with status ok
+    msg = nonfinite_message(m.name, sig)
+    if msg is not None:
+        raise SimulationError(msg)
+    res = Result(m.name, sc.name, sig, sc.numerics.dt, n, wall, meta)
     res.status = status_of(stats, sc.numerics.dt, scheme)
+    note = unbounded_warning(m, sc, vlv, sig)
+    if note is not None:
+        res.status["warning"] = note
+        warnings.warn(note, InputWarning, stacklevel=2)
     return res
