@@ -67,7 +67,7 @@ def test_bare_numbers_in_the_wrong_unit_warn_on_stderr_and_run(tmp_path, args, f
 @pytest.mark.parametrize(("args", "fragments"), [
     (["--psr", "5 L/min"], ["--psr", "'5 L/min' is a volume flow, not a pressure", "Pa"]),
     (["--psr", "210 Mpa"], ["--psr", "unknown unit 'Mpa'", "did you mean 'MPa'"]),
-    (["--psr", "-5"], ["--psr", "(0, 1e+09] Pa", "supply.psr_nom"]),
+    (["--psr", "-5"], ["--psr", "[100, 1e+09] Pa", "supply.psr_nom"]),
     (["--xs", "-3e-4,,3e-4"], ["--xs", "item 2 of 3 is empty"]),
     (["--xs", "-3e-4,3e-4,"], ["--xs", "item 3 of 3 is empty"]),
     (["--xs", "-0.3:0.3:61 bar"], ["--xs", "a pressure, not a length"]),

@@ -236,9 +236,9 @@ def test_a_value_the_models_cannot_run_is_outside_its_range(where, value):
         cls(**{name: value})
 
 
-def test_bar_typed_as_pascal_gets_a_unit_hint_for_the_gains_pressure_too():
-    with pytest.raises(ParameterError, match=r"gains.psr_nom = 200 Pa .*did you mean 200 bar"):
-        SimplifiedGains(psr_nom=200)
+def test_bar_typed_as_pascal_below_the_range_gets_a_unit_hint_for_the_gains_pressure_too():
+    with pytest.raises(ParameterError, match=r"gains.psr_nom = 70 Pa .*did you mean 70 bar"):
+        SimplifiedGains(psr_nom=70)
 
 
 def test_range_probe_finds_no_silent_or_crashed_run_at_the_gains_range_ends():

@@ -247,10 +247,12 @@ class Supply(Component):
     """Nominal supply and return pressures."""
 
     section: ClassVar[str] = "supply"
-    psr_nom: float = param(20e6, "Pa", "[1e5, 1e9]", "paper",
-                           "nominal supply - return pressure; >= 1e5 Pa (1 bar), below any "
-                           "servovalve's rating; the analytic gains are stated at it "
-                           "(gains.psr_nom)")
+    # lower bound: from a supply of 1 Pa the derived law of model A diverges at the default step
+    # (and from ~1e-134 Pa its xSS^2 underflows to a NaN rest pressure); from 100 Pa every model
+    # runs. A supply below 1e5 Pa is allowed but warned as implausible (bar typed as Pa)
+    psr_nom: float = param(20e6, "Pa", "[100, 1e9]", "paper",
+                           "nominal supply - return pressure; >= 100 Pa, where every model runs "
+                           "(the analytic gains are stated at it: gains.psr_nom)")
     pr: float = param(0.0, "Pa", "[-1e5, 1e8]", "default", "return pressure (gauge)")
 
 
@@ -299,12 +301,12 @@ class SimplifiedGains(Component):
                       "damps)")
     gq: float = param(0.56141837183628, "m^2/s", "[1e-7, 1e3]", "derived",
                       "flow gain GQ; >= 1e-7 m^2/s, below the narrowest edge the HF table "
-                      "allows (hf.w 10 um, hf.cd 0.05, 1e5 Pa: about 3e-6 m^2/s)")
+                      "allows (hf.w 10 um, hf.cd 0.05 at 100 Pa in a 3000 kg/m^3 oil)")
     clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "paper", "leakage coefficient CLk")
-    psr_nom: float = param(20e6, "Pa", "[1e5, 1e9]", "paper",
-                           "PSR at which xSS is defined: the rating pressure drop of the gains; "
-                           ">= 1e5 Pa (1 bar), below any servovalve's rating (catalogues rate "
-                           "at 35-210 bar)")
+    psr_nom: float = param(20e6, "Pa", "[100, 1e9]", "paper",
+                           "PSR at which xSS is defined, the gains' rating pressure drop; >= "
+                           "100 Pa as supply.psr_nom (below ~1e-134 Pa xSS^2 underflows: NaN rest "
+                           "pressures, a division by zero)")
     pvap: float = param(1e4, "Pa", "(0, 1e6]", "default", "PSR floor Pvap of models C5/C5q")
 
     @property

@@ -312,7 +312,7 @@ def nonfinite_message(model: str, sig: dict[str, np.ndarray]) -> str | None:
     state = ", ".join(f"{n} = {sig[n][k]:.4g}" for n in names)
     which = ", ".join(n for n, v in sig.items() if not math.isfinite(v[k]))
     return (f"model {model}: non-finite state at t = {sig['t'][k]:.6g} s (recorded sample {k}; "
-            f"{which}); state {state} (SI); the run was stopped — check the parameters (and "
+            f"{which}); state {state} (SI); no result is returned — check the parameters (and "
             f"numerics.dt)")
 
 
@@ -325,7 +325,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     Parameters
     ----------
     model : str or ValveModel
-        Registry name (case-insensitive): linear, A, C1, C2, C3, C5, C5q, HF.
+        Registry name (case-insensitive): linear, A, C1, C2, C3, C5, C5q, SQ, HF.
     scenario : Scenario or path, optional
         A scenario or a scenario TOML file. Default: the paper's scenario
         (:func:`default_scenario`).
@@ -338,8 +338,9 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     valve : Valve, optional
         Use this valve (gains included) instead of deriving it from the scenario.
     scheme : str
-        Integration scheme of the formulation: "default"; for HF "linearly-implicit" (the
-        default) or "newton" (backward Euler solved to tolerance, unconverged steps counted).
+        Integration scheme, as the CLI's ``--scheme``: "default"; for HF also
+        "linearly-implicit" (its default) or "newton" (backward Euler solved to tolerance,
+        unconverged steps counted).
     progress : bool
         Show a progress bar (the run is split into chunks).
 
@@ -347,12 +348,24 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     -------
     Result
         Named signals; ``wall_time`` is the compiled loop's time only; ``status`` the solver
-        status (a run with unconverged steps says so: ``result.status.ok`` is False).
+        status (a run with unconverged steps says so: ``result.status.ok`` is False);
+        ``status["warning"]`` is set when an unbounded law's |P12| exceeds
+        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure.
 
     Raises
     ------
+    ParameterError
+        If an argument has the wrong type or value (names the argument, what it got and what it
+        takes), or the scenario is refused.
     SimulationError
-        If the run diverges or a state becomes non-finite (names the time, model and state).
+        If the run diverges or a state (the initial one included) or a recorded value becomes
+        non-finite (names the time, model and state).
+
+    Warns
+    -----
+    InputWarning
+        For allowed but suspicious settings, and for an unbounded law's run beyond
+        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure.
     """
     from .kernel import N_STATS, chunk_entry
 
