@@ -122,3 +122,17 @@ def test_no_flag_on_the_paper_scenario_or_on_a_saturating_law(model):
             r = simulate(model, s)
         assert "warning" not in r.status
         assert not [x for x in w if "|P12| reaches" in str(x.message)]
+
+
+def test_the_issues_unloaded_model_a_case_is_flagged():
+    # issue 21: no load, supply.pr 1.2e5 Pa, ehsv.xs_bias -1.8e-4 m, dt 1.6e-4 s reached
+    # |P12| ~ 3e8 Pa, over ten times the supply, with nothing said
+    from servovalve.params import InputWarning
+
+    sc = default_scenario().updated(
+        supply={"pr": 1.2e5}, ehsv={"xs_bias": -1.8e-4},
+        numerics={"dt": 1.6e-4, "t_end": 0.05, "record_dt": 1.6e-4},
+        profiles={"fr": {"initial": 0.0, "steps": []}})
+    with pytest.warns(InputWarning, match=r"model A: \|P12\| reaches [0-9.]+e\+08 Pa"):
+        r = simulate("A", sc)
+    assert r.status["status"] == "ok"
