@@ -65,10 +65,33 @@ SLOW = (
     "tests/test_batch.py::test_batch_records_are_bit_identical_to_single_runs",
     "tests/test_batch.py::test_batch_features_equal_full_resolution_single_run_bit_for_bit",
     "tests/test_batch.py::test_results_do_not_depend_on_threads_or_batch_composition",
+    "tests/test_batch.py::test_lane_final_states_and_stats_equal_single_runs[HF]",
+    # the conformance matrix's batch cells compile every formulation's lane kernel; the quick
+    # run keeps C5q's (see QUICK)
+    "tests/test_conformance.py::test_cell[*-lanes]",
+    "tests/test_conformance.py::test_cell[*-study]",
+    # the toy model's own kernels (a new kernel code): what runs it on the bench is slow (its
+    # registration and refusals stay quick)
+    "tests/test_toy_model.py::test_the_matrix_runs_on_the_toy[*]",
+    "tests/test_toy_model.py::test_the_features_evaluate_the_scaled_law",
+    "tests/test_toy_model.py::test_a_declared_refusal_that_is_not_raised_fails_its_cell",
+    # the quick run compiles no HF lane kernel: these need one (the reversed-layout test above
+    # covers the layout too)
+    "tests/test_layout.py::test_first_row_and_records_read_each_signal_from_its_state",
+    "tests/test_physics.py::test_a_run_that_diverges_fails_alone_in_a_batch_and_raises_alone",
+    # seconds each even with the kernels cached: the whole rig through the CLI, the data-sheet
+    # round trips on the stand, SQ's partials by finite differences of its static solver
+    "tests/test_rig.py::test_cli_full_rig_writes_every_output",
+    "tests/test_rig.py::test_cli_rig_with_a_datasheet",
+    "tests/test_rig.py::test_datasheet_round_trip_*",
+    "tests/test_mutants_physics.py::test_valve_coefficients_are_the_slopes_of_the_law_with_a_leak[*-SQ]",
+    "tests/test_mutants_physics.py::test_port_pressure_rows_of_the_plant_are_the_chamber_balances[*-SQ]",
 )
 #: Exceptions to SLOW: the flow formulation's lane kernel stays in the quick run (the batch
 #: tests of the quick run compile it anyway).
-QUICK = ("tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[C5q]",)
+QUICK = ("tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[C5q]",
+         "tests/test_conformance.py::test_cell[C5q-lanes]",
+         "tests/test_conformance.py::test_cell[C5q-study]")
 
 
 def pytest_collection_modifyitems(config, items):
