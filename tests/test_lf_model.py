@@ -29,21 +29,66 @@ def test_sq_is_a_registered_port_model():
 # ---- the static law against its closed forms -----------------------------------------------
 
 
-def test_null_pressure_gain_is_merritts():
-    """At null the four edges are equal and each port is a divider: dP12/dxS = φ/(xSS·φ') at
-    Δp = PSR/2, with φ = sqrt(Δp + Δp0) − sqrt(Δp0), φ' = 1/(2·sqrt(Δp + Δp0)); this is
-    GP = PSR_nom/xSS up to the rounding Δp0."""
-    v = Valve()
+@pytest.mark.parametrize("ql", [None, 0.0])
+def test_null_pressure_gain_is_merritts(ql):
+    """At null the four edges are equal (opening a) and each port is a divider:
+    dP12/dxS = r·φ/(a·φ') at Δp = PSR/2, with φ = sqrt(Δp + Δp0) − sqrt(Δp0),
+    φ' = 1/(2·sqrt(Δp + Δp0)) and r = D'(0); this is GP = PSR_nom·r/a up to the rounding Δp0,
+    with the stated null leakage (a from gains.ql) and without it (ql = 0: a = xSS, r = 1)."""
+    from servovalve.formulations.sq import null_constants
+
+    v = Valve() if ql is None else Valve(gains=Valve().gains.replace(ql=ql))
     g, psr = v.gains, v.supply.psr_nom
-    h = 1e-3 * g.xss
-    p12, flag = get_model("SQ").steady_p12(np.array([-h, h]), 0.0, psr, v)
-    assert not flag.any()
-    slope = (p12[1] - p12[0]) / (2 * h)
+    a, r, q2 = null_constants(v)
+    if ql == 0.0:
+        assert (a, r) == (g.xss, 1.0)
+    else:
+        assert a < 0.5 * g.xss and r < 0.5  # the clearance valve's null: narrow, low flow gain
+
+    def secant(h):
+        p12, flag = get_model("SQ").steady_p12(np.array([-h, h]), 0.0, psr, v)
+        assert not flag.any()
+        return (p12[1] - p12[0]) / (2 * h)
+
+    # P12 is odd in xS: the secant's error is O(h²), removed by Richardson's extrapolation
+    h = 1e-3 * min(a, math.sqrt(q2))
+    slope = (4 * secant(h) - secant(2 * h)) / 3
     d0 = DP0_REL * psr
     s = math.sqrt(psr / 2 + d0)
-    exact = 2 * s * (s - math.sqrt(d0)) / g.xss
-    assert slope == pytest.approx(exact, rel=1e-5)
+    exact = 2 * s * (s - math.sqrt(d0)) * r / a
+    assert slope == pytest.approx(exact, rel=1e-6)
     assert slope == pytest.approx(g.gp, rel=3e-3)
+
+
+def test_null_leakage_is_the_stated_one():
+    """Ports blocked at null, P1 = P2 = PR + PSR/2 by symmetry: the four edges of opening a pass
+    ql = 2·K·a·φ(PSR/2), K = GQ·sqrt(2/PSR_nom) — the HF edges' own null leakage, derived."""
+    from servovalve.valves.hf import null_edge_leakage
+
+    v = Valve.from_hf()
+    ql, _p12, _flag = get_model("SQ").strategy.hooks.blocked_leakage(
+        get_model("SQ"), v, np.array([0.0]), v.supply.psr_nom)
+    assert v.gains.ql == pytest.approx(null_edge_leakage(v.geometry, v.fluid, v.supply),
+                                       rel=1e-12)
+    assert float(ql[0]) == pytest.approx(v.gains.ql, rel=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(r=st.floats(1e-3, 8.9), x=st.floats(-50.0, 50.0))
+def test_null_displacement_is_increasing_odd_and_returns_to_the_spool(r, x):
+    """D(xS) = xS·(xS² + r·q²)/(xS² + q²): odd, D'(0) = r, dD/dxS > 0 for r < 9, and
+    D − xS = −(1 − r)·q²·xS/(xS² + q²), which falls as 1/xS beyond the band."""
+    from servovalve.formulations.sq import null_displacement, null_displacement_slope
+
+    q2 = 1.0
+    d = null_displacement(x, r, q2)
+    assert null_displacement(-x, r, q2) == -d
+    assert null_displacement_slope(x, r, q2) > 0.0
+    assert d - x == pytest.approx(-(1 - r) * q2 * x / (x * x + q2), rel=1e-9, abs=1e-12)
+    assert null_displacement_slope(0.0, r, q2) == pytest.approx(r, rel=1e-15)
+    e = 1e-6
+    fd = (null_displacement(x + e, r, q2) - null_displacement(x - e, r, q2)) / (2 * e)
+    assert null_displacement_slope(x, r, q2) == pytest.approx(fd, rel=1e-6, abs=1e-9)
 
 
 @pytest.mark.parametrize("load", [0.0, 0.3, 0.6])
@@ -182,27 +227,29 @@ def test_sq_runs_the_asymmetric_jack_close_to_hf():
 
 
 @settings(max_examples=200, deadline=None)
-@given(xs=st.floats(-6e-4, 6e-4), x1=st.floats(-0.4, 1.4), x2=st.floats(-0.4, 1.4))
-def test_sq_port_terms_are_the_orifice_law_and_its_exact_conductance(xs, x1, x2):
+@given(xs=st.floats(-6e-4, 6e-4), x1=st.floats(-0.4, 1.4), x2=st.floats(-0.4, 1.4),
+       r=st.sampled_from([1.0, 0.1, 3.0]))
+def test_sq_port_terms_are_the_orifice_law_and_its_exact_conductance(xs, x1, x2, r):
     """The step's port terms (the edge law regrouped for the dependency chain) equal the law
-    written per edge (``openings``, ``orifice_phi``) and their conductance n/s equals −∂f/∂P by
-    central differences; pressures as fractions of the supply, drops kept beyond 1e4 Pa."""
-    from servovalve.formulations.sq import openings, orifice_phi, port_terms
+    written per edge (``openings`` of the displacement ``null_displacement``, ``orifice_phi``)
+    and their conductance n/s equals −∂f/∂P by central differences; pressures as fractions of
+    the supply, drops kept beyond 1e4 Pa."""
+    from servovalve.formulations.sq import null_displacement, openings, orifice_phi, port_terms
 
-    ps, pr, k, dp0, xss = 20e6, 0.0, 2.3e-6, 20.0, 5e-6
+    ps, pr, k, dp0, xss, q2 = 20e6, 0.0, 2.3e-6, 20.0, 5e-6, 8e-11
     p1, p2 = x1 * ps, x2 * ps
     assume(min(abs(ps - p1), abs(p1 - pr), abs(ps - p2), abs(p2 - pr)) > 1e4)
     s0 = math.sqrt(dp0)
 
     def law(p1, p2):
-        hp, hm = openings(xs, xss)
+        hp, hm = openings(null_displacement(xs, r, q2), xss)
         return (k * hp * orifice_phi(ps - p1, dp0, s0) - k * hm * orifice_phi(p1 - pr, dp0, s0),
                 k * hm * orifice_phi(ps - p2, dp0, s0) - k * hp * orifice_phi(p2 - pr, dp0, s0))
 
-    f1, n1, s1, f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, xss)
-    q1, q2 = law(p1, p2)
+    f1, n1, s1, f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, xss, r, q2)
+    e1, e2 = law(p1, p2)
     scale = k * 5e-4 * math.sqrt(ps)  # a wide-open edge's flow at the full supply drop
-    assert abs(f1 - q1) <= 1e-12 * scale and abs(f2 - q2) <= 1e-12 * scale
+    assert abs(f1 - e1) <= 1e-12 * scale and abs(f2 - e2) <= 1e-12 * scale
     h = 1e-6 * min(abs(ps - p1), abs(p1 - pr), abs(ps - p2), abs(p2 - pr))
     g1 = -(law(p1 + h, p2)[0] - law(p1 - h, p2)[0]) / (2 * h)
     g2 = -(law(p1, p2 + h)[1] - law(p1, p2 - h)[1]) / (2 * h)

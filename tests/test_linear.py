@@ -141,16 +141,20 @@ def test_port_partials_against_differences(model, fr):
             a, b, c, e = port_flows(xs, p1, p2, ps, 0.0, args)
             return a - b, c - e
     else:
-        from servovalve.formulations.sq import DP0_REL, openings_np
+        from servovalve.formulations.sq import DP0_REL, NULL_WIDTH, openings_np
 
         k = v.gains.gq * math.sqrt(2 / v.supply.psr_nom)
         dp0 = DP0_REL * v.supply.psr_nom
+        # the null band: opening a passing ql at PSR/2 per edge, GP's ratio r, width 1.8·a
+        na = v.gains.ql / (2 * k * (math.sqrt(v.supply.psr_nom / 2 + dp0) - math.sqrt(dp0)))
+        nr, nq2 = v.gains.gp * na / v.supply.psr_nom, (NULL_WIDTH * na) ** 2
 
         def phi(dp):
             return math.copysign(math.sqrt(abs(dp) + dp0) - math.sqrt(dp0), dp)
 
         def flows(xs, p1, p2, ps):
-            hp, hm = (float(x) for x in openings_np(np.float64(xs), v.gains.xss))
+            d = xs * (xs * xs + nr * nq2) / (xs * xs + nq2)
+            hp, hm = (float(x) for x in openings_np(np.float64(d), na))
             return (k * (hp * phi(ps - p1) - hm * phi(p1)),
                     k * (hm * phi(ps - p2) - hp * phi(p2)))
 

@@ -42,9 +42,18 @@ def _port_flows(name: str, valve):
     def phi(dp):
         return math.copysign(math.sqrt(abs(dp) + dp0) - math.sqrt(dp0), dp)
 
+    # the null band (docs/theory.md §5.9): the four edges at null pass the stated leakage ql at
+    # Δp = PSR/2 each, the null pressure gain is GP, the band's width NULL_WIDTH·a
+    from servovalve.formulations.sq import NULL_WIDTH
+
+    psr = sup.psr_nom
+    a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - math.sqrt(dp0)))
+    r, q2 = g.gp * a / psr, (NULL_WIDTH * a) ** 2
+
     def flows(xs, p1, p2, ps, pr):
-        s = math.sqrt(xs * xs + 4.0 * g.xss * g.xss)
-        hp, hm = 0.5 * (s + xs), 0.5 * (s - xs)
+        d = xs * (xs * xs + r * q2) / (xs * xs + q2)
+        s = math.sqrt(d * d + 4.0 * a * a)
+        hp, hm = 0.5 * (s + d), 0.5 * (s - d)
         return (k * (hp * phi(ps - p1) - hm * phi(p1 - pr)),
                 k * (hm * phi(ps - p2) - hp * phi(p2 - pr)))
 

@@ -214,32 +214,12 @@ def _rated_flow_args(args: tuple, xs: float, dp: float) -> float:
     return q_s1 - q_1r
 
 
-def _leak_at(args: tuple, xs: float, ps: float, pr: float) -> float:
-    from .valves.hf import NOT_CONVERGED, port_flows, static_solve
-
-    p1, p2, flag = static_solve(xs, 0.0, ps, pr, args)
-    if flag == NOT_CONVERGED:
-        raise ParameterError(f"HF static solution did not converge at xs = {xs:g} m "
-                             "(leakage with the control ports blocked)")
-    q_s1, _q_1r, q_s2, _q_2r = port_flows(xs, p1, p2, ps, pr, args)
-    return q_s1 + q_s2
-
-
 def _null_leakage_args(args: tuple, ps: float, pr: float, xs_max: float) -> float:
     """Peak of the supply-to-return leakage curve near null [m^3/s], ports blocked."""
-    import numpy as np
-    from scipy.optimize import minimize_scalar
+    from .valves.hf import blocked_leakage_at, leakage_peak, null_region_span
 
-    span = min(xs_max, 40.0 * args[1] + max(abs(a) for a in args[6:10]))
-    xs = np.linspace(-span, span, 161)
-    q = np.array([_leak_at(args, float(x), ps, pr) for x in xs])
-    k = int(np.argmax(q))
-    lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, xs.size - 1)]
-    if hi <= lo:
-        return float(q[k])
-    r = minimize_scalar(lambda x: -_leak_at(args, x, ps, pr), bounds=(lo, hi),
-                        method="bounded", options={"xatol": 1e-6 * span})
-    return max(float(q[k]), -float(r.fun))
+    return leakage_peak(lambda x: blocked_leakage_at(args, x, ps, pr),
+                        min(xs_max, null_region_span(args)))
 
 
 def rated_flow(geometry: HFGeometry, fluid: Fluid, ehsv: EHSV,

@@ -63,6 +63,9 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("sq_k", "m^3/(s Pa^0.5)", "orifice coefficient per unit opening GQ*sqrt(2/PSR_nom)"),
     ("sq_dp0", "Pa", "pressure scale of the orifice law's laminar rounding at zero drop"),
     ("sq_s0", "Pa^0.5", "sqrt(sq_dp0)"),
+    ("sq_a", "m", "null opening a of the four edges"),
+    ("sq_r", "-", "null flow-gain ratio r"),
+    ("sq_q2", "m^2", "square of the null band's width q"),
     # fluid
     ("beta", "Pa", "effective bulk modulus"),
     # controller, servo-amplifier, EHSV

@@ -141,7 +141,7 @@ def unbounded_warning(model: ValveModel, scenario: Scenario, valve: Valve,
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
-    from ..formulations.sq import orifice_constants
+    from ..formulations import FORMULATIONS
     from ..valves.hf import edge_constants
 
     if not model.strategy.has_ports and not scenario.jack.symmetric:
@@ -155,7 +155,6 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
     p_abs, v_abs = guard_limits(model, scenario, valve)
-    sq_k, sq_dp0, sq_s0 = orifice_constants(valve)
     v = {
         "kind": scheme_kind(model, scheme), "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
@@ -163,8 +162,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
         "cav_void": float(num.cavitation_void),
-        "sq_k": sq_k, "sq_dp0": sq_dp0, "sq_s0": sq_s0,
-        "pr": valve.supply.pr, "beta": fl.beta,
+                "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
         "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
@@ -173,6 +171,13 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
     }
+    # a formulation's own constants (hook ``packed_values``) are computed only for its models;
+    # the other formulations' slots hold 0, which their kernels never read
+    for f in FORMULATIONS.values():
+        v.update(dict.fromkeys(getattr(f.hooks, "PACKED", ()), 0.0))
+    own = model.strategy.hooks
+    if hasattr(own, "packed_values"):
+        v.update(own.packed_values(valve))
     return v
 
 

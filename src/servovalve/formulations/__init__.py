@@ -51,6 +51,10 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
 ``edge_flows(xs, p1, p2, ps, pr, a)`` (optional)          edge flows (S1, 1R, S2, 2R) [m³/s] of a
                                                           valve with four metering edges; ``a``
                                                           from ``edge_args``
+``PACKED`` : tuple of str (optional)                      kernel parameters (layout names) that
+                                                          only this formulation reads
+``packed_values(valve)`` (optional)                       their values, dict by name (the other
+                                                          formulations' ``PACKED`` slots hold 0)
 ========================================================= =========================================
 
 **Static law, operating point, linearisation** (Python)
@@ -140,7 +144,8 @@ HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial
          "PROGPY_OUTPUTS", "REFUSALS")
 
 #: Optional hooks -> the feature a module without it must refuse (``None``: no feature needs it).
-OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "edge_flows": "leakage",
+OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "PACKED": None, "packed_values": None,
+                  "edge_flows": "leakage",
                   "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit"}
 
 

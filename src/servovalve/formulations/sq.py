@@ -52,6 +52,73 @@ SATURATES = False
 DP0_REL = 1e-6
 
 
+#: q / a: the null band's width over its opening [-], from the HF edge law of a critical-centre
+#: valve with radial clearance: D(xS) of :func:`null_displacement` fitted by least squares to the
+#: edges' own no-load flow difference (Q_S1 − Q_1R at Δp = PSR/2 per edge, over 0 < xS < 20·a)
+#: gives 1.76-1.92 for clearances of 2.5-12 µm (docs/theory.md §5.9)
+NULL_WIDTH = 1.8
+
+#: the largest null flow-gain ratio r for which D(xS) is strictly increasing (r < 9)
+R_MAX = 9.0
+
+
+def null_constants(valve) -> tuple[float, float, float]:
+    """The null band of SQ: opening a [m], flow-gain ratio r [-] and width² q² [m²].
+
+    With a stated null leakage ``gains.ql`` > 0 the four edges at null, each at Δp = PSR_nom/2,
+    pass it: ql = 2·K·a·φ(PSR_nom/2); the null pressure gain GP = PSR_nom·r/a gives r; and
+    q = :data:`NULL_WIDTH`·a. With ``gains.ql`` = 0 the null band is that of the pressure gain
+    alone: a = xSS = PSR_nom/GP, r = 1 (D(xS) = xS).
+
+    Raises
+    ------
+    ParameterError
+        When r reaches :data:`R_MAX` (a pressure gain above what square-root edges with this
+        leakage can give), naming gains.gp and gains.ql.
+    """
+    from ..params import ParameterError
+
+    g = valve.gains
+    if g.ql <= 0.0:
+        return g.xss, 1.0, g.xss * g.xss
+    k, dp0, s0 = orifice_constants(valve)
+    psr = valve.supply.psr_nom
+    a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - s0))
+    r = g.gp * a / psr
+    if not r < R_MAX:
+        raise ParameterError(
+            f"model SQ cannot have gains.gp = {g.gp:g} Pa/m with gains.ql = {g.ql:g} m^3/s: "
+            f"its null flow-gain ratio r = GP·a/PSR_nom = {r:.3g} must stay below {R_MAX:g} "
+            f"(a = {a:.3g} m, the null opening that passes ql); lower gains.gp or raise "
+            f"gains.ql (gains.ql = 0: the null band of GP alone)")
+    return a, r, (NULL_WIDTH * a) ** 2
+
+
+@njit(cache=True, inline="always")
+def null_displacement(xs, r, q2):
+    """D(xS) = xS·(xS² + r·q²)/(xS² + q²) [m]: the spool displacement the edges' openings see,
+    with the null band's flow gain r·GQ (D'(0) = r) returning to GQ beyond |xS| ≈ q."""
+    x2 = xs * xs
+    return xs * (x2 + r * q2) / (x2 + q2)
+
+
+def null_displacement_slope(xs: float, r: float, q2: float) -> float:
+    """dD/dxS [-] of :func:`null_displacement`:
+    (xS⁴ + (3 − r)·q²·xS² + r·q⁴)/(xS² + q²)², > 0 for 0 < r < 9."""
+    x2 = xs * xs
+    return (x2 * x2 + (3.0 - r) * q2 * x2 + r * q2 * q2) / (x2 + q2) ** 2
+
+
+#: the kernel parameters of SQ (layout names) that :func:`packed_values` computes
+PACKED = ("sq_k", "sq_dp0", "sq_s0", "sq_a", "sq_r", "sq_q2")
+
+
+def packed_values(valve) -> dict[str, float]:
+    """SQ's kernel parameters by layout name: :func:`orifice_constants` and
+    :func:`null_constants`."""
+    return dict(zip(PACKED, (*orifice_constants(valve), *null_constants(valve)), strict=True))
+
+
 def orifice_constants(valve) -> tuple[float, float, float]:
     """The orifice constants of SQ, written once: K = GQ·sqrt(2/PSR_nom) [m^2/(s Pa^0.5)],
     Δp0 = DP0_REL·PSR_nom [Pa] and sqrt(Δp0) [Pa^0.5]."""
@@ -81,7 +148,7 @@ def orifice_phi(dp, dp0, s0):
 
 
 @njit(cache=True, inline="always")
-def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, xss):
+def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, a, r, q2):
     """Net valve flows into ports 1 and 2 and their conductances, the SQ law of one step.
 
     Parameters
@@ -94,8 +161,8 @@ def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, xss):
         Supply and return pressures [Pa].
     k, dp0, s0 : float
         K [m^2/(s Pa^0.5)], Δp0 [Pa] and sqrt(Δp0) [Pa^0.5].
-    xss : float
-        xSS [m].
+    a, r, q2 : float
+        The null band (:func:`null_constants`): opening [m], flow-gain ratio [-], width² [m²].
 
     Returns
     -------
@@ -112,14 +179,15 @@ def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, xss):
     sb = math.sqrt(abs(db) + dp0)
     sc = math.sqrt(abs(dc) + dp0)
     sd = math.sqrt(abs(dd) + dp0)
-    # with K h± = (K/2)(s ± xS), s = sqrt(xS² + 4 xSS²) (:func:`openings`), every edge term is
-    # s·P + xS·Q with P, Q from the pressures alone: the spool position, which arrives last,
+    # with K h± = (K/2)(s ± D), s = sqrt(D² + 4a²) (:func:`openings`), every edge term is
+    # s·P + D·Q with P, Q from the pressures alone: the spool position, which arrives last,
     # then takes one multiply-add to reach each port's flow and conductance
-    so = opening_root(xs, xss)
+    xs = null_displacement(xs, r, q2)
+    so = opening_root(xs, a)
     kh = 0.5 * k
     pa, pb = math.copysign(sa - s0, da), math.copysign(sb - s0, db)
     pc, pd = math.copysign(sc - s0, dc), math.copysign(sd - s0, dd)
-    f1 = so * (kh * (pa - pb)) + xs * (kh * (pa + pb))  # K h+ φa − K h− φb
+    f1 = so * (kh * (pa - pb)) + xs * (kh * (pa + pb))  # K h+ φa − K h− φb (xs: D)
     f2 = so * (kh * (pc - pd)) - xs * (kh * (pc + pd))  # K h− φc − K h+ φd
     n1 = so * (0.5 * kh * (sb + sa)) + xs * (0.5 * kh * (sb - sa))  # (K h+ sb + K h− sa)/2
     n2 = so * (0.5 * kh * (sd + sc)) + xs * (0.5 * kh * (sc - sd))  # (K h− sd + K h+ sc)/2
@@ -132,7 +200,8 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     the ports' flows and conductances of :func:`port_terms`."""
     pr = prm(c, "pr")
     f1, n1, s1, f2, n2, s2 = port_terms(xs, zi[0], zi[1], pr + psr, pr, prm(c, "sq_k"),
-                                        prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "xss"))
+                                        prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "sq_a"),
+                                        prm(c, "sq_r"), prm(c, "sq_q2"))
     return _ports.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est)
 
 
@@ -175,7 +244,8 @@ def static_ports(xs, qj, psr, valve):
     g, sup = valve.gains, valve.supply
     k, dp0, _s0 = orifice_constants(valve)
     xs, qj, psr = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xs, qj, psr)))
-    hp, hm = openings_np(xs, g.xss)
+    a, r, q2 = null_constants(valve)
+    hp, hm = openings_np(xs * (xs * xs + r * q2) / (xs * xs + q2), a)
     pr = sup.pr
     ps = pr + psr
 
@@ -200,7 +270,7 @@ def static_ports(xs, qj, psr, valve):
 
 
 def openings_np(xs, xss):
-    """:func:`openings` over arrays."""
+    """:func:`openings` over arrays (``xs``: the displacement D of :func:`null_displacement`)."""
     s = np.sqrt(xs * xs + 4.0 * xss * xss)
     return 0.5 * (s + xs), 0.5 * (s - xs)
 
@@ -247,19 +317,20 @@ REFUSALS = {
 
 @njit(cache=True, inline="always")
 def edge_flows(xs, p1, p2, ps, pr, a):
-    """Edge flows (S1, 1R, S2, 2R) [m^3/s] of the SQ orifices, ``a`` = (K, xSS, Δp0)
-    (:func:`edge_args`)."""
-    k, xss, dp0 = a[0], a[1], a[2]
-    hp, hm = openings(xs, xss)
+    """Edge flows (S1, 1R, S2, 2R) [m^3/s] of the SQ orifices, ``a`` = (K, null opening,
+    Δp0, r, q²) (:func:`edge_args`)."""
+    k, na, dp0 = a[0], a[1], a[2]
+    hp, hm = openings(null_displacement(xs, a[3], a[4]), na)
     sd = math.sqrt(dp0)
     return (k * hp * orifice_phi(ps - p1, dp0, sd), k * hm * orifice_phi(p1 - pr, dp0, sd),
             k * hm * orifice_phi(ps - p2, dp0, sd), k * hp * orifice_phi(p2 - pr, dp0, sd))
 
 
 def edge_args(valve):
-    """((K, xSS, Δp0) for :func:`edge_flows`, cross-port leak CLk [m^3/(s Pa)])."""
+    """((K, a, Δp0, r, q²) for :func:`edge_flows`, cross-port leak CLk [m^3/(s Pa)])."""
     k, dp0, _s0 = orifice_constants(valve)
-    return np.array([k, valve.gains.xss, dp0]), float(valve.gains.clk)
+    a, r, q2 = null_constants(valve)
+    return np.array([k, a, dp0, r, q2]), float(valve.gains.clk)
 
 
 def orifice_dphi(dp: float, dp0: float) -> float:
@@ -271,13 +342,15 @@ def port_partials(xs: float, p1: float, p2: float, ps: float, pr: float, valve
                   ) -> dict[str, float]:
     """Partials of the net flows into the ports of :func:`port_terms` (SI): their
     conductances −∂f_i/∂P_i = n_i/s_i are :func:`port_terms`' own; ∂/∂xS from the openings'
-    slopes dh±/dxS = (xS/s ± 1)/2; ∂/∂PS from :func:`orifice_dphi`; and ``clk``."""
+    slopes dh±/dxS = (D/s ± 1)/2·dD/dxS; ∂/∂PS from :func:`orifice_dphi`; and ``clk``."""
     k, dp0, s0 = orifice_constants(valve)
-    xss = valve.gains.xss
-    _f1, n1, s1, _f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, xss)
-    hp, hm = openings(xs, xss)
-    so = opening_root(xs, xss)
-    dhp, dhm = 0.5 * (xs / so + 1.0), 0.5 * (xs / so - 1.0)
+    a, r, q2 = null_constants(valve)
+    _f1, n1, s1, _f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, a, r, q2)
+    d = null_displacement(xs, r, q2)
+    hp, hm = openings(d, a)
+    so = opening_root(d, a)
+    dd = null_displacement_slope(xs, r, q2)
+    dhp, dhm = 0.5 * (d / so + 1.0) * dd, 0.5 * (d / so - 1.0) * dd
     f_s1, f_1r = orifice_phi(ps - p1, dp0, s0), orifice_phi(p1 - pr, dp0, s0)
     f_s2, f_2r = orifice_phi(ps - p2, dp0, s0), orifice_phi(p2 - pr, dp0, s0)
     return {"dq1_dxs": k * (f_s1 * dhp - f_1r * dhm), "dq1_dp1": -n1 / s1,

@@ -117,7 +117,16 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
             f"{geometry.cd:g}, supply.psr_nom = {supply.psr_nom:g} Pa, fluid.rho = "
             f"{fluid.rho:g} kg/m^3); {_CANNOT}, or lower hf.w to at most "
             f"{w_max * (1 - 1e-9):.3g} m")
-    return SimplifiedGains(gp=gp, gq=gq, clk=clk, psr_nom=supply.psr_nom, pvap=fluid.pvap)
+    ql = _hf.null_edge_leakage(geometry, fluid, supply)
+    b_ql = _gain_bounds("ql")
+    if not b_ql.contains(ql):
+        raise ParameterError(
+            f"the HF valve's null leakage {ql:.3g} m^3/s at supply.psr_nom = "
+            f"{supply.psr_nom:g} Pa is beyond gains.ql's range {b_ql} m^3/s (hf.c_r = "
+            f"{geometry.c_r:g} m, laps {geometry.laps} m); {_CANNOT}, or narrow the "
+            f"clearance or the underlap")
+    return SimplifiedGains(gp=gp, gq=gq, clk=clk, ql=ql, psr_nom=supply.psr_nom,
+                           pvap=fluid.pvap)
 
 
 def derive_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply, method: str = "analytic",
@@ -329,7 +338,7 @@ def fit_gains_to_data(xs, qj, psr, p12_target, model: str = "C5", fit_clk: bool 
     res = residual(sol.x)
     rms = float(np.sqrt(np.mean(res * res)))
     success = bool(sol.success and math.isfinite(rms))
-    gains = SimplifiedGains.from_xss(xss, gq, clk, psr_nom, pvap)
+    gains = SimplifiedGains.from_xss(xss, gq, clk, psr_nom, pvap, ql=start.ql)
     return GainFit(gains, rms, int(xs.size), success, f"{m.name}: {sol.message}")
 
 

@@ -41,6 +41,7 @@ Python error model's zero-division checks would sit on the latency-bound depende
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -61,6 +62,7 @@ __all__ = [
     "static_solve",
     "static_map",
     "null_pressure_gain",
+    "null_edge_leakage",
 ]
 
 RE_CR_MIN = 1e-9  # floor of Re_cr [-]: keeps R_l > 0, hence a finite conductance at Δp = 0
@@ -604,6 +606,60 @@ def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> fl
             break
         dx = 1e-3 * supply.psr_nom / s0
     return 2.0 * s0 - secant(2.0 * dx)
+
+
+def leakage_peak(leak, span: float) -> float:
+    """Peak [m^3/s] of a leakage curve ``leak(xs)`` over xS in [−span, span] [m], as the stand
+    reads a data sheet's null leakage: the largest of 161 samples, refined by a bounded search
+    between its neighbours."""
+    import numpy as np
+    from scipy.optimize import minimize_scalar
+
+    xs = np.linspace(-span, span, 161)
+    q = np.array([leak(float(x)) for x in xs])
+    k = int(np.argmax(q))
+    lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, xs.size - 1)]
+    if hi <= lo:
+        return float(q[k])
+    r = minimize_scalar(lambda x: -leak(x), bounds=(lo, hi), method="bounded",
+                        options={"xatol": 1e-6 * span})
+    return max(float(q[k]), -float(r.fun))
+
+
+def blocked_leakage_at(args: tuple, xs: float, ps: float, pr: float) -> float:
+    """Supply-to-return flow Q_S1 + Q_S2 [m^3/s] with the control ports blocked (QJ = 0) at
+    spool position ``xs`` [m], supply ``ps`` and return ``pr`` [Pa] (:func:`static_solve`)."""
+    p1, p2, flag = static_solve(xs, 0.0, ps, pr, args)
+    if flag == NOT_CONVERGED:
+        raise ParameterError(f"HF static solution did not converge at xs = {xs:g} m "
+                             "(leakage with the control ports blocked)")
+    q_s1, _q_1r, q_s2, _q_2r = port_flows(xs, p1, p2, ps, pr, args)
+    return q_s1 + q_s2
+
+
+def null_region_span(args: tuple) -> float:
+    """Half-width [m] of the null region searched for the leakage peak: 40·c_r plus the
+    largest lap (``args`` of :func:`hf_args`)."""
+    return 40.0 * args[1] + max(abs(a) for a in args[6:10])
+
+
+def null_edge_leakage(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
+    """Null leakage of the four metering edges [m^3/s]: the peak near null of the
+    supply-to-return flow with the control ports blocked, at PS = PR + PSR_nom, without the
+    cross-port leak ``geometry.clk`` — the stand's reading (:func:`leakage_peak` over
+    ±:func:`null_region_span`) of the valve's edges alone. Cached per valve.
+    """
+    if not isinstance(supply, Supply):
+        raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
+    args = hf_args(geometry, fluid)
+    return _null_edge_leakage(args[:10] + (0.0,) + args[11:], float(supply.pr),
+                              float(supply.psr_nom))
+
+
+@functools.lru_cache(maxsize=1024)
+def _null_edge_leakage(args: tuple, pr: float, psr: float) -> float:
+    return leakage_peak(lambda x: blocked_leakage_at(args, x, pr + psr, pr),
+                        null_region_span(args))
 
 
 # Public names of the edge law for the bench's HF formulation (servovalve.formulations.hf).
