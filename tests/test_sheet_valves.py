@@ -1,0 +1,106 @@
+"""Models on valves built from data sheets (the catalogue-class sheet of tests/test_datasheet.py
+and seeded sheets): the stand reads the sheet's null leakage on every model with a leakage path,
+and SQ is the low-fidelity model closest to HF (docs/theory.md §5.9, docs/findings.md)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servovalve import default_scenario
+from servovalve.params import InputWarning, ParameterError
+from servovalve.rig.core import run_rig
+from servovalve.valves.registry import get_model, model_names
+
+LPM = 1e-3 / 60
+#: the catalogue-class two-stage valve (15 mA, 38 L/min at 70 bar, 1.0 L/min null leakage at
+#: 210 bar, -90° at 100 Hz, -3 dB at 120 Hz, 3 % hysteresis, 0.5 % threshold)
+CATALOGUE = {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
+             "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
+             "hysteresis": 3.0, "threshold": 0.5}
+#: the stand's reading of a stated figure: the sheet states 2 significant figures
+STAND_RTOL = 0.02
+
+
+@pytest.fixture(scope="module")
+def catalogue():
+    return default_scenario().updated(supply={"psr_nom": 210e5}).with_datasheet(CATALOGUE)
+
+
+def _has_leakage_path(name: str) -> bool:
+    return get_model(name).refusal("leakage") is None
+
+
+@pytest.mark.parametrize("name", model_names())
+def test_stand_reads_the_sheets_null_leakage_or_refuses_by_name(catalogue, name):
+    if not _has_leakage_path(name):
+        with pytest.raises(ParameterError, match=rf"\b{name}\b"):
+            run_rig(name, scenario=catalogue, tests="leakage")
+        return
+    q = run_rig(name, scenario=catalogue, tests="leakage")["null_leakage"]
+    assert q == pytest.approx(1.0 * LPM, rel=STAND_RTOL)
+
+
+def test_a_model_without_a_leakage_path_is_not_every_model():
+    # the parametrised test above must exercise both branches
+    paths = [n for n in model_names() if _has_leakage_path(n)]
+    assert "SQ" in paths and "HF" in paths and len(paths) < len(model_names())
+
+
+def test_sq_null_band_comes_from_the_sheets_leakage_not_the_pressure_gain(catalogue):
+    """Without gains.ql SQ's null band is that of GP alone, whose leak is several times the
+    valve's (the defect this parameterisation removes): the stand shows the difference."""
+    v = catalogue.valve()
+    assert v.gains.ql == pytest.approx(1.0 * LPM, rel=STAND_RTOL)
+    plain = catalogue.updated(gains={"ql": 0.0})
+    q0 = run_rig("SQ", scenario=plain, tests="leakage")["null_leakage"]
+    assert q0 > 3.0 * LPM
+
+
+@pytest.mark.slow
+def test_sq_and_hf_agree_on_the_whole_stand_for_the_catalogue_valve(catalogue):
+    """Rated flow, hysteresis, threshold, null leakage, pressure gain: SQ's stand against HF's
+    (one turbulent orifice law with the same Cd·w; the null band from the same leakage and gain)."""
+    tests = "no_load,threshold,leakage,pressure_gain"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)
+        hf = run_rig("HF", scenario=catalogue, tests=tests)
+        sq = run_rig("SQ", scenario=catalogue, tests=tests)
+    for q in ("rated_flow", "hysteresis", "threshold", "null_leakage"):
+        assert sq[q] == pytest.approx(hf[q], rel=STAND_RTOL), q
+    # the null pressure gain is GP for both (HF's analytic slope, SQ by construction), read by
+    # the stand over a ±current span where the S-curve and the tanh differ: 10 %
+    assert sq["pressure_gain"] == pytest.approx(hf["pressure_gain"], rel=0.10)
+
+
+def _valves_benchmark():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "valves.py"
+    spec = importlib.util.spec_from_file_location("servovalve_bench_valves", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", range(3))
+def test_sq_is_the_closest_low_fidelity_model_on_seeded_sheet_valves(k):
+    """Seeded data sheets (another seed than the benchmark's): SQ's RMS XJ against HF is below
+    every other low-fidelity model's and at most half C5q's; its stand reads the sheet's leak."""
+    bench = _valves_benchmark()
+    rng = np.random.default_rng(4242)
+    label, sc, sheet = list(bench.sheet_valves(3, rng))[k]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)
+        res = bench.evaluate(label, sc, [m for m in model_names() if m != "HF"])
+    xj = {m: r["XJ"] for m, r in res["rows"].items() if "XJ" in r}
+    assert min(xj, key=xj.get) == "SQ", xj
+    assert xj["SQ"] <= 0.5 * xj["C5q"], xj
+    stated = float(sheet["null_leakage"].split()[0]) * LPM
+    assert res["leak"]["SQ"] == pytest.approx(stated, rel=STAND_RTOL)
+    assert res["leak"]["HF"] == pytest.approx(stated, rel=STAND_RTOL)
