@@ -31,8 +31,35 @@ def test_analytic_gains_of_default_valve_equal_the_default_gains():
     assert g.xss == pytest.approx(1.09e-5, rel=3e-3)
     assert g.gq == pytest.approx(0.561, rel=1e-3)
     assert g.gpq == pytest.approx(3.26e12, rel=2e-3)
-    for name in ("gp", "gq", "xss", "clk", "psr_nom", "pvap"):
+    for name in ("gp", "gq", "xss", "clk", "ql", "psr_nom", "pvap"):
         assert getattr(g, name) == pytest.approx(getattr(d, name), rel=1e-6)
+
+
+@pytest.mark.parametrize("geom", [GEOM, HFGeometry(c_r=6e-6, w=0.012),
+                                  HFGeometry(lap_s1=1e-6, lap_1r=1e-6, lap_s2=1e-6, lap_2r=1e-6),
+                                  HFGeometry(clk=1e-11)])
+def test_null_leakage_gain_is_the_peak_of_the_hf_edges_blocked_leakage(geom):
+    """gains.ql: the largest supply-to-return flow of the HF edges with the ports blocked over a
+    dense sweep of ±40·c_r about null (every port balanced by the static solver), the cross-port
+    leak left out; the peak is flat, so 4001 samples find it to far below 1e-4."""
+    g = analytic_gains(geom, FLUID, SUPPLY)
+    args = hf.hf_args(geom.replace(clk=0.0), FLUID)
+    ps = SUPPLY.pr + SUPPLY.psr_nom
+    span = 40 * geom.c_r + max(abs(x) for x in geom.laps)
+    q = []
+    for x in np.linspace(-span, span, 4001):
+        p1, p2, flag = hf.static_solve(float(x), 0.0, ps, SUPPLY.pr, args)
+        assert flag != hf.NOT_CONVERGED
+        a, _b, c, _d = hf.port_flows(float(x), p1, p2, ps, SUPPLY.pr, args)
+        q.append(a + c)
+    assert g.ql == pytest.approx(max(q), rel=1e-4)
+    # at null itself each blocked edge pair is a divider: with equal laps the edges at
+    # Δp = PSR/2 each, the closed form 2·q(PSR/2), which the peak cannot be below
+    if len(set(geom.laps)) == 1:
+        k = hf._edge_consts.py_func(*args[:6])
+        rl, rt = hf._edge_res.py_func(-geom.laps[0], *k)
+        q0 = 2 * hf._q.py_func(0.5 * SUPPLY.psr_nom, rl, rt)
+        assert g.ql >= q0 * (1 - 1e-12)
 
 
 def test_analytic_gains_scale_with_sqrt_psr_and_inverse_clearance_squared():
