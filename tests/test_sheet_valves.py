@@ -104,3 +104,45 @@ def test_sq_is_the_closest_low_fidelity_model_on_seeded_sheet_valves(k):
     stated = float(sheet["null_leakage"].split()[0]) * LPM
     assert res["leak"]["SQ"] == pytest.approx(stated, rel=STAND_RTOL)
     assert res["leak"]["HF"] == pytest.approx(stated, rel=STAND_RTOL)
+
+
+# ---- the stand's report puts the sheet's figures beside its readings ------------------------
+
+
+def test_rig_flags_a_reading_that_differs_from_the_sheet(catalogue, tmp_path):
+    """SQ with the null band of GP alone (gains.ql = 0) leaks several times the sheet's figure:
+    the result, report.md and the CLI say so, naming the quantity."""
+    from click.testing import CliRunner
+
+    from servovalve.cli import main
+    from servovalve.rig.core import STATED_RTOL
+
+    plain = catalogue.updated(gains={"ql": 0.0})
+    res = run_rig("SQ", scenario=plain, tests="leakage")
+    got, want, dev = res.deviations()["null_leakage"]
+    assert want == pytest.approx(1.0 * LPM) and dev > STATED_RTOL
+    res.write(tmp_path / "r", plot=False)
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert "| leakage | null_leakage |" in report and "**differs**" in report
+    ok = run_rig("SQ", scenario=catalogue, tests="leakage")
+    assert abs(ok.deviations()["null_leakage"][2]) <= STATED_RTOL
+    sheet = tmp_path / "cat.toml"
+    sheet.write_text("\n".join(f"{k} = {v!r}".replace("'", '"') for k, v in CATALOGUE.items()))
+    r = CliRunner().invoke(main, ["rig", "-m", "SQ", "--datasheet", str(sheet), "--set",
+                                  "supply.psr_nom=210 bar", "--set", "gains.ql=0", "--tests",
+                                  "leakage", "--no-plot", "--out", str(tmp_path / "cli")])
+    assert r.exit_code == 0, r.output
+    assert "differs from the data sheet: null_leakage" in r.output
+
+
+def test_rig_measures_the_rated_flow_at_the_sheets_rated_drop(tmp_path):
+    """A sheet rated at 140 bar is put on the stand at 140 bar (the rating condition), and its
+    rated flow is read back; a stated null bias of 0 is compared as a fraction of rated
+    current."""
+    sc = default_scenario().with_datasheet({"rated_flow": "38 L/min", "rated_dp": "140 bar",
+                                            "null_leakage": "1.0 L/min", "null_bias": 0.0})
+    res = run_rig("HF", scenario=sc, tests="no_load,leakage")
+    assert res.settings.rated_dp == pytest.approx(140e5)
+    dev = res.deviations()
+    assert abs(dev["rated_flow"][2]) <= 0.01 and abs(dev["null_leakage"][2]) <= STAND_RTOL
+    assert abs(dev["null_bias"][2]) < 1e-6

@@ -70,11 +70,14 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
     sc = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file)
     valve = sc.valve(gains)
     ehsv = valve.ehsv or sc.ehsv
+    sheet = sc.datasheet
+    if rated_dp is None and sheet is not None and "rated_dp" in sheet.given():
+        rated_dp = float(sheet.given()["rated_dp"])  # the sheet's rating condition
     kw = {} if rated_dp is None else {"rated_dp": rated_dp}
     settings = RigSettings(psr=float(sc.supply.psr_nom), **kw)
     folder = open_out(out, "rig", force)
     res = run_rig(m, valve=valve, ehsv=ehsv, tests=None if tests.strip().lower() == "all"
-                  else names, settings=settings)
+                  else names, settings=settings, datasheet=sheet)
     checks = res.check(limits) if limits is not None else None
     if plot:
         headless_pyplot()
@@ -93,6 +96,14 @@ def rig(model, scenario_file, datasheet_file, sets, gains, tests, spec, rated_dp
         except KeyError:
             continue
         click.echo(f"  {name:<14} {_show(v, unit):>18}   ({v:.6g} {unit})")
+    from ..rig.core import STATED_RTOL
+
+    for name, (got, want, dev) in res.deviations().items():
+        if not abs(dev) <= STATED_RTOL:
+            unit = res.unit(name)
+            click.echo(f"  differs from the data sheet: {name} reads {_show(got, unit)} "
+                       f"against the sheet's {_show(want, unit)} ({dev * 100:+.1f} %, beyond "
+                       f"{STATED_RTOL * 100:g} %)", err=True)
     if checks:
         n_fail = sum(not c.passed for c in checks)
         for c in checks:

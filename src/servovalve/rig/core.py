@@ -22,7 +22,8 @@ from .procedures import (
     run_test,
 )
 
-__all__ = ["RigResult", "run_rig", "parse_tests", "REQUIRED_QUANTITIES"]
+__all__ = ["RigResult", "run_rig", "parse_tests", "REQUIRED_QUANTITIES", "stated_figures",
+           "STATED_RTOL"]
 
 #: The headline quantities of rig.csv (test, quantity, unit).
 REQUIRED_QUANTITIES = (
@@ -33,6 +34,36 @@ REQUIRED_QUANTITIES = (
     ("pressure_gain", "pressure_gain", "Pa/A"), ("frequency", "f_3db", "Hz"),
     ("frequency", "f_90deg", "Hz"), ("step", "t90", "s"),
 )
+
+
+#: Data-sheet field -> the stand's quantity that reads it (same unit).
+SHEET_QUANTITIES = {"rated_flow": "rated_flow", "null_leakage": "null_leakage",
+                    "f_90deg": "f_90deg", "f_3db": "f_3db", "hysteresis": "hysteresis",
+                    "threshold": "threshold", "null_bias": "null_bias",
+                    "pressure_gain": "pressure_gain"}
+
+#: A stand reading further than this from the sheet's figure is flagged [-]: a catalogue rounds
+#: to two significant figures, and a hysteresis loop of a few % moves the rated flow by half of it
+STATED_RTOL = 0.05
+
+
+def stated_figures(sheet, settings: RigSettings) -> dict[str, float]:
+    """The figures of data sheet ``sheet`` the stand reads, by quantity name (SI or %).
+
+    The rated flow is compared only when the stand's rated drop is the sheet's (70 bar unless
+    the sheet states ``rated_dp``); the null leakage and pressure gain are at the stand's supply,
+    which is the scenario's ``supply.psr_nom``, as the sheet states them.
+    """
+    from ..datasheet import RATED_DP_DEFAULT
+
+    if sheet is None:
+        return {}
+    given = sheet.given()
+    out = {q: float(given[f]) for f, q in SHEET_QUANTITIES.items() if f in given}
+    dp = given.get("rated_dp", RATED_DP_DEFAULT)
+    if "rated_flow" in out and not math.isclose(dp, settings.rated_dp, rel_tol=1e-9):
+        del out["rated_flow"]
+    return out
 
 
 def parse_tests(text: str | None) -> list[str]:
@@ -85,6 +116,26 @@ class RigResult:
     seconds: float = 0.0
     caveats: dict[str, str] = field(default_factory=dict)
     spool_model: str = ""
+    stated: dict[str, float] = field(default_factory=dict)
+
+    def deviations(self) -> dict[str, tuple[float, float, float]]:
+        """Per stated figure the stand measured: (stand value, stated value, deviation)
+        [SI or %]. The deviation is relative, (stand − stated)/stated; for a figure stated as 0
+        (a null bias of 0 % rated current) it is the reading as a fraction of rated current."""
+        out = {}
+        for name, want in self.stated.items():
+            try:
+                got = self.value(name)
+            except KeyError:
+                continue
+            if want != 0.0:
+                d = (got - want) / want
+            elif self.unit(name) == "%":
+                d = got / 100.0
+            else:
+                d = math.inf if got != 0.0 else 0.0
+            out[name] = (got, want, d)
+        return out
 
     @property
     def quantities(self) -> list[Quantity]:
@@ -148,7 +199,7 @@ class RigResult:
 
 def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EHSV | None = None,
             tests: str | list[str] | None = None, settings: RigSettings | None = None,
-            scenario=None, strict: bool = False) -> RigResult:
+            scenario=None, strict: bool = False, datasheet=None) -> RigResult:
     """Run the standard servovalve tests on one valve model.
 
     Parameters
@@ -170,6 +221,10 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
         With ``True`` a requested test that has no meaning for the model raises
         :class:`~servovalve.params.ParameterError`; otherwise it is skipped with its reason (a
         test named explicitly in ``tests`` is always strict).
+    datasheet : DataSheet, optional
+        The sheet the valve was derived from (default: the scenario's): its figures are put
+        beside the stand's readings (:meth:`RigResult.deviations`), and the rated flow is
+        measured at its ``rated_dp`` unless ``settings`` says otherwise.
 
     Returns
     -------
@@ -182,7 +237,11 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     valve = valve or Valve.from_hf()
     # a valve from a data sheet carries its own EHSV
     ehsv = ehsv or getattr(valve, "ehsv", None) or EHSV()
-    settings = settings or RigSettings()
+    if datasheet is None and scenario is not None:
+        datasheet = getattr(scenario, "datasheet", None)
+    if settings is None:
+        dp = datasheet.given().get("rated_dp") if datasheet is not None else None
+        settings = RigSettings() if dp is None else RigSettings(rated_dp=float(dp))
     explicit = tests is not None and not (isinstance(tests, str) and tests.lower() == "all")
     names = parse_tests(tests if isinstance(tests, str) or tests is None else ",".join(tests))
     ctx = Context(m, valve, ehsv, settings)
@@ -206,4 +265,5 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     spool = (f"the bench's compiled EHSV step (order {ehsv.order:g}, hysteresis "
              f"{ehsv.hysteresis:g} %, threshold {ehsv.threshold:g} %)")
     return RigResult(m.name, outcomes, skipped, settings, ctx.psr, ctx.imax, ehsv, valve,
-                     time.perf_counter() - t0, caveats, spool)
+                     time.perf_counter() - t0, caveats, spool,
+                     stated_figures(datasheet, settings))

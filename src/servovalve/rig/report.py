@@ -83,7 +83,7 @@ def _show(v: float, unit: str) -> str:
 
 def report_text(res, checks=None, files: dict[str, str] | None = None) -> str:
     """report.md of a run (Markdown)."""
-    from .core import REQUIRED_QUANTITIES
+    from .core import REQUIRED_QUANTITIES, STATED_RTOL
 
     files = files or {}
     e, v, s = res.ehsv, res.valve, res.settings
@@ -102,9 +102,15 @@ def report_text(res, checks=None, files: dict[str, str] | None = None) -> str:
         "",
         "## Data-sheet quantities",
         "",
-        "| test | quantity | value | SI value |",
-        "|---|---|---:|---:|",
     ]
+    dev = res.deviations()
+    if res.stated:
+        lines += [f"The valve was derived from a data sheet; its figures are beside the stand's "
+                  f"readings (a deviation beyond {STATED_RTOL * 100:g} % is marked).", "",
+                  "| test | quantity | value | SI value | data sheet | deviation |",
+                  "|---|---|---:|---:|---:|---:|"]
+    else:
+        lines += ["| test | quantity | value | SI value |", "|---|---|---:|---:|"]
     for test, name, unit in REQUIRED_QUANTITIES:
         try:
             val = res.value(name, test)
@@ -112,7 +118,17 @@ def report_text(res, checks=None, files: dict[str, str] | None = None) -> str:
             shown = _show(val, unit)
         except KeyError:
             shown, si = "not measured", ""
-        lines.append(f"| {test} | {name} | {shown} | {si} |")
+        row = f"| {test} | {name} | {shown} | {si} |"
+        if res.stated:
+            if name in dev:
+                _got, want, d = dev[name]
+                flag = "" if abs(d) <= STATED_RTOL else " **differs**"
+                row += f" {_show(want, unit)} | {d * 100:+.1f} %{flag} |"
+            elif name in res.stated:
+                row += f" {_show(res.stated[name], unit)} | not measured |"
+            else:
+                row += " | |"
+        lines.append(row)
     if checks:
         n_fail = sum(not c.passed for c in checks)
         lines += ["", f"## Acceptance limits: {'PASS' if n_fail == 0 else 'FAIL'} "
