@@ -250,7 +250,8 @@ def fit_gains_to_data(xs, qj, psr, p12_target, model: str = "C5", fit_clk: bool 
     model : str
         Simplified model name (registry), e.g. ``"C5"``, ``"C2"``, ``"C5q"``.
     fit_clk : bool
-        Also fit CLk (in ln CLk); otherwise CLk stays at ``start.clk``.
+        Also fit CLk (in ln CLk); otherwise CLk stays at ``start.clk``. The null leakage
+        ``ql`` (model SQ's null opening) is not fitted: it stays at ``start.ql``.
     start : SimplifiedGains, optional
         Starting point (default: :class:`SimplifiedGains` defaults).
     psr_nom, pvap : float, optional
