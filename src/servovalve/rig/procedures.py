@@ -348,10 +348,17 @@ def leakage(ctx: Context) -> TestOutcome:
     if x0:
         lq, _, _ = E.blocked_leakage(ctx.model, np.array(x0), ctx.psr, ctx.valve)
         at_null = list(lq)
-    # the data sheet's "null leakage" is the peak of the curve, which a valve shows at null
-    out.add("null_leakage", ql[k], "m^3/s",
-            f"peak of the internal leakage (supply to return) in the sweep, ports blocked, "
-            f"supply {ctx.psr:g} Pa")
+    # the data sheet's "null leakage" is the peak of the curve, which a valve shows at null; the
+    # static curve is read between the sweep's samples either side of its largest one, since a
+    # narrow null region (a small clearance) can fall between two samples of a ±100 % sweep
+    lo, hi = sorted((float(xs[max(k - 1, 0)]), float(xs[min(k + 1, xs.size - 1)])))
+    peak = float(ql[k])
+    if hi > lo:
+        fine, _, _ = E.blocked_leakage(ctx.model, np.linspace(lo, hi, 201), ctx.psr, ctx.valve)
+        peak = max(peak, float(np.max(fine)))
+    out.add("null_leakage", peak, "m^3/s",
+            f"peak of the internal leakage (supply to return) in the sweep, read on the "
+            f"static curve between the samples beside it, ports blocked, supply {ctx.psr:g} Pa")
     out.add("leakage_peak_current", i[k] / imax * 100.0, "%",
             "current of the leakage peak [% rated current]")
     out.add("leakage_at_null", float(np.mean(at_null)), "m^3/s",
