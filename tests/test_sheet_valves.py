@@ -146,3 +146,15 @@ def test_rig_measures_the_rated_flow_at_the_sheets_rated_drop(tmp_path):
     dev = res.deviations()
     assert abs(dev["rated_flow"][2]) <= 0.01 and abs(dev["null_leakage"][2]) <= STAND_RTOL
     assert abs(dev["null_bias"][2]) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["HF", "SQ"])
+def test_stand_reads_a_small_valves_narrow_leakage_peak(name):
+    """A 1.2 L/min valve with 0.0064 L/min of null leakage at 350 bar has a clearance of about
+    a micrometre: its leakage peak is narrower than the spacing of a ±100 % sweep's samples,
+    and the stand still reads the sheet's figure."""
+    sheet = {"rated_current": "40 mA", "rated_flow": "1.246 L/min", "f_90deg": "153 Hz",
+             "null_leakage": "0.006384 L/min"}
+    sc = default_scenario().updated(supply={"psr_nom": 350e5}).with_datasheet(sheet)
+    q = run_rig(name, scenario=sc, tests="leakage")["null_leakage"]
+    assert q == pytest.approx(0.006384 * LPM, rel=STAND_RTOL / 4)
