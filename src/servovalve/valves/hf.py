@@ -658,8 +658,35 @@ def null_edge_leakage(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> flo
 
 @functools.lru_cache(maxsize=1024)
 def _null_edge_leakage(args: tuple, pr: float, psr: float) -> float:
-    return leakage_peak(lambda x: blocked_leakage_at(args, x, pr + psr, pr),
-                        null_region_span(args))
+    a = np.array(args, dtype=float)
+    return leakage_peak(lambda x: _edges_blocked_leak(x, psr, a), null_region_span(args))
+
+
+@njit(cache=True, error_model="numpy")
+def _edges_blocked_leak(xs, psr, args):
+    """Supply-to-return flow Q_S1 + Q_S2 [m^3/s] of the four edges at spool position ``xs``
+    with the control ports blocked and no cross-port leak: each port pressure balances its own
+    two edges, found by bisection over [PR, PR + PSR] (the balance is monotone in it) to the
+    rounding of the pressure. A small kernel of its own, so that deriving a valve's null
+    leakage does not compile the static solver."""
+    k_lam, k_t, k_l, c2 = _edge_consts(args[0], args[1], args[2], args[3], args[4], args[5])
+    l_s1, t_s1 = _edge_res(xs - args[6], k_lam, k_t, k_l, c2)
+    l_1r, t_1r = _edge_res(-xs - args[7], k_lam, k_t, k_l, c2)
+    l_s2, t_s2 = _edge_res(-xs - args[8], k_lam, k_t, k_l, c2)
+    l_2r, t_2r = _edge_res(xs - args[9], k_lam, k_t, k_l, c2)
+    total = 0.0
+    for li, ti, lo_, to in ((l_s1, t_s1, l_1r, t_1r), (l_s2, t_s2, l_2r, t_2r)):
+        a, b = 0.0, psr  # port pressure above return [Pa]
+        for _ in range(200):
+            m = 0.5 * (a + b)
+            if m <= a or m >= b:
+                break
+            if _q(psr - m, li, ti) > _q(m, lo_, to):
+                a = m
+            else:
+                b = m
+        total += _q(psr - 0.5 * (a + b), li, ti)
+    return total
 
 
 # Public names of the edge law for the bench's HF formulation (servovalve.formulations.hf).
