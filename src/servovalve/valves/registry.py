@@ -104,7 +104,8 @@ _MODELS = [
     ValveModel("C5q", "flow", -1, "paper §4; theory.md",
                "flow formulation with hydraulic capacity", "tab:green"),
     ValveModel("SQ", "sq", -3, "theory.md §5.9",
-               "per-port square-root orifices with a smooth null band; port capacities"),
+               "per-port square-root orifices with the valve's null band; port capacities",
+               "tab:pink"),
     ValveModel("HF", "hf", -2, "paper §3.1; theory.md", "high-fidelity four-edge valve",
                "black", 1.8),
 ]
