@@ -221,3 +221,97 @@ def test_bad_feature_definitions_name_the_key(spec, fragment):
 def test_feature_window_outside_the_run_is_an_error():
     with pytest.raises(ParameterError, match="holds no sample"):
         simulate_batch([("C5q", short(0.1))], features=[Feature("late", "rms", "E", (0.5, 0.6))])
+
+
+# ---- the checks of simulate, per lane -----------------------------------------------------
+
+
+@pytest.mark.parametrize("value, code, what", [(np.nan, K.STATUS_NONFINITE, "non-finite state"),
+                                                (1e300, K.STATUS_DIVERGED, "beyond the guard")])
+def test_a_bad_initial_state_fails_its_lane_at_t0_and_leaves_the_others(monkeypatch, value,
+                                                                           code, what):
+    import servovalve.batch as B
+    from servovalve.bench.run import SimulationError
+
+    real = B.initial_state
+    sc = short(0.02)
+    bad = sc.updated(jack={"fsj": 301.0})
+
+    def rest(model, scenario, valve):
+        st = real(model, scenario, valve)
+        if scenario.jack.fsj == 301.0:
+            st[B.LY.S.p12] = value
+        return st
+
+    monkeypatch.setattr(B, "initial_state", rest)
+    b = simulate_batch([("C5q", sc), ("C5q", bad), ("C5q", sc)], record=("XJ", "P12"))
+    assert list(b.status) == [K.STATUS_OK, code, K.STATUS_OK]
+    assert b.t_fail[1] == 0.0 and np.isnan(b.t_fail[[0, 2]]).all()
+    assert b.failures[1].startswith("model C5q: ") and "at t = 0 s" in b.failures[1]
+    assert what in b.failures[1] and b.failures[0] is None
+    assert b.features.iloc[1].isna().all() and not b.features.iloc[0].isna().any()
+    assert np.array_equal(b.records[0]["XJ"], b.records[2]["XJ"])
+    with pytest.raises(SimulationError, match=r"run 1 \(model C5q\): model C5q: .*at t = 0 s"):
+        b.check()
+
+
+def test_a_non_finite_recorded_value_fails_its_lane_never_ok(monkeypatch):
+    import servovalve.batch as B
+    from servovalve.bench.run import SimulationError
+
+    real = B.first_row
+
+    def nan_row(st, scenario):
+        row = real(st, scenario)
+        if scenario.jack.fsj == 301.0:
+            row[B._FIRST_COL["xs"]] = np.nan  # the recorded t = 0 row, the state itself finite
+        return row
+
+    monkeypatch.setattr(B, "first_row", nan_row)
+    sc = short(0.02)
+    b = simulate_batch([("C5q", sc), ("C5q", sc.updated(jack={"fsj": 301.0}))],
+                       record=("XJ", "XS"))
+    assert list(b.status) == [K.STATUS_OK, K.STATUS_NONFINITE]
+    assert b.t_fail[1] == 0.0
+    assert "non-finite state at t = 0 s" in b.failures[1] and "XS" in b.failures[1]
+    with pytest.raises(SimulationError, match="non-finite"):
+        b.check()
+
+
+def test_batch_warns_the_dt_and_record_dt_advisories():
+    from servovalve.params import InputWarning
+
+    odd = short(0.02).updated(numerics={"record_dt": 2.5e-5})
+    with pytest.warns(InputWarning, match=r"record_dt = 2.5e-05 s is not a whole number of "):
+        simulate_batch([("C5q", odd)], record=("XJ",))
+    late = short(0.02).updated(numerics={"t_end": 0.02001})
+    with pytest.warns(InputWarning, match=r"t_end = 0.02001 s is not a whole number"):
+        simulate_batch([("C5q", late)], record=("XJ",))
+    below = short(0.02).updated(numerics={"record_dt": 1e-6})
+    with pytest.warns(InputWarning, match=r"record_dt = 1e-06 s is below numerics.dt"):
+        simulate_batch([("C5q", below)])
+
+
+@pytest.mark.slow  # the pressure formulation's lane kernel
+@pytest.mark.parametrize("model", ["linear", "A"])
+def test_an_unbounded_law_is_flagged_per_lane_as_simulate_flags_it(model):
+    import warnings
+
+    from servovalve.params import InputWarning
+
+    stall = default_scenario().updated(numerics={"t_end": 0.005, "dt": 1e-6},
+                                       profiles={"com": {"initial": 0.01, "steps": []}})
+    paper = default_scenario().updated(numerics={"t_end": 0.005, "dt": 1e-6})
+    with pytest.warns(InputWarning, match=r"run 1 is flagged: model \w+: \|P12\| reaches"):
+        b = simulate_batch([(model, paper), (model, stall), ("C1", stall)], record=("P12",),
+                           record_dt=1e-6)
+    assert b.warnings[0] is None and b.warnings[2] is None  # C1 saturates: never flagged
+    assert (b.status == K.STATUS_OK).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        one = simulate(model, stall, record_dt=1e-6)
+    assert b.warnings[1] == one.status["warning"]  # the same message, time included
+    # without a record the peak is read at every step all the same
+    with pytest.warns(InputWarning, match=r"\(its largest over the run\)"):
+        b2 = simulate_batch([(model, stall)], features=())
+    assert b2.warnings[0] is not None

@@ -37,8 +37,19 @@ from typing import Any
 import numpy as np
 
 from .bench import kernel as K
+from .bench import layout as LY
 from .bench.result import SIGNAL_INFO, Result
-from .bench.run import first_row, initial_state, pack, profile_arrays, run_valve
+from .bench.run import (
+    first_row,
+    initial_state,
+    initial_state_problem,
+    nonfinite_message,
+    pack,
+    profile_arrays,
+    run_valve,
+    unbounded_law,
+    unbounded_note,
+)
 from .bench.scenario import Scenario
 from .bench.stability import loop_advisories, resolution_advisories
 from .features import (
@@ -83,8 +94,10 @@ class BatchResult:
     features : pandas.DataFrame
         One row per run, one column per feature (NaN for a failed run).
     status : ndarray of int
-        0 ok, 1 the state became non-finite, 2 the run diverged (an absurd pressure or speed);
-        then ``t_fail`` is the time of the first bad step [s].
+        0 ok, 1 the state became non-finite, 2 the run diverged (an absurd pressure or speed),
+        3 the step was too coarse; then ``t_fail`` is the time of the first bad step [s]. A run
+        whose initial state at rest is non-finite or beyond the guard is failed at t = 0 (and
+        not started); one with a non-finite recorded value is failed at that sample's time.
     t_fail : ndarray
         Time of the first bad step [s], NaN for runs that completed.
     n_unconverged : ndarray of int
@@ -98,6 +111,13 @@ class BatchResult:
     sample_steps : int
         Sum over runs of the solver steps (throughput = sample_steps / wall_time).
     feature_defs : tuple of Feature
+    failures : list of (str or None)
+        Per run: why it failed, naming the model, time and state, when the batch knows more
+        than the status code (a bad initial state, a non-finite recorded value); else None.
+    warnings : list of (str or None)
+        Per run: the flag of an unbounded law whose |P12| exceeded
+        :data:`~servovalve.bench.run.UNBOUNDED_P12_FACTOR` × the supply plus the load's
+        pressure (as ``Result.status["warning"]`` of a single run); else None.
     """
 
     models: list[str]
@@ -111,6 +131,8 @@ class BatchResult:
     feature_defs: tuple[Feature, ...] = field(default_factory=tuple)
     n_unconverged: np.ndarray | None = None
     worst_residual: np.ndarray | None = None
+    failures: list[str | None] | None = None
+    warnings: list[str | None] | None = None
 
     def __len__(self) -> int:
         return len(self.models)
@@ -140,9 +162,11 @@ class BatchResult:
         bad = np.flatnonzero(~self.ok)
         if bad.size:
             i = int(bad[0])
+            why = self.failures[i] if self.failures is not None else None
             raise SimulationError(f"{bad.size} run(s) failed, first: run {i} (model "
-                                  f"{self.models[i]}): {K.STATUS_NAMES[int(self.status[i])]} "
-                                  f"at t = {self.t_fail[i]:.6g} s")
+                                  f"{self.models[i]}): " + (why or (
+                                      f"{K.STATUS_NAMES[int(self.status[i])]} at t = "
+                                      f"{self.t_fail[i]:.6g} s")))
         if self.n_unconverged is not None and np.any(self.n_unconverged > 0):
             i = int(np.argmax(self.n_unconverged > 0))
             raise SimulationError(f"run {i} (model {self.models[i]}): "
@@ -165,6 +189,10 @@ class _Prepared:
     profiles: tuple[np.ndarray, ...]
     key: tuple
     valve: Valve | None = None
+    #: why the initial state at rest is none a run can start from (None: healthy)
+    problem: str | None = None
+    #: the model's law does not bound P12 (bench.run.unbounded_law): its peak is watched
+    unbounded: bool = False
 
 
 @functools.lru_cache(maxsize=4096)
@@ -194,7 +222,8 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     num = scenario.numerics
     key = (int(prm[K.I.kind]), scenario.n_steps, scenario.rec_every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
-    return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v)
+    return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v,
+                     initial_state_problem(m, st, prm), unbounded_law(m, scenario, v))
 
 
 @contextlib.contextmanager
@@ -251,7 +280,24 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     -------
     BatchResult
         Failed (non-finite or diverged) runs do not raise, nor do unconverged steps: see
-        ``status``, ``n_unconverged`` / :meth:`BatchResult.check`.
+        ``status``, ``failures``, ``n_unconverged`` / :meth:`BatchResult.check`.
+
+    Notes
+    -----
+    Every run gets the checks of :func:`~servovalve.bench.simulate`, reported per run instead
+    of raised: an initial state at rest that is non-finite or beyond the divergence guard fails
+    the run at t = 0 (it is not started); a non-finite recorded value fails it at that sample;
+    the scenario's advisories (long runs, ``record_dt`` below ``dt`` or not a whole number of
+    steps, a ``t_end`` that is not a whole number of recording intervals, a command beyond the
+    travel) and the pre-run advisories (unstable loop, unresolved resonance) are warned; and a
+    run of an unbounded law (linear, A) whose largest |P12| over its steps exceeds
+    :data:`~servovalve.bench.run.UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure
+    is flagged in ``warnings`` and by one InputWarning for the batch.
+
+    Warns
+    -----
+    InputWarning
+        As above: one warning per kind of pre-run advisory and one for the flagged runs.
     """
     import pandas as pd
 
@@ -300,9 +346,16 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     worst = np.zeros(n)
     records: list[dict[str, np.ndarray]] | None = [dict() for _ in range(n)] if rec_names \
         else None
+    failures: list[str | None] = [p.problem for p in prep]
+    for i, p in enumerate(prep):  # not started: failed at t = 0, as simulate refuses it
+        if p.problem is not None:
+            status[i] = K.STATUS_NONFINITE if "non-finite" in p.problem else K.STATUS_DIVERGED
+            t_fail[i] = 0.0
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(prep):
-        groups.setdefault(p.key, []).append(i)
+        if p.problem is None:
+            groups.setdefault(p.key, []).append(i)
+    peaks = np.full(n, np.nan)  # largest |P12| of the unbounded laws' runs
 
     bar = None
     if progress:
@@ -317,23 +370,60 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             for s0 in range(0, len(idx_all), max(sub, 1)):
                 idx = idx_all[s0:s0 + sub]
                 wall += _run_group([prep[i] for i in idx], idx, feats, fvals,
-                                   (status, t_fail, n_bad, worst), rec_names, rec_sel, records)
+                                   (status, t_fail, n_bad, worst), rec_names, rec_sel, records,
+                                   peaks)
                 steps += sum(prep[i].scenario.n_steps for i in idx)
                 if bar is not None:
                     bar.update(len(idx))
     if bar is not None:
         bar.close()
+    if records is not None:  # no non-finite value is returned with status ok
+        for i, p in enumerate(prep):
+            if status[i] == K.STATUS_OK:
+                msg = nonfinite_message(p.model.name, records[i])
+                if msg is not None:
+                    k = int(np.argmax(~np.all([np.isfinite(v) for v in records[i].values()],
+                                              axis=0)))
+                    status[i], t_fail[i], failures[i] = (K.STATUS_NONFINITE,
+                                                         float(records[i]["t"][k]), msg)
+    flags = _unbounded_flags(prep, peaks, status, records)
     for f in feats:
         fvals[f.name][status != K.STATUS_OK] = np.nan
+    found = [(i, w) for i, w in enumerate(flags) if w is not None]
+    if found:
+        i, msg = found[0]
+        which = (f"{len(found)} of {n} runs are flagged; the first, run {i}" if len(found) > 1
+                 else f"run {i} is flagged")
+        warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
     return BatchResult([p.model.name for p in prep], [p.scenario for p in prep],
                        pd.DataFrame(fvals, columns=names), status, t_fail, records, wall, steps,
-                       feats, n_bad, worst)
+                       feats, n_bad, worst, failures, flags)
+
+
+def _unbounded_flags(prep: list[_Prepared], peaks: np.ndarray, status: np.ndarray,
+                     records) -> list[str | None]:
+    """Per run, the unbounded-law flag of :func:`~servovalve.bench.run.unbounded_note` (its
+    peak over every step, and at t = 0), or None."""
+    out: list[str | None] = [None] * len(prep)
+    for i, p in enumerate(prep):
+        if not p.unbounded or status[i] != K.STATUS_OK:
+            continue
+        peak = max(float(peaks[i]), abs(float(p.state[LY.S.p12])))
+        t_peak = None
+        rec = records[i] if records is not None else {}
+        if "P12" in rec and rec["P12"].size:
+            k = int(np.argmax(np.abs(rec["P12"])))
+            if abs(rec["P12"][k]) == peak:  # the recorded sample is the peak: its time is known
+                t_peak = float(rec["t"][k])
+        out[i] = unbounded_note(p.model, p.scenario, p.valve, peak, t_peak)
+    return out
 
 
 def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...],
                fvals: dict[str, np.ndarray], out_status: tuple, rec_names: list[str],
-               rec_sel: np.ndarray, records) -> float:
-    """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every."""
+               rec_sel: np.ndarray, records, peaks: np.ndarray) -> float:
+    """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every; the
+    largest |P12| over the steps goes to ``peaks`` for the runs of an unbounded law."""
     p0 = items[0]
     kind, n_steps, rec_every, dt = p0.key[:4]
     prm2 = np.ascontiguousarray(np.stack([p.prm for p in items]))
@@ -348,6 +438,10 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
             spec.append((row, K.FEATURE_OPS.index(op), n0, n1))
             band.append(f.band if f.band is not None else 0.0)
         slots.append((f, mine, n0, n1))
+    watch = any(p.unbounded for p in items)
+    if watch:  # the unbounded-law flag reads |P12| at every step, not the decimated record
+        spec.append((BATCH_SIGNALS["P12"][0], K.FEATURE_OPS.index("maxabs"), 0, n_steps))
+        band.append(0.0)
     fspec = np.array(spec, dtype=np.int64).reshape(-1, 4)
     fband = np.array(band, dtype=float)
     nr = len(items)
@@ -373,6 +467,8 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     worst[ia] = st[:, 3]
     for f, mine, n0, n1 in slots:
         fvals[f.name][ia] = finish_feature(f, [facc[:, j] for j in mine], n0, n1, dt)
+    if watch:
+        peaks[ia] = facc[:, -1]
     if rec_names:
         # row j at (j rec_every) dt, the same float as simulate's (n + 1) dt
         t = np.array([(j * rec_every) * dt for j in range(n_rec)])
@@ -387,6 +483,7 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
 
 
 _FIRST_COL = {n: i for i, n in enumerate(K.SIGNALS)}
+
 
 
 def _initial_value(first_row: np.ndarray, name: str) -> float:

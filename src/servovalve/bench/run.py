@@ -20,7 +20,8 @@ from .scenario import Scenario, default_scenario
 from .stability import run_advisories
 
 __all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError",
-           "profile_arrays", "run_valve", "guard_limits", "RunStatus"]
+           "profile_arrays", "run_valve", "guard_limits", "RunStatus", "unbounded_note",
+           "initial_state_problem", "nonfinite_message"]
 
 _CHUNK = 200_000  # steps per kernel call when progress is shown
 
@@ -120,19 +121,30 @@ def unbounded_law(model: ValveModel, scenario: Scenario, valve: Valve) -> bool:
 
 def unbounded_warning(model: ValveModel, scenario: Scenario, valve: Valve,
                       sig: dict[str, np.ndarray]) -> str | None:
-    """The warning for a run of an unbounded law whose |P12| exceeds
+    """The warning for a run of an unbounded law whose recorded |P12| exceeds
     :data:`UNBOUNDED_P12_FACTOR` × :func:`supply_and_load_pressure` (naming the model, the time
     and the value), or None."""
     p = np.abs(sig["P12"])
+    if p.size == 0:
+        return None
+    k = int(np.argmax(p))
+    return unbounded_note(model, scenario, valve, float(p[k]), float(sig["t"][k]))
+
+
+def unbounded_note(model: ValveModel, scenario: Scenario, valve: Valve, peak: float,
+                   t_peak: float | None = None) -> str | None:
+    """The warning for a run of an unbounded law whose largest |P12| ``peak`` [Pa] (at
+    ``t_peak`` [s], if known) exceeds :data:`UNBOUNDED_P12_FACTOR` ×
+    :func:`supply_and_load_pressure`, or None."""
     ref = supply_and_load_pressure(scenario)
-    if p.size == 0 or not p.max() > UNBOUNDED_P12_FACTOR * ref:
+    if not peak > UNBOUNDED_P12_FACTOR * ref:
         return None
     if not unbounded_law(model, scenario, valve):
         return None
-    k = int(np.argmax(p))
+    when = f"at t = {t_peak:.6g} s" if t_peak is not None else "(its largest over the run)"
     bounded = [n for n in model_names() if not unbounded_law(get_model(n), scenario, valve)]
-    return (f"model {model.name}: |P12| reaches {p[k]:.3g} Pa at t = {sig['t'][k]:.6g} s, "
-            f"{p[k] / ref:.3g} x the supply plus the load's pressure ({ref:.3g} Pa; flagged "
+    return (f"model {model.name}: |P12| reaches {peak:.3g} Pa {when}, "
+            f"{peak / ref:.3g} x the supply plus the load's pressure ({ref:.3g} Pa; flagged "
             f"above {UNBOUNDED_P12_FACTOR:g} x): this model's law does not bound P12 (a stalled "
             f"jack with the spool open), so the result is beyond any real valve — use a model "
             f"that bounds it ({', '.join(bounded)})")
