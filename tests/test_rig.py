@@ -96,6 +96,48 @@ def test_rated_flow_of_the_other_models_follows_their_laws(name):
     assert abs(r["null_bias"]) < 1e-6
 
 
+@pytest.mark.parametrize("name", ["C5q", "HF"])
+def test_a_centred_valve_reads_a_null_bias_of_exactly_zero(name):
+    # a centred spool (xs_bias = 0): the zero crossing of the normal curve is the rounding of the
+    # current grid and of the interpolated flows, ~1e-16 of rated current; it reads 0, as does
+    # the linearity of a straight law (C5q), in the results, rig.csv, report.md and the CLI
+    r = run_rig(name, tests="no_load")
+    assert r["null_bias"] == 0.0
+    if name == "C5q":
+        assert r["linearity"] == 0.0
+    # a real offset is kept: 1.5 % of rated current by the spool's bias
+    import dataclasses
+
+    e = dataclasses.replace(E0, xs_bias=-0.015 * E0.xs_max * E0.tm_gain)
+    biased = run_rig(name, ehsv=e, tests="no_load")
+    assert biased["null_bias"] == pytest.approx(1.5, rel=1e-3)
+
+
+def test_zero_within_rounding_keeps_what_is_resolved():
+    from servovalve.rig.metrics import ROUNDING_ULPS, zero_within_rounding
+
+    eps = np.finfo(float).eps
+    assert zero_within_rounding(1.7e-16, 1.0) == 0.0
+    assert zero_within_rounding(-ROUNDING_ULPS * eps * 2.0, 2.0) == 0.0
+    assert zero_within_rounding(1e-12, 1.0) == 1e-12
+    assert zero_within_rounding(-3e-3, 0.01) == -3e-3
+    assert math.isnan(zero_within_rounding(math.nan, 1.0))
+
+
+def test_cli_prints_a_centred_null_bias_as_zero(tmp_path):
+    from servovalve.cli import main
+
+    out = tmp_path / "rig"
+    r = CliRunner().invoke(main, ["rig", "--model", "C5q", "--tests", "no_load", "--out",
+                                  str(out)])
+    assert r.exit_code == 0, r.output
+    line = next(x for x in r.output.splitlines() if x.strip().startswith("null_bias"))
+    assert line.split()[1] == "0", line
+    assert "| no_load | null_bias | 0 % | 0 % |" in (out / "report.md").read_text()
+    rows = list(csv.reader((out / "rig.csv").open()))
+    assert ["no_load", "null_bias", "0", "%"] in rows
+
+
 # --------------------------------------------------------------------------------------------
 # The engine: the flow at an imposed load pressure is the model's own static law inverted
 # --------------------------------------------------------------------------------------------

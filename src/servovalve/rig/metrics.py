@@ -12,7 +12,21 @@ import numpy as np
 
 __all__ = ["normal_curve", "flow_gain_line", "hysteresis_width", "zero_crossing",
            "fundamental", "first_crossing_logf", "null_slope", "span_between",
-           "threshold_from_reversals", "rise_time"]
+           "threshold_from_reversals", "rise_time", "ROUNDING_ULPS", "zero_within_rounding"]
+
+#: A metric whose magnitude is within this many units in the last place of the scale of the
+#: quantities it is computed from is zero: interpolations, mid-points and differences of values
+#: of that scale carry a rounding of a few ulps each, so no smaller value is resolved.
+ROUNDING_ULPS = 64
+
+
+def zero_within_rounding(value: float, scale: float) -> float:
+    """``value``, or exactly 0.0 when it is zero within the rounding of its own computation:
+    ``|value| <= ROUNDING_ULPS·eps·scale``, ``scale`` being the magnitude of the quantities it
+    was computed from (in its unit). NaN stays NaN."""
+    if math.isfinite(value) and abs(value) <= ROUNDING_ULPS * np.finfo(float).eps * abs(scale):
+        return 0.0
+    return value
 
 
 def _monotone_interp(x_new, x, y):

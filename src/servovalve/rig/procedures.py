@@ -247,7 +247,11 @@ def no_load_flow(ctx: Context) -> TestOutcome:
     k_pos, k_neg = M.flow_gain_line(grid, qn, i0 if math.isfinite(i0) else 0.0)
     k = 0.5 * (k_pos + k_neg)
     line = np.where(grid >= i0, k_pos, k_neg) * (grid - i0)
-    lin = np.nanmax(np.abs(qn - line)) / rated * 100.0
+    # a straight valve deviates from its line by the rounding of the flows only (scale: the
+    # rated flow), and the null of a centred one is the grid's and the interpolation's rounding
+    # (scale: the current span and the flow's rounding over the gain): those print as 0
+    lin = M.zero_within_rounding(np.nanmax(np.abs(qn - line)), rated) / rated * 100.0
+    i0_res = M.zero_within_rounding(i0, imax + (rated / abs(k) if k else 0.0))
     levels = np.linspace(-0.95 * rated, 0.95 * rated, 381)
     hyst, _, _ = M.hysteresis_width(i_u, q_u, i_d, q_d, levels)
     out.add("rated_flow", rated, "m^3/s",
@@ -264,7 +268,7 @@ def no_load_flow(ctx: Context) -> TestOutcome:
     out.add("symmetry", k_pos / k_neg, "-", "ratio of the positive to the negative flow gain")
     out.add("hysteresis", hyst / imax * 100.0, "%",
             "largest current difference between the branches at equal flow [% rated current]")
-    out.add("null_bias", i0 / imax * 100.0, "%", "current of zero flow on the normal curve "
+    out.add("null_bias", i0_res / imax * 100.0, "%", "current of zero flow on the normal curve "
                                                   "[% rated current]")
     out.extra = {"grid": grid, "q_up": qu, "q_down": qd, "q_normal": qn, "i0": i0,
                  "k_pos": k_pos, "k_neg": k_neg, "rated": rated}
