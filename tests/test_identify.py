@@ -534,3 +534,21 @@ def test_pressures_in_bar_get_unit_hints(clean):
     mm = clean.assign(xj_m=clean.xj_m * 1e3)
     with pytest.warns(ImplausibleValueWarning, match=r"column xj_m"):
         load_measurements(mm)
+
+
+@pytest.mark.slow  # 50 fits of the paper's 1-s record
+def test_default_fit_intervals_cover_the_truth_on_simulates_1ms_record():
+    """The issue's target with every default of `fit` (one start): on `simulate`'s 1 ms record
+    of the paper's scenario with sensor noise, each 95 % interval contains the truth in at
+    least 90 % of 50 seeded trials (benchmarks/fit_coverage.py)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "fit_coverage", Path(__file__).resolve().parents[1] / "benchmarks" / "fit_coverage.py")
+    fc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fc)
+    r = fc.run_trials(model="C5q", trials=50, record_dt=1e-3, seed=0, verbose=False)
+    assert r["ok"] == 50
+    for p, h in r["hits"].items():
+        assert h >= 45, (p, r["hits"])

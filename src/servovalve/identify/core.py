@@ -51,6 +51,10 @@ WIDE_TOL = 1.0
 #: Half-span of the secant Jacobian behind the intervals, in standard errors
 #: (:func:`interval_jacobian`).
 SECANT_SPAN = 3.0
+#: Finite-difference steps (internal coordinates) of the coarse stages that precede the search
+#: at ``fd_step`` on every fitted signal, widest first: slopes over a tenth and three hundredths
+#: of a unit follow the trend of a cost that is rough on the scale of ``fd_step``.
+COARSE_STEPS = (0.1, 0.03)
 #: Lag-1 autocorrelation of a signal's residuals above which the errors are not independent.
 AUTOCORR_TOL = 0.5
 
@@ -504,7 +508,7 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
              noise: dict[str, float] | None = None, starts: int = 1, seed: int | None = 0,
              spread: float = 1.0, dt: float | None = None, fd_step: float = 1e-3,
              max_nfev: int | None = None, threads: int | None = 1, inputs: str = "auto",
-             staged: bool = True):
+             staged: bool = True, coarse: bool = True):
     """Fit free parameters of a model to a measured record (time domain, least squares).
 
     Parameters
@@ -557,6 +561,10 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
     staged : bool
         Search each start on the position signals (``xj_m``, ``xs_m``) first, then on all the
         fitted signals from there (when both kinds are fitted).
+    coarse : bool
+        Before the search at ``fd_step`` on all the fitted signals, search with the slopes taken
+        over the wider steps :data:`COARSE_STEPS` (those above ``fd_step``), each from where the
+        last ended: they follow the trend of a cost that is rough on small scales.
 
     Returns
     -------
@@ -586,6 +594,9 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
     stage1 = [c for c in prob.columns if c in _POSITION_SIGNALS]
     ev1 = (_Evaluator(dataclasses.replace(prob, columns=stage1))
            if staged and 0 < len(stage1) < len(prob.columns) else None)
+    # coarse stages: the same cost, its slopes taken over wide steps (docs/identify.md, Search)
+    evcs = [_Evaluator(dataclasses.replace(prob, fd_step=c)) for c in COARSE_STEPS
+            if coarse and c > prob.fd_step]
     runs = []
     pts = start_points(prob.params, starts, seed, spread)
     rng = np.random.default_rng(None if seed is None else seed + 7919)
@@ -608,6 +619,13 @@ def identify(data: Any, model: str = "C5q", free: list[str] | tuple[str, ...] = 
             sol1 = _search(ev1, u0, lo, hi, nfev, npar)
             if ev.evaluate(sol1.x)[1] is not None:
                 u0 = sol1.x
+        for evc in evcs:
+            # the slopes over wide steps follow the trend of a cost that is rough on small
+            # scales (stick-slip bursts seen a few samples each), where the fine ones stop on a
+            # bump; the fine search then pins the minimum of the basin they lead to
+            solc = _search(evc, u0, lo, hi, nfev, npar)
+            if ev.evaluate(solc.x)[1] is not None:
+                u0 = solc.x
         sol = _search(ev, u0, lo, hi, nfev, npar)
         runs.append({"start": i, "u0": u0, "u": sol.x, "cost": float(sol.cost),
                      "status": int(sol.status), "message": str(sol.message),
