@@ -250,3 +250,22 @@ def test_range_probe_finds_no_silent_or_crashed_run_at_the_gains_range_ends():
     probe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(probe)
     assert probe.main(["--only", "gains"]) == 0
+
+
+@pytest.mark.slow  # every model at both ends of every range (990 runs)
+def test_range_probe_finds_no_silent_or_crashed_run_at_any_range_end(capsys):
+    """The issue's "a probe over every parameter's range ends": every table, every model."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "range_probe.py"
+    spec = importlib.util.spec_from_file_location("range_probe", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    code = probe.main([])
+    out = capsys.readouterr().out
+    assert code == 0, out[-3000:]
+    tally = out.strip().splitlines()[-1]
+    assert tally.startswith("runs ") and " silent 0," in tally and tally.endswith("crashed 0")
+    assert [t.__name__ for t in probe.TABLES] == ["Fluid", "Supply", "HFGeometry",
+                                                  "SimplifiedGains", "EHSV", "Controller", "Jack"]
