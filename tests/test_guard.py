@@ -136,3 +136,40 @@ def test_the_issues_unloaded_model_a_case_is_flagged():
     with pytest.warns(InputWarning, match=r"model A: \|P12\| reaches [0-9.]+e\+08 Pa"):
         r = simulate("A", sc)
     assert r.status["status"] == "ok"
+
+
+def test_oil_in_tension_without_the_cavitation_floor_is_flagged():
+    # found by the random probe (benchmarks/probe.py): with numerics.cavitation = false a port
+    # fell to -12.8 MPa, the jack then pulled by oil in tension beyond the supply's force, ok
+    from servovalve.params import InputWarning
+
+    sc = default_scenario().updated(numerics={"cavitation": False, "t_end": 0.45})
+    with pytest.warns(InputWarning, match=r"model HF: P2 reaches -[0-9.]+e\+05 Pa at t = .* below "
+                                          r"absolute zero .*numerics\.cavitation = true"):
+        r = simulate("HF", sc)
+    assert r.status["status"] == "ok" and "in tension" in r.status["warning"]
+    assert r.P2.min() < -101325.0
+    # with the floor (the default) the same run is not flagged: no port goes below it
+    import warnings
+
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        ok = simulate("HF", sc.updated(numerics={"cavitation": True}))
+    assert "warning" not in ok.status and not [x for x in w if "tension" in str(x.message)]
+    assert ok.P2.min() >= sc.fluid.p_cav - 1.0
+
+
+@pytest.mark.slow  # the HF lane kernel
+def test_oil_in_tension_is_flagged_per_lane_in_a_batch():
+    from servovalve.batch import simulate_batch
+    from servovalve.params import InputWarning
+
+    sc = default_scenario().updated(numerics={"cavitation": False, "t_end": 0.45})
+    with pytest.warns(InputWarning, match=r"run 0 is flagged: model HF: P2 reaches"):
+        b = simulate_batch([("HF", sc), ("HF", sc.updated(numerics={"cavitation": True}))],
+                           features=(), record=("P2",))
+    assert "in tension" in b.warnings[0] and b.warnings[1] is None
+    assert (b.status == 0).all()
+    with pytest.warns(InputWarning):  # no record: the lowest is read at every step all the same
+        b2 = simulate_batch([("HF", sc)], features=())
+    assert "(its lowest over the run)" in b2.warnings[0]

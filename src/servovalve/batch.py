@@ -47,6 +47,7 @@ from .bench.run import (
     pack,
     profile_arrays,
     run_valve,
+    tension_note,
     unbounded_law,
     unbounded_note,
 )
@@ -193,6 +194,8 @@ class _Prepared:
     problem: str | None = None
     #: the model's law does not bound P12 (bench.run.unbounded_law): its peak is watched
     unbounded: bool = False
+    #: port pressures with the cavitation floor off: their lowest value is watched
+    tension: bool = False
 
 
 @functools.lru_cache(maxsize=4096)
@@ -223,7 +226,8 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     key = (int(prm[K.I.kind]), scenario.n_steps, scenario.rec_every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
     return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v,
-                     initial_state_problem(m, st, prm), unbounded_law(m, scenario, v))
+                     initial_state_problem(m, st, prm), unbounded_law(m, scenario, v),
+                     m.strategy.has_ports and not scenario.numerics.cavitation)
 
 
 @contextlib.contextmanager
@@ -356,6 +360,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         if p.problem is None:
             groups.setdefault(p.key, []).append(i)
     peaks = np.full(n, np.nan)  # largest |P12| of the unbounded laws' runs
+    lows = np.full((n, 2), np.nan)  # lowest P1, P2 of the port models' runs without the floor
 
     bar = None
     if progress:
@@ -371,7 +376,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                 idx = idx_all[s0:s0 + sub]
                 wall += _run_group([prep[i] for i in idx], idx, feats, fvals,
                                    (status, t_fail, n_bad, worst), rec_names, rec_sel, records,
-                                   peaks)
+                                   peaks, lows)
                 steps += sum(prep[i].scenario.n_steps for i in idx)
                 if bar is not None:
                     bar.update(len(idx))
@@ -386,7 +391,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                                               axis=0)))
                     status[i], t_fail[i], failures[i] = (K.STATUS_NONFINITE,
                                                          float(records[i]["t"][k]), msg)
-    flags = _unbounded_flags(prep, peaks, status, records)
+    flags = _flags(prep, peaks, lows, status, records)
     for f in feats:
         fvals[f.name][status != K.STATUS_OK] = np.nan
     found = [(i, w) for i, w in enumerate(flags) if w is not None]
@@ -400,30 +405,50 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                        feats, n_bad, worst, failures, flags)
 
 
-def _unbounded_flags(prep: list[_Prepared], peaks: np.ndarray, status: np.ndarray,
-                     records) -> list[str | None]:
-    """Per run, the unbounded-law flag of :func:`~servovalve.bench.run.unbounded_note` (its
-    peak over every step, and at t = 0), or None."""
+def _flags(prep: list[_Prepared], peaks: np.ndarray, lows: np.ndarray, status: np.ndarray,
+           records) -> list[str | None]:
+    """Per run, the flags of :func:`~servovalve.bench.run.unbounded_note` (its peak |P12| over
+    every step, and at t = 0) and :func:`~servovalve.bench.run.tension_note` (its lowest port
+    pressure over every step), joined by "; ", or None."""
     out: list[str | None] = [None] * len(prep)
     for i, p in enumerate(prep):
-        if not p.unbounded or status[i] != K.STATUS_OK:
+        if status[i] != K.STATUS_OK:
             continue
-        peak = max(float(peaks[i]), abs(float(p.state[LY.S.p12])))
-        t_peak = None
         rec = records[i] if records is not None else {}
-        if "P12" in rec and rec["P12"].size:
-            k = int(np.argmax(np.abs(rec["P12"])))
-            if abs(rec["P12"][k]) == peak:  # the recorded sample is the peak: its time is known
-                t_peak = float(rec["t"][k])
-        out[i] = unbounded_note(p.model, p.scenario, p.valve, peak, t_peak)
+        notes = []
+        if p.unbounded:
+            peak = max(float(peaks[i]), abs(float(p.state[LY.S.p12])))
+            notes.append(unbounded_note(p.model, p.scenario, p.valve, peak,
+                                        _time_of(rec, "P12", peak, True)))
+        if p.tension:
+            j = int(np.argmin(lows[i]))
+            low = min(float(lows[i, j]), float(p.state[(LY.S.p1, LY.S.p2)[j]]))
+            name = ("P1", "P2")[j]
+            notes.append(tension_note(p.model, p.scenario, low, name,
+                                      _time_of(rec, name, low, False)))
+        notes = [n for n in notes if n is not None]
+        out[i] = "; ".join(notes) if notes else None
     return out
+
+
+def _time_of(rec: dict[str, np.ndarray], name: str, target: float, magnitude: bool
+             ) -> float | None:
+    """Time of the recorded sample of ``name`` that is the extreme ``target`` (the largest
+    magnitude, or the lowest value), when the record holds it; None otherwise (the extreme fell
+    between recorded samples)."""
+    if name not in rec or not rec[name].size:
+        return None
+    x = np.abs(rec[name]) if magnitude else rec[name]
+    k = int(np.argmax(x) if magnitude else np.argmin(x))
+    return float(rec["t"][k]) if x[k] == target else None
 
 
 def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...],
                fvals: dict[str, np.ndarray], out_status: tuple, rec_names: list[str],
-               rec_sel: np.ndarray, records, peaks: np.ndarray) -> float:
+               rec_sel: np.ndarray, records, peaks: np.ndarray, lows: np.ndarray) -> float:
     """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every; the
-    largest |P12| over the steps goes to ``peaks`` for the runs of an unbounded law."""
+    largest |P12| over the steps goes to ``peaks`` for the runs of an unbounded law, the lowest
+    P1 and P2 to ``lows`` for the port models' runs without the cavitation floor."""
     p0 = items[0]
     kind, n_steps, rec_every, dt = p0.key[:4]
     prm2 = np.ascontiguousarray(np.stack([p.prm for p in items]))
@@ -442,6 +467,11 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     if watch:  # the unbounded-law flag reads |P12| at every step, not the decimated record
         spec.append((BATCH_SIGNALS["P12"][0], K.FEATURE_OPS.index("maxabs"), 0, n_steps))
         band.append(0.0)
+    low = any(p.tension for p in items)
+    if low:  # so does the tension flag, the lowest port pressures
+        for sig in ("P1", "P2"):
+            spec.append((BATCH_SIGNALS[sig][0], K.FEATURE_OPS.index("min"), 0, n_steps))
+            band.append(0.0)
     fspec = np.array(spec, dtype=np.int64).reshape(-1, 4)
     fband = np.array(band, dtype=float)
     nr = len(items)
@@ -468,7 +498,9 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     for f, mine, n0, n1 in slots:
         fvals[f.name][ia] = finish_feature(f, [facc[:, j] for j in mine], n0, n1, dt)
     if watch:
-        peaks[ia] = facc[:, -1]
+        peaks[ia] = facc[:, -3 if low else -1]
+    if low:
+        lows[ia] = facc[:, -2:]
     if rec_names:
         # row j at (j rec_every) dt, the same float as simulate's (n + 1) dt
         t = np.array([(j * rec_every) * dt for j in range(n_rec)])

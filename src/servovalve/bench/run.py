@@ -21,6 +21,7 @@ from .stability import run_advisories
 
 __all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError",
            "profile_arrays", "run_valve", "guard_limits", "RunStatus", "unbounded_note",
+           "tension_note",
            "initial_state_problem", "nonfinite_message"]
 
 _CHUNK = 200_000  # steps per kernel call when progress is shown
@@ -30,6 +31,9 @@ _CHUNK = 200_000  # steps per kernel call when progress is shown
 #: the largest load and the breakaway friction induce on the smaller area; no real valve gives
 #: more than its supply plus what the load induces (docs/bench.md, "Unbounded laws").
 UNBOUNDED_P12_FACTOR = 2.0
+#: Absolute zero of the gauge pressures [Pa] (ambient 101325 Pa): a port pressure below it is oil
+#: in tension, which no real hydraulic oil holds (it cavitates first, docs/theory.md §5.7).
+ABSOLUTE_ZERO = -101325.0
 
 
 class SimulationError(RuntimeError):
@@ -148,6 +152,30 @@ def unbounded_note(model: ValveModel, scenario: Scenario, valve: Valve, peak: fl
             f"above {UNBOUNDED_P12_FACTOR:g} x): this model's law does not bound P12 (a stalled "
             f"jack with the spool open), so the result is beyond any real valve — use a model "
             f"that bounds it ({', '.join(bounded)})")
+
+
+def tension_note(model: ValveModel, scenario: Scenario, p_min: float, which: str = "a port",
+                 t_min: float | None = None) -> str | None:
+    """The warning for a run with the cavitation floor switched off (``numerics.cavitation =
+    false``) whose lowest port pressure ``p_min`` [Pa] (of port ``which``, at ``t_min`` [s] if
+    known) is below :data:`ABSOLUTE_ZERO`, or None."""
+    if not model.strategy.has_ports or scenario.numerics.cavitation or not p_min < ABSOLUTE_ZERO:
+        return None
+    when = f"at t = {t_min:.6g} s" if t_min is not None else "(its lowest over the run)"
+    return (f"model {model.name}: {which} reaches {p_min:.3g} Pa {when}, below absolute zero "
+            f"({ABSOLUTE_ZERO:g} Pa gauge) with numerics.cavitation = false: the oil is in "
+            f"tension, which no real oil holds, so the result is beyond any real valve — set "
+            f"numerics.cavitation = true (the floor fluid.p_cav = {scenario.fluid.p_cav:g} Pa)")
+
+
+def tension_warning(model: ValveModel, scenario: Scenario,
+                    sig: dict[str, np.ndarray]) -> str | None:
+    """:func:`tension_note` on a recorded run (its lowest P1 or P2 and the time of it)."""
+    if "P1" not in sig or "P2" not in sig or sig["t"].size == 0:
+        return None
+    name = "P1" if sig["P1"].min() <= sig["P2"].min() else "P2"
+    k = int(np.argmin(sig[name]))
+    return tension_note(model, scenario, float(sig[name][k]), name, float(sig["t"][k]))
 
 
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
@@ -362,7 +390,8 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         Named signals; ``wall_time`` is the compiled loop's time only; ``status`` the solver
         status (a run with unconverged steps says so: ``result.status.ok`` is False);
         ``status["warning"]`` is set when an unbounded law's |P12| exceeds
-        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure.
+        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure, or a port pressure
+        falls below absolute zero with the cavitation floor off (:func:`tension_note`).
 
     Raises
     ------
@@ -376,8 +405,9 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     Warns
     -----
     InputWarning
-        For allowed but suspicious settings, and for an unbounded law's run beyond
-        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure.
+        For allowed but suspicious settings, for an unbounded law's run beyond
+        :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure, and for port
+        pressures below absolute zero with ``numerics.cavitation = false``.
     """
     from .kernel import N_STATS, chunk_entry
 
@@ -459,8 +489,10 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         raise SimulationError(msg)
     res = Result(m.name, sc.name, sig, sc.numerics.dt, n, wall, meta)
     res.status = status_of(stats, sc.numerics.dt, scheme)
-    note = unbounded_warning(m, sc, vlv, sig)
-    if note is not None:
-        res.status["warning"] = note
-        warnings.warn(note, InputWarning, stacklevel=2)
+    notes = [n for n in (unbounded_warning(m, sc, vlv, sig), tension_warning(m, sc, sig))
+             if n is not None]
+    if notes:
+        res.status["warning"] = "; ".join(notes)
+        for note in notes:
+            warnings.warn(note, InputWarning, stacklevel=2)
     return res
