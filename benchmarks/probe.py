@@ -91,10 +91,11 @@ zero-flow pressure) is counted as ``spurious`` (the guard stopped a state the la
 
 Usage::
 
-    python benchmarks/probe.py [--sets N] [--seed S] [--json FILE] [--tiny]
+    python benchmarks/probe.py [--sets N | --valid N] [--seed S] [--json FILE] [--tiny]
 
-``--sets`` parameter sets are drawn, each run with every model (N x 8 runs). ``--tiny`` is a
-< 30 s smoke mode (a handful of runs and invalid inputs).
+``--sets`` parameter sets are drawn, each run with every model (N x 9 runs); ``--valid N``
+draws sets until N runs are valid (accepted and run), e.g. ``--valid 10000 --no-invalid``.
+``--tiny`` is a < 30 s smoke mode (a handful of runs and invalid inputs).
 """
 
 from __future__ import annotations
@@ -453,17 +454,19 @@ def build_cases(rng: np.random.Generator, n: int) -> list[Case]:
     and its simplified gains derivable: the valid part of the wide space; its redraws are
     counted in ``redraws``) and "near" (1-3 parameters of the paper's scenario drawn)."""
     base = default_scenario()
-    cases = []
-    for i in range(n):
-        mode = ("wide", "accepted", "near")[i % 3]
-        redraws = 0
+    return [case_at(rng, base, i) for i in range(n)]
+
+
+def case_at(rng: np.random.Generator, base, i: int) -> Case:
+    """Parameter set ``i`` (its mode by ``i`` mod 3, see :func:`build_cases`)."""
+    mode = ("wide", "accepted", "near")[i % 3]
+    redraws = 0
+    c = _draw_case(rng, base, i, mode)
+    while mode == "accepted" and not _usable(c) and redraws < 2000:
+        redraws += 1
         c = _draw_case(rng, base, i, mode)
-        while mode == "accepted" and not _usable(c) and redraws < 2000:
-            redraws += 1
-            c = _draw_case(rng, base, i, mode)
-        c.redraws = redraws
-        cases.append(c)
-    return cases
+    c.redraws = redraws
+    return c
 
 
 def _usable(c: Case) -> bool:
@@ -515,12 +518,16 @@ def _gains_of(model: str, sc):
 
 
 def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
-          log=print) -> dict[str, Any]:
+          log=print, valid: int | None = None) -> dict[str, Any]:
+    """The random probe over ``n_sets`` parameter sets, or, with ``valid``, over as many sets
+    as it takes to reach ``valid`` runs that are accepted and run (every model of a set counts
+    once; the sets are drawn in the same sequence either way)."""
     from servovalve.batch import prepare_run, simulate_batch
 
     rng = np.random.default_rng(seed)
     t0 = time.process_time()
-    cases = build_cases(rng, n_sets)
+    base = default_scenario()
+    cases: list[Case] = []
     counts = {m: dict.fromkeys(CLASSES, 0) for m in models}
     counts_mode = {w: dict.fromkeys(CLASSES, 0) for w in ("wide", "accepted", "near")}
     findings: list[dict[str, Any]] = []
@@ -548,7 +555,9 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
             findings.append({"kind": "refused_unnamed", "model": m, "case": c.index,
                              "message": msg, "toml": to_toml(c.overrides)})
 
-    for c in cases:
+    while (len(runnable) < valid) if valid is not None else (len(cases) < n_sets):
+        c = case_at(rng, base, len(cases))
+        cases.append(c)
         for m in models:
             if c.error is not None:
                 refusal(c, m, c.error)
@@ -597,13 +606,14 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
             if _compressible(m) and c.scenario.psr.max() > c.scenario.fluid.beta:
                 notes["supply_above_beta"] += 1
             why = check_run(m, c.scenario, _gains_of(m, c.scenario), rec)
-            if why and run_advisories(m, c.scenario):
-                # announced before the run (unstable loop, unresolved resonance): not silent
+            told = run_advisories(m, c.scenario) + ([b.warnings[r]] if b.warnings[r] else [])
+            if why and told:
+                # announced before the run (unstable loop, unresolved resonance) or flagged
+                # with it (an unbounded law beyond the supply): not silent
                 tally(c, m, "warned")
                 findings.append({"kind": "implausible_warned", "model": m, "case": c.index,
                                  "dt": c.scenario.numerics.dt, "violations": why,
-                                 "advisories": run_advisories(m, c.scenario),
-                                 "toml": to_toml(c.overrides)})
+                                 "advisories": told, "toml": to_toml(c.overrides)})
             elif why:
                 tally(c, m, "silently_wrong")
                 findings.append({"kind": "implausible", "model": m, "case": c.index,
@@ -675,7 +685,8 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
     # dt/4 comparison on a subsample of the ok runs
     dt4 = dt4_check(rng, ok_runs, dt4_fraction, findings, counts, counts_mode)
     cpu = time.process_time() - t0
-    return {"counts": counts, "counts_by_draw": counts_mode,
+    return {"sets": len(cases), "drawn": len(cases) * len(models), "valid": len(runnable),
+            "counts": counts, "counts_by_draw": counts_mode,
             "redraws": sum(c.redraws for c in cases), "unconverged_runs": unconverged,
             "refusals_by_parameter": dict(sorted(refusal_kinds.items(), key=lambda kv: -kv[1])),
             "refusal_examples": refusal_examples, "simulation_error": sim_err, "dt4": dt4,
@@ -1027,6 +1038,7 @@ def markdown(rep: dict[str, Any]) -> str:
     rnd = rep["random"]
     lines = [f"# Random probe (seed {rep['config']['seed']}, {rep['config']['sets']} parameter "
              f"sets x {len(rep['config']['models'])} models)", "",
+             f"Drawn {rnd['drawn']} runs; valid (accepted and run) {rnd['valid']}.", "",
              "| model | " + " | ".join(CLASSES) + " |",
              "|---|" + "---:|" * len(CLASSES)]
     tot = dict.fromkeys(CLASSES, 0)
@@ -1074,6 +1086,9 @@ def markdown(rep: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sets", type=int, default=600, help="parameter sets (each x every model)")
+    ap.add_argument("--valid", type=int, default=None,
+                    help="draw parameter sets until this many runs are accepted and run "
+                         "(instead of --sets)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--models", default="all")
     ap.add_argument("--dt4", type=float, default=DT4_FRACTION,
@@ -1095,7 +1110,9 @@ def main(argv: list[str] | None = None) -> int:
                    "tiny": a.tiny, "sections": list(SECTIONS)},
         "bounds": _bounds_doc(),
     }
-    rep["random"] = probe(sets, a.seed, models, 1.0 if a.tiny else a.dt4, log)
+    rep["random"] = probe(sets, a.seed, models, 1.0 if a.tiny else a.dt4, log,
+                          None if a.tiny else a.valid)
+    rep["config"]["sets"] = rep["random"]["sets"]
     if not a.no_invalid:
         rep["invalid"] = invalid_inputs(a.tiny, log)
     if a.json:

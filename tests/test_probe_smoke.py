@@ -57,6 +57,10 @@ def test_report_schema(report, probe):
         assert set(c) == set(probe.CLASSES), m
         assert all(isinstance(v, int) and v >= 0 for v in c.values())
         assert sum(c.values()) == cfg["sets"], m  # every parameter set classified once per model
+    # drawn = every model of every set; valid = accepted and run (whatever its outcome)
+    assert rnd["sets"] == cfg["sets"] and rnd["drawn"] == cfg["sets"] * len(model_names())
+    ran = ("failed", "ok", "warned", "silently_wrong")
+    assert rnd["valid"] == sum(c[k] for c in rnd["counts"].values() for k in ran)
     by_draw = rnd["counts_by_draw"]
     assert set(by_draw) == {"wide", "accepted", "near"}
     assert sum(sum(c.values()) for c in by_draw.values()) == cfg["sets"] * len(model_names())
@@ -158,3 +162,14 @@ def test_checker_flags_broken_physics(probe):
     bad["DXJ"][:] = 100.0  # far beyond the valve's largest flow / area (and constant: a = 0)
     bad["DXJ"][0] = 0.0
     assert any("valve-flow" in m for m in probe.check_run("C5", sc, gains, bad))
+
+
+def test_valid_mode_draws_until_enough_runs_ran(probe):
+    rep = probe.probe(0, 5, ["C5q"], 0.0, log=lambda *a: None, valid=6)
+    assert rep["valid"] >= 6 and rep["drawn"] == rep["sets"]
+    c = rep["counts"]["C5q"]
+    assert sum(c.values()) == rep["sets"]
+    assert c["failed"] + c["ok"] + c["warned"] + c["silently_wrong"] == rep["valid"]
+    # the last set drawn is the one that reached the target: one fewer would not have
+    fewer = probe.probe(rep["sets"] - 1, 5, ["C5q"], 0.0, log=lambda *a: None)
+    assert fewer["valid"] < 6
