@@ -1,0 +1,262 @@
+"""The bench step as native code: numba -> LLVM IR -> object code (llvmlite), one source.
+
+:func:`step_function` is the function the native export compiles: one bench step of a
+formulation kernel code, made of the *same* compiled pieces the numba kernels inline
+(:func:`servovalve.bench.kernel._step`, the divergence guard
+:func:`~servovalve.bench.kernel._health`, the generated state accessors of
+:mod:`servovalve.bench.layout` and the formulation's ``linearize`` / ``finish`` through
+:mod:`servovalve.formulations.dispatch`). It is compiled with :func:`numba.cfunc` under numpy's
+error model (as :func:`~servovalve.bench.kernel.run_chunk`) and called through a small C-ABI
+wrapper written in IR (:func:`_wrapper_ir`):
+
+.. code-block:: c
+
+    int32_t kernel(const double *prm, double *state, double com, double fr, double psr,
+                   double *residual);
+
+``prm`` is the packed parameter vector (:data:`~servovalve.bench.layout.PARAMS` order), ``state``
+the run state (:data:`~servovalve.bench.layout.STATES` order, advanced in place when the step is
+healthy), the return value the guard's status code (0 ok). Pointers instead of arrays keep numba's
+runtime (reference counting, exceptions) out of the code: the module's only external symbols are
+libm's ``sqrt`` and LLVM intrinsics, and it links into a plain C program.
+
+:func:`kernel_ir` returns that module's LLVM IR with the kernel renamed and everything but it and
+what it calls removed; :func:`emit_object` compiles IR to an object file for a target triple.
+The IR is cached per source stamp of this module (which covers every module the step inlines,
+:func:`servovalve._jit.source_stamp`), so an edit to a formulation gives new IR.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+__all__ = ["step_function", "kernel_ir", "emit_object", "TRIPLES", "KERNEL_ARGS",
+           "ptuple"]
+
+#: Object files the C export ships: target triple -> (file tag, what it is for). The host is
+#: added by the export; these are the embedded targets.
+TRIPLES: dict[str, str] = {
+    "x86_64-unknown-linux-gnu": "x86_64-linux",
+    "aarch64-unknown-linux-gnu": "aarch64-linux",
+    "armv7-unknown-linux-gnueabihf": "armv7-linux-gnueabihf",
+}
+
+#: The kernel's C arguments, in order (name, C type, meaning).
+KERNEL_ARGS = (("prm", "const double *", "packed parameters (layout.PARAMS order)"),
+               ("state", "double *", "run state (layout.STATES order), advanced in place"),
+               ("com", "double", "position command at the end of the step [m]"),
+               ("fr", "double", "external load at the end of the step [N]"),
+               ("psr", "double", "supply minus return pressure at the end of the step [Pa]"),
+               ("residual", "double *", "the step's residual [Pa] (iterated schemes; 0 else)"))
+
+_PTUPLE = None
+
+
+def ptuple():
+    """The compiled ``ptuple(p)``: the packed parameters behind pointer ``p`` as the tuple the
+    single-run loop holds in registers (:func:`~servovalve.bench.layout.consts` of an array),
+    generated with one load per parameter."""
+    global _PTUPLE
+    if _PTUPLE is None:
+        from ..bench.layout import N_PRM, _compile
+
+        _PTUPLE = _compile("ptuple", ["return (" + "".join(f"p[{i}], " for i in range(N_PRM))
+                                      + ")"], ["p"])
+    return _PTUPLE
+
+
+def step_function(kind: int):
+    """The Python function of one bench step of kernel code ``kind`` (to compile as a cfunc)."""
+    from ..bench import kernel as K
+    from ..bench import layout as LY
+
+    pt = ptuple()
+    plays = 1  # the general step: threshold, hysteresis and 2nd-order speed stop included
+    ok = K.STATUS_OK
+    step_, health = K._step, K._health
+    load, store = LY.load_state, LY.store_state
+
+    def step(p, st, com, fr, psr, res_out):
+        c = pt(p)
+        s = load(st)
+        xj0 = s.xj
+        s2, res = step_(kind, c, com, fr, psr, s, plays)
+        h = health(c, s2, s2.xj - xj0)
+        res_out[0] = res
+        if h == ok:
+            store(st, s2)
+        return h
+
+    return step
+
+
+def _signature():
+    from numba import types
+
+    f8p = types.CPointer(types.float64)
+    return types.int32(f8p, f8p, types.float64, types.float64, types.float64, f8p)
+
+
+_DEF = re.compile(r'^define [^@]*@("[^"]+"|[\w.$]+)\(', re.M)
+_SYM = r'@("[^"]+"|[\w.$]+)'
+
+
+def _split_top(ir_text: str) -> tuple[list[str], list[tuple[str, str, str]]]:
+    """(header lines, [(kind, symbol, text)]) of a textual LLVM module: each function
+    definition, declaration, global and attribute group as one entry."""
+    lines = ir_text.splitlines()
+    header: list[str] = []
+    items: list[tuple[str, str, str]] = []
+    i = 0
+    while i < len(lines):
+        ln = lines[i]
+        if ln.startswith("define "):
+            j = i
+            while lines[j] != "}":
+                j += 1
+            name = _DEF.match(ln).group(1)
+            items.append(("define", name, "\n".join(lines[i:j + 1])))
+            i = j + 1
+            continue
+        if ln.startswith("declare "):
+            name = re.search(r"@([\w.$]+)\(", ln).group(1)
+            items.append(("declare", name, ln))
+        elif ln.startswith("@"):
+            name = re.match(_SYM, ln).group(1)
+            items.append(("global", name, ln))
+        elif ln.startswith("attributes ") or ln.startswith("!"):
+            items.append(("meta", "", ln))
+        elif ln.startswith(("target ", "source_filename", "; ModuleID")):
+            header.append(ln)
+        i += 1
+    return header, items
+
+
+def _prune(ir_text: str, root: str) -> str:
+    """The module with only ``root`` and the symbols it reaches (the rest of numba's module:
+    the Python-facing wrapper's definitions, its environment global)."""
+    header, items = _split_top(ir_text)
+    by_name = {name: (kind, text) for kind, name, text in items if kind != "meta"}
+    keep: set[str] = set()
+    todo = [root]
+    while todo:
+        n = todo.pop()
+        if n in keep or n not in by_name:
+            continue
+        keep.add(n)
+        todo.extend(re.findall(_SYM, by_name[n][1]))
+    out = header + [""]
+    out += [text for kind, name, text in items if kind != "meta" and name in keep]
+    out += [text for kind, _n, text in items if kind == "meta"]
+    return "\n".join(out) + "\n"
+
+
+
+
+def _wrapper_ir(symbol: str, inner: str) -> str:
+    """A C-ABI function ``symbol`` (:data:`KERNEL_ARGS`) calling numba's compiled function
+    ``inner`` through numba's calling convention (status, pointer to the return value,
+    exception-info pointer, then the arguments): the guard's status, or -1 if the compiled code
+    raised (an internal error: validated parameters never make it raise)."""
+    return f"""
+define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, ptr %res) {{
+entry:
+  %ret = alloca i32, align 4
+  %exc = alloca ptr, align 8
+  store i32 0, ptr %ret, align 4
+  %st = call i32 @{inner}(ptr %ret, ptr %exc, ptr %prm, ptr %state, double %com, double %fr,
+                          double %psr, ptr %res)
+  %ok = icmp eq i32 %st, 0
+  br i1 %ok, label %done, label %fail
+done:
+  %v = load i32, ptr %ret, align 4
+  ret i32 %v
+fail:
+  ret i32 -1
+}}
+"""
+
+
+def _compile_ir(kind: int, symbol: str) -> str:
+    from numba import cfunc
+
+    cf = cfunc(_signature(), error_model="numpy", nopython=True)(step_function(kind))
+    text = cf._library.get_llvm_str()
+    inner = cf.native_name.removeprefix("cfunc.")
+    if f"@{inner}(" not in text:  # pragma: no cover - numba's naming changed
+        raise RuntimeError("native export: numba's compiled function is not in its module")
+    # numba's own C-ABI wrapper reports a raised exception through the Python C-API; ours
+    # returns a status instead, so the module needs nothing from Python
+    text = _prune(text + _wrapper_ir(symbol, inner), symbol)
+
+    # the wrapper is the module's one exported symbol (what it calls becomes internal); numba's
+    # IR names no CPU, so the module retargets by its triple and data layout alone
+    def linkage(m: re.Match) -> str:
+        return m.group(0) if f"@{symbol}(" in m.group(0) else "define internal " + m.group(2)
+
+    return re.sub(r"^define (linkonce_odr |internal |private )?(.*)$", linkage, text, flags=re.M)
+
+
+def _in_package(kind: int) -> bool:
+    from ..formulations import kind_owner
+
+    owner = kind_owner(int(kind))
+    return owner is not None and owner[0].module.startswith("servovalve.")
+
+
+def _cache_file(kind: int) -> Path | None:
+    from .._jit import cache_root, source_stamp
+
+    stamp = source_stamp(__name__)
+    d = cache_root() / "native" / stamp
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return d / f"kernel{int(kind)}.ll"
+
+
+def kernel_ir(kind: int, symbol: str) -> str:
+    """LLVM IR (text) of the bench step of kernel code ``kind``, its one external function
+    named ``symbol`` (C ABI, :data:`KERNEL_ARGS`).
+
+    Cached under this module's source stamp for the package's formulations; a formulation
+    registered from outside the package is compiled every time."""
+    cached = _cache_file(kind) if _in_package(kind) else None
+    if cached is not None and cached.is_file():
+        text = cached.read_text()
+    else:
+        text = _compile_ir(kind, "servovalve_kernel")
+        if cached is not None:
+            fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, cached)
+    return text.replace("@servovalve_kernel(", f"@{symbol}(")
+
+
+def ir_digest(text: str) -> str:
+    """A short digest of IR text (the export's README names it)."""
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def emit_object(ir_text: str, triple: str, pic: bool = True) -> bytes:
+    """Compile LLVM IR ``ir_text`` to an ELF object for ``triple`` (llvmlite's LLVM, -O3, the
+    target's generic CPU, no fast-math: IEEE operations in the IR's order)."""
+    import llvmlite.binding as llvm
+
+    llvm.initialize_all_targets()
+    llvm.initialize_all_asmprinters()
+    target = llvm.Target.from_triple(triple)
+    tm = target.create_target_machine(cpu="", features="", opt=3,
+                                      reloc="pic" if pic else "static", codemodel="default")
+    text = re.sub(r'^target triple = ".*"$', f'target triple = "{triple}"', ir_text, flags=re.M)
+    text = re.sub(r'^target datalayout = ".*"$', f'target datalayout = "{tm.target_data}"',
+                  text, flags=re.M)
+    mod = llvm.parse_assembly(text)
+    mod.verify()
+    return tm.emit_object(mod)

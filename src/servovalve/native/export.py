@@ -1,0 +1,643 @@
+"""Build a native export: the C API around the compiled bench step, and the native FMU.
+
+What is generated (``servovalve export --target c``, docs/native.md), for an identifier ``id``
+(``sv_c5q`` for model C5q):
+
+* ``id.h``: the status codes (the divergence guard's), the parameter struct (the packed
+  parameters of :data:`servovalve.bench.layout.PARAMS`, their units and meaning in comments), the
+  state struct (:data:`~servovalve.bench.layout.STATES`), the output struct (the bench FMU's
+  outputs, :func:`servovalve.fmi._vars.io_layout`), and the functions;
+* ``id.c``: the C99 wrapper: the scenario's parameter values (exact hexadecimal literals), the
+  state at rest, the step;
+* ``id_kernel.ll``: the LLVM IR of the step (:mod:`.codegen`), the source the objects are built
+  from (``clang -c`` compiles it for any target);
+* ``id_kernel.<target>.o``: that IR compiled for the host and embedded targets;
+* ``id_example.c``: a 1 kHz loop with the export's command, load and supply; ``README.md``.
+
+No heap, no globals: the caller owns the structs.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import re
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..params import ParameterError
+
+__all__ = ["NativeExport", "prepare", "export_c", "export_native_fmu", "STATE_INFO",
+           "status_codes", "bench_inputs", "identifier"]
+
+#: Step states: name -> (unit, meaning); the formulation slots z0..z3 are named by the model's
+#: formulation (its STATES) where used.
+STATE_INFO: dict[str, tuple[str, str]] = {
+    "theta": ("-", "EHSV first-stage state (fraction of the spool's travel)"),
+    "theta_dot": ("1/s", "its rate (or the spool speed, EHSV order 2)"),
+    "xs": ("m", "spool displacement"),
+    "xj": ("m", "jack position from mid-stroke"),
+    "dxj": ("m/s", "jack speed"),
+    "i_com": ("-", "profile index of the Python loop (unused by the step)"),
+    "i_fr": ("-", "profile index of the Python loop (unused by the step)"),
+    "i_psr": ("-", "profile index of the Python loop (unused by the step)"),
+    "p12": ("Pa", "load pressure P1 - P2"),
+    "p1": ("Pa", "chamber-1 pressure (gauge; models with port pressures)"),
+    "p2": ("Pa", "chamber-2 pressure (gauge; models with port pressures)"),
+    "qj": ("m^3/s", "valve flow to the jack"),
+    "current": ("A", "servo-amplifier current (saturated)"),
+    "i_hys": ("A", "torque-motor hysteresis play centre"),
+    "i_thr": ("A", "spool threshold play centre"),
+}
+
+
+def _status_codes() -> tuple[tuple[str, int, str], ...]:
+    from ..bench import kernel as K
+
+    names = ("SV_OK", "SV_NONFINITE", "SV_DIVERGED", "SV_UNRESOLVED")
+    codes = (K.STATUS_OK, K.STATUS_NONFINITE, K.STATUS_DIVERGED, K.STATUS_UNRESOLVED)
+    return tuple((n, c, K.STATUS_NAMES[c]) for n, c in zip(names, codes, strict=True))
+
+
+def status_codes() -> tuple[tuple[str, int, str], ...]:
+    """(C macro, code, meaning) of the step's status: the divergence guard's codes."""
+    return _status_codes()
+
+
+def identifier(model: str) -> str:
+    """C identifier prefix of an export: ``sv_`` + the model's name in lower case."""
+    return "sv_" + re.sub(r"\W", "_", model.lower())
+
+
+@dataclass
+class NativeExport:
+    """Everything an export writes, computed from one model and scenario."""
+
+    model: Any
+    scenario: Any
+    scheme: str
+    kind: int
+    ident: str
+    params: dict[str, float]
+    state: list[float]
+    outputs: list[Any]
+    inputs: list[Any]
+    limits: dict[str, tuple[float, float, str]]
+    ir: str
+
+    @property
+    def maxit(self) -> int:
+        from ..formulations.dispatch import kernel_entry
+
+        return int(kernel_entry(self.kind)[2])
+
+
+def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
+            gains: str | None = None, component: str = "bench") -> NativeExport:
+    """Validate, pack and compile one export (nothing written).
+
+    Raises
+    ------
+    ParameterError
+        Unknown model, a bad scenario, a component or scheme that does not apply.
+    """
+    from ..bench import layout as LY
+    from ..bench.run import initial_state, initial_state_problem, pack, run_valve
+    from ..bench.scenario import default_scenario, load_scenario
+    from ..fmi._vars import input_limits, io_layout
+    from ..valves.registry import get_model
+    from . import codegen
+
+    m = get_model(model)
+    if component != "bench":
+        raise ParameterError(
+            f"export --component {component}: the native export has the bench only (the "
+            f"valve FMU's laws of model {m.name} are solved in Python: use `servovalve fmu "
+            "--component valve`)")
+    if scenario is None:
+        sc = default_scenario()
+    elif isinstance(scenario, str | Path):
+        sc = load_scenario(scenario)
+    else:
+        sc = scenario
+    if gains is not None:
+        sc = sc.updated(scenario={"gains": gains})
+    valve = run_valve(m, sc)
+    from ..bench.run import scheme_kind
+
+    kind = scheme_kind(m, scheme)
+    prm = pack(m, sc, valve, scheme)
+    st = initial_state(m, sc, valve)
+    why = initial_state_problem(m, st, prm)
+    if why is not None:
+        raise ParameterError(why)
+    ident = identifier(m.name)
+    ins, outs = io_layout("bench", m)
+    u0 = {"com": sc.com(0.0), "fr": sc.fr(0.0), "psr": sc.psr(0.0)}
+    limits = input_limits("bench", m, sc, valve, u0)
+    ir = codegen.kernel_ir(kind, f"{ident}_kernel")
+    return NativeExport(m, sc, scheme, kind, ident,
+                        {n: float(prm[i]) for i, n in enumerate(LY.PARAM_NAMES)},
+                        [float(x) for x in st], outs, ins, limits, ir)
+
+
+# ---- C text ----------------------------------------------------------------------------------
+
+
+def _c_double(x: float) -> str:
+    """An exact C99 double literal (hexadecimal), with the decimal value beside it."""
+    if math.isnan(x):
+        return "(0.0 / 0.0)"
+    if math.isinf(x):
+        return "(1.0 / 0.0)" if x > 0 else "(-1.0 / 0.0)"
+    return float(x).hex()
+
+
+def _comment(text: str) -> str:
+    return text.replace("*/", "* /")
+
+
+def _slot_names(ex: NativeExport) -> dict[str, str]:
+    names = {}
+    for k, n in enumerate(ex.model.strategy.states):
+        names[f"z{k}"] = n
+    return names
+
+
+def _state_rows(ex: NativeExport) -> list[tuple[str, str, str]]:
+    from ..bench import layout as LY
+
+    slots = _slot_names(ex)
+    rows = []
+    for n in LY.STATES:
+        if n in slots:
+            unit = "Pa"
+            text = f"formulation slot: {slots[n]} ({ex.model.strategy.name} formulation)"
+        elif n.startswith("z"):
+            unit, text = "-", "formulation slot (unused by this model)"
+        else:
+            unit, text = STATE_INFO[n]
+        rows.append((n, unit, text))
+    return rows
+
+
+def header_text(ex: NativeExport) -> str:
+    from .. import __version__
+    from ..bench import layout as LY
+    from . import codegen
+
+    i, up = ex.ident, ex.ident.upper()
+    sc = ex.scenario
+    L = []
+    a = L.append
+    a(f"/* {i}.h: servovalve {ex.model.name} EHA bench step (C99).")
+    a(" *")
+    a(f" * Generated by servovalve {__version__} (`servovalve export`) from scenario "
+      f"'{_comment(sc.name)}',")
+    a(f" * kernel code {ex.kind} ({ex.model.strategy.name} formulation, scheme "
+      f"'{ex.scheme}'), solver step dt = {ex.params['dt']!r} s.")
+    a(" * The step is the numba kernel's own compiled code (LLVM IR in "
+      f"{i}_kernel.ll, digest {codegen.ir_digest(ex.ir)}).")
+    a(" * No heap, no globals: the caller owns the structs. README.md says how to build it.")
+    a(" */")
+    a(f"#ifndef {up}_H")
+    a(f"#define {up}_H")
+    a("")
+    a("#include <stdint.h>")
+    a("")
+    a("#ifdef __cplusplus")
+    a('extern "C" {')
+    a("#endif")
+    a("")
+    a("/* Status of a step: the divergence guard's codes (the state is left at the start of a "
+      "step that fails). */")
+    a("#ifndef SV_STATUS_CODES")
+    a("#define SV_STATUS_CODES")
+    for name, code, text in _status_codes():
+        a(f"#define {name} {code} /* {_comment(text)} */")
+    a("#define SV_INTERNAL (-1) /* the compiled step reported an internal error */")
+    a("#endif")
+    a("")
+    a(f"/* Number of solver steps of length dt per call of {i}_step: 1. */")
+    a(f"#define {up}_DT {_c_double(ex.params['dt'])} /* solver step [s] = {ex.params['dt']!r} */")
+    a(f"#define {up}_MAXIT {ex.maxit} /* most iterations of the implicit solve in one step "
+      "(1: closed form, no iteration) */")
+    a(f"#define {up}_N_PARAMS {LY.N_PRM}")
+    a(f"#define {up}_N_STATES {LY.N_STATE}")
+    a("")
+    a("/* Parameters: every value the step reads, SI units. Derived values (the EHSV's exact "
+      "discrete")
+    a(" * update for dt, the gains, the guard's bounds) are computed by servovalve at export: "
+      "change a")
+    a(" * scenario parameter by exporting again; kind and code select the compiled law "
+      "(do not change them). */")
+    a("typedef struct {")
+    for n, unit, text in LY.PARAMS:
+        a(f"    double {n}; /* [{unit}] {_comment(text)} */")
+    a(f"}} {i}_params;")
+    a("")
+    a("/* Run state, advanced by each step. */")
+    a("typedef struct {")
+    for n, unit, text in _state_rows(ex):
+        a(f"    double {n}; /* [{unit}] {_comment(text)} */")
+    a(f"}} {i}_state;")
+    a("")
+    a("/* Outputs of a step (the values at the end of the step). */")
+    a("typedef struct {")
+    for v in ex.outputs:
+        a(f"    double {v.name}; /* [{v.unit}] {_comment(v.description)} */")
+    a("    double residual; /* [Pa] residual of the step's implicit solve (0: closed form) */")
+    a(f"}} {i}_outputs;")
+    a("")
+    a("/* The scenario's parameter values. */")
+    a(f"void {i}_default_params({i}_params *p);")
+    a(f"/* The state at rest for the scenario's inputs at t = 0 (com = {sc.com(0.0)!r} m, "
+      f"fr = {sc.fr(0.0)!r} N, psr = {sc.psr(0.0)!r} Pa). */")
+    a(f"void {i}_init({i}_state *s);")
+    a("/* Advance the state by one solver step dt, inputs at the end of the step: com [m] "
+      "position command,")
+    a(" * fr [N] load (> 0 opposes xj > 0), psr [Pa] supply minus return pressure. Returns SV_OK "
+      "or the")
+    a(" * guard's code (then *s is unchanged); fills *out (may be NULL) either way. */")
+    a(f"int {i}_step({i}_state *s, const {i}_params *p, double com, double fr, double psr,")
+    a(f"    {i}_outputs *out);")
+    a("")
+    a("/* The compiled step itself (the object file): parameters and state as arrays "
+      "in struct order. */")
+    args = ", ".join(f"{t}{'' if t.endswith('*') else ' '}{n}"
+                     for n, t, _ in codegen.KERNEL_ARGS)
+    a(f"int32_t {i}_kernel({args});")
+    a("")
+    a("#ifdef __cplusplus")
+    a("}")
+    a("#endif")
+    a("")
+    a(f"#endif /* {up}_H */")
+    return "\n".join(L) + "\n"
+
+
+def source_text(ex: NativeExport) -> str:
+    from ..bench import layout as LY
+
+    i = ex.ident
+    L = []
+    a = L.append
+    a(f"/* {i}.c: the C99 wrapper of the compiled {ex.model.name} bench step ({i}.h). */")
+    a(f'#include "{i}.h"')
+    a("")
+    a("/* the structs are read by the compiled step as arrays of doubles */")
+    a(f"typedef char {i}_params_are_packed[(sizeof({i}_params) == {LY.N_PRM} * sizeof(double)) "
+      "? 1 : -1];")
+    a(f"typedef char {i}_state_is_packed[(sizeof({i}_state) == {LY.N_STATE} * sizeof(double)) "
+      "? 1 : -1];")
+    a("")
+    a(f"void {i}_default_params({i}_params *p)")
+    a("{")
+    for n in LY.PARAM_NAMES:
+        x = ex.params[n]
+        a(f"    p->{n} = {_c_double(x)}; /* {x!r} */")
+    a("}")
+    a("")
+    a(f"void {i}_init({i}_state *s)")
+    a("{")
+    for n, x in zip(LY.STATES, ex.state, strict=True):
+        a(f"    s->{n} = {_c_double(x)}; /* {x!r} */")
+    a("}")
+    a("")
+    a(f"int {i}_step({i}_state *s, const {i}_params *p, double com, double fr, double psr,")
+    a(f"    {i}_outputs *out)")
+    a("{")
+    a("    double residual = 0.0;")
+    a(f"    int32_t status = {i}_kernel((const double *)p, (double *)s, com, fr, psr, "
+      "&residual);")
+    a("    if (out) {")
+    for v in ex.outputs:
+        a(f"        out->{v.name} = s->{v.name};")
+    a("        out->residual = residual;")
+    a("    }")
+    a("    return status < 0 ? SV_INTERNAL : (int)status;")
+    a("}")
+    return "\n".join(L) + "\n"
+
+
+def example_text(ex: NativeExport) -> str:
+    i = ex.ident
+    sc = ex.scenario
+    n_tick = max(1, round(1e-3 / ex.params["dt"]))
+    return f"""/* {i}_example.c: the {ex.model.name} bench in a 1 kHz loop ({n_tick} solver steps of
+ * dt = {ex.params['dt']!r} s per tick); prints t, xj, p12 every 10 ms and stops on a bad status. */
+#include <stdio.h>
+#include "{i}.h"
+
+int main(void)
+{{
+    {i}_params p;
+    {i}_state s;
+    {i}_outputs y;
+    int tick, k, status = SV_OK;
+    const double com = {0.1 * sc.jack.xj_max!r}; /* a step to 10 % of the stroke [m] */
+    const double fr = {sc.fr(0.0)!r}, psr = {sc.psr(0.0)!r};
+
+    {i}_default_params(&p);
+    {i}_init(&s);
+    for (tick = 0; tick < 200 && status == SV_OK; ++tick) {{ /* 0.2 s at 1 kHz */
+        for (k = 0; k < {n_tick} && status == SV_OK; ++k)
+            status = {i}_step(&s, &p, com, fr, psr, &y);
+        if (tick % 10 == 9)
+            printf("%.3f %.9e %.9e\\n", (tick + 1) * 1e-3, y.xj, y.p12);
+    }}
+    if (status != SV_OK) {{
+        fprintf(stderr, "step failed with status %d\\n", status);
+        return 1;
+    }}
+    return 0;
+}}
+"""
+
+
+def readme_text(ex: NativeExport, objects: list[tuple[str, str]]) -> str:
+    from .. import __version__
+
+    i = ex.ident
+    host = objects[0][1]
+    lines = "\n".join(f"| `{f}` | the step compiled for {t}" + (" (the host)" if k == 0 else "")
+                      + " |" for k, (t, f) in enumerate(objects))
+    return f"""# {i}: servovalve {ex.model.name} EHA bench step in C
+
+Generated by servovalve {__version__} (`servovalve export --model {ex.model.name} --target c`)
+from scenario `{ex.scenario.name}`: kernel code {ex.kind} ({ex.model.strategy.name}
+formulation, scheme `{ex.scheme}`), solver step dt = {ex.params['dt']!r} s.
+
+| file | what it is |
+|---|---|
+| `{i}.h` | the API: status codes, parameter, state and output structs, functions |
+| `{i}.c` | C99 wrapper: the scenario's values, the state at rest, the step |
+| `{i}_kernel.ll` | the step's LLVM IR: the numba kernel's own compiled code |
+{lines}
+| `{i}_example.c` | a 1 kHz loop |
+
+## Build
+
+```sh
+gcc -std=c99 -Wall -Werror -O2 -c {i}.c
+gcc -std=c99 -Wall -Werror -O2 {i}_example.c {i}.o {host} -lm -o example
+./example
+```
+
+Cross-compiling: the same with `aarch64-linux-gnu-gcc` and the aarch64 object (or
+`arm-linux-gnueabihf-gcc` and the armv7 object). For any other target, compile the IR with clang:
+`clang --target=<triple> -O2 -c {i}_kernel.ll -o {i}_kernel.o` (it names the target in its
+first lines; clang overrides it). The objects need `sqrt` from libm and nothing else.
+
+## Call
+
+```c
+#include "{i}.h"
+{i}_params p;  {i}_state s;  {i}_outputs y;
+{i}_default_params(&p);      /* the scenario's values (SI) */
+{i}_init(&s);                /* at rest at the scenario's inputs at t = 0 */
+/* every dt = {ex.params['dt']!r} s: inputs at the end of the step */
+int status = {i}_step(&s, &p, com_m, load_n, supply_pa, &y);
+if (status != SV_OK) {{ /* SV_NONFINITE, SV_DIVERGED, SV_UNRESOLVED: the state is unchanged */ }}
+```
+
+One call is one solver step dt (a 1 kHz controller calls it
+{max(1, round(1e-3 / ex.params['dt']))} times per tick). The step does a fixed amount of
+work: at most {ex.maxit} iteration(s) of its implicit solve. No heap, no globals, no I/O; the
+structs belong to the caller (one state per simulated bench). The parameters are packed values:
+derived ones (the EHSV's discrete update for dt, the simplified gains, the guard's bounds) come
+from servovalve, so change a scenario parameter by exporting again.
+"""
+
+
+# ---- building ----------------------------------------------------------------------------------
+
+
+def host_triple() -> str:
+    """The LLVM triple of the machine running the export."""
+    import llvmlite.binding as llvm
+
+    return llvm.get_process_triple()
+
+
+def _tag(triple: str) -> str:
+    from .codegen import TRIPLES
+
+    if triple in TRIPLES:
+        return TRIPLES[triple]
+    arch = triple.split("-")[0]
+    return f"{arch}-{platform.system().lower()}"
+
+
+def write_c(ex: NativeExport, out: Path, triples: tuple[str, ...] | None = None) -> list[Path]:
+    """Write the C export of ``ex`` into folder ``out`` (made if missing); each file atomically.
+    Returns the files written."""
+    from ..io import atomic_write
+    from .codegen import TRIPLES, emit_object
+
+    out.mkdir(parents=True, exist_ok=True)
+    host = host_triple()
+    trs = list(dict.fromkeys([host, *(TRIPLES if triples is None else triples)]))
+    objects: list[tuple[str, str]] = []
+    written = []
+    i = ex.ident
+    for tr in trs:
+        name = f"{i}_kernel.{_tag(tr)}.o"
+        written.append(atomic_write(out / name, emit_object(ex.ir, tr)))
+        objects.append((tr, name))
+    for name, text in ((f"{i}.h", header_text(ex)), (f"{i}.c", source_text(ex)),
+                       (f"{i}_kernel.ll", ex.ir), (f"{i}_example.c", example_text(ex)),
+                       ("README.md", readme_text(ex, objects))):
+        written.append(atomic_write(out / name, text))
+    return written
+
+
+def compile_check(out: Path, ex: NativeExport, cc: list[str] | None = None) -> Path:
+    """Compile and link the export's example with the C compiler; returns the executable."""
+    from . import NO_COMPILER, find_c_compiler
+
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise ParameterError(NO_COMPILER)
+    i = ex.ident
+    obj = f"{i}_kernel.{_tag(host_triple())}.o"
+    exe = out / f"{i}_example"
+    cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", str(out / f"{i}_example.c"),
+           str(out / f"{i}.c"), str(out / obj), "-lm", "-o", str(exe)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode:
+        raise ParameterError(f"C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+    return exe
+
+
+def export_c(out: str | Path, model: str = "C5q", scenario: Any = None, *,
+             scheme: str = "default", gains: str | None = None, component: str = "bench",
+             triples: tuple[str, ...] | None = None) -> list[Path]:
+    """Write the C export of the bench step of ``model`` into folder ``out``.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder (made if missing).
+    model : str
+        Valve model (registry name).
+    scenario : Scenario or path-like, optional
+        Parameters (default the paper's); its profiles give only the state at rest (t = 0).
+    scheme : str
+        Integration scheme ("default"; HF: "linearly-implicit" or "newton").
+    gains : {"analytic", "fit"}, optional
+        How the simplified gains are derived (default: the scenario's).
+    component : {"bench"}
+        The bench (the valve component is refused by name).
+    triples : tuple of str, optional
+        Embedded targets besides the host (default :data:`.codegen.TRIPLES`).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component)
+    return write_c(ex, Path(out), triples)
+
+
+def export_native_fmu(path: str | Path, model: str = "C5q", scenario: Any = None, *,
+                      scheme: str = "default", gains: str | None = None,
+                      component: str = "bench") -> Path:
+    """Write a native FMI 2.0 co-simulation FMU of the bench of ``model`` (see
+    :mod:`.fmu`)."""
+    from .fmu import build_fmu
+
+    out = Path(path)
+    if out.suffix.lower() != ".fmu":
+        raise ParameterError(f"{str(out)!r}: an FMU file name must end in .fmu")
+    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component)
+    return build_fmu(ex, out)
+
+
+def bench_inputs(scenario: Any, n: int) -> tuple[list[float], list[float], list[float]]:
+    """The inputs (com [m], fr [N], psr [Pa]) of steps 0..n-1 as the bench kernel evaluates
+    them (at t = (k + 1) dt, the kernel's profile look-up)."""
+    from ..bench.profiles import profile_value
+    from ..bench.run import profile_arrays
+
+    f = profile_value.py_func
+    arrs = profile_arrays(scenario)
+    dt = scenario.numerics.dt
+    out = ([], [], [])
+    idx = [0, 0, 0]
+    for k in range(n):
+        t = (k + 1) * dt
+        for j in range(3):
+            v, idx[j] = f(t, *arrs[3 * j:3 * j + 3], idx[j])
+            out[j].append(float(v))
+    return out
+
+
+def harness_text(ex: NativeExport) -> str:
+    """A C program that steps the export through given inputs (for agreement and speed
+    measurements): ``harness IN OUT [REPEATS]`` reads n, then n triples (com, fr, psr) as
+    doubles from IN, writes per step the status and the outputs as doubles to OUT, and prints
+    the wall time [s] of the best of REPEATS passes over the inputs (from the state at rest)."""
+    i = ex.ident
+    names = [v.name for v in ex.outputs]
+    stores = " ".join(f"o[{k}] = y.{n};" for k, n in enumerate(names))
+    no = len(names) + 1
+    return f"""#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "{i}.h"
+
+int main(int argc, char **argv)
+{{
+    FILE *f;
+    long n, k;
+    int r, repeats = argc > 3 ? atoi(argv[3]) : 1, status = SV_OK;
+    double *u, *res, best = 1e300;
+    {i}_params p;
+    {i}_state s;
+    {i}_outputs y;
+
+    if (argc < 3 || !(f = fopen(argv[1], "rb")) || fread(&n, sizeof n, 1, f) != 1)
+        return 2;
+    u = malloc(sizeof(double) * 3 * (size_t)n);
+    res = malloc(sizeof(double) * {no} * (size_t)n);
+    if (!u || !res || fread(u, sizeof(double), 3 * (size_t)n, f) != 3 * (size_t)n)
+        return 2;
+    fclose(f);
+    {i}_default_params(&p);
+    for (r = 0; r < repeats; ++r) {{
+        struct timespec t0, t1;
+        double w;
+        {i}_init(&s);
+        status = SV_OK;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (k = 0; k < n && status == SV_OK; ++k)
+            status = {i}_step(&s, &p, u[3 * k], u[3 * k + 1], u[3 * k + 2], &y);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        w = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
+        best = w < best ? w : best;
+    }}
+    {i}_init(&s);
+    status = SV_OK;
+    for (k = 0; k < n; ++k) {{
+        double *o = res + {no} * k;
+        if (status == SV_OK)
+            status = {i}_step(&s, &p, u[3 * k], u[3 * k + 1], u[3 * k + 2], &y);
+        o[{no - 1}] = status;
+        {stores}
+    }}
+    if (!(f = fopen(argv[2], "wb")) || fwrite(res, sizeof(double), {no} * (size_t)n, f)
+            != {no} * (size_t)n)
+        return 2;
+    fclose(f);
+    printf("%.9e\\n", best);
+    free(u);
+    free(res);
+    return 0;
+}}
+"""
+
+
+def run_harness(ex: NativeExport, folder: Path, com, fr, psr, repeats: int = 1,
+                cc: list[str] | None = None) -> tuple[dict[str, Any], float]:
+    """Build the export in ``folder`` (if not there), step it through the inputs with
+    :func:`harness_text` and return ({output name: array, "status": array}, best wall time of
+    ``repeats`` passes [s])."""
+    import numpy as np
+
+    from . import NO_COMPILER, find_c_compiler
+
+    folder = Path(folder)
+    i = ex.ident
+    if not (folder / f"{i}.h").is_file():
+        write_c(ex, folder, ())
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise ParameterError(NO_COMPILER)
+    src = folder / f"{i}_harness.c"
+    src.write_text(harness_text(ex))
+    exe = folder / f"{i}_harness"
+    obj = folder / f"{i}_kernel.{_tag(host_triple())}.o"
+    cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", str(src), str(folder / f"{i}.c"),
+           str(obj), "-lm", "-o", str(exe)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode:
+        raise ParameterError(f"C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+    u = np.column_stack([com, fr, psr]).astype(np.float64)
+    fin, fout = folder / "inputs.bin", folder / "outputs.bin"
+    with open(fin, "wb") as fh:
+        fh.write(np.int64(len(u)).tobytes())
+        fh.write(u.tobytes())
+    r = subprocess.run([str(exe), str(fin), str(fout), str(repeats)], capture_output=True,
+                       text=True)
+    if r.returncode:
+        raise RuntimeError(f"harness failed ({r.returncode}): {r.stderr}")
+    names = [v.name for v in ex.outputs]
+    res = np.fromfile(fout, dtype=np.float64).reshape(len(u), len(names) + 1)
+    out = {n: res[:, k] for k, n in enumerate(names)}
+    out["status"] = res[:, -1]
+    return out, float(r.stdout.split()[0])
