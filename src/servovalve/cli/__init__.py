@@ -10,6 +10,7 @@ module          commands
 ``bench``       ``simulate``, ``compare``, ``demo``
 ``study``       ``study`` (run, verify)
 ``fmu``         ``fmu``
+``export``      ``export`` (native code: C99, native FMU)
 ``rig``         ``rig``
 ``linear``      ``linearize``
 ``fit``         ``fit``
@@ -67,6 +68,7 @@ def main(ctx: click.Context) -> None:
 
 def _register() -> None:
     from .bench import compare, demo, simulate
+    from .export import export_cmd
     from .fit import fit
     from .fmu import fmu
     from .linear import linearize_cmd
@@ -75,7 +77,7 @@ def _register() -> None:
     from .study import study
 
     for cmd in (characteristic, params, models, simulate, compare, demo, study, fmu,
-                linearize_cmd, rig, fit):
+                export_cmd, linearize_cmd, rig, fit):
         main.add_command(cmd)
 
 

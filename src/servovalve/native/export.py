@@ -95,8 +95,10 @@ class NativeExport:
 
 
 def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
-            gains: str | None = None, component: str = "bench") -> NativeExport:
-    """Validate, pack and compile one export (nothing written).
+            gains: str | None = None, component: str = "bench",
+            compile_step: bool = True) -> NativeExport:
+    """Validate, pack and compile one export (nothing written); ``compile_step`` False leaves
+    the step's IR empty (the C text alone, e.g. to check that it compiles).
 
     Raises
     ------
@@ -137,7 +139,7 @@ def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
     ins, outs = io_layout("bench", m)
     u0 = {"com": sc.com(0.0), "fr": sc.fr(0.0), "psr": sc.psr(0.0)}
     limits = input_limits("bench", m, sc, valve, u0)
-    ir = codegen.kernel_ir(kind, f"{ident}_kernel")
+    ir = codegen.kernel_ir(kind, f"{ident}_kernel") if compile_step else ""
     return NativeExport(m, sc, scheme, kind, ident,
                         {n: float(prm[i]) for i, n in enumerate(LY.PARAM_NAMES)},
                         [float(x) for x in st], outs, ins, limits, ir)

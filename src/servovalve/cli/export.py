@@ -1,0 +1,64 @@
+"""``servovalve export``: native code of the bench step, C99 or a native FMU (docs/native.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .options import (
+    cli_errors,
+    cli_scenario,
+    datasheet_option,
+    gains_option,
+    scenario_option,
+    set_option,
+)
+
+
+@click.command("export")
+@click.option("--model", "-m", "model", default="C5q", show_default=True,
+              help="Valve model (see servovalve models).")
+@scenario_option
+@datasheet_option
+@set_option
+@click.option("--component", type=click.Choice(["bench", "valve"]), default="bench",
+              show_default=True,
+              help="bench: inputs com, fr, psr -> the bench FMU's outputs; valve: refused by "
+                   "name (its laws are solved in Python: use `servovalve fmu`).")
+@click.option("--scheme", default="default", show_default=True,
+              help="Integration scheme (HF: linearly-implicit, its default, or newton).")
+@gains_option
+@click.option("--target", type=click.Choice(["c", "fmu"]), required=True,
+              help="c: a folder with the C99 API, the step's LLVM IR and object code (host, "
+                   "aarch64, armv7) and a README; fmu: a native FMI 2.0 co-simulation FMU.")
+@click.option("--out", "out", required=True, metavar="DIR|FILE.fmu",
+              type=click.Path(path_type=Path), help="Folder (--target c) or FMU file to write.")
+@cli_errors
+def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, gains, target,
+               out):
+    """Export the bench step of a model as native code generated from the numba kernel's own
+    source: a C99 API around its compiled object code (--target c), or a native FMI 2.0
+    co-simulation FMU that needs no Python (--target fmu). One call of the C step is one solver
+    step numerics.dt; the parameters are the scenario's (docs/native.md).
+    """
+    from ..native import NO_COMPILER, find_c_compiler
+    from ..native.export import export_c, export_native_fmu
+    from ..valves.registry import get_model
+
+    sc = cli_scenario(scenario_file, sets=sets, datasheet=datasheet_file)
+    name = get_model(model).name
+    if target == "fmu":
+        if out.suffix.lower() != ".fmu":
+            raise click.BadParameter("an FMU file name must end in .fmu", param_hint="--out")
+        path = export_native_fmu(out, name, sc, scheme=scheme, gains=gains, component=component)
+        click.echo(f"wrote {path} (native FMU, model {name}, solver step numerics.dt = "
+                   f"{sc.numerics.dt:g} s)")
+        return
+    if out.suffix.lower() == ".fmu":
+        raise click.BadParameter("--target c writes a folder", param_hint="--out")
+    files = export_c(out, name, sc, scheme=scheme, gains=gains, component=component)
+    click.echo(f"wrote {len(files)} files to {out} (model {name}; build and call: "
+               f"{out / 'README.md'})")
+    if find_c_compiler() is None:
+        click.echo(f"note: {NO_COMPILER}", err=True)

@@ -1,0 +1,229 @@
+"""The native FMU: FMI 2.0 co-simulation around the compiled bench step, no Python inside.
+
+The FMU holds ``binaries/<platform>/<id>.so`` (the FMI wrapper :func:`fmu_source`, the C API of
+:mod:`.export` and the step's object code, linked by the machine's C compiler),
+``sources/`` (the same C files, the step's LLVM IR, its objects for the embedded targets and the
+FMI headers, so an importer can rebuild it) and ``modelDescription.xml``.
+
+Its connectors are the bench FMU's (:func:`servovalve.fmi._vars.io_layout`: one declaration
+with units and ranges for both FMUs); its parameters are the step's packed parameters
+(``prm.<name>``, :data:`servovalve.bench.layout.PARAMS`, less the two codes that select the
+compiled law), all settable from instantiation to the end of initialization (FMI variability
+"fixed"). An input that is not finite or outside its physical range
+(:func:`servovalve.fmi._vars.input_limits`, at the export's parameters) makes ``fmi2DoStep``
+return ``fmi2Discard`` with the reason logged, the state unchanged; a communication step that is
+no whole multiple of dt, a step the divergence guard stops or a non-finite parameter gives
+``fmi2Error``, logged likewise.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from string import Template
+from xml.sax.saxutils import quoteattr
+
+from ..params import ParameterError
+
+__all__ = ["build_fmu", "fmu_source", "model_description", "fmi_platform", "FIXED_CODES"]
+
+#: packed parameters that select the compiled law: not exposed (the FMU's code is for them)
+FIXED_CODES = ("kind", "code")
+_HERE = Path(__file__).resolve().parent
+_HEADERS = _HERE / "fmi2"
+
+
+def fmi_platform() -> str:
+    """FMI 2.0 platform folder of this machine (``linux64``, ``darwin64``, ``win64``)."""
+    bits = "64" if platform.architecture()[0] == "64bit" else "32"
+    system = {"Linux": "linux", "Darwin": "darwin", "Windows": "win"}.get(platform.system())
+    if system is None:
+        raise ParameterError(f"native FMU: no FMI platform name for {platform.system()}")
+    return system + bits
+
+
+def _param_rows(ex) -> list[tuple[str, str, str, float]]:
+    from ..bench import layout as LY
+
+    return [(n, unit, text, ex.params[n]) for n, unit, text in LY.PARAMS if n not in FIXED_CODES]
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def model_description(ex, guid: str) -> str:
+    """The FMU's modelDescription.xml text."""
+    from .. import __version__
+    from ..fmi._vars import fmi_unit
+
+    i = ex.ident
+    dt = ex.params["dt"]
+    units: dict[str, tuple[dict[str, int], float]] = {}
+
+    def unit_attr(u: str) -> str:
+        try:
+            name, exps, factor = fmi_unit(u)
+        except (ValueError, Exception):  # a fractional exponent (Pa^0.5): no FMI base unit
+            return ""
+        units[name] = (exps, factor)
+        return f" unit={quoteattr(name)}"
+
+    rows = []
+    vr = 0
+    start = {"com": ex.scenario.com(0.0), "fr": ex.scenario.fr(0.0), "psr": ex.scenario.psr(0.0)}
+    out_idx = []
+    for v in ex.inputs:
+        b = v.bounds
+        mm = ""
+        if b is not None:
+            mm += f' min="{_num(b.lo)}"' if math.isfinite(b.lo) else ""
+            mm += f' max="{_num(b.hi)}"' if math.isfinite(b.hi) else ""
+        rows.append(f'  <ScalarVariable name={quoteattr(v.name)} valueReference="{vr}" '
+                    f'causality="input" variability="continuous" '
+                    f'description={quoteattr(v.description)}>\n'
+                    f'   <Real{unit_attr(v.unit)}{mm} start="{_num(start[v.name])}"/>\n'
+                    "  </ScalarVariable>")
+        vr += 1
+    for v in ex.outputs:
+        rows.append(f'  <ScalarVariable name={quoteattr(v.name)} valueReference="{vr}" '
+                    f'causality="output" variability="continuous" initial="calculated" '
+                    f'description={quoteattr(v.description)}>\n'
+                    f'   <Real{unit_attr(v.unit)}/>\n'
+                    "  </ScalarVariable>")
+        vr += 1
+        out_idx.append(vr)  # 1-based index of the variable in the list
+    for n, unit, text, x in _param_rows(ex):
+        desc = f"packed parameter {n}" + (f": {text}" if text else "") + f" [{unit}]"
+        rows.append(f'  <ScalarVariable name={quoteattr("prm." + n)} valueReference="{vr}" '
+                    f'causality="parameter" variability="fixed" initial="exact" '
+                    f'description={quoteattr(desc)}>\n'
+                    f'   <Real{unit_attr(unit)} start="{_num(x)}"/>\n'
+                    "  </ScalarVariable>")
+        vr += 1
+    ud = []
+    for name in sorted(units):
+        exps, factor = units[name]
+        attrs = " ".join(f'{k}="{v}"' for k, v in exps.items())
+        if factor != 1.0:
+            attrs += f' factor="{_num(factor)}"'
+        ud.append(f'  <Unit name={quoteattr(name)}><BaseUnit {attrs}/></Unit>')
+    step = dt * max(1, round(1e-3 / dt))
+    outs = "\n".join(f'   <Unknown index="{k}" dependencies=""/>' for k in out_idx)
+    init = "\n".join(f'   <Unknown index="{k}"/>' for k in out_idx)
+    desc = (f"servovalve {ex.model.name} bench, native (no Python): scenario "
+            f"{ex.scenario.name!r}, kernel code {ex.kind}, solver step dt = {dt!r} s; "
+            "communication step a whole multiple of dt")
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(i)} guid={quoteattr(guid)}
+ description={quoteattr(desc)} generationTool="servovalve {__version__}"
+ variableNamingConvention="structured" numberOfEventIndicators="0">
+ <CoSimulation modelIdentifier={quoteattr(i)} canHandleVariableCommunicationStepSize="true"
+  canInterpolateInputs="false" canBeInstantiatedOnlyOncePerProcess="false"
+  canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false"
+  canSerializeFMUstate="false" providesDirectionalDerivative="false">
+  <SourceFiles>
+   <File name="{i}_fmu.c"/>
+   <File name="{i}.c"/>
+  </SourceFiles>
+ </CoSimulation>
+ <UnitDefinitions>
+{chr(10).join(ud)}
+ </UnitDefinitions>
+ <LogCategories>
+  <Category name="logStatusError" description="errors: bad inputs, parameters, failed steps"/>
+  <Category name="logStatusDiscard" description="refused inputs"/>
+ </LogCategories>
+ <DefaultExperiment startTime="0.0" stopTime="{_num(ex.scenario.numerics.t_end)}"
+  stepSize="{_num(step)}"/>
+ <ModelVariables>
+{chr(10).join(rows)}
+ </ModelVariables>
+ <ModelStructure>
+  <Outputs>
+{outs}
+  </Outputs>
+  <InitialUnknowns>
+{init}
+  </InitialUnknowns>
+ </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def _c_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%") + '"'
+
+
+def fmu_source(ex, guid: str) -> str:
+    """The FMI 2.0 co-simulation wrapper (C99) of the export ``ex``."""
+    from ..bench import layout as LY
+    from .export import _c_double, status_codes
+
+    i = ex.ident
+    n_in = len(ex.inputs)
+    n_out = len(ex.outputs)
+    prm_idx = [LY.PARAM_NAMES.index(n) for n, *_ in _param_rows(ex)]
+    status_names = ", ".join(_c_str(t) for _n, _c, t in status_codes())
+    lim = []
+    for k, v in enumerate(ex.inputs):
+        lo, hi, why = ex.limits[v.name]
+        lim.append(f"    {{{_c_double(lo)}, {_c_double(hi)}, {_c_str(v.name)}, {_c_str(v.unit)}, "
+                   f"{_c_str(why)}}}, /* [{k}] {lo!r} .. {hi!r} */")
+    outs = "\n".join(f"        case {n_in + k}: value[j] = c->y.{v.name}; break;"
+                     for k, v in enumerate(ex.outputs))
+    prm_cases = ", ".join(str(k) for k in prm_idx)
+    values = {"ident": i, "model": ex.model.name, "n_in": n_in, "n_in_last": n_in - 1,
+              "n_out_last": n_in + n_out - 1, "n_out": n_out, "n_prm": len(prm_idx),
+              "guid": _c_str(guid), "prm_cases": prm_cases, "status_names": status_names,
+              "limits": "\n".join(lim), "n_packed": LY.N_PRM, "output_cases": outs,
+              "copy_outputs": "".join(f"c->y.{v.name} = c->s.{v.name}; " for v in ex.outputs),
+              "start_inputs": " ".join(f"c->u[{k}] = {_c_double(x)};" for k, x in enumerate(
+                  (ex.scenario.com(0.0), ex.scenario.fr(0.0), ex.scenario.psr(0.0))))}
+    return Template((_HERE / "fmu_wrapper.c.in").read_text()).substitute(values)
+
+
+def build_fmu(ex, out: Path, cc: list[str] | None = None) -> Path:
+    """Compile and zip the native FMU of export ``ex`` into ``out`` (atomically)."""
+    from ..io import atomic_path
+    from . import NO_COMPILER, find_c_compiler
+    from .export import _tag, host_triple, write_c
+
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise ParameterError(NO_COMPILER)
+    guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "servovalve:" + ex.ident + ":" + ex.ir
+                                + repr(sorted(ex.params.items())))) + "}"
+    i = ex.ident
+    plat = fmi_platform()
+    ext = {"linux": ".so", "darwin": ".dylib", "win": ".dll"}[plat.rstrip("0123456789")]
+    with tempfile.TemporaryDirectory(prefix="servovalve_native_") as tmp:
+        src = Path(tmp) / "sources"
+        write_c(ex, src)
+        (src / f"{i}_fmu.c").write_text(fmu_source(ex, guid))
+        for h in sorted(_HEADERS.glob("fmi2*.h")):
+            (src / h.name).write_bytes(h.read_bytes())
+        (src / "FMI_HEADERS.md").write_bytes((_HEADERS / "README.md").read_bytes())
+        lib = Path(tmp) / f"{i}{ext}"
+        obj = src / f"{i}_kernel.{_tag(host_triple())}.o"
+        cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared",
+               "-fvisibility=default", str(src / f"{i}_fmu.c"), str(src / f"{i}.c"), str(obj),
+               "-I", str(src), "-lm", "-o", str(lib)]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode:
+            raise ParameterError(f"native FMU: the C compile failed ({' '.join(cmd)}):\n"
+                                 f"{r.stderr}")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out) as part:
+            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", model_description(ex, guid))
+                z.write(lib, f"binaries/{plat}/{i}{ext}")
+                for f in sorted(src.iterdir()):
+                    if f.is_file():
+                        z.write(f, f"sources/{f.name}")
+    return out

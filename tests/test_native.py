@@ -1,0 +1,366 @@
+"""Native export (``servovalve export``): the C99 API and the native FMU against ``simulate``.
+
+The step in the export is the numba kernel's own compiled code (``servovalve.native.codegen``),
+so agreement is asserted bit for bit: the same IR, compiled by the same LLVM, with IEEE
+operations in the same order (no fast-math, no FMA contraction) on the same inputs. The heavy
+tests (a C compiler, FMPy in a virtual environment of its own without servovalve) are slow; the
+quick ones check the C text and the refusals.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from servovalve.bench import Profile, default_scenario, simulate
+from servovalve.cli import main
+from servovalve.native import NO_COMPILER, find_c_compiler
+from servovalve.native.export import bench_inputs, prepare, run_harness, write_c
+from servovalve.params import ParameterError
+from servovalve.valves.registry import model_names
+
+CC = find_c_compiler()
+needs_cc = pytest.mark.skipif(CC is None, reason=NO_COMPILER)
+MODELS = model_names()
+N_RANDOM = 20
+
+
+def _agree(model, sc, tmp, scheme="default"):
+    """Run ``sc`` through ``simulate`` (every step recorded) and the C export; assert XJ and P12
+    are bit-identical at every step and the statuses agree. Returns the C outputs."""
+    ex = prepare(model, sc, scheme=scheme)
+    n = int(round(sc.numerics.t_end / sc.numerics.dt))
+    com, fr, psr = bench_inputs(sc, n)
+    out, _ = run_harness(ex, tmp, com, fr, psr)
+    r = simulate(model, sc, record_dt=sc.numerics.dt, scheme=scheme)
+    assert r.status["status"] == "ok", r.status
+    assert np.all(out["status"] == 0)
+    for sig, col in (("XJ", "xj"), ("P12", "p12"), ("XS", "xs"), ("DXJ", "dxj")):
+        ref = np.asarray(r[sig])[1:]
+        assert ref.shape == out[col].shape
+        assert np.array_equal(ref, out[col]), (model, sig, np.max(np.abs(ref - out[col])))
+    return out
+
+
+def random_scenario(seed: int, t_end: float = 0.08):
+    """A seeded random scenario: command steps within a third of the stroke, load and supply
+    steps, jack mass, friction, controller gain and the EHSV's plays drawn in the range the
+    scenario tables accept."""
+    rng = np.random.default_rng(seed)
+    sc = default_scenario()
+    xmax = sc.jack.xj_max
+    ts = np.sort(rng.uniform(0.002, t_end, 3))
+    com = Profile.steps(0.0, [[float(t), float(rng.uniform(-xmax / 3, xmax / 3))] for t in ts],
+                        "profiles.com", "m")
+    fr = Profile.steps(float(rng.uniform(-2000, 2000)),
+                       [[float(rng.uniform(0.01, t_end)), float(rng.uniform(-4000, 4000))]],
+                       "profiles.fr", "N")
+    t0 = float(rng.uniform(0.01, t_end / 2))
+    psr = Profile.steps(float(rng.uniform(12e6, 21e6)),
+                        [[t0, float(rng.uniform(4e6, 21e6))], [t0 + 0.01, 20e6]],
+                        "profiles.psr", "Pa")
+    return sc.updated(
+        jack={"mass": float(rng.uniform(5.0, 30.0)), "fsj": float(rng.uniform(0.0, 400.0))},
+        controller={"ga": float(sc.controller.ga * rng.uniform(0.5, 1.5))},
+        ehsv={"hysteresis": float(rng.uniform(0.0, 0.03)),
+              "threshold": float(rng.uniform(0.0, 0.01))},
+        numerics={"t_end": t_end}, profiles={"com": com, "fr": fr, "psr": psr})
+
+
+# ---- quick: the C text, the refusals ---------------------------------------------------------
+
+
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_the_c_api_compiles_with_c99_wall_werror(model, tmp_path):
+    """The header and the wrapper of every model compile as C99 with every warning an error
+    (the step's object code is checked by the slow tests)."""
+    ex = prepare(model, compile_step=False)
+    write_c(ex, tmp_path, triples=())
+    i = ex.ident
+    h = (tmp_path / f"{i}.h").read_text()
+    for field in ("double dt; /* [s]", "double xj; /* [m]", f"int {i}_step(", "SV_DIVERGED",
+                  f"void {i}_init(", f"{i.upper()}_MAXIT"):
+        assert field in h
+    for f in (f"{i}.c", f"{i}_example.c"):
+        r = subprocess.run([*CC, "-std=c99", "-Wall", "-Werror", "-pedantic", "-c",
+                            str(tmp_path / f), "-o", str(tmp_path / (f + ".o"))],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert "malloc" not in (tmp_path / f"{i}.c").read_text()
+
+
+def test_the_valve_component_is_refused_by_name():
+    with pytest.raises(ParameterError, match="model HF"):
+        prepare("HF", component="valve", compile_step=False)
+    r = CliRunner().invoke(main, ["export", "--model", "SQ", "--component", "valve", "--target",
+                                  "c", "--out", "x"])
+    assert r.exit_code != 0 and "model SQ" in r.output
+
+
+def test_export_says_how_to_get_a_compiler(monkeypatch):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setitem(sys.modules, "ziglang", None)
+    assert find_c_compiler() is None
+    assert "pip install ziglang" in NO_COMPILER
+
+
+def test_the_fmu_target_needs_an_fmu_name(tmp_path):
+    r = CliRunner().invoke(main, ["export", "--target", "fmu", "--out", str(tmp_path / "x")])
+    assert r.exit_code != 0 and ".fmu" in r.output
+
+
+# ---- slow: the C export against simulate -----------------------------------------------------
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_c_step_is_bit_identical_to_simulate_on_the_paper_scenario(model, tmp_path):
+    _agree(model, default_scenario(), tmp_path)
+
+
+@pytest.mark.slow
+@needs_cc
+def test_hf_newton_c_step_is_bit_identical(tmp_path):
+    sc = default_scenario().updated(numerics={"t_end": 0.3})
+    _agree("HF", sc, tmp_path, scheme="newton")
+    h = (tmp_path / "sv_hf.h").read_text()
+    assert "#define SV_HF_MAXIT 20" in h
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_c_step_is_bit_identical_on_random_scenarios(model, tmp_path):
+    for seed in range(N_RANDOM):
+        _agree(model, random_scenario(seed), tmp_path / str(seed))
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
+    r = CliRunner().invoke(main, ["export", "--model", "C5q", "--target", "c", "--out",
+                                  str(tmp_path / "c5q")])
+    assert r.exit_code == 0, r.output
+    d = tmp_path / "c5q"
+    names = {p.name for p in d.iterdir()}
+    assert {"sv_c5q.h", "sv_c5q.c", "sv_c5q_kernel.ll", "README.md", "sv_c5q_example.c",
+            "sv_c5q_kernel.x86_64-linux.o", "sv_c5q_kernel.aarch64-linux.o",
+            "sv_c5q_kernel.armv7-linux-gnueabihf.o"} <= names
+    readme = (d / "README.md").read_text()
+    cmds = [ln for ln in readme.splitlines() if ln.startswith(("gcc ", "./"))]
+    for cmd in cmds[:2]:
+        subprocess.run(cmd, shell=True, cwd=d, check=True)  # noqa: S602 - the README's lines
+    out = subprocess.run(["./example"], cwd=d, capture_output=True, text=True, check=True)
+    rows = [list(map(float, ln.split())) for ln in out.stdout.split("\n") if ln]
+    assert len(rows) == 20 and abs(rows[-1][1] - 0.1 * default_scenario().jack.xj_max) < 2e-3
+    # the objects hold the step and need nothing but libm
+    nm = shutil.which("nm")
+    if nm:
+        for o in d.glob("*.o"):
+            und = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True).stdout
+            assert set(und.split()) - {"U", "sqrt", "memset", "_GLOBAL_OFFSET_TABLE_"} == set(), o
+
+
+def _mutated_outcome(out: str) -> None:
+    import numpy as np
+
+    from servovalve.bench import default_scenario, simulate
+    from servovalve.native.export import bench_inputs, prepare, run_harness
+
+    sc = default_scenario().updated(numerics={"t_end": 0.05})
+    r = simulate("C5q", sc, record_dt=sc.numerics.dt)
+    ex = prepare("C5q", sc)
+    n = int(round(0.05 / sc.numerics.dt))
+    c, _ = run_harness(ex, out + "_c", *bench_inputs(sc, n))
+    np.savez(out, numba=np.asarray(r.XJ)[1:], c=c["xj"])
+
+
+@pytest.mark.slow
+@needs_cc
+def test_one_source_a_mutated_coefficient_changes_numba_and_c_alike(tmp_path):
+    """A copy of the package with one coefficient of the C5q law changed (g = GP/GQ·xSS scaled
+    by 1.01, in valves/c5q.py): its numba kernel and its C export both change, and still agree
+    bit for bit."""
+    import inspect
+
+    import servovalve
+
+    pkg = Path(servovalve.__file__).resolve().parent
+    dst = tmp_path / "src" / "servovalve"
+    shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__"))
+    law = dst / "valves" / "c5q.py"
+    text = law.read_text()
+    assert text.count("    g = gp / gq * xss\n") == 1
+    law.write_text(text.replace("    g = gp / gq * xss\n", "    g = 1.01 * gp / gq * xss\n"))
+    code = (textwrap.dedent(inspect.getsource(_mutated_outcome))
+            + "\nimport sys\n_mutated_outcome(sys.argv[1])\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "src"),
+           "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "mut")], env=env, check=True,
+                   timeout=1200, cwd=tmp_path)
+    _mutated_outcome(str(tmp_path / "ref"))
+    mut, ref = np.load(tmp_path / "mut.npz"), np.load(tmp_path / "ref.npz")
+    assert np.array_equal(ref["numba"], ref["c"])
+    assert np.array_equal(mut["numba"], mut["c"])
+    assert not np.array_equal(mut["numba"], ref["numba"])
+    assert not np.array_equal(mut["c"], ref["c"])
+
+
+# ---- slow: the native FMU in FMPy, in an environment without servovalve ------------------------
+
+FMPY_VENV = Path(os.environ.get("SERVOVALVE_FMPY_VENV", "/tmp/servovalve-fmpy-venv"))
+
+
+def clean_env() -> dict[str, str]:
+    """The environment without PYTHONPATH: the FMPy environment cannot see servovalve's sources."""
+    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+
+
+def fmpy_python() -> str:
+    """A Python with FMPy and without servovalve (a virtual environment made on first use)."""
+    py = FMPY_VENV / "bin" / "python"
+    if not py.exists():
+        r = subprocess.run([sys.executable, "-m", "venv", str(FMPY_VENV)], capture_output=True)
+        if r.returncode == 0:
+            r = subprocess.run([str(py), "-m", "pip", "install", "-q", "fmpy"],
+                               capture_output=True, text=True, timeout=600, env=clean_env())
+        if r.returncode != 0:
+            shutil.rmtree(FMPY_VENV, ignore_errors=True)
+            pytest.skip(f"no virtual environment with FMPy: {r.stderr!s:.300}")
+    r = subprocess.run([str(py), "-c", "import servovalve"], capture_output=True,
+                       env=clean_env())
+    assert r.returncode != 0, "the FMPy environment must not have servovalve"
+    return str(py)
+
+
+_DRIVER = r'''
+import json, sys
+import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+task = json.loads(sys.argv[1])
+fmu = task["fmu"]
+out = {"problems": [str(p) for p in validate_fmu(fmu)]}
+res = simulate_fmu(fmu, stop_time=0.02)
+out["simulate_names"] = list(res.dtype.names)
+out["simulate_rows"] = len(res)
+md = read_model_description(fmu)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+units = {v.name: v.unit for v in md.modelVariables}
+out["units"] = units
+out["causality"] = {v.name: v.causality for v in md.modelVariables}
+d = extract(fmu)
+s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="a")
+s.instantiate(loggingOn=True, callbacks=None)
+for name, value in task.get("params", {}).items():
+    s.setReal([vr[name]], [value])
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+u = np.fromfile(task["inputs"]).reshape(-1, 3)
+names = task["outputs"]
+rows = []
+h = task["h"]
+t = 0.0
+for k in range(len(u)):
+    s.setReal([vr["com"], vr["fr"], vr["psr"]], list(u[k]))
+    s.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    t += h
+    rows.append(s.getReal([vr[n] for n in names]))
+np.save(task["out"], np.array(rows))
+def status_of(call):
+    try:
+        call()
+        return "ok"
+    except Exception as e:
+        return str(e)
+# bad inputs: not finite, out of range; a step that is no multiple of dt
+s.setReal([vr["com"]], [float("nan")])
+def step(size):
+    return status_of(lambda: s.doStep(currentCommunicationPoint=t, communicationStepSize=size))
+out["nan_input"] = step(h)
+s.setReal([vr["com"]], [1e3])
+out["range_input"] = step(h)
+s.setReal([vr["com"]], [0.0])
+out["odd_step"] = step(h * 0.5)
+s.terminate()
+s.freeInstance()
+print(json.dumps(out))
+'''
+
+
+def _run_fmu(fmu: Path, tmp: Path, sc, h_steps: int, outputs, params=None):
+    n = int(round(sc.numerics.t_end / sc.numerics.dt))
+    com, fr, psr = bench_inputs(sc, n)
+    # FMI co-simulation holds the inputs over a communication step: the kernel's inputs at the
+    # end of each step, sampled once per communication step
+    u = np.column_stack([com, fr, psr])[h_steps - 1::h_steps]
+    (tmp / "u.bin").write_bytes(u.astype(np.float64).tobytes())
+    task = {"fmu": str(fmu), "inputs": str(tmp / "u.bin"), "out": str(tmp / "y.npy"),
+            "outputs": list(outputs), "h": h_steps * sc.numerics.dt, "params": params or {}}
+    r = subprocess.run([fmpy_python(), "-c", _DRIVER, json.dumps(task)], capture_output=True,
+                       text=True, timeout=900, env=clean_env(), cwd=tmp)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    res["log"] = r.stdout  # FMPy's default logger prints the FMU's messages
+    return res, np.load(tmp / "y.npy")
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_native_fmu_in_fmpy_without_servovalve(model, tmp_path):
+    """FMPy, in an environment without servovalve, validates the native FMU, simulates it, and
+    steps it through the paper's inputs (communication step = dt) bit-identically to simulate;
+    bad inputs and steps are refused with a logged reason."""
+    from servovalve.native.export import export_native_fmu
+
+    sc = default_scenario().updated(numerics={"t_end": 0.5})
+    fmu = export_native_fmu(tmp_path / f"{model}.fmu", model, sc)
+    outs = ["xj", "p12", "xs", "dxj"]
+    res, y = _run_fmu(fmu, tmp_path, sc, 1, outs)
+    assert res["problems"] == []
+    assert res["simulate_rows"] > 1 and "xj" in res["simulate_names"]
+    assert res["units"]["xj"] == "m" and res["units"]["p12"] == "Pa"
+    assert res["causality"]["prm.ga"] == "parameter"
+    r = simulate(model, sc, record_dt=sc.numerics.dt)
+    for k, name in enumerate(outs):
+        ref = np.asarray(r[{"xj": "XJ", "p12": "P12", "xs": "XS", "dxj": "DXJ"}[name]])[1:]
+        assert np.array_equal(ref, y[:, k]), (model, name)
+    assert "discard" in res["nan_input"].lower()
+    assert "discard" in res["range_input"].lower()
+    assert "error" in res["odd_step"].lower()
+    log = res["log"]
+    assert "input com = nan m is not finite" in log
+    assert "input com = 1000 m is out of range" in log and "unit mistake" in log
+    assert "is not a whole multiple of the solver step prm.dt" in log
+
+
+@pytest.mark.slow
+@needs_cc
+def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(tmp_path):
+    """A packed parameter set before initialization acts (the controller gain: a slower
+    response), and the FMU's log says why an input was refused."""
+    from servovalve.native.export import export_native_fmu
+
+    sc = default_scenario().updated(numerics={"t_end": 0.05})
+    fmu = export_native_fmu(tmp_path / "C5q.fmu", "C5q", sc)
+    _res, y0 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"])
+    _res, y1 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"], params={"prm.ga": sc.controller.ga / 4})
+    assert np.all(np.isfinite(y1)) and abs(y1[-1, 0]) < abs(y0[-1, 0])
