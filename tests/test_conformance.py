@@ -470,6 +470,61 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
     return "load flow ↔ steady law"
 
 
+def _native_outputs(model: str, sc) -> tuple[int, dict]:
+    n = int(round(sc.numerics.t_end / sc.numerics.dt))
+    ref = simulate(model, sc, record_dt=sc.numerics.dt)
+    assert ref.status["status"] == "ok", ref.status
+    return n, {sig: np.asarray(ref[sig])[1:] for sig in ("XJ", "P12")}
+
+
+def _native_refuses_the_valve(model: str) -> None:
+    from servovalve.native.export import prepare
+
+    with pytest.raises(ParameterError, match=f"model {get_model(model).name}"):
+        prepare(model, component="valve", compile_step=False)
+
+
+def cell_export_c(model: str, tmp: Path) -> str:
+    """``servovalve export --target c``: the bench step compiled from the kernel's own IR,
+    linked into a C program, gives simulate()'s XJ and P12 bit for bit at every step of a held
+    run; the valve component is refused naming the model."""
+    from servovalve.native import NO_COMPILER, find_c_compiler
+    from servovalve.native.export import bench_inputs, prepare, run_harness
+
+    if find_c_compiler() is None:
+        pytest.skip(NO_COMPILER)
+    sc = held(0.03)
+    n, ref = _native_outputs(model, sc)
+    out, _ = run_harness(prepare(model, sc), tmp / "c", *bench_inputs(sc, n))
+    assert np.all(out["status"] == 0)
+    for sig, col in (("XJ", "xj"), ("P12", "p12")):
+        assert np.array_equal(ref[sig], out[col]), sig
+    _native_refuses_the_valve(model)
+    return f"{n} C steps = simulate, bit for bit"
+
+
+def cell_export_fmu(model: str, tmp: Path) -> str:
+    """``servovalve export --target fmu``: FMPy, in an environment without servovalve, validates
+    the native FMU and steps it (communication step = dt): XJ and P12 equal simulate()'s bit for
+    bit; a non-finite input is discarded with the reason logged."""
+    from test_native import _run_fmu
+
+    from servovalve.native import NO_COMPILER, find_c_compiler
+    from servovalve.native.export import export_native_fmu
+
+    if find_c_compiler() is None:
+        pytest.skip(NO_COMPILER)
+    sc = held(0.03)
+    n, ref = _native_outputs(model, sc)
+    fmu = export_native_fmu(tmp / "native.fmu", model, sc)
+    res, y = _run_fmu(fmu, tmp, sc, 1, ["xj", "p12"])
+    assert res["problems"] == [], res["problems"]
+    for k, sig in enumerate(("XJ", "P12")):
+        assert np.array_equal(ref[sig], y[:, k]), sig
+    assert "discard" in res["nan_input"].lower() and "is not finite" in res["log"]
+    return f"{n} FMPy steps = simulate, bit for bit"
+
+
 # ---- the matrix -----------------------------------------------------------------------------
 
 
@@ -508,6 +563,8 @@ CELLS: dict[str, Cell] = {
     "lanes": Cell(cell_lanes, _never),
     "bench_fmu": Cell(cell_bench_fmu, _always),
     "valve_fmu": Cell(cell_valve_fmu, _always),
+    "export_c": Cell(cell_export_c, _always),
+    "export_fmu": Cell(cell_export_fmu, _always),
 }
 
 

@@ -57,6 +57,7 @@ def random_scenario(seed: int, t_end: float = 0.08):
     scenario tables accept."""
     rng = np.random.default_rng(seed)
     sc = default_scenario()
+    fdj = float(rng.uniform(0.0, 300.0))
     xmax = sc.jack.xj_max
     ts = np.sort(rng.uniform(0.002, t_end, 3))
     com = Profile.steps(0.0, [[float(t), float(rng.uniform(-xmax / 3, xmax / 3))] for t in ts],
@@ -69,7 +70,8 @@ def random_scenario(seed: int, t_end: float = 0.08):
                         [[t0, float(rng.uniform(4e6, 21e6))], [t0 + 0.01, 20e6]],
                         "profiles.psr", "Pa")
     return sc.updated(
-        jack={"mass": float(rng.uniform(5.0, 30.0)), "fsj": float(rng.uniform(0.0, 400.0))},
+        jack={"mass": float(rng.uniform(5.0, 30.0)), "fdj": fdj,
+              "fsj": fdj + float(rng.uniform(0.0, 300.0))},
         controller={"ga": float(sc.controller.ga * rng.uniform(0.5, 1.5))},
         ehsv={"hysteresis": float(rng.uniform(0.0, 0.03)),
               "threshold": float(rng.uniform(0.0, 0.01))},
@@ -141,6 +143,8 @@ def test_hf_newton_c_step_is_bit_identical(tmp_path):
 
 @pytest.mark.slow
 @needs_cc
+# model A's law does not bound P12: simulate flags a stalled jack's pressure, the comparison holds
+@pytest.mark.filterwarnings("ignore:model A. .P12. reaches")
 @pytest.mark.parametrize("model", MODELS)
 def test_c_step_is_bit_identical_on_random_scenarios(model, tmp_path):
     for seed in range(N_RANDOM):
@@ -168,7 +172,7 @@ def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
     # the objects hold the step and need nothing but libm
     nm = shutil.which("nm")
     if nm:
-        for o in d.glob("*.o"):
+        for o in d.glob("*_kernel.*.o"):
             und = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True).stdout
             assert set(und.split()) - {"U", "sqrt", "memset", "_GLOBAL_OFFSET_TABLE_"} == set(), o
 
@@ -191,8 +195,8 @@ def _mutated_outcome(out: str) -> None:
 @needs_cc
 def test_one_source_a_mutated_coefficient_changes_numba_and_c_alike(tmp_path):
     """A copy of the package with one coefficient of the C5q law changed (g = GP/GQ·xSS scaled
-    by 1.01, in valves/c5q.py): its numba kernel and its C export both change, and still agree
-    bit for bit."""
+    by 1.01 in ``c5q_terms``, valves/c5q.py, the law the bench step inlines): its numba kernel
+    and its C export both change, and still agree bit for bit."""
     import inspect
 
     import servovalve
@@ -202,8 +206,10 @@ def test_one_source_a_mutated_coefficient_changes_numba_and_c_alike(tmp_path):
     shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__"))
     law = dst / "valves" / "c5q.py"
     text = law.read_text()
-    assert text.count("    g = gp / gq * xss\n") == 1
-    law.write_text(text.replace("    g = gp / gq * xss\n", "    g = 1.01 * gp / gq * xss\n"))
+    head, sep, tail = text.partition("def c5q_terms(")
+    assert sep and "    g = gp / gq * xss\n" in tail
+    law.write_text(head + sep + tail.replace("    g = gp / gq * xss\n",
+                                             "    g = 1.01 * gp / gq * xss\n", 1))
     code = (textwrap.dedent(inspect.getsource(_mutated_outcome))
             + "\nimport sys\n_mutated_outcome(sys.argv[1])\n")
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "src"),

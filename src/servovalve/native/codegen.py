@@ -161,9 +161,11 @@ def _wrapper_ir(symbol: str, inner: str) -> str:
     """A C-ABI function ``symbol`` (:data:`KERNEL_ARGS`) calling numba's compiled function
     ``inner`` through numba's calling convention (status, pointer to the return value,
     exception-info pointer, then the arguments): the guard's status, or -1 if the compiled code
-    raised (an internal error: validated parameters never make it raise)."""
+    raised (an internal error: validated parameters never make it raise). It cannot unwind,
+    which keeps an unwinder's personality routine out of the ARM objects."""
     return f"""
-define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, ptr %res) {{
+define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, ptr %res)
+    nounwind {{
 entry:
   %ret = alloca i32, align 4
   %exc = alloca ptr, align 8
