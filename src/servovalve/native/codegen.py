@@ -12,13 +12,17 @@ wrapper written in IR (:func:`_wrapper_ir`):
 .. code-block:: c
 
     int32_t kernel(const double *prm, double *state, double com, double fr, double psr,
-                   double *residual);
+                   int64_t n, double *info);
 
-``prm`` is the packed parameter vector (:data:`~servovalve.bench.layout.PARAMS` order), ``state``
-the run state (:data:`~servovalve.bench.layout.STATES` order, advanced in place when the step is
-healthy), the return value the guard's status code (0 ok). Pointers instead of arrays keep numba's
-runtime (reference counting, exceptions) out of the code: the module's only external symbols are
-libm's ``sqrt`` and LLVM intrinsics, and it links into a plain C program.
+It advances ``state`` (:data:`~servovalve.bench.layout.STATES` order) by ``n`` solver steps with
+the inputs held, reading the packed parameters ``prm`` (:data:`~servovalve.bench.layout.PARAMS`
+order), and stops at the first step the divergence guard refuses (the state is then the one
+before that step). It returns the guard's status code (0 ok) and writes ``info[0]`` = steps done,
+``info[1]`` = worst residual [Pa] and ``info[2]`` = unconverged steps of an iterated scheme (0
+for a closed-form step), as :func:`~servovalve.bench.kernel.run_chunk` accounts them. Pointers
+instead of arrays keep numba's runtime (reference counting, exceptions) out of the code: the
+module's only external symbols are libm's ``sqrt`` and LLVM intrinsics, and it links into a plain
+C program.
 
 :func:`kernel_ir` returns that module's LLVM IR with the kernel renamed and everything but it and
 what it calls removed; :func:`emit_object` compiles IR to an object file for a target triple.
@@ -51,7 +55,8 @@ KERNEL_ARGS = (("prm", "const double *", "packed parameters (layout.PARAMS order
                ("com", "double", "position command at the end of the step [m]"),
                ("fr", "double", "external load at the end of the step [N]"),
                ("psr", "double", "supply minus return pressure at the end of the step [Pa]"),
-               ("residual", "double *", "the step's residual [Pa] (iterated schemes; 0 else)"))
+               ("n", "int64_t", "solver steps to take with these inputs"),
+               ("info", "double *", "out: steps done, worst residual [Pa], unconverged steps"))
 
 _PTUPLE = None
 
@@ -73,22 +78,39 @@ def step_function(kind: int):
     """The Python function of one bench step of kernel code ``kind`` (to compile as a cfunc)."""
     from ..bench import kernel as K
     from ..bench import layout as LY
+    from ..formulations import dispatch as F
 
     pt = ptuple()
     plays = 1  # the general step: threshold, hysteresis and 2nd-order speed stop included
     ok = K.STATUS_OK
     step_, health = K._step, K._health
     load, store = LY.load_state, LY.store_state
+    maxit, tolerance = F.maxit, F.tolerance
 
-    def step(p, st, com, fr, psr, res_out):
+    def step(p, st, com, fr, psr, n, info):
         c = pt(p)
         s = load(st)
-        xj0 = s.xj
-        s2, res = step_(kind, c, com, fr, psr, s, plays)
-        h = health(c, s2, s2.xj - xj0)
-        res_out[0] = res
-        if h == ok:
-            store(st, s2)
+        h = ok
+        # counted in doubles: a 64-bit integer's conversion is a runtime-library call on armv7
+        done = 0.0
+        bad = 0.0
+        worst = 0.0
+        for _k in range(n):
+            xj0 = s.xj
+            s2, res = step_(kind, c, com, fr, psr, s, plays)
+            if maxit(kind) > 1:  # as run_chunk: only iterated schemes account a residual
+                if res > tolerance(kind, c, psr):
+                    bad += 1.0
+                worst = res if res > worst else worst
+            h = health(c, s2, s2.xj - xj0)
+            if h != ok:
+                break
+            s = s2
+            done += 1.0
+        store(st, s)
+        info[0] = done
+        info[1] = worst
+        info[2] = bad
         return h
 
     return step
@@ -98,7 +120,7 @@ def _signature():
     from numba import types
 
     f8p = types.CPointer(types.float64)
-    return types.int32(f8p, f8p, types.float64, types.float64, types.float64, f8p)
+    return types.int32(f8p, f8p, types.float64, types.float64, types.float64, types.int64, f8p)
 
 
 _DEF = re.compile(r'^define [^@]*@("[^"]+"|[\w.$]+)\(', re.M)
@@ -164,14 +186,15 @@ def _wrapper_ir(symbol: str, inner: str) -> str:
     raised (an internal error: validated parameters never make it raise). It cannot unwind,
     which keeps an unwinder's personality routine out of the ARM objects."""
     return f"""
-define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, ptr %res)
+define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, i64 %n,
+                     ptr %info)
     nounwind {{
 entry:
   %ret = alloca i32, align 4
   %exc = alloca ptr, align 8
   store i32 0, ptr %ret, align 4
   %st = call i32 @{inner}(ptr %ret, ptr %exc, ptr %prm, ptr %state, double %com, double %fr,
-                          double %psr, ptr %res)
+                          double %psr, i64 %n, ptr %info)
   %ok = icmp eq i32 %st, 0
   br i1 %ok, label %done, label %fail
 done:
@@ -219,7 +242,12 @@ def _cache_file(kind: int) -> Path | None:
         d.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
-    return d / f"kernel{int(kind)}.ll"
+    # the code in memory names the file too: a process that imported this module before an
+    # edit on disk (whose stamp it then reads) never serves or stores IR of another signature
+    code = step_function.__code__
+    live = hashlib.sha256(repr((code.co_code, code.co_consts, _wrapper_ir("k", "i"),
+                                _signature())).encode()).hexdigest()[:12]
+    return d / f"kernel{int(kind)}-{live}.ll"
 
 
 def kernel_ir(kind: int, symbol: str) -> str:

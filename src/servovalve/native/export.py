@@ -250,7 +250,11 @@ def header_text(ex: NativeExport) -> str:
     a("typedef struct {")
     for v in ex.outputs:
         a(f"    double {v.name}; /* [{v.unit}] {_comment(v.description)} */")
-    a("    double residual; /* [Pa] residual of the step's implicit solve (0: closed form) */")
+    a("    double residual; /* [Pa] worst residual of the call's iterated solves (0: closed "
+      "form) */")
+    a("    long unconverged; /* steps of the call whose iteration stopped at the cap unconverged "
+      "*/")
+    a("    long steps; /* solver steps the call did (fewer than asked: the guard stopped it) */")
     a(f"}} {i}_outputs;")
     a("")
     a("/* The scenario's parameter values. */")
@@ -264,6 +268,13 @@ def header_text(ex: NativeExport) -> str:
       "or the")
     a(" * guard's code (then *s is unchanged); fills *out (may be NULL) either way. */")
     a(f"int {i}_step({i}_state *s, const {i}_params *p, double com, double fr, double psr,")
+    a(f"    {i}_outputs *out);")
+    a("/* Advance by n solver steps with the inputs held (zero-order hold, e.g. one tick of a "
+      "1 kHz loop).")
+    a(" * Stops at the first step the guard refuses: *s is then the state before it and "
+      "out->steps says")
+    a(" * how many were done. Returns SV_OK or the guard's code. */")
+    a(f"int {i}_run({i}_state *s, const {i}_params *p, double com, double fr, double psr, long n,")
     a(f"    {i}_outputs *out);")
     a("")
     a("/* The compiled step itself (the object file): parameters and state as arrays "
@@ -308,18 +319,26 @@ def source_text(ex: NativeExport) -> str:
         a(f"    s->{n} = {_c_double(x)}; /* {x!r} */")
     a("}")
     a("")
-    a(f"int {i}_step({i}_state *s, const {i}_params *p, double com, double fr, double psr,")
+    a(f"int {i}_run({i}_state *s, const {i}_params *p, double com, double fr, double psr, long n,")
     a(f"    {i}_outputs *out)")
     a("{")
-    a("    double residual = 0.0;")
+    a("    double info[3] = {0.0, 0.0, 0.0};")
     a(f"    int32_t status = {i}_kernel((const double *)p, (double *)s, com, fr, psr, "
-      "&residual);")
+      "(int64_t)n, info);")
     a("    if (out) {")
     for v in ex.outputs:
         a(f"        out->{v.name} = s->{v.name};")
-    a("        out->residual = residual;")
+    a("        out->steps = (long)info[0];")
+    a("        out->residual = info[1];")
+    a("        out->unconverged = (long)info[2];")
     a("    }")
     a("    return status < 0 ? SV_INTERNAL : (int)status;")
+    a("}")
+    a("")
+    a(f"int {i}_step({i}_state *s, const {i}_params *p, double com, double fr, double psr,")
+    a(f"    {i}_outputs *out)")
+    a("{")
+    a(f"    return {i}_run(s, p, com, fr, psr, 1, out);")
     a("}")
     return "\n".join(L) + "\n"
 
@@ -542,7 +561,9 @@ def harness_text(ex: NativeExport) -> str:
     """A C program that steps the export through given inputs (for agreement and speed
     measurements): ``harness IN OUT [REPEATS]`` reads n, then n triples (com, fr, psr) as
     doubles from IN, writes per step the status and the outputs as doubles to OUT, and prints
-    the wall time [s] of the best of REPEATS passes over the inputs (from the state at rest)."""
+    the wall time [s] of the best of REPEATS passes over the inputs (from the state at rest), one
+    ``step`` call per solver step, then that of the best of REPEATS single ``run`` calls of n
+    steps with the last input triple held (a step response)."""
     i = ex.ident
     names = [v.name for v in ex.outputs]
     stores = " ".join(f"o[{k}] = y.{n};" for k, n in enumerate(names))
@@ -558,7 +579,7 @@ int main(int argc, char **argv)
     FILE *f;
     long n, k;
     int r, repeats = argc > 3 ? atoi(argv[3]) : 1, status = SV_OK;
-    double *u, *res, best = 1e300;
+    double *u, *res, best = 1e300, best_run = 1e300;
     {i}_params p;
     {i}_state s;
     {i}_outputs y;
@@ -583,6 +604,16 @@ int main(int argc, char **argv)
         w = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
         best = w < best ? w : best;
     }}
+    for (r = 0; r < repeats; ++r) {{
+        struct timespec t0, t1;
+        double w;
+        {i}_init(&s);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        {i}_run(&s, &p, u[3 * n - 3], u[3 * n - 2], u[3 * n - 1], n, &y);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        w = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
+        best_run = w < best_run ? w : best_run;
+    }}
     {i}_init(&s);
     status = SV_OK;
     for (k = 0; k < n; ++k) {{
@@ -596,7 +627,7 @@ int main(int argc, char **argv)
             != {no} * (size_t)n)
         return 2;
     fclose(f);
-    printf("%.9e\\n", best);
+    printf("%.9e %.9e\\n", best, best_run);
     free(u);
     free(res);
     return 0;
@@ -605,10 +636,11 @@ int main(int argc, char **argv)
 
 
 def run_harness(ex: NativeExport, folder: Path, com, fr, psr, repeats: int = 1,
-                cc: list[str] | None = None) -> tuple[dict[str, Any], float]:
+                cc: list[str] | None = None) -> tuple[dict[str, Any], dict[str, float]]:
     """Build the export in ``folder`` (if not there), step it through the inputs with
-    :func:`harness_text` and return ({output name: array, "status": array}, best wall time of
-    ``repeats`` passes [s])."""
+    :func:`harness_text` and return ({output name: array, "status": array}, {"step": best wall
+    time of ``repeats`` passes of one step call per solver step [s], "run": best of one run
+    call over as many steps, inputs held [s]})."""
     import numpy as np
 
     from . import NO_COMPILER, find_c_compiler
@@ -635,11 +667,12 @@ def run_harness(ex: NativeExport, folder: Path, com, fr, psr, repeats: int = 1,
         fh.write(np.int64(len(u)).tobytes())
         fh.write(u.tobytes())
     r = subprocess.run([str(exe), str(fin), str(fout), str(repeats)], capture_output=True,
-                       text=True)
+                       text=True, timeout=600 + 60 * repeats)
     if r.returncode:
         raise RuntimeError(f"harness failed ({r.returncode}): {r.stderr}")
     names = [v.name for v in ex.outputs]
     res = np.fromfile(fout, dtype=np.float64).reshape(len(u), len(names) + 1)
     out = {n: res[:, k] for k, n in enumerate(names)}
     out["status"] = res[:, -1]
-    return out, float(r.stdout.split()[0])
+    w = r.stdout.split()
+    return out, {"step": float(w[0]), "run": float(w[1])}

@@ -138,6 +138,7 @@ def model_description(ex, guid: str) -> str:
  <LogCategories>
   <Category name="logStatusError" description="errors: bad inputs, parameters, failed steps"/>
   <Category name="logStatusDiscard" description="refused inputs"/>
+  <Category name="logStatusWarning" description="unconverged steps of an iterated scheme"/>
  </LogCategories>
  <DefaultExperiment startTime="0.0" stopTime="{_num(ex.scenario.numerics.t_end)}"
   stepSize="{_num(step)}"/>
