@@ -32,11 +32,15 @@ from .options import (
 @click.option("--target", type=click.Choice(["c", "fmu"]), required=True,
               help="c: a folder with the C99 API, the step's LLVM IR and object code (host, "
                    "aarch64, armv7) and a README; fmu: a native FMI 2.0 co-simulation FMU.")
+@click.option("--cpu", type=click.Choice(["generic", "host"]), default="generic",
+              show_default=True,
+              help="CPU of the host's object code: generic (runs on any CPU of the platform) or "
+                   "host (tuned to this machine's CPU, as numba compiles; the same results).")
 @click.option("--out", "out", required=True, metavar="DIR|FILE.fmu",
               type=click.Path(path_type=Path), help="Folder (--target c) or FMU file to write.")
 @cli_errors
 def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, gains, target,
-               out):
+               cpu, out):
     """Export the bench step of a model as native code generated from the numba kernel's own
     source: a C99 API around its compiled object code (--target c), or a native FMI 2.0
     co-simulation FMU that needs no Python (--target fmu). One call of the C step is one solver
@@ -51,13 +55,14 @@ def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, ga
     if target == "fmu":
         if out.suffix.lower() != ".fmu":
             raise click.BadParameter("an FMU file name must end in .fmu", param_hint="--out")
-        path = export_native_fmu(out, name, sc, scheme=scheme, gains=gains, component=component)
+        path = export_native_fmu(out, name, sc, scheme=scheme, gains=gains, component=component,
+                                 cpu=cpu)
         click.echo(f"wrote {path} (native FMU, model {name}, solver step numerics.dt = "
                    f"{sc.numerics.dt:g} s)")
         return
     if out.suffix.lower() == ".fmu":
         raise click.BadParameter("--target c writes a folder", param_hint="--out")
-    files = export_c(out, name, sc, scheme=scheme, gains=gains, component=component)
+    files = export_c(out, name, sc, scheme=scheme, gains=gains, component=component, cpu=cpu)
     click.echo(f"wrote {len(files)} files to {out} (model {name}; build and call: "
                f"{out / 'README.md'})")
     if find_c_compiler() is None:

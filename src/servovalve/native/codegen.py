@@ -223,7 +223,24 @@ def _compile_ir(kind: int, symbol: str) -> str:
     def linkage(m: re.Match) -> str:
         return m.group(0) if f"@{symbol}(" in m.group(0) else "define internal " + m.group(2)
 
-    return re.sub(r"^define (linkonce_odr |internal |private )?(.*)$", linkage, text, flags=re.M)
+    text = re.sub(r"^define (linkonce_odr |internal |private )?(.*)$", linkage, text, flags=re.M)
+    return _inline(text)
+
+
+def _inline(text: str) -> str:
+    """The module after LLVM's -O3 module pipeline (generic CPU): numba's function is inlined
+    into the wrapper, one function is left. Without fast-math flags in the IR no pass may
+    reorder or contract a floating-point operation, so the bits stay."""
+    import llvmlite.binding as llvm
+
+    llvm.initialize_all_targets()
+    llvm.initialize_all_asmprinters()
+    tm = llvm.Target.from_default_triple().create_target_machine(opt=3)
+    mod = llvm.parse_assembly(text)
+    mod.verify()
+    pb = llvm.create_pass_builder(tm, llvm.create_pipeline_tuning_options(speed_level=3))
+    pb.getModulePassManager().run(mod, pb)
+    return str(mod)
 
 
 def _in_package(kind: int) -> bool:
@@ -274,15 +291,26 @@ def ir_digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def emit_object(ir_text: str, triple: str, pic: bool = True) -> bytes:
-    """Compile LLVM IR ``ir_text`` to an ELF object for ``triple`` (llvmlite's LLVM, -O3, the
-    target's generic CPU, no fast-math: IEEE operations in the IR's order)."""
+def emit_object(ir_text: str, triple: str, pic: bool = True, cpu: str = "generic") -> bytes:
+    """Compile LLVM IR ``ir_text`` to an ELF object for ``triple`` (llvmlite's LLVM, -O3, no
+    fast-math: IEEE operations in the IR's order, so every CPU gives the same bits).
+
+    ``cpu``: "generic" (the target's baseline: runs on every CPU of the triple) or "host" (this
+    machine's CPU and its features, as numba compiles; for the host triple only)."""
     import llvmlite.binding as llvm
 
     llvm.initialize_all_targets()
     llvm.initialize_all_asmprinters()
     target = llvm.Target.from_triple(triple)
-    tm = target.create_target_machine(cpu="", features="", opt=3,
+    if cpu == "host":
+        if triple != llvm.get_process_triple():
+            raise ValueError(f"cpu = 'host' applies to the host triple only, not {triple}")
+        name, features = llvm.get_host_cpu_name(), llvm.get_host_cpu_features().flatten()
+    elif cpu == "generic":
+        name, features = "", ""
+    else:
+        raise ValueError(f"cpu = {cpu!r}: choose 'generic' or 'host'")
+    tm = target.create_target_machine(cpu=name, features=features, opt=3,
                                       reloc="pic" if pic else "static", codemodel="default")
     text = re.sub(r'^target triple = ".*"$', f'target triple = "{triple}"', ir_text, flags=re.M)
     text = re.sub(r'^target datalayout = ".*"$', f'target datalayout = "{tm.target_data}"',
