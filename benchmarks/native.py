@@ -60,7 +60,14 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="servovalve_native_bench_") as tmp:
         for m in models:
-            schemes = ["default"] + (["newton"] if m.upper() == "HF" else [])
+            # every scheme a model has beyond its default (HF: Newton)
+            from servovalve.bench.run import scheme_kind, scheme_names
+            from servovalve.valves.registry import get_model
+
+            model = get_model(m)
+            default = scheme_kind(model, "default")
+            schemes = ["default"] + [s for s in scheme_names(model)[1:]
+                                     if scheme_kind(model, s) != default]
             for s in schemes:
                 rows.append(measure(m, s, a.repeats, Path(tmp)))
     print("| model | scheme | max iterations | numba kernel | C step | C run | C step, host "

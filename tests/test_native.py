@@ -370,3 +370,19 @@ def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(t
     _res, y0 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"])
     _res, y1 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"], params={"prm.ga": sc.controller.ga / 4})
     assert np.all(np.isfinite(y1)) and abs(y1[-1, 0]) < abs(y0[-1, 0])
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_native_benchmark_prints_both_rates(tmp_path):
+    """benchmarks/native.py: one row per model with the numba and C rates, bit-identical."""
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "native.py"), "--models",
+                        "C5q", "--repeats", "1", "--json", str(tmp_path / "n.json")],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert "| C5q | default | 1 |" in r.stdout
+    rows = json.loads((tmp_path / "n.json").read_text())["rows"]
+    assert [row["model"] for row in rows] == ["C5q"] and rows[0]["bit_identical"]
+    for k in ("numba_steps_s", "c_step_steps_s", "c_run_steps_s", "c_run_host_steps_s"):
+        assert rows[0][k] > 0
