@@ -117,6 +117,48 @@ def test_export_says_how_to_get_a_compiler(monkeypatch):
     assert "pip install ziglang" in NO_COMPILER
 
 
+def test_the_fmu_target_without_a_compiler_says_how_to_get_one(monkeypatch, tmp_path):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setitem(sys.modules, "ziglang", None)
+    r = CliRunner().invoke(main, ["export", "--target", "fmu", "--out", str(tmp_path / "a.fmu")])
+    assert r.exit_code != 0 and "pip install ziglang" in r.output
+    assert not (tmp_path / "a.fmu").exists()
+
+
+def test_the_module_keeps_only_what_the_kernel_reaches():
+    """The IR surgery: numba's Python-facing wrapper and its globals go, the kernel and what it
+    calls stay (a synthetic module; quoted and plain symbol names)."""
+    from servovalve.native.codegen import _prune
+
+    ir = textwrap.dedent('''\
+        target triple = "x86_64-unknown-linux-gnu"
+        @env = common global ptr null
+        @".const.msg" = internal constant [2 x i8] c"x\\00"
+        declare ptr @PyUnicode_FromString(ptr)
+        declare double @sqrt(double)
+        define internal double @inner(double %x) {
+          %r = call double @sqrt(double %x)
+          ret double %r
+        }
+        define i32 @py_wrapper(ptr %a) {
+          %s = call ptr @PyUnicode_FromString(ptr @".const.msg")
+          %e = load ptr, ptr @env
+          ret i32 0
+        }
+        define double @kernel(double %x) {
+          %r = call double @inner(double %x)
+          ret double %r
+        }
+        attributes #0 = { nounwind }
+        ''')
+    out = _prune(ir, "kernel")
+    assert "@kernel(" in out and "@inner(" in out and "@sqrt(" in out
+    for gone in ("py_wrapper", "PyUnicode_FromString", "@env", ".const.msg"):
+        assert gone not in out
+    assert 'target triple = "x86_64-unknown-linux-gnu"' in out and "attributes #0" in out
+
+
 def test_the_fmu_target_needs_an_fmu_name(tmp_path):
     r = CliRunner().invoke(main, ["export", "--target", "fmu", "--out", str(tmp_path / "x")])
     assert r.exit_code != 0 and ".fmu" in r.output
@@ -370,6 +412,19 @@ def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(t
     _res, y0 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"])
     _res, y1 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"], params={"prm.ga": sc.controller.ga / 4})
     assert np.all(np.isfinite(y1)) and abs(y1[-1, 0]) < abs(y0[-1, 0])
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_export_takes_the_scenario_and_set_values(tmp_path):
+    """--set reaches the packed values: jack.mass = 20 kg gives m_dt = 20 kg / dt, written
+    exactly (a hexadecimal literal)."""
+    r = CliRunner().invoke(main, ["export", "--model", "C5", "--set", "jack.mass=20 kg",
+                                  "--target", "c", "--out", str(tmp_path / "c5")])
+    assert r.exit_code == 0, r.output
+    c = (tmp_path / "c5" / "sv_c5.c").read_text()
+    dt = default_scenario().numerics.dt
+    assert f"p->m_dt = {(20.0 / dt).hex()}; /* {20.0 / dt!r} */" in c
 
 
 @pytest.mark.slow

@@ -539,11 +539,14 @@ def export_native_fmu(path: str | Path, model: str = "C5q", scenario: Any = None
                       component: str = "bench", cpu: str = "generic") -> Path:
     """Write a native FMI 2.0 co-simulation FMU of the bench of ``model`` (see
     :mod:`.fmu`)."""
+    from . import NO_COMPILER, find_c_compiler
     from .fmu import build_fmu
 
     out = Path(path)
     if out.suffix.lower() != ".fmu":
         raise ParameterError(f"{str(out)!r}: an FMU file name must end in .fmu")
+    if find_c_compiler() is None:  # before anything is compiled: the FMU's binary needs one
+        raise ParameterError(f"native FMU: {NO_COMPILER}")
     ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component, cpu=cpu)
     return build_fmu(ex, out)
 
