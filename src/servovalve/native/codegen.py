@@ -251,7 +251,7 @@ def _in_package(kind: int) -> bool:
 
 
 def _cache_file(kind: int) -> Path | None:
-    from .._jit import cache_root, source_stamp
+    from .._jit import _prune, cache_root, source_stamp
 
     stamp = source_stamp(__name__)
     d = cache_root() / "native" / stamp
@@ -259,6 +259,7 @@ def _cache_file(kind: int) -> Path | None:
         d.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
+    _prune(d.parent, d)  # old stamps go as the kernels' do (the recent ones stay)
     # the code in memory names the file too: a process that imported this module before an
     # edit on disk (whose stamp it then reads) never serves or stores IR of another signature
     code = step_function.__code__
