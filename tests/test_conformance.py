@@ -600,4 +600,4 @@ def test_cell(model, feature, tmp_path, record_property):
 def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
-    assert len(CELLS) == 11
+    assert len(CELLS) == 13  # with the native exports (C, FMU)
