@@ -415,6 +415,41 @@ def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(t
 
 
 @pytest.mark.slow
+def test_the_c_export_builds_with_clang_for_the_host_and_cross(tmp_path):
+    """zig's clang (``pip install ziglang``, the export's fallback compiler) builds the C API as
+    C99 with every warning an error for the host (same output as the gcc build: the object does
+    the arithmetic) and links the aarch64 and armv7 objects for their targets; it compiles the IR
+    for aarch64 too."""
+    pytest.importorskip("ziglang")
+    zig = [sys.executable, "-m", "ziglang", "cc"]
+    ex = prepare("HF")
+    write_c(ex, tmp_path)
+    i = ex.ident
+    base = ["-std=c99", "-Wall", "-Werror", "-pedantic", "-O2", f"{i}_example.c", f"{i}.c"]
+
+    def cc(*args, compiler=zig):
+        r = subprocess.run([*compiler, *args], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=600)
+        assert r.returncode == 0, r.stderr
+
+    cc(*base, f"{i}_kernel.x86_64-linux.o", "-lm", "-o", "ex_clang")
+    if CC is not None:
+        cc(*base, f"{i}_kernel.x86_64-linux.o", "-lm", "-o", "ex_gcc", compiler=CC)
+        a, b = (subprocess.run([str(tmp_path / e)], capture_output=True, text=True, check=True)
+                .stdout for e in ("ex_clang", "ex_gcc"))
+        assert a == b and len(a.splitlines()) == 20
+    cc("-target", "aarch64-linux-gnu", *base, f"{i}_kernel.aarch64-linux.o", "-lm", "-o",
+       "ex_aarch64")
+    cc("-target", "arm-linux-gnueabihf", "-mcpu=cortex_a7", *base,
+       f"{i}_kernel.armv7-linux-gnueabihf.o", "-lm", "-o", "ex_armv7")
+    cc("-target", "aarch64-linux-gnu", "-O2", "-Wno-override-module", "-c", f"{i}_kernel.ll",
+       "-o", "from_ir.o")
+    for exe, magic in (("ex_aarch64", b"\xb7\x00"), ("ex_armv7", b"\x28\x00")):
+        head = (tmp_path / exe).read_bytes()[:20]
+        assert head[:4] == b"\x7fELF" and head[18:20] == magic, exe  # e_machine
+
+
+@pytest.mark.slow
 @needs_cc
 def test_the_export_takes_the_scenario_and_set_values(tmp_path):
     """--set reaches the packed values: jack.mass = 20 kg gives m_dt = 20 kg / dt, written
