@@ -451,6 +451,28 @@ def test_the_c_export_builds_with_clang_for_the_host_and_cross(tmp_path):
 
 @pytest.mark.slow
 @needs_cc
+def test_the_native_fmu_is_cross_built_for_windows_and_macos(tmp_path):
+    """With zig's compiler there, the FMU also holds win64 and darwin64 binaries (built from the
+    same IR, emitted for their triples; not run here), and the CLI names the platforms."""
+    import zipfile
+
+    pytest.importorskip("ziglang")
+    r = CliRunner().invoke(main, ["export", "--model", "SQ", "--target", "fmu", "--out",
+                                  str(tmp_path / "sq.fmu")])
+    assert r.exit_code == 0, r.output
+    assert "binaries for darwin64, linux64, win64" in r.output
+    with zipfile.ZipFile(tmp_path / "sq.fmu") as z:
+        dll = z.read("binaries/win64/sv_sq.dll")
+        dylib = z.read("binaries/darwin64/sv_sq.dylib")
+        so = z.read("binaries/linux64/sv_sq.so")
+        names = z.namelist()
+    assert dll[:2] == b"MZ" and dylib[:4] == b"\xcf\xfa\xed\xfe" and so[:4] == b"\x7fELF"
+    assert "sources/sv_sq_kernel.x86_64-win64.o" in names and "sources/sv_sq_fmu.c" in names
+    assert b"fmi2DoStep" in dll and b"fmi2DoStep" in dylib  # the FMI functions are exported
+
+
+@pytest.mark.slow
+@needs_cc
 def test_the_export_takes_the_scenario_and_set_values(tmp_path):
     """--set reaches the packed values: jack.mass = 20 kg gives m_dt = 20 kg / dt, written
     exactly (a hexadecimal literal)."""

@@ -57,8 +57,16 @@ def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, ga
             raise click.BadParameter("an FMU file name must end in .fmu", param_hint="--out")
         path = export_native_fmu(out, name, sc, scheme=scheme, gains=gains, component=component,
                                  cpu=cpu)
-        click.echo(f"wrote {path} (native FMU, model {name}, solver step numerics.dt = "
-                   f"{sc.numerics.dt:g} s)")
+        import zipfile
+
+        with zipfile.ZipFile(path) as z:
+            plats = sorted({n.split("/")[1] for n in z.namelist()
+                            if n.startswith("binaries/") and n.count("/") == 2})
+        click.echo(f"wrote {path} (native FMU, model {name}, binaries for {', '.join(plats)}; "
+                   f"solver step numerics.dt = {sc.numerics.dt:g} s)")
+        if len(plats) == 1:
+            click.echo("note: `pip install ziglang` cross-builds win64 and darwin64 binaries too",
+                       err=True)
         return
     if out.suffix.lower() == ".fmu":
         raise click.BadParameter("--target c writes a folder", param_hint="--out")

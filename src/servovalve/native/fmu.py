@@ -189,15 +189,46 @@ def fmu_source(ex, guid: str) -> str:
     return Template((_HERE / "fmu_wrapper.c.in").read_text()).substitute(values)
 
 
-def build_fmu(ex, out: Path, cc: list[str] | None = None) -> Path:
-    """Compile and zip the native FMU of export ``ex`` into ``out`` (atomically)."""
+#: FMI platforms the FMU is cross-built for when zig's C compiler is there (``pip install
+#: ziglang``): platform -> (LLVM triple of the step's object, zig target, library suffix)
+CROSS_PLATFORMS = {"linux64": ("x86_64-unknown-linux-gnu", "x86_64-linux-gnu", ".so"),
+                   "win64": ("x86_64-pc-windows-gnu", "x86_64-windows-gnu", ".dll"),
+                   "darwin64": ("x86_64-apple-darwin", "x86_64-macos", ".dylib")}
+
+
+def _zig_cc() -> list[str] | None:
+    import importlib.util
+    import sys
+
+    if importlib.util.find_spec("ziglang") is None:
+        return None
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
+def _link(cmd: list[str]) -> None:
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if r.returncode:
+        raise ParameterError(f"native FMU: the C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+
+
+def build_fmu(ex, out: Path, cc: list[str] | None = None, cross: bool | None = None) -> Path:
+    """Compile and zip the native FMU of export ``ex`` into ``out`` (atomically).
+
+    The binary for this machine's platform is linked by its C compiler; with ``cross`` (default:
+    when zig's compiler is installed) the other platforms of :data:`CROSS_PLATFORMS` are
+    cross-built by zig too, their objects emitted from the same IR (built, not run, here)."""
     from ..io import atomic_path
     from . import NO_COMPILER, find_c_compiler
+    from .codegen import emit_object
     from .export import _tag, host_triple, write_c
 
     cc = cc or find_c_compiler()
     if cc is None:
         raise ParameterError(NO_COMPILER)
+    zig = _zig_cc() if cross in (None, True) else None
+    if cross and zig is None:
+        raise ParameterError("native FMU: cross-building needs zig's C compiler: "
+                             "pip install ziglang")
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "servovalve:" + ex.ident + ":" + ex.ir
                                 + repr(sorted(ex.params.items())))) + "}"
     i = ex.ident
@@ -210,20 +241,29 @@ def build_fmu(ex, out: Path, cc: list[str] | None = None) -> Path:
         for h in sorted(_HEADERS.glob("fmi2*.h")):
             (src / h.name).write_bytes(h.read_bytes())
         (src / "FMI_HEADERS.md").write_bytes((_HEADERS / "README.md").read_bytes())
-        lib = Path(tmp) / f"{i}{ext}"
+        c_files = [str(src / f"{i}_fmu.c"), str(src / f"{i}.c")]
+        libs = {plat: Path(tmp) / f"{i}{ext}"}
         obj = src / f"{i}_kernel.{_tag(host_triple())}.o"
-        cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared",
-               "-fvisibility=default", str(src / f"{i}_fmu.c"), str(src / f"{i}.c"), str(obj),
-               "-I", str(src), "-lm", "-o", str(lib)]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode:
-            raise ParameterError(f"native FMU: the C compile failed ({' '.join(cmd)}):\n"
-                                 f"{r.stderr}")
+        _link([*cc, "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared",
+               "-fvisibility=default", *c_files, str(obj), "-I", str(src), "-lm", "-o",
+               str(libs[plat])])
+        for other, (triple, target, suffix) in CROSS_PLATFORMS.items():
+            if zig is None or other == plat:
+                continue
+            o = src / f"{i}_kernel.{triple.split('-')[0]}-{other}.o"
+            if not o.exists():
+                o.write_bytes(emit_object(ex.ir, triple))
+            libs[other] = Path(tmp) / other / f"{i}{suffix}"
+            libs[other].parent.mkdir()
+            _link([*zig, "-target", target, "-std=c99", "-Wall", "-Werror", "-O2", "-shared",
+                   *c_files, str(o), "-I", str(src)] + (["-lm"] if other != "win64" else [])
+                  + ["-o", str(libs[other])])
         out.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(out) as part:
             with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", model_description(ex, guid))
-                z.write(lib, f"binaries/{plat}/{i}{ext}")
+                for p_, lib in libs.items():
+                    z.write(lib, f"binaries/{p_}/{lib.name}")
                 for f in sorted(src.iterdir()):
                     if f.is_file():
                         z.write(f, f"sources/{f.name}")
