@@ -225,7 +225,7 @@ def header_text(ex: NativeExport) -> str:
     a("#define SV_INTERNAL (-1) /* the compiled step reported an internal error */")
     a("#endif")
     a("")
-    a(f"/* Number of solver steps of length dt per call of {i}_step: 1. */")
+    a(f"/* The solver step: one {i}_step call advances the state by it. */")
     a(f"#define {up}_DT {_c_double(ex.params['dt'])} /* solver step [s] = {ex.params['dt']!r} */")
     a(f"#define {up}_MAXIT {ex.maxit} /* most iterations of the implicit solve in one step "
       "(1: closed form, no iteration) */")
@@ -252,7 +252,8 @@ def header_text(ex: NativeExport) -> str:
     a("/* Outputs of a step (the values at the end of the step). */")
     a("typedef struct {")
     for v in ex.outputs:
-        a(f"    double {v.name}; /* [{v.unit}] {_comment(v.description)} */")
+        text = re.sub(r"\s*\[[^\]]*\](, range .*)?$", "", v.description)  # the unit once
+        a(f"    double {v.name}; /* [{v.unit}] {_comment(text)} */")
     a("    double residual; /* [Pa] worst residual of the call's iterated solves (0: closed "
       "form) */")
     a("    long unconverged; /* steps of the call whose iteration stopped at the cap unconverged "
