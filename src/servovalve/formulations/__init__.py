@@ -69,7 +69,7 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           (``point`` = ``zero_flow_force``'s
                                                           value); raises ParameterError where the
                                                           law has no small-signal model
-``partials(model, valve, xs, qj, psr)`` (optional)       (∂P12/∂xS [Pa/m], ∂P12/∂QJ [Pa·s/m³],
+``partials(model, valve, xs, qj, psr)`` (optional)        (∂P12/∂xS [Pa/m], ∂P12/∂QJ [Pa·s/m³],
                                                           ∂P12/∂PSR [-]) of a law P12 = f(xS, QJ,
                                                           PSR); the pressure formulation's
                                                           linearisation reads the model's own, so
@@ -267,7 +267,7 @@ def _validate(f: Formulation) -> None:
 
 def register(formulation: Formulation) -> Formulation:
     """Add a formulation at run time (a module anywhere on the path; its models then go in with
-    :func:`servovalve.valves.registry.register`).
+    ``servovalve.valves.registry.register``).
 
     The module is imported and checked for every hook of the protocol; its kernel codes must be
     new. The bench kernels look the code up when they are compiled, so a registered formulation

@@ -169,8 +169,8 @@ def run_study(study: Study, out: str | Path, *, resume: bool = False, workers: i
     ----------
     study : Study
     out : path
-        Output directory (see :mod:`servovalve.study.store` for its layout). It is locked
-        (:mod:`servovalve.study.lock`) while the study runs: a second process refuses, naming
+        Output directory (see ``servovalve.study.store`` for its layout). It is locked
+        (``servovalve.study.lock``) while the study runs: a second process refuses, naming
         the first.
     resume : bool
         Continue a study started in ``out``: chunks whose parts match their checksums are kept,

@@ -1,0 +1,247 @@
+"""Sphinx configuration of the servovalve documentation site.
+
+Build (warnings are errors; see docs/development.md, "Documentation site")::
+
+    python -m sphinx -W --keep-going -n -b html docs docs/_build/html
+
+The Markdown pages in this folder are the same files the forge shows; MyST reads them as they
+are. The API reference is generated from the numpydoc docstrings, and the gallery
+(``examples/gallery``) runs at build time.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# the tree being documented, also when it is not installed (a fresh clone)
+sys.path.insert(0, str(ROOT / "src"))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import servovalve  # noqa: E402
+
+project = "servovalve"
+author = "servovalve developers"
+copyright = "servovalve developers, MIT licence"  # noqa: A001
+release = version = servovalve.__version__
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "numpydoc",
+    "sphinx.ext.mathjax",
+    "sphinx_gallery.gen_gallery",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+root_doc = "index"
+exclude_patterns = ["_build", "gallery/*.ipynb", "gallery/*.py", "gallery/*.zip",
+                    "gallery/*.md5", "gallery/*.json", "gallery/*.pickle"]
+
+# ---- MyST: the forge's Markdown, with GitHub-style heading anchors so that the pages' links
+# (``theory.md#8-the-default-scenario``) resolve here as they do on the forge
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 6
+
+# ---- cross-references: every reference to a servovalve object must resolve (nitpicky, -n).
+# Names outside the project (numpy, pandas, typing, ...) are not documented here, so their
+# references are left unchecked rather than failing the build.
+nitpicky = True
+nitpick_ignore_regex = [(r"py:.*", r"^(?!servovalve\.).*$")]
+
+# ---- API reference from the docstrings
+autodoc_member_order = "bysource"
+autodoc_typehints = "signature"
+autodoc_default_options = {"members": True, "show-inheritance": False}
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+numpydoc_validation_checks: set[str] = set()
+
+
+def _escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
+    """The docstrings write absolute values as |x| and unions as ``a | b``, which reST would read
+    as substitutions: escape every bar outside literals and tables."""
+    import re
+
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith(("|", "+")):
+            continue
+        parts = re.split(r"(``.*?``)", line)
+        lines[i] = "".join(p if p.startswith("``") else p.replace("|", r"\|") for p in parts)
+
+
+def _public_target(app, env, node, contnode):
+    """Resolve a reference to an object's defining module (``servovalve.rig.core.run_rig``, as a
+    type annotation or a docstring names it) to the page that documents it under its public
+    path (``servovalve.rig.run_rig``): drop inner module parts until a documented name is met."""
+    target = node.get("reftarget", "")
+    if node.get("refdomain") != "py" or not target.startswith("servovalve."):
+        return None
+    domain = env.get_domain("py")
+    parts = target.split(".")
+    for cut in range(len(parts) - 2, 0, -1):
+        for drop in range(1, len(parts) - cut):
+            cand = ".".join(parts[:cut] + parts[cut + drop:])
+            if cand in domain.objects:
+                node["reftarget"] = cand
+                return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
+                                           cand, node, contnode)
+    return None
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _escape_bars)
+    app.connect("missing-reference", _public_target)
+
+# ---- the example gallery: every example runs at build time and its figures are shown
+sphinx_gallery_conf = {
+    "examples_dirs": str(ROOT / "examples" / "gallery"),
+    "gallery_dirs": "gallery",
+    "filename_pattern": r"/plot_",
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "abort_on_example_error": True,
+    "only_warn_on_example_error": False,
+    "matplotlib_animations": False,
+    "image_scrapers": ("matplotlib",),
+    "within_subsection_order": "FileNameSortKey",
+    "show_memory": False,
+}
+
+# ---- HTML
+html_theme = "furo"
+html_title = f"servovalve {release}"
+html_static_path: list[str] = []
+html_show_sourcelink = False
+
+
+# ---- the API reference pages, written from the modules' ``__all__`` at every build (docs/api/
+# is generated, not kept in git), so that a name added to a module's public list gets its entry
+# without editing the site. Each name is documented once, in the first module below that lists
+# it and defines it (a package that re-exports a name points to its home).
+API_MODULES = {
+    "servovalve.valves": "valve models: registry and valve objects",
+    "servovalve.valves.gains": "gains of the simplified models from the HF valve",
+    "servovalve.params": "parameter tables",
+    "servovalve.bench": "the EHA test bench",
+    "servovalve.characteristics": "steady characteristics",
+    "servovalve.compare": "models against a reference",
+    "servovalve.batch": "batch runs",
+    "servovalve.features": "features of a run",
+    "servovalve.faults": "fault modes",
+    "servovalve.study": "resumable studies",
+    "servovalve.datasheet": "valves from data sheets",
+    "servovalve.rig": "the virtual test stand",
+    "servovalve.linear": "linearisation",
+    "servovalve.identify": "fitting a model to measurements",
+    "servovalve.model": "the sample-by-sample model",
+    "servovalve.progpy_adapter": "progpy adapter",
+    "servovalve.fmi": "FMI export",
+    "servovalve.units": "units and quantities",
+    "servovalve.plotting": "figures",
+    "servovalve.io": "output files",
+    "servovalve.formulations": "formulations (the extension API)",
+}
+
+# types that public functions return or take, defined in an inner module that has no page of
+# its own: documented on their package's page under their defining path
+API_EXTRA = {
+    "servovalve.rig": ["servovalve.rig.limits.Limit", "servovalve.rig.limits.LimitCheck",
+                       "servovalve.rig.procedures.Quantity"],
+    "servovalve.progpy_adapter": ["servovalve.progpy_adapter.Tracked"],
+}
+
+
+def _public(module: str) -> list[str]:
+    import importlib
+
+    return list(importlib.import_module(module).__all__)
+
+
+def api_homes() -> dict[str, str]:
+    """``module.name`` of every public name -> the module whose page documents it."""
+    import importlib
+
+    homes: dict[str, str] = {}
+    for module in API_MODULES:
+        for name in _public(module):
+            obj = getattr(importlib.import_module(module), name)
+            own = getattr(obj, "__module__", None) or ""
+            # the defining package's page, else the first page that lists the name
+            defining = [m for m in API_MODULES if name in _public(m)
+                        and (own == m or own.startswith(m + "."))]
+            homes[f"{module}.{name}"] = max(defining, key=len) if defining else module
+    return homes
+
+
+def _write(path: Path, text: str) -> None:
+    # unchanged pages are left alone so that an incremental build rereads nothing
+    if not path.is_file() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+
+
+def _kind(obj) -> str:
+    return "class" if isinstance(obj, type) else "func" if callable(obj) else "obj"
+
+
+def write_api_pages(app=None) -> None:
+    import importlib
+
+    api = Path(__file__).resolve().parent / "api"
+    homes = api_homes()
+    for module, title in API_MODULES.items():
+        own = [n for n in _public(module) if homes[f"{module}.{n}"] == module]
+        others = [n for n in _public(module) if n not in own]
+        head = f"``{module}``: {title}"
+        # one directive per name: autodoc's member discovery misses a package's lazy names
+        mod = importlib.import_module(module)
+        text = f"{head}\n{'=' * len(head)}\n\n.. automodule:: {module}\n   :no-members:\n"
+        directive = {"class": "autoclass", "func": "autofunction", "obj": "autodata"}
+        for n in own:
+            text += f"\n.. {directive[_kind(getattr(mod, n))]}:: {module}.{n}\n"
+        for path in API_EXTRA.get(module, []):
+            text += f"\n.. autoclass:: {path}\n"
+        if others:
+            text += "\nAlso exported here:\n\n" + "\n".join(
+                f"* :py:{_kind(getattr(mod, n))}:`{module}.{n} <{homes[f'{module}.{n}']}.{n}>`"
+                for n in others) + "\n"
+        _write(api / f"{module}.rst", text)
+    top = []
+    for name in servovalve.__all__:
+        home = next(h for key, h in homes.items() if key.endswith("." + name)
+                    and name in _public(h) and homes.get(f"{h}.{name}") == h)
+        top.append(f"* :py:{_kind(getattr(servovalve, name))}:`servovalve.{name} "
+                   f"<{home}.{name}>` ({home})")
+    _write(api / "servovalve.rst", """``servovalve``: the top-level names
+===================================
+
+.. py:module:: servovalve
+
+``import servovalve`` stays light: the parameter classes and the valve registry are imported at
+once, everything else (bench, batch, faults, studies, rig, linearisation, fitting) on first use.
+Each name is documented on the page of the module that defines it.
+
+""" + "\n".join(top) + "\n")
+    toc = "\n".join(f"   {m}" for m in API_MODULES)
+    _write(api / "index.rst", f"""API reference
+=============
+
+Every public function and class of :mod:`servovalve`, generated from its docstrings (numpydoc;
+SI units in brackets). The names ``servovalve`` exports at the top level are listed on
+:doc:`servovalve`; each is documented in the module that defines it.
+
+.. toctree::
+   :maxdepth: 1
+
+   servovalve
+{toc}
+""")
+
+
+write_api_pages()
