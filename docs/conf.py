@@ -11,6 +11,7 @@ are. The API reference is generated from the numpydoc docstrings, and the galler
 
 from __future__ import annotations
 
+import builtins
 import os
 import sys
 from pathlib import Path
@@ -49,12 +50,15 @@ myst_heading_anchors = 6
 # Names outside the project (numpy, pandas, typing, ...) are not documented here, so their
 # references are left unchecked rather than failing the build.
 nitpicky = True
-nitpick_ignore_regex = [(r"py:.*", r"^(?!servovalve\.).*$")]
+nitpick_ignore_regex = [(r"py:.*", r"^(?!servovalve\.)\w+\..*$"),    # numpy.ndarray, pd.DataFrame
+                        (r"py:.*", "^(" + "|".join(dir(builtins)) + ")$"),
+                        (r"py:.*", r"^(Path|Any|Callable|Iterable|Iterator|Sequence|Mapping)$"),
+                        (r"py:.*", r".*\[.*")]                      # a split ``dict[str, ...]``
 
 # ---- API reference from the docstrings
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
-autodoc_default_options = {"members": True, "show-inheritance": False}
+autodoc_default_options = {"members": True}
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
@@ -77,10 +81,37 @@ def _public_target(app, env, node, contnode):
     """Resolve a reference to an object's defining module (``servovalve.rig.core.run_rig``, as a
     type annotation or a docstring names it) to the page that documents it under its public
     path (``servovalve.rig.run_rig``): drop inner module parts until a documented name is met."""
+    import re
+
+    from docutils import nodes
+
     target = node.get("reftarget", "")
-    if node.get("refdomain") != "py" or not target.startswith("servovalve."):
+    if node.get("refdomain") != "py":
         return None
+    if any(re.fullmatch(pattern, target) for _, pattern in nitpick_ignore_regex):
+        # outside the project (no inventory is read): plain code, as it would be without -n
+        return nodes.literal(text=contnode.astext())
     domain = env.get_domain("py")
+    if "." not in target:
+        # a bare name (an annotation, a docstring's :data:`NAME`): the one object of that name
+        hits = [k for k, entry in domain.objects.items() if k.startswith("servovalve.")
+                and k.rsplit(".", 1)[-1] == target and not entry.aliased]
+        here = [k for k in hits if k.startswith((node.get("py:module") or "-") + ".")]
+        if len(hits) == 1 or len(here) == 1:
+            return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
+                                       (here or hits)[0], node, contnode)
+        # defined in an inner module or on the class the docstring belongs to
+        import sys as _sys
+
+        owners = [m for m in _sys.modules if m.startswith("servovalve")]
+        if node.get("py:class"):
+            owners.insert(0, f"{node.get('py:module')}.{node.get('py:class')}")
+        for owner in owners:
+            if (lit := _inner(node, f"{owner}.{target}", contnode)) is not None:
+                return lit
+        return None
+    if not target.startswith("servovalve."):
+        return None
     parts = target.split(".")
     for cut in range(len(parts) - 2, 0, -1):
         for drop in range(1, len(parts) - cut):
@@ -89,6 +120,30 @@ def _public_target(app, env, node, contnode):
                 node["reftarget"] = cand
                 return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
                                            cand, node, contnode)
+    return _inner(node, target, contnode)
+
+
+def _inner(node, path: str, contnode):
+    """A reference to an inner part of the package that has no page of its own (a submodule
+    such as ``servovalve.study.store``, a module constant): shown as code, not as a link, when
+    that object exists. A name that exists nowhere (a typo, a rename) stays unresolved and fails
+    the build."""
+    import importlib
+
+    from docutils import nodes
+
+    parts = path.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[i:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return None
+        return nodes.literal(text=contnode.astext())
     return None
 
 

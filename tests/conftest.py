@@ -97,6 +97,14 @@ QUICK = ("tests/test_physics.py::test_lanes_equal_single_runs_bit_for_bit[C5q]",
 def pytest_collection_modifyitems(config, items):
     import re
 
+    # the site test needs the built site and a browser: only `-m docs` (or an expression naming
+    # docs) runs it
+    if "docs" not in (config.option.markexpr or ""):
+        site = [it for it in items if it.get_closest_marker("docs")]
+        if site:
+            config.hook.pytest_deselected(items=site)
+            items[:] = [it for it in items if not it.get_closest_marker("docs")]
+
     def matches(item, patterns):
         return any(re.fullmatch(re.escape(p).replace(r"\*", ".*"), item.nodeid) for p in patterns)
 
