@@ -252,3 +252,26 @@ def test_search_finds_c5q(site, browser):
     SHOTS.mkdir(parents=True, exist_ok=True)
     browser.screenshot(SHOTS / "search.png", height=1200)
     assert found > 0, f"the site's search returns nothing for {SEARCH!r}"
+
+
+def test_every_public_name_has_a_reference_entry(site):
+    """Every name in ``servovalve.__all__`` and in the ``__all__`` of every module with an API
+    page is an object of the built site's inventory."""
+    import importlib
+
+    from sphinx.util.inventory import InventoryFile
+
+    with open(HTML / "objects.inv", "rb") as f:
+        inv = InventoryFile.load(f, "", lambda base, uri: uri)
+    names = {name for kind, entries in inv.items() if kind.startswith("py:") for name in entries}
+    pages = sorted(p.stem for p in (HTML.parent.parent / "api").glob("servovalve.*.rst"))
+    assert len(pages) >= 20, pages
+    public = {m: importlib.import_module(m).__all__ for m in ["servovalve", *pages]}
+
+    def documented(module: str, name: str) -> bool:
+        # on its own page, or on the page of a module that also exports it (its home)
+        return any(f"{m}.{name}" in names for m in [module, *pages] if name in public[m])
+
+    missing = [f"{m}.{n}" for m, ns in public.items() for n in ns if not documented(m, n)]
+    assert sum(map(len, public.values())) > 200  # the check really saw the public names
+    assert not missing, f"public names without a reference entry: {missing}"

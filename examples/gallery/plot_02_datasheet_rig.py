@@ -20,9 +20,19 @@ print(f"port width {valve.geometry.w * 1e3:.2f} mm, radial clearance "
       f"{valve.geometry.c_r * 1e6:.2f} um, flow gain {valve.gains.gq:.3f} m^2/s")
 
 rig = run_rig("SQ", valve=valve, tests="no_load,frequency")
-print(rig.to_frame().to_string(index=False))
+table = rig.to_frame().set_index("quantity")["value"]
+print("quantity            sheet    stand")
+print(f"rated flow [L/min]  {19.0:6.2f}   {table['rated_flow'] * 6e4:6.2f}")
+print(f"f_90deg [Hz]        {160.0:6.1f}   {table['f_90deg']:6.1f}")
+print(f"f_3db [Hz]               -   {table['f_3db']:6.1f}")
+print(f"linearity [%]            -   {table['linearity']:6.2f}")
 
 # %%
-# The stand's data-sheet figures: the no-load flow curve and the frequency response.
+# The stand's data-sheet figures: the no-load flow curve ...
 
-rig.plot()
+fig = rig.plot("no_load")
+
+# %%
+# ... and the frequency response of the spool and of the no-load flow.
+
+fig = rig.plot("frequency")
