@@ -252,6 +252,15 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     BatchResult
         Failed (non-finite or diverged) runs do not raise, nor do unconverged steps: see
         ``status``, ``n_unconverged`` / :meth:`BatchResult.check`.
+
+    Examples
+    --------
+    >>> from servovalve.batch import simulate_batch
+    >>> from servovalve.bench import default_scenario
+    >>> from servovalve.faults import apply_faults
+    >>> sc = default_scenario()
+    >>> runs = [("C5q", apply_faults(sc, {"leakage": v}, model="C5q")) for v in (0.0, 2e-12)]
+    >>> simulate_batch(runs).features                  # one row per run
     """
     import pandas as pd
 

@@ -153,6 +153,13 @@ def compare(models: Iterable[str | ValveModel] | None = None, reference: str = "
         Progress: called as ``on_model(i, n, name, None, 0.0)`` before model ``i`` of ``n``
         runs and ``on_model(i, n, name, result, setup_s)`` after, ``setup_s`` the time of its
         set-up, compilation and warm-up [s] (not in ``result.wall_time``).
+
+    Examples
+    --------
+    >>> from servovalve.compare import compare
+    >>> cmp = compare(models=["C5", "C5q", "SQ"], reference="HF")
+    >>> cmp.table()[["model", "rms_XJ", "rms_P12"]]    # RMS errors [m], [Pa]
+    >>> print(cmp.to_markdown())
     """
     sc = scenario or default_scenario()
     names = [get_model(m).name for m in (models or model_names())]

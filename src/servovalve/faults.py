@@ -273,6 +273,13 @@ def apply_faults(scenario: Scenario, faults: Mapping[str, float],
     ParameterError
         Unknown fault, value out of range, fault without meaning for ``model``, or a fault that
         acts through derived gains while the scenario overrides those gains.
+
+    Examples
+    --------
+    >>> from servovalve.bench import default_scenario, simulate
+    >>> from servovalve.faults import apply_faults
+    >>> sc = apply_faults(default_scenario(), {"leakage": 2e-12}, model="C5q")
+    >>> simulate("C5q", sc).XJ[-1]
     """
     over: dict[str, Any] = {}
     mode = gains or scenario.gains_mode

@@ -296,6 +296,14 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
     ParameterError
         If progpy is not installed; ``x0`` names an unknown state or a non-finite value; an
         unknown output, tracked parameter, or one the model does not have.
+
+    Examples
+    --------
+    >>> from servovalve.progpy_adapter import progpy_model
+    >>> m = progpy_model("C5q", track="leak_coeff")    # leakage as an estimated state
+    >>> u = m.InputContainer({"com": 0.01, "fr": 0.0, "psr": 20e6})
+    >>> x = m.next_state(m.initialize(u), u, 1e-3)
+    >>> m.output(x)["xj"]
     """
     try:
         from progpy import PrognosticsModel

@@ -371,6 +371,14 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     InputWarning
         For allowed but suspicious settings, and for an unbounded law's run beyond
         :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure.
+
+    Examples
+    --------
+    >>> from servovalve.bench import simulate, default_scenario
+    >>> res = simulate("C5q")                          # the paper's scenario, 1 s
+    >>> res.XJ[-1], res.P12.max()                      # jack position [m], load pressure [Pa]
+    >>> sc = default_scenario().updated(jack={"mass": 20.0})
+    >>> simulate("HF", sc, dt=5e-6).to_csv("hf_20kg.csv")
     """
     from .kernel import N_STATS, chunk_entry
 

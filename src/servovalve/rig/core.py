@@ -174,6 +174,14 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     Returns
     -------
     RigResult
+
+    Examples
+    --------
+    >>> from servovalve.rig import run_rig
+    >>> rig = run_rig("SQ", tests="no_load,frequency")
+    >>> rig.to_frame()                                 # test, quantity, value, unit
+    >>> rig.plot("frequency")
+    >>> rig.write("rig-out")                           # rig.csv, curves, figures, report.md
     """
     m = get_model(model)
     if scenario is not None:

@@ -78,6 +78,15 @@ class Valve:
         ParameterError
             A field no valve within the parameter ranges can meet (field, value, unit and the
             reachable range) or conflicting fields (named together).
+
+        Examples
+        --------
+        >>> from servovalve.valves import Valve
+        >>> v = Valve.from_datasheet(rated_flow="19 L/min", null_leakage="0.45 L/min",
+        ...                          f_90deg="160 Hz", rated_current="15 mA")
+        >>> v.geometry.w, v.geometry.c_r                   # port width, clearance [m]
+        >>> from servovalve.bench import simulate
+        >>> res = simulate("SQ", valve=v)                  # the bench with this valve
         """
         from pathlib import Path
 
