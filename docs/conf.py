@@ -259,7 +259,11 @@ def write_api_pages(app=None) -> None:
         text = f"{head}\n{'=' * len(head)}\n\n.. automodule:: {module}\n   :no-members:\n"
         directive = {"class": "autoclass", "func": "autofunction", "obj": "autodata"}
         for n in own:
-            text += f"\n.. {directive[_kind(getattr(mod, n))]}:: {module}.{n}\n"
+            obj = getattr(mod, n)
+            text += f"\n.. {directive[_kind(obj)]}:: {module}.{n}\n"
+            if _kind(obj) == "obj" and len(repr(obj)) > 100:
+                # a registry or table: its repr is a wall of text; its docs say what it holds
+                text += "   :no-value:\n"
         for path in API_EXTRA.get(module, []):
             text += f"\n.. autoclass:: {path}\n"
         if others:

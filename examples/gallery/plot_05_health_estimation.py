@@ -20,8 +20,8 @@ from servovalve.bench import default_scenario
 from servovalve.progpy_adapter import progpy_model, progpy_ukf
 
 DURATION, MONITOR_DT, TRUTH_DT = 1.0, 1e-3, 1e-4
-LEAK0, LEAK1 = 0.5e-12, 2.5e-12                      # [m^3/(s Pa)], start and end of the drift
-SENSORS = {"xj": 5e-6, "p12": 5e4}                   # noise sd: 5 um, 0.05 MPa
+LEAK0, LEAK1 = 0.5e-12, 2.5e-12        # leakage at start and end [m^3/(s Pa)]
+SENSORS = {"xj": 5e-6, "p12": 5e4}     # noise sd: 5 um, 0.05 MPa
 
 
 def duty_cycle(t):
@@ -58,16 +58,18 @@ for k in range(n):
     t_k[k], est[k], sd[k] = t, ukf.filter.x[il], np.sqrt(ukf.filter.P[il, il])
 
 err = np.abs(est - truth(t_k)) / truth(t_k)
-print(f"relative error of the estimate over the last half: median {np.median(err[n // 2:]):.1%}")
+print(f"relative error over the last half: median {np.median(err[n // 2:]):.1%}")
 
 # %%
 # The estimate with its 2-sigma band against the true leakage.
 
+plt.rcdefaults()  # progpy's import changes matplotlib's style
 fig, ax = plt.subplots(figsize=(7, 4))
 ax.plot(t_k, truth(t_k) * 1e12, "k", label="true")
 ax.plot(t_k, est * 1e12, label="UKF estimate")
 ax.fill_between(t_k, (est - 2 * sd) * 1e12, (est + 2 * sd) * 1e12, alpha=0.3, label="±2 sd")
 ax.set_xlabel("t [s]")
 ax.set_ylabel("leakage coefficient [1e-12 m^3/(s Pa)]")
+ax.set_ylim(0.0, 1.5 * LEAK1 * 1e12)
 ax.legend()
 fig.tight_layout()
