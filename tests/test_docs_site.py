@@ -241,17 +241,19 @@ def test_page_renders_in_chromium(site, browser, page):
 def test_search_finds_c5q(site, browser):
     browser.open(f"{site}search.html?q={SEARCH}")
     end = time.monotonic() + 30
-    found = 0
+    summary = ""
     while time.monotonic() < end:
-        found = browser.js("document.querySelectorAll('#search-results li').length")
-        done = browser.js("!!document.querySelector('#search-results p.search-summary')"
-                          " || !!document.querySelector('#search-results .search-summary')")
-        if done:  # the summary line comes once every page of the index has been searched
+        # the summary line is filled in once every result is shown ("Search finished, ...")
+        summary = browser.js("(document.querySelector('#search-results .search-summary')"
+                             " || {innerText: ''}).innerText.trim()")
+        if summary:
             break
         time.sleep(0.25)
+    found = browser.js("document.querySelectorAll('#search-results li').length")
     SHOTS.mkdir(parents=True, exist_ok=True)
     browser.screenshot(SHOTS / "search.png", height=1200)
-    assert found > 0, f"the site's search returns nothing for {SEARCH!r}"
+    assert summary, "the search did not finish within 30 s"
+    assert found > 0, f"the site's search returns nothing for {SEARCH!r}: {summary}"
 
 
 def test_every_public_name_has_a_reference_entry(site):
