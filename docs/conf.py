@@ -147,8 +147,17 @@ def _inner(node, path: str, contnode):
     return None
 
 
+def _factory_defaults(app, what, name, obj, options, signature, return_annotation):
+    """A dataclass field with a default factory shows ``<factory>`` as its default, which is not
+    Python: the signature would then be shown unparsed (``~numpy.ndarray``, no links)."""
+    if signature and "<factory>" in signature:
+        signature = signature.replace("<factory>", "...")
+    return signature, return_annotation
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars)
+    app.connect("autodoc-process-signature", _factory_defaults)
     app.connect("missing-reference", _public_target)
 
 # ---- the example gallery: every example runs at build time and its figures are shown
