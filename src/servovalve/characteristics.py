@@ -189,6 +189,13 @@ def pressure_map(model: str | ValveModel, xs=None, qj_values=None, psr: float | 
     CharacteristicMap
         ``kind == "p12-xs"``, arrays of shape ``(len(qj_values), len(xs))``. For C5q the curve
         is its capacity-dynamics steady state, identical to C5 for PSR >= Pvap.
+
+    Examples
+    --------
+    >>> from servovalve.characteristics import pressure_map
+    >>> fam = pressure_map("HF", qj_values=[-1e-4, 0.0, 1e-4])   # one curve per QJ [m^3/s]
+    >>> fam.to_frame()                                           # model, xs_m, qj_m3s, p12_pa
+    >>> fam.plot()
     """
     m = get_model(model)
     valve = valve or Valve()

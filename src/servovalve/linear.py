@@ -623,6 +623,13 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     Returns
     -------
     LinearModel
+
+    Examples
+    --------
+    >>> from servovalve.linear import linearize
+    >>> lin = linearize("HF", xj=0.02, fr=2000.0)       # at 20 mm, against 2 kN
+    >>> lin.margins(), lin.bandwidth()                 # gain/phase margins, bandwidth [Hz]
+    >>> lin.bode("bode.png")
     """
     import control
 

@@ -78,6 +78,14 @@ class EHAModel:
         pressure-formulation models) does not list them and :meth:`output` omits them: they are
         not available, never reported as 0. ``EHAModel.outputs`` (on the class) lists every
         output any model can have.
+
+    Examples
+    --------
+    >>> from servovalve.model import EHAModel
+    >>> m = EHAModel("C5q")
+    >>> x = m.initialize()
+    >>> x = m.next_state(x, {"com": 0.01, "fr": 0.0, "psr": 20e6}, dt=1e-3)
+    >>> m.output(x)["xj"]                              # jack position [m]
     """
 
     inputs = ("com", "fr", "psr")
