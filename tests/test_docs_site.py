@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import functools
+import html
 import http.server
 import json
 import os
@@ -277,3 +278,23 @@ def test_every_public_name_has_a_reference_entry(site):
     missing = [f"{m}.{n}" for m, ns in public.items() for n in ns if not documented(m, n)]
     assert sum(map(len, public.values())) > 200  # the check really saw the public names
     assert not missing, f"public names without a reference entry: {missing}"
+
+
+def test_internal_links_of_every_page_resolve(site):
+    """Every link between the built pages (and to their images and downloads) names a file of
+    the site, and every #anchor an id in the page it points to."""
+    import re
+
+    pages = sorted(HTML.rglob("*.html"))
+    assert len(pages) > 30, pages
+    bad, n = {}, 0
+    for page in pages:
+        text = page.read_text(errors="replace")
+        links = re.findall(r'<a [^>]*href="([^"]+)"', text) + re.findall(r'<img [^>]*src="([^"]+)"',
+                                                                          text)
+        rel = str(page.relative_to(HTML))
+        n += len(links)
+        if problems := _local_link_problems(rel, [html.unescape(h) for h in links]):
+            bad[rel] = problems
+    assert n > 1000
+    assert not bad, f"links to missing pages, files or anchors: {bad}"
