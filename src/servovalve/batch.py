@@ -9,7 +9,7 @@
 
 How it works: runs are grouped by what the lanes of a block must share (formulation, profiles,
 dt, number of steps, recording interval), packed into parameter matrices and advanced by
-:func:`servovalve.bench.kernel.run_lanes` — ``LANES`` runs side by side per block, blocks in
+``servovalve.bench.kernel.run_lanes`` — ``LANES`` runs side by side per block, blocks in
 parallel over the cores (numba threads). Each run goes through exactly the arithmetic of a
 single :func:`~servovalve.bench.simulate` call, so records are bit-identical to single runs.
 
@@ -302,6 +302,15 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     -----
     InputWarning
         As above: one warning per kind of pre-run advisory and one for the flagged runs.
+
+    Examples
+    --------
+    >>> from servovalve.batch import simulate_batch
+    >>> from servovalve.bench import default_scenario
+    >>> from servovalve.faults import apply_faults
+    >>> sc = default_scenario()
+    >>> runs = [("C5q", apply_faults(sc, {"leakage": v}, model="C5q")) for v in (0.0, 2e-12)]
+    >>> simulate_batch(runs).features                  # one row per run
     """
     import pandas as pd
 
