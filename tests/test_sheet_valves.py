@@ -158,3 +158,15 @@ def test_stand_reads_a_small_valves_narrow_leakage_peak(name):
     sc = default_scenario().updated(supply={"psr_nom": 350e5}).with_datasheet(sheet)
     q = run_rig(name, scenario=sc, tests="leakage")["null_leakage"]
     assert q == pytest.approx(0.006384 * LPM, rel=STAND_RTOL / 4)
+
+
+def test_a_sheet_with_a_cross_port_leak_is_derived_and_read_back_on_hf():
+    """With hf.clk > 0 the derivation's bracket starts at the clearance the scenario has (a
+    clearance of one molecule, the range's end, is where the coupled static solution cannot
+    converge), and the stand reads the null leakage in the null region, not the tare the
+    cross-port leak adds as the blocked ports saturate."""
+    for clk in (2e-13, 1e-12):
+        sc = default_scenario().updated(supply={"psr_nom": 210e5},
+                                        hf={"clk": clk}).with_datasheet(CATALOGUE)
+        res = run_rig("HF", scenario=sc, tests="leakage")
+        assert res["null_leakage"] == pytest.approx(1.0 * LPM, rel=STAND_RTOL)

@@ -324,12 +324,42 @@ def _bounds(table: type, name: str) -> tuple[float, float]:
 
 
 def _solve_log(fun, target: float, lo: float, hi: float, field_name: str, value: float,
-               unit: str, param: str, punit: str, rtol: float = 1e-12) -> float:
+               unit: str, param: str, punit: str, rtol: float = 1e-12,
+               guess: float | None = None) -> float:
     """x in [lo, hi] (log scale) with fun(x) = target, fun monotone; a clear error when the
-    target is outside fun's range over the parameter's bounds."""
+    target is outside fun's range over the parameter's bounds.
+
+    With ``guess`` the bracket grows from [guess/4, guess·4] by factors of 4 until it holds
+    the target, reaching the bounds only when it must: a valve at a bound (a clearance of one
+    molecule) is where the static solution is stiffest, and a sheet's valve is rarely there.
+    """
     from scipy.optimize import brentq
 
-    f_lo, f_hi = fun(lo), fun(hi)
+    f_lo = f_hi = None
+    if guess is not None and lo < guess < hi:
+        a_x, b_x = max(lo, guess / 4.0), min(hi, guess * 4.0)
+        f_a, f_b = fun(a_x), fun(b_x)
+        while not min(f_a, f_b) <= target <= max(f_a, f_b):
+            # fun is monotone: the target lies beyond the end whose value is nearer to it
+            below_a = (target < f_a) == (f_a < f_b)
+            if below_a and a_x > lo:
+                b_x, f_b = a_x, f_a
+                a_x = max(lo, a_x / 4.0)
+                f_a = fun(a_x)
+            elif not below_a and b_x < hi:
+                a_x, f_a = b_x, f_b
+                b_x = min(hi, b_x * 4.0)
+                f_b = fun(b_x)
+            else:  # that side is at its bound: out of reach (the error below needs both ends)
+                break
+        if a_x == lo:
+            f_lo = f_a
+        if b_x == hi:
+            f_hi = f_b
+        if min(f_a, f_b) <= target <= max(f_a, f_b):
+            lo, hi, f_lo, f_hi = a_x, b_x, f_a, f_b
+    f_lo = fun(lo) if f_lo is None else f_lo
+    f_hi = fun(hi) if f_hi is None else f_hi
     a, b = min(f_lo, f_hi), max(f_lo, f_hi)
     if not a <= target <= b:
         raise ParameterError(
@@ -457,7 +487,7 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
         c_r = _solve_log(
             lambda c: _null_leakage_args(_args(geo, fl, w_for(c), c), ps, pr, e.xs_max),
             s.null_leakage, c_lo, c_hi, "null_leakage", s.null_leakage, "m^3/s", "hf.c_r", "m",
-            rtol=1e-10)
+            rtol=1e-10, guess=geo.c_r)
     elif s.pressure_gain is not None:
         clear_field = "pressure_gain"
 
@@ -466,7 +496,7 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
             return pressure_gain(g, fl, sup, e_tmp)
 
         c_r = _solve_log(pg, s.pressure_gain, 1e-8, c_hi, "pressure_gain", s.pressure_gain,
-                         "Pa/A", "hf.c_r", "m", rtol=1e-10)
+                         "Pa/A", "hf.c_r", "m", rtol=1e-10, guess=geo.c_r)
     else:
         c_r = geo.c_r
     w = w_for(c_r)

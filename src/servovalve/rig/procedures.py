@@ -330,7 +330,14 @@ def leakage(ctx: Context) -> TestOutcome:
                   "flag": flag.astype(float)}
     _flag_note(out, flag)
     meas = t > 0.25 * period
-    k = int(np.argmax(np.where(meas, ql, -np.inf)))
+    # the null leakage is the peak in the null region, ±(40·c_r + the largest lap) of the
+    # valve's geometry as the data sheet derivation reads it: with a cross-port leak the
+    # supply-to-return flow keeps rising as the ports saturate, a tare, not the null leakage
+    from ..valves.hf import hf_args, null_region_span
+
+    span = null_region_span(hf_args(ctx.valve.geometry, ctx.valve.fluid))
+    in_null = meas & (np.abs(xs) <= span)
+    k = int(np.argmax(np.where(in_null if in_null.any() else meas, ql, -np.inf)))
     tare = 0.5 * (ql[np.argmax(i)] + ql[np.argmin(i)])
     # null: where the blocked-port pressure crosses zero, on each measured branch
     (i_d, p_d), (i_u, p_u) = _branches(t, i, p12, period)
@@ -356,13 +363,15 @@ def leakage(ctx: Context) -> TestOutcome:
     # static curve is read between the sweep's samples either side of its largest one, since a
     # narrow null region (a small clearance) can fall between two samples of a ±100 % sweep
     lo, hi = sorted((float(xs[max(k - 1, 0)]), float(xs[min(k + 1, xs.size - 1)])))
+    lo, hi = max(lo, -span), min(hi, span)
     peak = float(ql[k])
     if hi > lo:
         fine, _, _ = E.blocked_leakage(ctx.model, np.linspace(lo, hi, 201), ctx.psr, ctx.valve)
         peak = max(peak, float(np.max(fine)))
     out.add("null_leakage", peak, "m^3/s",
-            f"peak of the internal leakage (supply to return) in the sweep, read on the "
-            f"static curve between the samples beside it, ports blocked, supply {ctx.psr:g} Pa")
+            f"peak of the internal leakage (supply to return) in the null region of the sweep "
+            f"(|xS| <= {span:.3g} m), read on the static curve between the samples beside it, "
+            f"ports blocked, supply {ctx.psr:g} Pa")
     out.add("leakage_peak_current", i[k] / imax * 100.0, "%",
             "current of the leakage peak [% rated current]")
     out.add("leakage_at_null", float(np.mean(at_null)), "m^3/s",
