@@ -13,6 +13,7 @@ module          commands
 ``rig``         ``rig``
 ``linear``      ``linearize``
 ``fit``         ``fit``
+``diagnose``    ``diagnose`` (one record, or ``--trend`` over a folder of records)
 =============== ==================================================================
 """
 
@@ -67,6 +68,7 @@ def main(ctx: click.Context) -> None:
 
 def _register() -> None:
     from .bench import compare, demo, simulate
+    from .diagnose import diagnose_cmd
     from .fit import fit
     from .fmu import fmu
     from .linear import linearize_cmd
@@ -75,7 +77,7 @@ def _register() -> None:
     from .study import study
 
     for cmd in (characteristic, params, models, simulate, compare, demo, study, fmu,
-                linearize_cmd, rig, fit):
+                linearize_cmd, rig, fit, diagnose_cmd):
         main.add_command(cmd)
 
 
