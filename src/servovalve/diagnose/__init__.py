@@ -25,7 +25,7 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
              scenario=None, baseline: Any = None, noise: dict[str, float] | None = None,
              dt: float | None = None, calibration: Calibration | str | None = "auto",
              reference: str = "HF", alpha: float = 0.005, n_calibration: int = 100,
-             pairs: bool = True) -> Diagnosis:
+             pairs: bool = True, spread: bool = True) -> Diagnosis:
     """Diagnose one record: every fault mode present, absent or ambiguous, with its severity.
 
     Parameters
@@ -58,6 +58,8 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
         False-alarm rate per record the threshold is set for.
     pairs : bool
         Fit double faults among the best singles.
+    spread : bool
+        Fit the unit's manufacturing spread (:data:`~.core.SPREAD`) under its prior.
 
     Returns
     -------
@@ -67,7 +69,7 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
     """
     import numpy as np
 
-    from .core import fit_hypotheses, setup
+    from .core import fit_hypotheses, refine_joint, setup
     from .result import decide
 
     t0 = time.perf_counter()
@@ -119,8 +121,9 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
         return sorted(singles, key=lambda n: -(base - singles[n].cost) / q.get(n, 2.7055))
 
     base = st.cost(st.predict([((), ())])[0])
-    healthy, singles, doubles, _grid = fit_hypotheses(st, pairs=pairs, rank=rank)
-    dec = decide(st, healthy, singles, doubles, cal, alpha)
+    healthy, singles, doubles, _grid = fit_hypotheses(st, pairs=pairs, rank=rank, spread=spread)
+    dec = decide(st, healthy, singles, doubles, cal, alpha,
+                 refine=(lambda h: refine_joint(st, h)) if spread else None)
     return Diagnosis(dec["table"], dec["verdict"], dec["status"], dec["hypotheses"],
                      dec["threshold"], dec["alpha"], cal, dec["chosen"], healthy,
                      dec["detectable"], st, notes, time.perf_counter() - t0, st.refused)

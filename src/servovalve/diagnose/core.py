@@ -31,7 +31,7 @@ __all__ = ["DiagnoseError", "Hypothesis", "examined_faults", "setup", "fit_hypot
 
 #: Normalised severities of the coarse search of each single fault (0 = healthy, 1 = the
 #: fault table's "severe" value); the negative side only for two-sided faults.
-GRID = (0.0, 0.15, 0.35, 0.6, 1.0, 1.6, 2.5)
+GRID = (0.0, 0.2, 0.5, 1.0, 2.0)
 #: Default solver step of the monitor [s]: SQ against HF on the built-in test stays within
 #: about the sensor noise at this step (docs/diagnose.md).
 MONITOR_DT = 1e-4
@@ -50,6 +50,8 @@ SPREAD = {"friction": ("jack.fsj", "jack.fdj"), "damping": ("jack.cj",),
           "bulk modulus": ("fluid.beta",), "clearance": ("hf.c_r",), "port width": ("hf.w",),
           "torque-motor frequency": ("ehsv.w_tm",)}
 SPREAD_FRACTION = 0.05
+#: The spread's support in prior standard deviations: uniform ±SPREAD_FRACTION is ±√3 σ.
+U_MAX = math.sqrt(3.0)
 
 
 class DiagnoseError(ParameterError):
@@ -107,23 +109,36 @@ class Setup:
     #: nuisance Jacobian (normalised residuals per prior standard deviation), None: no spread
     nuisance: np.ndarray | None = field(default=None, repr=False)
     _m: np.ndarray | None = field(default=None, repr=False)
+    _u0: np.ndarray | None = field(default=None, repr=False)
+    #: the unit before its spread was fitted, and the fitted spread (prior σ)
+    nominal: Any = field(default=None, repr=False)
+    spread_u: np.ndarray | None = field(default=None, repr=False)
 
-    def set_nuisance(self, jac: np.ndarray) -> None:
-        """Profile the manufacturing spread out of every residual: with J the nuisance
-        Jacobian per prior σ, the cost of r is min_δ |r + Jδ|² + |δ|² (a Gaussian prior),
-        the squared norm of the linear map L r = [r − J M Jᵀ r; −M Jᵀ r], M = (JᵀJ + I)⁻¹."""
+    def set_nuisance(self, jac: np.ndarray, u0: np.ndarray | None = None) -> None:
+        """Profile the manufacturing spread out of every residual.
+
+        ``jac``: the nuisance Jacobian (normalised residuals per prior σ of each spread
+        factor) at the unit's fitted spread ``u0`` (in prior σ; the prior is centred on the
+        nominal unit, u = 0). The cost of a residual r is then
+        min_δ |r + Jδ|² + |u0 + δ|², the squared norm of the affine map
+        L r = [r + Jδ*; u0 + δ*] with δ* = −M (Jᵀ r + u0), M = (JᵀJ + I)⁻¹."""
         self.nuisance = jac
         self._m = np.linalg.inv(jac.T @ jac + np.eye(jac.shape[1]))
+        self._u0 = np.zeros(jac.shape[1]) if u0 is None else np.asarray(u0, dtype=float)
 
-    def lin(self, r: np.ndarray) -> np.ndarray:
-        """The residual map L (identity without a nuisance Jacobian)."""
+    def lin(self, dr: np.ndarray) -> np.ndarray:
+        """The linear part of the map L, for differences of residuals (Jacobian columns)."""
         if self.nuisance is None:
-            return r
-        d = self._m @ (self.nuisance.T @ r)
-        return np.concatenate([r - self.nuisance @ d, -d])
+            return dr
+        d = self._m @ (self.nuisance.T @ dr)
+        return np.concatenate([dr - self.nuisance @ d, -d])
 
     def resid(self, y: np.ndarray) -> np.ndarray:
-        return self.lin((y - self.meas) * self.scale)
+        r = (y - self.meas) * self.scale
+        if self.nuisance is None:
+            return r
+        d = -self._m @ (self.nuisance.T @ r + self._u0)
+        return np.concatenate([r + self.nuisance @ d, self._u0 + d])
 
     def values(self, faults: tuple[str, ...], sev: tuple[float, ...]) -> dict[str, float]:
         fm = {f.name: f for f in self.faults}
@@ -320,21 +335,26 @@ def _refine_1d(st: Setup, cands: dict[str, dict[float, float]], rounds: int = 2)
             cands[name][s] = st.cost(y)
 
 
-def _sd_1d(st: Setup, name: str, s: float, y: np.ndarray) -> float:
-    """Standard error of a single fault's severity from a secant over ±0.05 (noise only)."""
-    lo, hi = st.bounds(name)
-    h = 0.05
-    a, b = max(lo, s - h), min(hi, s + h)
-    ya, yb = st.predict([((name,), (a,)), ((name,), (b,))])
-    if ya is None or yb is None or b <= a:
+def _sd_1d(st: Setup, name: str, s: float, tab: dict[float, float]) -> float:
+    """Standard error of a single fault's severity (noise only) from a secant between the
+    evaluated severities nearest to ``s`` (no new run)."""
+    pts = sorted(tab, key=lambda x: abs(x - s))
+    ys = {}
+    for x in pts[:4]:
+        ys[x] = st.cache.get(((), ()) if x == 0.0 else ((name,), (round(float(x), 12),)))
+    near = [x for x in pts[:4] if ys[x] is not None]
+    if len(near) < 2:
         return math.inf
-    j = st.lin((yb - ya) * st.scale) / (b - a)
+    lo_, hi_ = min(near[:2]), max(near[:2])
+    if hi_ <= lo_:
+        return math.inf
+    j = st.lin((ys[hi_] - ys[lo_]) * st.scale) / (hi_ - lo_)
     jj = float(j @ j)
     return 1.0 / math.sqrt(jj) if jj > 0 else math.inf
 
 
 def _fit_pairs(st: Setup, singles: dict[str, Hypothesis], pairs: list[tuple[str, str]],
-               iters: int = 4) -> dict[tuple[str, str], Hypothesis]:
+               iters: int = 3) -> dict[tuple[str, str], Hypothesis]:
     """2-D Gauss-Newton for each pair from the better of its single estimates, batched."""
     cur: dict[tuple[str, str], tuple[np.ndarray, float, np.ndarray | None]] = {}
     start_pts = []
@@ -440,7 +460,7 @@ def _outputs(st: Setup, scs: list) -> list[np.ndarray | None]:
     return out
 
 
-def fit_unit(st: Setup, iters: int = 4) -> np.ndarray:
+def fit_unit(st: Setup, iters: int = 3) -> np.ndarray:
     """The unit's own nominal parameters within the manufacturing spread: Gauss-Newton on the
     healthy monitor with the spread factors free under their Gaussian prior (σ =
     SPREAD_FRACTION/√3 each), a secant over one σ per factor, all runs of an iteration in one
@@ -465,7 +485,7 @@ def fit_unit(st: Setup, iters: int = 4) -> np.ndarray:
         r = (y0 - st.meas) * st.scale
         a = jac.T @ jac + np.eye(npar)
         du = -np.linalg.solve(a, jac.T @ r + u)
-        u_new = np.clip(u + du, -3.0, 3.0)
+        u_new = np.clip(u + du, -U_MAX, U_MAX)
         y1 = _outputs(st, [_spread_scenario(base, 1 + sd * u_new)])[0]
         if y1 is None:
             break
@@ -474,13 +494,108 @@ def fit_unit(st: Setup, iters: int = 4) -> np.ndarray:
             u = u_new
         else:
             break
+    st.nominal = base
+    st.spread_u = u
     st.scenario = _spread_scenario(base, 1 + sd * u)
     st.cache.clear()
     if jac is not None:
-        st.set_nuisance(jac)
+        st.set_nuisance(jac, u)
     st.notes.append("unit's spread factors fitted: " + ", ".join(
         f"{k} {1 + sd * v:.4f}" for k, v in zip(SPREAD, u, strict=True)))
     return 1 + sd * u
+
+
+def refine_joint(st: Setup, h: Hypothesis, iters: int = 3) -> Hypothesis:
+    """The hypothesis' severities fitted together with the unit's spread: Gauss-Newton with
+    Levenberg damping on [spread factors in prior σ, severities], the prior on the spread
+    only. The spread's columns of the Jacobian are secants over one σ at the hypothesis'
+    start, the severities' secants over 0.05 at the current point, so an iteration costs
+    k + 1 runs (one lane call and a trial run). The standard errors are the
+    severities' marginal ones, the spread's uncertainty included."""
+    from ..faults import apply_faults
+
+    if st.nominal is None or st.nuisance is None or not h.faults:
+        return h
+    sd = SPREAD_FRACTION / math.sqrt(3.0)
+    nu, k = st.nuisance.shape[1], len(h.faults)
+    if nu != len(SPREAD):
+        return h
+    lo = np.r_[np.full(nu, -U_MAX), [st.bounds(f)[0] for f in h.faults]]
+    hi = np.r_[np.full(nu, U_MAX), [st.bounds(f)[1] for f in h.faults]]
+
+    def scen(p):
+        return apply_faults(_spread_scenario(st.nominal, 1 + sd * p[:nu]),
+                            st.values(h.faults, tuple(p[nu:])), model=st.model)
+
+    def total(y, p):
+        r = (y - st.meas) * st.scale
+        return float(r @ r + p[:nu] @ p[:nu]), r
+
+    p = np.r_[st.spread_u, h.severity]
+    try:
+        y0 = _outputs(st, [scen(p)])[0]
+    except ParameterError:
+        return h
+    if y0 is None:
+        return h
+    c0, r0 = total(y0, p)
+    lam = 1e-3
+    prior = np.r_[np.ones(nu), np.zeros(k)]
+    jac = None
+    # the spread's columns at the hypothesis' start (one σ each), kept for the iterations
+    try:
+        yn = _outputs(st, [scen(p + np.r_[np.eye(nu)[j], np.zeros(k)]) for j in range(nu)])
+    except ParameterError:
+        yn = [None]
+    if any(y is None for y in yn):
+        jn = st.nuisance
+    else:
+        jn = np.stack([(y - y0) * st.scale for y in yn], axis=1)
+    for it in range(iters + 1):
+        pts, dsv = [], []
+        for j in range(k):
+            q = p.copy()
+            d = 0.05 if p[nu + j] + 0.05 <= hi[nu + j] else -0.05
+            q[nu + j] += d
+            pts.append(q)
+            dsv.append(d)
+        try:
+            ys = _outputs(st, [scen(q) for q in pts])
+        except ParameterError:
+            break
+        if any(y is None for y in ys):
+            break
+        jac = np.concatenate([jn, np.stack([(y - y0) * st.scale / d for y, d in
+                                                     zip(ys, dsv, strict=True)], axis=1)],
+                             axis=1)
+        if it == iters:
+            break
+        a = jac.T @ jac + np.diag(prior)
+        g = jac.T @ r0 + prior * p
+        moved = False
+        for _ in range(2):
+            dp = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
+            q = np.clip(p + dp, lo, hi)
+            try:
+                y1 = _outputs(st, [scen(q)])[0]
+            except ParameterError:
+                y1 = None
+            if y1 is not None:
+                c1, r1 = total(y1, q)
+                if c1 < c0:
+                    p, y0, c0, r0, lam, moved = q, y1, c1, r1, max(lam / 10, 1e-6), True
+                    break
+            lam *= 10
+        if not moved:
+            break
+    if jac is None:
+        return h
+    try:
+        cov = np.linalg.inv(jac.T @ jac + np.diag(prior))
+        sds = tuple(float(math.sqrt(max(cov[nu + i, nu + i], 0.0))) for i in range(k))
+    except np.linalg.LinAlgError:
+        sds = tuple(math.inf for _ in range(k))
+    return Hypothesis(h.faults, tuple(float(x) for x in p[nu:]), c0, sds, y0)
 
 
 def fit_hypotheses(st: Setup, pairs: bool = True, rank=None, spread: bool = True
@@ -518,7 +633,7 @@ def fit_hypotheses(st: Setup, pairs: bool = True, rank=None, spread: bool = True
         tab = cands[f.name]
         s = min(tab, key=tab.get)
         y = y0 if s == 0.0 else st.predict([((f.name,), (s,))])[0]
-        singles[f.name] = Hypothesis((f.name,), (s,), tab[s], (_sd_1d(st, f.name, s, y),), y)
+        singles[f.name] = Hypothesis((f.name,), (s,), tab[s], (_sd_1d(st, f.name, s, tab),), y)
     doubles: dict[tuple[str, str], Hypothesis] = {}
     if pairs and len(singles) >= 2:
         order = rank(singles) if rank else sorted(singles, key=lambda n: singles[n].cost)

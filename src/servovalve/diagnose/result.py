@@ -237,8 +237,11 @@ def _detectable(st: Setup, name: str, q: float, thr: float, y0: np.ndarray) -> f
 
 def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
            doubles: dict[tuple[str, str], Hypothesis], cal: Calibration | None,
-           alpha: float) -> dict[str, Any]:
-    """Detection, the chosen hypothesis, its ambiguity group and the table rows."""
+           alpha: float, refine=None) -> dict[str, Any]:
+    """Detection, the chosen hypothesis, its ambiguity group and the table rows.
+
+    ``refine(h) -> Hypothesis`` re-fits the severities of each hypothesis of the group (the
+    unit's spread free with them) before they are reported."""
     import pandas as pd
 
     fm = {f.name: f for f in st.faults}
@@ -287,6 +290,8 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
             names += new
             kept.append(h)
         group = kept
+    if refine is not None:
+        group = [refine(h) for h in group]
     in_all = set(group[0].faults).intersection(*(h.faults for h in group)) if group else set()
     in_any = {f for h in group for f in h.faults}
     rows = []
