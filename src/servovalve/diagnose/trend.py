@@ -136,10 +136,12 @@ def time_to_limit(k: np.ndarray, s: np.ndarray, sd: np.ndarray, limit: float, se
 
     rng = np.random.default_rng(seed)
     draws = rng.multivariate_normal(beta, cov, 4000)
-    t = np.array([ttl(a, b) for a, b in draws])
+    t = np.sort([ttl(a, b) for a, b in draws])
+    # order statistics: draws that never reach the limit are +inf and stay ordered
+    q_lo, q_hi = t[int(0.025 * (t.size - 1))], t[int(math.ceil(0.975 * (t.size - 1)))]
     return {"intercept": float(beta[0]), "slope": float(beta[1]), "limit": float(limit),
-            "records_to_limit": ttl(*beta), "ttl_low": float(np.quantile(t, 0.025)),
-            "ttl_high": float(np.quantile(t, 0.975))}
+            "records_to_limit": ttl(*beta), "ttl_low": float(q_lo),
+            "ttl_high": float(q_hi)}
 
 
 def trend(folder: str | Path, limits: dict[str, float] | None = None, **kwargs) -> Trend:
