@@ -76,6 +76,7 @@ def test_a_fault_is_isolated_with_its_severity(fault):
     assert abs(f.severity_of(tab.severity[fault]) - 0.6) < 0.12, d.table
 
 
+@pytest.mark.slow
 def test_the_api_object_and_its_files(tmp_path):
     import servovalve
 

@@ -116,11 +116,18 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
                          + ", ".join(f"{c} × {r:.2g}" for c, r in bad.items())
                          + "): the false-alarm rate is not the calibrated one")
 
-    def rank(singles):
-        q = cal.scale if cal is not None else {}
-        return sorted(singles, key=lambda n: -(base - singles[n].cost) / q.get(n, 2.7055))
+    from .result import scales
 
-    base = st.cost(st.predict([((), ())])[0])
+    q, thr = scales(st, cal, alpha)
+
+    def rank(healthy, singles):
+        # the pairs grow from the single that decide() will choose: the lowest Σr² among those
+        # past the threshold
+        passed = sorted((n for n, h in singles.items() if (healthy.cost - h.cost) / q[n] > thr),
+                        key=lambda n: singles[n].cost)
+        return passed + sorted((n for n in singles if n not in passed),
+                               key=lambda n: singles[n].cost)
+
     healthy, singles, doubles, _grid = fit_hypotheses(st, pairs=pairs, rank=rank, spread=spread)
     dec = decide(st, healthy, singles, doubles, cal, alpha,
                  refine=(lambda h: refine_joint(st, h)) if spread else None)

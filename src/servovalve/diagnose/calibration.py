@@ -77,6 +77,13 @@ class Calibration:
     sigma: dict[str, float]
     model: str = ""
     reference: str = ""
+    #: Σ r² of the healthy monitor (its spread fitted) on each calibration record
+    cost_healthy: list[float] = dataclasses.field(default_factory=list)
+
+    @property
+    def cost_ref(self) -> float:
+        """Median healthy Σ r²: the residual level the scales q_f were measured at."""
+        return float(np.median(self.cost_healthy)) if self.cost_healthy else math.nan
 
     def inflation(self, fault: str) -> float:
         """Variance inflation of a fault's severity over what noise alone gives: q_f / 2.71."""
@@ -245,11 +252,13 @@ def calibrate(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,
                              sample_dt=sample_dt)
     deltas: dict[str, list[float]] = {f.name: [] for f in st.faults}
     sevs: dict[str, list[float]] = {f.name: [] for f in st.faults}
+    c_h: list[float] = []
     for i, r in enumerate(recs):
         y = np.concatenate([r[c][: t.size] for c in st.columns])
         s2 = dataclasses.replace(st, meas=y, cache=dict(st.cache), n_runs=0, kernel_wall=0.0)
         healthy, singles, _d, _g = fit_hypotheses(s2, pairs=False)
         st.cache.update(s2.cache)
+        c_h.append(float(healthy.cost))
         for name, h in singles.items():
             deltas[name].append(healthy.cost - h.cost)
             sevs[name].append(h.severity[0])
@@ -260,7 +269,7 @@ def calibrate(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,
     thr = _pot_threshold(d, alpha)
     return Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, scale,
                        [float(x) for x in d], sevs, n, seed, dict(st.sigma), st.model.name,
-                       reference)
+                       reference, c_h)
 
 
 def cached_calibration(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,

@@ -40,7 +40,7 @@ S_MAX = 4.0
 #: Signals fitted, file column -> batch record name (the current only with a command column).
 SIGNALS = {"xj_m": "XJ", "dxj_m_s": "DXJ", "p12_pa": "P12", "p1_pa": "P1", "p2_pa": "P2",
            "xs_m": "XS", "i_a": "I"}
-#: How many of the best single faults are paired into double-fault hypotheses.
+#: How many of the next best single faults are paired with the best one (double faults).
 N_PAIR = 3
 #: The manufacturing spread of a unit's nominal parameters: scenario parameters varied
 #: together (one factor per group), uniform within ±SPREAD_FRACTION of nominal. The monitor
@@ -603,7 +603,8 @@ def fit_hypotheses(st: Setup, pairs: bool = True, rank=None, spread: bool = True
                               dict[str, dict[float, float]]]:
     """Fit the healthy monitor, every single fault and the pairs among the best singles.
 
-    ``rank(singles) -> list of names`` orders the singles for pairing (default: by cost).
+    ``rank(healthy, singles) -> list of names`` orders the singles for pairing (default: by
+    cost); the first is paired with each of the next :data:`N_PAIR`.
 
     Returns
     -------
@@ -636,9 +637,9 @@ def fit_hypotheses(st: Setup, pairs: bool = True, rank=None, spread: bool = True
         singles[f.name] = Hypothesis((f.name,), (s,), tab[s], (_sd_1d(st, f.name, s, tab),), y)
     doubles: dict[tuple[str, str], Hypothesis] = {}
     if pairs and len(singles) >= 2:
-        order = rank(singles) if rank else sorted(singles, key=lambda n: singles[n].cost)
-        top = order[:N_PAIR]
-        plist = [(a, b) for i, a in enumerate(top) for b in top[i + 1:]]
+        # forward selection: the best single with each of the next N_PAIR singles
+        order = rank(healthy, singles) if rank else sorted(singles, key=lambda n: singles[n].cost)
+        plist = [(order[0], b) for b in order[1:N_PAIR + 1]]
         doubles = _fit_pairs(st, singles, plist)
     return healthy, singles, doubles, cands
 

@@ -208,6 +208,15 @@ class Diagnosis:
         return paths
 
 
+def scales(st: Setup, cal: Calibration | None, alpha: float
+           ) -> tuple[dict[str, float], float]:
+    """The healthy scale q_f of each fault's evidence and the threshold T on D."""
+    names = [f.name for f in st.faults]
+    if cal is not None:
+        return {k: cal.scale.get(k, CHI2_90) for k in names}, cal.threshold
+    return {k: CHI2_90 for k in names}, _uncalibrated_threshold(alpha, len(names))
+
+
 def _ci(fm, s: float, sd: float, infl: float) -> tuple[float, float]:
     half = 1.96 * sd * math.sqrt(infl)
     lo, hi = s - half, s + half
@@ -245,12 +254,9 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
     import pandas as pd
 
     fm = {f.name: f for f in st.faults}
+    q, thr = scales(st, cal, alpha)
     if cal is not None:
-        q = {k: cal.scale.get(k, CHI2_90) for k in fm}
-        thr, alpha = cal.threshold, cal.alpha
-    else:
-        q = {k: CHI2_90 for k in fm}
-        thr = _uncalibrated_threshold(alpha, len(fm))
+        alpha = cal.alpha
     d = {k: (healthy.cost - h.cost) / q[k] for k, h in singles.items()}
     hyps = [{"name": healthy.name, "faults": (), "severity": (), "cost": healthy.cost,
              "delta": 0.0, "d": 0.0}]
@@ -264,22 +270,35 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
                               (singles[p[0]].cost - h.cost) / q[p[1]])})
     detected = bool(d) and max(d.values()) > thr
     group: list[Hypothesis] = []
+    # the scales q_f hold at the healthy residual level c_ref; a fitted hypothesis that leaves
+    # more (model error grows with the fault) needs proportionally more evidence (an F-test's
+    # variance ratio) before a second fault is added or two hypotheses are told apart
+    c_ref = (cal.cost_ref if cal is not None and cal.cost_healthy else float(st.meas.size))
     if detected:
         best = max(d, key=d.get)
         chosen: Hypothesis = singles[best]
+        ratio = max(1.0, chosen.cost / c_ref)
+        # each fault of a pair significant given the other, against the better fit of the
+        # other alone (its single fit, or the pair's own fit with this one held at healthy)
         ok_pairs = [h for p, h in doubles.items()
-                    if (singles[p[1]].cost - h.cost) / q[p[0]] > thr
-                    and (singles[p[0]].cost - h.cost) / q[p[1]] > thr]
+                    if all(abs(sv) > 2.0 * sd for sv, sd in zip(h.severity, h.sd, strict=True))
+                    and (singles[p[1]].cost - h.cost) / (q[p[0]] * ratio) > thr
+                    and (singles[p[0]].cost - h.cost) / (q[p[1]] * ratio) > thr]
         if ok_pairs:
             chosen = min(ok_pairs, key=lambda h: h.cost)
             pool = list(doubles.values())
         else:
             pool = list(singles.values())
         qmax = {h.name: max(q[f] for f in h.faults + chosen.faults) for h in pool}
-        group = sorted([h for h in pool if (h.cost - chosen.cost) / qmax[h.name] < thr],
-                       key=lambda h: h.cost)
-        if chosen not in group:
-            group.insert(0, chosen)
+
+        def evidence(h):  # the drop of cost in units of the faults' healthy spread
+            return (healthy.cost - h.cost) / sum(q[f] for f in h.faults)
+
+        ratio = max(1.0, chosen.cost / c_ref)
+        group = sorted([h for h in pool if h is not chosen
+                        and (h.cost - chosen.cost) / (qmax[h.name] * ratio) < thr],
+                       key=evidence, reverse=True)
+        group.insert(0, chosen)
         # at most MAX_GROUP faults named: the best hypotheses first
         names: list[str] = []
         kept = []
@@ -305,6 +324,9 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
         infl = cal.inflation(name) if cal is not None else 1.0
         if verdict != "absent":
             h = next(h for h in group if name in h.faults)
+            # the residual level the hypothesis leaves, over the healthy one: the model error
+            # widens the interval as it raises the evidence needed (an F-test's variance ratio)
+            infl *= max(1.0, h.cost / c_ref)
             j = h.faults.index(name)
             s, sd = h.severity[j], h.sd[j] if h.sd else math.inf
             lo, hi = _ci(f, s, sd, infl)
