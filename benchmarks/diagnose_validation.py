@@ -103,15 +103,16 @@ def main(argv=None) -> dict:
         named = [f for f in tab.index if tab.verdict[f] in ("present", "ambiguous")]
         truth = list(u)
         iso = bool(truth) and set(truth) <= set(named) and len(named) - len(truth) <= 2
-        sev_err = None
+        sev_err = covered = None
         if len(truth) == 1 and iso:
             f = get_fault(truth[0])
             dev = u[truth[0]] - f.healthy
             sev_err = abs(float(tab.severity[truth[0]]) - u[truth[0]]) / abs(dev)
+            covered = bool(tab.ci_low[truth[0]] <= u[truth[0]] <= tab.ci_high[truth[0]])
         rows.append({"i": i, "truth": "+".join(truth) or "healthy", "n_true": len(truth),
                      "signature": sig[i], "status": d.status,
                      "named": "+".join(named) or "-", "isolated": iso, "sev_err": sev_err,
-                     "time": wall})
+                     "ci_covers": covered, "time": wall})
         print(f"{i:3d} {rows[-1]['truth']:35s} sig {sig[i]:7.1f}  {d.status:9s} "
               f"{rows[-1]['named']:40s} {wall:.2f} s", flush=True)
     df = pd.DataFrame(rows)
@@ -133,6 +134,8 @@ def main(argv=None) -> dict:
         "severity_within_20pct": (float((single.sev_err.dropna() <= 0.2).mean())
                                   if single.sev_err.notna().any() else None),
         "n_severity": int(single.sev_err.notna().sum()),
+        "ci_coverage": (float(single.ci_covers.dropna().astype(bool).mean())
+                        if single.ci_covers.notna().any() else None),
         "time_median": float(df.time.median()), "time_max": float(df.time.max()),
         "weak_faulty": int(((df.n_true > 0) & (df.signature < 5)).sum()),
     }

@@ -24,7 +24,7 @@ __all__ = ["diagnose", "Diagnosis", "DiagnoseError", "Calibration", "calibrate",
 def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "all", *,
              scenario=None, baseline: Any = None, noise: dict[str, float] | None = None,
              dt: float | None = None, calibration: Calibration | str | None = "auto",
-             reference: str = "HF", alpha: float = 0.005, n_calibration: int = 100,
+             reference: str = "HF", alpha: float = 0.005, n_calibration: int = 60,
              pairs: bool = True, spread: bool = True) -> Diagnosis:
     """Diagnose one record: every fault mode present, absent or ambiguous, with its severity.
 

@@ -225,7 +225,7 @@ def _pot_threshold(d: np.ndarray, alpha: float) -> float:
     return u + m * math.log((1.0 - _TAIL_Q) / alpha)
 
 
-def calibrate(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,
+def calibrate(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
               alpha: float = 0.005, progress=None) -> Calibration:
     """Calibrate the detection of setup ``st`` (a :class:`~.core.Setup`) on ``n`` healthy
     records of ``reference`` with the manufacturing spread and the record's noise levels.
@@ -272,7 +272,7 @@ def calibrate(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,
                        reference, c_h)
 
 
-def cached_calibration(st, *, reference: str = "HF", n: int = 100, seed: int = 1000,
+def cached_calibration(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
                        alpha: float = 0.005, compute: bool = True) -> tuple[Calibration | None,
                                                                             str]:
     """The calibration for ``st`` from the cache, or computed and cached (``compute``).

@@ -275,7 +275,10 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
     # variance ratio) before a second fault is added or two hypotheses are told apart
     c_ref = (cal.cost_ref if cal is not None and cal.cost_healthy else float(st.meas.size))
     if detected:
-        best = max(d, key=d.get)
+        # detection by the calibrated evidence, isolation by the likelihood: among the single
+        # faults past the threshold, the one that explains the record best (equal numbers of
+        # free severities: the lowest Σr² is the best information criterion)
+        best = min((k for k in d if d[k] > thr), key=lambda k: singles[k].cost)
         chosen: Hypothesis = singles[best]
         ratio = max(1.0, chosen.cost / c_ref)
         # each fault of a pair significant given the other, against the better fit of the
@@ -290,15 +293,19 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
         else:
             pool = list(singles.values())
         qmax = {h.name: max(q[f] for f in h.faults + chosen.faults) for h in pool}
-
-        def evidence(h):  # the drop of cost in units of the faults' healthy spread
-            return (healthy.cost - h.cost) / sum(q[f] for f in h.faults)
-
         ratio = max(1.0, chosen.cost / c_ref)
         group = sorted([h for h in pool if h is not chosen
                         and (h.cost - chosen.cost) / (qmax[h.name] * ratio) < thr],
-                       key=evidence, reverse=True)
+                       key=lambda h: h.cost)
         group.insert(0, chosen)
+        if not ok_pairs:
+            # a second fault significant at the healthy residual level but not at the level
+            # the single leaves: possible, not established -- named with the single, as an
+            # alternative (the pair), never as present
+            maybe = sorted((h for p, h in doubles.items() if p[0] == chosen.faults[0]
+                            and (singles[p[0]].cost - h.cost) / q[p[1]] > thr
+                            and abs(h.severity[1]) > 2.0 * h.sd[1]), key=lambda h: h.cost)
+            group += maybe[:1]
         # at most MAX_GROUP faults named: the best hypotheses first
         names: list[str] = []
         kept = []
