@@ -16,6 +16,11 @@ __all__ = ["Diagnosis", "decide"]
 
 #: Most faults named in one ambiguity group (the true one and at most two others).
 MAX_GROUP = 3
+#: Standard error of a named fault's severity from the monitor's model error, as a fraction of
+#: its deviation from healthy: set on the development records of the validation benchmark
+#: (docs/diagnose.md), not on the records it is scored on; added in quadrature to the
+#: statistical error.
+SEVERITY_MODEL_ERROR = 0.08
 
 
 def _uncalibrated_threshold(alpha: float, n_faults: int) -> float:
@@ -217,8 +222,8 @@ def scales(st: Setup, cal: Calibration | None, alpha: float
     return {k: CHI2_90 for k in names}, _uncalibrated_threshold(alpha, len(names))
 
 
-def _ci(fm, s: float, sd: float, infl: float) -> tuple[float, float]:
-    half = 1.96 * sd * math.sqrt(infl)
+def _ci(fm, s: float, sd: float, infl: float, rel: float = 0.0) -> tuple[float, float]:
+    half = 1.96 * math.sqrt(sd * sd * infl + (rel * s) ** 2)
     lo, hi = s - half, s + half
     v = sorted((fm.value_at(lo), fm.value_at(hi))) if math.isfinite(half) else \
         list(fm.bounds)
@@ -336,7 +341,7 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
             infl *= max(1.0, h.cost / c_ref)
             j = h.faults.index(name)
             s, sd = h.severity[j], h.sd[j] if h.sd else math.inf
-            lo, hi = _ci(f, s, sd, infl)
+            lo, hi = _ci(f, s, sd, infl, SEVERITY_MODEL_ERROR)
             sev = f.value_at(s)
         else:
             h = singles[name]
