@@ -40,8 +40,10 @@ S_MAX = 4.0
 #: Signals fitted, file column -> batch record name (the current only with a command column).
 SIGNALS = {"xj_m": "XJ", "dxj_m_s": "DXJ", "p12_pa": "P12", "p1_pa": "P1", "p2_pa": "P2",
            "xs_m": "XS", "i_a": "I"}
-#: How many of the next best single faults are paired with the best one (double faults).
-N_PAIR = 3
+#: How many of the next best single faults are paired with the best one (double faults):
+#: all of them (eight of the nine modes besides the best), since a weak second fault is often
+#: not among the next few singles when the first one dominates the record.
+N_PAIR = 8
 #: The manufacturing spread of a unit's nominal parameters: scenario parameters varied
 #: together (one factor per group), uniform within ±SPREAD_FRACTION of nominal. The monitor
 #: takes it as a Gaussian prior of the same standard deviation (nuisance parameters profiled
