@@ -230,6 +230,8 @@ def _port(q, h_in, h_out, ps, pr, k, dp0):
     hi = np.full(np.shape(q), 1e13)
     for _ in range(_BISECT):
         mid = 0.5 * (lo + hi)
+        if np.all((mid == lo) | (mid == hi)):  # every bracket at rounding: halving changes nothing
+            break
         f = k * (h_in * _phi_np(ps - mid, dp0) - h_out * _phi_np(mid - pr, dp0)) - q
         up = f > 0.0
         lo = np.where(up, mid, lo)
@@ -261,6 +263,8 @@ def static_ports(xs, qj, psr, valve):
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         for _ in range(_BISECT // 2):
             mid = 0.5 * (lo + hi)
+            if np.all((mid == lo) | (mid == hi)):
+                break
             m1, m2 = ports(mid)
             up = mid - g.clk * (m1 - m2) < 0.0
             lo = np.where(up, mid, lo)
