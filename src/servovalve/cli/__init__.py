@@ -14,7 +14,6 @@ module          commands
 ``rig``         ``rig``
 ``linear``      ``linearize``
 ``fit``         ``fit``
-``diagnose``    ``diagnose`` (one record, or ``--trend`` over a folder of records)
 =============== ==================================================================
 """
 
@@ -69,7 +68,6 @@ def main(ctx: click.Context) -> None:
 
 def _register() -> None:
     from .bench import compare, demo, simulate
-    from .diagnose import diagnose_cmd
     from .export import export_cmd
     from .fit import fit
     from .fmu import fmu
@@ -79,7 +77,7 @@ def _register() -> None:
     from .study import study
 
     for cmd in (characteristic, params, models, simulate, compare, demo, study, fmu,
-                export_cmd, linearize_cmd, rig, fit, diagnose_cmd):
+                export_cmd, linearize_cmd, rig, fit):
         main.add_command(cmd)
 
 
