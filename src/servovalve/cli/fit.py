@@ -20,6 +20,7 @@ from .options import (
     datasheet_option,
     force_option,
     headless_pyplot,
+    model_option,
     scenario_option,
     set_option,
 )
@@ -56,8 +57,7 @@ def _names(ctx, param, value) -> list[str] | None:
 
 @click.command("fit")
 @click.argument("data", metavar="DATA", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--model", "-m", "model", default="C5q", show_default=True,
-              help="Valve model to fit (see servovalve models).")
+@model_option("Valve model to fit (see servovalve models).")
 @click.option("--free", "free", required=True, callback=_names, metavar="P1,P2,...",
               help="Parameters to fit, section.name as in `servovalve params` (e.g. "
                    "jack.mass,gains.gq); bounded by their declared ranges.")

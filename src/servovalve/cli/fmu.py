@@ -11,6 +11,7 @@ from .options import (
     cli_scenario,
     datasheet_option,
     gains_option,
+    model_option,
     scenario_option,
     set_option,
 )
@@ -21,8 +22,7 @@ from .options import (
 
 
 @click.command()
-@click.option("--model", "-m", "model", default="C5q", show_default=True,
-              help="Valve model (see servovalve models).")
+@model_option()
 @scenario_option
 @datasheet_option
 @set_option

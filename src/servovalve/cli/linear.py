@@ -19,6 +19,7 @@ from .options import (
     force_option,
     gains_option,
     headless_pyplot,
+    model_option,
     open_out,
     out_option,
     scenario_option,
@@ -118,8 +119,7 @@ def _jsonable(x):
 
 
 @click.command("linearize")
-@click.option("--model", "-m", "model", default="C5q", show_default=True,
-              help="Valve model (linear, A, C1, C2, C3, C5, C5q, SQ, HF).")
+@model_option("Valve model (linear, A, C1, C2, C3, C5, C5q, SQ, HF).")
 @scenario_option
 @datasheet_option
 @set_option

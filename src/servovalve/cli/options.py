@@ -343,6 +343,11 @@ def format_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], fmt: st
     return "\n".join(lines)
 
 
+def model_option(help: str = "Valve model (see servovalve models).") -> Callable:
+    """``--model/-m NAME``: one valve model, C5q by default."""
+    return click.option("--model", "-m", "model", default="C5q", show_default=True, help=help)
+
+
 format_option = click.option("--format", "fmt", type=click.Choice(["text", "md", "csv"]),
                              default="text", show_default=True, help="Table format.")
 
