@@ -154,3 +154,36 @@ def test_velocity_gain_is_proportional_to_each_gain_in_the_loop(model):
     j = sc.jack
     big = sc.updated(jack={"a1": 2 * j.a1, "a2": 2 * j.a2, "v0": 2 * j.v0})
     assert velocity_gain(model, big) == pytest.approx(kv / 2)
+
+
+def test_a_step_coarse_for_the_position_loop_is_noted():
+    """1/Kv shorter than LOOP_STEPS_MIN steps: noted (by the limit, in simulate); the paper's
+    loop (Kv = 40 1/s) at a 1 kHz monitor rate is 25 steps per time constant: not noted."""
+    from servovalve.bench.stability import LOOP_STEPS_MIN, loop_resolution_advisories
+
+    sc = default_scenario()
+    kv = velocity_gain("C5q", sc)
+    assert kv == pytest.approx(40.0, rel=1e-3)
+    assert loop_resolution_advisories("C5q", sc.updated(numerics={"dt": 1e-3})) == []
+    edge = 1.0 / (LOOP_STEPS_MIN * kv)
+    assert loop_resolution_advisories("C5q", sc.updated(numerics={"dt": 0.99 * edge})) == []
+    hot = sc.updated(controller={"ga": 20 * sc.controller.ga}, numerics={"t_end": 0.01})
+    assert velocity_gain("C2", hot) < critical_velocity_gain(hot.ehsv)  # stable, but coarse
+    coarse = hot.updated(numerics={"dt": 2e-4, "record_dt": 2e-4})
+    (msg,) = loop_resolution_advisories("C2", coarse)
+    assert "coarse for the position loop" in msg and f"{1 / velocity_gain('C2', hot):.3g}" in msg
+    with pytest.warns(InputWarning, match="coarse for the position loop"):
+        simulate("C2", coarse)
+
+
+def test_a_load_beyond_the_supply_force_is_noted_and_the_papers_is_not():
+    """The paper's 4 kN against A·PS = 20 kN: not noted (its dip to 2 MPa back-drives the jack
+    for 0.1 s, a motion the bench resolves); 25 kN beyond the whole supply force: noted."""
+    from servovalve.bench.stability import load_advisories
+
+    sc = default_scenario()
+    for m in ("C5q", "SQ", "HF", "linear"):
+        assert load_advisories(m, sc) == []
+    over = sc.updated(profiles={"fr": {"initial": 0.0, "steps": [[0.2, 25e3]]}})
+    (msg,) = load_advisories("SQ", over)
+    assert "2.5e+04 N" in msg and "2e+04 N" in msg

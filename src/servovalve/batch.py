@@ -52,7 +52,7 @@ from .bench.run import (
     unbounded_note,
 )
 from .bench.scenario import Scenario
-from .bench.stability import loop_advisories, resolution_advisories
+from .bench.stability import ADVISORIES
 from .features import (
     BATCH_SIGNALS,
     DEFAULT_FEATURES,
@@ -293,10 +293,11 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     the run at t = 0 (it is not started); a non-finite recorded value fails it at that sample;
     the scenario's advisories (long runs, ``record_dt`` below ``dt`` or not a whole number of
     steps, a ``t_end`` that is not a whole number of recording intervals, a command beyond the
-    travel) and the pre-run advisories (unstable loop, unresolved resonance) are warned; and a
-    run of an unbounded law (linear, A) whose largest |P12| over its steps exceeds
-    :data:`~servovalve.bench.run.UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure
-    is flagged in ``warnings`` and by one InputWarning for the batch.
+    travel) and the pre-run advisories (unstable loop, unresolved resonance, a step coarse for
+    the loop, a load beyond the supply's force) are warned; and a run of an unbounded law
+    (linear, A) whose largest |P12| over its steps exceeds
+    :data:`~servovalve.bench.run.UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure is
+    flagged in ``warnings`` and by one InputWarning for the batch.
 
     Warns
     -----
@@ -330,16 +331,13 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
     seen: set[int] = set()
-    noted: dict[str, list[tuple[int, str]]] = {"an unstable position loop": [],
-                                                "an unresolved hydraulic resonance": []}
+    noted: dict[str, list[tuple[int, str]]] = {what: [] for what, _check in ADVISORIES}
     for i, p in enumerate(prep):  # advisories once per distinct scenario object
         if id(p.scenario) not in seen:
             seen.add(id(p.scenario))
             p.scenario.check()
-        noted["an unstable position loop"] += [
-            (i, msg) for msg in loop_advisories(p.model, p.scenario, p.valve)]
-        noted["an unresolved hydraulic resonance"] += [
-            (i, msg) for msg in resolution_advisories(p.model, p.scenario, p.valve, p.state)]
+        for what, check in ADVISORIES:
+            noted[what] += [(i, msg) for msg in check(p.model, p.scenario, p.valve, p.state)]
     for what, found in noted.items():  # one warning per kind for the batch, not one per run
         if found:
             i, msg = found[0]

@@ -1,4 +1,5 @@
-r"""Checks before a run that warn, not refuse: an unstable position loop, an unresolved resonance.
+r"""Checks before a run that warn, not refuse: an unstable position loop, an unresolved resonance,
+a step coarse for the loop, a load beyond the supply's force.
 
 A loop gain the parameter tables allow one by one can make the position loop unstable: the jack
 then rides a large limit cycle set by the current saturation, slams into its end stops and its
@@ -33,6 +34,12 @@ tabulated step-size error but smooths the pressure ringing, so the user is told.
 more subtly, for a resolved but nearly undamped resonance: backward Euler adds a damping ratio of
 about ωh·dt/2, and when that is many times the physical one the ringing — and a stick-slip motion
 it drives against dry friction — decays numerically, and the trajectory converges only slowly.
+
+Two more notes mark runs that stay stable but whose trajectory moves with dt at first order with a
+large constant: a step longer than a tenth of the position loop's time constant 1/K_v (the
+controller's one-step delay and the zero-order hold are each an O(K_v·dt) change of the loop), and
+a load beyond the largest force the supply can hold (the jack is driven back through the valve,
+cavitating, a non-smooth motion).
 """
 
 from __future__ import annotations
@@ -43,7 +50,8 @@ import math
 import numpy as np
 
 __all__ = ["velocity_gain", "closed_loop_matrix", "critical_velocity_gain", "loop_advisories",
-           "hydraulic_frequency", "hydraulic_damping", "resolution_advisories", "run_advisories"]
+           "hydraulic_frequency", "hydraulic_damping", "resolution_advisories", "run_advisories",
+           "loop_resolution_advisories", "load_advisories", "LOOP_STEPS_MIN", "ADVISORIES"]
 
 
 def velocity_gain(model, scenario, valve=None) -> float:
@@ -107,7 +115,7 @@ def critical_velocity_gain(ehsv) -> float:
     return lo
 
 
-def loop_advisories(model, scenario, valve=None) -> list[str]:
+def loop_advisories(model, scenario, valve=None, state=None) -> list[str]:
     """A warning message if the linearised position loop of ``model`` on ``scenario`` is
     unstable (see the module docstring), else nothing."""
     kv = velocity_gain(model, scenario, valve)
@@ -228,6 +236,54 @@ def resolution_advisories(model, scenario, valve=None, state=None) -> list[str]:
             f"numerical damping no larger than the physical one"]
 
 
-def run_advisories(model, scenario, valve=None) -> list[str]:
-    """Every pre-run warning of this module for ``model`` on ``scenario``."""
-    return loop_advisories(model, scenario, valve) + resolution_advisories(model, scenario, valve)
+#: Fewest steps per time constant 1/K_v of the position loop before a note: the controller
+#: reads XJ one step late and holds the current over the step, each an O(K_v·dt) relative error
+#: of the loop's response, so ten steps keep it to a few percent.
+LOOP_STEPS_MIN = 10.0
+
+
+def loop_resolution_advisories(model, scenario, valve=None, state=None) -> list[str]:
+    """A note if the step is coarse for the position loop itself: 1/K_v shorter than
+    :data:`LOOP_STEPS_MIN` steps (stable, but first order with a large error constant)."""
+    kv = velocity_gain(model, scenario, valve)
+    dt = scenario.numerics.dt
+    if not kv * dt > 1.0 / LOOP_STEPS_MIN:
+        return []
+    name = getattr(model, "name", model)
+    return [f"model {name}: the step dt = {dt:.3g} s is coarse for the position loop: its time "
+            f"constant 1/Kv = {1.0 / kv:.3g} s (Kv = GA·k_TM·xS,max/imax·Kq/AJ = {kv:.4g} 1/s) "
+            f"is only {1.0 / (kv * dt):.3g} steps, so the controller's one-step delay and the "
+            f"current held over the step change the loop's response by about Kv·dt = "
+            f"{kv * dt:.3g} of itself and the trajectory moves with dt (first order); use "
+            f"dt <= {1.0 / (LOOP_STEPS_MIN * kv):.3g} s"]
+
+
+def load_advisories(model, scenario, valve=None, state=None) -> list[str]:
+    """A note if the load exceeds the largest force the supply can hold, A·(PR + max PSR) on the
+    smaller piston area: the jack is then driven back through the valve, one chamber far above
+    the supply and the other at the cavitation floor, a motion whose trajectory converges only
+    at first order with a large constant as dt shrinks."""
+    sc = scenario
+    f_load = float(np.max(np.abs(sc.fr.v)))
+    f_sup = min(sc.jack.a1, sc.jack.a2) * (sc.supply.pr + float(sc.psr.max()))
+    if not f_load > f_sup:
+        return []
+    name = getattr(model, "name", model)
+    return [f"model {name}: the load max|FR| = {f_load:.4g} N exceeds the largest force the "
+            f"supply can hold, A·(PR + max PSR) = {f_sup:.4g} N: the jack is driven back "
+            f"through the valve (one chamber above the supply, the other at the cavitation "
+            f"floor), and that motion depends on the step at first order with a large constant "
+            f"(check the result at dt/4)"]
+
+
+#: The pre-run checks: (what a run has, the check), in the order they are warned.
+ADVISORIES = (("an unstable position loop", loop_advisories),
+              ("an unresolved hydraulic resonance", resolution_advisories),
+              ("a step coarse for the position loop", loop_resolution_advisories),
+              ("a load beyond the supply's force", load_advisories))
+
+
+def run_advisories(model, scenario, valve=None, state=None) -> list[str]:
+    """Every pre-run warning of this module (:data:`ADVISORIES`) for ``model`` on
+    ``scenario``."""
+    return [msg for _what, check in ADVISORIES for msg in check(model, scenario, valve, state)]
