@@ -17,4 +17,5 @@ no_load_kq, guard_pressure, flow_at_p12 = _p.no_load_kq, _p.guard_pressure, _p.f
 rig_caveat, gain_fit_law = _p.rig_caveat, _p.gain_fit_law
 VALVE_FMU_INPUTS, VALVE_FMU_OUTPUTS, valve_fmu_law = (_p.VALVE_FMU_INPUTS, _p.VALVE_FMU_OUTPUTS,
                                                       _p.valve_fmu_law)
+valve_law, valve_law_args = _p.valve_law, _p.valve_law_args
 PROGPY_SLOTS, PROGPY_OUTPUTS, REFUSALS = _p.PROGPY_SLOTS, _p.PROGPY_OUTPUTS, _p.REFUSALS

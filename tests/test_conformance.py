@@ -477,17 +477,13 @@ def _native_outputs(model: str, sc) -> tuple[int, dict]:
     return n, {sig: np.asarray(ref[sig])[1:] for sig in ("XJ", "P12")}
 
 
-def _native_refuses_the_valve(model: str) -> None:
-    from servovalve.native.export import prepare
-
-    with pytest.raises(ParameterError, match=f"model {get_model(model).name}"):
-        prepare(model, component="valve", compile_step=False)
-
-
 def cell_export_c(model: str, tmp: Path) -> str:
     """``servovalve export --target c``: the bench step compiled from the kernel's own IR,
     linked into a C program, gives simulate()'s XJ and P12 bit for bit at every step of a held
-    run; the valve component is refused naming the model."""
+    run; the valve component (``--component valve``) gives the Python valve FMU's outputs bit
+    for bit on seeded spool and current rows."""
+    from test_native import _valve_agree
+
     from servovalve.native import NO_COMPILER, find_c_compiler
     from servovalve.native.export import bench_inputs, prepare, run_harness
 
@@ -499,8 +495,8 @@ def cell_export_c(model: str, tmp: Path) -> str:
     assert np.all(out["status"] == 0)
     for sig, col in (("XJ", "xj"), ("P12", "p12")):
         assert np.array_equal(ref[sig], out[col]), sig
-    _native_refuses_the_valve(model)
-    return f"{n} C steps = simulate, bit for bit"
+    nv = _valve_agree(model, default_scenario(), tmp / "valve", seed=7)
+    return f"{n} C steps = simulate, {nv} valve rows = the valve FMU, bit for bit"
 
 
 def cell_export_fmu(model: str, tmp: Path) -> str:

@@ -101,12 +101,109 @@ def test_the_c_api_compiles_with_c99_wall_werror(model, tmp_path):
     assert "malloc" not in (tmp_path / f"{i}.c").read_text()
 
 
-def test_the_valve_component_is_refused_by_name():
-    with pytest.raises(ParameterError, match="model HF"):
-        prepare("HF", component="valve", compile_step=False)
-    r = CliRunner().invoke(main, ["export", "--model", "SQ", "--component", "valve", "--target",
-                                  "c", "--out", "x"])
-    assert r.exit_code != 0 and "model SQ" in r.output
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_the_valve_components_c_api_compiles_with_c99_wall_werror(model, tmp_path):
+    """The valve component's header and wrapper: the formulation's own connectors as struct
+    fields, C99 with every warning an error."""
+    from servovalve.native.valve import write_valve_c
+    from servovalve.valves.registry import get_model
+
+    ex = prepare(model, component="valve", compile_step=False)
+    write_valve_c(ex, tmp_path, triples=())
+    i = ex.ident
+    h = (tmp_path / f"{i}.h").read_text()
+    hooks = get_model(model).strategy.hooks
+    for spec in (*hooks.VALVE_FMU_INPUTS, *hooks.VALVE_FMU_OUTPUTS):
+        name = spec if isinstance(spec, str) else spec[0]
+        assert f"double {name}; /* [" in h, name
+    for field in (f"int {i}_eval_spool(", f"int {i}_step_current(", f"{i.upper()}_IMAX"):
+        assert field in h
+    for f in (f"{i}.c", f"{i}_example.c"):
+        r = subprocess.run([*CC, "-std=c99", "-Wall", "-Werror", "-pedantic", "-c",
+                            str(tmp_path / f), "-o", str(tmp_path / (f + ".o"))],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert "malloc" not in (tmp_path / f"{i}.c").read_text()
+
+
+def test_the_valve_component_of_a_formulation_without_a_compiled_law_is_refused_by_name(
+        monkeypatch):
+    from servovalve.valves.registry import get_model
+
+    hooks = get_model("C5q").strategy.hooks
+    monkeypatch.delattr(hooks, "valve_law")
+    with pytest.raises(ParameterError, match="model C5q.*no compiled valve law"):
+        prepare("C5q", component="valve", compile_step=False)
+    r = CliRunner().invoke(main, ["export", "--model", "C5q", "--component", "valve",
+                                  "--target", "c", "--out", "x"])
+    assert r.exit_code != 0 and "model C5q" in r.output
+
+
+def valve_rows(model, sc, seed: int, n: int = 60):
+    """Seeded rows (drive, EHSV steps, inputs...) for the valve component: first spool
+    positions over the stroke with random port pressures and flows, then a current sequence
+    with 1-20 EHSV steps per row (the plays and the stops visited)."""
+    from servovalve.valves.registry import get_model
+
+    rng = np.random.default_rng(seed)
+    hooks = get_model(model).strategy.hooks
+    names = [s if isinstance(s, str) else s[0] for s in hooks.VALVE_FMU_INPUTS]
+    psr = float(sc.psr(0.0))
+    e = sc.ehsv
+    rows = []
+    for k in range(2 * n):
+        u = {"psr": float(rng.uniform(0.1, 1.0)) * psr, "pr": float(rng.uniform(0.0, 5e5)),
+             "p1": float(rng.uniform(-9e4, 1.2 * psr)), "p2": float(rng.uniform(-9e4, 1.2 * psr)),
+             "qj": float(rng.uniform(-1e-4, 1e-4))}
+        if k < n:
+            drive, steps = float(rng.uniform(-e.xs_stop, e.xs_stop)), 0.0
+        else:
+            drive, steps = float(rng.uniform(-1.3, 1.3) * e.imax), float(rng.integers(1, 21))
+        rows.append([drive, steps, *(u[nm] for nm in names)])
+    return np.array(rows), names
+
+
+def valve_reference(model, sc, rows, names):
+    """What the Python valve FMU computes for ``rows``: its law (the formulation's compiled
+    ``valve_law``) at the spool input, or after the bench's EHSV step held over the row's
+    steps (``spool_held``, from rest at the first current row's saturated current)."""
+    from servovalve.bench.ehsv import ehsv_packed, ehsv_rest_state, spool_held
+    from servovalve.bench.run import run_valve
+    from servovalve.valves.registry import get_model
+
+    m = get_model(model)
+    law = m.strategy.hooks.valve_fmu_law(m, run_valve(m, sc))
+    outs = [s[0] for s in m.strategy.hooks.VALVE_FMU_OUTPUTS]
+    e = sc.ehsv
+    packed = ehsv_packed(e, sc.numerics.dt)
+    sat = lambda i: min(max(i, -e.imax), e.imax)  # noqa: E731
+    state = ehsv_rest_state(e, sat(rows[0, 0]))
+    ref = {nm: [] for nm in (*outs, "xs")}
+    for r in rows:
+        if r[1] > 0:
+            xs = spool_held(packed, sat(r[0]), int(r[1]), state)
+        else:
+            xs = r[0]
+        y = law(xs, dict(zip(names, r[2:], strict=True)))
+        for nm in outs:
+            ref[nm].append(y[nm])
+        ref["xs"].append(xs)
+    return {k: np.array(v) for k, v in ref.items()}
+
+
+def _valve_agree(model, sc, tmp, seed):
+    from servovalve.native.valve import run_valve_harness
+
+    rows, names = valve_rows(model, sc, seed)
+    rows = np.vstack([rows[len(rows) // 2:], rows[:len(rows) // 2]])  # the current rows first
+    ex = prepare(model, sc, component="valve")
+    out = run_valve_harness(ex, tmp, rows)
+    ref = valve_reference(model, sc, rows, names)
+    assert np.all(out["status"] == 0)
+    for k, v in ref.items():
+        assert np.array_equal(v, out[k]), (model, k, np.max(np.abs(v - out[k])))
+    return len(rows)
 
 
 def test_export_says_how_to_get_a_compiler(monkeypatch):
@@ -191,6 +288,17 @@ def test_hf_newton_c_step_is_bit_identical(tmp_path):
 def test_c_step_is_bit_identical_on_random_scenarios(model, tmp_path):
     for seed in range(N_RANDOM):
         _agree(model, random_scenario(seed), tmp_path / str(seed))
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model", MODELS)
+def test_the_valve_component_in_c_is_bit_identical_to_the_python_valve_fmu(model, tmp_path):
+    """The C valve component against the Python valve FMU's own computation, on seeded rows:
+    the spool as input over the stroke, then a current sequence through the EHSV (its plays of
+    a scenario with hysteresis and threshold, currents beyond the saturation): bit for bit."""
+    sc = default_scenario().updated(ehsv={"hysteresis": 3.0, "threshold": 0.8})
+    _valve_agree(model, sc, tmp_path, seed=2026)
 
 
 @pytest.mark.slow

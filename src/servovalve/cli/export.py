@@ -24,8 +24,11 @@ from .options import (
 @set_option
 @click.option("--component", type=click.Choice(["bench", "valve"]), default="bench",
               show_default=True,
-              help="bench: inputs com, fr, psr -> the bench FMU's outputs; valve: refused by "
-                   "name (its laws are solved in Python: use `servovalve fmu`).")
+              help="bench: inputs com, fr, psr -> the bench FMU's outputs; valve: the steady "
+                   "valve law with the EHSV in front of it (the valve FMU's connectors).")
+@click.option("--valve-input", type=click.Choice(["spool", "current"]), default="spool",
+              show_default=True,
+              help="The valve component's drive (its FMU's input; the C API has both).")
 @click.option("--scheme", default="default", show_default=True,
               help="Integration scheme (HF: linearly-implicit, its default, or newton).")
 @gains_option
@@ -39,13 +42,15 @@ from .options import (
 @click.option("--out", "out", required=True, metavar="DIR|FILE.fmu",
               type=click.Path(path_type=Path), help="Folder (--target c) or FMU file to write.")
 @cli_errors
-def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, gains, target,
-               cpu, out):
-    """Export the bench step of a model as native code generated from the numba kernel's own
-    source: a C99 API around its compiled object code (--target c), or a native FMI 2.0
-    co-simulation FMU that needs no Python (--target fmu). One call of the C step is one solver
-    step numerics.dt; the parameters are the scenario's (docs/native.md).
+def export_cmd(model, scenario_file, datasheet_file, sets, component, valve_input, scheme, gains,
+               target, cpu, out):
+    """Export the bench step (or the valve component) of a model as native code generated from
+    the numba kernels' own source: a C99 API around its compiled object code (--target c), or a
+    native FMI 2.0 co-simulation FMU that needs no Python (--target fmu). One call of the C step
+    is one solver step numerics.dt; the parameters are the scenario's (docs/native.md).
     """
+    if component == "bench" and valve_input != "spool":
+        raise click.BadParameter("applies to --component valve only", param_hint="--valve-input")
     from ..native import NO_COMPILER, find_c_compiler
     from ..native.export import export_c, export_native_fmu
     from ..valves.registry import get_model
@@ -56,7 +61,7 @@ def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, ga
         if out.suffix.lower() != ".fmu":
             raise click.BadParameter("an FMU file name must end in .fmu", param_hint="--out")
         path = export_native_fmu(out, name, sc, scheme=scheme, gains=gains, component=component,
-                                 cpu=cpu)
+                                 cpu=cpu, valve_input=valve_input)
         import zipfile
 
         with zipfile.ZipFile(path) as z:
@@ -70,7 +75,8 @@ def export_cmd(model, scenario_file, datasheet_file, sets, component, scheme, ga
         return
     if out.suffix.lower() == ".fmu":
         raise click.BadParameter("--target c writes a folder", param_hint="--out")
-    files = export_c(out, name, sc, scheme=scheme, gains=gains, component=component, cpu=cpu)
+    files = export_c(out, name, sc, scheme=scheme, gains=gains, component=component, cpu=cpu,
+                     valve_input=valve_input)
     click.echo(f"wrote {len(files)} files to {out} (model {name}; build and call: "
                f"{out / 'README.md'})")
     if find_c_compiler() is None:

@@ -115,6 +115,13 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           unit, description, min, max)
 ``valve_fmu_law(model, valve)``                           function (xs [m], inputs dict) -> dict
                                                           of ``VALVE_FMU_OUTPUTS`` values
+                                                          (:func:`compiled_fmu_law` of the two
+                                                          below)
+``valve_law(xs, u, g)`` (optional, compiled)              (out0, out1): the valve law, ``u`` the
+                                                          ``VALVE_FMU_INPUTS`` in order, outputs
+                                                          ``VALVE_FMU_OUTPUTS`` (padded); the
+                                                          native valve export needs it
+``valve_law_args(model, valve)`` (optional)               its constants ``g`` (float array)
 ``PROGPY_SLOTS`` : tuple of (state, slot)                 estimator states held in the kernel's
                                                           slots z0..z3
 ``PROGPY_OUTPUTS`` : tuple of str                         pressures a state determines
@@ -134,7 +141,7 @@ from dataclasses import dataclass
 from types import ModuleType
 
 __all__ = ["Formulation", "FORMULATIONS", "get_formulation", "register", "HOOKS",
-           "OPTIONAL_HOOKS", "kind_owner"]
+           "OPTIONAL_HOOKS", "kind_owner", "compiled_fmu_law"]
 
 #: Hooks every formulation module provides (see the module docstring).
 HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial_slots",
@@ -145,6 +152,7 @@ HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial
 
 #: Optional hooks -> the feature a module without it must refuse (``None``: no feature needs it).
 OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "PACKED": None, "packed_values": None,
+                  "valve_law": None, "valve_law_args": None,
                   "edge_flows": "leakage",
                   "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit"}
 
@@ -324,3 +332,21 @@ for _f in (
 ):
     FORMULATIONS[_f.name] = _f
 del _f
+
+
+def compiled_fmu_law(model, valve):
+    """The valve FMU's law of ``model`` from its formulation's compiled ``valve_law`` (the one
+    the native export compiles too): a function (xs [m], inputs dict) -> dict of the
+    formulation's ``VALVE_FMU_OUTPUTS``."""
+    import numpy as np
+
+    hooks = model.strategy.hooks
+    law = hooks.valve_law
+    g = np.ascontiguousarray(hooks.valve_law_args(model, valve), dtype=float)
+    ins = [s if isinstance(s, str) else s[0] for s in hooks.VALVE_FMU_INPUTS]
+    outs = [s[0] for s in hooks.VALVE_FMU_OUTPUTS]
+
+    def f(xs, u):
+        o = law(float(xs), np.array([float(u[n]) for n in ins]), g)
+        return {n: float(o[k]) for k, n in enumerate(outs)}
+    return f

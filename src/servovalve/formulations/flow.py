@@ -19,7 +19,7 @@ import math
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.c5q import c5q_k_parts, c5q_terms
+from ..valves.c5q import c5q_flow, c5q_k_parts, c5q_terms
 
 KIND = 1
 STATES: tuple[str, ...] = ("p12",)
@@ -180,13 +180,25 @@ def gain_fit_law(model):
     return c5q_steady_p12_ufunc
 
 
+@njit(cache=True)
+def valve_law(xs, u, g):
+    """The valve FMU's law, compiled (the Python FMU and the native export call it): flows
+    into the ports (q1, q2) [m^3/s], q1 = QJ(xS, P1 − P2) = −q2, at spool position ``xs`` [m];
+    ``u`` = (p1, p2, psr) [Pa] (``VALVE_FMU_INPUTS`` order), ``g`` = :func:`valve_law_args`."""
+    qj = c5q_flow(xs, u[0] - u[1], u[2], g[0], g[1], g[2], g[3], g[4])
+    return qj, -qj
+
+
+def valve_law_args(model, valve):
+    """The constants of :func:`valve_law`: (gp, gq, xss, clk, pvap)."""
+    import numpy as np
+
+    return np.array(valve.gains.kernel_args(), dtype=float)
+
+
 def valve_fmu_law(model, valve):
-    """(xs, inputs) -> flows into the ports, q1 = QJ(xS, P1 − P2), q2 = −q1."""
-    from ..valves.c5q import c5q_flow
+    """(xs, inputs) -> flows into the ports, q1 = QJ(xS, P1 − P2), q2 = −q1
+    (:func:`valve_law`)."""
+    from . import compiled_fmu_law
 
-    g = valve.gains.kernel_args()
-
-    def law(xs, u):
-        qj = c5q_flow(xs, u["p1"] - u["p2"], u["psr"], *g)
-        return {"q1": qj, "q2": -qj}
-    return law
+    return compiled_fmu_law(model, valve)

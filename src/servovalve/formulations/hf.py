@@ -30,6 +30,8 @@ floor is an active constraint, so Newton does not cycle around the floor's kink.
 
 from __future__ import annotations
 
+import numpy as np
+
 from .._jit import njit
 from ..bench.layout import prm
 from ..valves.hf import edge_qg
@@ -151,7 +153,6 @@ linear_rows = _ports.linear_rows
 no_load_kq = _ports.no_load_kq
 operating_p12 = _ports.operating_p12
 rig_caveat = _ports.rig_caveat
-valve_fmu_law = _ports.edge_fmu_law
 
 REFUSALS = {
     "fit": "model {model} is the HF reference itself; fit a simplified model (e.g. 'C5')",
@@ -224,3 +225,28 @@ def blocked_leakage(model, valve, xs, psr: float):
     p1, p2, flag = _static_ports(model, valve, xs, 0.0, float(psr))
     qs = leakage(model, valve, xs, psr, p1, p2)
     return qs, np.asarray(p1 - p2, dtype=float), np.asarray(flag, dtype=np.int8)
+
+
+@njit(cache=True)
+def valve_law(xs, u, g):
+    """The valve FMU's law, compiled (the Python FMU and the native export call it): flows
+    into the ports (q1, q2) [m^3/s] at spool position ``xs`` [m], cross-port leak 1 -> 2
+    included; ``u`` = (p1, p2, psr, pr) [Pa] (``VALVE_FMU_INPUTS`` order), ``g`` =
+    :func:`~servovalve.valves.hf.hf_args` then CLk (:func:`valve_law_args`)."""
+    p1, p2, pr = u[0], u[1], u[3]
+    q_s1, q_1r, q_s2, q_2r = edge_flows(xs, p1, p2, u[2] + pr, pr, g)
+    q_l = g[12] * (p1 - p2)
+    return q_s1 - q_1r - q_l, q_s2 - q_2r + q_l
+
+
+def valve_law_args(model, valve):
+    """The constants of :func:`valve_law`: the edge-law arguments, then CLk [m^3/(s Pa)]."""
+    a, clk = edge_args(valve)
+    return np.append(np.asarray(a, dtype=float), clk)
+
+
+def valve_fmu_law(model, valve):
+    """(xs, inputs) -> flows into the ports (:func:`valve_law`)."""
+    from . import compiled_fmu_law
+
+    return compiled_fmu_law(model, valve)

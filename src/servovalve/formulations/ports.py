@@ -401,18 +401,3 @@ def leakage(model, valve, xs, psr: float, p1, p2):
     _leak_kernel(model.strategy.kind, xs, np.ascontiguousarray(p1, dtype=float),
                  np.ascontiguousarray(p2, dtype=float), pr + float(psr), pr, a, qs)
     return qs
-
-
-def edge_fmu_law(model, valve):
-    """(xs, inputs p1, p2, psr, pr) -> flows into the ports q1, q2 [m^3/s] of a valve with four
-    metering edges, the cross-port leak 1 -> 2 included."""
-    hooks = model.strategy.hooks
-    a, clk = hooks.edge_args(valve)
-    edges = hooks.edge_flows
-
-    def law(xs, u):
-        p1, p2, pr = u["p1"], u["p2"], u["pr"]
-        q_s1, q_1r, q_s2, q_2r = edges(xs, p1, p2, u["psr"] + pr, pr, a)
-        q_l = clk * (p1 - p2)
-        return {"q1": q_s1 - q_1r - q_l, "q2": q_s2 - q_2r + q_l}
-    return law

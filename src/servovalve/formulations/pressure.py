@@ -20,7 +20,7 @@ import math
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.simplified import clip_pressure, pressure_affine, pressure_terms
+from ..valves.simplified import clip_pressure, pressure_affine, pressure_p12, pressure_terms
 
 KIND = 0
 STATES: tuple[str, ...] = ()
@@ -212,9 +212,24 @@ def gain_fit_law(model):
     return f
 
 
+@njit(cache=True)
+def valve_law(xs, u, g):
+    """The valve FMU's law, compiled (the Python FMU and the native export call it): the
+    steady P12 [Pa] (and 0) of pressure model ``g[0]`` at spool position ``xs`` [m];
+    ``u`` = (qj [m^3/s], psr [Pa]) (``VALVE_FMU_INPUTS`` order), ``g`` =
+    :func:`valve_law_args`."""
+    return pressure_p12(int(g[0]), xs, u[0], u[1], g[1], g[2], g[3], g[4], g[5]), 0.0
+
+
+def valve_law_args(model, valve):
+    """The constants of :func:`valve_law`: (model code, gp, gq, xss, clk, pvap)."""
+    import numpy as np
+
+    return np.array((float(model.code), *valve.gains.kernel_args()), dtype=float)
+
+
 def valve_fmu_law(model, valve):
-    """(xs, inputs) -> {"p12": steady P12 at the delivered flow qj}."""
-    def law(xs, u):
-        p12, _flag = steady_p12(model, valve, xs, u["qj"], u["psr"])
-        return {"p12": float(p12)}
-    return law
+    """(xs, inputs) -> {"p12": steady P12 at the delivered flow qj} (:func:`valve_law`)."""
+    from . import compiled_fmu_law
+
+    return compiled_fmu_law(model, valve)

@@ -424,7 +424,6 @@ linear_rows = _ports.linear_rows
 no_load_kq = _ports.no_load_kq
 operating_p12 = _ports.operating_p12
 rig_caveat = _ports.rig_caveat
-valve_fmu_law = _ports.edge_fmu_law
 
 REFUSALS = {
     "fit": ("model {model} (sq formulation) has no gains to fit to the HF map: fit a "
@@ -506,3 +505,28 @@ def blocked_leakage(model, valve, xs, psr: float):
     p1, p2 = static_ports(xs, 0.0, float(psr), valve)
     qs = leakage(model, valve, xs, psr, p1, p2)
     return qs, np.asarray(p1 - p2, dtype=float), np.zeros(xs.size, dtype=np.int8)
+
+
+@njit(cache=True)
+def valve_law(xs, u, g):
+    """The valve FMU's law, compiled (the Python FMU and the native export call it): flows
+    into the ports (q1, q2) [m^3/s] at spool position ``xs`` [m], cross-port leak 1 -> 2
+    included; ``u`` = (p1, p2, psr, pr) [Pa] (``VALVE_FMU_INPUTS`` order), ``g`` =
+    :func:`edge_args` (K, a, Δp0, r, q²) then CLk (:func:`valve_law_args`)."""
+    p1, p2, pr = u[0], u[1], u[3]
+    q_s1, q_1r, q_s2, q_2r = edge_flows(xs, p1, p2, u[2] + pr, pr, g)
+    q_l = g[5] * (p1 - p2)
+    return q_s1 - q_1r - q_l, q_s2 - q_2r + q_l
+
+
+def valve_law_args(model, valve):
+    """The constants of :func:`valve_law`: the edge-law arguments, then CLk [m^3/(s Pa)]."""
+    a, clk = edge_args(valve)
+    return np.append(np.asarray(a, dtype=float), clk)
+
+
+def valve_fmu_law(model, valve):
+    """(xs, inputs) -> flows into the ports (:func:`valve_law`)."""
+    from . import compiled_fmu_law
+
+    return compiled_fmu_law(model, valve)

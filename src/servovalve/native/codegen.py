@@ -39,7 +39,7 @@ import tempfile
 from pathlib import Path
 
 __all__ = ["step_function", "kernel_ir", "emit_object", "TRIPLES", "KERNEL_ARGS",
-           "ptuple"]
+           "ptuple", "valve_function", "valve_ir", "VALVE_ARGS"]
 
 #: Object files the C export ships: target triple -> (file tag, what it is for). The host is
 #: added by the export; these are the embedded targets.
@@ -123,6 +123,62 @@ def _signature():
     return types.int32(f8p, f8p, types.float64, types.float64, types.float64, types.int64, f8p)
 
 
+#: The valve component's C arguments, in order (name, C type, meaning).
+VALVE_ARGS = (("prm", "const double *", "the EHSV's packed parameters (layout.PARAMS order)"),
+              ("law", "const double *", "the valve law's constants"),
+              ("state", "double *", "EHSV state (bench.ehsv.EHSV_STATES order), advanced in "
+                                     "place"),
+              ("drive", "double", "coil current [A] when n > 0, else the spool displacement "
+                                  "[m]"),
+              ("u", "const double *", "the valve's inputs (the formulation's VALVE_FMU_INPUTS "
+                                      "order)"),
+              ("n", "int64_t", "EHSV solver steps with the current held (0: drive is the "
+                               "spool displacement)"),
+              ("out", "double *", "out: the law's two outputs, then the spool displacement "
+                                  "[m]"))
+
+
+def valve_function(kind: int):
+    """The Python function of the valve component of kernel code ``kind`` (to compile as a
+    cfunc): the EHSV advanced ``n`` steps by the bench's own step with the current held
+    (:func:`~servovalve.bench.ehsv.ehsv_step`, as ``spool_held``), then the formulation's
+    compiled valve law (its ``valve_law`` hook, the Python valve FMU's law) at the spool
+    position. Status 0, or the guard's non-finite code when an output is not finite."""
+    from ..bench import kernel as K
+    from ..bench.ehsv import ehsv_step
+    from ..formulations.dispatch import kernel_entry
+
+    mod = kernel_entry(kind)[5]
+    law = mod.valve_law
+    pt = ptuple()
+    ok, nonfinite = K.STATUS_OK, K.STATUS_NONFINITE
+    inf = float("inf")
+
+    def valve(p, g, st, drive, u, n, out):
+        xs = drive
+        if n > 0:
+            c = pt(p)
+            th, thd, x, ih, it = st[0], st[1], st[2], st[3], st[4]
+            for _k in range(n):
+                th, thd, x, ih, it = ehsv_step(c, drive, th, thd, x, ih, it, 1)
+            st[0], st[1], st[2], st[3], st[4] = th, thd, x, ih, it
+            xs = x
+        o0, o1 = law(xs, u, g)
+        out[0] = o0
+        out[1] = o1
+        out[2] = xs
+        return ok if abs(o0 + o1 + xs) < inf else nonfinite
+
+    return valve
+
+
+def _valve_signature():
+    from numba import types
+
+    f8p = types.CPointer(types.float64)
+    return types.int32(f8p, f8p, f8p, types.float64, f8p, types.int64, f8p)
+
+
 _DEF = re.compile(r'^define [^@]*@("[^"]+"|[\w.$]+)\(', re.M)
 _SYM = r'@("[^"]+"|[\w.$]+)'
 
@@ -179,22 +235,26 @@ def _prune(ir_text: str, root: str) -> str:
 
 
 
-def _wrapper_ir(symbol: str, inner: str) -> str:
-    """A C-ABI function ``symbol`` (:data:`KERNEL_ARGS`) calling numba's compiled function
-    ``inner`` through numba's calling convention (status, pointer to the return value,
-    exception-info pointer, then the arguments): the guard's status, or -1 if the compiled code
-    raised (an internal error: validated parameters never make it raise). It cannot unwind,
-    which keeps an unwinder's personality routine out of the ARM objects."""
+#: LLVM types of the C arguments of :data:`KERNEL_ARGS` and :data:`VALVE_ARGS`
+_LLVM = {"const double *": "ptr", "double *": "ptr", "double": "double", "int64_t": "i64"}
+
+
+def _wrapper_ir(symbol: str, inner: str, args: tuple = KERNEL_ARGS) -> str:
+    """A C-ABI function ``symbol`` (arguments ``args``, :data:`KERNEL_ARGS` by default) calling
+    numba's compiled function ``inner`` through numba's calling convention (status, pointer to
+    the return value, exception-info pointer, then the arguments): the function's status, or
+    -1 if the compiled code raised (an internal error: validated parameters never make it
+    raise). It cannot unwind, which keeps an unwinder's personality routine out of the ARM
+    objects."""
+    params = ", ".join(f"{_LLVM[t]} %{n}" for n, t, _ in args)
     return f"""
-define i32 @{symbol}(ptr %prm, ptr %state, double %com, double %fr, double %psr, i64 %n,
-                     ptr %info)
+define i32 @{symbol}({params})
     nounwind {{
 entry:
   %ret = alloca i32, align 4
   %exc = alloca ptr, align 8
   store i32 0, ptr %ret, align 4
-  %st = call i32 @{inner}(ptr %ret, ptr %exc, ptr %prm, ptr %state, double %com, double %fr,
-                          double %psr, i64 %n, ptr %info)
+  %st = call i32 @{inner}(ptr %ret, ptr %exc, {params})
   %ok = icmp eq i32 %st, 0
   br i1 %ok, label %done, label %fail
 done:
@@ -206,17 +266,19 @@ fail:
 """
 
 
-def _compile_ir(kind: int, symbol: str) -> str:
+def _compile_ir(kind: int, symbol: str, component: str = "bench") -> str:
     from numba import cfunc
 
-    cf = cfunc(_signature(), error_model="numpy", nopython=True)(step_function(kind))
+    fn, sig, args = ((step_function(kind), _signature(), KERNEL_ARGS) if component == "bench"
+                     else (valve_function(kind), _valve_signature(), VALVE_ARGS))
+    cf = cfunc(sig, error_model="numpy", nopython=True)(fn)
     text = cf._library.get_llvm_str()
     inner = cf.native_name.removeprefix("cfunc.")
     if f"@{inner}(" not in text:  # pragma: no cover - numba's naming changed
         raise RuntimeError("native export: numba's compiled function is not in its module")
     # numba's own C-ABI wrapper reports a raised exception through the Python C-API; ours
     # returns a status instead, so the module needs nothing from Python
-    text = _prune(text + _wrapper_ir(symbol, inner), symbol)
+    text = _prune(text + _wrapper_ir(symbol, inner, args), symbol)
 
     # the wrapper is the module's one exported symbol (what it calls becomes internal); numba's
     # IR names no CPU, so the module retargets by its triple and data layout alone
@@ -250,7 +312,7 @@ def _in_package(kind: int) -> bool:
     return owner is not None and owner[0].module.startswith("servovalve.")
 
 
-def _cache_file(kind: int) -> Path | None:
+def _cache_file(kind: int, component: str = "bench") -> Path | None:
     from .._jit import _prune, cache_root, source_stamp
 
     stamp = source_stamp(__name__)
@@ -262,10 +324,27 @@ def _cache_file(kind: int) -> Path | None:
     _prune(d.parent, d)  # old stamps go as the kernels' do (the recent ones stay)
     # the code in memory names the file too: a process that imported this module before an
     # edit on disk (whose stamp it then reads) never serves or stores IR of another signature
-    code = step_function.__code__
-    live = hashlib.sha256(repr((code.co_code, code.co_consts, _wrapper_ir("k", "i"),
-                                _signature())).encode()).hexdigest()[:12]
-    return d / f"kernel{int(kind)}-{live}.ll"
+    if component == "bench":
+        code, sig, args = step_function.__code__, _signature(), KERNEL_ARGS
+    else:
+        code, sig, args = valve_function.__code__, _valve_signature(), VALVE_ARGS
+    live = hashlib.sha256(repr((code.co_code, code.co_consts, _wrapper_ir("k", "i", args),
+                                sig)).encode()).hexdigest()[:12]
+    return d / f"{'kernel' if component == 'bench' else 'valve'}{int(kind)}-{live}.ll"
+
+
+def _cached_ir(kind: int, symbol: str, component: str) -> str:
+    cached = _cache_file(kind, component) if _in_package(kind) else None
+    if cached is not None and cached.is_file():
+        text = cached.read_text()
+    else:
+        text = _compile_ir(kind, "servovalve_kernel", component)
+        if cached is not None:
+            fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, cached)
+    return text.replace("@servovalve_kernel(", f"@{symbol}(")
 
 
 def kernel_ir(kind: int, symbol: str) -> str:
@@ -274,17 +353,14 @@ def kernel_ir(kind: int, symbol: str) -> str:
 
     Cached under this module's source stamp for the package's formulations; a formulation
     registered from outside the package is compiled every time."""
-    cached = _cache_file(kind) if _in_package(kind) else None
-    if cached is not None and cached.is_file():
-        text = cached.read_text()
-    else:
-        text = _compile_ir(kind, "servovalve_kernel")
-        if cached is not None:
-            fd, tmp = tempfile.mkstemp(dir=cached.parent, suffix=".tmp")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, cached)
-    return text.replace("@servovalve_kernel(", f"@{symbol}(")
+    return _cached_ir(kind, symbol, "bench")
+
+
+def valve_ir(kind: int, symbol: str) -> str:
+    """LLVM IR (text) of the valve component of kernel code ``kind`` (:func:`valve_function`),
+    its one external function named ``symbol`` (C ABI, :data:`VALVE_ARGS`); cached as
+    :func:`kernel_ir`."""
+    return _cached_ir(kind, symbol, "valve")
 
 
 def ir_digest(text: str) -> str:

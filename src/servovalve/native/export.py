@@ -98,10 +98,13 @@ class NativeExport:
 
 def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
             gains: str | None = None, component: str = "bench",
-            compile_step: bool = True, cpu: str = "generic") -> NativeExport:
+            compile_step: bool = True, cpu: str = "generic", valve_input: str = "spool"
+            ) -> Any:
     """Validate, pack and compile one export (nothing written); ``compile_step`` False leaves
     the step's IR empty (the C text alone, e.g. to check that it compiles); ``cpu`` "host"
     compiles the host's object for this machine's CPU (default "generic": any CPU of the triple).
+    ``component`` "valve" gives a :class:`~servovalve.native.valve.ValveExport` (``valve_input``
+    "spool" or "current" names the FMU's drive; the C API has both).
 
     Raises
     ------
@@ -116,11 +119,8 @@ def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
     from . import codegen
 
     m = get_model(model)
-    if component != "bench":
-        raise ParameterError(
-            f"export --component {component}: the native export has the bench only (the "
-            f"valve FMU's laws of model {m.name} are solved in Python: use `servovalve fmu "
-            "--component valve`)")
+    if component not in ("bench", "valve"):
+        raise ParameterError(f"export --component {component}: choose bench or valve")
     if scenario is None:
         sc = default_scenario()
     elif isinstance(scenario, str | Path):
@@ -129,6 +129,13 @@ def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
         sc = scenario
     if gains is not None:
         sc = sc.updated(scenario={"gains": gains})
+    if component == "valve":
+        from .valve import prepare_valve
+
+        if scheme != "default":
+            raise ParameterError(f"export --component valve: scheme {scheme!r} applies to the "
+                                 "bench's implicit step only (the valve law is steady)")
+        return prepare_valve(m, sc, valve_input, compile_step, cpu)
     valve = run_valve(m, sc)
     from ..bench.run import scheme_kind
 
@@ -503,7 +510,8 @@ def compile_check(out: Path, ex: NativeExport, cc: list[str] | None = None) -> P
 
 def export_c(out: str | Path, model: str = "C5q", scenario: Any = None, *,
              scheme: str = "default", gains: str | None = None, component: str = "bench",
-             triples: tuple[str, ...] | None = None, cpu: str = "generic") -> list[Path]:
+             triples: tuple[str, ...] | None = None, cpu: str = "generic",
+             valve_input: str = "spool") -> list[Path]:
     """Write the C export of the bench step of ``model`` into folder ``out``.
 
     Parameters
@@ -518,28 +526,37 @@ def export_c(out: str | Path, model: str = "C5q", scenario: Any = None, *,
         Integration scheme ("default"; HF: "linearly-implicit" or "newton").
     gains : {"analytic", "fit"}, optional
         How the simplified gains are derived (default: the scenario's).
-    component : {"bench"}
-        The bench (the valve component is refused by name).
+    component : {"bench", "valve"}
+        The bench step, or the valve component (the steady valve law with the EHSV in front
+        of it, :mod:`.valve`).
     triples : tuple of str, optional
         Embedded targets besides the host (default :data:`.codegen.TRIPLES`).
     cpu : {"generic", "host"}
         The host object for any CPU of its triple, or tuned to this machine's CPU (the numba
         kernel's choice; the same bits, faster here, perhaps not runnable elsewhere).
+    valve_input : {"spool", "current"}
+        The valve component's drive named in its example (its C API has both).
 
     Returns
     -------
     list of Path
         The files written.
     """
-    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component, cpu=cpu)
+    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component, cpu=cpu,
+                 valve_input=valve_input)
+    if component == "valve":
+        from .valve import write_valve_c
+
+        return write_valve_c(ex, Path(out), triples)
     return write_c(ex, Path(out), triples)
 
 
 def export_native_fmu(path: str | Path, model: str = "C5q", scenario: Any = None, *,
                       scheme: str = "default", gains: str | None = None,
-                      component: str = "bench", cpu: str = "generic") -> Path:
+                      component: str = "bench", cpu: str = "generic",
+                      valve_input: str = "spool") -> Path:
     """Write a native FMI 2.0 co-simulation FMU of the bench of ``model`` (see
-    :mod:`.fmu`)."""
+    :mod:`.fmu`), or of its valve component driven by ``valve_input``."""
     from . import NO_COMPILER, find_c_compiler
     from .fmu import build_fmu
 
