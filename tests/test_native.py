@@ -508,6 +508,91 @@ def test_native_fmu_in_fmpy_without_servovalve(model, tmp_path):
     assert "is not a whole multiple of the solver step prm.dt" in log
 
 
+_VALVE_DRIVER = r'''
+import json, sys
+import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+task = json.loads(sys.argv[1])
+fmu = task["fmu"]
+out = {"problems": [str(p) for p in validate_fmu(fmu)]}
+res = simulate_fmu(fmu, stop_time=0.02)
+out["simulate_rows"] = len(res)
+md = read_model_description(fmu)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+out["units"] = {v.name: v.unit for v in md.modelVariables}
+d = extract(fmu)
+s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="a")
+s.instantiate(loggingOn=True, callbacks=None)
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+ins, names, h = task["inputs"], task["outputs"], task["h"]
+rows = np.array(task["rows"])
+t = 0.0
+y = []
+for r in rows:
+    s.setReal([vr[n] for n in ins], list(r))
+    s.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    t += h
+    y.append(s.getReal([vr[n] for n in names]))
+out["y"] = [list(map(float, row)) for row in y]
+s.setReal([vr[ins[-1]]], [float("nan")])
+try:
+    s.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    out["nan_input"] = "ok"
+except Exception as e:
+    out["nan_input"] = str(e)
+s.terminate()
+s.freeInstance()
+print(json.dumps(out))
+'''
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model, drive", [("C5", "current"), ("C5q", "current"),
+                                          ("SQ", "spool"), ("HF", "current")])
+def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
+    """The native valve FMU (the formulations' compiled laws: pressure, flow, four edges), in
+    FMPy without servovalve: it validates, and on seeded rows gives the Python valve FMU's
+    computation bit for bit (the current held over each communication step through the
+    EHSV); a non-finite input is discarded."""
+    from servovalve.native.fmu import build_fmu
+    from servovalve.valves.registry import get_model
+
+    sc = default_scenario().updated(ehsv={"hysteresis": 3.0, "threshold": 0.8})
+    ex = prepare(model, sc, component="valve", valve_input=drive)
+    fmu = build_fmu(ex, tmp_path / f"{model}_valve.fmu", cross=False)
+    rows, names = valve_rows(model, sc, seed=11, n=30)
+    n_h = 10  # solver steps per communication step
+    if drive == "current":
+        rows = rows[30:]
+        rows[:, 1] = n_h
+        rows[0, 0] = 0.0  # the FMU starts at rest at the current's start value, 0 A
+    else:
+        rows = rows[:30]
+    task = {"fmu": str(fmu), "inputs": ["current" if drive == "current" else "xs", *names],
+            "rows": np.delete(rows, 1, axis=1).tolist(), "h": n_h * sc.numerics.dt,
+            "outputs": [s[0] for s in get_model(model).strategy.hooks.VALVE_FMU_OUTPUTS]}
+    task["outputs"] += ["xs"] if drive == "current" else []
+    r = subprocess.run([fmpy_python(), "-c", _VALVE_DRIVER, json.dumps(task)],
+                       capture_output=True, text=True, timeout=900, env=clean_env(),
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["problems"] == [] and res["simulate_rows"] > 1
+    ref = valve_reference(model, sc, rows, names)
+    y = np.array(res["y"])
+    for k, name in enumerate(task["outputs"]):
+        assert np.array_equal(ref[name], y[:, k]), (model, name)
+    assert "discard" in res["nan_input"].lower()
+    assert "is not finite" in r.stdout
+
+
 @pytest.mark.slow
 @needs_cc
 def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(tmp_path):

@@ -565,7 +565,8 @@ def export_native_fmu(path: str | Path, model: str = "C5q", scenario: Any = None
         raise ParameterError(f"{str(out)!r}: an FMU file name must end in .fmu")
     if find_c_compiler() is None:  # before anything is compiled: the FMU's binary needs one
         raise ParameterError(f"native FMU: {NO_COMPILER}")
-    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component, cpu=cpu)
+    ex = prepare(model, scenario, scheme=scheme, gains=gains, component=component, cpu=cpu,
+                 valve_input=valve_input)
     return build_fmu(ex, out)
 
 

@@ -47,10 +47,33 @@ def fmi_platform() -> str:
     return system + bits
 
 
-def _param_rows(ex) -> list[tuple[str, str, str, float]]:
+def _is_valve(ex) -> bool:
+    return getattr(ex, "component", "bench") == "valve"
+
+
+def _param_rows(ex) -> list[tuple[str, str, str, float, int]]:
+    """(variable name, unit, text, start value, index in the params struct as doubles)."""
     from ..bench import layout as LY
 
-    return [(n, unit, text, ex.params[n]) for n, unit, text in LY.PARAMS if n not in FIXED_CODES]
+    if not _is_valve(ex):
+        return [("prm." + n, unit, f"packed parameter {n}" + (f": {text}" if text else ""),
+                 ex.params[n], LY.PARAM_NAMES.index(n))
+                for n, unit, text in LY.PARAMS if n not in FIXED_CODES]
+    rows = []
+    if ex.valve_input == "current":  # the EHSV's constants matter only with the current as input
+        used = {n for n, x in zip(LY.PARAM_NAMES, ex.ehsv, strict=True) if x != 0.0}
+        rows += [("ehsv." + n, unit, f"packed EHSV constant {n}" + (f": {text}" if text else ""),
+                  ex.ehsv[k], k) for k, (n, unit, text) in enumerate(LY.PARAMS)
+                 if n in used and n not in FIXED_CODES]
+    rows += [(f"law[{k + 1}]", "-", f"valve law constant {k + 1} ({ex.law_doc})", x, LY.N_PRM + k)
+             for k, x in enumerate(ex.law)]
+    return rows
+
+
+def _starts(ex) -> dict[str, float]:
+    if _is_valve(ex):
+        return dict(ex.start)
+    return {"com": ex.scenario.com(0.0), "fr": ex.scenario.fr(0.0), "psr": ex.scenario.psr(0.0)}
 
 
 def _num(x: float) -> str:
@@ -63,7 +86,7 @@ def model_description(ex, guid: str) -> str:
     from ..fmi._vars import fmi_unit
 
     i = ex.ident
-    dt = ex.params["dt"]
+    dt = ex.dt if _is_valve(ex) else ex.params["dt"]
     units: dict[str, tuple[dict[str, int], float]] = {}
 
     def unit_attr(u: str) -> str:
@@ -76,7 +99,7 @@ def model_description(ex, guid: str) -> str:
 
     rows = []
     vr = 0
-    start = {"com": ex.scenario.com(0.0), "fr": ex.scenario.fr(0.0), "psr": ex.scenario.psr(0.0)}
+    start = _starts(ex)
     out_idx = []
     for v in ex.inputs:
         b = v.bounds
@@ -98,9 +121,9 @@ def model_description(ex, guid: str) -> str:
                     "  </ScalarVariable>")
         vr += 1
         out_idx.append(vr)  # 1-based index of the variable in the list
-    for n, unit, text, x in _param_rows(ex):
-        desc = f"packed parameter {n}" + (f": {text}" if text else "") + f" [{unit}]"
-        rows.append(f'  <ScalarVariable name={quoteattr("prm." + n)} valueReference="{vr}" '
+    for n, unit, text, x, _k in _param_rows(ex):
+        desc = f"{text} [{unit}]"
+        rows.append(f'  <ScalarVariable name={quoteattr(n)} valueReference="{vr}" '
                     f'causality="parameter" variability="fixed" initial="exact" '
                     f'description={quoteattr(desc)}>\n'
                     f'   <Real{unit_attr(unit)} start="{_num(x)}"/>\n'
@@ -114,11 +137,21 @@ def model_description(ex, guid: str) -> str:
             attrs += f' factor="{_num(factor)}"'
         ud.append(f'  <Unit name={quoteattr(name)}><BaseUnit {attrs}/></Unit>')
     step = dt * max(1, round(1e-3 / dt))
-    outs = "\n".join(f'   <Unknown index="{k}" dependencies=""/>' for k in out_idx)
+    # the bench's outputs are its state's; the valve's follow its inputs at once (feedthrough:
+    # no dependencies attribute, i.e. on every input)
+    dep = "" if _is_valve(ex) else ' dependencies=""'
+    outs = "\n".join(f'   <Unknown index="{k}"{dep}/>' for k in out_idx)
     init = "\n".join(f'   <Unknown index="{k}"/>' for k in out_idx)
-    desc = (f"servovalve {ex.model.name} bench, native (no Python): scenario "
-            f"{ex.scenario.name!r}, kernel code {ex.kind}, solver step dt = {dt!r} s; "
-            "communication step a whole multiple of dt")
+    if _is_valve(ex):
+        desc = (f"servovalve {ex.model.name} valve component, native (no Python): scenario "
+                f"{ex.scenario.name!r}, {ex.model.strategy.name} formulation, driven by the "
+                f"{'spool displacement' if ex.valve_input == 'spool' else 'coil current'}"
+                + (f"; EHSV solver step dt = {dt!r} s, communication step a whole multiple "
+                   "of dt" if ex.valve_input == "current" else "; steady law, any step"))
+    else:
+        desc = (f"servovalve {ex.model.name} bench, native (no Python): scenario "
+                f"{ex.scenario.name!r}, kernel code {ex.kind}, solver step dt = {dt!r} s; "
+                "communication step a whole multiple of dt")
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName={quoteattr(i)} guid={quoteattr(guid)}
  description={quoteattr(desc)} generationTool="servovalve {__version__}"
@@ -161,15 +194,46 @@ def _c_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%") + '"'
 
 
-def fmu_source(ex, guid: str) -> str:
-    """The FMI 2.0 co-simulation wrapper (C99) of the export ``ex``."""
+def _valve_blocks(ex) -> dict[str, str]:
+    """The template's blocks for the valve component (:mod:`.valve`)."""
     from ..bench import layout as LY
+
+    i = ex.ident
+    law = f"(const {i}_inputs *)(c->u + 1)"
+    outs = " ".join(f"c->y.{v.name} = NAN;" for v in ex.outputs)
+    checks = []
+    for k in range(len(ex.inputs)):
+        checks.append(f"!isfinite(c->u[{k}]) || c->u[{k}] < limits[{k}].lo || "
+                      f"c->u[{k}] > limits[{k}].hi")
+    bad = " || ".join(checks) or "0"
+    if ex.valve_input == "current":
+        init = f"{i}_init(&c->p, &c->s, c->u[0]);"
+        run = (f"status = {i}_step_current(&c->p, &c->s, c->u[0], n, {law}, &c->y);\n"
+               "    k = n;")
+        ev = f"{i}_eval_spool(&c->p, c->s.xs, {law}, &c->y)"
+    else:
+        init = ""
+        run = f"status = {i}_eval_spool(&c->p, c->u[0], {law}, &c->y);\n    k = 0;"
+        ev = f"{i}_eval_spool(&c->p, c->u[0], {law}, &c->y)"
+    # an input out of its range: NaN outputs now, the step refuses it with the reason
+    refresh = (f"    if ({bad}) {{ {outs} return; }}\n"
+               f"    if ({ev} != SV_OK) {{ {outs} }}")
+    return {"what": "valve component", "dt_expr": f"{i.upper()}_DT",
+            "whole_steps": "1" if ex.valve_input == "current" else "0",
+            "init_call": init, "run_call": run, "refresh_body": refresh,
+            "copy_outputs": "", "unconverged": "0", "residual": "0.0",
+            "n_packed": str(LY.N_PRM + len(ex.law))}
+
+
+def fmu_source(ex, guid: str) -> str:
+    """The FMI 2.0 co-simulation wrapper (C99) of the export ``ex`` (the bench step, or the
+    valve component)."""
     from .export import _c_double, status_codes
 
     i = ex.ident
     n_in = len(ex.inputs)
     n_out = len(ex.outputs)
-    prm_idx = [LY.PARAM_NAMES.index(n) for n, *_ in _param_rows(ex)]
+    prm_idx = [k for *_, k in _param_rows(ex)]
     status_names = ", ".join(_c_str(t) for _n, _c, t in status_codes())
     lim = []
     for k, v in enumerate(ex.inputs):
@@ -179,13 +243,27 @@ def fmu_source(ex, guid: str) -> str:
     outs = "\n".join(f"        case {n_in + k}: value[j] = c->y.{v.name}; break;"
                      for k, v in enumerate(ex.outputs))
     prm_cases = ", ".join(str(k) for k in prm_idx)
+    start = _starts(ex)
     values = {"ident": i, "model": ex.model.name, "n_in": n_in, "n_in_last": n_in - 1,
               "n_out_last": n_in + n_out - 1, "n_out": n_out, "n_prm": len(prm_idx),
               "guid": _c_str(guid), "prm_cases": prm_cases, "status_names": status_names,
-              "limits": "\n".join(lim), "n_packed": LY.N_PRM, "output_cases": outs,
-              "copy_outputs": "".join(f"c->y.{v.name} = c->s.{v.name}; " for v in ex.outputs),
-              "start_inputs": " ".join(f"c->u[{k}] = {_c_double(x)};" for k, x in enumerate(
-                  (ex.scenario.com(0.0), ex.scenario.fr(0.0), ex.scenario.psr(0.0))))}
+              "limits": "\n".join(lim), "output_cases": outs,
+              "start_inputs": " ".join(f"c->u[{k}] = {_c_double(start[v.name])};"
+                                       for k, v in enumerate(ex.inputs))}
+    if _is_valve(ex):
+        values.update(_valve_blocks(ex))
+    else:
+        from ..bench import layout as LY
+
+        values.update({
+            "what": "bench step", "dt_expr": "c->p.dt", "whole_steps": "1",
+            "init_call": f"{i}_init(&c->s);",
+            "run_call": (f"status = {i}_run(&c->s, &c->p, c->u[0], c->u[1], c->u[2], n, "
+                         "&c->y);\n    k = c->y.steps;"),
+            "refresh_body": "    (void)c; /* the outputs are the state's */",
+            "copy_outputs": "".join(f"c->y.{v.name} = c->s.{v.name}; " for v in ex.outputs),
+            "unconverged": "c->y.unconverged", "residual": "c->y.residual",
+            "n_packed": str(LY.N_PRM)})
     return Template((_HERE / "fmu_wrapper.c.in").read_text()).substitute(values)
 
 
@@ -221,6 +299,7 @@ def build_fmu(ex, out: Path, cc: list[str] | None = None, cross: bool | None = N
     from . import NO_COMPILER, find_c_compiler
     from .codegen import emit_object
     from .export import _tag, host_triple, write_c
+    from .valve import write_valve_c
 
     cc = cc or find_c_compiler()
     if cc is None:
@@ -229,14 +308,16 @@ def build_fmu(ex, out: Path, cc: list[str] | None = None, cross: bool | None = N
     if cross and zig is None:
         raise ParameterError("native FMU: cross-building needs zig's C compiler: "
                              "pip install ziglang")
+    values = (repr((ex.valve_input, ex.ehsv, ex.law)) if _is_valve(ex)
+              else repr(sorted(ex.params.items())))
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "servovalve:" + ex.ident + ":" + ex.ir
-                                + repr(sorted(ex.params.items())))) + "}"
+                                + values)) + "}"
     i = ex.ident
     plat = fmi_platform()
     ext = {"linux": ".so", "darwin": ".dylib", "win": ".dll"}[plat.rstrip("0123456789")]
     with tempfile.TemporaryDirectory(prefix="servovalve_native_") as tmp:
         src = Path(tmp) / "sources"
-        write_c(ex, src)
+        (write_valve_c if _is_valve(ex) else write_c)(ex, src)
         (src / f"{i}_fmu.c").write_text(fmu_source(ex, guid))
         for h in sorted(_HEADERS.glob("fmi2*.h")):
             (src / h.name).write_bytes(h.read_bytes())

@@ -50,6 +50,7 @@ class ValveExport:
     law_inputs: list[str]
     law_outputs: list[str]
     limits: dict[str, tuple[float, float, str]]
+    start: dict[str, float]
     ir: str
     cpu: str = "generic"
     component: str = "valve"
@@ -92,8 +93,10 @@ def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: boo
     valve = run_valve(m, sc)
     law = np.ascontiguousarray(hooks.valve_law_args(m, valve), dtype=float)
     ins, outs = io_layout("valve", m, valve_input, sc)
-    u0 = {v.name: 0.0 for v in ins}
-    u0["psr"] = float(sc.psr(0.0))
+    # the Python valve FMU's start values; the ranges are taken there (a flow's at psr_nom)
+    u0 = {"xs": 0.0, "current": 0.0, "p1": 0.0, "p2": 0.0, "qj": 0.0,
+          "psr": float(sc.supply.psr_nom), "pr": float(sc.supply.pr)}
+    u0 = {v.name: u0[v.name] for v in ins}
     limits = input_limits("valve", m, sc, valve, u0, valve_input)
     law_inputs = [s if isinstance(s, str) else s[0] for s in hooks.VALVE_FMU_INPUTS]
     law_outputs = [s[0] for s in hooks.VALVE_FMU_OUTPUTS]
@@ -104,7 +107,7 @@ def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: boo
     return ValveExport(m, sc, kind, ident, valve_input,
                        [float(x) for x in ehsv_packed(sc.ehsv, sc.numerics.dt)],
                        [float(x) for x in law], doc, ins, outs, law_inputs, law_outputs, limits,
-                       ir, cpu)
+                       u0, ir, cpu)
 
 
 def _c_double(x: float) -> str:
