@@ -243,6 +243,37 @@ def cell_identify(model: str, tmp: Path) -> str:
             f"{f.n_evaluations} evaluations")
 
 
+def cell_diagnose(model: str, tmp: Path) -> str:
+    """diagnose() with the model as monitor on a noisy record of its own run with a torque-motor
+    gain loss (a fault every model represents): it is named present, the other examined
+    fault absent."""
+    from servovalve.diagnose import diagnose
+    from servovalve.faults import apply_faults, get_fault
+
+    dt, fs, t_end = 2e-4, 1e-3, 0.3
+    com = Profile.steps(0.0, [[0.01, 0.005], [0.15, -0.003]], "profiles.com", "m")
+    fr = Profile.steps(0.0, [[0.08, 2000.0]], "profiles.fr", "N")
+    psr = Profile.constant(PSR, "profiles.psr", "Pa")
+    base = default_scenario().updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
+    sc = dataclasses.replace(base, com=com, fr=fr, psr=psr)
+    f = get_fault("demagnetisation")
+    r = simulate(model, apply_faults(sc, {"demagnetisation": f.value_at(0.6)}, model=model))
+    ts = np.round(np.arange(0.0, t_end + fs / 2, fs), 12)
+    idx = np.round(ts / dt).astype(int)
+    noise = {"xj_m": 2e-5, "dxj_m_s": 2e-3}
+    rng = np.random.default_rng(0)
+    data = {"t_s": ts, "com_m": com(ts), "fr_n": fr(ts), "psr_pa": psr(ts),
+            "xj_m": r.XJ[idx] + rng.normal(0, 2e-5, ts.size),
+            "dxj_m_s": r.DXJ[idx] + rng.normal(0, 2e-3, ts.size)}
+    d = diagnose(data, model=model, faults=["friction", "demagnetisation"], scenario=sc,
+                 noise=noise, dt=dt, calibration=None, pairs=False)
+    tab = d.table.set_index("fault")
+    assert tab.verdict["demagnetisation"] == "present", d.verdict
+    assert tab.verdict["friction"] == "absent", d.verdict
+    return (f"demagnetisation {tab.severity['demagnetisation']:.3g} (truth "
+            f"{f.value_at(0.6):.3g}) present")
+
+
 def cell_study(model: str, tmp: Path) -> str:
     """A two-run study (jack mass 9 and 11 kg): both runs ok, each run's features equal a
     single simulate() of its (model, scenario) to the bit."""
@@ -559,6 +590,7 @@ CELLS: dict[str, Cell] = {
     # the key is the library's feature name ("fit" names the gains' fit to the HF map there)
     "identify": Cell(cell_identify, _always),
     "study": Cell(cell_study, _never),
+    "diagnose": Cell(cell_diagnose, _always),
     "progpy": Cell(cell_progpy, _never),
     "lanes": Cell(cell_lanes, _never),
     "bench_fmu": Cell(cell_bench_fmu, _always),
@@ -600,4 +632,4 @@ def test_cell(model, feature, tmp_path, record_property):
 def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
-    assert len(CELLS) == 13  # with the native exports (C, FMU)
+    assert len(CELLS) == 14  # with the native exports (C, FMU) and diagnose

@@ -26,7 +26,7 @@ _LAZY = {
     "features_from_result": "features",
     "FAULTS": "faults", "FaultMode": "faults", "apply_faults": "faults",
     "Study": "study", "load_study": "study", "run_study": "study", "load_results": "study",
-    "run_rig": "rig", "linearize": "linear", "identify": "identify",
+    "run_rig": "rig", "linearize": "linear", "identify": "identify", "diagnose": "diagnose",
 }
 
 

@@ -14,6 +14,7 @@ module          commands
 ``rig``         ``rig``
 ``linear``      ``linearize``
 ``fit``         ``fit``
+``diagnose``    ``diagnose`` (one record, or ``--trend`` over a folder of records)
 =============== ==================================================================
 """
 
@@ -68,6 +69,7 @@ def main(ctx: click.Context) -> None:
 
 def _register() -> None:
     from .bench import compare, demo, simulate
+    from .diagnose import diagnose_cmd
     from .export import export_cmd
     from .fit import fit
     from .fmu import fmu
@@ -77,7 +79,7 @@ def _register() -> None:
     from .study import study
 
     for cmd in (characteristic, params, models, simulate, compare, demo, study, fmu,
-                export_cmd, linearize_cmd, rig, fit):
+                export_cmd, linearize_cmd, rig, fit, diagnose_cmd):
         main.add_command(cmd)
 
 

@@ -129,6 +129,7 @@ internal leakage, needs ``blocked_leakage``), ``"fit"`` (gains fitted to the HF 
 
 from __future__ import annotations
 
+import functools
 import importlib
 from dataclasses import dataclass
 from types import ModuleType
@@ -221,7 +222,17 @@ class Formulation:
 
     def initial_slots(self, valve, xs0: float, psr0: float) -> dict[str, float]:
         """Formulation state at rest (xS = ``xs0`` [m], QJ = 0, PSR = ``psr0`` [Pa])."""
-        return self.hooks.initial_slots(valve, xs0, psr0)
+        try:
+            return dict(_rest_cached(self.hooks, valve, float(xs0), float(psr0)))
+        except TypeError:  # a valve that cannot be hashed: solved every time
+            return self.hooks.initial_slots(valve, xs0, psr0)
+
+
+@functools.lru_cache(maxsize=1024)
+def _rest_cached(hooks, valve, xs0: float, psr0: float) -> tuple[tuple[str, float], ...]:
+    # a static solve per run otherwise (SQ's nested bisection); runs that differ only in
+    # parameters the valve does not hold (friction, the EHSV, the jack) share it
+    return tuple(hooks.initial_slots(valve, xs0, psr0).items())
 
 
 FORMULATIONS: dict[str, Formulation] = {}

@@ -1,0 +1,302 @@
+"""Calibration of the detection threshold on healthy records of the real system, and the
+built-in test the validation uses (docs/diagnose.md).
+
+Healthy "real" records are runs of the reference model (HF by default) on the record's inputs,
+each with its own manufacturing spread of the nominal parameters (:data:`SPREAD`, uniform
+±5 %) and seeded Gaussian sensor noise at the record's noise levels. Each is diagnosed by the
+monitor with single faults only; the evidence Δ_f = cost(healthy) − cost(fault f) of every
+fault on these records fixes
+
+* its scale q_f: the 90 % quantile of Δ_f on healthy records, at least the χ²(1) value 2.71
+  (the value noise alone would give when the monitor matched the real system);
+* the threshold T on D = max_f Δ_f / q_f for the false-alarm rate α: the tail of D above its
+  75 % quantile u is fitted by an exponential (peaks over threshold, generalised Pareto with
+  shape 0: P(D > x) = 0.25·exp(−(x − u)/m), m the mean excess), so T = u + m·ln(0.25/α).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..params import InputWarning, ParameterError
+from .core import SPREAD, SPREAD_FRACTION
+
+__all__ = ["Calibration", "calibrate", "SPREAD", "bit_scenario", "real_records",
+           "CHI2_90", "spread_overrides"]
+
+#: χ²(1) 90 % quantile: the healthy scale of Δ_f with white noise and an exact monitor.
+CHI2_90 = 2.7055
+#: Solver step of the reference model's records [s].
+REFERENCE_DT = 1e-5
+_TAIL_Q = 0.75
+
+
+@dataclass
+class Calibration:
+    """A detection calibration (see the module docstring).
+
+    Attributes
+    ----------
+    key : str
+        What it was made for (model, reference, inputs, signals, noise, faults, source).
+    alpha : float
+        False-alarm rate the threshold is set for (per record).
+    threshold : float
+        T on D = max_f Δ_f / q_f.
+    scale : dict of str -> float
+        q_f per fault [-] (units of Σ r²).
+    d_healthy : list of float
+        D of every calibration record (the sample T was fitted to).
+    sev_healthy : dict of str -> list of float
+        Fitted normalised severity of each fault on the healthy records.
+    n : int
+        Number of healthy records.
+    seed : int
+        Seed of the calibration records.
+    sigma : dict of str -> float
+        Noise levels of the records [SI].
+    """
+
+    key: str
+    alpha: float
+    threshold: float
+    scale: dict[str, float]
+    d_healthy: list[float]
+    sev_healthy: dict[str, list[float]]
+    n: int
+    seed: int
+    sigma: dict[str, float]
+    model: str = ""
+    reference: str = ""
+    #: Σ r² of the healthy monitor (its spread fitted) on each calibration record
+    cost_healthy: list[float] = dataclasses.field(default_factory=list)
+
+    @property
+    def cost_ref(self) -> float:
+        """Median healthy Σ r²: the residual level the scales q_f were measured at."""
+        return float(np.median(self.cost_healthy)) if self.cost_healthy else math.nan
+
+    def inflation(self, fault: str) -> float:
+        """Variance inflation of a fault's severity over what noise alone gives: q_f / 2.71."""
+        return max(1.0, self.scale.get(fault, CHI2_90) / CHI2_90)
+
+    def empirical_rate(self, threshold: float | None = None) -> float:
+        """Fraction of the calibration records with D above ``threshold`` (default T)."""
+        t = self.threshold if threshold is None else threshold
+        d = np.asarray(self.d_healthy)
+        return float(np.mean(d > t)) if d.size else math.nan
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=1)
+
+    @classmethod
+    def from_json(cls, text: str) -> Calibration:
+        d = json.loads(text)
+        return cls(**d)
+
+    def save(self, path: str | Path) -> Path:
+        from ..io import atomic_write
+
+        return atomic_write(path, self.to_json() + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Calibration:
+        try:
+            return cls.from_json(Path(path).read_text(encoding="utf-8"))
+        except (OSError, ValueError, TypeError) as exc:
+            raise ParameterError(f"calibration file {str(path)!r} cannot be read: {exc}"
+                                 ) from None
+
+
+def bit_scenario(base=None):
+    """The 2-s built-in test: the paper's 1-s sequence (position steps, the 4 kN load from
+    0.2 s, the supply dip on [0.35, 0.45] s), then 1 s of a ±1 mm, 2 Hz sine about the last
+    position with the load removed, recorded at 1 kHz."""
+    from ..bench.profiles import Profile
+    from ..bench.scenario import load_scenario
+
+    sc = load_scenario(base)
+    t = np.round(np.arange(1001, 2001) * 1e-3, 9)
+    last = float(sc.com.v[-1])
+    com = Profile(np.concatenate([sc.com.t, [1.0], t]),
+                  np.concatenate([sc.com.v, [last], last + 1e-3 * np.sin(2 * np.pi * 2 * (t - 1))]),
+                  "profiles.com", "m")
+    fr_v = sc.fr.v
+    fr = Profile(np.concatenate([sc.fr.t, [1.0, 1.0]]),
+                 np.concatenate([fr_v, [fr_v[-1], 0.0]]), "profiles.fr", "N")
+    return dataclasses.replace(sc.updated(numerics={"t_end": 2.0, "record_dt": 1e-3}),
+                               com=com, fr=fr, name="bit")
+
+
+def spread_overrides(scenario, rng: np.random.Generator, fraction: float = SPREAD_FRACTION
+                     ) -> dict[str, dict[str, float]]:
+    """Scenario overrides drawing one manufacturing spread (uniform ±``fraction``)."""
+    over: dict[str, dict[str, float]] = {}
+    for names in SPREAD.values():
+        f = 1.0 + rng.uniform(-fraction, fraction)
+        for n in names:
+            sec, key = n.split(".")
+            over.setdefault(sec, {})[key] = getattr(getattr(scenario, sec), key) * f
+    return over
+
+
+_OUT = {"t": "t_s", "Com": "com_m", "FR": "fr_n", "PSR": "psr_pa", "XJ": "xj_m",
+        "DXJ": "dxj_m_s", "P12": "p12_pa", "XS": "xs_m", "I": "i_a"}
+
+
+def real_records(scenario, units: list[dict[str, float]], spreads: list[dict], *,
+                 reference: str = "HF", noise: dict[str, float] | None = None,
+                 seed: int = 0, dt: float = REFERENCE_DT, sample_dt: float = 1e-3
+                 ) -> list[dict[str, np.ndarray]]:
+    """Records of the reference ("real") model: one per unit, with its faults (``units[i]``:
+    fault name -> value) and its spread (``spreads[i]``: scenario overrides), sampled every
+    ``sample_dt`` with seeded Gaussian noise ``noise`` (file column -> σ; None: noise-free).
+
+    Returns a list of dicts of columns (the column names ``simulate`` writes, with ``i_a``)."""
+    from ..batch import run_variants
+    from ..faults import apply_faults
+
+    m_rec = int(round(sample_dt / dt))
+    sc = scenario.updated(numerics={"dt": dt, "record_dt": sample_dt})
+    scs = []
+    for faults, sp in zip(units, spreads, strict=True):
+        base = sc.updated(sp) if sp else sc
+        scs.append(apply_faults(base, faults, model=reference))
+    sig = ["Com", "FR", "PSR", "XJ", "DXJ", "P12", "XS", "I"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)
+        rec, status, t_fail, _w = run_variants(reference, scs, sig, rec_every=m_rec)
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(len(scs)):
+        if status[i] != 0:
+            raise ParameterError(f"reference run {i} failed at t = {t_fail[i]:.4g} s")
+        n = rec.shape[1]
+        d = {"t_s": np.arange(n) * m_rec * dt}
+        for j, s in enumerate(sig):
+            v = rec[i, :, j].copy()
+            col = _OUT[s]
+            if noise and col in noise and noise[col] > 0:
+                v = v + rng.normal(0.0, noise[col], v.size)
+            d[col] = v
+        out.append(d)
+    return out
+
+
+def _stamp() -> str:
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def calibration_key(st, reference: str, n: int, seed: int, alpha: float) -> str:
+    from ..identify.result import to_toml
+
+    sig = {c: float(f"{v:.2g}") for c, v in st.sigma.items()}
+    h = hashlib.sha256()
+    for part in (st.model.name, reference, to_toml(st.scenario.to_dict()), json.dumps(sig),
+                 ",".join(f.name for f in st.faults), str(n), str(seed), f"{alpha:g}",
+                 _stamp()):
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()[:20]
+
+
+def cache_dir() -> Path:
+    from .._jit import cache_root
+
+    return cache_root().parent / "diagnose"
+
+
+def _pot_threshold(d: np.ndarray, alpha: float) -> float:
+    u = float(np.quantile(d, _TAIL_Q))
+    exc = d[d > u] - u
+    m = float(exc.mean()) if exc.size else 0.0
+    return u + m * math.log((1.0 - _TAIL_Q) / alpha)
+
+
+def calibrate(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
+              alpha: float = 0.005, progress=None) -> Calibration:
+    """Calibrate the detection of setup ``st`` (a :class:`~.core.Setup`) on ``n`` healthy
+    records of ``reference`` with the manufacturing spread and the record's noise levels.
+
+    The record's inputs drive every run; the records differ only in spread and noise."""
+    from .core import fit_hypotheses
+
+    if not 20 <= n:
+        raise ParameterError(f"calibration n = {n} must be >= 20 healthy records")
+    if not 0 < alpha < 0.25:
+        raise ParameterError(f"false-alarm rate alpha = {alpha} must be in (0, 0.25)")
+    rng = np.random.default_rng(seed)
+    t = st.t
+    steps = np.diff(t)
+    sample_dt = float(np.median(steps))
+    if not np.allclose(steps, sample_dt, rtol=1e-6, atol=1e-12):
+        raise ParameterError("the calibration needs a record sampled at a constant interval")
+    sc_ref = st.scenario
+    spreads = [spread_overrides(sc_ref, rng) for _ in range(n)]
+    recs = []
+    for i0 in range(0, n, 16):
+        recs += real_records(sc_ref, [{}] * len(spreads[i0:i0 + 16]), spreads[i0:i0 + 16],
+                             reference=reference, noise=st.sigma, seed=seed * 7919 + i0,
+                             sample_dt=sample_dt)
+    deltas: dict[str, list[float]] = {f.name: [] for f in st.faults}
+    sevs: dict[str, list[float]] = {f.name: [] for f in st.faults}
+    c_h: list[float] = []
+    for i, r in enumerate(recs):
+        y = np.concatenate([r[c][: t.size] for c in st.columns])
+        s2 = dataclasses.replace(st, meas=y, cache=dict(st.cache), n_runs=0, kernel_wall=0.0)
+        healthy, singles, _d, _g = fit_hypotheses(s2, pairs=False)
+        st.cache.update(s2.cache)
+        c_h.append(float(healthy.cost))
+        for name, h in singles.items():
+            deltas[name].append(healthy.cost - h.cost)
+            sevs[name].append(h.severity[0])
+        if progress:
+            progress(i + 1, n)
+    scale = {k: max(CHI2_90, float(np.quantile(v, 0.9))) for k, v in deltas.items()}
+    d = np.max(np.array([np.asarray(deltas[k]) / scale[k] for k in deltas]), axis=0)
+    thr = _pot_threshold(d, alpha)
+    return Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, scale,
+                       [float(x) for x in d], sevs, n, seed, dict(st.sigma), st.model.name,
+                       reference, c_h)
+
+
+def cached_calibration(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
+                       alpha: float = 0.005, compute: bool = True) -> tuple[Calibration | None,
+                                                                            str]:
+    """The calibration for ``st`` from the cache, or computed and cached (``compute``).
+
+    Returns the calibration (None if absent and not computed) and a note for the report."""
+    key = calibration_key(st, reference, n, seed, alpha)
+    path = cache_dir() / f"{key}.json"
+    if path.is_file():
+        try:
+            return Calibration.load(path), f"calibration {key} read from the cache ({path})"
+        except ParameterError:
+            pass
+    if not compute:
+        return None, "no calibration"
+    cal = calibrate(st, reference=reference, n=n, seed=seed, alpha=alpha)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cal.save(path)
+        note = f"calibration {key} computed ({n} healthy {reference} records) and cached"
+    except OSError:
+        note = f"calibration {key} computed ({n} healthy {reference} records), not cached"
+    return cal, note
+
+
+def describe(cal: Calibration) -> dict[str, Any]:
+    return {"alpha": cal.alpha, "threshold": cal.threshold, "n": cal.n,
+            "empirical": cal.empirical_rate()}
