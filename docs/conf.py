@@ -201,6 +201,7 @@ API_MODULES = {
     "servovalve.rig": "the virtual test stand",
     "servovalve.linear": "linearisation",
     "servovalve.identify": "fitting a model to measurements",
+    "servovalve.diagnose": "fault diagnosis of a record",
     "servovalve.model": "the sample-by-sample model",
     "servovalve.progpy_adapter": "progpy adapter",
     "servovalve.fmi": "FMI export",
