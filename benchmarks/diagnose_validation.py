@@ -71,14 +71,19 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=60, help="validation records (1/3 healthy)")
     ap.add_argument("--seed", type=int, default=20261224, help="validation seed")
-    ap.add_argument("--n-cal", type=int, default=60, help="healthy calibration records")
+    ap.add_argument("--n-cal", type=int, default=None,
+                    help="healthy calibration records (default: the tool's, N_CALIBRATION)")
     ap.add_argument("--cal-seed", type=int, default=1000, help="calibration seed")
+    ap.add_argument("--cal-file", default=None,
+                    help="read the calibration from this file if it exists, else save it there")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
+    from pathlib import Path
+
     import pandas as pd
 
-    from servovalve.diagnose import calibrate, diagnose, real_records
+    from servovalve.diagnose import N_CALIBRATION, Calibration, calibrate, diagnose, real_records
     from servovalve.diagnose.core import setup
     from servovalve.faults import get_fault
 
@@ -88,17 +93,25 @@ def main(argv=None) -> dict:
     for i0 in range(0, a.n, 16):
         recs += real_records(bit, units[i0:i0 + 16], spreads[i0:i0 + 16], noise=NOISE,
                              seed=a.seed + i0)
+    a.n_cal = a.n_cal or N_CALIBRATION
     t0 = time.perf_counter()
-    st = setup(pd.DataFrame(recs[0]), "SQ", "all", None, NOISE, None)
-    cal = calibrate(st, n=a.n_cal, seed=a.cal_seed)
+    if a.cal_file and Path(a.cal_file).is_file():
+        cal = Calibration.load(a.cal_file)
+        if (cal.n, cal.seed) != (a.n_cal, a.cal_seed):
+            raise SystemExit(f"{a.cal_file}: calibration n = {cal.n}, seed {cal.seed}")
+    else:
+        st = setup(pd.DataFrame(recs[0]), "SQ", "all", None, NOISE, None)
+        cal = calibrate(st, n=a.n_cal, seed=a.cal_seed)
+        if a.cal_file:
+            cal.save(a.cal_file)
     t_cal = time.perf_counter() - t0
     print(f"calibration: {a.n_cal} healthy HF records, seed {a.cal_seed}, T = "
           f"{cal.threshold:.3g} for alpha {cal.alpha}, {t_cal:.1f} s", flush=True)
     rows = []
     for i, (u, r) in enumerate(zip(units, recs, strict=True)):
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         d = diagnose(pd.DataFrame(r), model="SQ", noise=NOISE, calibration=cal)
-        wall = time.perf_counter() - t1
+        wall, cpu = time.perf_counter() - t1, time.process_time() - c1
         tab = d.table.set_index("fault")
         named = [f for f in tab.index if tab.verdict[f] in ("present", "ambiguous")]
         truth = list(u)
@@ -112,9 +125,9 @@ def main(argv=None) -> dict:
         rows.append({"i": i, "truth": "+".join(truth) or "healthy", "n_true": len(truth),
                      "signature": sig[i], "status": d.status,
                      "named": "+".join(named) or "-", "isolated": iso, "sev_err": sev_err,
-                     "ci_covers": covered, "time": wall})
+                     "ci_covers": covered, "time": wall, "cpu": cpu})
         print(f"{i:3d} {rows[-1]['truth']:35s} sig {sig[i]:7.1f}  {d.status:9s} "
-              f"{rows[-1]['named']:40s} {wall:.2f} s", flush=True)
+              f"{rows[-1]['named']:40s} {wall:.2f} s ({cpu:.2f} s CPU)", flush=True)
     df = pd.DataFrame(rows)
     scored = df[(df.n_true > 0) & (df.signature >= 5)]
     healthy = df[df.n_true == 0]
@@ -122,7 +135,8 @@ def main(argv=None) -> dict:
     double = scored[scored.n_true == 2]
     res = {
         "n": a.n, "seed": a.seed, "n_cal": a.n_cal, "cal_seed": a.cal_seed,
-        "threshold": cal.threshold, "alpha": cal.alpha,
+        "threshold": cal.threshold, "alpha": cal.alpha, "tail": cal.tail,
+        "calibration_exceed": cal.empirical_rate(), "t_calibration": t_cal,
         "detection": float((scored.status != "healthy").mean()) if len(scored) else None,
         "n_scored": int(len(scored)),
         "false_alarms": float((healthy.status != "healthy").mean()) if len(healthy) else None,
@@ -134,9 +148,17 @@ def main(argv=None) -> dict:
         "severity_within_20pct": (float((single.sev_err.dropna() <= 0.2).mean())
                                   if single.sev_err.notna().any() else None),
         "n_severity": int(single.sev_err.notna().sum()),
+        "sev_err_q95": (float(single.sev_err.dropna().quantile(0.95))
+                        if single.sev_err.notna().any() else None),
+        # the model-error term of the severity intervals this set implies (result.py)
+        "severity_model_error": (float(single.sev_err.dropna().quantile(0.95)) / 1.96
+                                 if single.sev_err.notna().any() else None),
+        "sev_err_max": (float(single.sev_err.dropna().max())
+                        if single.sev_err.notna().any() else None),
         "ci_coverage": (float(single.ci_covers.dropna().astype(bool).mean())
                         if single.ci_covers.notna().any() else None),
         "time_median": float(df.time.median()), "time_max": float(df.time.max()),
+        "cpu_median": float(df.cpu.median()), "cpu_max": float(df.cpu.max()),
         "weak_faulty": int(((df.n_true > 0) & (df.signature < 5)).sum()),
     }
     # confusion: true fault -> named faults (single scored records)

@@ -76,6 +76,37 @@ def test_a_fault_is_isolated_with_its_severity(fault):
     assert abs(f.severity_of(tab.severity[fault]) - 0.6) < 0.12, d.table
 
 
+def test_the_tail_model_recovers_a_heavy_tail():
+    from scipy.stats import genpareto
+
+    from servovalve.diagnose.calibration import tail_fit, tail_quantile, tail_rate
+
+    xi = 0.5
+    d = genpareto.rvs(xi, size=4000, random_state=np.random.default_rng(3))
+    tail = tail_fit(d)
+    # above the 75 % quantile a generalised Pareto sample is one again, of the same shape; the
+    # maximum-likelihood shape has a standard error (1 + ξ)/√(exceedances) = 0.047
+    assert abs(tail["xi"] - xi) < 4 * (1 + xi) / np.sqrt(0.25 * d.size), tail
+    t = tail_quantile(tail, 0.005)
+    assert tail_rate(tail, t) == pytest.approx(0.005, rel=1e-9)
+    # the true rate at the fitted threshold, within a factor two of the target: the fitted
+    # quantile's relative standard error at this size is about 10 %, a rate error of about ξ⁻¹
+    # times that, so a factor two is more than three standard errors
+    assert 0.0025 < genpareto.sf(t, xi) < 0.01
+
+
+def test_a_calibration_for_other_inputs_is_refused():
+    from servovalve.diagnose import Calibration, DiagnoseError, diagnose
+
+    rec = own_record("C5q", short_scenario(), {}, 4)
+    # a calibration carrying a model error measured on another record's inputs
+    cal = Calibration("k", 0.005, 10.0, dict.fromkeys(QUICK_FAULTS, 2.7055), [], {}, 20, 0,
+                      dict(NOISE), "C5q", "HF", [], [0.0], "other-inputs")
+    with pytest.raises(DiagnoseError, match="other inputs"):
+        diagnose(rec, model="C5q", faults=QUICK_FAULTS, scenario=short_scenario(), noise=NOISE,
+                 dt=2e-4, calibration=cal)
+
+
 @pytest.mark.slow
 def test_the_api_object_and_its_files(tmp_path):
     import servovalve
@@ -196,6 +227,10 @@ def test_threshold_false_alarm_rate_against_its_calibration(bit, calibration):
     # (expected n·α = 0.15; 3 or more has probability < 1e-3)
     assert np.sum(np.asarray(cal.d_healthy) > cal.threshold) <= 2
     assert cal.threshold > np.quantile(cal.d_healthy, 0.75)
+    # the rate's bootstrap interval brackets the rate the threshold is set for
+    assert cal.tail["rate_low"] <= cal.alpha <= cal.tail["rate_high"], cal.tail
+    # the monitor's model error was measured on the record's five signals, 2001 samples each
+    assert len(cal.model_error) == 5 * 2001
     # and on new healthy units (other seeds): no more false alarms than chance allows
     recs = hf_records(bit, [{}] * 8, 4242)
     alarms = [sq(r, cal).status != "healthy" for r in recs]
@@ -242,13 +277,19 @@ def test_a_double_fault(bit, calibration):
 
 @pytest.mark.slow
 def test_a_confusable_pair_is_an_ambiguity_group(bit, calibration):
-    # the hysteresis and the threshold both act at the current's reversals: on this record
-    # either explains a threshold fault about as well
-    rec = hf_records(bit, [{"threshold": get_fault("threshold").value_at(0.6)}], 80)[0]
+    # a radial clearance and a leak conductance both open a supply-to-port path at null; they
+    # differ only off null (the clearance's leak closes as the spool's lap overlaps, a leak
+    # does not), which a weak clearance fault barely shows on this record. With the model error
+    # removed, they are the closest pair of single faults on it (at severity 0.6 their Σr²
+    # differ by 5 q·T; the hysteresis and the threshold by 45 q·T), and at 0.25, near the
+    # clearance's detection limit, either explains the record within the threshold
+    rec = hf_records(bit, [{"clearance": get_fault("clearance").value_at(0.25)}], 80)[0]
     d = sq(rec, calibration)
     assert d.status == "ambiguous", d.verdict
-    assert {"hysteresis", "threshold"} <= set(d.ambiguous), d.table
+    assert {"leakage", "clearance"} <= set(d.ambiguous), d.table
     assert "one of" in d.verdict
+    # never a confident wrong answer: no fault other than the true one is named present
+    assert set(d.present) <= {"clearance"}, d.table
 
 
 @pytest.mark.slow

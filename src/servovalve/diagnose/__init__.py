@@ -12,19 +12,26 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from .calibration import Calibration, bit_scenario, cached_calibration, calibrate, real_records
+from .calibration import (
+    N_CALIBRATION,
+    Calibration,
+    bit_scenario,
+    cached_calibration,
+    calibrate,
+    real_records,
+)
 from .core import DiagnoseError, examined_faults
 from .result import Diagnosis
 from .trend import Trend, trend
 
 __all__ = ["diagnose", "Diagnosis", "DiagnoseError", "Calibration", "calibrate", "trend",
-           "Trend", "bit_scenario", "real_records", "examined_faults"]
+           "Trend", "bit_scenario", "real_records", "examined_faults", "N_CALIBRATION"]
 
 
 def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "all", *,
              scenario=None, baseline: Any = None, noise: dict[str, float] | None = None,
              dt: float | None = None, calibration: Calibration | str | None = "auto",
-             reference: str = "HF", alpha: float = 0.005, n_calibration: int = 60,
+             reference: str = "HF", alpha: float = 0.005, n_calibration: int = N_CALIBRATION,
              pairs: bool = True, spread: bool = True) -> Diagnosis:
     """Diagnose one record: every fault mode present, absent or ambiguous, with its severity.
 
@@ -115,6 +122,20 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
             notes.append("warning: the record's noise differs from the calibration's ("
                          + ", ".join(f"{c} × {r:.2g}" for c, r in bad.items())
                          + "): the false-alarm rate is not the calibrated one")
+
+        err = cal.correction(st)
+        if err is not None:
+            # the monitor's model error on these inputs, measured on the calibration's healthy
+            # units, as the calibration removed it from each of them
+            st.meas = st.meas - err
+            st.scale = st.scale / np.sqrt(1.0 + 1.0 / cal.n)
+            notes.append(f"the monitor's model error on these inputs (mean over the {cal.n} "
+                         f"healthy {cal.reference} records of the calibration) is removed "
+                         "from the record")
+        elif cal.model_error:
+            raise DiagnoseError("the calibration was made for other inputs, signals or unit "
+                                "parameters than this record's: its model error and threshold "
+                                "do not apply (calibrate again, or --calibration auto)")
 
     from .result import scales
 

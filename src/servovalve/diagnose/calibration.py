@@ -3,15 +3,22 @@ built-in test the validation uses (docs/diagnose.md).
 
 Healthy "real" records are runs of the reference model (HF by default) on the record's inputs,
 each with its own manufacturing spread of the nominal parameters (:data:`SPREAD`, uniform
-±5 %) and seeded Gaussian sensor noise at the record's noise levels. Each is diagnosed by the
-monitor with single faults only; the evidence Δ_f = cost(healthy) − cost(fault f) of every
-fault on these records fixes
+±5 %) and seeded Gaussian sensor noise at the record's noise levels.
 
-* its scale q_f: the 90 % quantile of Δ_f on healthy records, at least the χ²(1) value 2.71
-  (the value noise alone would give when the monitor matched the real system);
-* the threshold T on D = max_f Δ_f / q_f for the false-alarm rate α: the tail of D above its
-  75 % quantile u is fitted by an exponential (peaks over threshold, generalised Pareto with
-  shape 0: P(D > x) = 0.25·exp(−(x − u)/m), m the mean excess), so T = u + m·ln(0.25/α).
+* The monitor's model error on these inputs is what the healthy monitor, the unit's spread
+  fitted, leaves on them, averaged over the records; it is removed from every record
+  diagnosed with this calibration (from each calibration record leave-one-out).
+* Each corrected record is diagnosed by the monitor with single faults only; the evidence
+  Δ_f = cost(healthy) − cost(fault f) of every fault fixes its scale q_f: the 90 % quantile
+  of Δ_f on healthy records, at least the χ²(1) value 2.71 (the value noise alone would give
+  when the monitor matched the real system).
+* The threshold T on D = max_f Δ_f / q_f for the false-alarm rate α: D is heavy-tailed (a
+  one-sided fault explains nothing on most healthy units and a part of the unit's spread on a
+  few), so its tail above the 75 % quantile u is fitted by a generalised Pareto distribution
+  with its shape ξ free (maximum likelihood, peaks over threshold):
+  P(D > x) = 0.25·(1 + ξ(x − u)/σ)^(−1/ξ), and T solves P(D > T) = α. The 90 % interval of the
+  false-alarm rate at T is the spread of that rate over tails refitted to bootstrap resamples
+  of the calibration sample.
 """
 
 from __future__ import annotations
@@ -31,13 +38,16 @@ from ..params import InputWarning, ParameterError
 from .core import SPREAD, SPREAD_FRACTION
 
 __all__ = ["Calibration", "calibrate", "SPREAD", "bit_scenario", "real_records",
-           "CHI2_90", "spread_overrides"]
+           "CHI2_90", "spread_overrides", "N_CALIBRATION"]
 
 #: χ²(1) 90 % quantile: the healthy scale of Δ_f with white noise and an exact monitor.
 CHI2_90 = 2.7055
 #: Solver step of the reference model's records [s].
 REFERENCE_DT = 1e-5
 _TAIL_Q = 0.75
+#: Healthy records of a calibration by default: the tail fit above the 75 % quantile then has
+#: 30 exceedances, enough to fit a heavy tail's shape (its bootstrap interval is reported).
+N_CALIBRATION = 120
 
 
 @dataclass
@@ -79,6 +89,25 @@ class Calibration:
     reference: str = ""
     #: Σ r² of the healthy monitor (its spread fitted) on each calibration record
     cost_healthy: list[float] = dataclasses.field(default_factory=list)
+    #: the monitor's model error on these inputs: mean over the healthy records of measured −
+    #: healthy monitor (the unit's spread fitted), the record's signals stacked [SI]; empty:
+    #: none removed
+    model_error: list[float] = dataclasses.field(default_factory=list)
+    #: what the model error was measured for (monitor, unit, inputs, signals, sampling)
+    inputs_key: str = ""
+    #: Δ_f of every fault on every calibration record (fault -> list) [-]
+    delta_healthy: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    #: the tail model of D: threshold u, shape ξ, scale σ, exceedance fraction ζ, and the
+    #: 90 % interval of the false-alarm rate at T from a bootstrap of the calibration sample
+    tail: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def correction(self, st) -> np.ndarray | None:
+        """The model error to remove from setup ``st``'s record, None when it was measured
+        for other inputs, signals or another unit (then the threshold does not hold either)."""
+        if not self.model_error or self.inputs_key != inputs_key(st):
+            return None
+        e = np.asarray(self.model_error, dtype=float)
+        return e if e.size == st.meas.size else None
 
     @property
     def cost_ref(self) -> float:
@@ -200,6 +229,19 @@ def _stamp() -> str:
     return h.hexdigest()[:16]
 
 
+def inputs_key(st) -> str:
+    """Fingerprint of what a monitor's model error depends on: monitor, the unit's nominal
+    parameters and the record's inputs (the scenario), the signals and the sample times."""
+    from ..identify.result import to_toml
+
+    h = hashlib.sha256()
+    sc = st.nominal if getattr(st, "nominal", None) is not None else st.scenario
+    for part in (st.model.name, to_toml(sc.to_dict()), ",".join(st.columns),
+                 f"{st.t.size}:{float(st.t[0]):.9g}:{float(st.t[-1]):.9g}"):
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()[:20]
+
+
 def calibration_key(st, reference: str, n: int, seed: int, alpha: float) -> str:
     from ..identify.result import to_toml
 
@@ -218,20 +260,72 @@ def cache_dir() -> Path:
     return cache_root().parent / "diagnose"
 
 
-def _pot_threshold(d: np.ndarray, alpha: float) -> float:
+def tail_fit(d: np.ndarray) -> dict[str, float]:
+    """Generalised Pareto fit (shape free, maximum likelihood) to the exceedances of the
+    sample ``d`` over its :data:`_TAIL_Q` quantile: P(D > x) = ζ·(1 + ξ(x − u)/σ)^(−1/ξ)."""
+    from scipy.stats import genpareto
+
+    d = np.asarray(d, dtype=float)
     u = float(np.quantile(d, _TAIL_Q))
     exc = d[d > u] - u
-    m = float(exc.mean()) if exc.size else 0.0
-    return u + m * math.log((1.0 - _TAIL_Q) / alpha)
+    zeta = exc.size / d.size
+    if exc.size < 5 or float(exc.mean()) <= 0:
+        return {"u": u, "xi": 0.0, "sigma": max(float(exc.mean()) if exc.size else 0.0, 1e-12),
+                "zeta": max(zeta, 1e-12)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        xi, _loc, sig = genpareto.fit(exc, floc=0.0)
+    # a shape below -0.5 is outside the regular maximum-likelihood range: the exponential
+    if not (np.isfinite(xi) and np.isfinite(sig)) or xi < -0.5 or sig <= 0:
+        xi, sig = 0.0, float(exc.mean())
+    return {"u": u, "xi": float(xi), "sigma": float(sig), "zeta": float(zeta)}
 
 
-def calibrate(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
+def tail_quantile(tail: dict[str, float], alpha: float) -> float:
+    """x with P(D > x) = alpha under the tail model (alpha below its exceedance fraction)."""
+    u, xi, sig, zeta = tail["u"], tail["xi"], tail["sigma"], tail["zeta"]
+    if abs(xi) < 1e-6:
+        return u + sig * math.log(zeta / alpha)
+    return u + sig / xi * ((zeta / alpha) ** xi - 1.0)
+
+
+def tail_rate(tail: dict[str, float], x: float) -> float:
+    """P(D > x) under the tail model (x above its threshold u)."""
+    u, xi, sig, zeta = tail["u"], tail["xi"], tail["sigma"], tail["zeta"]
+    z = max(x - u, 0.0) / sig
+    if abs(xi) < 1e-6:
+        return zeta * math.exp(-z)
+    base = 1.0 + xi * z
+    return 0.0 if base <= 0 else zeta * base ** (-1.0 / xi)
+
+
+def threshold_model(d: np.ndarray, alpha: float, n_boot: int = 300, seed: int = 0
+                    ) -> tuple[float, dict[str, float]]:
+    """The threshold T for the false-alarm rate ``alpha`` on the healthy sample ``d`` (a
+    generalised Pareto tail, :func:`tail_fit`), and the tail with the 90 % interval of the
+    false-alarm rate at T (bootstrap of ``d``: the rate each resampled tail gives at T)."""
+    tail = tail_fit(d)
+    thr = tail_quantile(tail, alpha)
+    rng = np.random.default_rng(seed)
+    rates = []
+    for _ in range(n_boot):
+        rates.append(tail_rate(tail_fit(rng.choice(d, d.size, replace=True)), thr))
+    lo, hi = np.quantile(rates, [0.05, 0.95]) if rates else (math.nan, math.nan)
+    tail.update(rate_low=float(lo), rate_high=float(hi), n_boot=float(n_boot))
+    return thr, tail
+
+
+def calibrate(st, *, reference: str = "HF", n: int = N_CALIBRATION, seed: int = 1000,
               alpha: float = 0.005, progress=None) -> Calibration:
     """Calibrate the detection of setup ``st`` (a :class:`~.core.Setup`) on ``n`` healthy
     records of ``reference`` with the manufacturing spread and the record's noise levels.
 
-    The record's inputs drive every run; the records differ only in spread and noise."""
-    from .core import fit_hypotheses
+    The record's inputs drive every run; the records differ only in spread and noise. The
+    monitor's model error on these inputs (the mean over the records of measured − healthy
+    monitor with the unit's spread fitted) is removed from each record, leave-one-out (the
+    record's own noise not in its correction), before its hypotheses are fitted, as
+    :func:`~servovalve.diagnose` removes it from the record it diagnoses."""
+    from .core import fit_hypotheses, fit_unit
 
     if not 20 <= n:
         raise ParameterError(f"calibration n = {n} must be >= 20 healthy records")
@@ -243,36 +337,55 @@ def calibrate(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
     sample_dt = float(np.median(steps))
     if not np.allclose(steps, sample_dt, rtol=1e-6, atol=1e-12):
         raise ParameterError("the calibration needs a record sampled at a constant interval")
-    sc_ref = st.scenario
+    sc_ref = st.nominal if st.nominal is not None else st.scenario
     spreads = [spread_overrides(sc_ref, rng) for _ in range(n)]
     recs = []
     for i0 in range(0, n, 16):
         recs += real_records(sc_ref, [{}] * len(spreads[i0:i0 + 16]), spreads[i0:i0 + 16],
                              reference=reference, noise=st.sigma, seed=seed * 7919 + i0,
                              sample_dt=sample_dt)
+    base = dataclasses.replace(st, scenario=sc_ref, cache={}, n_runs=0, kernel_wall=0.0,
+                               nuisance=None, nominal=None, spread_u=None)
+    ys = np.array([np.concatenate([r[c][: t.size] for c in st.columns]) for r in recs])
+    # the model error: what the healthy monitor, its spread fitted to the unit, leaves on
+    # each record, averaged over the units (a mean of the raw records would blur the spread's
+    # timing shifts into it)
+    res = np.empty_like(ys)
+    for i, y in enumerate(ys):
+        s1 = dataclasses.replace(base, meas=y, cache={}, notes=[])
+        fit_unit(s1)
+        y_h = s1.predict([((), ())])[0]
+        if y_h is None:
+            raise ParameterError(f"model {st.model.name}: the healthy monitor's run on "
+                                 f"calibration record {i} fails")
+        res[i] = y - y_h
+    total = res.sum(axis=0)
+    err = total / n
+    # the leave-one-out correction carries the noise of n − 1 records
+    scale = st.scale / math.sqrt(1.0 + 1.0 / (n - 1))
     deltas: dict[str, list[float]] = {f.name: [] for f in st.faults}
     sevs: dict[str, list[float]] = {f.name: [] for f in st.faults}
     c_h: list[float] = []
-    for i, r in enumerate(recs):
-        y = np.concatenate([r[c][: t.size] for c in st.columns])
-        s2 = dataclasses.replace(st, meas=y, cache=dict(st.cache), n_runs=0, kernel_wall=0.0)
+    for i, y in enumerate(ys):
+        e_i = (total - res[i]) / (n - 1)
+        s2 = dataclasses.replace(base, meas=y - e_i, scale=scale, cache={}, notes=[])
         healthy, singles, _d, _g = fit_hypotheses(s2, pairs=False)
-        st.cache.update(s2.cache)
         c_h.append(float(healthy.cost))
         for name, h in singles.items():
-            deltas[name].append(healthy.cost - h.cost)
-            sevs[name].append(h.severity[0])
+            deltas[name].append(float(healthy.cost - h.cost))
+            sevs[name].append(float(h.severity[0]))
         if progress:
             progress(i + 1, n)
-    scale = {k: max(CHI2_90, float(np.quantile(v, 0.9))) for k, v in deltas.items()}
-    d = np.max(np.array([np.asarray(deltas[k]) / scale[k] for k in deltas]), axis=0)
-    thr = _pot_threshold(d, alpha)
-    return Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, scale,
+    q = {k: max(CHI2_90, float(np.quantile(v, 0.9))) for k, v in deltas.items()}
+    d = np.max(np.array([np.asarray(deltas[k]) / q[k] for k in deltas]), axis=0)
+    thr, tail = threshold_model(d, alpha, seed=seed)
+    return Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, q,
                        [float(x) for x in d], sevs, n, seed, dict(st.sigma), st.model.name,
-                       reference, c_h)
+                       reference, c_h, [float(x) for x in err], inputs_key(base), deltas, tail)
 
 
-def cached_calibration(st, *, reference: str = "HF", n: int = 60, seed: int = 1000,
+def cached_calibration(st, *, reference: str = "HF", n: int = N_CALIBRATION,
+                       seed: int = 1000,
                        alpha: float = 0.005, compute: bool = True) -> tuple[Calibration | None,
                                                                             str]:
     """The calibration for ``st`` from the cache, or computed and cached (``compute``).

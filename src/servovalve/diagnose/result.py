@@ -17,10 +17,10 @@ __all__ = ["Diagnosis", "decide"]
 #: Most faults named in one ambiguity group (the true one and at most two others).
 MAX_GROUP = 3
 #: Standard error of a named fault's severity from the monitor's model error, as a fraction of
-#: its deviation from healthy: set on the development records of the validation benchmark
-#: (docs/diagnose.md), not on the records it is scored on; added in quadrature to the
-#: statistical error.
-SEVERITY_MODEL_ERROR = 0.08
+#: its deviation from healthy: the 95 % quantile of the relative severity errors of the
+#: isolated single faults of the validation benchmark's development records (docs/diagnose.md,
+#: not the records it is scored on), over 1.96; added in quadrature to the statistical error.
+SEVERITY_MODEL_ERROR = 0.073
 
 
 def _uncalibrated_threshold(alpha: float, n_faults: int) -> float:
@@ -134,6 +134,20 @@ class Diagnosis:
                          f"{cal.reference} records (manufacturing spread ±5 %, the record's noise "
                          f"levels, seed {cal.seed}); on those records "
                          f"{100 * cal.empirical_rate():.1f} % exceed it.")
+            tl = cal.tail
+            if tl:
+                lines.append("")
+                lines.append(f"Tail model of D above its 75 % quantile u = {tl['u']:.3g}: "
+                             f"generalised Pareto, shape ξ = {tl['xi']:.3g}, scale "
+                             f"σ = {tl['sigma']:.3g}; the false-alarm rate at T is {self.alpha:g} "
+                             f"under the fit, 90 % interval {tl['rate_low']:.2g} .. "
+                             f"{tl['rate_high']:.2g} over {int(tl['n_boot'])} bootstrap "
+                             "resamples of the calibration's healthy records.")
+            if cal.model_error:
+                lines.append("")
+                lines.append("The monitor's model error on these inputs (its mean residual on "
+                             "the calibration's healthy units, their spread fitted) is removed "
+                             "from the record before the hypotheses are fitted.")
         else:
             lines.append(f"Threshold T = {self.threshold:.4g} (**not calibrated**: the χ²(1) "
                          f"value for a false-alarm rate {self.alpha:g} with a monitor that "
