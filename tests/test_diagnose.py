@@ -231,6 +231,11 @@ def test_threshold_false_alarm_rate_against_its_calibration(bit, calibration):
     assert cal.tail["rate_low"] <= cal.alpha <= cal.tail["rate_high"], cal.tail
     # the monitor's model error was measured on the record's five signals, 2001 samples each
     assert len(cal.model_error) == 5 * 2001
+    # the goodness-of-fit threshold on the healthy Σr², set for 0.1 %: on its own 30 records
+    # the expected count above it is 0.03 (2 or more has probability < 1e-3)
+    g_thr, g = cal.omnibus()
+    assert np.sum(np.asarray(cal.cost_healthy) > g_thr) <= 1
+    assert g["rate_low"] <= g["alpha"] <= g["rate_high"], g
     # and on new healthy units (other seeds): no more false alarms than chance allows
     recs = hf_records(bit, [{}] * 8, 4242)
     alarms = [sq(r, cal).status != "healthy" for r in recs]
@@ -264,6 +269,18 @@ def test_land_wear_is_refused_by_name_with_analytic_gains(bit, calibration):
     d = sq(rec, calibration)
     assert "land_wear" in d.refused and "SQ" in d.refused["land_wear"]
     assert "land_wear | not examined" in d.report()
+
+
+@pytest.mark.slow
+def test_a_fault_the_monitor_cannot_represent_is_detected_unexplained(bit, calibration):
+    # land wear has no term in SQ with analytic gains: no examined fault explains its record,
+    # but the healthy monitor no longer fits it within its healthy distribution
+    rec = hf_records(bit, [{"land_wear": get_fault("land_wear").value_at(0.6)}], 80)[0]
+    d = sq(rec, calibration)
+    assert d.status == "unexplained", d.verdict
+    assert "land_wear" in d.verdict
+    # no examined fault is named for it (never a confident wrong answer)
+    assert set(d.table.verdict) == {"absent"}, d.table
 
 
 @pytest.mark.slow

@@ -58,11 +58,14 @@ def diagnose(record: Any, model: str = "SQ", faults: str | list[str] | None = "a
     calibration : Calibration, path, "auto" or None
         The detection calibration: ``auto`` reads it from the cache or computes it
         (``n_calibration`` healthy records of ``reference``, once per input sequence, noise
-        levels and monitor); None: an uncalibrated χ² threshold (the report says so).
+        levels and monitor); None: an uncalibrated χ² threshold (the report says so). A
+        calibration also carries the monitor's model error on the record's inputs, removed from
+        the record, and the goodness-of-fit threshold (status ``unexplained``).
     reference : str
         The model standing for the real system in the calibration.
     alpha : float
-        False-alarm rate per record the threshold is set for.
+        False-alarm rate per record the threshold on D is set for (the goodness-of-fit test
+        adds :data:`~.calibration.OMNIBUS_ALPHA`).
     pairs : bool
         Fit double faults among the best singles.
     spread : bool

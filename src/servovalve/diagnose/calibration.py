@@ -38,7 +38,7 @@ from ..params import InputWarning, ParameterError
 from .core import SPREAD, SPREAD_FRACTION
 
 __all__ = ["Calibration", "calibrate", "SPREAD", "bit_scenario", "real_records",
-           "CHI2_90", "spread_overrides", "N_CALIBRATION"]
+           "CHI2_90", "spread_overrides", "N_CALIBRATION", "OMNIBUS_ALPHA"]
 
 #: χ²(1) 90 % quantile: the healthy scale of Δ_f with white noise and an exact monitor.
 CHI2_90 = 2.7055
@@ -48,6 +48,10 @@ _TAIL_Q = 0.75
 #: Healthy records of a calibration by default: the tail fit above the 75 % quantile then has
 #: 30 exceedances, enough to fit a heavy tail's shape (its bootstrap interval is reported).
 N_CALIBRATION = 120
+#: False-alarm rate of the goodness-of-fit test (the healthy monitor's Σr² against its healthy
+#: distribution), beside the threshold's α on D: by the union bound a healthy record is called
+#: faulty with at most α + OMNIBUS_ALPHA.
+OMNIBUS_ALPHA = 0.001
 
 
 @dataclass
@@ -100,6 +104,8 @@ class Calibration:
     #: the tail model of D: threshold u, shape ξ, scale σ, exceedance fraction ζ, and the
     #: 90 % interval of the false-alarm rate at T from a bootstrap of the calibration sample
     tail: dict[str, float] = dataclasses.field(default_factory=dict)
+    #: the goodness-of-fit test's threshold on the healthy Σr² and its tail (:meth:`omnibus`)
+    gof: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def correction(self, st) -> np.ndarray | None:
         """The model error to remove from setup ``st``'s record, None when it was measured
@@ -117,6 +123,23 @@ class Calibration:
     def inflation(self, fault: str) -> float:
         """Variance inflation of a fault's severity over what noise alone gives: q_f / 2.71."""
         return max(1.0, self.scale.get(fault, CHI2_90) / CHI2_90)
+
+    def omnibus(self) -> tuple[float, dict[str, float]]:
+        """The goodness-of-fit threshold on the healthy monitor's Σr² for the false-alarm rate
+        :data:`OMNIBUS_ALPHA` (the tail model of :func:`threshold_model` on the calibration's
+        healthy Σr²) and its tail; (inf, {}) without them. A record beyond it holds something
+        the healthy monitor does not explain, whether or not an examined fault does."""
+        if "threshold" in self.gof:
+            return self.gof["threshold"], self.gof
+        if len(self.cost_healthy) < 20:
+            return math.inf, {}
+        # a sum of squares has a tail of the exponential type (ξ = 0, the Gumbel domain of the
+        # χ²): a negative shape fitted to a few tens of exceedances would put the threshold at
+        # the sample's largest value
+        thr, tail = threshold_model(np.asarray(self.cost_healthy), OMNIBUS_ALPHA,
+                                    seed=self.seed, free_shape=False)
+        self.gof = dict(tail, threshold=thr, alpha=OMNIBUS_ALPHA)
+        return thr, self.gof
 
     def empirical_rate(self, threshold: float | None = None) -> float:
         """Fraction of the calibration records with D above ``threshold`` (default T)."""
@@ -260,16 +283,17 @@ def cache_dir() -> Path:
     return cache_root().parent / "diagnose"
 
 
-def tail_fit(d: np.ndarray) -> dict[str, float]:
-    """Generalised Pareto fit (shape free, maximum likelihood) to the exceedances of the
-    sample ``d`` over its :data:`_TAIL_Q` quantile: P(D > x) = ζ·(1 + ξ(x − u)/σ)^(−1/ξ)."""
+def tail_fit(d: np.ndarray, free_shape: bool = True) -> dict[str, float]:
+    """Generalised Pareto fit (maximum likelihood) to the exceedances of the sample ``d`` over
+    its :data:`_TAIL_Q` quantile: P(D > x) = ζ·(1 + ξ(x − u)/σ)^(−1/ξ); ``free_shape`` False:
+    the exponential (ξ = 0, σ the mean excess)."""
     from scipy.stats import genpareto
 
     d = np.asarray(d, dtype=float)
     u = float(np.quantile(d, _TAIL_Q))
     exc = d[d > u] - u
     zeta = exc.size / d.size
-    if exc.size < 5 or float(exc.mean()) <= 0:
+    if exc.size < 5 or float(exc.mean()) <= 0 or not free_shape:
         return {"u": u, "xi": 0.0, "sigma": max(float(exc.mean()) if exc.size else 0.0, 1e-12),
                 "zeta": max(zeta, 1e-12)}
     with warnings.catch_warnings():
@@ -299,17 +323,17 @@ def tail_rate(tail: dict[str, float], x: float) -> float:
     return 0.0 if base <= 0 else zeta * base ** (-1.0 / xi)
 
 
-def threshold_model(d: np.ndarray, alpha: float, n_boot: int = 300, seed: int = 0
-                    ) -> tuple[float, dict[str, float]]:
+def threshold_model(d: np.ndarray, alpha: float, n_boot: int = 300, seed: int = 0,
+                    free_shape: bool = True) -> tuple[float, dict[str, float]]:
     """The threshold T for the false-alarm rate ``alpha`` on the healthy sample ``d`` (a
     generalised Pareto tail, :func:`tail_fit`), and the tail with the 90 % interval of the
     false-alarm rate at T (bootstrap of ``d``: the rate each resampled tail gives at T)."""
-    tail = tail_fit(d)
+    tail = tail_fit(d, free_shape)
     thr = tail_quantile(tail, alpha)
     rng = np.random.default_rng(seed)
     rates = []
     for _ in range(n_boot):
-        rates.append(tail_rate(tail_fit(rng.choice(d, d.size, replace=True)), thr))
+        rates.append(tail_rate(tail_fit(rng.choice(d, d.size, replace=True), free_shape), thr))
     lo, hi = np.quantile(rates, [0.05, 0.95]) if rates else (math.nan, math.nan)
     tail.update(rate_low=float(lo), rate_high=float(hi), n_boot=float(n_boot))
     return thr, tail
@@ -379,9 +403,11 @@ def calibrate(st, *, reference: str = "HF", n: int = N_CALIBRATION, seed: int = 
     q = {k: max(CHI2_90, float(np.quantile(v, 0.9))) for k, v in deltas.items()}
     d = np.max(np.array([np.asarray(deltas[k]) / q[k] for k in deltas]), axis=0)
     thr, tail = threshold_model(d, alpha, seed=seed)
-    return Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, q,
-                       [float(x) for x in d], sevs, n, seed, dict(st.sigma), st.model.name,
-                       reference, c_h, [float(x) for x in err], inputs_key(base), deltas, tail)
+    cal = Calibration(calibration_key(st, reference, n, seed, alpha), alpha, thr, q,
+                      [float(x) for x in d], sevs, n, seed, dict(st.sigma), st.model.name,
+                      reference, c_h, [float(x) for x in err], inputs_key(base), deltas, tail)
+    cal.omnibus()
+    return cal
 
 
 def cached_calibration(st, *, reference: str = "HF", n: int = N_CALIBRATION,

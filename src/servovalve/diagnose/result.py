@@ -42,7 +42,8 @@ class Diagnosis:
     verdict : str
         The verdict in one sentence.
     status : str
-        ``healthy``, ``faulty`` or ``ambiguous``.
+        ``healthy``, ``faulty``, ``ambiguous`` or ``unexplained`` (the healthy monitor does not
+        fit the record and no examined fault explains it: every examined fault ``absent``).
     hypotheses : list of dict
         Every fitted hypothesis: faults, severities, cost, evidence D.
     threshold : float
@@ -144,6 +145,15 @@ class Diagnosis:
                              f"{tl['rate_high']:.2g} over {int(tl['n_boot'])} bootstrap "
                              "resamples of the calibration's healthy records.")
             if cal.model_error:
+                g_thr, g = cal.omnibus()
+                lines.append("")
+                lines.append(f"Goodness of fit: the healthy monitor's Σr² against its "
+                             f"distribution on the same healthy records, threshold "
+                             f"{g_thr:.6g} for a false-alarm rate of {g.get('alpha', 0):g} "
+                             f"(generalised Pareto tail, shape ξ = {g.get('xi', 0):.3g}); a "
+                             "record beyond it that no examined fault explains is "
+                             "*unexplained*. The two tests together call a healthy unit faulty "
+                             f"with at most {self.alpha + g.get('alpha', 0):g}.")
                 lines.append("")
                 lines.append("The monitor's model error on these inputs (its mean residual on "
                              "the calibration's healthy units, their spread fitted) is removed "
@@ -373,7 +383,20 @@ def decide(st: Setup, healthy: Hypothesis, singles: dict[str, Hypothesis],
         r = next(r for r in rows if r["fault"] == n)
         return f"{n} {r['severity']:.3g} {r['unit']} ({r['ci_low']:.3g} .. {r['ci_high']:.3g})"
 
-    if not detected:
+    # goodness of fit: the healthy monitor's Σr² against its distribution on the calibration's
+    # healthy units (the model error removed as there); only a calibration that removed it
+    # measured that distribution
+    gof = cal.omnibus()[0] if cal is not None and cal.model_error else math.inf
+    if not detected and healthy.cost > gof:
+        status = "unexplained"
+        why = (f"fault modes not examined: {', '.join(st.refused)}" if st.refused else
+               "a fault outside the examined modes, or a unit outside the calibrated spread")
+        verdict = (f"Faulty, unexplained: the healthy monitor leaves Σr² = {healthy.cost:.6g}, "
+                   f"beyond its healthy distribution (goodness-of-fit threshold {gof:.6g}, "
+                   f"false-alarm rate {cal.gof['alpha']:g}), and no examined fault explains it "
+                   f"beyond the threshold (max D = {max(d.values()):.3g} ≤ T = {thr:.3g}); "
+                   f"{why}.")
+    elif not detected:
         status = "healthy"
         verdict = (f"Healthy: no fault hypothesis explains the record better than the healthy "
                    f"monitor beyond the threshold (max D = {max(d.values()):.3g} ≤ T = "
