@@ -21,7 +21,7 @@ from collections import namedtuple
 
 from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic, overload
+from numba.extending import intrinsic
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .._jit import njit
@@ -253,16 +253,16 @@ store_lane_signals = gen_store("store_lane_signals", _offsets(BATCH_SIGNALS, OFF
                                True, BATCH_INPUTS)
 
 
-def prm(c, name):  # pragma: no cover - replaced by the overload in compiled code
+@intrinsic(prefer_literal=True)
+def prm(typingctx, c, name):
     """Parameter ``name`` (a :data:`PARAMS` name, a string literal) of one run, from its
-    constants ``c``: ``prm(c, "dt")``."""
-    raise NotImplementedError
+    constants ``c``: ``prm(c, "dt")`` (compiled code only).
 
-
-@overload(prm, inline="always", prefer_literal=True)
-def _prm(c, name):
-    # The name is resolved to its index while numba types the kernel, so the access compiles to
-    # a constant offset and an unknown name is a compile-time error that names it.
+    The name is resolved to its index while numba types the kernel, so the access compiles to a
+    constant offset and an unknown name is a compile-time error that names it. An intrinsic, not
+    an overload: an overload compiles a function of its own for every name before it is inlined,
+    which made the parameter reads a large part of a kernel's compile time.
+    """
     if not isinstance(name, types.StringLiteral):
         raise TypeError("prm(c, name): name must be a string literal")
     try:
@@ -274,9 +274,24 @@ def _prm(c, name):
     # them from the block's lane-fastest work array: c = (address of the work array, j) — an
     # address, not the array, so that building c costs no reference counting in the lane loop
     if isinstance(c, types.UniTuple) and isinstance(c.dtype, types.Float):
-        return lambda c, name: c[k]
+        def codegen(context, builder, signature, args):
+            return builder.extract_value(args[0], k)
+
+        return c.dtype(c, name), codegen
+    if not (isinstance(c, types.BaseTuple) and len(c) == 2
+            and all(isinstance(t, types.Integer) for t in c)):
+        raise TypeError("prm(c, name): c must be a run's constants (a tuple of floats) or a "
+                        "batch lane (work-array address, lane)")
     off = k * LANES
-    return lambda c, name: load_f64(c[0], off + c[1])
+
+    def codegen_lane(context, builder, signature, args):
+        a = builder.extract_value(args[0], 0)
+        j = builder.extract_value(args[0], 1)
+        ptr = builder.inttoptr(a, ir.PointerType(ir.DoubleType()))
+        idx = builder.add(j, ir.Constant(j.type, off))
+        return builder.load(builder.gep(ptr, [idx]))
+
+    return types.float64(c, name), codegen_lane
 
 
 @intrinsic
