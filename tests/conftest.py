@@ -46,6 +46,7 @@ SLOW = (
     "tests/test_study.py::test_dask_local_cluster_gives_the_same_dataset_as_the_local_path",
     "tests/test_cli_output.py::test_ctrl_c_in_a_study_says_how_to_resume",
     # compiles a model from an empty cache on purpose
+    "tests/test_precompile.py::test_workers_fill_the_cache_of_every_cold_kernel",
     "tests/test_cli_output.py::test_a_cold_cache_is_announced_once_and_a_warm_one_is_silent",
     # the README's main job (.ci/run also runs it as a smoke test) and every model in a process
     "tests/test_cli_bench.py::test_demo_writes_index_table_and_every_figure",

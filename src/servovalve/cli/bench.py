@@ -131,7 +131,9 @@ def _model_progress(echo_err=None):
     return on_model
 
 
-def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click.echo):
+def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click.echo,
+                    compiling=None):
+    from ..bench.precompile import compile_in_background
     from ..compare import compare as run_compare
     from ..compare import run_status
     from ..io import atomic_write
@@ -140,6 +142,8 @@ def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click
     out = folder.path
     show = sc.n_steps > LONG_RUN_STEPS
     note_compilation([*models, get_model(reference)], sc=sc)
+    # the cold kernels of the models compile side by side, one worker process per core
+    (compiling or compile_in_background([*models, get_model(reference)], sc)).wait()
     cmp = run_compare(models=[m.name for m in models], reference=reference,
                       gains=gains or sc.gains_mode, scenario=sc, progress=show,
                       on_model=_model_progress())
@@ -222,16 +226,20 @@ def demo(out, force):
     and links every figure. DIR must be new or empty (--force replaces a previous demo).
     """
     from ..bench import default_scenario
+    from ..bench.precompile import compile_in_background
     from ..characteristics import make_valve, maps_to_frame, pressure_maps
     from ..io import atomic_write
     from ..plotting import plot_characteristic_grid
-    from ..valves import parse_models
+    from ..valves import get_model, parse_models
 
     folder = open_out(out, "demo", force)
     out = folder.path
     headless_pyplot()
     models = parse_models("all")
     note_compilation(models)
+    sc = default_scenario()
+    # the bench kernels compile in worker processes while this one computes the maps
+    compiling = compile_in_background([*models, get_model("HF")], sc)
     click.echo("characteristics of every model (P12-xS, PSR = 20 MPa, CLk = 0) ...", err=True)
     maps = pressure_maps(models, valve=make_valve(clk=0.0))
     frame = maps_to_frame(maps)
@@ -242,8 +250,7 @@ def demo(out, force):
     folder.add(csv_path, png)
     click.echo(f"wrote {png} and characteristic.csv")
     click.echo(f"bench: {len(models)} models on the paper's scenario ...", err=True)
-    sc = default_scenario()
-    cmp, files = _run_comparison(models, "HF", None, sc, folder, True)
+    cmp, files = _run_comparison(models, "HF", None, sc, folder, True, compiling=compiling)
     folder.add(atomic_write(out / "index.md", _demo_index(cmp, files, out)))
     folder.finish()
     click.echo(f"wrote {out / 'index.md'} — open it for the table and every figure")

@@ -490,48 +490,29 @@ COMPILE_SECONDS = (10, 60)
 _NOTED: set[str] = set()
 
 
-def _kernel_cached(dispatcher) -> bool | None:
-    """Is a compiled entry point ready: in memory, or in numba's on-disk cache (None: unknown)?
-
-    Reads numba's cache index the way numba does when it loads (same key: signature, target,
-    code and closure hashes), without compiling or loading anything.
-    """
-    if dispatcher.signatures:
-        return True
-    try:
-        cache = dispatcher._cache
-        codegen = dispatcher.targetctx.codegen()
-        index = cache._cache_file._load_index()
-        return any(cache._index_key(key[0], codegen) == key for key in index)
-    except Exception:  # a numba without these internals: say nothing rather than guess
-        return None
-
-
-def _kernel_kind(model, scheme: str = "default") -> int:
-    """Kernel code a model runs with (``scheme`` applies to HF, the model with port states)."""
-    return model.strategy.kind_for(scheme if model.strategy.has_ports else "default")
-
-
 def _cold_models(models, scheme: str = "default", ideal: bool = True) -> list[str]:
     """Names of ``models`` whose bench kernel is neither compiled nor cached (``ideal``: the
     kernel of an EHSV without threshold, hysteresis and 2nd order, see ``EHSV.ideal``)."""
     from ..bench.kernel import RUN_CHUNK, RUN_CHUNK_PLAIN
+    from ..bench.precompile import kernel_code, kernel_ready
 
     entries = RUN_CHUNK_PLAIN if ideal else RUN_CHUNK
-    return [m.name for m in models if _kernel_cached(entries[_kernel_kind(m, scheme)]) is False]
+    return [m.name for m in models if kernel_ready(entries[kernel_code(m, scheme)]) is False]
 
 
 def note_compilation(models, scheme: str = "default", sc=None) -> None:
     """Say once per model (stderr) that its kernel for scenario ``sc`` (default: the paper's)
     is about to be compiled, and roughly for how long. Costs a look at numba's cache index,
     nothing per step."""
+    from ..bench.precompile import kernel_code
+
     ideal = True if sc is None else sc.ehsv.ideal
     names = set(_cold_models(models, scheme, ideal)) - _NOTED
     cold = [m for m in models if m.name in names]
     if not cold:
         return
     _NOTED.update(m.name for m in cold)
-    n = len({_kernel_kind(m, scheme) for m in cold})
+    n = len({kernel_code(m, scheme) for m in cold})
     lo, hi = COMPILE_SECONDS
     click.echo(f"note: compiling {n} simulation kernel{'s' * (n > 1)} for "
                f"{', '.join(m.name for m in cold)}: first run after installing or changing "
