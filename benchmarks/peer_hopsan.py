@@ -417,7 +417,10 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("ignore", InputWarning)  # coarse steps are the point of the table
     cli = hopsancli()
     if cli is None:
-        print("peer_hopsan: skipped (no hopsancli on PATH and SERVOVALVE_HOPSANCLI unset)")
+        env = os.environ.get("SERVOVALVE_HOPSANCLI")
+        why = (f"SERVOVALVE_HOPSANCLI={env} is not an executable file" if env else
+               "no hopsancli on PATH and SERVOVALVE_HOPSANCLI unset")
+        print(f"peer_hopsan: skipped ({why})")
         return 0
     from servovalve.valves.registry import model_names
 
