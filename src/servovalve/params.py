@@ -10,7 +10,8 @@ Provenance tags: ``paper`` stated in the paper, ``std`` textbook physics, ``deri
 algebra from the paper's equations, ``default`` a chosen, documented default; and, as a value's
 tag in a scenario (:attr:`~servovalve.bench.Scenario.provenance`), ``datasheet`` derived from a
 valve's data sheet (:mod:`servovalve.datasheet`) and ``scenario`` written by a scenario file, a
-``--set`` option or :meth:`~servovalve.bench.Scenario.updated`.
+``--set`` option or :meth:`~servovalve.bench.Scenario.updated`, and ``oil`` derived from a named
+fluid's property data at the scenario's temperature (:mod:`servovalve.fluids`).
 """
 
 from __future__ import annotations
@@ -34,13 +35,14 @@ __all__ = [
     "Controller",
     "Jack",
     "Numerics",
+    "Oil",
     "RunSize",
     "InputWarning",
     "parameter_rows",
     "DEFAULT_COMPONENTS",
 ]
 
-TAGS = ("paper", "std", "derived", "default", "datasheet", "scenario")
+TAGS = ("paper", "std", "derived", "default", "datasheet", "scenario", "oil")
 
 
 class ParameterError(ValueError):
@@ -616,8 +618,80 @@ def _whole(a: float, b: float) -> bool:
     return abs(a / b - round(a / b)) <= 1e-9 * max(1.0, a / b)
 
 
+#: How far beyond its viscosity table a fluid's law may be used [K] (a table stated at 210 °F
+#: then covers 100 °C).
+OIL_T_MARGIN = 5.0
+
+
+@dataclass(frozen=True)
+class Oil(Component):
+    """A named fluid at a temperature (off by default): derives fluid.rho, fluid.mu, fluid.beta.
+
+    ``fluid`` is the fluid's code or its name (``"MIL-PRF-5606H"``, ``"MIL-PRF-83282"``,
+    ``"Skydrol LD-4"``; :mod:`servovalve.fluids` holds their data and sources); 0 leaves the
+    ``[fluid]`` table's constants as they are. The valve's geometry (written or derived from a
+    data sheet at ``t_ref``) is fixed; at ``temperature`` its viscosity-dependent flows change.
+    """
+
+    section: ClassVar[str] = "oil"
+    fluid: float = param(0.0, "-", "[0, 3]", "default",
+                         "named fluid: 0 none (the [fluid] table's constants), 1 MIL-PRF-5606H, "
+                         "2 MIL-PRF-83282, 3 Skydrol LD-4 (or the name, e.g. \"MIL-PRF-5606H\")")
+    temperature: float = param(311.15, "K", "[200, 500]", "default",
+                               "oil temperature of the run (e.g. \"-40 degC\"); within the "
+                               "fluid's data range")
+    t_ref: float = param(311.15, "K", "[200, 500]", "default",
+                         "temperature the valve's stated figures hold at: a data sheet's "
+                         "geometry is derived at it (38 degC, as sheets state)")
+    air: float = param(0.0, "-", "[0, 0.5]", "default",
+                       "undissolved air, volume fraction at atmospheric pressure (0 = none)")
+    n_air: float = param(1.0, "-", "[1, 1.4]", "default",
+                         "polytropic exponent of the entrained air: 1 isothermal (slow), 1.4 "
+                         "adiabatic (fast)")
+
+    def _check(self, f: dataclasses.Field, value: Any) -> None:
+        if f.name == "fluid" and isinstance(value, str) and not _is_bare_text(value):
+            from .fluids import fluid_code
+
+            code = fluid_code(value)
+            if code is None:
+                from .fluids import FLUIDS
+
+                raise ParameterError(
+                    f"oil.fluid = {value!r} must be a number in - (allowed {f.metadata['bounds']}"
+                    f" -) or a fluid's name: " + ", ".join(f"{d.code} {d.name!r}" for d in FLUIDS))
+            value = float(code)
+        super()._check(f, value)
+
+    def _check_consistency(self) -> None:
+        if self.fluid != int(self.fluid):
+            from .fluids import FLUIDS
+
+            self._fail("fluid", "must be a whole code: 0 none, " + ", ".join(
+                f"{d.code} {d.name}" for d in FLUIDS))
+        if not self.active:
+            return
+        from .fluids import fluid_data
+
+        d = fluid_data(int(self.fluid))
+        lo, hi = d.t_range
+        lo, hi = lo - OIL_T_MARGIN, hi + OIL_T_MARGIN
+        for name in ("temperature", "t_ref"):
+            t = getattr(self, name)
+            if not lo <= t <= hi:
+                self._fail(name, f"is outside the data of {d.name} widened by {OIL_T_MARGIN:g} K "
+                                 f"({lo:.6g} to {hi:.6g} K, {lo - 273.15:.4g} to "
+                                 f"{hi - 273.15:.4g} degC): its viscosity law is fitted there and "
+                                 "is not extrapolated further")
+
+    @property
+    def active(self) -> bool:
+        """A named fluid is chosen: fluid.rho, fluid.mu and fluid.beta follow from it."""
+        return self.fluid != 0.0
+
+
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
-    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics,
+    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics, Oil,
 )
 
 

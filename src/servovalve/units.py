@@ -325,8 +325,12 @@ def _convert(text: str, unit: str, name: str) -> float:
     if not re.match(r"[+-]?(\d|\.\d)", text):  # no leading number: not a quantity at all
         raise UnitError(f"{shown} must be a number in {unit} or a quantity such as "
                         f"{_example(unit)}: {text!r} is not a number")
+    # a temperature in an offset unit ("-40 degC") is a point on a scale, not a product pint
+    # can parse: number and unit are read apart
+    m = re.fullmatch(r"([+-]?[\d.]+(?:[eE][+-]?\d+)?)\s*(degC|°C|degF|°F|celsius|fahrenheit)",
+                     text)
     try:
-        q = ureg.Quantity(text)
+        q = ureg.Quantity(float(m.group(1)), m.group(2)) if m else ureg.Quantity(text)
     except pint.UndefinedUnitError as exc:
         bad = getattr(exc, "unit_names", None) or str(exc)
         bad = bad[0] if isinstance(bad, list | tuple) else bad

@@ -45,6 +45,7 @@ from ..params import (
     InputWarning,
     Jack,
     Numerics,
+    Oil,
     ParameterError,
     RunSize,
     SimplifiedGains,
@@ -57,7 +58,7 @@ __all__ = ["Scenario", "load_scenario", "default_scenario", "SECTIONS"]
 
 SECTIONS: dict[str, type[Component]] = {
     "fluid": Fluid, "supply": Supply, "hf": HFGeometry, "gains": SimplifiedGains,
-    "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics,
+    "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics, "oil": Oil,
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
@@ -67,7 +68,7 @@ SCENARIO_KEYS = ("name", "description", "gains", "base")
 DATASHEET = "datasheet"
 #: What a data sheet's figures are stated at: changed after the sheet, the valve is derived again
 #: (a change of the valve itself, or of the oil it runs on, applies to the derived valve).
-RATING_KEYS = frozenset({"supply.psr_nom"})
+RATING_KEYS = frozenset({"supply.psr_nom", "oil.fluid", "oil.t_ref"})
 WRITTEN = "scenario"  # provenance of a value a scenario file or an override writes
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
@@ -101,6 +102,9 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     jack: Jack = field(default_factory=Jack)
     numerics: Numerics = field(default_factory=Numerics)
+    #: A named fluid at a temperature (off by default); when on, ``fluid.rho``, ``fluid.mu`` and
+    #: ``fluid.beta`` are derived from it (:meth:`updated`, :mod:`servovalve.fluids`).
+    oil: Oil = field(default_factory=Oil)
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
@@ -202,6 +206,9 @@ class Scenario:
                     d["gains"] = dict(self.gains_overrides)
             else:
                 d[sec] = getattr(self, sec).as_dict()
+        if self.oil.active:  # derived from the named fluid, not written
+            for k in ("rho", "mu", "beta"):
+                del d["fluid"][k]
         d["profiles"] = {k: getattr(self, k).to_dict() for k in PROFILES}
         return d
 
@@ -272,6 +279,8 @@ class Scenario:
         if prov != self.provenance:
             kw["provenance"] = prov
         sc = dataclasses.replace(self, **kw) if kw else self
+        if sc.oil.active or self.oil.active:
+            sc = sc._with_oil(over.get("fluid") or {})
         if sheet is not None:
             written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS
                        for k in vals}
@@ -300,7 +309,7 @@ class Scenario:
         fixed = {p for p in self._written_after_sheet() if not source_fields(ds, [p])}
         # a torque motor the user wrote is kept by a single stated frequency
         tm_given = "ehsv.w_tm" in written or self.provenance.get("ehsv.w_tm") == WRITTEN
-        d = derive(eff, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+        d = derive(eff, self.hf, self.rating_fluid(), self.supply, self.ehsv, fixed=fixed,
                    torque_motor_given=tm_given)
         clash = sorted(set(d.derived) & set(written))
         if clash:
@@ -337,10 +346,52 @@ class Scenario:
         written after the sheet (tagged ``scenario``) keeps its value."""
         from ..datasheet import derive
 
-        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv,
+        d = derive(self.datasheet, self.hf, self.rating_fluid(), self.supply, self.ehsv,
                    fixed=self._written_after_sheet(),
                    torque_motor_given=self.provenance.get("ehsv.w_tm") == WRITTEN)
         return self._with_derived(d, self.datasheet)
+
+    def fluid_at(self, temperature: float) -> Fluid:
+        """The ``[fluid]`` table with ρ, μ and β of the named fluid (``[oil]``) at
+        ``temperature`` [K]: ρ and β at the chambers' null pressure PR + PSR_nom/2, β with the
+        entrained air (:func:`servovalve.fluids.properties`). Without a named fluid, the table
+        itself."""
+        if not self.oil.active:
+            return self.fluid
+        from ..fluids import properties
+
+        p = self.supply.pr + 0.5 * self.supply.psr_nom
+        o = self.oil
+        return self.fluid.replace(**properties(int(o.fluid), temperature, p, o.air, o.n_air))
+
+    def rating_fluid(self) -> Fluid:
+        """The oil the valve's stated figures hold at (a data sheet's, derived at
+        ``oil.t_ref``); without a named fluid, the ``[fluid]`` table."""
+        return self.fluid_at(self.oil.t_ref)
+
+    def _with_oil(self, written: dict[str, Any]) -> Scenario:
+        """This scenario with ``fluid.rho``, ``fluid.mu`` and ``fluid.beta`` derived from the
+        named fluid at ``oil.temperature`` (tagged ``oil``); with the fluid switched off, the
+        table's defaults again. ``written``: the ``[fluid]`` values the same input writes."""
+        keys = ("rho", "mu", "beta")
+        prov = dict(self.provenance)
+        if not self.oil.active:  # switched off: the derived values go back to the table's
+            derived = [k for k in keys if prov.get(f"fluid.{k}") == "oil"]
+            for k in derived:
+                del prov[f"fluid.{k}"]
+            fl = self.fluid.replace(**{k: getattr(Fluid(), k) for k in derived})
+            return dataclasses.replace(self, fluid=fl, provenance=prov)
+        clash = sorted(f"fluid.{k}" for k in keys
+                       if k in written or prov.get(f"fluid.{k}") == WRITTEN)
+        if clash:
+            raise ParameterError(
+                f"over-determined: {', '.join(clash)} written explicitly and derived from the "
+                f"named fluid oil.fluid = {self.oil.fluid:g} at oil.temperature; keep one of "
+                "them (oil.fluid = 0 keeps the [fluid] table's constants)")
+        for k in keys:
+            prov[f"fluid.{k}"] = "oil"
+        return dataclasses.replace(self, fluid=self.fluid_at(self.oil.temperature),
+                                   provenance=prov)
 
     def parameter_rows(self, gains_mode: str | None = None) -> list[dict[str, Any]]:
         """Rows of ``servovalve params`` for this scenario: its values, with the provenance
