@@ -199,3 +199,27 @@ def test_the_rig_reads_the_cold_valves_leakage_and_pressure_gain(catalogue):
     mu = cold.fluid.mu / catalogue.fluid.mu
     assert 1.0 / mu < r["cold"]["null_leakage"] / r["ref"]["null_leakage"] < 1.0
     assert 1.0 < r["cold"]["pressure_gain"] / r["ref"]["pressure_gain"] < mu
+
+
+def test_a_temperature_profile_is_followed_by_simulate_and_refused_elsewhere():
+    """A profile that holds one temperature is ``oil.temperature``; one that varies is packed
+    again every ``oil.dt_update`` with the state carried over (a variation of 1e-9 K gives the
+    constant run to 1e-9); every other feature refuses it by name."""
+    base = default_scenario().updated(oil={"fluid": "MIL-PRF-5606H", "temperature": 253.15},
+                                      numerics={"t_end": 0.2})
+    held = base.updated(profiles={"temperature": {"t": [0.0, 1.0], "v": [263.15, 263.15]}})
+    assert held.temperature is None and held.oil.temperature == 263.15
+    drift = base.updated(profiles={"temperature": {"t": [0.0, 1.0], "v": [253.15, 253.15 + 1e-9]}})
+    assert drift.temperature is not None
+    a, b = simulate("C5q", base), simulate("C5q", drift)
+    for s in ("XJ", "P12", "XS"):
+        assert np.allclose(b[s], a[s], rtol=0, atol=1e-9 * np.max(np.abs(a[s])))
+    with pytest.raises(ParameterError, match=r"profiles\.temperature varies over the run"):
+        drift.valve()
+    with pytest.raises(ParameterError, match=r"profiles\.temperature needs a named fluid"):
+        default_scenario().updated(profiles={"temperature": 250.0})
+    with pytest.raises(ParameterError, match=r"oil\.temperature = 500 K.*MIL-PRF-5606H"):
+        base.updated(profiles={"temperature": {"t": [0.0, 1.0], "v": [253.15, 500.0]}})
+    back = Scenario.from_dict(drift.to_dict()).temperature
+    assert np.array_equal(back.t, drift.temperature.t)
+    assert np.array_equal(back.v, drift.temperature.v)

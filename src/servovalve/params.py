@@ -648,6 +648,9 @@ class Oil(Component):
     n_air: float = param(1.0, "-", "[1, 1.4]", "default",
                          "polytropic exponent of the entrained air: 1 isothermal (slow), 1.4 "
                          "adiabatic (fast)")
+    dt_update: float = param(1e-3, "s", "(0, 100]", "default",
+                             "interval at which simulate() updates the oil's properties along "
+                             "a temperature profile (profiles.temperature; quasi-static)")
 
     def _check(self, f: dataclasses.Field, value: Any) -> None:
         if f.name == "fluid" and isinstance(value, str) and not _is_bare_text(value):

@@ -42,6 +42,7 @@ class SimulationError(RuntimeError):
 
 def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -> Valve:
     """The valve a model runs with: gains derived from the HF geometry only if it needs them."""
+    scenario.check_constant_temperature(f"model {model.name}'s valve")
     if model.strategy.needs_gains:
         return scenario.valve(gains)
     return Valve(scenario.hf, scenario.fluid, scenario.supply)
@@ -454,6 +455,15 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     if over:
         sc = sc.updated(numerics=over)
     sc.check()  # warnings for allowed but suspicious settings (long runs, record_dt < dt, ...)
+    # a temperature profile: the oil's properties are held over each oil.dt_update and packed
+    # again between (quasi-static; the chamber states carry over)
+    profile_t = sc.temperature
+    if profile_t is not None and valve is not None:
+        raise ParameterError("valve = ... fixes the oil (its fluid table) and profiles.temperature "
+                             "varies it: give one of them")
+    full = sc
+    if profile_t is not None:
+        sc = sc.at_temperature(float(profile_t(0.0)))
     vlv = valve or run_valve(m, sc, gains)
     for msg in run_advisories(m, sc, vlv):
         warnings.warn(msg, InputWarning, stacklevel=2)
@@ -476,11 +486,16 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
 
         bar = tqdm(total=n, unit="step", unit_scale=True, desc=m.name, leave=False)
     chunk = _CHUNK if bar is not None else n
+    if profile_t is not None:
+        chunk = min(chunk, max(1, int(round(full.oil.dt_update / sc.numerics.dt))))
     # compile (or load from the cache) outside the timed loop: zero steps
     run_chunk(prm, *profs, st, 0, 0, every, out, row, stats)
     t0 = time.perf_counter()
     for n0 in range(0, n, chunk):
         n1 = min(n, n0 + chunk)
+        if profile_t is not None:  # the oil at the middle of this interval
+            sc_k = full.at_temperature(float(profile_t(0.5 * (n0 + n1) * sc.numerics.dt)))
+            prm = pack(m, sc_k, run_valve(m, sc_k, gains), scheme)
         row = run_chunk(prm, *profs, st, n0, n1, every, out, row, stats)
         if bar is not None:
             bar.update(n1 - n0)

@@ -62,6 +62,8 @@ SECTIONS: dict[str, type[Component]] = {
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
+#: Optional profiles: absent unless written (the oil temperature over the run, [oil] needed).
+OPTIONAL_PROFILES = {"temperature": ("K", "oil temperature (a named fluid, [oil])")}
 GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
@@ -113,6 +115,10 @@ class Scenario:
     #: The data sheet (:class:`~servovalve.datasheet.DataSheet`) the valve was derived from, kept
     #: so that a later change of the supply it is stated at derives the valve again.
     datasheet: Any = None
+    #: The oil temperature over the run [K] (``[profiles.temperature]``), None: held at
+    #: ``oil.temperature``. Only :func:`~servovalve.bench.simulate` follows it
+    #: (:meth:`at_temperature`); every other feature refuses it by name.
+    temperature: Profile | None = None
 
     def __post_init__(self) -> None:
         if self.gains_mode not in GAIN_MODES:
@@ -210,6 +216,8 @@ class Scenario:
             for k in ("rho", "mu", "beta"):
                 del d["fluid"][k]
         d["profiles"] = {k: getattr(self, k).to_dict() for k in PROFILES}
+        if self.temperature is not None:
+            d["profiles"]["temperature"] = self.temperature.to_dict()
         return d
 
     def updated(self, overrides: dict[str, Any] | None = None, **sections: Any) -> Scenario:
@@ -242,11 +250,15 @@ class Scenario:
                     + (f" ({home}: write it there)" if home else
                        f" (sections: {', '.join([*SECTIONS, 'scenario', 'profiles'])})"))
             if sec == "profiles":
-                bad = sorted(set(vals) - set(PROFILES))
+                bad = sorted(set(vals) - set(PROFILES) - set(OPTIONAL_PROFILES))
                 if bad:
                     raise ParameterError(f"unknown profile(s) profiles.{', profiles.'.join(bad)}; "
-                                         f"known: {', '.join(PROFILES)}")
+                                         f"known: {', '.join([*PROFILES, *OPTIONAL_PROFILES])}")
                 for k, tab in vals.items():
+                    if k in OPTIONAL_PROFILES:
+                        kw[k] = None if tab is None else Profile.from_table(
+                            tab, f"profiles.{k}", OPTIONAL_PROFILES[k][0])
+                        continue
                     kw[k] = Profile.from_table(tab, f"profiles.{k}", PROFILES[k][0],
                                                check="profiles.psr" if k == "psr" else None)
             elif sec == "scenario":
@@ -279,6 +291,8 @@ class Scenario:
         if prov != self.provenance:
             kw["provenance"] = prov
         sc = dataclasses.replace(self, **kw) if kw else self
+        if sc.temperature is not None:
+            sc = sc._check_temperature()
         if sc.oil.active or self.oil.active:
             sc = sc._with_oil(over.get("fluid") or {})
         if sheet is not None:
@@ -364,6 +378,37 @@ class Scenario:
         o = self.oil
         return self.fluid.replace(**properties(int(o.fluid), temperature, p, o.air, o.n_air))
 
+    def _check_temperature(self) -> Scenario:
+        """A temperature profile needs a named fluid and stays within its data; a constant one
+        is ``oil.temperature``."""
+        p = self.temperature
+        if not self.oil.active:
+            raise ParameterError("profiles.temperature needs a named fluid: set oil.fluid (e.g. "
+                                 "\"MIL-PRF-5606H\"); the [fluid] table's constants do not "
+                                 "depend on temperature")
+        for t in (p.min(), p.max()):
+            self.oil.replace(temperature=t)  # within the fluid's data, or a ParameterError
+        if p.min() == p.max():
+            return dataclasses.replace(self, oil=self.oil.replace(temperature=p.min()),
+                                       temperature=None)
+        return self
+
+    def at_temperature(self, temperature: float) -> Scenario:
+        """This scenario with the oil held at ``temperature`` [K] (no temperature profile): what
+        :func:`~servovalve.bench.simulate` runs between two updates of a profile."""
+        return dataclasses.replace(self, temperature=None).updated(
+            oil={"temperature": float(temperature)})
+
+    def check_constant_temperature(self, feature: str) -> None:
+        """Refuse, naming ``feature``, a temperature that varies over the run: only
+        :func:`~servovalve.bench.simulate` updates the oil during a run."""
+        if self.temperature is not None:
+            raise ParameterError(
+                f"profiles.temperature varies over the run ({self.temperature.min():g} to "
+                f"{self.temperature.max():g} K): {feature} takes the oil at one temperature; "
+                "only simulate() updates it during a run (every oil.dt_update) — set "
+                "oil.temperature instead")
+
     def rating_fluid(self) -> Fluid:
         """The oil the valve's stated figures hold at (a data sheet's, derived at
         ``oil.t_ref``); without a named fluid, the ``[fluid]`` table."""
@@ -447,6 +492,7 @@ class Scenario:
     # ---- derived -----------------------------------------------------------------------
     def valve(self, gains_mode: str | None = None) -> Valve:
         """The physical valve of this scenario, with its simplified gains resolved."""
+        self.check_constant_temperature("Scenario.valve()")
         mode = gains_mode or self.gains_mode
         v = Valve.from_hf(self.hf, self.fluid, self.supply, gains=mode)
         if self.gains_overrides:
