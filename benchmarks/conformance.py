@@ -23,21 +23,36 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 
-def run_matrix(models: list[str], fast: bool) -> tuple[dict, dict]:
-    """(outcome, seconds) per (model, feature); outcome ``(kind, text)``."""
+def run_matrix(models: list[str], fast: bool, component: str | None = None
+               ) -> tuple[dict, dict]:
+    """(outcome, seconds) per (model, feature); outcome ``(kind, text)``. With ``component`` (a
+    name of ``test_conformance.COMPONENTS``) the component's row: its features, the component on.
+    """
     import pytest
-    from test_conformance import CELLS, check_cell
+    from test_conformance import (
+        CELLS,
+        COMPONENT_FEATURES,
+        QUICK_COMPONENT_FEATURES,
+        check_cell,
+        check_component_cell,
+    )
 
     out, secs = {}, {}
     for model in models:
         for feature, cell in CELLS.items():
-            if fast and cell.slow(model):
+            if component is not None and feature not in COMPONENT_FEATURES:
+                out[model, feature] = ("n/a", "takes no scenario from the matrix")
+                continue
+            slow = cell.slow(model) or (component is not None
+                                        and feature not in QUICK_COMPONENT_FEATURES)
+            if fast and slow:
                 out[model, feature] = ("not run", "slow")
                 continue
             t0 = time.perf_counter()
             with tempfile.TemporaryDirectory(prefix="conformance_") as tmp:
                 try:
-                    text = check_cell(model, feature, Path(tmp))
+                    text = (check_cell(model, feature, Path(tmp)) if component is None else
+                            check_component_cell(component, model, feature, Path(tmp)))
                     kind, _, note = text.partition(": ")
                     out[model, feature] = (kind, note)
                 except pytest.skip.Exception as e:
@@ -87,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="register the toy model of tests/test_toy_model.py and add its row")
     ap.add_argument("--models", help="comma-separated model names (default: the registry)")
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
+    ap.add_argument("--component", help="run a system component's row instead (e.g. oil: the "
+                                        "paper's scenario on a named fluid at 0 degC)")
     a = ap.parse_args(argv)
 
     from test_conformance import CELLS, FMU_SETUP
@@ -100,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         FMU_SETUP.append((str(ROOT / "tests"), toy.__name__, "register_toy"))
     models = ([get_model(s).name for s in a.models.split(",") if s.strip()] if a.models
               else model_names())
-    out, secs = run_matrix(models, a.fast)
+    out, secs = run_matrix(models, a.fast, a.component)
     text = markdown(models, list(CELLS), out, secs)
     print(text)
     if a.markdown:

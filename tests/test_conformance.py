@@ -34,9 +34,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from servovalve.bench import Profile, default_scenario, simulate
+from servovalve.bench import Profile, simulate
+from servovalve.bench import default_scenario as paper_scenario
 from servovalve.params import ParameterError
 from servovalve.valves.registry import get_model, model_names
+
+#: The system components (issue 26), each switched on by an overlay of the paper's scenario; a
+#: component's row of the matrix runs the cells that build their scenario from
+#: :func:`default_scenario` with its overlay laid on (``COMPONENT_FEATURES``).
+COMPONENTS: dict[str, dict] = {
+    "oil": {"oil": {"fluid": "MIL-PRF-5606H", "temperature": 273.15}},
+}
+#: the overlay of the component whose row is running (empty: the plain matrix)
+OVERLAY: list[dict] = []
+
+
+def default_scenario():
+    """The paper's scenario, with the overlay of the component under test laid on."""
+    sc = paper_scenario()
+    return sc.updated(OVERLAY[-1]) if OVERLAY else sc
+
 
 #: constant inputs of the short bench runs: a held command, an opposing load, nominal supply
 COM, FR, PSR = 0.01, 2000.0, 20e6
@@ -154,7 +171,8 @@ def cell_rig(model: str, tmp: Path) -> str:
     (positive leakage at null) or is refused by name as the formulation declares."""
     from servovalve.rig import run_rig
 
-    r = run_rig(model, tests=["no_load", "pressure_gain", "load"], strict=True)
+    r = run_rig(model, tests=["no_load", "pressure_gain", "load"], strict=True,
+                scenario=default_scenario())
     assert r.value("rated_flow") > 0 and r.value("flow_gain") > 0
     assert r.value("symmetry") == pytest.approx(1.0, abs=1e-3)
     assert abs(r.value("null_bias")) < 0.1  # % of rated current
@@ -211,7 +229,7 @@ def cell_linearize(model: str, tmp: Path) -> str:
     # the operating point lies on the model's static law: P12(xS, QJ = 0) = FR/AJ
     p_op, _ = m.steady_p12(op.xs, 0.0, op.psr, v)
     assert float(p_op) == pytest.approx(op.p12, rel=1e-6)
-    h = 1e-7
+    h = 2e-3 * v.gains.xss  # well inside the null band (2.2e-8 m for the paper's valve)
     pp, _ = m.steady_p12(op.xs + h, 0.0, op.psr, v)
     pm, _ = m.steady_p12(op.xs - h, 0.0, op.psr, v)
     assert vc.kp == pytest.approx(float(pp - pm) / (2 * h), rel=1e-3)
@@ -259,6 +277,7 @@ def cell_study(model: str, tmp: Path) -> str:
         seed = 1
         [overrides.numerics]
         t_end = 0.05
+        {_overlay_toml()}
         [[design]]
         type = "grid"
         [design.factors]
@@ -278,6 +297,17 @@ def cell_study(model: str, tmp: Path) -> str:
             assert d.features.loc[k, name] == v, (k, name)
     assert d.features.loc[0, "e_rms"] != d.features.loc[1, "e_rms"]  # the mass mattered
     return "features = simulate, bit for bit"
+
+
+def _overlay_toml() -> str:
+    """The running component's overlay as a study's ``[overrides.*]`` tables."""
+    if OVERLAY:
+        default_scenario()  # the overlay checked as a scenario (and counted as built)
+    out = []
+    for sec, vals in (OVERLAY[-1] if OVERLAY else {}).items():
+        out.append(f"[overrides.{sec}]")
+        out += [f"{k} = {json.dumps(v)}" for k, v in vals.items()]
+    return "\n        ".join(out)
 
 
 def cell_progpy(model: str, tmp: Path) -> str:
@@ -601,3 +631,52 @@ def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
     assert len(CELLS) == 13  # with the native exports (C, FMU)
+
+
+#: The features a component's row runs: those that build their scenario from
+#: :func:`default_scenario`. The others take no scenario (the characteristic evaluates a bare
+#: valve) or build theirs in an FMU's own process (bench_fmu, valve_fmu).
+COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "study", "progpy",
+                      "lanes", "export_c", "export_fmu")
+#: a component's cells that the quick suite runs (the rest are marked slow)
+QUICK_COMPONENT_FEATURES = ("simulate", "linearize")
+
+
+def check_component_cell(component: str, model: str, feature: str, tmp: Path) -> str:
+    """One cell with a component switched on: the overlay is laid on every scenario the cell
+    builds, and the cell must have built one."""
+    calls = []
+
+    def spy():
+        calls.append(1)
+        return paper_scenario().updated(COMPONENTS[component])
+
+    global default_scenario
+    plain = default_scenario
+    OVERLAY.append(COMPONENTS[component])
+    default_scenario = spy
+    try:
+        out = check_cell(model, feature, tmp)
+    finally:
+        default_scenario = plain
+        OVERLAY.pop()
+    assert calls, f"{feature} built no scenario from default_scenario(): {component} not run"
+    return out
+
+
+def component_params(models=None):
+    """pytest params (component, model, feature) of the components' rows."""
+    out = []
+    for comp in COMPONENTS:
+        for model in models or model_names():
+            for feature in COMPONENT_FEATURES:
+                slow = feature not in QUICK_COMPONENT_FEATURES or CELLS[feature].slow(model)
+                out.append(pytest.param(comp, model, feature,
+                                        marks=[pytest.mark.slow] if slow else [],
+                                        id=f"{comp}-{model}-{feature}"))
+    return out
+
+
+@pytest.mark.parametrize(("component", "model", "feature"), component_params())
+def test_component_cell(component, model, feature, tmp_path, record_property):
+    record_property("outcome", check_component_cell(component, model, feature, tmp_path))
