@@ -44,6 +44,11 @@ from servovalve.valves.registry import get_model, model_names
 #: :func:`default_scenario` with its overlay laid on (``COMPONENT_FEATURES``).
 COMPONENTS: dict[str, dict] = {
     "oil": {"oil": {"fluid": "MIL-PRF-5606H", "temperature": 273.15}},
+    "coil": {"coil": {"on": True, "temperature": 353.15}},
+}
+#: what a component's feature refuses, by name, for every model (``{model}``: the model's name)
+COMPONENT_REFUSALS: dict[str, dict[str, str]] = {
+    "coil": {"linearize": "linearize has no state for the torque-motor coil"},
 }
 #: the overlay of the component whose row is running (empty: the plain matrix)
 OVERLAY: list[dict] = []
@@ -656,7 +661,14 @@ def check_component_cell(component: str, model: str, feature: str, tmp: Path) ->
     OVERLAY.append(COMPONENTS[component])
     default_scenario = spy
     try:
-        out = check_cell(model, feature, tmp)
+        why = COMPONENT_REFUSALS.get(component, {}).get(feature)
+        if why and not expected_refusal(model, feature):
+            with pytest.raises(ParameterError) as e:
+                CELLS[feature].run(model, tmp)
+            assert get_model(model).name in str(e.value) and why in str(e.value), str(e.value)
+            out = f"refuses: {why}"
+        else:
+            out = check_cell(model, feature, tmp)
     finally:
         default_scenario = plain
         OVERLAY.pop()

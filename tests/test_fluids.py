@@ -137,22 +137,26 @@ def test_a_named_fluid_derives_the_fluid_table_at_the_scenarios_temperature():
         sc.updated(fluid={"mu": 0.02})
 
 
-def test_without_a_fluid_the_paper_scenario_packs_and_runs_as_main_did():
-    """Off by default: the packed parameters are the same with [oil] untouched or written off,
-    and the paper's runs equal, bit for bit, the arrays recorded with main before the fluids
-    existed (0f9af78, ``record_dt`` 1e-2 s). Regenerate the file only for a deliberate change of
-    a model."""
-    plain = default_scenario()
-    off = plain.updated(oil={"fluid": 0, "temperature": 300.0})
-    assert off.fluid == plain.fluid
+def test_without_the_components_the_paper_scenario_packs_and_runs_as_main_did():
+    """Off by default (no named fluid, no coil): the packed parameters are the same with [oil]
+    and [coil] untouched or written off, and the paper's runs equal, bit for bit, the arrays
+    recorded with main before either existed (0f9af78, ``record_dt`` 1e-2 s): C5q and HF on
+    the plain kernel, and C5q with hysteresis and threshold on the general one (where the
+    coil's update is a branch, not compiled out). Regenerate the file only for a deliberate
+    change of a model."""
     ref = np.load(REF)
-    for name in ("C5q", "HF"):
+    plays = default_scenario().updated(ehsv={"hysteresis": 2.0, "threshold": 0.5})
+    for key, name, plain in (("C5q", "C5q", default_scenario()), ("HF", "HF", default_scenario()),
+                             ("C5q-plays", "C5q", plays)):
+        off = plain.updated(oil={"fluid": 0, "temperature": 300.0},
+                            coil={"on": False, "r20": 50.0})
+        assert off.fluid == plain.fluid
         m = get_model(name)
         assert pack_values(m, off, run_valve(m, off)) == pack_values(m, plain,
                                                                      run_valve(m, plain))
         r = simulate(name, plain, record_dt=1e-2)
         for sig, arr in r.signals.items():
-            assert np.array_equal(arr, ref[f"{name}.{sig}"]), (name, sig)
+            assert np.array_equal(arr, ref[f"{key}.{sig}"]), (key, sig)
 
 
 @pytest.fixture(scope="module")

@@ -313,7 +313,9 @@ def test_every_model_runs_the_tests_that_apply(name):
     r = run_rig(name, tests="all", settings=RigSettings(freq_points=30, cycle_points=2000,
                                                         pgain_points=4000))
     assert set(r.outcomes) | set(r.skipped) == {"no_load", "threshold", "leakage",
-                                                 "pressure_gain", "load", "frequency", "step"}
+                                                 "pressure_gain", "load", "frequency", "step",
+                                                 "coil"}
+    assert "coil.on = false" in r.skipped["coil"]  # the electrics are off by default
     assert ("leakage" in r.outcomes) == (name in ("HF", "SQ"))
     for q in r.quantities:
         if q.name in ("rated_flow", "flow_gain", "pressure_gain", "f_90deg", "t90"):

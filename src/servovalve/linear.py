@@ -591,6 +591,13 @@ def default_frequencies(f_min: float = 0.1, f_max: float = 3000.0, n: int = 600)
     return np.geomspace(f_min, f_max, n)
 
 
+#: Why :func:`linearize` refuses a scenario with the coil's electrics on.
+COIL_REFUSAL = ("model {model}: linearize has no state for the torque-motor coil (coil.on = "
+                "true); its current loop is the first-order lag g/(1 + s/a), a = (R + Ka)/L "
+                "(docs/theory.md, \"Torque-motor electrics\"): linearize with coil.on = false "
+                "and put the lag in series, or simulate")
+
+
 def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float | None = None,
               psr: float | None = None, gains: str | None = None, valve=None,
               dry_friction: str = "omit", dry_velocity: float | None = None) -> LinearModel:
@@ -637,6 +644,8 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
 
     m = get_model(model)
     sc = _scenario_of(scenario)
+    if sc.coil.on:
+        raise ParameterError(COIL_REFUSAL.format(model=m.name))
     vlv = _valve_of(m, sc, gains, valve)
     op = operating_point(m, sc, xj=xj, fr=fr, psr=psr, valve=vlv)
     vc = valve_coefficients(m, op, sc, valve=vlv)

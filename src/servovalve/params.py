@@ -36,6 +36,7 @@ __all__ = [
     "Jack",
     "Numerics",
     "Oil",
+    "Coil",
     "RunSize",
     "InputWarning",
     "parameter_rows",
@@ -693,8 +694,56 @@ class Oil(Component):
         return self.fluid != 0.0
 
 
+@dataclass(frozen=True)
+class Coil(Component):
+    """Torque-motor coil and its voltage amplifier with a current loop (off by default).
+
+    L·di/dt = v − R(T)·i with R(T) = R20·(1 + α·(T − 20 °C)); the amplifier drives
+    v = clip(Ka·(k_ref·i_c − i), ±v_max), i_c the controller's current command. Ka is designed
+    for the loop's bandwidth at 20 °C, (R20 + Ka)/L = 2π·bandwidth, and k_ref = (R20 + Ka)/Ka
+    makes its static gain 1 there: the loop is then the first-order lag 1/(1 + s/(2π·bandwidth)).
+    A hotter coil lowers the static gain to (R20 + Ka)/(R + Ka).
+    """
+
+    section: ClassVar[str] = "coil"
+    on: bool = param(False, "-", None, "default",
+                     "the coil's electrics and the amplifier: off, the EHSV sees the commanded "
+                     "current at once (the paper)")
+    r20: float = param(80.0, "Ohm", "(0, 1e5]", "default", "coil resistance at 20 degC")
+    inductance: float = param(0.25, "H", "(0, 100]", "default", "coil inductance")
+    alpha: float = param(3.93e-3, "1/K", "[0, 0.01]", "std",
+                         "temperature coefficient of the coil's resistance (copper 3.93e-3)")
+    temperature: float = param(293.15, "K", "[200, 500]", "default",
+                               "coil temperature (e.g. \"100 degC\")")
+    bandwidth: float = param(1000.0, "Hz", "(0, 1e6]", "default",
+                             "design bandwidth of the current loop at 20 degC (sets the gain Ka)")
+    v_max: float = param(15.0, "V", "(0, 1e4]", "default", "amplifier voltage saturation")
+
+    def _check_consistency(self) -> None:
+        if self.on and not self.ka > 0.0:
+            self._fail("bandwidth", f"gives an amplifier gain Ka = 2π·bandwidth·L − R20 = "
+                                    f"{self.ka:.4g} V/A <= 0: the coil alone, R20/(2π L) = "
+                                    f"{self.r20 / (2 * math.pi * self.inductance):.4g} Hz, is "
+                                    "faster; raise coil.bandwidth above it")
+
+    @property
+    def resistance(self) -> float:
+        """Coil resistance at ``temperature`` [Ohm]."""
+        return self.r20 * (1.0 + self.alpha * (self.temperature - 293.15))
+
+    @property
+    def ka(self) -> float:
+        """Current-loop gain of the amplifier [V/A]: (R20 + Ka)/L = 2π·bandwidth."""
+        return 2.0 * math.pi * self.bandwidth * self.inductance - self.r20
+
+    @property
+    def k_ref(self) -> float:
+        """Reference scaling of the amplifier [-]: static gain 1 at 20 °C."""
+        return (self.r20 + self.ka) / self.ka
+
+
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
-    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics, Oil,
+    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics, Oil, Coil,
 )
 
 

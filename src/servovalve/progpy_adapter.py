@@ -50,7 +50,8 @@ SENSOR_NOISE: dict[str, float] = {"xj": 5e-6, "dxj": 1e-3, "xs": 1e-6, "p12": 5e
 #: at full opening, pressures PSR_nom, void volumes V0.
 PROCESS_FRACTION: dict[str, float] = {"theta": 0.05, "theta_dot": 0.03, "xs": 0.02,
                                       "xj": 2e-4, "dxj": 0.03, "p12": 0.1, "p1": 0.1,
-                                      "p2": 0.1, "void1": 0.01, "void2": 0.01}
+                                      "p2": 0.1, "void1": 0.01, "void2": 0.01,
+                                      "current": 0.01}
 
 
 
@@ -177,7 +178,8 @@ def estimator_states(model: str = "C5q", scenario: Scenario | None = None) -> tu
     The torque motor (``theta`` [-], ``theta_dot`` [1/s]), the spool ``xs`` [m], the jack
     ``xj`` [m] and ``dxj`` [m/s], and the formulation's own states: C5q ``p12`` [Pa]; HF and SQ
     ``p1``, ``p2`` [Pa] and, with ``numerics.cavitation_void``, the void volumes ``void1``,
-    ``void2`` [m^3]; the incompressible models (linear, A, C1–C5) none (their P12 is algebraic).
+    ``void2`` [m^3]; the incompressible models (linear, A, C1–C5) none (their P12 is algebraic);
+    with the torque-motor coil on (``coil.on``), its ``current`` [A], which then has a memory.
     """
     from .bench.scenario import default_scenario
     from .valves.registry import get_model
@@ -187,7 +189,8 @@ def estimator_states(model: str = "C5q", scenario: Scenario | None = None) -> tu
     slots = _slots(m)
     if not sc.numerics.cavitation_void:
         slots = tuple(s for s in slots if not s[0].startswith("void"))
-    return tuple(n for n, _ in _MECH) + tuple(n for n, _ in slots)
+    coil = ("current",) if sc.coil.on else ()
+    return tuple(n for n, _ in _MECH) + tuple(n for n, _ in slots) + coil
 
 
 def estimator_outputs(model: str = "C5q") -> tuple[str, ...]:
@@ -215,6 +218,8 @@ def _state_range(name: str, eha: EHAModel) -> float:
         return sc.supply.psr_nom
     if name in ("void1", "void2"):
         return sc.jack.v0
+    if name == "current":  # the coil's (coil.on): up to the rated current
+        return sc.ehsv.imax
     raise KeyError(name)  # pragma: no cover - names come from estimator_states
 
 
@@ -322,7 +327,7 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
     if (drift or threshold is not None) and tr is None:
         raise ParameterError("drift and threshold need a tracked parameter (track = ...)")
     phys = estimator_states(vm.name, eha.scenario)
-    slot_of = dict(_MECH + _slots(vm))
+    slot_of = dict(_MECH + _slots(vm) + (("current", "current"),))
     idx = np.array([LY.STATES.index(slot_of[n]) for n in phys])
     aug = () if tr is None else ((tr.name,) + ((f"{tr.name}_rate",) if drift else ()))
     states = list(phys + aug)

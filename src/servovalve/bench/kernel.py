@@ -3,7 +3,8 @@
 One step of length dt, from t_n to t_{n+1}, inputs taken at t_{n+1}:
 
 1. profiles Com, FR, PSR at t_{n+1} (moving index, precomputed slopes);
-2. controller + servo-amplifier i = sat(GA (Com − XJ_n), ±imax);
+2. controller + servo-amplifier i = sat(GA (Com − XJ_n), ±imax), through the torque-motor
+   coil's exact update when it is on (:mod:`~servovalve.bench.coil`);
 3. EHSV advanced exactly over the step (zero-order hold on i), spool clamped at its stops
    (:func:`~servovalve.bench.ehsv.ehsv_step`, shared with ``spool_response``);
 4. hydraulics and jack speed **together, implicitly** (backward Euler, L-stable): the
@@ -40,6 +41,7 @@ from numba import literally
 from .._jit import njit, prange
 from ..formulations import dispatch as F
 from . import layout as LY
+from .coil import coil_current
 from .ehsv import ehsv_step
 from .jack import jack_speed_for
 from .layout import (
@@ -92,6 +94,7 @@ def _step(kind, c, com, fr, psr, s, plays):
     # selects written so that a NaN propagates (it must reach the divergence guard)
     cur = imax if cur > imax else cur
     cur = -imax if cur < -imax else cur
+    cur = coil_current(plays, c, cur, s.current)  # the coil's lag, when it is on
 
     # EHSV (threshold, hysteresis, exact update over the step, spool end stops): written once
     th, thd, xs, ih, it = ehsv_step(c, cur, s.theta, s.theta_dot, s.xs, s.i_hys, s.i_thr, plays)
@@ -480,7 +483,7 @@ RUN_LANES_PLAIN = {k: _lanes_entry(k, 0) for k in F.KERNELS}
 def _plain(prm2: np.ndarray) -> bool:
     """True when no run of ``prm2`` (rows, or one packed vector) uses the EHSV extras."""
     return not (np.any(prm2[..., I.hys_r] != 0.0) or np.any(prm2[..., I.thr_r] != 0.0)
-                or np.any(prm2[..., I.xs_vstop] != 0.0))
+                or np.any(prm2[..., I.xs_vstop] != 0.0) or np.any(prm2[..., I.coil] != 0.0))
 
 
 def chunk_entry(kind: int, prm_vec: np.ndarray):

@@ -81,6 +81,15 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("phi10", "-", "row 1"), ("phi11", "-", ""), ("phi12", "-", ""),
     ("phi20", "-", "row 2"), ("phi21", "-", ""), ("phi22", "-", ""),
     ("gam0", "-", "EHSV input column"), ("gam1", "-", ""), ("gam2", "-", ""),
+    # torque-motor coil and amplifier (bench/coil.py; all 0 when off)
+    ("coil", "-", "1: the coil's electrics lag the current command"),
+    ("coil_ea", "-", "coil: exp(-(R + Ka)/L dt), the current loop's exact update"),
+    ("coil_g", "-", "coil: the loop's static gain Ka k_ref/(R + Ka)"),
+    ("coil_er", "-", "coil: exp(-R/L dt), the update at a saturated voltage"),
+    ("coil_kv", "V/A", "coil: Ka k_ref, the amplifier's gain on the command"),
+    ("coil_kvi", "V/A", "coil: Ka, the amplifier's gain on the coil current"),
+    ("coil_vmax", "V", "coil: amplifier voltage saturation"),
+    ("coil_iv", "A", "coil: v_max/R, the current a saturated voltage drives to"),
     # jack
     ("a1", "m^2", "piston area, chamber 1"),
     ("a2", "m^2", "piston area, chamber 2"),

@@ -14,6 +14,7 @@ import numpy as np
 from ..params import EHSV, InputWarning, ParameterError
 from ..valves.registry import Valve, ValveModel, get_model, model_names
 from . import layout as LY
+from .coil import coil_rest, coil_values
 from .ehsv import ehsv_rest_state, ehsv_values
 from .result import SIGNAL_INFO, Result
 from .scenario import Scenario, default_scenario
@@ -205,6 +206,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "cav_void": float(num.cavitation_void),
                 "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
+        **coil_values(scenario.coil, num.dt),
         "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
         "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
         "xj_max": j.xj_max, "v0": j.v0, "fsj": j.fsj, "fdj": j.fdj,
@@ -246,6 +248,7 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     e = run_ehsv(scenario, valve)
     st = empty_state()
     i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
+    i0 = coil_rest(scenario.coil, i0)  # the command itself when the coil is off
     es = ehsv_rest_state(e, i0)
     xs0 = float(es[2])
     st[LY.S.xs] = xs0

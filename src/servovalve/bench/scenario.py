@@ -38,6 +38,7 @@ from typing import Any
 from ..io import parse_toml
 from ..params import (
     EHSV,
+    Coil,
     Component,
     Controller,
     Fluid,
@@ -59,6 +60,7 @@ __all__ = ["Scenario", "load_scenario", "default_scenario", "SECTIONS"]
 SECTIONS: dict[str, type[Component]] = {
     "fluid": Fluid, "supply": Supply, "hf": HFGeometry, "gains": SimplifiedGains,
     "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics, "oil": Oil,
+    "coil": Coil,
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
@@ -107,6 +109,8 @@ class Scenario:
     #: A named fluid at a temperature (off by default); when on, ``fluid.rho``, ``fluid.mu`` and
     #: ``fluid.beta`` are derived from it (:meth:`updated`, :mod:`servovalve.fluids`).
     oil: Oil = field(default_factory=Oil)
+    #: The torque-motor coil and its amplifier (off by default: the EHSV sees the command).
+    coil: Coil = field(default_factory=Coil)
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))

@@ -19,6 +19,7 @@ from .procedures import (
     TestOutcome,
     applicability,
     caveat,
+    context_reason,
     run_test,
 )
 
@@ -199,7 +200,7 @@ class RigResult:
 
 def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EHSV | None = None,
             tests: str | list[str] | None = None, settings: RigSettings | None = None,
-            scenario=None, strict: bool = False, datasheet=None) -> RigResult:
+            scenario=None, strict: bool = False, datasheet=None, coil=None) -> RigResult:
     """Run the standard servovalve tests on one valve model.
 
     Parameters
@@ -225,6 +226,10 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
         The sheet the valve was derived from (default: the scenario's): its figures are put
         beside the stand's readings (:meth:`RigResult.deviations`), and the rated flow is
         measured at its ``rated_dp`` unless ``settings`` says otherwise.
+    coil : Coil, optional
+        The torque-motor coil and its amplifier (default: the scenario's): when on, every test
+        drives the EHSV through it, and the ``coil`` test (ISO 10770 electrical tests: coil
+        resistance, inductance, the current loop's bandwidth) runs.
 
     Returns
     -------
@@ -242,6 +247,7 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     if scenario is not None:
         valve = valve or scenario.valve()
         ehsv = ehsv or valve.ehsv or scenario.ehsv
+        coil = coil or scenario.coil
     valve = valve or Valve.from_hf()
     # a valve from a data sheet carries its own EHSV
     ehsv = ehsv or getattr(valve, "ehsv", None) or EHSV()
@@ -252,7 +258,7 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
         settings = RigSettings() if dp is None else RigSettings(rated_dp=float(dp))
     explicit = tests is not None and not (isinstance(tests, str) and tests.lower() == "all")
     names = parse_tests(tests if isinstance(tests, str) or tests is None else ",".join(tests))
-    ctx = Context(m, valve, ehsv, settings)
+    ctx = Context(m, valve, ehsv, settings, coil)
     if not math.isfinite(ctx.psr) or ctx.psr <= 0:
         raise ParameterError(f"rig supply {ctx.psr!r} Pa must be > 0")
     t0 = time.perf_counter()
@@ -261,6 +267,11 @@ def run_rig(model: str | ValveModel = "HF", valve: Valve | None = None, ehsv: EH
     caveats: dict[str, str] = {}
     for n in names:
         reason = applicability(n, m)
+        if reason is None and context_reason(n, ctx):  # a set-up without it: skipped
+            if explicit:
+                raise ParameterError(context_reason(n, ctx))
+            skipped[n] = context_reason(n, ctx)
+            continue
         if reason:
             if strict or explicit:
                 raise ParameterError(reason)

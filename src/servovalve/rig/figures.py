@@ -267,6 +267,26 @@ def fig_step(res):
     return fig
 
 
+def fig_coil(res):
+    plt = _plt()
+    c = res.outcomes["coil"].curves
+    t = c["time_s"] * 1e3
+    r, ll = _q(res, "coil_resistance"), _q(res, "coil_inductance")
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    ax.plot(t, c["current_a"] * 1e3, lw=1.4, label="coil current")
+    v = float(c["voltage_v"][0])
+    ax.axhline(v / r * 1e3, color="0.5", ls=":", lw=0.8, label=f"V/R, R = {r:.4g} Ω")
+    ax.axvline(ll / r * 1e3, color="tab:red", ls=":", lw=0.8,
+               label=f"L/R = {ll / r * 1e3:.3g} ms, L = {ll:.4g} H")
+    ax.set_xlabel("time [ms]")
+    ax.set_ylabel("coil current [mA]")
+    ax.set_title(_title(res, f"coil: voltage step {v:.3g} V, amplifier loop open"))
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 #: test name -> (figure function, file name)
 FIGURES = {
     "no_load": (fig_no_load, "flow_vs_current.png"),
@@ -276,6 +296,7 @@ FIGURES = {
     "load": (fig_load, "load_curves.png"),
     "frequency": (fig_bode, "bode.png"),
     "step": (fig_step, "step_response.png"),
+    "coil": (fig_coil, "coil_step.png"),
 }
 
 

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import EHSV, ParameterError
+from ..bench.coil import coil_response, coil_rest
+from ..params import EHSV, Coil, ParameterError
 from ..valves.registry import Valve, ValveModel
 from . import engine as E
 from . import metrics as M
@@ -158,6 +159,20 @@ class Context:
     valve: Valve
     ehsv: EHSV
     settings: RigSettings
+    #: the torque-motor coil and its amplifier (None or off: the EHSV sees the command)
+    coil: Coil | None = None
+
+    @property
+    def coil_on(self) -> bool:
+        return self.coil is not None and self.coil.on
+
+    def spool_response(self, current, dt: float):
+        """The spool for a commanded current record (:func:`.engine.spool_response`), through
+        the coil and its amplifier when they are on (the bench's own update)."""
+        if self.coil_on:
+            cmd = np.asarray(current, dtype=float)
+            current = coil_response(self.coil, cmd, dt, coil_rest(self.coil, float(cmd[0])))
+        return E.spool_response(self.ehsv, current, dt)
 
     @property
     def psr(self) -> float:
@@ -175,7 +190,11 @@ class Context:
             poles = np.roots([1.0, 2.0 * e.zeta_2nd * e.w_2nd, e.w_2nd ** 2])
         else:
             poles = np.array(e.poles())
-        return 12.0 / float(np.min(np.abs(poles.real)))
+        slowest = float(np.min(np.abs(poles.real)))
+        if self.coil_on:  # the current loop's pole, (R + Ka)/L
+            c = self.coil
+            slowest = min(slowest, (c.resistance + c.ka) / c.inductance)
+        return 12.0 / slowest
 
 
 # --------------------------------------------------------------------------------------------
@@ -224,7 +243,7 @@ def _slow_cycle(ctx: Context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     period = ctx.settings.cycle_period
     n, dec = _cycle_steps(ctx, period)
     t, i, dt = _triangle(ctx.imax, period, n)
-    xs, _ = E.spool_response(ctx.ehsv, i, dt)
+    xs, _ = ctx.spool_response(i, dt)
     return t[dec - 1::dec], i[dec - 1::dec], xs[dec - 1::dec]
 
 
@@ -290,7 +309,7 @@ def threshold(ctx: Context) -> TestOutcome:
     ph = tm / period % 1.0
     tri = np.where(ph < 0.25, 4 * ph, np.where(ph < 0.75, 2 - 4 * ph, 4 * ph - 4))
     i = off + amp * tri
-    xs, _ = E.spool_response(ctx.ehsv, i, dt)
+    xs, _ = ctx.spool_response(i, dt)
     q, flag = E.flow_at_p12(ctx.model, xs, 0.0, s.rated_dp, ctx.valve)
     t = tm + 0.5 * dt
     out.curves = {"time_s": t, "current_a": i, "xs_m": xs, "flow_m3s": q,
@@ -391,7 +410,7 @@ def pressure_gain(ctx: Context) -> TestOutcome:
         period = s.cycle_period / 2.0
         n, dec = _cycle_steps(ctx, period, s.pgain_points)
         t, i, dt = _triangle(amp, period, n)
-        xs, _ = E.spool_response(ctx.ehsv, i, dt)
+        xs, _ = ctx.spool_response(i, dt)
         t, i, xs = t[dec - 1::dec], i[dec - 1::dec], xs[dec - 1::dec]
         p12, flag = E.blocked_p12(ctx.model, xs, psr, ctx.valve)
         if (np.nanmax(p12) >= 0.8 * psr and np.nanmin(p12) <= -0.8 * psr) or span >= 100.0:
@@ -436,7 +455,7 @@ def load_curves(ctx: Context) -> TestOutcome:
     for pct in s.load_currents:
         cur = pct / 100.0 * imax
         # the spool at rest under the held current, from rest at null
-        xs_run, _ = E.spool_response(ctx.ehsv, np.concatenate(([0.0], np.full(n_hold, cur))),
+        xs_run, _ = ctx.spool_response(np.concatenate(([0.0], np.full(n_hold, cur))),
                                      1e-5)
         x = float(xs_run[-1])
         q, flag = E.flow_at_p12(ctx.model, np.full(p12.size, x), p12, psr, ctx.valve)
@@ -486,7 +505,7 @@ def frequency_response(ctx: Context) -> TestOutcome:
             n = (n_settle + n_meas) * nsamp
             tm = (np.arange(n) + 0.5) * dt
             i = amp * np.sin(2 * math.pi * f * tm)
-            xs, _ = E.spool_response(ctx.ehsv, i, dt)
+            xs, _ = ctx.spool_response(i, dt)
             te = tm + 0.5 * dt
             sl = slice(n_settle * nsamp, n)
             q, flag = E.flow_at_p12(ctx.model, xs[sl], 0.0, psr, ctx.valve)
@@ -536,7 +555,7 @@ def step_response(ctx: Context) -> TestOutcome:
     # sample 0 (zero current) puts the EHSV at rest at null at t = 0; sample k >= 1 holds the
     # step current over ((k-1)·dt, k·dt], so xs[k] is the spool at t = k·dt
     i = np.concatenate(([0.0], np.full(n, s.step_amplitude / 100.0 * imax)))
-    xs, _ = E.spool_response(ctx.ehsv, i, dt)
+    xs, _ = ctx.spool_response(i, dt)
     t = np.arange(n + 1) * dt
     q, flag = E.flow_at_p12(ctx.model, xs, 0.0, psr, ctx.valve)
     out.curves = {"time_s": t, "current_a": i, "xs_m": xs,
@@ -550,6 +569,40 @@ def step_response(ctx: Context) -> TestOutcome:
                              "% current step")
     out.add("t90_spool", t90x, "s", "time to 90 % of the final spool position")
     out.add("overshoot", max(over, 0.0), "%", "flow overshoot over its final value")
+    return out
+
+
+def coil_electrics(ctx: Context) -> TestOutcome:
+    """ISO 10770 electrical tests of the torque-motor coil: a voltage step on the coil alone
+    (amplifier loop open) gives its resistance (the final current) and its inductance (the
+    time constant L/R at 63.2 % of the final current); a small current step through the
+    amplifier gives the current loop's bandwidth (a first-order loop: 1/(2π·τ))."""
+    out = TestOutcome("coil")
+    c = ctx.coil
+    r, ll = c.resistance, c.inductance
+    tau = ll / r
+    v = min(c.v_max, r * ctx.imax)  # the rated current at most
+    dt = tau / 2000.0
+    n = int(15.0 * tau / dt)
+    i = coil_response(c, np.full(n, v), dt, 0.0, open_loop=True)
+    t = np.arange(1, n + 1) * dt
+    r_read = v / i[-1]
+    t63 = M.rise_time(np.concatenate(([0.0], t)), np.concatenate(([0.0], i)), 1.0 - math.exp(-1))
+    out.add("coil_resistance", r_read, "Ohm", f"coil resistance: {v:.4g} V / final current "
+                                              f"(coil at {c.temperature - 273.15:.4g} degC)")
+    out.add("coil_inductance", r_read * t63, "H", "coil inductance: resistance × the time to "
+                                                 "63.2 % of the final current")
+    a = (r + c.ka) / ll
+    dtl = 1.0 / a / 2000.0
+    nl = int(15.0 / a / dtl)
+    il = coil_response(c.replace(on=True), np.full(nl, 0.1 * ctx.imax), dtl, 0.0)
+    tl = np.arange(nl + 1) * dtl
+    t63l = M.rise_time(tl, np.concatenate(([0.0], il)), 1.0 - math.exp(-1))
+    out.add("current_loop_bandwidth", 1.0 / (2.0 * math.pi * t63l), "Hz",
+            "bandwidth of the amplifier's current loop, 1/(2π·τ) from a 10 % current step")
+    out.add("current_loop_gain", il[-1] / (0.1 * ctx.imax), "-",
+            "static gain of the current loop (1 at 20 degC by design)")
+    out.curves = {"time_s": t, "voltage_v": np.full(n, v), "current_a": i}
     return out
 
 
@@ -598,6 +651,7 @@ TESTS = {
     "load": load_curves,
     "frequency": frequency_response,
     "step": step_response,
+    "coil": coil_electrics,
 }
 TEST_ORDER = tuple(TESTS)
 
@@ -614,8 +668,17 @@ def caveat(test: str, model: ValveModel) -> str | None:
     return None
 
 
+def context_reason(test: str, ctx: Context) -> str | None:
+    """Why ``test`` cannot run on this stand's set-up (None: it can): the electrical tests
+    need the coil's electrics on."""
+    if test == "coil" and not ctx.coil_on:
+        return ("the coil test measures the torque-motor coil's electrics, which are off "
+                "(coil.on = false: the EHSV sees the commanded current); set [coil] on = true")
+    return None
+
+
 def run_test(name: str, ctx: Context) -> TestOutcome:
-    reason = applicability(name, ctx.model)
+    reason = applicability(name, ctx.model) or context_reason(name, ctx)
     if reason:
         raise ParameterError(reason)
     return TESTS[name](ctx)

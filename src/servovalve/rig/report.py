@@ -29,6 +29,8 @@ SETUPS = {
     "frequency": "sine current about null, no load, at the supply; fundamentals of spool "
                  "position and flow",
     "step": "current step from 0, no load, at the supply",
+    "coil": "voltage step on the coil, amplifier loop open; a 10 % current step through the "
+            "amplifier",
 }
 STANDARDS = {
     "no_load": "ISO 10770-1 (flow tests), SAE ARP490",
@@ -38,6 +40,7 @@ STANDARDS = {
     "load": "ISO 10770-1 (load flow), SAE ARP490",
     "frequency": "ISO 10770-1 (frequency response), SAE ARP490",
     "step": "ISO 10770-1 (step response)",
+    "coil": "ISO 10770-1 (electrical tests: coil resistance, inductance)",
 }
 #: File names a rig run writes (besides the figures of :data:`.figures.FIGURES`).
 RIG_OUTPUTS = ("rig.csv", "report.md", "limits.csv")
