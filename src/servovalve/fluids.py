@@ -109,6 +109,8 @@ def _c(t_c: float) -> float:
 
 _CST = 1e-6  # 1 mm^2/s (cSt) in m^2/s
 
+# The viscosity tables and the LD-4 density were transcribed from the documents each entry names
+# (not at hand when entered): check them against those documents before relying on the last digit.
 # Density, expansion and compressibility: representative values of each fluid class (mineral,
 # PAO, phosphate ester), not a batch's measurement; the data sheets of the fluids state ranges.
 _CLASS = ("representative of the fluid class (density at 15 °C, volumetric expansion, isothermal "
