@@ -44,7 +44,8 @@ def run_matrix(models: list[str], fast: bool, component: str | None = None
                 out[model, feature] = ("n/a", "takes no scenario from the matrix")
                 continue
             slow = cell.slow(model) or (component is not None
-                                        and feature not in QUICK_COMPONENT_FEATURES)
+                                        and feature not in QUICK_COMPONENT_FEATURES.get(
+                                            component, ()))
             if fast and slow:
                 out[model, feature] = ("not run", "slow")
                 continue

@@ -643,8 +643,11 @@ def test_the_matrix_covers_every_registered_model_and_feature():
 #: valve) or build theirs in an FMU's own process (bench_fmu, valve_fmu).
 COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "study", "progpy",
                       "lanes", "export_c", "export_fmu")
-#: a component's cells that the quick suite runs (the rest are marked slow)
-QUICK_COMPONENT_FEATURES = ("simulate", "linearize")
+#: a component's cells that the quick suite runs (the rest are marked slow): the oil changes only
+#: packed values, so its runs use the plain matrix's kernels; the coil's runs compile the general
+#: kernel of every formulation, which only C5q's quick tests (test_coil.py) already need
+QUICK_COMPONENT_FEATURES: dict[str, tuple[str, ...]] = {"oil": ("simulate", "linearize"),
+                                                        "coil": ("linearize",)}
 
 
 def check_component_cell(component: str, model: str, feature: str, tmp: Path) -> str:
@@ -682,7 +685,8 @@ def component_params(models=None):
     for comp in COMPONENTS:
         for model in models or model_names():
             for feature in COMPONENT_FEATURES:
-                slow = feature not in QUICK_COMPONENT_FEATURES or CELLS[feature].slow(model)
+                slow = (feature not in QUICK_COMPONENT_FEATURES.get(comp, ())
+                        or CELLS[feature].slow(model))
                 out.append(pytest.param(comp, model, feature,
                                         marks=[pytest.mark.slow] if slow else [],
                                         id=f"{comp}-{model}-{feature}"))
