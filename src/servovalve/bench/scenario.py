@@ -38,6 +38,7 @@ from typing import Any
 from ..io import parse_toml
 from ..params import (
     EHSV,
+    Coil,
     Component,
     Controller,
     Fluid,
@@ -45,6 +46,7 @@ from ..params import (
     InputWarning,
     Jack,
     Numerics,
+    Oil,
     ParameterError,
     RunSize,
     SimplifiedGains,
@@ -57,17 +59,20 @@ __all__ = ["Scenario", "load_scenario", "default_scenario", "SECTIONS"]
 
 SECTIONS: dict[str, type[Component]] = {
     "fluid": Fluid, "supply": Supply, "hf": HFGeometry, "gains": SimplifiedGains,
-    "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics,
+    "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics, "oil": Oil,
+    "coil": Coil,
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
+#: Optional profiles: absent unless written (the oil temperature over the run, [oil] needed).
+OPTIONAL_PROFILES = {"temperature": ("K", "oil temperature (a named fluid, [oil])")}
 GAIN_MODES = ("analytic", "fit")
 BASES = ("paper", "none")
 SCENARIO_KEYS = ("name", "description", "gains", "base")
 DATASHEET = "datasheet"
 #: What a data sheet's figures are stated at: changed after the sheet, the valve is derived again
 #: (a change of the valve itself, or of the oil it runs on, applies to the derived valve).
-RATING_KEYS = frozenset({"supply.psr_nom"})
+RATING_KEYS = frozenset({"supply.psr_nom", "oil.fluid", "oil.t_ref"})
 WRITTEN = "scenario"  # provenance of a value a scenario file or an override writes
 
 # Physical bounds of the profile values (hard errors; the plausibility warnings are in units.py):
@@ -101,6 +106,11 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     jack: Jack = field(default_factory=Jack)
     numerics: Numerics = field(default_factory=Numerics)
+    #: A named fluid at a temperature (off by default); when on, ``fluid.rho``, ``fluid.mu`` and
+    #: ``fluid.beta`` are derived from it (:meth:`updated`, :mod:`servovalve.fluids`).
+    oil: Oil = field(default_factory=Oil)
+    #: The torque-motor coil and its amplifier (off by default: the EHSV sees the command).
+    coil: Coil = field(default_factory=Coil)
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
@@ -109,6 +119,10 @@ class Scenario:
     #: The data sheet (:class:`~servovalve.datasheet.DataSheet`) the valve was derived from, kept
     #: so that a later change of the supply it is stated at derives the valve again.
     datasheet: Any = None
+    #: The oil temperature over the run [K] (``[profiles.temperature]``), None: held at
+    #: ``oil.temperature``. Only :func:`~servovalve.bench.simulate` follows it
+    #: (:meth:`at_temperature`); every other feature refuses it by name.
+    temperature: Profile | None = None
 
     def __post_init__(self) -> None:
         if self.gains_mode not in GAIN_MODES:
@@ -202,7 +216,12 @@ class Scenario:
                     d["gains"] = dict(self.gains_overrides)
             else:
                 d[sec] = getattr(self, sec).as_dict()
+        if self.oil.active:  # derived from the named fluid, not written
+            for k in ("rho", "mu", "beta"):
+                del d["fluid"][k]
         d["profiles"] = {k: getattr(self, k).to_dict() for k in PROFILES}
+        if self.temperature is not None:
+            d["profiles"]["temperature"] = self.temperature.to_dict()
         return d
 
     def updated(self, overrides: dict[str, Any] | None = None, **sections: Any) -> Scenario:
@@ -235,11 +254,15 @@ class Scenario:
                     + (f" ({home}: write it there)" if home else
                        f" (sections: {', '.join([*SECTIONS, 'scenario', 'profiles'])})"))
             if sec == "profiles":
-                bad = sorted(set(vals) - set(PROFILES))
+                bad = sorted(set(vals) - set(PROFILES) - set(OPTIONAL_PROFILES))
                 if bad:
                     raise ParameterError(f"unknown profile(s) profiles.{', profiles.'.join(bad)}; "
-                                         f"known: {', '.join(PROFILES)}")
+                                         f"known: {', '.join([*PROFILES, *OPTIONAL_PROFILES])}")
                 for k, tab in vals.items():
+                    if k in OPTIONAL_PROFILES:
+                        kw[k] = None if tab is None else Profile.from_table(
+                            tab, f"profiles.{k}", OPTIONAL_PROFILES[k][0])
+                        continue
                     kw[k] = Profile.from_table(tab, f"profiles.{k}", PROFILES[k][0],
                                                check="profiles.psr" if k == "psr" else None)
             elif sec == "scenario":
@@ -272,6 +295,10 @@ class Scenario:
         if prov != self.provenance:
             kw["provenance"] = prov
         sc = dataclasses.replace(self, **kw) if kw else self
+        if sc.temperature is not None:
+            sc = sc._check_temperature()
+        if sc.oil.active or self.oil.active:
+            sc = sc._with_oil(over.get("fluid") or {})
         if sheet is not None:
             written = {f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS
                        for k in vals}
@@ -300,7 +327,7 @@ class Scenario:
         fixed = {p for p in self._written_after_sheet() if not source_fields(ds, [p])}
         # a torque motor the user wrote is kept by a single stated frequency
         tm_given = "ehsv.w_tm" in written or self.provenance.get("ehsv.w_tm") == WRITTEN
-        d = derive(eff, self.hf, self.fluid, self.supply, self.ehsv, fixed=fixed,
+        d = derive(eff, self.hf, self.rating_fluid(), self.supply, self.ehsv, fixed=fixed,
                    torque_motor_given=tm_given)
         clash = sorted(set(d.derived) & set(written))
         if clash:
@@ -337,10 +364,83 @@ class Scenario:
         written after the sheet (tagged ``scenario``) keeps its value."""
         from ..datasheet import derive
 
-        d = derive(self.datasheet, self.hf, self.fluid, self.supply, self.ehsv,
+        d = derive(self.datasheet, self.hf, self.rating_fluid(), self.supply, self.ehsv,
                    fixed=self._written_after_sheet(),
                    torque_motor_given=self.provenance.get("ehsv.w_tm") == WRITTEN)
         return self._with_derived(d, self.datasheet)
+
+    def fluid_at(self, temperature: float) -> Fluid:
+        """The ``[fluid]`` table with ρ, μ and β of the named fluid (``[oil]``) at
+        ``temperature`` [K]: ρ and β at the chambers' null pressure PR + PSR_nom/2, β with the
+        entrained air (:func:`servovalve.fluids.properties`). Without a named fluid, the table
+        itself."""
+        if not self.oil.active:
+            return self.fluid
+        from ..fluids import properties
+
+        p = self.supply.pr + 0.5 * self.supply.psr_nom
+        o = self.oil
+        return self.fluid.replace(**properties(int(o.fluid), temperature, p, o.air, o.n_air))
+
+    def _check_temperature(self) -> Scenario:
+        """A temperature profile needs a named fluid and stays within its data; a constant one
+        is ``oil.temperature``."""
+        p = self.temperature
+        if not self.oil.active:
+            raise ParameterError("profiles.temperature needs a named fluid: set oil.fluid (e.g. "
+                                 "\"MIL-PRF-5606H\"); the [fluid] table's constants do not "
+                                 "depend on temperature")
+        for t in (p.min(), p.max()):
+            self.oil.replace(temperature=t)  # within the fluid's data, or a ParameterError
+        if p.min() == p.max():
+            return dataclasses.replace(self, oil=self.oil.replace(temperature=p.min()),
+                                       temperature=None)
+        return self
+
+    def at_temperature(self, temperature: float) -> Scenario:
+        """This scenario with the oil held at ``temperature`` [K] (no temperature profile): what
+        :func:`~servovalve.bench.simulate` runs between two updates of a profile."""
+        return dataclasses.replace(self, temperature=None).updated(
+            oil={"temperature": float(temperature)})
+
+    def check_constant_temperature(self, feature: str) -> None:
+        """Refuse, naming ``feature``, a temperature that varies over the run: only
+        :func:`~servovalve.bench.simulate` updates the oil during a run."""
+        if self.temperature is not None:
+            raise ParameterError(
+                f"profiles.temperature varies over the run ({self.temperature.min():g} to "
+                f"{self.temperature.max():g} K): {feature} takes the oil at one temperature; "
+                "only simulate() updates it during a run (every oil.dt_update) — set "
+                "oil.temperature instead")
+
+    def rating_fluid(self) -> Fluid:
+        """The oil the valve's stated figures hold at (a data sheet's, derived at
+        ``oil.t_ref``); without a named fluid, the ``[fluid]`` table."""
+        return self.fluid_at(self.oil.t_ref)
+
+    def _with_oil(self, written: dict[str, Any]) -> Scenario:
+        """This scenario with ``fluid.rho``, ``fluid.mu`` and ``fluid.beta`` derived from the
+        named fluid at ``oil.temperature`` (tagged ``oil``); with the fluid switched off, the
+        table's defaults again. ``written``: the ``[fluid]`` values the same input writes."""
+        keys = ("rho", "mu", "beta")
+        prov = dict(self.provenance)
+        if not self.oil.active:  # switched off: the derived values go back to the table's
+            derived = [k for k in keys if prov.get(f"fluid.{k}") == "oil"]
+            for k in derived:
+                del prov[f"fluid.{k}"]
+            fl = self.fluid.replace(**{k: getattr(Fluid(), k) for k in derived})
+            return dataclasses.replace(self, fluid=fl, provenance=prov)
+        clash = sorted(f"fluid.{k}" for k in keys
+                       if k in written or prov.get(f"fluid.{k}") == WRITTEN)
+        if clash:
+            raise ParameterError(
+                f"over-determined: {', '.join(clash)} written explicitly and derived from the "
+                f"named fluid oil.fluid = {self.oil.fluid:g} at oil.temperature; keep one of "
+                "them (oil.fluid = 0 keeps the [fluid] table's constants)")
+        for k in keys:
+            prov[f"fluid.{k}"] = "oil"
+        return dataclasses.replace(self, fluid=self.fluid_at(self.oil.temperature),
+                                   provenance=prov)
 
     def parameter_rows(self, gains_mode: str | None = None) -> list[dict[str, Any]]:
         """Rows of ``servovalve params`` for this scenario: its values, with the provenance
@@ -396,6 +496,7 @@ class Scenario:
     # ---- derived -----------------------------------------------------------------------
     def valve(self, gains_mode: str | None = None) -> Valve:
         """The physical valve of this scenario, with its simplified gains resolved."""
+        self.check_constant_temperature("Scenario.valve()")
         mode = gains_mode or self.gains_mode
         v = Valve.from_hf(self.hf, self.fluid, self.supply, gains=mode)
         if self.gains_overrides:
