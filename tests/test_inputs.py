@@ -75,7 +75,7 @@ def test_marginal_ehsv_is_refused_and_the_default_is_stable():
     ({"dt": 5e-324}, ["inf steps", "above the limit", "raise numerics.dt"]),
     ({"dt": 1e-300}, ["1e+300 steps", "above the limit"]),
     ({"dt": 1e-9, "t_end": 1e3}, ["1e+12 steps", "raise numerics.dt to at least 1e-07 s"]),
-    ({"t_end": 1e4}, ["the record would hold", "19.2 GB", "raise numerics.record_dt"]),
+    ({"t_end": 1e4}, ["the record would hold", "22.4 GB", "raise numerics.record_dt"]),
 ])
 def test_runs_that_cannot_or_should_not_run_are_refused_by_name(kw, fragments):
     with pytest.raises(ParameterError) as exc:
@@ -95,9 +95,9 @@ def test_run_size_is_steps_rows_and_bytes_of_the_record():
         == MAX_STEPS
     with pytest.raises(ParameterError, match="above the limit"):
         Numerics(dt=0.9e-6, t_end=MAX_STEPS * 1e-6, record_dt=1.0)
-    # 1e9 steps: a row every 30 steps is 3.2 GB, every 20 steps 4.8 GB (limit 4 GB)
+    # 1e9 steps: a row (14 signals) every 30 steps is 3.7 GB, every 20 steps 5.6 GB (limit 4 GB)
     assert Numerics(dt=1e-5, t_end=1e4, record_dt=3e-4).run_size().record_bytes \
-        == pytest.approx(1e9 / 30 * 96, rel=1e-6)
+        == pytest.approx(1e9 / 30 * RECORD_SIGNALS * 8, rel=1e-6)
     with pytest.raises(ParameterError, match="the record would hold") as exc:
         Numerics(dt=1e-5, t_end=1e4, record_dt=2e-4)
     # the advice is actionable: the record_dt it names fits

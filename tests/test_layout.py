@@ -159,18 +159,23 @@ def test_generated_accessors_follow_any_state_order():
 
 
 def test_step_state_is_built_by_name():
-    @njit
-    def build(z):
-        return LY.step_state(i_thr=1.0, i_hys=2.0, current=3.0, qj=4.0, p2=5.0, p1=6.0, p12=7.0,
-                             z=z, dxj=8.0, xj=9.0, xs=10.0, theta_dot=11.0, theta=12.0)
+    zl = tuple(100.0 + k for k in range(len(LY.LINE_STATES)))
 
-    s = build((13.0, 14.0, 15.0, 16.0))
+    @njit
+    def build(z, zl):
+        return LY.step_state(i_thr=1.0, i_hys=2.0, current=3.0, qj=4.0, p2=5.0, p1=6.0, p12=7.0,
+                             z=z, dxj=8.0, xj=9.0, xs=10.0, theta_dot=11.0, theta=12.0, zl=zl,
+                             pj2=17.0, pj1=18.0)
+
+    s = build((13.0, 14.0, 15.0, 16.0), zl)
     want = {"i_thr": 1.0, "i_hys": 2.0, "current": 3.0, "qj": 4.0, "p2": 5.0, "p1": 6.0,
             "p12": 7.0, "dxj": 8.0, "xj": 9.0, "xs": 10.0, "theta_dot": 11.0, "theta": 12.0,
-            "z0": 13.0, "z1": 14.0, "z2": 15.0, "z3": 16.0}
+            "z0": 13.0, "z1": 14.0, "z2": 15.0, "z3": 16.0, "pj2": 17.0, "pj1": 18.0,
+            **dict(zip(LY.LINE_STATES, zl, strict=True))}
     assert set(want) == set(LY.STEP_STATES)
     assert all(getattr(s, n) == v for n, v in want.items())
     assert LY.slots.py_func(s) == (13.0, 14.0, 15.0, 16.0)
+    assert LY.line_slots.py_func(s) == zl
 
 
 def test_first_row_and_records_read_each_signal_from_its_state():

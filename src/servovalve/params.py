@@ -34,6 +34,7 @@ __all__ = [
     "Controller",
     "Jack",
     "Numerics",
+    "Line",
     "RunSize",
     "InputWarning",
     "parameter_rows",
@@ -463,11 +464,57 @@ class Jack(Component):
         return self.a1 == self.a2
 
 
+@dataclass(frozen=True)
+class Line(Component):
+    """Lines between the valve's ports and the jack's chambers (off while both lengths are 0).
+
+    Port 1 feeds chamber 1 through a line of length ``l1``, port 2 chamber 2 through one of
+    length ``l2``; both have the bore ``bore`` and a wall of thickness ``wall`` and Young's
+    modulus ``e_wall`` (docs/theory.md, "Lines between valve and jack"). With a line,
+    ``jack.v0`` is the chamber volume without it.
+    """
+
+    section: ClassVar[str] = "line"
+    l1: float = param(0.0, "m", "[0, 100]", "default",
+                      "length of the line from port 1 to chamber 1 (0 with l2 = 0: no lines)")
+    l2: float = param(0.0, "m", "[0, 100]", "default",
+                      "length of the line from port 2 to chamber 2 (0 with l1 = 0: no lines)")
+    bore: float = param(6e-3, "m", "[1e-4, 0.2]", "default",
+                        "inner diameter of the lines (6 mm: a 3/8 in aircraft tube)")
+    wall: float = param(0.0, "m", "[0, 0.05]", "default",
+                        "wall thickness (thin-wall compliance d/(E t)); 0: a rigid wall")
+    e_wall: float = param(2.0e11, "Pa", "[1e8, 1e12]", "std",
+                          "Young's modulus of the wall (steel 2.0e11, titanium 1.1e11)")
+    re_cr: float = param(2300.0, "-", "[100, 1e5]", "std",
+                         "Reynolds number above which the friction is turbulent (Blasius)")
+
+    @property
+    def on(self) -> bool:
+        """Lines are in the bench (a length is not zero)."""
+        return self.l1 > 0.0 or self.l2 > 0.0
+
+    def _check_consistency(self) -> None:
+        if self.on and not (self.l1 > 0.0 and self.l2 > 0.0):
+            name = "l1" if self.l1 == 0.0 else "l2"
+            self._fail(name, "both ports need a line when one has one (line.l1 and line.l2 "
+                             "both > 0, or both 0 for no lines)")
+        if self.on and self.wall > 0.0 and self.wall > 0.25 * self.bore:
+            self._fail("wall", f"is above a quarter of line.bore = {self.bore:g} m: the "
+                               "thin-wall compliance d/(E t) does not hold")
+
+    def beta_eff(self, beta: float) -> float:
+        """Effective bulk modulus [Pa] of oil of bulk modulus ``beta`` [Pa] in the line,
+        1/β_e = 1/β + d/(E t) (thin elastic wall)."""
+        wall = self.bore / (self.e_wall * self.wall) if self.wall > 0.0 else 0.0
+        return 1.0 / (1.0 / beta + wall)
+
+
 # Run-size limits, checked before anything is allocated or compiled. The record holds one row of
 # RECORD_SIGNALS float64 values per recorded sample (t, com, fr, psr, current, xs, xj, dxj, p12,
-# p1, p2, qj). STEPS_PER_SECOND is an order of magnitude of the compiled bench on one core (the
-# simplified models; HF is several times slower), used only for the time estimates in messages.
-RECORD_SIGNALS = 12
+# p1, p2, qj, pj1, pj2). STEPS_PER_SECOND is an order of magnitude of the compiled bench on one
+# core (the simplified models; HF is several times slower), used only for the time estimates in
+# messages.
+RECORD_SIGNALS = 14
 MAX_STEPS = 1e10
 WARN_STEPS = 1e8
 MAX_RECORD_BYTES = 4e9
@@ -617,7 +664,7 @@ def _whole(a: float, b: float) -> bool:
 
 
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (
-    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics,
+    Fluid, Supply, HFGeometry, SimplifiedGains, EHSV, Controller, Jack, Numerics, Line,
 )
 
 

@@ -99,6 +99,9 @@ def _step(kind, c, com, fr, psr, s, plays):
     # hydraulics and jack speed, implicitly together
     z = LY.slots(s)
     zi = z
+    zl = LY.line_slots(s)
+    zln = zl
+    pj1 = pj2 = 0.0
     vn = v
     vr = v
     p12 = p1 = p2 = qj = res = 0.0
@@ -108,7 +111,7 @@ def _step(kind, c, com, fr, psr, s, plays):
     xjv = xj + hdt * v  # trapezoidal rule, the known half first (off the dependency chain)
     xn = xj
     for _it in range(F.maxit(kind)):
-        an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn)
+        an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, zi, vn, zl)
         vr = jack_speed_for(c, v, an, bn, d, lo, hi, fr, prm(c, "m_dt"), prm(c, "inv_den"),
                             prm(c, "den"), prm(c, "fsj"), prm(c, "fdj"), prm(c, "lf_opp"),
                             prm(c, "lf_aid"), F.saturates(kind))
@@ -116,7 +119,8 @@ def _step(kind, c, com, fr, psr, s, plays):
         # the valve and the chambers see v' = 0 (the speed the jack really has)
         xn = xjv + hdt * vr
         vn = 0.0 if ((xn > xmax) & (vr > 0.0)) | ((xn < -xmax) & (vr < 0.0)) else vr
-        zi, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi)
+        zi, p12, p1, p2, qj, res, zln, pj1, pj2 = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi,
+                                                           zl)
         if res <= tol:
             break
 
@@ -127,7 +131,8 @@ def _step(kind, c, com, fr, psr, s, plays):
     xj = xmax if xj > xmax else xj
     xj = -xmax if xj < -xmax else xj
     return LY.step_state(theta=th, theta_dot=thd, xs=xs, xj=xj, dxj=vn, z=zi, p12=p12, p1=p1,
-                         p2=p2, qj=qj, current=cur, i_hys=ih, i_thr=it), res
+                         p2=p2, qj=qj, current=cur, i_hys=ih, i_thr=it, zl=zln, pj1=pj1,
+                         pj2=pj2), res
 
 
 @njit(cache=True, inline="always")
@@ -135,11 +140,12 @@ def _health(c, s, dxj):
     """STATUS_OK, or why the step state ``s`` is not one a valid run can reach (``dxj``: the
     step's travel [m])."""
     th, thd, xs, xj, v = s.theta, s.theta_dot, s.xs, s.xj, s.dxj
-    p12, p1, p2 = s.p12, s.p1, s.p2
+    p12, p1, p2, pj1, pj2 = s.p12, s.p1, s.p2, s.pj1, s.pj2
     pa = prm(c, "p_abs")
+    # the chambers' pressures PJ1, PJ2 are P1, P2 without lines
     good = (abs(th + thd + xs + xj) < 1e300) & (abs(v) < prm(c, "v_abs")) & (
-        abs(p12) < pa) & (abs(p1) < pa) & (abs(p2) < pa)
-    finite = abs(th + thd + xs + xj + v + p12 + p1 + p2) < math.inf
+        abs(p12) < pa) & (abs(p1) < pa) & (abs(p2) < pa) & (abs(pj1) < pa) & (abs(pj2) < pa)
+    finite = abs(th + thd + xs + xj + v + p12 + p1 + p2 + pj1 + pj2) < math.inf
     resolved = abs(dxj) <= MAX_STEP_TRAVEL * 2.0 * prm(c, "xj_max")
     return (STATUS_OK if resolved else STATUS_UNRESOLVED) if good else (
         STATUS_DIVERGED if finite else STATUS_NONFINITE)
@@ -483,15 +489,29 @@ def _plain(prm2: np.ndarray) -> bool:
                 or np.any(prm2[..., I.xs_vstop] != 0.0))
 
 
+def _entry_of(table: dict, make, kind: int, plays: int):
+    """``table[kind]``, made on first use for a kernel code with lines
+    (:data:`~servovalve.formulations.dispatch.LINE_OFFSET`; compiled only when a run has lines)."""
+    e = table.get(kind)
+    if e is None:
+        if kind < F.LINE_OFFSET:
+            raise KeyError(kind)
+        F.kernel_entry(kind)  # a code with no line variant fails here, by name
+        e = table[kind] = make(kind, plays)
+    return e
+
+
 def chunk_entry(kind: int, prm_vec: np.ndarray):
     """The single-run entry point for the packed parameters ``prm_vec`` of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when the run does not use them
     (bit-identical there, and faster)."""
-    return (RUN_CHUNK_PLAIN if _plain(prm_vec) else RUN_CHUNK)[kind]
+    plain = _plain(prm_vec)
+    return _entry_of(RUN_CHUNK_PLAIN if plain else RUN_CHUNK, _chunk_entry, kind, 0 if plain else 1)
 
 
 def lanes_entry(kind: int, prm2: np.ndarray):
     """The batch entry point for runs ``prm2`` (rows of packed parameters) of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when no run uses them (bit-identical
     there)."""
-    return (RUN_LANES_PLAIN if _plain(prm2) else RUN_LANES)[kind]
+    plain = _plain(prm2)
+    return _entry_of(RUN_LANES_PLAIN if plain else RUN_LANES, _lanes_entry, kind, 0 if plain else 1)

@@ -30,6 +30,7 @@ __all__ = ["PARAMS", "I", "N_PRM", "STATES", "S", "N_STATE", "STEP_STATES", "Ste
            "PROFILE_STATES", "Z_STATES", "SIGNALS", "G", "N_SIG", "STATS", "T", "N_STATS",
            "LANE_STATES", "L", "BATCH_SIGNALS", "B", "INPUTS", "BATCH_INPUTS", "N_Z", "LANES",
            "OFF_C", "OFF_S", "OFF_B", "W_SIZE", "prm", "consts", "step_state", "slots",
+           "line_slots", "LINE_STATES", "LINE_SEGMENTS",
            "load_state", "store_state", "load_lane", "store_lane", "store_signals",
            "store_lane_signals"]
 
@@ -95,6 +96,17 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("lf_opp", "-", "load-dependent friction per newton of opposing load, 1/EtO - 1"),
     ("lf_aid", "-", "load-dependent friction per newton of aiding load, 1/EtA - 1"),
     ("varcap", "-", "1: chamber volumes vary with XJ"),
+    # lines between valve and jack (formulations/line.py; 0 without lines), per port j = 1, 2
+    *((f"ln_k0_{j}", "Pa s/m^3", f"line {j}: dt / capacity of its valve-end node") for j in (1, 2)),
+    *((f"ln_cdt_{j}", "m^3/(Pa s)", f"line {j}: segment capacity / dt") for j in (1, 2)),
+    *((f"ln_cedt_{j}", "m^3/(Pa s)", f"line {j}: half a segment's capacity / dt (jack end)")
+      for j in (1, 2)),
+    *((f"ln_ldt_{j}", "Pa s/m^3", f"line {j}: segment inertance / dt") for j in (1, 2)),
+    *((f"ln_rl_{j}", "Pa s/m^3", f"line {j}: laminar resistance of a segment") for j in (1, 2)),
+    *((f"ln_kt_{j}", "Pa s^0.25/m^2.25", f"line {j}: turbulent resistance / |q|^0.75 (Blasius)")
+      for j in (1, 2)),
+    *((f"ln_qcr_{j}", "m^3/s", f"line {j}: flow at the critical Reynolds number")
+      for j in (1, 2)),
     # numerics
     ("dt", "s", "solver step"),
     ("p_abs", "Pa", "divergence guard: |pressure| beyond this is absurd"),
@@ -112,6 +124,13 @@ LANES = 16
 N_Z = 4
 Z_STATES: tuple[str, ...] = tuple(f"z{i}" for i in range(N_Z))
 
+#: Segments of a line between valve and jack (formulations/line.py): per port, the pressures of
+#: the nodes 1..N (node N is the jack's chamber; node 0, the valve's port, is the formulation's
+#: slot) and the flows of the segments 1..N (segment k from node k-1 to node k).
+LINE_SEGMENTS = 5
+LINE_STATES: tuple[str, ...] = tuple(
+    f"l{j}{w}{k}" for j in (1, 2) for w in ("p", "q") for k in range(1, LINE_SEGMENTS + 1))
+
 #: Breakpoint indices of the Com, FR and PSR profiles (moving look-up). They belong to the
 #: profiles, not to the physics: the loops carry them as ints, and the lanes of a batch block
 #: share them.
@@ -119,7 +138,8 @@ PROFILE_STATES: tuple[str, ...] = ("i_com", "i_fr", "i_psr")
 
 #: Run state carried between calls (and between the steps of :class:`EHAModel`).
 STATES: tuple[str, ...] = ("theta", "theta_dot", "xs", "xj", "dxj", *Z_STATES, *PROFILE_STATES,
-                           "p12", "p1", "p2", "qj", "current", "i_hys", "i_thr")
+                           "p12", "p1", "p2", "qj", "current", "i_hys", "i_thr", *LINE_STATES,
+                           "pj1", "pj2")
 S = namedtuple("StateIndex", STATES)(*range(len(STATES)))
 N_STATE = len(STATES)
 
@@ -132,7 +152,7 @@ StepState = namedtuple("StepState", STEP_STATES)
 #: Signals of one step, in the order the kernels record them. A signal with the name of a step
 #: state records that state; the others are the step's inputs (time, profile values).
 SIGNALS: tuple[str, ...] = ("t", "com", "fr", "psr", "current", "xs", "xj", "dxj", "p12", "p1",
-                            "p2", "qj")
+                            "p2", "qj", "pj1", "pj2")
 G = namedtuple("SignalIndex", SIGNALS)(*range(len(SIGNALS)))
 N_SIG = len(SIGNALS)
 
@@ -191,18 +211,22 @@ def _compile(name: str, lines: list[str], params: list[str]):
     return njit(inline="always")(fn)
 
 
-def gen_step_state(fields: tuple[str, ...] = STEP_STATES, slots: tuple[str, ...] = Z_STATES):
-    """``step_state(name=value, ..., z=slots)``: a :data:`StepState` from its fields by name (call
-    it with keywords), the formulation slots given as one tuple ``z``."""
-    params = ["z" if n in slots else n for n in fields]
+def gen_step_state(fields: tuple[str, ...] = STEP_STATES,
+                   groups: dict[str, tuple[str, ...]] | None = None):
+    """``step_state(name=value, ..., z=slots, zl=line)``: a :data:`StepState` from its fields by
+    name (call it with keywords), each group of ``groups`` (default: the formulation slots ``z``
+    and the line states ``zl``) given as one tuple."""
+    groups = {"z": Z_STATES, "zl": LINE_STATES} if groups is None else groups
+    home = {n: (g, names.index(n)) for g, names in groups.items() for n in names}
+    params = [home[n][0] if n in home else n for n in fields]
     params = [p for i, p in enumerate(params) if p not in params[:i]]
-    args = [f"z[{slots.index(n)}]" if n in slots else n for n in fields]
+    args = [f"{home[n][0]}[{home[n][1]}]" if n in home else n for n in fields]
     return _compile("step_state", [f"return StepState({', '.join(args)})"], params)
 
 
-def gen_slots(slots: tuple[str, ...] = Z_STATES):
+def gen_slots(slots: tuple[str, ...] = Z_STATES, name: str = "slots"):
     """``slots(s)``: the formulation slots of step state ``s`` as a tuple (z0, z1, ...)."""
-    return _compile("slots", [f"return ({''.join(f's.{n}, ' for n in slots)})"], ["s"])
+    return _compile(name, [f"return ({''.join(f's.{n}, ' for n in slots)})"], ["s"])
 
 
 def gen_load(name: str, offset: dict[str, int], lane: bool,
@@ -236,6 +260,8 @@ def _offsets(names: tuple[str, ...], base: int = 0, stride: int = 1,
 step_state = gen_step_state()
 #: ``slots(s)``: the formulation slots of a step state as a tuple
 slots = gen_slots()
+#: ``line_slots(s)``: the line states of a step state as a tuple (:data:`LINE_STATES` order)
+line_slots = gen_slots(LINE_STATES, "line_slots")
 #: ``load_state(state)`` / ``store_state(state, s)``: a step state from / into a run-state vector
 load_state = gen_load("load_state", _offsets(STATES, only=STEP_STATES), False)
 store_state = gen_store("store_state", _offsets(STATES, only=STEP_STATES), False, ())

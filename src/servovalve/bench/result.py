@@ -31,6 +31,8 @@ SIGNAL_INFO: dict[str, tuple[str, str, str, str]] = {
     "P1": ("p1", "Pa", "p1_pa", "port/chamber 1 pressure"),
     "P2": ("p2", "Pa", "p2_pa", "port/chamber 2 pressure"),
     "QJ": ("qj", "m^3/s", "qj_m3s", "regulated flow out of port 1"),
+    "PJ1": ("pj1", "Pa", "pj1_pa", "chamber 1 pressure at the jack end of line 1 (with lines)"),
+    "PJ2": ("pj2", "Pa", "pj2_pa", "chamber 2 pressure at the jack end of line 2 (with lines)"),
 }
 CSV_SIGNALS = ("t", "Com", "FR", "PSR", "XS", "XJ", "DXJ", "P12")
 CSV_COLUMNS = tuple(SIGNAL_INFO[s][2] for s in CSV_SIGNALS)

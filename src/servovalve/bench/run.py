@@ -190,13 +190,22 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
             f"{scenario.jack.a1:g} m^2, a2 = {scenario.jack.a2:g} m^2 — use a model with port "
             f"pressures ({', '.join(n for n in model_names() if get_model(n).strategy.has_ports)})"
         )
+    from ..formulations import line as _line
+
     num, e, j, fl = scenario.numerics, run_ehsv(scenario, valve), scenario.jack, valve.fluid
     g = valve.gains
+    kind = scheme_kind(model, scheme)
+    if scenario.line.on:
+        from ..formulations.dispatch import LINE_OFFSET
+
+        cap = next(s[3] for s in model.strategy.schemes if s[1] == kind)
+        _line.check(model, scenario, getattr(model.strategy.hooks, cap) == 1)
+        kind += LINE_OFFSET
     geo = valve.geometry
     k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
     p_abs, v_abs = guard_limits(model, scenario, valve)
     v = {
-        "kind": scheme_kind(model, scheme), "code": model.code,
+        "kind": kind, "code": model.code,
         "gp": g.gp, "gq": g.gq, "xss": g.xss, "clk": g.clk, "pvap": g.pvap,
         "k_lam": k_lam, "k_t": k_t, "k_l": k_l, "c2": c2,
         "lap_s1": geo.lap_s1, "lap_1r": geo.lap_1r, "lap_s2": geo.lap_s2, "lap_2r": geo.lap_2r,
@@ -210,6 +219,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "lf_opp": 1.0 / j.eta_opp - 1.0, "lf_aid": 1.0 / j.eta_aid - 1.0,
         "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
+        **_line.packed_values(scenario.line, fl, num.dt),
     }
     # a formulation's own constants (hook ``packed_values``) are computed only for its models;
     # the other formulations' slots hold 0, which their kernels never read
@@ -258,6 +268,11 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     if strat.has_ports:
         st[LY.S.p1], st[LY.S.p2] = slots["p1"], slots["p2"]
         st[LY.S.p12] = slots["p1"] - slots["p2"]
+        st[LY.S.pj1], st[LY.S.pj2] = slots["p1"], slots["p2"]
+        if scenario.line.on:  # at rest: no flow, every node at its port's pressure
+            for jn in (1, 2):
+                for k in range(1, LY.LINE_SEGMENTS + 1):
+                    st[getattr(LY.S, f"l{jn}p{k}")] = slots[f"p{jn}"]
     elif "p12" in slots:
         st[LY.S.p12] = slots["p12"]
     else:  # incompressible: the zero-flow pressure
@@ -276,12 +291,16 @@ def first_row(st: np.ndarray, scenario: Scenario) -> np.ndarray:
                     dtype=float)
 
 
-def signals_from_table(out: np.ndarray, model: ValveModel) -> dict[str, np.ndarray]:
-    """Named signals from a recorded table (P1, P2 only where the model has port pressures)."""
+def signals_from_table(out: np.ndarray, model: ValveModel,
+                       lines: bool = False) -> dict[str, np.ndarray]:
+    """Named signals from a recorded table (P1, P2 only where the model has port pressures; the
+    chambers' pressures PJ1, PJ2 only with ``lines``)."""
     col = {n: i for i, n in enumerate(LY.SIGNALS)}
     sig = {}
     for name, (kcol, *_rest) in SIGNAL_INFO.items():
         if name in ("P1", "P2") and not model.strategy.has_ports:
+            continue
+        if name in ("PJ1", "PJ2") and not lines:
             continue
         sig[name] = out[:, col[kcol]].copy()
     return sig
@@ -494,7 +513,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     meta = {"gains": vlv.gains.as_dict(), "xss": vlv.gains.xss,
             "gains_mode": (gains or sc.gains_mode) if m.strategy.needs_gains else "n/a",
             "record_dt": every * sc.numerics.dt}
-    sig = signals_from_table(out[:row], m)
+    sig = signals_from_table(out[:row], m, sc.line.on)
     # the guard checks each new state; the initial one (and any recorded value) is checked here
     # so that no non-finite value is ever returned with status ok
     msg = nonfinite_message(m.name, sig)

@@ -44,6 +44,7 @@ from ..params import (
     HFGeometry,
     InputWarning,
     Jack,
+    Line,
     Numerics,
     ParameterError,
     RunSize,
@@ -58,6 +59,7 @@ __all__ = ["Scenario", "load_scenario", "default_scenario", "SECTIONS"]
 SECTIONS: dict[str, type[Component]] = {
     "fluid": Fluid, "supply": Supply, "hf": HFGeometry, "gains": SimplifiedGains,
     "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics,
+    "line": Line,
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
@@ -101,6 +103,7 @@ class Scenario:
     controller: Controller = field(default_factory=Controller)
     jack: Jack = field(default_factory=Jack)
     numerics: Numerics = field(default_factory=Numerics)
+    line: Line = field(default_factory=Line)
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))

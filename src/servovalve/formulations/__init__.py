@@ -55,6 +55,12 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           only this formulation reads
 ``packed_values(valve)`` (optional)                       their values, dict by name (the other
                                                           formulations' ``PACKED`` slots hold 0)
+``linearize_line(c, xs, psr, xj, z, zi, v_est, zl)``      as ``linearize`` with lines between the
+(optional)                                                ports and the chambers (``zl`` the line
+                                                          states, :mod:`.line`); kernel code
+                                                          ``dispatch.LINE_OFFSET`` + the scheme's
+``finish_line(c, aux, v, xs, psr, xj, z, zi, zl)``        as ``finish``, then the new line states
+(optional)                                                and the chambers' pressures PJ1, PJ2
 ========================================================= =========================================
 
 **Static law, operating point, linearisation** (Python)
@@ -124,7 +130,8 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
 name). A feature looks its name up with :meth:`Formulation.refusal` and raises the reason; an
 optional hook a module lacks must have its feature listed there. Features: ``"leakage"`` (rig
 internal leakage, needs ``blocked_leakage``), ``"fit"`` (gains fitted to the HF map, needs
-``gain_fit_law``), ``"p12_sweep"`` (characteristic with P12 imposed).
+``gain_fit_law``), ``"p12_sweep"`` (characteristic with P12 imposed), ``"line"`` (lines
+between valve and jack, needs ``linearize_line`` and ``finish_line``).
 """
 
 from __future__ import annotations
@@ -146,7 +153,8 @@ HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial
 #: Optional hooks -> the feature a module without it must refuse (``None``: no feature needs it).
 OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "PACKED": None, "packed_values": None,
                   "edge_flows": "leakage",
-                  "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit"}
+                  "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit",
+                  "linearize_line": "line", "finish_line": "line"}
 
 
 @dataclass(frozen=True)

@@ -19,17 +19,29 @@ from numba.extending import overload
 
 from . import kind_owner
 
+#: A kernel code plus this is the same scheme with lines between valve and jack (the
+#: formulation's ``linearize_line`` / ``finish_line`` hooks, :mod:`.line`).
+LINE_OFFSET = 10_000_000
+
 
 def kernel_entry(code: int) -> tuple:
-    """(linearize, finish, iteration cap, tolerance or None, force bounded, module) of kernel
-    code ``code``, from the formulation registered with it."""
-    owner = kind_owner(int(code))
+    """(linearize, finish, iteration cap, tolerance or None, force bounded, module, lines) of
+    kernel code ``code``, from the formulation registered with it (``lines``: a code of
+    :data:`LINE_OFFSET` and above, whose hooks take the line states too)."""
+    lines = int(code) >= LINE_OFFSET
+    base = int(code) - LINE_OFFSET if lines else int(code)
+    owner = kind_owner(base)
     if owner is None:
         raise ValueError(f"no formulation has kernel code {code}")
     f, (_name, _code, fin, cap) = owner
     mod = importlib.import_module(f.module)
+    if lines:
+        if not hasattr(mod, "linearize_line") or getattr(mod, cap) != 1:
+            raise ValueError(f"kernel code {code}: scheme {_name!r} of formulation {f.name} "
+                             "has no line variant")
+        return (mod.linearize_line, mod.finish_line, 1, None, mod.SATURATES, mod, True)
     return (mod.linearize, getattr(mod, fin), getattr(mod, cap), getattr(mod, "tolerance", None),
-            mod.SATURATES, mod)
+            mod.SATURATES, mod, False)
 
 
 class _Kernels(Mapping):
@@ -52,7 +64,8 @@ class _Kernels(Mapping):
         return len(list(iter(self)))
 
 
-#: kernel code -> (linearize, finish, iteration cap, tolerance or None, force bounded, module)
+#: kernel code -> (linearize, finish, iteration cap, tolerance or None, force bounded, module,
+#: lines)
 KERNELS: Mapping[int, tuple] = _Kernels()
 
 
@@ -62,14 +75,17 @@ def _entry(kind):
     return kernel_entry(kind.literal_value)
 
 
-def linearize(kind, c, xs, psr, xj, z, zi, v_est):  # pragma: no cover - compiled overload
+def linearize(kind, c, xs, psr, xj, z, zi, v_est, zl):  # pragma: no cover - compiled overload
     """Hydraulic force at the end of the step as clip((a − b·v')/d, lo, hi) and the terms for
-    :func:`finish` (see the formulation modules)."""
+    :func:`finish` (see the formulation modules); ``zl`` the line states (read by line kernels
+    only)."""
     raise NotImplementedError
 
 
-def finish(kind, c, aux, v, xs, psr, xj, z, zi):  # pragma: no cover - compiled overload
-    """(new slots, P12, P1, P2, QJ, residual [Pa]) once the new jack speed ``v`` is known."""
+def finish(kind, c, aux, v, xs, psr, xj, z, zi, zl):  # pragma: no cover - compiled overload
+    """(new slots, P12, P1, P2, QJ, residual [Pa], new line states, PJ1, PJ2 [Pa]) once the new
+    jack speed ``v`` is known; without lines the line states pass through and the chambers'
+    pressures PJ1, PJ2 are the ports' P1, P2."""
     raise NotImplementedError
 
 
@@ -95,15 +111,27 @@ def edge_flows(kind, xs, p1, p2, ps, pr, a):  # pragma: no cover - compiled over
 
 
 @overload(linearize, prefer_literal=True, inline="always")
-def _linearize(kind, c, xs, psr, xj, z, zi, v_est):
-    fn = _entry(kind)[0]
-    return lambda kind, c, xs, psr, xj, z, zi, v_est: fn(c, xs, psr, xj, z, zi, v_est)
+def _linearize(kind, c, xs, psr, xj, z, zi, v_est, zl):
+    e = _entry(kind)
+    fn = e[0]
+    if e[6]:
+        return lambda kind, c, xs, psr, xj, z, zi, v_est, zl: fn(c, xs, psr, xj, z, zi, v_est,
+                                                                  zl)
+    return lambda kind, c, xs, psr, xj, z, zi, v_est, zl: fn(c, xs, psr, xj, z, zi, v_est)
 
 
 @overload(finish, prefer_literal=True, inline="always")
-def _finish(kind, c, aux, v, xs, psr, xj, z, zi):
-    fn = _entry(kind)[1]
-    return lambda kind, c, aux, v, xs, psr, xj, z, zi: fn(c, aux, v, xs, psr, xj, z, zi)
+def _finish(kind, c, aux, v, xs, psr, xj, z, zi, zl):
+    e = _entry(kind)
+    fn = e[1]
+    if e[6]:
+        return lambda kind, c, aux, v, xs, psr, xj, z, zi, zl: fn(c, aux, v, xs, psr, xj, z, zi,
+                                                                  zl)
+
+    def impl(kind, c, aux, v, xs, psr, xj, z, zi, zl):
+        zn, p12, p1, p2, qj, res = fn(c, aux, v, xs, psr, xj, z, zi)
+        return zn, p12, p1, p2, qj, res, zl, p1, p2
+    return impl
 
 
 @overload(maxit, prefer_literal=True, inline="always")

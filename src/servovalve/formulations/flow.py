@@ -71,6 +71,9 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
 # --------------------------------------------------------------------------------------------
 
 REFUSALS = {
+    "line": ("model {model} has no port pressures to connect a line to (flow "
+             "formulation: one state P12 for both chambers); "
+             "lines between valve and jack need a model with port pressures (HF, SQ)"),
     "leakage": ("model {model} has no supply-to-return path: its leak CLk·P12 runs between the "
                 "control ports and vanishes at null, so it has no internal-leakage curve; the "
                 "models with four metering edges have one"),

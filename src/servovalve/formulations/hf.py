@@ -35,6 +35,7 @@ from ..bench.layout import prm
 from ..valves.hf import edge_qg
 from ..valves.hf import port_flows as _port_flows
 from . import flow as _flow
+from . import line as _line
 from . import ports as _ports
 
 KIND = 2
@@ -67,6 +68,20 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r = _flows(c, xs, psr, zi[0], zi[1])
     return _ports.linearize(c, prm(c, "hclk"), q_s1 - q_1r, g_s1 + g_1r, 1.0, q_s2 - q_2r,
                             g_s2 + g_2r, 1.0, xj, z, zi, v_est)
+
+
+@njit(cache=True, inline="always")
+def linearize_line(c, xs, psr, xj, z, zi, v_est, zl):
+    """:func:`linearize` with lines between the ports and the chambers (:mod:`.line`)."""
+    q_s1, g_s1, q_1r, g_1r, q_s2, g_s2, q_2r, g_2r = _flows(c, xs, psr, zi[0], zi[1])
+    return _line.linearize(c, prm(c, "hclk"), q_s1 - q_1r, g_s1 + g_1r, 1.0, q_s2 - q_2r,
+                           g_s2 + g_2r, 1.0, xj, z, zi, v_est, zl)
+
+
+@njit(cache=True, inline="always")
+def finish_line(c, aux, v, xs, psr, xj, z, zi, zl):
+    """:func:`finish` with lines (:mod:`.line`)."""
+    return _line.finish(c, aux, v, xj, z, zl)
 
 
 @njit(cache=True, inline="always")

@@ -94,11 +94,20 @@ def linearize(c, clk, f1, n1, s1, f2, n2, s2, xj, z, zi, v_est):
     a1, a2 = prm(c, "a1"), prm(c, "a2")
     v1, v2 = volumes(c, xj)
     kb = prm(c, "dt") * prm(c, "beta")
-    idt = 1.0 / prm(c, "dt")  # loop-invariant
     # k = dt beta / V of both chambers with one division (the divider is the step's bottleneck)
     iv = kb / (v1 * v2)
     k1 = v2 * iv
     k2 = v1 * iv
+    return linearize_k(c, clk, f1, n1, s1, f2, n2, s2, k1, k2, a1, a2, z, zi, v_est)
+
+
+@njit(cache=True, inline="always")
+def linearize_k(c, clk, f1, n1, s1, f2, n2, s2, k1, k2, a1, a2, z, zi, v_est):
+    """:func:`linearize` with each port's stiffness ``k1``, ``k2`` = dt/C [Pa s/m^3] (C its
+    capacity [m^3/Pa]) and the flows ``a1``·v', ``a2``·v' [m^3/s] the jack's speed draws from
+    port 1 and gives to port 2 (the piston areas for ports that are the chambers; a line's
+    transfer coefficients otherwise, :mod:`.line`). The force it returns is a1·P1' − a2·P2'."""
+    idt = 1.0 / prm(c, "dt")  # loop-invariant
     x1, x2 = zi[0], zi[1]
     ql = clk * (x1 - x2)
     # Newton on r(P) = P - P_old - k (f(P) + g v') + (beta/V) Vv_old: J d = -r, v' symbolic;

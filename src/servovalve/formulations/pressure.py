@@ -58,6 +58,9 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
 
 #: features this formulation refuses, with the reason
 REFUSALS = {
+    "line": ("model {model} has no port pressures to connect a line to (pressure "
+             "formulation: incompressible, P12 an algebraic function of xS, QJ and PSR); "
+             "lines between valve and jack need a model with port pressures (HF, SQ)"),
     "leakage": ("model {model} has no supply-to-return path: its leak CLk·P12 runs between the "
                 "control ports and vanishes at null, so it has no internal-leakage curve; the "
                 "models with four metering edges have one"),

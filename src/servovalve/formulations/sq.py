@@ -39,6 +39,7 @@ import numpy as np
 from .._jit import njit
 from ..bench.layout import prm
 from . import flow as _flow
+from . import line as _line
 from . import ports as _ports
 
 KIND = 4
@@ -203,6 +204,22 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
                                         prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "sq_a"),
                                         prm(c, "sq_r"), prm(c, "sq_q2"))
     return _ports.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est)
+
+
+@njit(cache=True, inline="always")
+def linearize_line(c, xs, psr, xj, z, zi, v_est, zl):
+    """:func:`linearize` with lines between the ports and the chambers (:mod:`.line`)."""
+    pr = prm(c, "pr")
+    f1, n1, s1, f2, n2, s2 = port_terms(xs, zi[0], zi[1], pr + psr, pr, prm(c, "sq_k"),
+                                        prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "sq_a"),
+                                        prm(c, "sq_r"), prm(c, "sq_q2"))
+    return _line.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est, zl)
+
+
+@njit(cache=True, inline="always")
+def finish_line(c, aux, v, xs, psr, xj, z, zi, zl):
+    """:func:`finish` with lines (:mod:`.line`)."""
+    return _line.finish(c, aux, v, xj, z, zl)
 
 
 @njit(cache=True, inline="always")

@@ -1,0 +1,245 @@
+"""Lines between valve and jack (formulations/line.py): resonance, mass balance, step limits.
+
+The resonance and stability checks run the kernel's own line code (``line.linearize`` /
+``line.finish``, with the port update they share with the bench) on a line alone: ports with no
+valve flow (a closed valve) or held at a supply through a very large conductance (an open one),
+the jack at rest and no chamber volume, so that the chain's ends are the textbook ones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
+
+from servovalve.bench import default_scenario, simulate
+from servovalve.bench import layout as LY
+from servovalve.bench.run import initial_state, pack, profile_arrays, run_valve
+from servovalve.formulations import line as LN
+from servovalve.params import Line, ParameterError
+from servovalve.valves.registry import get_model
+
+NL = len(LY.LINE_STATES)
+N = LY.LINE_SEGMENTS
+L2 = {"l1": 2.0, "l2": 2.0}
+
+
+@njit(cache=False)
+def _ring(prm_vec, zl0, p0, g, ps, n_steps):
+    """Step a line pair alone ``n_steps`` times; the valve-end and chamber pressures of line 1
+    per step. ``g`` > 0: each port held at ``ps`` through the conductance ``g`` [m^3/(s Pa)]
+    (an open valve); 0: no valve flow (a closed one)."""
+    c = LY.consts(prm_vec)
+    zl = to_fixed_tuple(zl0, NL)
+    z = (p0[0], p0[1], 0.0, 0.0)
+    out = np.empty((n_steps, 2))
+    for n in range(n_steps):
+        f1 = g * (ps - z[0])
+        f2 = g * (ps - z[1])
+        _a, _b, _d, _lo, _hi, aux = LN.linearize(c, 0.0, f1, g, 1.0, f2, g, 1.0, 0.0, z, z, 0.0,
+                                                 zl)
+        zn, _p12, _p1, _p2, _qj, _r, zln, pj1, _pj2 = LN.finish(c, aux, 0.0, 0.0, z, zl)
+        z, zl = zn, zln
+        out[n, 0] = z[0]
+        out[n, 1] = pj1
+    return out
+
+
+def _packed(dt: float, length: float = 2.0, wall: float = 0.0):
+    """Packed parameters of the paper's HF run with lines of ``length`` [m], no chamber volume
+    at the lines' ends, no cavitation floor (the line alone)."""
+    sc = default_scenario().updated(line={"l1": length, "l2": length, "wall": wall},
+                                    numerics={"dt": min(dt, 1e-5), "t_end": 0.01,
+                                              "record_dt": 1e-3})
+    m = get_model("HF")
+    prm = pack(m, sc, run_valve(m, sc))
+    # a step coarser than a run accepts: the line's constants at that step, packed by hand
+    prm[LY.I.dt] = dt
+    for k, v in LN.packed_values(sc.line, sc.fluid, dt).items():
+        prm[getattr(LY.I, k)] = v
+    prm[LY.I.v0] = 0.0
+    prm[LY.I.varcap] = 0.0
+    prm[LY.I.cavitation] = 0.0
+    return sc, prm
+
+
+def _frequency(x: np.ndarray, dt: float) -> float:
+    """Mean frequency [Hz] of an oscillation from its zero crossings (linear interpolation)."""
+    y = x - np.mean(x)
+    s = np.nonzero(np.diff(np.sign(y)) != 0)[0]
+    t = (s + y[s] / (y[s] - y[s + 1])) * dt
+    return (len(t) - 1) / (2.0 * (t[-1] - t[0]))
+
+
+def _mode(shape: str, p: float, dp: float) -> np.ndarray:
+    """Line states holding one mode shape around ``p`` [Pa] (flows 0); node 0 at index 0."""
+    k = np.arange(N + 1)
+    if shape == "closed":  # cos(k pi/N): the half-wave mode of a chain closed at both ends
+        nodes = p + dp * np.cos(k * math.pi / N)
+    else:  # sin(k pi/(2N)): the quarter-wave mode, held at node 0, closed at node N
+        nodes = p + dp * np.sin(k * math.pi / (2 * N))
+    zl = np.zeros(NL)
+    for j in (1, 2):
+        for kk in range(1, N + 1):
+            zl[LY.LINE_STATES.index(f"l{j}p{kk}")] = nodes[kk]
+    return nodes[0], zl
+
+
+@pytest.mark.parametrize(("shape", "wall"), [("closed", 0.0), ("open", 0.0), ("closed", 1e-3)])
+def test_first_resonance_matches_the_closed_form(shape, wall):
+    """A 2 m line closed at both ends rings at c/(2L), held at the valve end and closed at the
+    jack at c/(4L) (c = sqrt(β_e/ρ), β_e with the wall's compliance d/(E t)): the kernel's
+    chain gives its own N-segment frequency to 1e-3 and the continuous line's within the chain's
+    dispersion (the factor sin(θ)/θ, θ = π/(2N) or π/(4N))."""
+    dt = 1e-6
+    sc, prm = _packed(dt, 2.0, wall)
+    p, dp = 10e6, 1e5
+    p0, zl = _mode(shape, p, dp)
+    g = 0.0 if shape == "closed" else 1e-3
+    out = _ring(prm, zl, np.array([p0, p0]), g, p, 20000)
+    f_sim = _frequency(out[:, 1], dt)
+    c = LN.wave_speed(sc.line, sc.fluid)
+    if wall > 0.0:  # the wall's compliance slows the wave: 1/β_e = 1/β + d/(E t)
+        be = 1.0 / (1.0 / sc.fluid.beta + sc.line.bore / (sc.line.e_wall * wall))
+        assert c == pytest.approx(math.sqrt(be / sc.fluid.rho), rel=1e-12)
+        assert c < math.sqrt(sc.fluid.beta / sc.fluid.rho)
+    quarter = shape == "open"
+    f_cont = c / ((4.0 if quarter else 2.0) * 2.0)
+    theta = math.pi / ((4 if quarter else 2) * N)
+    f_chain = f_cont * math.sin(theta) / theta
+    if not quarter:
+        assert f_chain == pytest.approx(LN.lumped_resonance(sc.line, sc.fluid), rel=1e-12)
+        assert f_cont == pytest.approx(LN.first_resonance(sc.line, sc.fluid), rel=1e-12)
+    assert f_sim == pytest.approx(f_chain, rel=1e-3), (f_sim, f_chain, f_cont)
+    assert abs(f_sim / f_cont - 1.0) <= 1.0 - math.sin(theta) / theta + 1e-3
+    # the friction damps the ringing, it never grows
+    amp = np.abs(out[:, 1] - p)
+    assert amp[-2000:].max() < amp[:2000].max()
+
+
+def test_the_line_is_stable_at_the_coarsest_step():
+    """Backward Euler is L-stable: at dt = 1e-3 s (ω1·dt ≈ 2, far beyond what a run accepts) a
+    ringing line decays to rest instead of growing."""
+    dt = 1e-3
+    _sc, prm = _packed(dt)
+    p, dp = 10e6, 1e5
+    p0, zl = _mode("closed", p, dp)
+    out = _ring(prm, zl, np.array([p0, p0]), 0.0, p, 200)
+    dev = np.abs(out - p)
+    assert np.all(np.isfinite(out)) and dev.max() <= dp * (1 + 1e-12)
+    assert dev[-1].max() < 1e-3 * dp
+
+
+def test_a_step_too_coarse_for_the_line_is_refused_by_name():
+    sc = default_scenario().updated(line=L2, numerics={"dt": 1e-4, "t_end": 0.01,
+                                                      "record_dt": 1e-4})
+    top = LN.max_dt(sc.line, sc.fluid)
+    assert 1e-5 < top < 1e-4
+    with pytest.raises(ParameterError) as e:
+        simulate("HF", sc)
+    msg = str(e.value)
+    for word in ("numerics.dt = 0.0001", "line.l1 = 2", "line.l2 = 2", "line.bore", "Hz",
+                 f"numerics.dt <= {top:.3g}"):
+        assert word in msg, msg
+
+
+def test_models_without_port_pressures_refuse_lines_by_name():
+    sc = default_scenario().updated(line=L2, numerics={"t_end": 0.01})
+    for name in ("C5", "C5q", "linear"):
+        m = get_model(name)
+        with pytest.raises(ParameterError) as e:
+            simulate(name, sc)
+        assert m.refusal("line") in str(e.value) and "line.l1" in str(e.value)
+    with pytest.raises(ParameterError, match="one-pass"):
+        simulate("HF", sc, scheme="newton")
+
+
+def test_line_parameters_are_validated():
+    assert not Line().on
+    with pytest.raises(ParameterError, match="line.l2"):
+        Line(l1=1.0)
+    with pytest.raises(ParameterError, match="line.wall"):
+        Line(l1=1.0, l2=1.0, bore=4e-3, wall=2e-3)
+    assert Line(l1=1.0, l2=1.0, wall=1e-3).beta_eff(1.5e9) < 1.5e9
+
+
+@pytest.mark.slow
+def test_mass_is_conserved_through_the_lines():
+    """Per step and over a run of the paper's first position step with 2 m lines (HF): what the
+    valve delivers into port 1 = what its node stores + what enters line 1; what enters the line
+    = what leaves it into chamber 1 + what the line stores; what enters the chamber = its
+    compression + the piston's displacement."""
+    dt = 1e-5
+    sc = default_scenario().updated(line=L2, numerics={"dt": dt, "t_end": 0.03,
+                                                      "record_dt": dt})
+    m = get_model("HF")
+    vlv = run_valve(m, sc)
+    prm = pack(m, sc, vlv)
+    from servovalve.bench.kernel import N_STATS, chunk_entry
+
+    run = chunk_entry(int(prm[LY.I.kind]), prm)
+    st = initial_state(m, sc, vlv)
+    profs = profile_arrays(sc)
+    out = np.empty((1, LY.N_SIG))
+    stats = np.zeros(N_STATS)
+    ip = [LY.STATES.index(f"l1p{k}") for k in range(1, N + 1)]
+    iq = [LY.STATES.index(f"l1q{k}") for k in range(1, N + 1)]
+    cap = LN.packed_values(sc.line, sc.fluid, dt)["ln_cdt_1"] * dt
+    c0 = dt / prm[LY.I.ln_k0_1]
+    beta, a1, v0 = sc.fluid.beta, sc.jack.a1, sc.jack.v0
+    clk = sc.hf.clk
+    sums = np.zeros(5)  # valve in, line in, line out, stored in the line, chamber node
+    errs, flows = [], []
+    for n in range(sc.n_steps):
+        prev = st.copy()
+        run(prm, *profs, st, n, n + 1, 1, out, 0, stats)
+        assert stats[0] == 0
+        q1, qn = st[iq[0]], st[iq[-1]]
+        dpn = st[ip] - prev[ip]
+        stored = cap * dpn[:-1].sum()  # the interior nodes; the jack end's half is the chamber's
+        node0 = c0 * (st[LY.S.p1] - prev[LY.S.p1]) - (st[LY.S.z2] - prev[LY.S.z2])
+        qv = st[LY.S.qj] - clk * (st[LY.S.p1] - st[LY.S.p2])
+        vol = v0 + a1 * prev[LY.S.xj]
+        chamber = (vol / beta + 0.5 * cap) * dpn[-1] + dt * a1 * st[LY.S.dxj]
+        errs.append((dt * qv - node0 - dt * q1, dt * (q1 - qn) - stored, dt * qn - chamber))
+        flows.append(dt * max(abs(qv), abs(q1), abs(qn)))
+        sums += [dt * qv, dt * q1, dt * qn, stored, chamber]
+    scale = max(flows)
+    worst = np.max(np.abs(errs), axis=0)
+    assert np.all(worst <= 1e-9 * scale), (worst, scale)
+    vin, lin, lout, stored, chamber = sums
+    assert lin > 1e-6  # the jack moved: a few cm^3 went through
+    assert abs(lin - lout - stored) <= 1e-9 * abs(lin)
+    assert abs(lout - chamber) <= 1e-9 * abs(lin)
+    assert st[LY.S.xj] > 0.003  # 20 ms into the 20 mm step
+
+
+@pytest.mark.slow
+def test_a_2m_line_slows_the_step_response_and_drops_pressure_along_it():
+    """The paper's first command step (20 mm at 0.01 s), HF, with 2 m lines against none: the
+    line's oil (2 x 56.5 cm^3 beside 70 cm^3 chambers) softens the hydraulic spring and its
+    friction drops pressure, so the jack reaches half the step later; while the jack extends the
+    valve's port 1 is on average above chamber 1 (flow into it) and chamber 2 above port 2 (flow
+    out of it); at rest both ends of a line agree."""
+    sc = default_scenario().updated(numerics={"t_end": 0.2})
+    base = simulate("HF", sc)
+    lined = simulate("HF", sc.updated(line=L2))
+    assert lined.status.ok and set(lined.signals) >= {"PJ1", "PJ2"}
+    assert "PJ1" not in base.signals
+
+    def t_half(r):
+        return float(r.t[np.argmax(r.XJ >= 0.01)])
+
+    assert t_half(lined) > t_half(base)
+    moving = (lined.t > 0.012) & (lined.t < t_half(lined)) & (lined.DXJ > 0.0)
+    assert moving.sum() > 10
+    # the waves in the lines swing the ends' difference both ways; its mean is the friction's
+    # drop along the flow
+    assert np.mean(lined.P1[moving] - lined.PJ1[moving]) > 1e5
+    assert np.mean(lined.PJ2[moving] - lined.P2[moving]) > 1e5
+    end = lined.t > 0.18
+    assert np.max(np.abs(lined.P1[end] - lined.PJ1[end])) < 1e-3 * 20e6
+    assert abs(lined.XJ[-1] - 0.02) < 1e-3
