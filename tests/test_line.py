@@ -30,15 +30,15 @@ L2 = {"l1": 2.0, "l2": 2.0}
 @njit(cache=False)
 def _ring(prm_vec, zl0, p0, g, ps, n_steps):
     """Step a line pair alone ``n_steps`` times; the valve-end and chamber pressures of line 1
-    per step. ``g`` > 0: each port held at ``ps`` through the conductance ``g`` [m^3/(s Pa)]
-    (an open valve); 0: no valve flow (a closed one)."""
+    per step. ``g`` > 0: each port held at ``ps`` (one value per step) through the conductance
+    ``g`` [m^3/(s Pa)] (an open valve); 0: no valve flow (a closed one)."""
     c = LY.consts(prm_vec)
     zl = to_fixed_tuple(zl0, NL)
     z = (p0[0], p0[1], 0.0, 0.0)
     out = np.empty((n_steps, 2))
     for n in range(n_steps):
-        f1 = g * (ps - z[0])
-        f2 = g * (ps - z[1])
+        f1 = g * (ps[n] - z[0])
+        f2 = g * (ps[n] - z[1])
         _a, _b, _d, _lo, _hi, aux = LN.linearize(c, 0.0, f1, g, 1.0, f2, g, 1.0, 0.0, z, z, 0.0,
                                                  zl)
         zn, _p12, _p1, _p2, _qj, _r, zln, pj1, _pj2 = LN.finish(c, aux, 0.0, 0.0, z, zl)
@@ -99,7 +99,7 @@ def test_first_resonance_matches_the_closed_form(shape, wall):
     p, dp = 10e6, 1e5
     p0, zl = _mode(shape, p, dp)
     g = 0.0 if shape == "closed" else 1e-3
-    out = _ring(prm, zl, np.array([p0, p0]), g, p, 20000)
+    out = _ring(prm, zl, np.array([p0, p0]), g, np.full(20000, p), 20000)
     f_sim = _frequency(out[:, 1], dt)
     c = LN.wave_speed(sc.line, sc.fluid)
     if wall > 0.0:  # the wall's compliance slows the wave: 1/β_e = 1/β + d/(E t)
@@ -127,7 +127,7 @@ def test_the_line_is_stable_at_the_coarsest_step():
     _sc, prm = _packed(dt)
     p, dp = 10e6, 1e5
     p0, zl = _mode("closed", p, dp)
-    out = _ring(prm, zl, np.array([p0, p0]), 0.0, p, 200)
+    out = _ring(prm, zl, np.array([p0, p0]), 0.0, np.full(200, p), 200)
     dev = np.abs(out - p)
     assert np.all(np.isfinite(out)) and dev.max() <= dp * (1 + 1e-12)
     assert dev[-1].max() < 1e-3 * dp
@@ -243,3 +243,70 @@ def test_a_2m_line_slows_the_step_response_and_drops_pressure_along_it():
     end = lined.t > 0.18
     assert np.max(np.abs(lined.P1[end] - lined.PJ1[end])) < 1e-3 * 20e6
     assert abs(lined.XJ[-1] - 0.02) < 1e-3
+
+
+def _hopsan():
+    """Hopsan's far-end pressure of the case in benchmarks/hopsan_line.py (t [s], p [Pa]) and
+    the case's parameters (the file's first line)."""
+    import ast
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "hopsan_line.csv"
+    head = path.read_text().splitlines()[0]
+    case = ast.literal_eval(head.split("case ", 1)[1])
+    d = np.loadtxt(path, delimiter=",", comments="#", skiprows=3)
+    return d[:, 0], d[:, 1], case
+
+
+def _fundamental(y, t, f0):
+    """(frequency [Hz] of the largest Fourier component near ``f0``, its amplitude)."""
+    fs = np.linspace(0.9 * f0, 1.1 * f0, 2001)
+    yy = y - y.mean()
+    a = np.array([abs(np.mean(yy * np.exp(-2j * np.pi * f * t))) for f in fs])
+    k = int(np.argmax(a))
+    return fs[k], 2.0 * a[k]
+
+
+def test_a_long_line_against_hopsans_line_component():
+    """The 2 m line of benchmarks/hopsan_line.py (held at 10 MPa, a 1 MPa step at the near end
+    at 1 ms, the far end blocked) against Hopsan's HydraulicHose (tests/data/hopsan_line.csv,
+    produced once; its commit and date in the file). Hopsan's transmission line gives a delayed
+    square wave; the N-segment chain gives its fundamental: the same frequency and amplitude
+    and the same friction decay over a period, the same mean level, and the wave's arrival at
+    half the step within a tenth of the delay L/c. (The chain's higher modes are compressed
+    in frequency, so its wave front is no square one: its peak-to-peak swing is larger.)"""
+    th, ph, case = _hopsan()
+    dt = case["dt"]
+    sc, prm = _packed(dt, case["l"])
+    assert (sc.line.bore, sc.fluid.rho, sc.fluid.mu, sc.fluid.beta, sc.line.wall) == (
+        case["d"], case["rho"], case["eta"], case["beta_e"], 0.0)
+    n = int(round(case["t_end"] / dt))
+    t = (np.arange(n) + 1) * dt
+    ps = np.where(t >= case["t_step"] - 0.5 * dt, case["p0"] + case["dp"], case["p0"])
+    p0, zl = _mode("open", case["p0"], 0.0)
+    ours = np.interp(th, t, _ring(prm, zl, np.array([p0, p0]), 1e-3, ps, n)[:, 1])
+    c = LN.wave_speed(sc.line, sc.fluid)
+    delay = case["l"] / c
+    # Hopsan's square wave has the continuous line's period 4 L/c
+    after = th > case["t_step"]
+    assert _frequency(ph[after], th[1] - th[0]) == pytest.approx(c / (4 * case["l"]), rel=2e-3)
+    period = 4 * delay
+    w = (th > case["t_step"] + delay) & (th < case["t_step"] + delay + 3 * period)
+    fh, ah = _fundamental(ph[w], th[w], 1 / period)
+    fo, ao = _fundamental(ours[w], th[w], 1 / period)
+    assert fo == pytest.approx(fh, rel=1e-2)
+    assert ao == pytest.approx(ah, rel=3e-2)
+    assert np.mean(ours[w]) == pytest.approx(np.mean(ph[w]), rel=1e-3)
+
+    def amp(y, k):  # the fundamental's amplitude in period k after the wave's arrival
+        a0 = case["t_step"] + delay + k * period
+        m = (th >= a0) & (th < a0 + period)
+        return _fundamental(y[m], th[m], 1 / period)[1]
+
+    decay_h, decay_o = amp(ph, 1) / amp(ph, 0), amp(ours, 1) / amp(ours, 0)
+    assert decay_h < 1.0 and decay_o < 1.0
+    assert decay_o == pytest.approx(decay_h, abs=2e-2)
+    half = case["p0"] + 0.5 * case["dp"]
+    t_h, t_o = th[np.argmax(ph > half)], th[np.argmax(ours > half)]
+    assert t_h == pytest.approx(case["t_step"] + delay, abs=2 * (th[1] - th[0]))
+    assert abs(t_o - t_h) < 0.1 * delay
