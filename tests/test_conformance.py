@@ -525,6 +525,94 @@ def cell_export_fmu(model: str, tmp: Path) -> str:
     return f"{n} FMPy steps = simulate, bit for bit"
 
 
+# ---- lines between valve and jack -----------------------------------------------------------
+
+#: 2 m lines on both ports (servovalve.formulations.line); the default dt of 1e-5 s resolves them
+LINES = {"line": {"l1": 2.0, "l2": 2.0}}
+
+
+def cell_line(model: str, tmp: Path) -> str:
+    """The bench with 2 m lines holding a command against a load: status ok, at rest the jack's
+    force balance on the chambers' pressures (A1·PJ1 − A2·PJ2 = FR + friction) and both ends of
+    each line equal; lanes (the batch engine of studies) give the single run's records to the
+    bit, and so does the sample-by-sample model (progpy, the FMU's runtime); linearize refuses
+    by name (no small-signal model of the lines); the rig measures the valve alone (the lines
+    are the installation's), so its flow gain is the one without lines."""
+    from servovalve.batch import simulate_batch
+    from servovalve.linear import linearize
+    from servovalve.model import EHAModel
+    from servovalve.rig import run_rig
+
+    sc = held(0.3, **LINES)
+    r = simulate(model, sc)
+    assert r.status.ok, r.status
+    assert _finite(*(r[s] for s in SIGS + ("PJ1", "PJ2")))
+    j = sc.jack
+    v = float(r.DXJ[-1])
+    dry = j.a1 * float(r.PJ1[-1]) - j.a2 * float(r.PJ2[-1]) - FR - j.cj * v
+    if v == 0.0:
+        assert abs(dry) <= j.fsj, dry
+    else:
+        assert abs(dry - math.copysign(j.fdj, v)) <= 1e-2 * j.fdj, (dry, v)
+    assert abs(float(r.P1[-1] - r.PJ1[-1])) < 1e-4 * PSR
+    assert abs(float(r.XJ[-1]) - COM) < 0.05 * COM
+    # lanes = single
+    runs = [(model, held(0.05, jack={"mass": mass}, **LINES)) for mass in (9.0, 11.0)]
+    b = simulate_batch(runs, record=SIGS, record_dt=2e-4, threads=1)
+    assert b.ok.all()
+    for i, (m, s2) in enumerate(runs):
+        ri = simulate(m, s2, record_dt=2e-4)
+        for s in ("t",) + SIGS:
+            assert np.array_equal(ri[s], b.records[i][s]), (i, s)
+    # stepped sample by sample = simulate
+    sh = held(0.005, **LINES).updated(numerics={"record_dt": 1e-4})
+    em = EHAModel(model, sh)
+    u = {"com": COM, "fr": FR, "psr": PSR}
+    x = em.initialize(u)
+    xs = []
+    for _ in range(50):
+        x = em.next_state(x, u, 1e-4)
+        xs.append(em.output(x)["xj"])
+    assert xs == list(simulate(model, sh).XJ[1:])
+    with pytest.raises(ParameterError, match=f"model {get_model(model).name}: linearize has no"):
+        linearize(model, sc, fr=FR, psr=PSR)
+    rig_l = run_rig(model, tests=["no_load"], scenario=sc)
+    rig_0 = run_rig(model, tests=["no_load"], scenario=held(0.3))
+    assert rig_l.value("flow_gain") == rig_0.value("flow_gain")
+    return (f"force balance on PJ; lanes, stepped model = bench; linearize refused; rig "
+            f"without lines; ΔXJ(t_end) {abs(r.XJ[-1] - COM) * 1e3:.2g} mm")
+
+
+def cell_line_fmu(model: str, tmp: Path) -> str:
+    """The bench FMU built from a scenario with 2 m lines, stepped by FMPy: XJ and P12 equal
+    simulate()'s (to 1e-9 of their range); the native C export gives them bit for bit."""
+    pytest.importorskip("pythonfmu")
+    pytest.importorskip("fmpy")
+    from servovalve.fmi import export_fmu
+    from servovalve.native import NO_COMPILER, find_c_compiler
+    from servovalve.native.export import bench_inputs, prepare, run_harness
+
+    h, n = 1e-3, 20
+    sc = held(n * h, **LINES).updated(numerics={"record_dt": h})
+    path = export_fmu(tmp / "line_bench.fmu", model, sc, component="bench")
+    res = run_helper(tmp, task="bench", fmu=str(path), n=n, h=h,
+                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"])
+    ref = simulate(model, sc)
+    got = np.array(res["rows"])
+    for k, sig in enumerate(("XJ", "P12")):
+        want = ref[sig][1:]
+        assert np.max(np.abs(got[:, k] - want)) <= 1e-9 * np.max(np.abs(want)), sig
+    if find_c_compiler() is None:
+        return f"{n} FMPy steps = simulate (no C compiler: {NO_COMPILER})"
+    sn = held(0.01, **LINES)
+    nn, refn = _native_outputs(model, sn)
+    out, _ = run_harness(prepare(model, sn), tmp / "c", *bench_inputs(sn, nn))
+    assert np.all(out["status"] == 0)
+    for sig, col in (("XJ", "xj"), ("P12", "p12")):
+        assert np.array_equal(refn[sig], out[col]), sig
+    return f"{n} FMPy steps = simulate; {nn} C steps = simulate, bit for bit"
+
+
 # ---- the matrix -----------------------------------------------------------------------------
 
 
@@ -534,6 +622,8 @@ class Cell:
 
     run: Callable[[str, Path], str]
     slow: Callable[[str], bool]
+    #: the formulation's refusal this feature raises (default: the feature's own name)
+    refusal: str | None = None
 
 
 def _always(model: str) -> bool:
@@ -565,13 +655,15 @@ CELLS: dict[str, Cell] = {
     "valve_fmu": Cell(cell_valve_fmu, _always),
     "export_c": Cell(cell_export_c, _always),
     "export_fmu": Cell(cell_export_fmu, _always),
+    "line": Cell(cell_line, lambda m: expected_refusal(m, "line") is None),
+    "line_fmu": Cell(cell_line_fmu, _always, "line"),
 }
 
 
 def check_cell(model: str, feature: str, tmp: Path) -> str:
     """Run one cell: ``"pass: <note>"``, or ``"refuses: <reason>"`` when the model's formulation
     declares that it refuses the feature (and the feature then raised exactly that)."""
-    why = expected_refusal(model, feature)
+    why = expected_refusal(model, CELLS[feature].refusal or feature)
     if why:
         with pytest.raises(ParameterError) as e:
             CELLS[feature].run(model, tmp)
@@ -600,4 +692,4 @@ def test_cell(model, feature, tmp_path, record_property):
 def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
-    assert len(CELLS) == 13  # with the native exports (C, FMU)
+    assert len(CELLS) == 15  # with the native exports (C, FMU) and the lines (bench, FMU)

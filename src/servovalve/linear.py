@@ -637,6 +637,12 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
 
     m = get_model(model)
     sc = _scenario_of(scenario)
+    if sc.line.on:
+        ln = sc.line
+        raise ParameterError(
+            f"model {m.name}: linearize has no small-signal model of the lines between valve and "
+            f"jack (line.l1 = {ln.l1:g} m, line.l2 = {ln.l2:g} m); set line.l1 = line.l2 = 0, or "
+            "measure the response with lines on the bench (servovalve bench / simulate)")
     vlv = _valve_of(m, sc, gains, valve)
     op = operating_point(m, sc, xj=xj, fr=fr, psr=psr, valve=vlv)
     vc = valve_coefficients(m, op, sc, valve=vlv)

@@ -480,7 +480,7 @@ class Line(Component):
     l2: float = param(0.0, "m", "[0, 100]", "default",
                       "length of the line from port 2 to chamber 2 (0 with l1 = 0: no lines)")
     bore: float = param(6e-3, "m", "[1e-4, 0.2]", "default",
-                        "inner diameter of the lines (6 mm: a 3/8 in aircraft tube)")
+                        "inner diameter of the lines")
     wall: float = param(0.0, "m", "[0, 0.05]", "default",
                         "wall thickness (thin-wall compliance d/(E t)); 0: a rigid wall")
     e_wall: float = param(2.0e11, "Pa", "[1e8, 1e12]", "std",

@@ -245,8 +245,10 @@ def _inline(text: str) -> str:
 
 def _in_package(kind: int) -> bool:
     from ..formulations import kind_owner
+    from ..formulations.dispatch import LINE_OFFSET
 
-    owner = kind_owner(int(kind))
+    k = int(kind)
+    owner = kind_owner(k - LINE_OFFSET if k >= LINE_OFFSET else k)  # a line variant: its scheme's
     return owner is not None and owner[0].module.startswith("servovalve.")
 
 

@@ -50,7 +50,13 @@ STATE_INFO: dict[str, tuple[str, str]] = {
     "current": ("A", "servo-amplifier current (saturated)"),
     "i_hys": ("A", "torque-motor hysteresis play centre"),
     "i_thr": ("A", "spool threshold play centre"),
+    "pj1": ("Pa", "chamber-1 pressure at the jack end of line 1 (= p1 without lines)"),
+    "pj2": ("Pa", "chamber-2 pressure at the jack end of line 2 (= p2 without lines)"),
+    # lines between valve and jack (servovalve.formulations.line; 0 without lines)
 }
+#: line states (servovalve.formulations.line; 0 without lines): l{j}p{k}, l{j}q{k}
+LINE_STATE_INFO = {"p": ("Pa", "line {j}: pressure of node {k} (the last one is chamber {j})"),
+                   "q": ("m^3/s", "line {j}: flow of segment {k}, towards the jack")}
 
 
 def _status_codes() -> tuple[tuple[str, int, str], ...]:
@@ -130,10 +136,8 @@ def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
     if gains is not None:
         sc = sc.updated(scenario={"gains": gains})
     valve = run_valve(m, sc)
-    from ..bench.run import scheme_kind
-
-    kind = scheme_kind(m, scheme)
     prm = pack(m, sc, valve, scheme)
+    kind = int(prm[LY.I.kind])  # the scheme's code, with lines its line variant's
     st = initial_state(m, sc, valve)
     why = initial_state_problem(m, st, prm)
     if why is not None:
@@ -182,6 +186,9 @@ def _state_rows(ex: NativeExport) -> list[tuple[str, str, str]]:
             text = f"formulation slot: {slots[n]} ({ex.model.strategy.name} formulation)"
         elif n.startswith("z"):
             unit, text = "-", "formulation slot (unused by this model)"
+        elif n in LY.LINE_STATES:
+            unit, text = LINE_STATE_INFO[n[2]]
+            text = text.format(j=n[1], k=n[3:])
         else:
             unit, text = STATE_INFO[n]
         rows.append((n, unit, text))
