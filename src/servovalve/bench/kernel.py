@@ -262,7 +262,7 @@ _LANE_STAT_ROWS = tuple(getattr(L, n) for n in STATS)
 def _lane(kind, w, wa, k, com, fr, psr, n, plays):
     """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
     c = (wa, k)
-    s = LY.load_lane(w, k)
+    s = LY.load_lane(w, k) if F.lines(kind) else LY.load_lane_nolines(w, k)
     xj0 = s.xj
     s, res = _step(kind, c, com, fr, psr, s, plays)
     if F.maxit(kind) > 1:
@@ -274,7 +274,10 @@ def _lane(kind, w, wa, k, com, fr, psr, n, plays):
     first = (st == 0.0) & (h != STATUS_OK)
     w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
     w[_ls(w, L.status, k)] = h if first else st
-    LY.store_lane(w, k, s)
+    if F.lines(kind):
+        LY.store_lane(w, k, s)
+    else:
+        LY.store_lane_nolines(w, k, s)
     LY.store_lane_signals(w, k, s, com=com, fr=fr, psr=psr, err=com - s.xj)
 
 

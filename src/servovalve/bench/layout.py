@@ -230,11 +230,11 @@ def gen_slots(slots: tuple[str, ...] = Z_STATES, name: str = "slots"):
 
 
 def gen_load(name: str, offset: dict[str, int], lane: bool,
-             fields: tuple[str, ...] = STEP_STATES):
+             fields: tuple[str, ...] = STEP_STATES, zero: tuple[str, ...] = ()):
     """``name(a)`` (``name(a, k)`` if ``lane``): a :data:`StepState` whose field ``n`` is
-    ``a[offset[n]]`` (``a[offset[n] + k]``)."""
+    ``a[offset[n]]`` (``a[offset[n] + k]``), or 0.0 for the fields of ``zero``."""
     k = " + k" if lane else ""
-    args = ", ".join(f"a[{offset[n]}{k}]" for n in fields)
+    args = ", ".join("0.0" if n in zero else f"a[{offset[n]}{k}]" for n in fields)
     return _compile(name, [f"return StepState({args})"], ["a", "k"] if lane else ["a"])
 
 
@@ -269,6 +269,12 @@ store_state = gen_store("store_state", _offsets(STATES, only=STEP_STATES), False
 _LANE_OFF = _offsets(LANE_STATES, OFF_S, LANES, only=STEP_STATES)
 load_lane = gen_load("load_lane", _LANE_OFF, True)
 store_lane = gen_store("store_lane", _LANE_OFF, True, ())
+#: the same for a kernel without lines, whose line states stay 0: they are neither loaded nor
+#: stored in the lane loop (a batch step moves only the states it uses)
+load_lane_nolines = gen_load("load_lane_nolines", _LANE_OFF, True, zero=LINE_STATES)
+store_lane_nolines = gen_store("store_lane_nolines",
+                               {n: o for n, o in _LANE_OFF.items() if n not in LINE_STATES},
+                               True, ())
 #: the signals that are no step state: arguments of the record stores (by keyword)
 INPUTS: tuple[str, ...] = tuple(n for n in SIGNALS if n not in STEP_STATES)
 BATCH_INPUTS: tuple[str, ...] = tuple(n for n in BATCH_SIGNALS if n not in STEP_STATES)

@@ -146,6 +146,17 @@ def _saturates(kind):
     return lambda kind: s
 
 
+def lines(kind):  # pragma: no cover - compiled overload
+    """Whether kernel ``kind`` has lines between valve and jack; a compile-time constant."""
+    raise NotImplementedError
+
+
+@overload(lines, prefer_literal=True, inline="always")
+def _lines(kind):
+    s = bool(_entry(kind)[6])
+    return lambda kind: s
+
+
 @overload(tolerance, prefer_literal=True, inline="always")
 def _tolerance(kind, c, psr):
     fn = _entry(kind)[3]
