@@ -310,3 +310,19 @@ def test_a_long_line_against_hopsans_line_component():
     t_h, t_o = th[np.argmax(ph > half)], th[np.argmax(ours > half)]
     assert t_h == pytest.approx(case["t_step"] + delay, abs=2 * (th[1] - th[0]))
     assert abs(t_o - t_h) < 0.1 * delay
+
+
+def test_without_lines_the_paper_run_is_bit_identical_to_the_one_before_them():
+    """tests/data/no_line_reference.npz: the paper's scenario (0.3 s, recorded every 1 ms) run
+    by the code before lines existed (commit 0f9af78) for HF, SQ, C5q and C5; with lines off
+    every signal is the same, bit for bit, and there are no others."""
+    from pathlib import Path
+
+    ref = np.load(Path(__file__).parent / "data" / "no_line_reference.npz")
+    sc = default_scenario().updated(numerics={"t_end": 0.3, "record_dt": 1e-3})
+    assert not sc.line.on
+    for m in ("HF", "SQ", "C5q", "C5"):
+        r = simulate(m, sc)
+        assert set(r.signals) == {k.split(":")[1] for k in ref.files if k.startswith(m + ":")}
+        for k, v in r.signals.items():
+            assert np.array_equal(v, ref[f"{m}:{k}"]), (m, k)
