@@ -45,6 +45,7 @@ from ..params import (
     HFGeometry,
     InputWarning,
     Jack,
+    Line,
     Numerics,
     Oil,
     ParameterError,
@@ -60,7 +61,7 @@ __all__ = ["Scenario", "load_scenario", "default_scenario", "SECTIONS"]
 SECTIONS: dict[str, type[Component]] = {
     "fluid": Fluid, "supply": Supply, "hf": HFGeometry, "gains": SimplifiedGains,
     "ehsv": EHSV, "controller": Controller, "jack": Jack, "numerics": Numerics, "oil": Oil,
-    "coil": Coil,
+    "coil": Coil, "line": Line,
 }
 PROFILES = {"com": ("m", "position command"), "fr": ("N", "external load"),
             "psr": ("Pa", "supply minus return pressure")}
@@ -111,6 +112,8 @@ class Scenario:
     oil: Oil = field(default_factory=Oil)
     #: The torque-motor coil and its amplifier (off by default: the EHSV sees the command).
     coil: Coil = field(default_factory=Coil)
+    #: The lines between valve and jack (off by default: the ports are the chambers).
+    line: Line = field(default_factory=Line)
     com: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.com", "m"))
     fr: Profile = field(default_factory=lambda: Profile.constant(0.0, "profiles.fr", "N"))
     psr: Profile = field(default_factory=lambda: Profile.constant(20e6, "profiles.psr", "Pa"))
