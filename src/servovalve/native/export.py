@@ -473,9 +473,11 @@ def _tag(triple: str) -> str:
     return f"{arch}-{platform.system().lower()}"
 
 
-def write_c(ex: NativeExport, out: Path, triples: tuple[str, ...] | None = None) -> list[Path]:
-    """Write the C export of ``ex`` into folder ``out`` (made if missing); each file atomically.
-    Returns the files written."""
+def write_export(ex: Any, out: Path, triples: tuple[str, ...] | None, texts) -> list[Path]:
+    """Write an export into folder ``out`` (made if missing), each file atomically: the step's
+    object code for the host and ``triples`` (default :data:`.codegen.TRIPLES`), then the
+    files ``texts(objects)`` gives as (name, text) pairs, ``objects`` the (triple, file name)
+    of each object, the host's first. Returns the files written."""
     from ..io import atomic_write
     from .codegen import TRIPLES, emit_object
 
@@ -484,17 +486,45 @@ def write_c(ex: NativeExport, out: Path, triples: tuple[str, ...] | None = None)
     trs = list(dict.fromkeys([host, *(TRIPLES if triples is None else triples)]))
     objects: list[tuple[str, str]] = []
     written = []
-    i = ex.ident
     for tr in trs:
-        name = f"{i}_kernel.{_tag(tr)}.o"
+        name = f"{ex.ident}_kernel.{_tag(tr)}.o"
         written.append(atomic_write(out / name, emit_object(
             ex.ir, tr, cpu=ex.cpu if tr == host else "generic")))
         objects.append((tr, name))
-    for name, text in ((f"{i}.h", header_text(ex)), (f"{i}.c", source_text(ex)),
-                       (f"{i}_kernel.ll", ex.ir), (f"{i}_example.c", example_text(ex)),
-                       ("README.md", readme_text(ex, objects))):
+    for name, text in texts(objects):
         written.append(atomic_write(out / name, text))
     return written
+
+
+def write_c(ex: NativeExport, out: Path, triples: tuple[str, ...] | None = None) -> list[Path]:
+    """Write the C export of ``ex`` into folder ``out`` (made if missing); each file atomically.
+    Returns the files written."""
+    i = ex.ident
+    return write_export(ex, out, triples, lambda objects: (
+        (f"{i}.h", header_text(ex)), (f"{i}.c", source_text(ex)), (f"{i}_kernel.ll", ex.ir),
+        (f"{i}_example.c", example_text(ex)), ("README.md", readme_text(ex, objects))))
+
+
+def build_program(ex: Any, folder: Path, name: str, text: str,
+                  cc: list[str] | None = None) -> Path:
+    """Compile the C program ``text`` (file ``folder/name.c``) with the export's wrapper and
+    host object, C99 with every warning an error; returns the executable."""
+    from . import NO_COMPILER, find_c_compiler
+
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise ParameterError(NO_COMPILER)
+    i = ex.ident
+    src = folder / f"{name}.c"
+    src.write_text(text)
+    exe = folder / name
+    obj = folder / f"{i}_kernel.{_tag(host_triple())}.o"
+    cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", str(src), str(folder / f"{i}.c"),
+           str(obj), "-lm", "-o", str(exe)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode:
+        raise ParameterError(f"C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+    return exe
 
 
 def compile_check(out: Path, ex: NativeExport, cc: list[str] | None = None) -> Path:
@@ -682,24 +712,12 @@ def run_harness(ex: NativeExport, folder: Path, com, fr, psr, repeats: int = 1,
     call over as many steps, inputs held [s]})."""
     import numpy as np
 
-    from . import NO_COMPILER, find_c_compiler
 
     folder = Path(folder)
     i = ex.ident
     if not (folder / f"{i}.h").is_file():
         write_c(ex, folder, ())
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise ParameterError(NO_COMPILER)
-    src = folder / f"{i}_harness.c"
-    src.write_text(harness_text(ex))
-    exe = folder / f"{i}_harness"
-    obj = folder / f"{i}_kernel.{_tag(host_triple())}.o"
-    cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", str(src), str(folder / f"{i}.c"),
-           str(obj), "-lm", "-o", str(exe)]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode:
-        raise ParameterError(f"C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+    exe = build_program(ex, folder, f"{i}_harness", harness_text(ex), cc)
     u = np.column_stack([com, fr, psr]).astype(np.float64)
     fin, fout = folder / "inputs.bin", folder / "outputs.bin"
     with open(fin, "wb") as fh:

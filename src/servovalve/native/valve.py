@@ -407,26 +407,13 @@ def write_valve_c(ex: ValveExport, out: Path, triples: tuple[str, ...] | None = 
                   ) -> list[Path]:
     """Write the C export of the valve component ``ex`` into folder ``out``; each file
     atomically. Returns the files written."""
-    from ..io import atomic_write
-    from .codegen import TRIPLES, emit_object
-    from .export import _tag, host_triple
+    from .export import write_export
 
-    out.mkdir(parents=True, exist_ok=True)
-    host = host_triple()
-    trs = list(dict.fromkeys([host, *(TRIPLES if triples is None else triples)]))
-    objects: list[tuple[str, str]] = []
-    written = []
     i = ex.ident
-    for tr in trs:
-        name = f"{i}_kernel.{_tag(tr)}.o"
-        written.append(atomic_write(out / name, emit_object(
-            ex.ir, tr, cpu=ex.cpu if tr == host else "generic")))
-        objects.append((tr, name))
-    for name, text in ((f"{i}.h", valve_header_text(ex)), (f"{i}.c", valve_source_text(ex)),
-                       (f"{i}_kernel.ll", ex.ir), (f"{i}_example.c", valve_example_text(ex)),
-                       ("README.md", valve_readme_text(ex, objects))):
-        written.append(atomic_write(out / name, text))
-    return written
+    return write_export(ex, out, triples, lambda objects: (
+        (f"{i}.h", valve_header_text(ex)), (f"{i}.c", valve_source_text(ex)),
+        (f"{i}_kernel.ll", ex.ir), (f"{i}_example.c", valve_example_text(ex)),
+        ("README.md", valve_readme_text(ex, objects))))
 
 
 def valve_harness_text(ex: ValveExport) -> str:
@@ -495,25 +482,13 @@ def run_valve_harness(ex: ValveExport, folder: Path, rows, cc: list[str] | None 
     array, "xs": array, "status": array}."""
     import numpy as np
 
-    from . import NO_COMPILER, find_c_compiler
-    from .export import _tag, host_triple
+    from .export import build_program
 
     folder = Path(folder)
     i = ex.ident
     if not (folder / f"{i}.h").is_file():
         write_valve_c(ex, folder, ())
-    cc = cc or find_c_compiler()
-    if cc is None:
-        raise ParameterError(NO_COMPILER)
-    src = folder / f"{i}_harness.c"
-    src.write_text(valve_harness_text(ex))
-    exe = folder / f"{i}_harness"
-    obj = folder / f"{i}_kernel.{_tag(host_triple())}.o"
-    cmd = [*cc, "-std=c99", "-Wall", "-Werror", "-O2", str(src), str(folder / f"{i}.c"),
-           str(obj), "-lm", "-o", str(exe)]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode:
-        raise ParameterError(f"C compile failed ({' '.join(cmd)}):\n{r.stderr}")
+    exe = build_program(ex, folder, f"{i}_harness", valve_harness_text(ex), cc)
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     fin, fout = folder / "inputs.bin", folder / "outputs.bin"
     with open(fin, "wb") as fh:
