@@ -198,6 +198,7 @@ API_MODULES = {
     "servovalve.faults": "fault modes",
     "servovalve.study": "resumable studies",
     "servovalve.datasheet": "valves from data sheets",
+    "servovalve.fluids": "named fluids over temperature and pressure",
     "servovalve.rig": "the virtual test stand",
     "servovalve.linear": "linearisation",
     "servovalve.identify": "fitting a model to measurements",

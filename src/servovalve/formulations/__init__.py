@@ -57,8 +57,9 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           formulations' ``PACKED`` slots hold 0)
 ``linearize_line(c, xs, psr, xj, z, zi, v_est, zl)``      as ``linearize`` with lines between the
 (optional)                                                ports and the chambers (``zl`` the line
-                                                          states, :mod:`.line`); kernel code
-                                                          ``dispatch.LINE_OFFSET`` + the scheme's
+                                                          states, ``formulations.line``); kernel
+                                                          code ``dispatch.LINE_OFFSET`` + the
+                                                          scheme's
 ``finish_line(c, aux, v, xs, psr, xj, z, zi, zl)``        as ``finish``, then the new line states
 (optional)                                                and the chambers' pressures PJ1, PJ2
 ========================================================= =========================================
