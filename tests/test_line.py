@@ -326,3 +326,46 @@ def test_without_lines_the_paper_run_is_bit_identical_to_the_one_before_them():
         assert set(r.signals) == {k.split(":")[1] for k in ref.files if k.startswith(m + ":")}
         for k, v in r.signals.items():
             assert np.array_equal(v, ref[f"{m}:{k}"]), (m, k)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [0.5, 0.012])
+def test_a_slewing_jack_drops_the_lines_steady_friction_along_it(mu):
+    """The paper's HF bench with 2 m lines of 6 mm bore: during the steady slew of the first
+    step the drop along line 1 is the steady pipe-flow law at the flow A1·DXJ that reaches the
+    chamber (the inertance and the compliance carry nothing at a steady flow):
+    Hagen–Poiseuille 128·μ·L·Q/(π·d⁴) for a viscous oil (0.5 Pa s, Re far below line.re_cr),
+    Blasius 0.3164·Re^-0.25·(L/d)·ρ·u²/2 for the paper's oil (Re ≈ 4000). In the window the
+    speed changes by less than 0.1 % per ms: the inertance ρ·L/A_line then adds at most
+    ρ·L/A_line·A1·dDXJ/dt ≈ 0.1 bar to drops of 50-150 bar, and 0.3 % covers it."""
+    d, length = 6e-3, 2.0
+    sc = default_scenario().updated(fluid={"mu": mu}, line={"l1": length, "l2": length,
+                                                            "bore": d},
+                                    numerics={"t_end": 0.2})
+    r = simulate("HF", sc)
+    t, v = np.asarray(r["t"]), np.asarray(r["DXJ"])
+    drop = np.asarray(r["P1"]) - np.asarray(r["PJ1"])
+    # the steady slew: the longest stretch of fast samples whose speed changes by less than
+    # 0.1 % and the drop by less than 1 % per millisecond (a stretch, so that the turning points
+    # of a ringing do not count; the drop too, since the line's pressure rings while the heavy
+    # jack hardly does, a ringing whose mean over the stretch is the steady value)
+    dv = np.abs(np.gradient(v, t)) * 1e-3
+    dd = np.abs(np.gradient(drop, t)) * 1e-3
+    steady = (v > 0.5 * v.max()) & (dv < 1e-3 * v.max()) & (dd < 1e-2 * np.abs(drop))
+    ok = np.concatenate([[0], steady.astype(int), [0]])
+    edges = np.flatnonzero(np.diff(ok))
+    k0, k1 = max(zip(edges[::2], edges[1::2], strict=True), key=lambda e: e[1] - e[0])
+    w = slice(k0, k1)
+    assert (k1 - k0) * (t[1] - t[0]) > 0.01  # 10 ms of it
+    q = sc.jack.a1 * v[w]
+    rho = sc.fluid.rho
+    area = math.pi * d * d / 4.0
+    re = q * d * rho / (area * mu)
+    if mu > 0.1:
+        assert re.max() < 0.1 * sc.line.re_cr
+        law = 128.0 * mu * length * q / (math.pi * d ** 4)
+    else:
+        assert re.min() > sc.line.re_cr and re.max() < 1e5  # turbulent, Blasius' range
+        u = q / area
+        law = 0.3164 * re ** -0.25 * (length / d) * rho * u * u / 2.0
+    assert np.mean(drop[w]) == pytest.approx(np.mean(law), rel=3e-3)
