@@ -31,6 +31,7 @@ import time
 from numba import literally, njit
 
 from servovalve.bench import default_scenario
+from servovalve.bench import layout as LY
 from servovalve.bench.layout import PARAM_NAMES, S, consts, prm
 from servovalve.bench.run import initial_state, pack
 from servovalve.formulations import dispatch as F
@@ -50,6 +51,7 @@ def bare_loop(kind, pv, st, n, com, psr):
     c = consts(pv)
     xj, v, xs = st[S.xj], st[S.dxj], st[S.xs]
     z = (st[S.z0], st[S.z1], st[S.z2], st[S.z3])
+    zl = LY.line_slots(LY.load_state(st))  # no lines here: the states pass through
     ga, imax = prm(c, "ga"), prm(c, "imax")
     hdt = 0.5 * prm(c, "dt")
     keep = 1.0 - SPOOL_RELAX
@@ -59,12 +61,13 @@ def bare_loop(kind, pv, st, n, com, psr):
         cur = imax if cur > imax else cur
         cur = -imax if cur < -imax else cur
         xs = keep * xs + gx * cur  # the current enters by one multiply-add, as in the EHSV
-        an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, z, v)
+        an, bn, d, lo, hi, aux = F.linearize(kind, c, xs, psr, xj, z, z, v, zl)
         # m/dt (v' - v) = (an - bn v')/d - cj v': the jack's linear solve, one division (written
         # out: jack._solve called with a run-time ``sat`` keeps its saturated branch in the loop,
         # which the kernel compiles out with a compile-time constant)
         vn = (prm(c, "m_dt") * v * d + an) / (prm(c, "den") * d + bn)
-        z, p12, p1, p2, qj, res = F.finish(kind, c, aux, vn, xs, psr, xj, z, z)
+        z, p12, p1, p2, qj, res, zl, _pj1, _pj2 = F.finish(kind, c, aux, vn, xs, psr, xj, z, z,
+                                                             zl)
         xj = (xj + hdt * v) + hdt * vn
         v = vn
     return xj, v, z[0]
