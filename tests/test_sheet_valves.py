@@ -202,26 +202,3 @@ def test_sq_null_opening_in_the_tare_regime_passes_the_edges_own_null_leakage():
     assert a == pytest.approx(a0, rel=1e-9) and r == pytest.approx(r0, rel=1e-9)
     # and SQ's stand still reads the valve's figure within the stated tolerance
     assert blocked_leakage_peak(v, a, r, q2) == pytest.approx(v.gains.ql, rel=STAND_RTOL)
-
-
-def test_a_leak_whose_tare_exceeds_the_stated_leakage_on_sq_warns_and_keeps_the_edges_opening():
-    """The catalogue valve with CLk = 2e-12 m^3/(s Pa): SQ's sharp open edges pass 4 % more of
-    the leak's tare than the valve's laminar-limited ones, so no null band reads the sheet's
-    figure: SQ keeps the opening whose edges pass the valve edges' own null leakage,
-    2·K·a·φ(PSR_nom/2) = ql_edges, and says so, naming both parameters."""
-    import math
-
-    from servovalve.formulations.sq import DP0_REL, null_constants, orifice_constants
-    from servovalve.valves.hf import null_leakage
-
-    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": 2e-12}).with_datasheet(
-        CATALOGUE)
-    v = sc.valve()
-    with pytest.warns(InputWarning, match=r"gains\.clk = 2e-12.*gains\.ql"):
-        a, _r, _q2 = null_constants(v)
-    k, _dp0, _s0 = orifice_constants(v)
-    psr = v.supply.psr_nom
-    q_edges = null_leakage(v.geometry.replace(clk=0.0), v.fluid, v.supply)
-    d0 = DP0_REL * psr
-    assert a == pytest.approx(q_edges / (2 * k * (math.sqrt(psr / 2 + d0) - math.sqrt(d0))),
-                              rel=1e-12)

@@ -81,13 +81,8 @@ def null_constants(valve) -> tuple[float, float, float]:
     ------
     ParameterError
         When r reaches :data:`R_MAX` (a pressure gain above what square-root edges with this
-        leakage can give), naming gains.gp and gains.ql.
-
-    Warns
-    -----
-    InputWarning
-        When the cross-port leak alone passes more than ql through SQ's open edges (its stand
-        then reads more than the valve's), naming gains.clk and gains.ql.
+        leakage can give), naming gains.gp and gains.ql; or when the cross-port leak alone
+        passes more than ql, naming gains.clk and gains.ql.
     """
     from ..params import ParameterError
 
@@ -133,6 +128,8 @@ def _opening_for_leakage(valve, a0: float) -> float:
     ``gains.ql``; ``a0`` is the opening without it (an upper bound: the leak adds flow)."""
     from scipy.optimize import brentq
 
+    from ..params import ParameterError
+
     g = valve.gains
     psr = valve.supply.psr_nom
 
@@ -145,19 +142,12 @@ def _opening_for_leakage(valve, a0: float) -> float:
         # the reading is the cross-port leak's tare at the null region's edge, which the null
         # band hardly changes: the band is then the one whose edges pass the valve's edges'
         # own null leakage (the leak left out), as far as the reading allows
-        a_t = min(a0, a0 * _edges_null_leakage(valve) / g.ql)
         if e_lo >= TARE_RTOL * g.ql:
-            import warnings
-
-            from ..params import InputWarning
-
-            warnings.warn(
-                f"model SQ: with gains.clk = {g.clk:g} m^3/(s Pa) the cross-port leak alone "
-                f"passes {e_lo + g.ql:.4g} m^3/s through SQ's open edges on the stand, "
-                f"{100 * e_lo / g.ql:.3g} % above gains.ql = {g.ql:.4g} m^3/s (the valve's "
-                f"reading, whose edges pass less): SQ's null band is the valve edges' own, and "
-                f"its stand reads {excess(a_t) + g.ql:.4g} m^3/s", InputWarning, stacklevel=2)
-            return a_t
+            raise ParameterError(
+                f"model SQ cannot have gains.clk = {g.clk:g} m^3/(s Pa) with gains.ql = "
+                f"{g.ql:g} m^3/s: the cross-port leak alone passes {e_lo + g.ql:.4g} m^3/s on "
+                f"the stand, more than the null leakage; lower gains.clk or raise gains.ql")
+        a_t = min(a0, a0 * _edges_null_leakage(valve) / g.ql)
         if excess(a_t) > TARE_RTOL * g.ql:
             a_t = brentq(lambda a: excess(a) - TARE_RTOL * g.ql, lo, a_t, xtol=1e-12 * a0,
                          rtol=1e-13, maxiter=200)
