@@ -400,10 +400,7 @@ def test_cli_linearize_errors(tmp_path, args, msg):
 
 @pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
 def test_port_models_cross_port_leak_adds_to_kc(model):
-    """Kc of the load flow QL = (Q1 − Q2)/2 − CLk·P12 carries + CLk, at the same point, with
-    the same edges. SQ's null opening is solved on its stand reading, the leak included
-    (theory §5.9): its valve with the leak states the reading the same opening gives with it,
-    which the solve returns to its tolerance (1e-12 relative)."""
+    """Kc of the load flow QL = (Q1 − Q2)/2 − CLk·P12 carries + CLk, at the same point."""
     import dataclasses
 
     from servovalve.linear import OperatingPoint
@@ -413,18 +410,11 @@ def test_port_models_cross_port_leak_adds_to_kc(model):
     clk = 2e-12
     v1 = dataclasses.replace(v0, geometry=dataclasses.replace(v0.geometry, clk=clk),
                              gains=dataclasses.replace(v0.gains, clk=clk))
-    if model == "SQ":
-        from servovalve.formulations.sq import blocked_leakage_peak, null_constants
-
-        ql = blocked_leakage_peak(v1, *null_constants(v0))
-        v1 = dataclasses.replace(v1, gains=dataclasses.replace(v1.gains, ql=ql))
-        assert null_constants(v1)[0] == pytest.approx(null_constants(v0)[0], rel=1e-9)
     pt = OperatingPoint(model, 0.0, 2000.0, op.psr, op.xs, 0.0, 0.0, op.p12, op.p1, op.p2)
     c0 = valve_coefficients(model, pt, SC, valve=v0)
     c1 = valve_coefficients(model, pt, SC, valve=v1)
     assert c1.kc - c0.kc == pytest.approx(clk, rel=1e-6)
-    assert c1.ports["clk"] == clk
-    assert c1.kq == (c0.kq if model != "SQ" else pytest.approx(c0.kq, rel=1e-9))
+    assert c1.ports["clk"] == clk and c1.kq == c0.kq
 
 
 @pytest.mark.parametrize("model", [m.name for m in MODELS.values() if m.strategy.has_ports])
