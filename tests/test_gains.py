@@ -41,10 +41,9 @@ def test_analytic_gains_of_default_valve_equal_the_default_gains():
 def test_null_leakage_gain_is_the_peak_of_the_hf_edges_blocked_leakage(geom):
     """gains.ql: the largest supply-to-return flow of the HF edges with the ports blocked over a
     dense sweep of ±40·c_r about null (every port balanced by the static solver), the cross-port
-    leak included (with it the curve rises to the region's edge: the peak is the value there);
-    the peak is flat, so 4001 samples find it to far below 1e-4."""
+    leak left out; the peak is flat, so 4001 samples find it to far below 1e-4."""
     g = analytic_gains(geom, FLUID, SUPPLY)
-    args = hf.hf_args(geom, FLUID)
+    args = hf.hf_args(geom.replace(clk=0.0), FLUID)
     ps = SUPPLY.pr + SUPPLY.psr_nom
     span = 40 * geom.c_r + max(abs(x) for x in geom.laps)
     q = []

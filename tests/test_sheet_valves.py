@@ -170,35 +170,3 @@ def test_a_sheet_with_a_cross_port_leak_is_derived_and_read_back_on_hf():
                                         hf={"clk": clk}).with_datasheet(CATALOGUE)
         res = run_rig("HF", scenario=sc, tests="leakage")
         assert res["null_leakage"] == pytest.approx(1.0 * LPM, rel=STAND_RTOL)
-
-
-@pytest.mark.parametrize("clk", [2e-13, pytest.param(1e-12, marks=pytest.mark.slow)])
-def test_sq_reads_the_sheets_null_leakage_with_a_cross_port_leak(clk):
-    """With CLk > 0 HF's blocked-port curve peaks off null, above its edges' own null leakage
-    (the leak carries nothing at null, where P1 = P2): SQ's null opening is solved on its own
-    stand reading, leak included, so both read the sheet's figure. 2e-13 m^3/(s Pa): the peak
-    off null; 1e-12: the curve rises to the null region's edge (the leak's tare)."""
-    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": clk}).with_datasheet(
-        CATALOGUE)
-    v = sc.valve()
-    assert v.gains.ql == pytest.approx(1.0 * LPM, rel=STAND_RTOL)
-    for name in ("SQ", "HF"):
-        q = run_rig(name, scenario=sc, tests="leakage")["null_leakage"]
-        assert q == pytest.approx(1.0 * LPM, rel=STAND_RTOL), name
-
-
-def test_sq_null_opening_in_the_tare_regime_passes_the_edges_own_null_leakage():
-    """The paper's valve with CLk = 1e-11 m^3/(s Pa): the stand's reading is the leak's tare at
-    the null region's edge (several times the edges' null leakage), so SQ's null opening is the
-    one whose edges pass the HF edges' own null leakage — the opening of the same valve without
-    the leak."""
-    from servovalve.formulations.sq import blocked_leakage_peak, null_constants
-
-    v0 = default_scenario().valve()
-    v = default_scenario().updated(hf={"clk": 1e-11}).valve()
-    assert v.gains.ql > 5.0 * v0.gains.ql
-    a0, r0, q20 = null_constants(v0)
-    a, r, q2 = null_constants(v)
-    assert a == pytest.approx(a0, rel=1e-9) and r == pytest.approx(r0, rel=1e-9)
-    # and SQ's stand still reads the valve's figure within the stated tolerance
-    assert blocked_leakage_peak(v, a, r, q2) == pytest.approx(v.gains.ql, rel=STAND_RTOL)

@@ -308,10 +308,10 @@ class SimplifiedGains(Component):
                       "allows (hf.w 10 um, hf.cd 0.05 at 100 Pa in a 3000 kg/m^3 oil)")
     clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "paper", "leakage coefficient CLk")
     ql: float = param(2.3857297361e-6, "m^3/s", "[0, 0.01]", "derived",
-                      "null leakage at psr_nom as the stand reads it (supply to return, control "
-                      "ports blocked, the peak near null, the cross-port leak CLk included): "
-                      "sets model SQ's null opening; 0: not stated, SQ's null band from GP "
-                      "alone (docs/theory.md §5.9)")
+                      "null leakage of the metering edges at psr_nom as the stand reads it "
+                      "(supply to return, control ports blocked, the peak near null; without "
+                      "the cross-port leak CLk): sets model SQ's null opening; 0: not stated, "
+                      "SQ's null band from GP alone (docs/theory.md §5.9)")
     psr_nom: float = param(20e6, "Pa", "[100, 1e9]", "paper",
                            "PSR at which xSS is defined, the gains' rating pressure drop; >= "
                            "100 Pa as supply.psr_nom (below ~1e-134 Pa xSS^2 underflows: NaN rest "

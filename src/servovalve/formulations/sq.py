@@ -59,10 +59,6 @@ DP0_REL = 1e-6
 #: gives 1.76-1.92 for clearances of 2.5-12 µm (docs/theory.md §5.9)
 NULL_WIDTH = 1.8
 
-#: how far above gains.ql SQ's stand reading may be when the cross-port leak's tare sets it
-#: (no null band reads ql exactly): the tolerance of a stated two-figure leakage
-TARE_RTOL = 0.02
-
 #: the largest null flow-gain ratio r for which D(xS) is strictly increasing (r < 9)
 R_MAX = 9.0
 
@@ -70,10 +66,8 @@ R_MAX = 9.0
 def null_constants(valve) -> tuple[float, float, float]:
     """The null band of SQ: opening a [m], flow-gain ratio r [-] and width² q² [m²].
 
-    With a stated null leakage ``gains.ql`` > 0 SQ's stand reads it: without a cross-port leak
-    the four edges at null, each at Δp = PSR_nom/2, pass it, ql = 2·K·a·φ(PSR_nom/2); with one
-    (``gains.clk`` > 0) a is the root of SQ's own blocked-port leakage peak over the null region
-    (:func:`blocked_leakage_peak`) = ql. The null pressure gain GP = PSR_nom·r/a gives r; and
+    With a stated null leakage ``gains.ql`` > 0 the four edges at null, each at Δp = PSR_nom/2,
+    pass it: ql = 2·K·a·φ(PSR_nom/2); the null pressure gain GP = PSR_nom·r/a gives r; and
     q = :data:`NULL_WIDTH`·a. With ``gains.ql`` = 0 the null band is that of the pressure gain
     alone: a = xSS = PSR_nom/GP, r = 1 (D(xS) = xS).
 
@@ -81,8 +75,7 @@ def null_constants(valve) -> tuple[float, float, float]:
     ------
     ParameterError
         When r reaches :data:`R_MAX` (a pressure gain above what square-root edges with this
-        leakage can give), naming gains.gp and gains.ql; or when the cross-port leak alone
-        passes more than ql, naming gains.clk and gains.ql.
+        leakage can give), naming gains.gp and gains.ql.
     """
     from ..params import ParameterError
 
@@ -92,8 +85,6 @@ def null_constants(valve) -> tuple[float, float, float]:
     k, dp0, s0 = orifice_constants(valve)
     psr = valve.supply.psr_nom
     a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - s0))
-    if g.clk > 0.0:
-        a = _opening_for_leakage(valve, a)
     r = g.gp * a / psr
     if not r < R_MAX:
         raise ParameterError(
@@ -102,112 +93,6 @@ def null_constants(valve) -> tuple[float, float, float]:
             f"(a = {a:.3g} m, the null opening that passes ql); lower gains.gp or raise "
             f"gains.ql (gains.ql = 0: the null band of GP alone)")
     return a, r, (NULL_WIDTH * a) ** 2
-
-
-def _null_span(valve) -> float:
-    """Half-width [m] of the null region the stand reads the leakage peak in (the valve's HF
-    geometry's, :func:`~servovalve.valves.hf.null_region_span`)."""
-    from ..valves.hf import hf_args, null_region_span
-
-    return null_region_span(hf_args(valve.geometry, valve.fluid))
-
-
-def blocked_leakage_peak(valve, a: float, r: float, q2: float) -> float:
-    """Peak [m^3/s] of SQ's supply-to-return flow with the control ports blocked, cross-port
-    leak ``gains.clk`` included, over the null region, as the stand reads it
-    (:func:`~servovalve.valves.hf.leakage_peak`), for the null band (``a``, ``r``, ``q2``)."""
-    from ..valves.hf import leakage_peak
-
-    k, dp0, _s0 = orifice_constants(valve)
-    psr, clk = float(valve.supply.psr_nom), float(valve.gains.clk)
-    return leakage_peak(lambda x: _blocked_leak(x, psr, k, dp0, a, r, q2, clk), _null_span(valve))
-
-
-def _opening_for_leakage(valve, a0: float) -> float:
-    """SQ's null opening a [m] whose blocked-port leakage peak with the cross-port leak is
-    ``gains.ql``; ``a0`` is the opening without it (an upper bound: the leak adds flow)."""
-    from scipy.optimize import brentq
-
-    from ..params import ParameterError
-
-    g = valve.gains
-    psr = valve.supply.psr_nom
-
-    def excess(a):
-        return blocked_leakage_peak(valve, a, g.gp * a / psr, (NULL_WIDTH * a) ** 2) - g.ql
-
-    lo = 1e-6 * a0
-    e_lo = excess(lo)
-    if e_lo >= 0.0:
-        # the reading is the cross-port leak's tare at the null region's edge, which the null
-        # band hardly changes: the band is then the one whose edges pass the valve's edges'
-        # own null leakage (the leak left out), as far as the reading allows
-        if e_lo >= TARE_RTOL * g.ql:
-            raise ParameterError(
-                f"model SQ cannot have gains.clk = {g.clk:g} m^3/(s Pa) with gains.ql = "
-                f"{g.ql:g} m^3/s: the cross-port leak alone passes {e_lo + g.ql:.4g} m^3/s on "
-                f"the stand, more than the null leakage; lower gains.clk or raise gains.ql")
-        a_t = min(a0, a0 * _edges_null_leakage(valve) / g.ql)
-        if excess(a_t) > TARE_RTOL * g.ql:
-            a_t = brentq(lambda a: excess(a) - TARE_RTOL * g.ql, lo, a_t, xtol=1e-12 * a0,
-                         rtol=1e-13, maxiter=200)
-        return a_t
-    if excess(a0) <= 0.0:
-        return a0
-    return brentq(excess, lo, a0, xtol=1e-12 * a0, rtol=1e-13, maxiter=200)
-
-
-def _edges_null_leakage(valve) -> float:
-    """The null leakage [m^3/s] of the valve's HF edges alone, the cross-port leak left out
-    (:func:`~servovalve.valves.hf.null_leakage` of the geometry with CLk = 0)."""
-    from ..valves.hf import null_leakage
-
-    return null_leakage(valve.geometry.replace(clk=0.0), valve.fluid, valve.supply)
-
-
-@njit(cache=True, error_model="numpy")
-def _blocked_port(q, hi_, ho, psr, k, dp0, s0):
-    """Pressure above return [Pa] of a blocked SQ port delivering ``q`` [m^3/s] into the
-    cross-port leak through edges of openings ``hi_`` (from supply) and ``ho`` (to return):
-    bisection over [0, PSR] to rounding (the balance is decreasing in the pressure)."""
-    lo, hi = 0.0, psr
-    for _ in range(200):
-        m = 0.5 * (lo + hi)
-        if m <= lo or m >= hi:
-            break
-        if k * (hi_ * orifice_phi(psr - m, dp0, s0) - ho * orifice_phi(m, dp0, s0)) > q:
-            lo = m
-        else:
-            hi = m
-    return 0.5 * (lo + hi)
-
-
-@njit(cache=True, error_model="numpy")
-def _blocked_leak(xs, psr, k, dp0, a, r, q2, clk):
-    """SQ's supply-to-return flow [m^3/s] at ``xs`` with the ports blocked and the leak
-    q_L = clk·(P1 − P2) from port 1 to port 2 (root of the increasing q − clk·(P1(q) − P2(q)),
-    bisected between 0 and clk·(P1(0) − P2(0)))."""
-    s0 = math.sqrt(dp0)
-    x2 = xs * xs
-    d = xs * (x2 + r * q2) / (x2 + q2)
-    so = math.sqrt(d * d + 4.0 * a * a)
-    hp, hm = 0.5 * (so + d), 0.5 * (so - d)
-    p1 = _blocked_port(0.0, hp, hm, psr, k, dp0, s0)
-    p2 = _blocked_port(0.0, hm, hp, psr, k, dp0, s0)
-    lo, hi = min(0.0, clk * (p1 - p2)), max(0.0, clk * (p1 - p2))
-    for _ in range(200):
-        m = 0.5 * (lo + hi)
-        if m <= lo or m >= hi:
-            break
-        if m - clk * (_blocked_port(m, hp, hm, psr, k, dp0, s0)
-                      - _blocked_port(-m, hm, hp, psr, k, dp0, s0)) < 0.0:
-            lo = m
-        else:
-            hi = m
-    ql = 0.5 * (lo + hi)
-    p1 = _blocked_port(ql, hp, hm, psr, k, dp0, s0)
-    p2 = _blocked_port(-ql, hm, hp, psr, k, dp0, s0)
-    return k * (hp * orifice_phi(psr - p1, dp0, s0) + hm * orifice_phi(psr - p2, dp0, s0))
 
 
 @njit(cache=True, inline="always")

@@ -117,7 +117,7 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
             f"{geometry.cd:g}, supply.psr_nom = {supply.psr_nom:g} Pa, fluid.rho = "
             f"{fluid.rho:g} kg/m^3); {_CANNOT}, or lower hf.w to at most "
             f"{w_max * (1 - 1e-9):.3g} m")
-    ql = _hf.null_leakage(geometry, fluid, supply)
+    ql = _hf.null_edge_leakage(geometry, fluid, supply)
     b_ql = _gain_bounds("ql")
     if not b_ql.contains(ql):
         raise ParameterError(
