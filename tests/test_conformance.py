@@ -561,6 +561,14 @@ def cell_export_c(model: str, tmp: Path) -> str:
     assert np.all(out["status"] == 0)
     for sig, col in (("XJ", "xj"), ("P12", "p12")):
         assert np.array_equal(ref[sig], out[col]), sig
+    hooks = get_model(model).strategy.hooks
+    if not (hasattr(hooks, "valve_law") and hasattr(hooks, "valve_law_args")):
+        # a formulation without the compiled valve law: the valve component refuses it by name
+        from servovalve.native.export import prepare as native_prepare
+
+        with pytest.raises(ParameterError, match=rf"model {get_model(model).name}\b.*valve law"):
+            native_prepare(model, component="valve", compile_step=False)
+        return f"{n} C steps = simulate, bit for bit; the valve component refused by name"
     nv = _valve_agree(model, default_scenario(), tmp / "valve", seed=7)
     return f"{n} C steps = simulate, {nv} valve rows = the valve FMU, bit for bit"
 
