@@ -192,9 +192,10 @@ def test_cli_datasheet_option_on_params_and_simulate(tmp_path):
     run = CliRunner().invoke(main, ["params", "--datasheet", str(f)])
     assert run.exit_code == 0, run.output
     tagged = {ln.split()[0] for ln in run.output.splitlines() if "[datasheet]" in ln}
-    # f_90deg alone scales the EHSV's torque motor and spool together
-    assert tagged == {"hf.w", "hf.c_r", "gains.gp", "gains.gq", "ehsv.w_sp", "ehsv.w_tm",
-                      "ehsv.hysteresis", "ehsv.threshold"}
+    # f_90deg alone scales the EHSV's torque motor and spool together; the stated leakage
+    # rates the valve at its cross-port leak (hf.clk_rated)
+    assert tagged == {"hf.w", "hf.c_r", "hf.clk_rated", "gains.gp", "gains.gq", "ehsv.w_sp",
+                      "ehsv.w_tm", "ehsv.hysteresis", "ehsv.threshold"}
     out = tmp_path / "sim"
     run = CliRunner().invoke(main, ["simulate", "-m", "C5q", "--datasheet", str(f),
                                     "--set", "numerics.t_end=0.02", "--no-plot", "--out",

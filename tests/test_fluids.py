@@ -26,7 +26,7 @@ from servovalve.fluids import (
     properties,
 )
 from servovalve.params import Oil, ParameterError
-from servovalve.valves.hf import null_edge_leakage
+from servovalve.valves.hf import null_leakage
 from servovalve.valves.registry import get_model
 
 REF = Path(__file__).parent / "data" / "paper_reference_main.npz"
@@ -176,7 +176,7 @@ def test_a_data_sheet_valve_keeps_its_geometry_and_its_flows_follow_the_viscosit
     assert cold.hf == catalogue.hf == hot.hf
     mu_ratio = catalogue.fluid.mu / cold.fluid.mu
     assert mu_ratio < 0.03  # MIL-PRF-5606H: 13 mm^2/s at 40 °C, 600 at -40 °C
-    q = {k: null_edge_leakage(s.hf, s.fluid, s.supply)
+    q = {k: null_leakage(s.hf, s.fluid, s.supply)
          for k, s in (("ref", catalogue), ("cold", cold), ("hot", hot))}
     assert q["ref"] == pytest.approx(1.0e-3 / 60, rel=1e-6)  # the sheet's 1.0 L/min
     assert mu_ratio < q["cold"] / q["ref"] < 1.0
@@ -198,7 +198,7 @@ def test_the_rig_reads_the_cold_valves_leakage_and_pressure_gain(catalogue):
     r = {k: run_rig("HF", scenario=s, tests="leakage,pressure_gain")
          for k, s in (("ref", catalogue), ("cold", cold))}
     for k, s in (("ref", catalogue), ("cold", cold)):
-        assert r[k]["null_leakage"] == pytest.approx(null_edge_leakage(s.hf, s.fluid, s.supply),
+        assert r[k]["null_leakage"] == pytest.approx(null_leakage(s.hf, s.fluid, s.supply),
                                                      rel=0.02)
     mu = cold.fluid.mu / catalogue.fluid.mu
     assert 1.0 / mu < r["cold"]["null_leakage"] / r["ref"]["null_leakage"] < 1.0

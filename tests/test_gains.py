@@ -37,13 +37,18 @@ def test_analytic_gains_of_default_valve_equal_the_default_gains():
 
 @pytest.mark.parametrize("geom", [GEOM, HFGeometry(c_r=6e-6, w=0.012),
                                   HFGeometry(lap_s1=1e-6, lap_1r=1e-6, lap_s2=1e-6, lap_2r=1e-6),
-                                  HFGeometry(clk=1e-11)])
+                                  HFGeometry(clk=1e-11),
+                                  HFGeometry(clk=1e-11, clk_rated=1e-11),
+                                  HFGeometry(clk=1e-11, clk_rated=2e-13)])
 def test_null_leakage_gain_is_the_peak_of_the_hf_edges_blocked_leakage(geom):
     """gains.ql: the largest supply-to-return flow of the HF edges with the ports blocked over a
-    dense sweep of ±40·c_r about null (every port balanced by the static solver), the cross-port
-    leak left out; the peak is flat, so 4001 samples find it to far below 1e-4."""
+    dense sweep of ±40·c_r about null (every port balanced by the static solver), with the
+    cross-port leak the valve is rated at, hf.clk_rated (0: left out, whatever hf.clk is; with
+    one the curve may rise to the region's edge: the peak is the value there); the peak is
+    flat, so 4001 samples find it to far below 1e-4."""
     g = analytic_gains(geom, FLUID, SUPPLY)
-    args = hf.hf_args(geom.replace(clk=0.0), FLUID)
+    assert g.ql_clk == geom.clk_rated and g.clk == geom.clk
+    args = hf.hf_args(geom.replace(clk=geom.clk_rated), FLUID)
     ps = SUPPLY.pr + SUPPLY.psr_nom
     span = 40 * geom.c_r + max(abs(x) for x in geom.laps)
     q = []

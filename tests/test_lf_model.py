@@ -63,12 +63,12 @@ def test_null_pressure_gain_is_merritts(ql):
 def test_null_leakage_is_the_stated_one():
     """Ports blocked at null, P1 = P2 = PR + PSR/2 by symmetry: the four edges of opening a pass
     ql = 2·K·a·φ(PSR/2), K = GQ·sqrt(2/PSR_nom) — the HF edges' own null leakage, derived."""
-    from servovalve.valves.hf import null_edge_leakage
+    from servovalve.valves.hf import null_leakage
 
     v = Valve.from_hf()
     ql, _p12, _flag = get_model("SQ").strategy.hooks.blocked_leakage(
         get_model("SQ"), v, np.array([0.0]), v.supply.psr_nom)
-    assert v.gains.ql == pytest.approx(null_edge_leakage(v.geometry, v.fluid, v.supply),
+    assert v.gains.ql == pytest.approx(null_leakage(v.geometry, v.fluid, v.supply),
                                        rel=1e-12)
     assert float(ql[0]) == pytest.approx(v.gains.ql, rel=1e-9)
 

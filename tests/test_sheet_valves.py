@@ -170,3 +170,103 @@ def test_a_sheet_with_a_cross_port_leak_is_derived_and_read_back_on_hf():
                                         hf={"clk": clk}).with_datasheet(CATALOGUE)
         res = run_rig("HF", scenario=sc, tests="leakage")
         assert res["null_leakage"] == pytest.approx(1.0 * LPM, rel=STAND_RTOL)
+
+
+@pytest.mark.parametrize("clk", [2e-13, pytest.param(1e-12, marks=pytest.mark.slow)])
+def test_sq_reads_the_sheets_null_leakage_with_a_cross_port_leak(clk):
+    """With CLk > 0 HF's blocked-port curve peaks off null, above its edges' own null leakage
+    (the leak carries nothing at null, where P1 = P2): the sheet rates the valve at its leak
+    (hf.clk_rated = hf.clk) and SQ's null opening is solved on its own stand reading with it, so
+    both read the sheet's figure. 2e-13 m^3/(s Pa): the peak off null; 1e-12: the curve rises
+    to the null region's edge (the leak's tare)."""
+    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": clk}).with_datasheet(
+        CATALOGUE)
+    assert sc.hf.clk_rated == clk and sc.provenance["hf.clk_rated"] == "datasheet"
+    v = sc.valve()
+    assert v.gains.ql == pytest.approx(1.0 * LPM, rel=STAND_RTOL) and v.gains.ql_clk == clk
+    for name in ("SQ", "HF"):
+        q = run_rig(name, scenario=sc, tests="leakage")["null_leakage"]
+        assert q == pytest.approx(1.0 * LPM, rel=STAND_RTOL), name
+
+
+def test_a_leak_grown_after_the_sheet_leaves_sqs_null_band_as_rated():
+    """A leakage fault (or any later hf.clk) on a sheet valve is a growing leak and nothing
+    else: the rated leak, gains.ql and SQ's null band stay those of the valve as the sheet
+    derived it, exactly, and only gains.clk grows; the same holds through the scenario's file
+    form (to_dict / from_dict), where the rating is hf.clk_rated."""
+    from servovalve.bench.scenario import Scenario
+    from servovalve.faults import apply_faults
+    from servovalve.formulations.sq import null_constants
+
+    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": 2e-13}).with_datasheet(
+        CATALOGUE)
+    v = sc.valve()
+    band = null_constants(v)
+    for worn in (apply_faults(sc, {"leakage": 2e-12}, model="SQ"),
+                 sc.updated(hf={"clk": 1e-12}), Scenario.from_dict(sc.to_dict())):
+        w = worn.valve()
+        assert w.geometry.clk_rated == 2e-13 and w.gains.ql_clk == 2e-13
+        assert w.gains.ql == v.gains.ql
+        assert null_constants(w) == band
+    assert apply_faults(sc, {"leakage": 2e-12}, model="SQ").valve().gains.clk == 2.2e-12
+
+
+def test_a_clearance_fault_on_a_sheet_valve_reads_its_larger_leakage_at_the_rated_leak():
+    """Wear of the clearance changes the edges: gains.ql is the worn HF valve's reading with
+    the rated leak, larger than the sheet's, and SQ's band follows it."""
+    from servovalve.faults import apply_faults
+    from servovalve.formulations.sq import null_constants
+    from servovalve.valves.hf import null_leakage
+
+    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": 2e-13}).with_datasheet(
+        CATALOGUE)
+    worn = apply_faults(sc, {"clearance": 1e-6}, model="SQ")
+    w = worn.valve()
+    assert w.gains.ql == pytest.approx(null_leakage(worn.hf, worn.fluid, worn.supply), rel=1e-12)
+    assert w.gains.ql > 1.2 * sc.valve().gains.ql
+    assert null_constants(w)[0] > null_constants(sc.valve())[0]
+
+
+def test_sq_null_opening_in_the_tare_regime_passes_the_edges_own_null_leakage():
+    """The paper's valve rated with CLk = 1e-11 m^3/(s Pa): the stand's reading is the leak's
+    tare at the null region's edge (several times the edges' null leakage), so SQ's null opening
+    is the one whose edges pass the HF edges' own null leakage — the opening of the same valve
+    without the leak, or rated without it."""
+    from servovalve.formulations.sq import blocked_leakage_peak, null_constants
+
+    v0 = default_scenario().valve()
+    v = default_scenario().updated(hf={"clk": 1e-11, "clk_rated": 1e-11}).valve()
+    assert v.gains.ql > 5.0 * v0.gains.ql
+    a0, r0, q20 = null_constants(v0)
+    a, r, q2 = null_constants(v)
+    assert a == pytest.approx(a0, rel=1e-9) and r == pytest.approx(r0, rel=1e-9)
+    # and SQ's stand still reads the valve's figure within the stated tolerance
+    assert blocked_leakage_peak(v, a, r, q2) == pytest.approx(v.gains.ql, rel=STAND_RTOL)
+    # a valve with the same leak, rated without it: the edges' own reading and opening
+    v_unrated = default_scenario().updated(hf={"clk": 1e-11}).valve()
+    assert v_unrated.gains.ql == v0.gains.ql and null_constants(v_unrated)[0] == a0
+
+
+def test_a_leak_whose_tare_exceeds_the_stated_leakage_on_sq_warns_and_keeps_the_edges_opening():
+    """The catalogue valve with CLk = 2e-12 m^3/(s Pa): SQ's sharp open edges pass 4 % more of
+    the leak's tare than the valve's laminar-limited ones, so no null band reads the sheet's
+    figure: SQ keeps the opening whose edges pass the valve edges' own null leakage,
+    2·K·a·φ(PSR_nom/2) = ql_edges, and says so, naming both parameters (each time the band is
+    built, though it is solved once)."""
+    import math
+
+    from servovalve.formulations.sq import DP0_REL, null_constants, orifice_constants
+    from servovalve.valves.hf import null_leakage
+
+    sc = default_scenario().updated(supply={"psr_nom": 210e5}, hf={"clk": 2e-12}).with_datasheet(
+        CATALOGUE)
+    v = sc.valve()
+    for _ in range(2):
+        with pytest.warns(InputWarning, match=r"gains\.ql_clk = 2e-12.*gains\.ql"):
+            a, _r, _q2 = null_constants(v)
+    k, _dp0, _s0 = orifice_constants(v)
+    psr = v.supply.psr_nom
+    q_edges = null_leakage(v.geometry.replace(clk=0.0), v.fluid, v.supply)
+    d0 = DP0_REL * psr
+    assert a == pytest.approx(q_edges / (2 * k * (math.sqrt(psr / 2 + d0) - math.sqrt(d0))),
+                              rel=1e-12)

@@ -7,8 +7,11 @@ spool geometry the models need. This module turns the one into the other (docs/d
   width ``hf.w``, solving the HF edge law numerically (it has a laminar-turbulent transition, so
   the turbulent closed form Cd·w·xSmax·sqrt(Δp/ρ) is only its limit);
 * ``null_leakage`` (supply to return, control ports blocked, null peak, at the scenario's supply
-  ``supply.psr_nom``) or ``pressure_gain`` (dP12/di at null [Pa/A]) -> the radial clearance
-  ``hf.c_r`` (solved together with ``hf.w``, since both flows depend on both);
+  ``supply.psr_nom``, the cross-port leak ``hf.clk`` included) or ``pressure_gain`` (dP12/di at
+  null [Pa/A]) -> the radial clearance ``hf.c_r`` (solved together with ``hf.w``, since both
+  flows depend on both); a stated ``null_leakage`` also rates the valve's leak,
+  ``hf.clk_rated`` = ``hf.clk``: every model with a leakage path reads the figure with it (the
+  simplified models' ``gains.ql``), and a later ``hf.clk`` (a leakage fault) leaks beyond it;
 * ``f_90deg`` (and optionally ``f_3db``, ``damping``) -> the EHSV frequencies;
 * ``hysteresis``, ``threshold`` [% rated current] -> ``ehsv.hysteresis``, ``ehsv.threshold``;
 * ``null_bias`` [% rated current] -> ``ehsv.xs_bias``; ``rated_current`` -> ``ehsv.imax``;
@@ -284,6 +287,7 @@ _SOURCES = {
     "ehsv.hysteresis": ("hysteresis", "threshold"), "ehsv.xs_bias": ("null_bias",),
     "hf.lap_s1": ("lap",), "hf.lap_1r": ("lap",), "hf.lap_s2": ("lap",), "hf.lap_2r": ("lap",),
     "hf.w": ("rated_flow", "rated_dp"), "hf.c_r": ("null_leakage", "pressure_gain"),
+    "hf.clk_rated": ("null_leakage",),
     "ehsv.w_sp": ("f_90deg", "f_3db"), "ehsv.w_tm": ("f_90deg", "f_3db"),
     "ehsv.zeta_tm": ("damping",), "ehsv.w_2nd": ("f_90deg", "f_3db"),
     "ehsv.zeta_2nd": ("damping", "f_3db"),
@@ -505,6 +509,11 @@ def derive(sheet: DataSheet, geometry: HFGeometry | None = None, fluid: Fluid | 
         derived.append("hf.w")
     if clear_field is not None:
         derived.append("hf.c_r")
+    if s.null_leakage is not None and "hf.clk_rated" not in fixed:
+        # the sheet's figure is the reading of this valve with its present leak: the rating
+        # the simplified models' null leakage is read at (a later hf.clk leaks beyond it)
+        geo = geo.replace(clk_rated=geo.clk)
+        derived.append("hf.clk_rated")
     achieved: dict[str, float] = {}
     if s.rated_flow is not None:
         achieved["rated_flow"] = rated_flow(geo, fl, e, dp)

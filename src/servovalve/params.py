@@ -282,6 +282,13 @@ class HFGeometry(Component):
     clk: float = param(
         0.0, "m^3/(s Pa)", "[0, 1e-9]", "default", "port-to-port leakage coefficient CLk"
     )
+    clk_rated: float = param(
+        0.0, "m^3/(s Pa)", "[0, 1e-9]", "default",
+        "the CLk the valve's null leakage is rated at: the stand reading that sets the "
+        "simplified models' gains.ql is taken with it (a data sheet's null_leakage sets it to "
+        "hf.clk); a later hf.clk (a leakage fault) leaks beyond the rated valve; 0: the edges' "
+        "own null leakage",
+    )
 
     @property
     def laps(self) -> tuple[float, float, float, float]:
@@ -308,10 +315,15 @@ class SimplifiedGains(Component):
                       "allows (hf.w 10 um, hf.cd 0.05 at 100 Pa in a 3000 kg/m^3 oil)")
     clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "paper", "leakage coefficient CLk")
     ql: float = param(2.3857297361e-6, "m^3/s", "[0, 0.01]", "derived",
-                      "null leakage of the metering edges at psr_nom as the stand reads it "
-                      "(supply to return, control ports blocked, the peak near null; without "
-                      "the cross-port leak CLk): sets model SQ's null opening; 0: not stated, "
-                      "SQ's null band from GP alone (docs/theory.md §5.9)")
+                      "null leakage at psr_nom as the stand reads it (supply to return, control "
+                      "ports blocked, the peak near null) with the cross-port leak gains.ql_clk: "
+                      "sets model SQ's null opening; 0: not stated, SQ's null band from GP "
+                      "alone (docs/theory.md §5.9)")
+    ql_clk: float = param(0.0, "m^3/(s Pa)", "[0, 1e-9]", "derived",
+                          "the CLk gains.ql is read with (hf.clk_rated): SQ's null band is solved "
+                          "once so that its stand reads ql with this leak, and stays as it is "
+                          "for any gains.clk (a growing leak only leaks); 0: ql is the edges' "
+                          "own")
     psr_nom: float = param(20e6, "Pa", "[100, 1e9]", "paper",
                            "PSR at which xSS is defined, the gains' rating pressure drop; >= "
                            "100 Pa as supply.psr_nom (below ~1e-134 Pa xSS^2 underflows: NaN rest "
@@ -330,12 +342,13 @@ class SimplifiedGains(Component):
 
     @classmethod
     def from_xss(cls, xss: float, gq: float, clk: float = 0.0, psr_nom: float = 20e6,
-                 pvap: float = 1e4, ql: float = 0.0) -> SimplifiedGains:
+                 pvap: float = 1e4, ql: float = 0.0, ql_clk: float = 0.0) -> SimplifiedGains:
         """Build from the saturation displacement instead of GP (``ql`` = 0: no null leakage
-        stated)."""
+        stated; ``ql_clk``: the cross-port leak it is read with)."""
         if not (math.isfinite(xss) and xss > 0):
             raise ParameterError(f"gains.xss = {xss!r} m is out of range (0, inf) m")
-        return cls(gp=psr_nom / xss, gq=gq, clk=clk, ql=ql, psr_nom=psr_nom, pvap=pvap)
+        return cls(gp=psr_nom / xss, gq=gq, clk=clk, ql=ql, ql_clk=ql_clk, psr_nom=psr_nom,
+                   pvap=pvap)
 
     def kernel_args(self) -> tuple[float, float, float, float, float]:
         """(gp, gq, xss, clk, pvap) as passed to the compiled kernels."""

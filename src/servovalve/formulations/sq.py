@@ -32,6 +32,7 @@ one square root of xS.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -59,6 +60,10 @@ DP0_REL = 1e-6
 #: gives 1.76-1.92 for clearances of 2.5-12 µm (docs/theory.md §5.9)
 NULL_WIDTH = 1.8
 
+#: how far above gains.ql SQ's stand reading may be when the cross-port leak's tare sets it
+#: (no null band reads ql exactly): the tolerance of a stated two-figure leakage
+TARE_RTOL = 0.02
+
 #: the largest null flow-gain ratio r for which D(xS) is strictly increasing (r < 9)
 R_MAX = 9.0
 
@@ -66,16 +71,26 @@ R_MAX = 9.0
 def null_constants(valve) -> tuple[float, float, float]:
     """The null band of SQ: opening a [m], flow-gain ratio r [-] and width² q² [m²].
 
-    With a stated null leakage ``gains.ql`` > 0 the four edges at null, each at Δp = PSR_nom/2,
-    pass it: ql = 2·K·a·φ(PSR_nom/2); the null pressure gain GP = PSR_nom·r/a gives r; and
-    q = :data:`NULL_WIDTH`·a. With ``gains.ql`` = 0 the null band is that of the pressure gain
-    alone: a = xSS = PSR_nom/GP, r = 1 (D(xS) = xS).
+    With a stated null leakage ``gains.ql`` > 0 SQ's stand reads it with the cross-port leak it
+    is read with, ``gains.ql_clk``: with none the four edges at null, each at Δp = PSR_nom/2,
+    pass it, ql = 2·K·a·φ(PSR_nom/2); with one a is the root of SQ's own blocked-port leakage
+    peak over the null region with that leak (:func:`blocked_leakage_peak`) = ql. The null
+    pressure gain GP = PSR_nom·r/a gives r; and q = :data:`NULL_WIDTH`·a. With ``gains.ql`` = 0
+    the null band is that of the pressure gain alone: a = xSS = PSR_nom/GP, r = 1 (D(xS) = xS).
+    The band depends on ``gains.clk`` not at all: a leak beyond the rated one (a leakage fault)
+    only adds CLk·P12 to the fixed edges.
 
     Raises
     ------
     ParameterError
         When r reaches :data:`R_MAX` (a pressure gain above what square-root edges with this
         leakage can give), naming gains.gp and gains.ql.
+
+    Warns
+    -----
+    InputWarning
+        When the rated leak alone passes more than ql through SQ's open edges (its stand then
+        reads more than the valve's), naming gains.ql_clk and gains.ql.
     """
     from ..params import ParameterError
 
@@ -85,6 +100,16 @@ def null_constants(valve) -> tuple[float, float, float]:
     k, dp0, s0 = orifice_constants(valve)
     psr = valve.supply.psr_nom
     a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - s0))
+    if g.ql_clk > 0.0:
+        a, why = _opening_for_leakage(k, dp0, float(psr), float(g.gp), float(g.ql),
+                                      float(g.ql_clk), _null_span(valve), a,
+                                      _edges_null_leakage(valve))
+        if why:
+            import warnings
+
+            from ..params import InputWarning
+
+            warnings.warn(why, InputWarning, stacklevel=2)
     r = g.gp * a / psr
     if not r < R_MAX:
         raise ParameterError(
@@ -93,6 +118,119 @@ def null_constants(valve) -> tuple[float, float, float]:
             f"(a = {a:.3g} m, the null opening that passes ql); lower gains.gp or raise "
             f"gains.ql (gains.ql = 0: the null band of GP alone)")
     return a, r, (NULL_WIDTH * a) ** 2
+
+
+def _null_span(valve) -> float:
+    """Half-width [m] of the null region the stand reads the leakage peak in (the valve's HF
+    geometry's, :func:`~servovalve.valves.hf.null_region_span`)."""
+    from ..valves.hf import hf_args, null_region_span
+
+    return null_region_span(hf_args(valve.geometry, valve.fluid))
+
+
+def blocked_leakage_peak(valve, a: float, r: float, q2: float, clk: float | None = None
+                         ) -> float:
+    """Peak [m^3/s] of SQ's supply-to-return flow with the control ports blocked over the null
+    region, as the stand reads it (:func:`~servovalve.valves.hf.leakage_peak`), for the null
+    band (``a``, ``r``, ``q2``) and the cross-port leak ``clk`` [m^3/(s Pa)] (default
+    ``gains.clk``, the valve's leak)."""
+    k, dp0, _s0 = orifice_constants(valve)
+    clk = float(valve.gains.clk) if clk is None else float(clk)
+    return _leakage_peak(k, dp0, float(valve.supply.psr_nom), a, r, q2, clk, _null_span(valve))
+
+
+def _leakage_peak(k, dp0, psr, a, r, q2, clk, span) -> float:
+    from ..valves.hf import leakage_peak
+
+    return leakage_peak(lambda x: _blocked_leak(x, psr, k, dp0, a, r, q2, clk), span)
+
+
+@functools.lru_cache(maxsize=256)
+def _opening_for_leakage(k: float, dp0: float, psr: float, gp: float, ql: float, clk: float,
+                         span: float, a0: float, q_edges: float) -> tuple[float, str]:
+    """SQ's null opening a [m] whose blocked-port leakage peak with the cross-port leak ``clk``
+    is ``ql``, and a warning ('' if none); ``a0`` is the opening without the leak (an upper
+    bound: the leak adds flow), ``q_edges`` the valve's edges' own null leakage [m^3/s].
+    Cached: a valve's band is solved once, whatever runs on it."""
+    from scipy.optimize import brentq
+
+    def excess(a):
+        return _leakage_peak(k, dp0, psr, a, gp * a / psr, (NULL_WIDTH * a) ** 2, clk, span) - ql
+
+    lo = 1e-6 * a0
+    e_lo = excess(lo)
+    if e_lo >= 0.0:
+        # the reading is the cross-port leak's tare at the null region's edge, which the null
+        # band hardly changes: the band is then the one whose edges pass the valve's edges'
+        # own null leakage (the leak left out), as far as the reading allows
+        a_t = min(a0, a0 * q_edges / ql)
+        if e_lo >= TARE_RTOL * ql:
+            return a_t, (
+                f"model SQ: with gains.ql_clk = {clk:g} m^3/(s Pa) the cross-port leak alone "
+                f"passes {e_lo + ql:.4g} m^3/s through SQ's open edges on the stand, "
+                f"{100 * e_lo / ql:.3g} % above gains.ql = {ql:.4g} m^3/s (the valve's "
+                f"reading, whose edges pass less): SQ's null band is the valve edges' own, and "
+                f"its stand reads {excess(a_t) + ql:.4g} m^3/s")
+        if excess(a_t) > TARE_RTOL * ql:
+            a_t = brentq(lambda a: excess(a) - TARE_RTOL * ql, lo, a_t, xtol=1e-12 * a0,
+                         rtol=1e-13, maxiter=200)
+        return a_t, ""
+    if excess(a0) <= 0.0:
+        return a0, ""
+    return brentq(excess, lo, a0, xtol=1e-12 * a0, rtol=1e-13, maxiter=200), ""
+
+
+def _edges_null_leakage(valve) -> float:
+    """The null leakage [m^3/s] of the valve's HF edges alone, the cross-port leak left out
+    (:func:`~servovalve.valves.hf.null_leakage` of the geometry with CLk = 0)."""
+    from ..valves.hf import null_leakage
+
+    return null_leakage(valve.geometry.replace(clk=0.0), valve.fluid, valve.supply)
+
+
+@njit(cache=True, error_model="numpy")
+def _blocked_port(q, hi_, ho, psr, k, dp0, s0):
+    """Pressure above return [Pa] of a blocked SQ port delivering ``q`` [m^3/s] into the
+    cross-port leak through edges of openings ``hi_`` (from supply) and ``ho`` (to return):
+    bisection over [0, PSR] to rounding (the balance is decreasing in the pressure)."""
+    lo, hi = 0.0, psr
+    for _ in range(200):
+        m = 0.5 * (lo + hi)
+        if m <= lo or m >= hi:
+            break
+        if k * (hi_ * orifice_phi(psr - m, dp0, s0) - ho * orifice_phi(m, dp0, s0)) > q:
+            lo = m
+        else:
+            hi = m
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _blocked_leak(xs, psr, k, dp0, a, r, q2, clk):
+    """SQ's supply-to-return flow [m^3/s] at ``xs`` with the ports blocked and the leak
+    q_L = clk·(P1 − P2) from port 1 to port 2 (root of the increasing q − clk·(P1(q) − P2(q)),
+    bisected between 0 and clk·(P1(0) − P2(0)))."""
+    s0 = math.sqrt(dp0)
+    x2 = xs * xs
+    d = xs * (x2 + r * q2) / (x2 + q2)
+    so = math.sqrt(d * d + 4.0 * a * a)
+    hp, hm = 0.5 * (so + d), 0.5 * (so - d)
+    p1 = _blocked_port(0.0, hp, hm, psr, k, dp0, s0)
+    p2 = _blocked_port(0.0, hm, hp, psr, k, dp0, s0)
+    lo, hi = min(0.0, clk * (p1 - p2)), max(0.0, clk * (p1 - p2))
+    for _ in range(200):
+        m = 0.5 * (lo + hi)
+        if m <= lo or m >= hi:
+            break
+        if m - clk * (_blocked_port(m, hp, hm, psr, k, dp0, s0)
+                      - _blocked_port(-m, hm, hp, psr, k, dp0, s0)) < 0.0:
+            lo = m
+        else:
+            hi = m
+    ql = 0.5 * (lo + hi)
+    p1 = _blocked_port(ql, hp, hm, psr, k, dp0, s0)
+    p2 = _blocked_port(-ql, hm, hp, psr, k, dp0, s0)
+    return k * (hp * orifice_phi(psr - p1, dp0, s0) + hm * orifice_phi(psr - p2, dp0, s0))
 
 
 @njit(cache=True, inline="always")

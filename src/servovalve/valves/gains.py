@@ -85,7 +85,9 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
     Returns
     -------
     SimplifiedGains
-        GP = 32 μ Cd sqrt(PSR_nom/ρ)/(π c_r²) [Pa/m], GQ = Cd w sqrt(PSR_nom/ρ) [m^2/s].
+        GP = 32 μ Cd sqrt(PSR_nom/ρ)/(π c_r²) [Pa/m], GQ = Cd w sqrt(PSR_nom/ρ) [m^2/s]; the
+        null leakage ql [m^3/s] the stand reads on the HF valve with the cross-port leak it is
+        rated at, ``geometry.clk_rated`` (0: the edges' own), which is ``ql_clk``.
 
     Raises
     ------
@@ -117,7 +119,8 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
             f"{geometry.cd:g}, supply.psr_nom = {supply.psr_nom:g} Pa, fluid.rho = "
             f"{fluid.rho:g} kg/m^3); {_CANNOT}, or lower hf.w to at most "
             f"{w_max * (1 - 1e-9):.3g} m")
-    ql = _hf.null_edge_leakage(geometry, fluid, supply)
+    # the stand's reading of the valve as rated: its edges with the leak it is rated at
+    ql = _hf.null_leakage(geometry.replace(clk=geometry.clk_rated), fluid, supply)
     b_ql = _gain_bounds("ql")
     if not b_ql.contains(ql):
         raise ParameterError(
@@ -125,8 +128,8 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
             f"{supply.psr_nom:g} Pa is beyond gains.ql's range {b_ql} m^3/s (hf.c_r = "
             f"{geometry.c_r:g} m, laps {geometry.laps} m); {_CANNOT}, or narrow the "
             f"clearance or the underlap")
-    return SimplifiedGains(gp=gp, gq=gq, clk=clk, ql=ql, psr_nom=supply.psr_nom,
-                           pvap=fluid.pvap)
+    return SimplifiedGains(gp=gp, gq=gq, clk=clk, ql=ql, ql_clk=geometry.clk_rated,
+                           psr_nom=supply.psr_nom, pvap=fluid.pvap)
 
 
 def derive_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply, method: str = "analytic",
@@ -339,7 +342,8 @@ def fit_gains_to_data(xs, qj, psr, p12_target, model: str = "C5", fit_clk: bool 
     res = residual(sol.x)
     rms = float(np.sqrt(np.mean(res * res)))
     success = bool(sol.success and math.isfinite(rms))
-    gains = SimplifiedGains.from_xss(xss, gq, clk, psr_nom, pvap, ql=start.ql)
+    gains = SimplifiedGains.from_xss(xss, gq, clk, psr_nom, pvap, ql=start.ql,
+                                     ql_clk=start.ql_clk)
     return GainFit(gains, rms, int(xs.size), success, f"{m.name}: {sol.message}")
 
 

@@ -62,7 +62,7 @@ __all__ = [
     "static_solve",
     "static_map",
     "null_pressure_gain",
-    "null_edge_leakage",
+    "null_leakage",
 ]
 
 RE_CR_MIN = 1e-9  # floor of Re_cr [-]: keeps R_l > 0, hence a finite conductance at Δp = 0
@@ -643,50 +643,73 @@ def null_region_span(args: tuple) -> float:
     return 40.0 * args[1] + max(abs(a) for a in args[6:10])
 
 
-def null_edge_leakage(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
-    """Null leakage of the four metering edges [m^3/s]: the peak near null of the
-    supply-to-return flow with the control ports blocked, at PS = PR + PSR_nom, without the
-    cross-port leak ``geometry.clk`` — the stand's reading (:func:`leakage_peak` over
-    ±:func:`null_region_span`) of the valve's edges alone. Cached per valve.
+def null_leakage(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
+    """Null leakage of the valve [m^3/s]: the peak near null of the supply-to-return flow with
+    the control ports blocked, at PS = PR + PSR_nom, the cross-port leak ``geometry.clk``
+    included — the stand's reading (:func:`leakage_peak` over ±:func:`null_region_span`), as a
+    data sheet states it. Cached per valve.
     """
     if not isinstance(supply, Supply):
         raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
-    args = hf_args(geometry, fluid)
-    return _null_edge_leakage(args[:10] + (0.0,) + args[11:], float(supply.pr),
-                              float(supply.psr_nom))
+    return _null_leakage(hf_args(geometry, fluid), float(supply.pr), float(supply.psr_nom))
 
 
 @functools.lru_cache(maxsize=1024)
-def _null_edge_leakage(args: tuple, pr: float, psr: float) -> float:
+def _null_leakage(args: tuple, pr: float, psr: float) -> float:
     a = np.array(args, dtype=float)
     return leakage_peak(lambda x: _edges_blocked_leak(x, psr, a), null_region_span(args))
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _balanced_port(psr, q, li, ti, lo_, to):
+    """Pressure above return [Pa] of a blocked port whose edges (resistances ``li, ti`` from
+    supply, ``lo_, to`` to return) deliver ``q`` [m^3/s] into the cross-port leak: the root of
+    Q_in(PSR − p) − Q_out(p) = q, decreasing in p, by bisection over [0, PSR] to rounding."""
+    a, b = 0.0, psr
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        if m <= a or m >= b:
+            break
+        if _q(psr - m, li, ti) - _q(m, lo_, to) > q:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
 @njit(cache=True, error_model="numpy")
 def _edges_blocked_leak(xs, psr, args):
-    """Supply-to-return flow Q_S1 + Q_S2 [m^3/s] of the four edges at spool position ``xs``
-    with the control ports blocked and no cross-port leak: each port pressure balances its own
-    two edges, found by bisection over [PR, PR + PSR] (the balance is monotone in it) to the
-    rounding of the pressure. A small kernel of its own, so that deriving a valve's null
-    leakage does not compile the static solver."""
+    """Supply-to-return flow Q_S1 + Q_S2 [m^3/s] of the valve at spool position ``xs`` with
+    the control ports blocked: each port pressure balances its own two edges and the leak
+    q_L = clk·(P1 − P2) from port 1 to port 2 (``args[10]``); g(q) = q − clk·(P1(q) − P2(q)) is
+    strictly increasing, so q_L is found by bisection between 0 and clk·(P1(0) − P2(0)). A
+    small kernel of its own, so that deriving a valve's null leakage does not compile the static
+    solver."""
     k_lam, k_t, k_l, c2 = _edge_consts(args[0], args[1], args[2], args[3], args[4], args[5])
     l_s1, t_s1 = _edge_res(xs - args[6], k_lam, k_t, k_l, c2)
     l_1r, t_1r = _edge_res(-xs - args[7], k_lam, k_t, k_l, c2)
     l_s2, t_s2 = _edge_res(-xs - args[8], k_lam, k_t, k_l, c2)
     l_2r, t_2r = _edge_res(xs - args[9], k_lam, k_t, k_l, c2)
-    total = 0.0
-    for li, ti, lo_, to in ((l_s1, t_s1, l_1r, t_1r), (l_s2, t_s2, l_2r, t_2r)):
-        a, b = 0.0, psr  # port pressure above return [Pa]
+    clk = args[10]
+    ql = 0.0
+    p1 = _balanced_port(psr, 0.0, l_s1, t_s1, l_1r, t_1r)
+    p2 = _balanced_port(psr, 0.0, l_s2, t_s2, l_2r, t_2r)
+    if clk > 0.0:
+        lo, hi = min(0.0, clk * (p1 - p2)), max(0.0, clk * (p1 - p2))
         for _ in range(200):
-            m = 0.5 * (a + b)
-            if m <= a or m >= b:
+            m = 0.5 * (lo + hi)
+            if m <= lo or m >= hi:
                 break
-            if _q(psr - m, li, ti) > _q(m, lo_, to):
-                a = m
+            d = (_balanced_port(psr, m, l_s1, t_s1, l_1r, t_1r)
+                 - _balanced_port(psr, -m, l_s2, t_s2, l_2r, t_2r))
+            if m - clk * d < 0.0:
+                lo = m
             else:
-                b = m
-        total += _q(psr - 0.5 * (a + b), li, ti)
-    return total
+                hi = m
+        ql = 0.5 * (lo + hi)
+        p1 = _balanced_port(psr, ql, l_s1, t_s1, l_1r, t_1r)
+        p2 = _balanced_port(psr, -ql, l_s2, t_s2, l_2r, t_2r)
+    return _q(psr - p1, l_s1, t_s1) + _q(psr - p2, l_s2, t_s2)
 
 
 # Public names of the edge law for the bench's HF formulation (servovalve.formulations.hf).
