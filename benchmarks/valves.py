@@ -15,7 +15,11 @@ model's XJ, DXJ and P12 are compared with HF's (RMS over the record), and the st
 leakage of every model with a supply-to-return path is compared with the sheet's (or the HF
 geometry's).
 
-    python benchmarks/valves.py [--sheets 12] [--geometries 8] [--seed 2026] [--markdown FILE]
+    python benchmarks/valves.py [--sheets 12] [--geometries 8] [--seed 2026] [--catalogue]
+                                [--markdown FILE]
+
+``--catalogue`` adds the catalogue-class sheets of :data:`CATALOGUE_SHEETS` (5-60 L/min,
+140-280 bar, half of them with a cross-port leak CLk, with which the sheet's leakage is read).
 
 Prints one row per valve and model, then the summary: median and worst RMS XJ per model, the
 number of valves on which each model is the closest to HF, and the worst relative error of the
@@ -60,6 +64,45 @@ def sheet_valves(n: int, rng: np.random.Generator):
         label = (f"sheet {i}: {qr:.1f} L/min, leak {lam * 100:.1f} %, {f90:.0f} Hz, "
                  f"{psr / 1e5:.0f} bar")
         yield label, base.with_datasheet(sheet), sheet
+
+
+#: Catalogue-class sheets (figures of the kind catalogues give for two-stage servovalves, none a
+#: real product's), each with the supply its leakage is stated at and the cross-port leak CLk
+#: [m^3/(s Pa)] of the valve it describes: the issue's 38 L/min valve without and with a leak,
+#: and four more across rated flow, supply, leakage and bandwidth.
+CATALOGUE_SHEETS: tuple[tuple[str, float, float, dict], ...] = (
+    ("38 L/min, 210 bar", 210e5, 0.0,
+     {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
+      "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
+      "hysteresis": 3.0, "threshold": 0.5}),
+    ("38 L/min, 210 bar, CLk 2e-13", 210e5, 2e-13,
+     {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
+      "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
+      "hysteresis": 3.0, "threshold": 0.5}),
+    ("5 L/min, 140 bar", 140e5, 0.0,
+     {"rated_current": "10 mA", "rated_flow": "5 L/min", "rated_dp": "70 bar",
+      "null_leakage": "0.15 L/min", "f_90deg": "200 Hz", "f_3db": "240 Hz",
+      "hysteresis": 2.0, "threshold": 0.3}),
+    ("15 L/min, 280 bar, CLk 1e-13", 280e5, 1e-13,
+     {"rated_current": "20 mA", "rated_flow": "15 L/min", "rated_dp": "70 bar",
+      "null_leakage": "0.5 L/min", "f_90deg": "150 Hz", "hysteresis": 1.0,
+      "threshold": 0.2}),
+    ("25 L/min, 250 bar", 250e5, 0.0,
+     {"rated_current": "15 mA", "rated_flow": "25 L/min", "rated_dp": "70 bar",
+      "null_leakage": "0.8 L/min", "f_90deg": "120 Hz", "hysteresis": 2.5,
+      "threshold": 0.4}),
+    ("60 L/min, 175 bar, CLk 5e-13", 175e5, 5e-13,
+     {"rated_current": "40 mA", "rated_flow": "60 L/min", "rated_dp": "70 bar",
+      "null_leakage": "2.5 L/min", "f_90deg": "80 Hz", "f_3db": "95 Hz",
+      "hysteresis": 3.0, "threshold": 0.5}),
+)
+
+
+def catalogue_valves():
+    """The valves of :data:`CATALOGUE_SHEETS`, derived from their sheets with their leak."""
+    for label, psr, clk, sheet in CATALOGUE_SHEETS:
+        base = default_scenario().updated(supply={"psr_nom": psr}, hf={"clk": clk})
+        yield f"catalogue {label}", base.with_datasheet(sheet), sheet
 
 
 def geometry_valves(n: int, rng: np.random.Generator):
@@ -117,12 +160,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sheets", type=int, default=12)
     ap.add_argument("--geometries", type=int, default=8)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--catalogue", action="store_true",
+                    help="also run the catalogue-class sheets (CATALOGUE_SHEETS), with and "
+                         "without a cross-port leak")
     ap.add_argument("--markdown", help="also write the tables to this file")
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore", InputWarning)
     models = [m for m in model_names() if m != "HF"]
     rng = np.random.default_rng(a.seed)
     valves = list(sheet_valves(a.sheets, rng)) + list(geometry_valves(a.geometries, rng))
+    if a.catalogue:
+        valves += list(catalogue_valves())
     out = ["| valve | " + " | ".join(models) + " | null leakage, stand / stated |",
            "|---|" + "---:|" * len(models) + "---|"]
     results = []

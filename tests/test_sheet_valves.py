@@ -270,3 +270,23 @@ def test_a_leak_whose_tare_exceeds_the_stated_leakage_on_sq_warns_and_keeps_the_
     d0 = DP0_REL * psr
     assert a == pytest.approx(q_edges / (2 * k * (math.sqrt(psr / 2 + d0) - math.sqrt(d0))),
                               rel=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", range(6))
+def test_sq_is_the_closest_low_fidelity_model_on_catalogue_sheets(k):
+    """The catalogue-class sheets of benchmarks/valves.py (5-60 L/min, 140-280 bar, three of
+    them with a cross-port leak the sheet's leakage is read with): the stand reads the sheet's
+    null leakage on SQ and HF, and SQ's RMS XJ against HF is below every other low-fidelity
+    model's and at most half C5q's."""
+    bench = _valves_benchmark()
+    label, sc, sheet = list(bench.catalogue_valves())[k]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)
+        res = bench.evaluate(label, sc, [m for m in model_names() if m != "HF"])
+    xj = {m: r["XJ"] for m, r in res["rows"].items() if "XJ" in r}
+    assert min(xj, key=xj.get) == "SQ", xj
+    assert xj["SQ"] <= 0.5 * xj["C5q"], xj
+    stated = float(sheet["null_leakage"].split()[0]) * LPM
+    for name in ("SQ", "HF"):
+        assert res["leak"][name] == pytest.approx(stated, rel=STAND_RTOL), name
