@@ -576,7 +576,9 @@ def cell_export_c(model: str, tmp: Path) -> str:
 def cell_export_fmu(model: str, tmp: Path) -> str:
     """``servovalve export --target fmu``: FMPy, in an environment without servovalve, validates
     the native FMU and steps it (communication step = dt): XJ and P12 equal simulate()'s bit for
-    bit; a non-finite input is discarded with the reason logged."""
+    bit, and so they do with scenario parameters set at instantiation (jack.mass,
+    controller.ga: the FMU derives its packed values); a non-finite input is discarded with the
+    reason logged."""
     from test_native import _run_fmu
 
     from servovalve.native import NO_COMPILER, find_c_compiler
@@ -592,7 +594,13 @@ def cell_export_fmu(model: str, tmp: Path) -> str:
     for k, sig in enumerate(("XJ", "P12")):
         assert np.array_equal(ref[sig], y[:, k]), sig
     assert "discard" in res["nan_input"].lower() and "is not finite" in res["log"]
-    return f"{n} FMPy steps = simulate, bit for bit"
+    tuned = {"jack.mass": 12.0, "controller.ga": 2.0}
+    sc2 = sc.updated(jack={"mass": 12.0}, controller={"ga": 2.0})
+    _n, ref2 = _native_outputs(model, sc2)
+    _res, y2 = _run_fmu(fmu, tmp, sc2, 1, ["xj", "p12"], params=tuned)
+    for k, sig in enumerate(("XJ", "P12")):
+        assert np.array_equal(ref2[sig], y2[:, k]), sig
+    return f"{n} FMPy steps = simulate, bit for bit, also with jack.mass, controller.ga tuned"
 
 
 # ---- lines between valve and jack -----------------------------------------------------------

@@ -319,12 +319,14 @@ def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
     out = subprocess.run(["./example"], cwd=d, capture_output=True, text=True, check=True)
     rows = [list(map(float, ln.split())) for ln in out.stdout.split("\n") if ln]
     assert len(rows) == 20 and abs(rows[-1][1] - 0.1 * default_scenario().jack.xj_max) < 2e-3
-    # the objects hold the step and need nothing but libm
+    # the objects hold the step and the derivation and need nothing but libm (the derivation's
+    # exp for the coil, pow for the lines) and the C library's memset / memcpy
     nm = shutil.which("nm")
     if nm:
         for o in d.glob("*_kernel.*.o"):
             und = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True).stdout
-            assert set(und.split()) - {"U", "sqrt", "memset", "_GLOBAL_OFFSET_TABLE_"} == set(), o
+            assert set(und.split()) - {"U", "sqrt", "exp", "pow", "memset", "memcpy",
+                                       "_GLOBAL_OFFSET_TABLE_"} == set(), o
 
 
 def _mutated_outcome(out: str) -> None:
@@ -428,7 +430,13 @@ for name, value in task.get("params", {}).items():
     s.setReal([vr[name]], [value])
 s.setupExperiment(startTime=0.0)
 s.enterInitializationMode()
-s.exitInitializationMode()
+try:
+    s.exitInitializationMode()
+except Exception as e:  # a refused parameter: fmi2Error, the reason in the log
+    out["init"] = str(e)
+    print(json.dumps(out))
+    sys.exit(0)
+out["init"] = "ok"
 u = np.fromfile(task["inputs"]).reshape(-1, 3)
 names = task["outputs"]
 rows = []
@@ -475,7 +483,7 @@ def _run_fmu(fmu: Path, tmp: Path, sc, h_steps: int, outputs, params=None):
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
     res["log"] = r.stdout  # FMPy's default logger prints the FMU's messages
-    return res, np.load(tmp / "y.npy")
+    return res, (np.load(tmp / "y.npy") if res["init"] == "ok" else None)
 
 
 @pytest.mark.slow
@@ -494,7 +502,8 @@ def test_native_fmu_in_fmpy_without_servovalve(model, tmp_path):
     assert res["problems"] == []
     assert res["simulate_rows"] > 1 and "xj" in res["simulate_names"]
     assert res["units"]["xj"] == "m" and res["units"]["p12"] == "Pa"
-    assert res["causality"]["prm.ga"] == "parameter"
+    assert res["causality"]["controller.ga"] == "parameter"
+    assert res["units"]["jack.mass"] == "kg" and res["units"]["controller.ga"] == "A/m"
     r = simulate(model, sc, record_dt=sc.numerics.dt)
     for k, name in enumerate(outs):
         ref = np.asarray(r[{"xj": "XJ", "p12": "P12", "xs": "XS", "dxj": "DXJ"}[name]])[1:]
@@ -505,7 +514,7 @@ def test_native_fmu_in_fmpy_without_servovalve(model, tmp_path):
     log = res["log"]
     assert "input com = nan m is not finite" in log
     assert "input com = 1000 m is out of range" in log and "unit mistake" in log
-    assert "is not a whole multiple of the solver step prm.dt" in log
+    assert "is not a whole multiple of the solver step numerics.dt" in log
 
 
 _VALVE_DRIVER = r'''
@@ -595,16 +604,43 @@ def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
 
 @pytest.mark.slow
 @needs_cc
-def test_native_fmu_parameters_are_set_at_instantiation_and_reasons_are_logged(tmp_path):
-    """A packed parameter set before initialization acts (the controller gain: a slower
-    response), and the FMU's log says why an input was refused."""
+@pytest.mark.parametrize("model", ["C5q", "HF"])
+def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_path):
+    """Scenario parameters set before initialization (jack.mass, controller.ga, and the EHSV's
+    frequency ehsv.w_tm) give simulate()'s run of that scenario: bit for bit with the EHSV
+    unchanged; with the EHSV changed, the native derivation's matrix exponential (a balanced
+    Taylor series) differs from scipy's in the EHSV update by up to 3e-10 relative (scipy's
+    rounding, tests/test_native_derive.py), so XJ and P12 agree to 1e-7 relative of their
+    range. A value out of its table's range, or a broken cross-parameter rule, is refused at
+    the end of initialization with fmi2Error and the reason (parameter, value, unit, range)
+    logged."""
     from servovalve.native.export import export_native_fmu
 
-    sc = default_scenario().updated(numerics={"t_end": 0.05})
-    fmu = export_native_fmu(tmp_path / "C5q.fmu", "C5q", sc)
-    _res, y0 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"])
-    _res, y1 = _run_fmu(fmu, tmp_path, sc, 100, ["xj"], params={"prm.ga": sc.controller.ga / 4})
-    assert np.all(np.isfinite(y1)) and abs(y1[-1, 0]) < abs(y0[-1, 0])
+    sc = default_scenario().updated(numerics={"t_end": 0.1})
+    fmu = export_native_fmu(tmp_path / f"{model}.fmu", model, sc)
+    outs = ["xj", "p12"]
+    sigs = {"xj": "XJ", "p12": "P12"}
+    sc1 = sc.updated(jack={"mass": 12.0}, controller={"ga": 2.0})
+    _res, y1 = _run_fmu(fmu, tmp_path, sc1, 1, outs,
+                        params={"jack.mass": 12.0, "controller.ga": 2.0})
+    r1 = simulate(model, sc1, record_dt=sc.numerics.dt)
+    for k, name in enumerate(outs):
+        assert np.array_equal(np.asarray(r1[sigs[name]])[1:], y1[:, k]), (model, name)
+    sc2 = sc1.updated(ehsv={"w_tm": 2 * np.pi * 700})
+    _res, y2 = _run_fmu(fmu, tmp_path, sc2, 1, outs,
+                        params={"jack.mass": 12.0, "controller.ga": 2.0,
+                                "ehsv.w_tm": 2 * np.pi * 700})
+    r2 = simulate(model, sc2, record_dt=sc.numerics.dt)
+    for k, name in enumerate(outs):
+        ref = np.asarray(r2[sigs[name]])[1:]
+        span = np.ptp(ref)
+        assert np.max(np.abs(ref - y2[:, k])) <= 1e-7 * span, (model, name)
+        assert not np.array_equal(np.asarray(r1[sigs[name]])[1:], ref)  # the change acts
+    res, y = _run_fmu(fmu, tmp_path, sc, 1, outs, params={"jack.mass": -1.0})
+    assert y is None and "error" in res["init"].lower()
+    assert "bad parameter: jack.mass = -1 kg is out of range (0, 1e+06] kg" in res["log"]
+    res, y = _run_fmu(fmu, tmp_path, sc, 1, outs, params={"jack.fdj": 500.0})
+    assert y is None and "jack.fdj = 500: must be <= jack.fsj" in res["log"]
 
 
 @pytest.mark.slow

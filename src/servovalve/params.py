@@ -508,8 +508,15 @@ class Line(Component):
     def beta_eff(self, beta: float) -> float:
         """Effective bulk modulus [Pa] of oil of bulk modulus ``beta`` [Pa] in the line,
         1/β_e = 1/β + d/(E t) (thin elastic wall)."""
-        wall = self.bore / (self.e_wall * self.wall) if self.wall > 0.0 else 0.0
-        return 1.0 / (1.0 / beta + wall)
+        return line_beta_eff(self.bore, self.wall, self.e_wall, beta)
+
+
+def line_beta_eff(bore: float, wall: float, e_wall: float, beta: float) -> float:
+    """Effective bulk modulus [Pa] of oil of bulk modulus ``beta`` [Pa] in a line of inner
+    diameter ``bore`` [m] with a wall ``wall`` [m] thick of Young's modulus ``e_wall`` [Pa]
+    (0: rigid), 1/β_e = 1/β + d/(E t). Plain floats (the native export compiles it)."""
+    w = bore / (e_wall * wall) if wall > 0.0 else 0.0
+    return 1.0 / (1.0 / beta + w)
 
 
 # Run-size limits, checked before anything is allocated or compiled. The record holds one row of
@@ -776,17 +783,30 @@ class Coil(Component):
     @property
     def resistance(self) -> float:
         """Coil resistance at ``temperature`` [Ohm]."""
-        return self.r20 * (1.0 + self.alpha * (self.temperature - 293.15))
+        return coil_electrics(self.r20, self.inductance, self.alpha, self.temperature,
+                              self.bandwidth)[0]
 
     @property
     def ka(self) -> float:
         """Current-loop gain of the amplifier [V/A]: (R20 + Ka)/L = 2π·bandwidth."""
-        return 2.0 * math.pi * self.bandwidth * self.inductance - self.r20
+        return coil_electrics(self.r20, self.inductance, self.alpha, self.temperature,
+                              self.bandwidth)[1]
 
     @property
     def k_ref(self) -> float:
         """Reference scaling of the amplifier [-]: static gain 1 at 20 °C."""
-        return (self.r20 + self.ka) / self.ka
+        return coil_electrics(self.r20, self.inductance, self.alpha, self.temperature,
+                              self.bandwidth)[2]
+
+
+def coil_electrics(r20: float, inductance: float, alpha: float, temperature: float,
+                   bandwidth: float) -> tuple[float, float, float]:
+    """(R [Ohm], Ka [V/A], k_ref [-]) of a coil table's values: the resistance at
+    ``temperature`` [K], the amplifier gain with (R20 + Ka)/L = 2π·bandwidth and the reference
+    scaling (R20 + Ka)/Ka. Plain floats (the native export compiles it)."""
+    r = r20 * (1.0 + alpha * (temperature - 293.15))
+    ka = 2.0 * math.pi * bandwidth * inductance - r20
+    return r, ka, (r20 + ka) / ka
 
 
 DEFAULT_COMPONENTS: tuple[type[Component], ...] = (

@@ -28,7 +28,7 @@ from numba import types
 from numba.extending import overload
 
 from .._jit import njit
-from ..params import Coil
+from ..params import Coil, coil_electrics
 from .layout import prm
 
 __all__ = ["coil_values", "coil_update", "coil_current", "coil_response", "coil_rest"]
@@ -42,11 +42,21 @@ def coil_values(coil: Coil | None, dt: float) -> dict[str, float]:
     """The packed constants of the coil for a step ``dt`` [s] (all 0 when off)."""
     if coil is None or not coil.on:
         return dict.fromkeys(COIL_PARAMS, 0.0)
-    r, ll, ka = coil.resistance, coil.inductance, coil.ka
+    r, ka, k_ref = coil_electrics(coil.r20, coil.inductance, coil.alpha, coil.temperature,
+                                  coil.bandwidth)
+    return dict(zip(COIL_PARAMS, coil_packed(r, coil.inductance, ka, k_ref, coil.v_max, dt),
+                    strict=True))
+
+
+def coil_packed(r: float, ll: float, ka: float, k_ref: float, v_max: float, dt: float
+                ) -> tuple[float, ...]:
+    """The packed constants of a coil that is on (:data:`COIL_PARAMS` order) from its
+    resistance ``r`` [Ohm], inductance ``ll`` [H], amplifier gain ``ka`` [V/A], reference
+    scaling ``k_ref`` [-] and voltage limit ``v_max`` [V], for a step ``dt`` [s]. Plain floats
+    (the native export compiles it)."""
     a = (r + ka) / ll
-    return {"coil": 1.0, "coil_ea": math.exp(-a * dt), "coil_g": ka * coil.k_ref / (r + ka),
-            "coil_er": math.exp(-r / ll * dt), "coil_kv": ka * coil.k_ref, "coil_kvi": ka,
-            "coil_vmax": coil.v_max, "coil_iv": coil.v_max / r}
+    return (1.0, math.exp(-a * dt), ka * k_ref / (r + ka), math.exp(-r / ll * dt), ka * k_ref,
+            ka, v_max, v_max / r)
 
 
 @njit(cache=True, inline="always")
@@ -131,9 +141,18 @@ def coil_rest(coil: Coil | None, command: float) -> float:
     command when the coil is off (the voltage within its range)."""
     if coil is None or not coil.on:
         return float(command)
-    g = coil.ka * coil.k_ref / (coil.resistance + coil.ka)
+    r, ka, k_ref = coil_electrics(coil.r20, coil.inductance, coil.alpha, coil.temperature,
+                                  coil.bandwidth)
+    return float(coil_rest_current(r, ka, k_ref, coil.v_max, command))
+
+
+def coil_rest_current(r: float, ka: float, k_ref: float, v_max: float, command: float
+                      ) -> float:
+    """The current at rest [A] of a coil that is on (values as :func:`coil_packed`) for a held
+    ``command`` [A]. Plain floats (the native export compiles it)."""
+    g = ka * k_ref / (r + ka)
     i = g * command
-    v = coil.ka * coil.k_ref * command - coil.ka * i
-    if abs(v) > coil.v_max:  # the amplifier cannot hold it: the voltage limit sets the current
-        i = math.copysign(coil.v_max, v) / coil.resistance
-    return float(i)
+    v = ka * k_ref * command - ka * i
+    if abs(v) > v_max:  # the amplifier cannot hold it: the voltage limit sets the current
+        i = math.copysign(v_max, v) / r
+    return i

@@ -72,23 +72,24 @@ def ehsv_matrices(e: EHSV) -> tuple[np.ndarray, np.ndarray]:
 
     Order 3: z = (θ, dθ/dt, xS); order 2: z = (0, dxS/dt, xS) (slot 0 stays 0).
     """
-    if e.order == 2.0:
-        w, z = e.w_2nd, e.zeta_2nd
-        a = np.array([
-            [0.0, 0.0, 0.0],
-            [0.0, -2.0 * z * w, -w * w],
-            [0.0, 1.0, 0.0],
-        ])
-        b = np.array([0.0, w * w * e.xs_max, 0.0])
-        return a, b
-    w, z = e.w_tm, e.zeta_tm
-    a = np.array([
-        [0.0, 1.0, 0.0],
-        [-w * w, -2.0 * z * w, -w * w / e.xs_max],
-        [e.w_sp * e.xs_max, 0.0, 0.0],
-    ])
-    b = np.array([0.0, w * w, 0.0])
-    return a, b
+    a, b = ehsv_ab(e.order, e.w_tm, e.zeta_tm, e.w_sp, e.xs_max, e.w_2nd, e.zeta_2nd)
+    return np.array(a).reshape(3, 3), np.array(b)
+
+
+def ehsv_ab(order: float, w_tm: float, zeta_tm: float, w_sp: float, xs_max: float,
+            w_2nd: float, zeta_2nd: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The EHSV's continuous (A, B) of :func:`ehsv_matrices` as plain floats: A's nine
+    entries row by row and B's three (the table's values in its units). Plain floats (the
+    native export compiles it)."""
+    if order == 2.0:
+        w, z = w_2nd, zeta_2nd
+        return ((0.0, 0.0, 0.0,
+                 0.0, -2.0 * z * w, -w * w,
+                 0.0, 1.0, 0.0), (0.0, w * w * xs_max, 0.0))
+    w, z = w_tm, zeta_tm
+    return ((0.0, 1.0, 0.0,
+             -w * w, -2.0 * z * w, -w * w / xs_max,
+             w_sp * xs_max, 0.0, 0.0), (0.0, w * w, 0.0))
 
 
 @functools.lru_cache(maxsize=256)
@@ -111,18 +112,34 @@ def ehsv_discrete(e: EHSV, dt: float) -> tuple[np.ndarray, np.ndarray]:
 def ehsv_values(e: EHSV, dt: float) -> dict[str, float]:
     """The EHSV's packed parameters by name (layout ``PARAMS``), for step ``dt`` [s]."""
     phi, gam = ehsv_discrete(e, dt)
-    v = {
-        "imax": e.imax, "xs_stop": e.xs_stop,
-        "u_bias": e.xs_bias / e.xs_max, "k_tm": e.tm_gain / e.imax,
-        "hys_r": e.hysteresis / 100.0 * e.imax / (2.0 * HYS_MIX),
-        "thr_r": 0.5 * e.threshold / 100.0 * e.imax,
-        "xs_vstop": 1.0 if e.order == 2.0 else 0.0,
-    }
+    v = dict(zip(EHSV_SCALARS, ehsv_scalars(e.imax, e.xs_stop, e.xs_max, e.xs_bias, e.tm_gain,
+                                            e.hysteresis, e.threshold, e.order), strict=True))
     for r in range(3):
         for c in range(3):
             v[f"phi{r}{c}"] = phi[r, c]
         v[f"gam{r}"] = gam[r]
     return v
+
+
+#: The EHSV's packed constants besides its discrete update, in :func:`ehsv_scalars`'s order.
+EHSV_SCALARS = ("imax", "xs_stop", "u_bias", "k_tm", "hys_r", "thr_r", "xs_vstop")
+
+
+def ehsv_scalars(imax: float, xs_stop: float, xs_max: float, xs_bias: float, tm_gain: float,
+                 hysteresis: float, threshold: float, order: float) -> tuple[float, ...]:
+    """The EHSV's packed constants :data:`EHSV_SCALARS` from its table's values. Plain floats
+    (the native export compiles it)."""
+    return (imax, xs_stop, xs_bias / xs_max, tm_gain / imax,
+            hysteresis / 100.0 * imax / (2.0 * HYS_MIX), 0.5 * threshold / 100.0 * imax,
+            1.0 if order == 2.0 else 0.0)
+
+
+def ehsv_rest_xs(xs_max: float, tm_gain: float, imax: float, xs_bias: float, xs_stop: float,
+                 current: float) -> float:
+    """The spool's static position [m] for a held ``current`` [A], clamped at its stops (the
+    table's values). Plain floats (the native export compiles it)."""
+    xs = xs_max * (tm_gain * current / imax + xs_bias / xs_max)
+    return min(max(xs, -xs_stop), xs_stop)
 
 
 def ehsv_plays(plays, c, cur, ih, it):
@@ -256,8 +273,7 @@ def spool_held(packed: np.ndarray, current: float, n: int, state: np.ndarray) ->
 def ehsv_rest_state(e: EHSV, current: float) -> np.ndarray:
     """The EHSV at rest for a current held at ``current`` [A] (layout :data:`EHSV_STATES`):
     spool at its static position (clamped at its stops), plays centred on the current."""
-    xs = e.xs_max * (e.tm_gain * current / e.imax + e.xs_bias / e.xs_max)
-    xs = min(max(xs, -e.xs_stop), e.xs_stop)
+    xs = ehsv_rest_xs(e.xs_max, e.tm_gain, e.imax, e.xs_bias, e.xs_stop, current)
     return np.array([0.0, 0.0, xs, float(current), float(current)])
 
 

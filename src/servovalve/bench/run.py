@@ -41,6 +41,10 @@ class SimulationError(RuntimeError):
     """A run diverged or produced a non-finite state (named, with its time, model and state)."""
 
 
+#: The jack's derived packed values, in :func:`jack_packed`'s order.
+JACK_PACKED = ("aj", "m_dt", "den", "inv_den", "lf_opp", "lf_aid")
+
+
 def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -> Valve:
     """The valve a model runs with: gains derived from the HF geometry only if it needs them."""
     scenario.check_constant_temperature(f"model {model.name}'s valve")
@@ -67,16 +71,39 @@ def guard_limits(model: ValveModel, scenario: Scenario, valve: Valve) -> tuple[f
       of that speed, v_abs·sqrt(M·beta/V_min).
     """
     j = scenario.jack
-    ps_max = abs(scenario.supply.pr) + max(abs(scenario.psr.min()), abs(scenario.psr.max()),
-                                           scenario.supply.psr_nom)
-    f_load = max(abs(scenario.fr.min()), abs(scenario.fr.max())) + j.fsj
-    f_max = f_load + max(j.a1, j.a2) * ps_max
-    v_abs = max(100.0, 10.0 * math.sqrt(2.0 * f_max * 2.0 * j.xj_max / j.mass))
-    p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(j.a1, j.a2)
+    p_abs, v_abs = guard_bounds(j.a1, j.a2, j.mass, j.xj_max, j.fsj, scenario.supply.pr,
+                                *profile_extremes(scenario), scenario.supply.psr_nom)
     # the formulation's own bound: its law's largest pressure, or its water hammer
     p_abs += model.strategy.hooks.guard_pressure(model, scenario, valve, v_abs,
                                                  run_ehsv(scenario, valve).xs_stop)
     return p_abs, v_abs
+
+
+def profile_extremes(scenario: Scenario) -> tuple[float, float]:
+    """(largest |PSR| [Pa], largest |FR| [N]) of the scenario's profiles (the guard's)."""
+    return (max(abs(scenario.psr.min()), abs(scenario.psr.max())),
+            max(abs(scenario.fr.min()), abs(scenario.fr.max())))
+
+
+def guard_bounds(a1: float, a2: float, mass: float, xj_max: float, fsj: float, pr: float,
+                 psr_ext: float, fr_ext: float, psr_nom: float) -> tuple[float, float]:
+    """The guard's bounds (p_abs [Pa] before the formulation's own term, v_abs [m/s]) of
+    :func:`guard_limits` from plain floats (``psr_ext``, ``fr_ext``: the profiles' largest
+    |PSR| [Pa] and |FR| [N]). The native export compiles it."""
+    ps_max = abs(pr) + max(psr_ext, psr_nom)
+    f_load = fr_ext + fsj
+    f_max = f_load + max(a1, a2) * ps_max
+    v_abs = max(100.0, 10.0 * math.sqrt(2.0 * f_max * 2.0 * xj_max / mass))
+    p_abs = 10.0 * max(ps_max, 1e6) + 10.0 * f_load / min(a1, a2)
+    return p_abs, v_abs
+
+
+def jack_packed(a1: float, a2: float, mass: float, cj: float, eta_opp: float, eta_aid: float,
+                dt: float) -> tuple[float, ...]:
+    """The jack's derived packed values (aj, m_dt, den, inv_den, lf_opp, lf_aid) from its
+    table's values and the step ``dt`` [s]. Plain floats (the native export compiles it)."""
+    return (0.5 * (a1 + a2), mass / dt, mass / dt + cj, 1.0 / (mass / dt + cj),
+            1.0 / eta_opp - 1.0, 1.0 / eta_aid - 1.0)
 
 
 def scheme_names(model: ValveModel) -> tuple[str, ...]:
@@ -216,10 +243,10 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 "pr": valve.supply.pr, "beta": fl.beta,
         "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
         **coil_values(scenario.coil, num.dt),
-        "a1": j.a1, "a2": j.a2, "aj": 0.5 * (j.a1 + j.a2), "m_dt": j.mass / num.dt,
-        "den": j.mass / num.dt + j.cj, "inv_den": 1.0 / (j.mass / num.dt + j.cj),
+        "a1": j.a1, "a2": j.a2,
+        **dict(zip(JACK_PACKED, jack_packed(j.a1, j.a2, j.mass, j.cj, j.eta_opp, j.eta_aid,
+                                            num.dt), strict=True)),
         "xj_max": j.xj_max, "v0": j.v0, "fsj": j.fsj, "fdj": j.fdj,
-        "lf_opp": 1.0 / j.eta_opp - 1.0, "lf_aid": 1.0 / j.eta_aid - 1.0,
         "varcap": float(num.variable_capacity),
         "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
         **_line.packed_values(scenario.line, fl, num.dt),
@@ -257,7 +284,7 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
 
     e = run_ehsv(scenario, valve)
     st = empty_state()
-    i0 = min(max(scenario.controller.ga * scenario.com(0.0), -e.imax), e.imax)
+    i0 = rest_command(scenario.controller.ga, scenario.com(0.0), e.imax)
     i0 = coil_rest(scenario.coil, i0)  # the command itself when the coil is off
     es = ehsv_rest_state(e, i0)
     xs0 = float(es[2])
@@ -282,6 +309,12 @@ def initial_state(model: ValveModel, scenario: Scenario, valve: Valve) -> np.nda
     else:  # incompressible: the zero-flow pressure
         st[LY.S.p12] = float(model.steady_p12(xs0, 0.0, psr0, valve)[0])
     return st
+
+
+def rest_command(ga: float, com0: float, imax: float) -> float:
+    """The servo-amplifier's current command at rest [A]: GA·Com(0) saturated at ±imax (the
+    jack at XJ = 0). Plain floats (the native export compiles it)."""
+    return min(max(ga * com0, -imax), imax)
 
 
 def first_row(st: np.ndarray, scenario: Scenario) -> np.ndarray:

@@ -19,7 +19,7 @@ import math
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.c5q import c5q_flow, c5q_k_parts, c5q_terms
+from ..valves.c5q import c5q_flow, c5q_k_parts, c5q_steady_p12, c5q_terms
 
 KIND = 1
 STATES: tuple[str, ...] = ("p12",)
@@ -155,8 +155,30 @@ def guard_pressure(model, scenario, valve, v_abs: float, xs_stop: float) -> floa
     """The water hammer of the guard's speed, v_abs·sqrt(M·beta/V_min) [Pa] (every model with
     hydraulic capacity)."""
     j = scenario.jack
-    v_min = max(j.v0 - max(j.a1, j.a2) * j.xj_max, 1e-3 * j.v0)
-    return v_abs * math.sqrt(j.mass * valve.fluid.beta / v_min)
+    return guard_law(0, j.a1, j.a2, j.mass, valve.fluid.beta, j.v0, j.xj_max, v_abs, xs_stop,
+                     0.0, *valve.gains.kernel_args())
+
+
+#: Scenario parameters the native export lets a user tune for this formulation's models,
+#: besides the bench's own (servovalve.native.derive): the gains its law reads, the return
+#: pressure (the guard's); :func:`native_rest_p12` re-derives its state at rest.
+NATIVE_TUNABLE = ("gains.gp", "gains.gq", "gains.clk", "gains.pvap", "gains.psr_nom",
+                  "supply.pr")
+
+
+def native_rest_p12(code, xs0, psr0, gp, gq, xss, clk, pvap):
+    """P12 at rest [Pa] of :func:`initial_slots` from plain floats (the native export compiles
+    it)."""
+    return c5q_steady_p12(xs0, 0.0, psr0, gp, gq, xss, clk, pvap)
+
+
+def guard_law(code, a1, a2, mass, beta, v0, xj_max, v_abs, xs_stop, psr_top, gp, gq, xss, clk,
+              pvap):
+    """:func:`guard_pressure` of plain floats (one signature for every formulation's
+    ``guard_law``; ``psr_top`` [Pa] the highest supply, here unused). The native export
+    compiles it."""
+    v_min = max(v0 - max(a1, a2) * xj_max, 1e-3 * v0)
+    return v_abs * math.sqrt(mass * beta / v_min)
 
 
 def flow_at_p12(model, valve, xs, p12, psr: float):

@@ -32,6 +32,8 @@ accessors), so the kernels carry no arrays and N stays a compile-time constant.
 
 from __future__ import annotations
 
+import math
+
 from .._jit import njit
 from ..bench import layout as LY
 from ..bench.layout import prm
@@ -182,9 +184,14 @@ def lumped_resonance(line, fluid, length: float | None = None) -> float:
 
 def max_dt(line, fluid) -> float:
     """Largest solver step [s] a run with these lines accepts (:data:`MAX_OMEGA_DT`)."""
-    import math
+    return line_max_dt(min(line.l1, line.l2), line.beta_eff(fluid.beta), fluid.rho)
 
-    return MAX_OMEGA_DT / (2.0 * math.pi * first_resonance(line, fluid))
+
+def line_max_dt(ell: float, be: float, rho: float) -> float:
+    """:func:`max_dt` of plain floats: the shorter line's length ``ell`` [m], the effective
+    bulk modulus ``be`` [Pa] and the density ``rho`` [kg/m^3]. The native export compiles
+    it."""
+    return MAX_OMEGA_DT / (2.0 * math.pi * (math.sqrt(be / rho) / (2.0 * ell)))
 
 
 def check(model, scenario, kind_has_line: bool) -> None:
@@ -212,26 +219,30 @@ def check(model, scenario, kind_has_line: bool) -> None:
 def packed_values(line, fluid, dt: float) -> dict[str, float]:
     """The packed line constants (layout names ``ln_*``) of ``line`` with ``fluid`` at step
     ``dt`` [s]; all 0 without lines."""
-    import math
-
     names = ("k0", "cdt", "cedt", "ldt", "rl", "kt", "qcr")
     if not line.on:
         return {f"ln_{n}_{j}": 0.0 for n in names for j in (1, 2)}
-    d = line.bore
-    area = 0.25 * math.pi * d * d
     be = line.beta_eff(fluid.beta)
-    nu = fluid.mu / fluid.rho
     v = {}
     for j, ell in ((1, line.l1), (2, line.l2)):
-        ls = ell / N
-        cap = area * ls / be
-        v[f"ln_k0_{j}"] = dt / (0.5 * cap)
-        v[f"ln_cdt_{j}"] = cap / dt
-        v[f"ln_cedt_{j}"] = 0.5 * cap / dt
-        v[f"ln_ldt_{j}"] = fluid.rho * ls / area / dt
-        v[f"ln_rl_{j}"] = 128.0 * fluid.mu * ls / (math.pi * d ** 4)
-        # Blasius: dp = 0.3164 Re^-0.25 (ls/d) rho u^2/2 with u = q/A, Re = |q| d/(A nu)
-        v[f"ln_kt_{j}"] = 0.3164 * (ls / d) * fluid.rho / (2.0 * area * area) * (
-            d / (area * nu)) ** -0.25
-        v[f"ln_qcr_{j}"] = line.re_cr * area * nu / d
+        v.update(zip((f"ln_{n}_{j}" for n in names),
+                     line_constants(ell, line.bore, be, fluid.rho, fluid.mu, line.re_cr, dt),
+                     strict=True))
     return v
+
+
+def line_constants(ell: float, d: float, be: float, rho: float, mu: float, re_cr: float,
+                   dt: float) -> tuple[float, ...]:
+    """The packed constants (k0, cdt, cedt, ldt, rl, kt, qcr) of one line of length ``ell`` [m]
+    and bore ``d`` [m], oil of effective bulk modulus ``be`` [Pa], density ``rho`` [kg/m^3] and
+    viscosity ``mu`` [Pa s], critical Reynolds number ``re_cr`` [-], step ``dt`` [s]. Plain
+    floats (the native export compiles it)."""
+    area = 0.25 * math.pi * d * d
+    nu = mu / rho
+    ls = ell / N
+    cap = area * ls / be
+    # Blasius: dp = 0.3164 Re^-0.25 (ls/d) rho u^2/2 with u = q/A, Re = |q| d/(A nu)
+    return (dt / (0.5 * cap), cap / dt, 0.5 * cap / dt, rho * ls / area / dt,
+            128.0 * mu * ls / (math.pi * d ** 4.0),  # pow, as Python computes d ** 4
+            0.3164 * (ls / d) * rho / (2.0 * area * area) * (d / (area * nu)) ** -0.25,
+            re_cr * area * nu / d)

@@ -160,13 +160,32 @@ def no_load_kq(model, scenario, valve, psr: float) -> float:
 def guard_pressure(model, scenario, valve, v_abs: float, xs_stop: float) -> float:
     """The largest pressure the law can give: twice max |alpha| over the spool stroke at the
     highest supply, plus beta·AJ·v_abs (its flow counter-reaction at the guard's speed) [Pa]."""
-    from ..valves.simplified import pressure_affine
-
-    g = valve.gains.kernel_args()
+    j = scenario.jack
     psr = max(scenario.psr.max(), scenario.supply.psr_nom, 1.0)
-    al, be, _ps = pressure_affine(model.code, xs_stop, psr, *g)
-    _al0, be0, _ps0 = pressure_affine(model.code, 0.0, psr, *g)
-    return 2.0 * abs(al) + 2.0 * max(be, be0) * scenario.jack.area * v_abs
+    return guard_law(model.code, j.a1, j.a2, j.mass, valve.fluid.beta, j.v0, j.xj_max, v_abs,
+                     xs_stop, psr, *valve.gains.kernel_args())
+
+
+#: Scenario parameters the native export lets a user tune for this formulation's models,
+#: besides the bench's own (servovalve.native.derive): the gains its law reads, the return
+#: pressure (the guard's); :func:`native_rest_p12` re-derives the P12 at rest.
+NATIVE_TUNABLE = ("gains.gp", "gains.gq", "gains.clk", "gains.pvap", "gains.psr_nom",
+                  "supply.pr")
+
+
+def native_rest_p12(code, xs0, psr0, gp, gq, xss, clk, pvap):
+    """The P12 at rest [Pa] (the zero-flow pressure of the law) from plain floats (the native
+    export compiles it)."""
+    return pressure_p12(code, xs0, 0.0, psr0, gp, gq, xss, clk, pvap)
+
+
+def guard_law(code, a1, a2, mass, beta, v0, xj_max, v_abs, xs_stop, psr_top, gp, gq, xss, clk,
+              pvap):
+    """:func:`guard_pressure` of plain floats (``psr_top`` [Pa]: max(highest supply,
+    supply.psr_nom, 1 Pa)); the native export compiles it."""
+    al, be, _ps = pressure_affine(code, xs_stop, psr_top, gp, gq, xss, clk, pvap)
+    _al0, be0, _ps0 = pressure_affine(code, 0.0, psr_top, gp, gq, xss, clk, pvap)
+    return 2.0 * abs(al) + 2.0 * max(be, be0) * (0.5 * (a1 + a2)) * v_abs
 
 
 @njit(cache=True)

@@ -316,6 +316,13 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
 
 # delegated to the implementations shared by the formulations with port pressures
 guard_pressure = _flow.guard_pressure  # the water hammer of every compressible model
+guard_law = _flow.guard_law
+#: Scenario parameters the native export lets a user tune besides the bench's own
+#: (servovalve.native.derive): the cavitation floor. The port pressures at rest come from a
+#: static solve the export does not compile, so it keeps the export's (native_rest_p12 None)
+#: and refuses a change that moves the spool at rest.
+NATIVE_TUNABLE = ("fluid.p_cav",)
+native_rest_p12 = None
 LINEAR_OUTPUTS = _ports.LINEAR_OUTPUTS
 PROGPY_OUTPUTS = _ports.PROGPY_OUTPUTS
 PROGPY_SLOTS = _ports.PROGPY_SLOTS

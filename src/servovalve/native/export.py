@@ -3,14 +3,16 @@
 What is generated (``servovalve export --target c``, docs/native.md), for an identifier ``id``
 (``sv_c5q`` for model C5q):
 
-* ``id.h``: the status codes (the divergence guard's), the parameter struct (the packed
+* ``id.h``: the status codes (the divergence guard's), the scenario struct (the tunable
+  scenario parameters, :mod:`.derive`, with units and ranges), the parameter struct (the packed
   parameters of :data:`servovalve.bench.layout.PARAMS`, their units and meaning in comments), the
   state struct (:data:`~servovalve.bench.layout.STATES`), the output struct (the bench FMU's
   outputs, :func:`servovalve.fmi._vars.io_layout`), and the functions;
 * ``id.c``: the C99 wrapper: the scenario's parameter values (exact hexadecimal literals), the
-  state at rest, the step;
-* ``id_kernel.ll``: the LLVM IR of the step (:mod:`.codegen`), the source the objects are built
-  from (``clang -c`` compiles it for any target);
+  state at rest, the range checks and ``derive``, the step;
+* ``id_kernel.ll``: the LLVM IR of the step (:mod:`.codegen`) and of the derivation
+  (:mod:`.derive`), the source the objects are built from (``clang -c`` compiles it for any
+  target);
 * ``id_kernel.<target>.o``: that IR compiled for the host and embedded targets;
 * ``id_example.c``: a 1 kHz loop with the export's command, load and supply; ``README.md``.
 
@@ -94,6 +96,13 @@ class NativeExport:
     ir: str
     #: CPU the host object is compiled for: "generic" (every CPU of the triple) or "host"
     cpu: str = "generic"
+    #: the scenario parameters tunable at instantiation (``section.name``, derive.INPUTS order)
+    tunable: tuple = ()
+    #: the export's values of every derive.INPUTS, and its derive.CONSTANTS
+    u0: tuple = ()
+    kconst: tuple = ()
+    #: the export's values the cross-parameter rules read (derive.fixed_values)
+    fixed: dict = None  # type: ignore[assignment]
 
     @property
     def maxit(self) -> int:
@@ -153,10 +162,57 @@ def prepare(model: str, scenario: Any = None, *, scheme: str = "default",
     ins, outs = io_layout("bench", m)
     u0 = {"com": sc.com(0.0), "fr": sc.fr(0.0), "psr": sc.psr(0.0)}
     limits = input_limits("bench", m, sc, valve, u0)
-    ir = codegen.kernel_ir(kind, f"{ident}_kernel") if compile_step else ""
+    ir = ""
+    if compile_step:
+        from .derive import derive_ir
+
+        ir = link_ir(codegen.kernel_ir(kind, f"{ident}_kernel"),
+                     derive_ir(kind, f"{ident}_derive_kernel"))
+    from . import derive as D
+
     return NativeExport(m, sc, scheme, kind, ident,
                         {n: float(prm[i]) for i, n in enumerate(LY.PARAM_NAMES)},
-                        [float(x) for x in st], outs, ins, limits, ir, cpu)
+                        [float(x) for x in st], outs, ins, limits, ir, cpu,
+                        D.tunable(m, sc), tuple(D.input_values(m, sc, valve)),
+                        tuple(D.constant_values(m, sc, valve)), D.fixed_values(m, sc, valve))
+
+
+def link_ir(*texts: str) -> str:
+    """One LLVM module of the modules ``texts`` (the step and the derivation)."""
+    import llvmlite.binding as llvm
+
+    mod = llvm.parse_assembly(texts[0])
+    for t in texts[1:]:
+        mod.link_in(llvm.parse_assembly(t))
+    mod.verify()
+    return str(mod)
+
+
+def _field(name: str) -> str:
+    return name.replace(".", "_")
+
+
+def scenario_rows(ex: NativeExport) -> list[tuple[str, str, str, Any, float]]:
+    """(name, unit, description, Bounds, the export's value) of the tunable parameters."""
+    from .derive import INPUT_NAMES, input_rows
+
+    vals = dict(zip(INPUT_NAMES, ex.u0, strict=True))
+    return [(n, u, d, b, vals[n]) for n, u, d, b in input_rows(ex.tunable)]
+
+
+def fixed_at_export(ex: NativeExport) -> list[str]:
+    """The scenario parameters `servovalve params` lists that the export fixes (sections
+    named, a whole table as ``section.*``)."""
+    import dataclasses
+
+    from ..params import DEFAULT_COMPONENTS
+
+    out = []
+    for cls in DEFAULT_COMPONENTS:
+        names = [f"{cls.section}.{f.name}" for f in dataclasses.fields(cls)]
+        fixed = [n for n in names if n not in ex.tunable]
+        out += [f"{cls.section}.*"] if len(fixed) == len(names) else fixed
+    return out
 
 
 # ---- C text ----------------------------------------------------------------------------------
@@ -246,12 +302,11 @@ def header_text(ex: NativeExport) -> str:
     a(f"#define {up}_N_PARAMS {LY.N_PRM}")
     a(f"#define {up}_N_STATES {LY.N_STATE}")
     a("")
-    a("/* Parameters: every value the step reads, SI units. Derived values (the EHSV's exact "
-      "discrete")
-    a(" * update for dt, the gains, the guard's bounds) are computed by servovalve at export: "
-      "change a")
-    a(" * scenario parameter by exporting again; kind and code select the compiled law "
-      "(do not change them). */")
+    a("/* Parameters: every value the step reads, SI units, derived values included (the "
+      "EHSV's exact discrete")
+    a(f" * update for dt, the guard's bounds, ...): {i}_derive computes them from a scenario "
+      "struct; kind and code")
+    a(" * select the compiled law (do not change them). */")
     a("typedef struct {")
     for n, unit, text in LY.PARAMS:
         a(f"    double {n}; /* [{unit}] {_comment(text)} */")
@@ -274,6 +329,37 @@ def header_text(ex: NativeExport) -> str:
       "*/")
     a("    long steps; /* solver steps the call did (fewer than asked: the guard stopped it) */")
     a(f"}} {i}_outputs;")
+    a("")
+    a("/* The scenario parameters tunable at instantiation (servovalve params: section.name "
+      "as section_name),")
+    a(" * SI units, allowed range from the parameter tables. The rest of the scenario is fixed "
+      "at export")
+    a(" * (README.md lists it). */")
+    a("typedef struct {")
+    for n, unit, text, b, _x in scenario_rows(ex):
+        a(f"    double {_field(n)}; /* [{unit}] {n}, {b}: {_comment(text)} */")
+    if not ex.tunable:
+        a("    double unused; /* nothing is tunable */")
+    a(f"}} {i}_scenario;")
+    a("")
+    a(f"#define {up}_BAD_VALUE 100 /* + k: scenario field k (struct order) is not finite or "
+      "out of its range */")
+    a(f"#define {up}_BAD_COMBINATION 200 /* + r: a cross-parameter rule r is broken */")
+    a(f"#define {up}_REST_MOVED 300 /* the spool's position at rest moved: the export's state "
+      "at rest no longer holds */")
+    a(f"#define {up}_LINE_DT 301 /* numerics.dt is too coarse for the lines */")
+    a("")
+    a("/* The export's scenario values. */")
+    a(f"void {i}_default_scenario({i}_scenario *sc);")
+    a("/* The packed parameters and the state at rest of scenario *sc (the same derivation as "
+      "servovalve's")
+    a(" * pack_values, compiled). Returns SV_OK, or a code above (then *p and *s are untouched; "
+      f"{i}_explain")
+    a(" * says why). s may be NULL. */")
+    a(f"int {i}_derive(const {i}_scenario *sc, {i}_params *p, {i}_state *s);")
+    a("/* The reason for status st of a derive call on *sc, naming the parameter, its value, "
+      "unit and range. */")
+    a(f"void {i}_explain(const {i}_scenario *sc, int st, char *buf, unsigned long n);")
     a("")
     a("/* The scenario's parameter values. */")
     a(f"void {i}_default_params({i}_params *p);")
@@ -300,6 +386,10 @@ def header_text(ex: NativeExport) -> str:
     args = ", ".join(f"{t}{'' if t.endswith('*') else ' '}{n}"
                      for n, t, _ in codegen.KERNEL_ARGS)
     a(f"int32_t {i}_kernel({args});")
+    from .derive import DERIVE_ARGS
+
+    dargs = ", ".join(f"{t}{'' if t.endswith('*') else ' '}{n}" for n, t, _ in DERIVE_ARGS)
+    a(f"int32_t {i}_derive_kernel({dargs});")
     a("")
     a("#ifdef __cplusplus")
     a("}")
@@ -316,6 +406,9 @@ def source_text(ex: NativeExport) -> str:
     L = []
     a = L.append
     a(f"/* {i}.c: the C99 wrapper of the compiled {ex.model.name} bench step ({i}.h). */")
+    a("#include <math.h>")
+    a("#include <stdio.h>")
+    a("#include <string.h>")
     a(f'#include "{i}.h"')
     a("")
     a("/* the structs are read by the compiled step as arrays of doubles */")
@@ -337,6 +430,7 @@ def source_text(ex: NativeExport) -> str:
         a(f"    s->{n} = {_c_double(x)}; /* {x!r} */")
     a("}")
     a("")
+    L.extend(_derive_text(ex))
     a(f"int {i}_run({i}_state *s, const {i}_params *p, double com, double fr, double psr, long n,")
     a(f"    {i}_outputs *out)")
     a("{")
@@ -359,6 +453,123 @@ def source_text(ex: NativeExport) -> str:
     a(f"    return {i}_run(s, p, com, fr, psr, 1, out);")
     a("}")
     return "\n".join(L) + "\n"
+
+
+def _derive_text(ex: NativeExport) -> list[str]:
+    """The C of default_scenario, derive and explain."""
+    from ..bench import layout as LY
+    from .derive import INPUT_NAMES, consistency_rules
+
+    i, up = ex.ident, ex.ident.upper()
+    rows = scenario_rows(ex)
+    rules = consistency_rules(ex.model, ex.tunable, ex.fixed)
+    L = []
+    a = L.append
+
+    def arr(name: str, xs) -> None:
+        a(f"static const double {name}[{max(1, len(xs))}] = {{")
+        for x in xs:
+            a(f"    {_c_double(x)}, /* {x!r} */")
+        if not xs:
+            a("    0.0")
+        a("};")
+
+    a("/* the export's values of every scenario parameter the derivation reads "
+      "(servovalve.native.derive.INPUTS) */")
+    arr(f"{i}_u0", list(ex.u0))
+    a("/* the export's constants (servovalve.native.derive.CONSTANTS) */")
+    arr(f"{i}_k", list(ex.kconst))
+    a("/* the export's packed parameters, then its state at rest */")
+    arr(f"{i}_base", [ex.params[n] for n in LY.PARAM_NAMES] + list(ex.state))
+    a("static const struct { const char *name, *unit; double lo, hi; int lo_open, hi_open; } "
+      f"{i}_ranges[{max(1, len(rows))}] = {{")
+    for n, unit, _t, b, _x in rows:
+        a(f'    {{"{n}", "{_comment(unit)}", {_c_double(b.lo)}, {_c_double(b.hi)}, '
+          f"{int(b.lo_open)}, {int(b.hi_open)}}},")
+    if not rows:
+        a('    {"", "", 0.0, 0.0, 0, 0}')
+    a("};")
+    a(f"static const char *const {i}_rules[{max(1, len(rules))}][2] = {{")
+    for _c, n, why in rules:
+        a(f'    {{"{n}", "{_comment(why)}"}},')
+    if not rules:
+        a('    {"", ""}')
+    a("};")
+    a("")
+    a(f"void {i}_default_scenario({i}_scenario *sc)")
+    a("{")
+    for n, _u, _t, _b, x in rows:
+        a(f"    sc->{_field(n)} = {_c_double(x)}; /* {x!r} */")
+    if not rows:
+        a("    sc->unused = 0.0;")
+    a("}")
+    a("")
+    a(f"int {i}_derive(const {i}_scenario *sc, {i}_params *p, {i}_state *s)")
+    a("{")
+    a("    const double *x = (const double *)sc;")
+    a(f"    double u[{len(INPUT_NAMES)}], prm[{LY.N_PRM}], st[{LY.N_STATE}], work[68];")
+    a("    int k;")
+    a(f"    for (k = 0; k < {len(rows)}; ++k) {{")
+    a(f"        double v = x[k], lo = {i}_ranges[k].lo, hi = {i}_ranges[k].hi;")
+    a(f"        if (!isfinite(v) || ({i}_ranges[k].lo_open ? !(v > lo) : !(v >= lo))")
+    a(f"                || ({i}_ranges[k].hi_open ? !(v < hi) : !(v <= hi)))")
+    a(f"            return {up}_BAD_VALUE + k;")
+    a("    }")
+    for r, (cond, _n, _w) in enumerate(rules):
+        a(f"    if ({cond})")
+        a(f"        return {up}_BAD_COMBINATION + {r};")
+    a(f"    for (k = 0; k < {len(INPUT_NAMES)}; ++k)")
+    a(f"        u[k] = {i}_u0[k];")
+    for n, *_r in rows:
+        a(f"    u[{INPUT_NAMES.index(n)}] = sc->{_field(n)};")
+    a(f"    k = (int){i}_derive_kernel(u, {i}_u0, {i}_k, {i}_base, prm, st, work);")
+    a("    if (k != 0)")
+    a(f"        return k == 1 ? {up}_REST_MOVED : k == 2 ? {up}_LINE_DT : SV_INTERNAL;")
+    a(f"    for (k = 0; k < {LY.N_PRM}; ++k)")
+    a("        ((double *)p)[k] = prm[k];")
+    a("    if (s)")
+    a(f"        for (k = 0; k < {LY.N_STATE}; ++k)")
+    a("            ((double *)s)[k] = st[k];")
+    a("    return SV_OK;")
+    a("}")
+    a("")
+    a(f"void {i}_explain(const {i}_scenario *sc, int st, char *buf, unsigned long n)")
+    a("{")
+    a("    const double *x = (const double *)sc;")
+    a("    if (!buf || n == 0)")
+    a("        return;")
+    a(f"    if (st >= {up}_BAD_VALUE && st < {up}_BAD_VALUE + {len(rows)}) {{")
+    a(f"        int k = st - {up}_BAD_VALUE;")
+    a("        snprintf(buf, n, \"%s = %.17g %s is out of range %s%g, %g%s %s\", "
+      f"{i}_ranges[k].name,")
+    a(f"                 x[k], {i}_ranges[k].unit, {i}_ranges[k].lo_open ? \"(\" : \"[\", "
+      f"{i}_ranges[k].lo,")
+    a(f"                 {i}_ranges[k].hi, {i}_ranges[k].hi_open ? \")\" : \"]\", "
+      f"{i}_ranges[k].unit);")
+    a(f"    }} else if (st >= {up}_BAD_COMBINATION && st < {up}_BAD_COMBINATION + "
+      f"{len(rules)}) {{")
+    a(f"        int r = st - {up}_BAD_COMBINATION, k;")
+    a("        double v = 0.0;")
+    a(f"        for (k = 0; k < {len(rows)}; ++k)")
+    a(f"            if (strcmp({i}_ranges[k].name, {i}_rules[r][0]) == 0)")
+    a("                v = x[k];")
+    a(f"        snprintf(buf, n, \"%s = %.17g: %s\", {i}_rules[r][0], v, {i}_rules[r][1]);")
+    a(f"    }} else if (st == {up}_REST_MOVED) {{")
+    a("        snprintf(buf, n, \"the spool's position at rest moves (ehsv.xs_bias, ehsv.tm_gain, "
+      "ehsv.imax, controller.ga with com(0) != 0, the coil): the state at rest of this model "
+      "needs servovalve's static solve; export again with these values\");")
+    a(f"    }} else if (st == {up}_LINE_DT) {{")
+    a("        snprintf(buf, n, \"numerics.dt = %.17g s is too coarse for the lines (line.l1, "
+      "line.l2, line.bore, line.wall, fluid.beta): the step must keep omega*dt <= 0.1 at their "
+      "first resonance\", sc->numerics_dt);")
+    a("    } else if (st == SV_OK) {")
+    a("        snprintf(buf, n, \"ok\");")
+    a("    } else {")
+    a("        snprintf(buf, n, \"internal error %d of the compiled derivation\", st);")
+    a("    }")
+    a("}")
+    a("")
+    return L
 
 
 def example_text(ex: NativeExport) -> str:
@@ -403,6 +614,8 @@ def readme_text(ex: NativeExport, objects: list[tuple[str, str]]) -> str:
     host = objects[0][1]
     host_cpu = ("tuned to the exporting machine's CPU" if ex.cpu == "host"
                 else "any CPU of the triple")
+    tunable_md = "\n".join(f"* `{n}` [{u}] in {b}, export value {x!r}: {d}"
+                           for n, u, d, b, x in scenario_rows(ex)) or "* none"
     lines = "\n".join(f"| `{f}` | the step compiled for {t}"
                       + (f" (the host; {host_cpu})" if k == 0 else "") + " |"
                       for k, (t, f) in enumerate(objects))
@@ -431,15 +644,19 @@ gcc -std=c99 -Wall -Werror -O2 {i}_example.c {i}.o {host} -lm -o example
 Cross-compiling: the same with `aarch64-linux-gnu-gcc` and the aarch64 object (or
 `arm-linux-gnueabihf-gcc` and the armv7 object). For any other target, compile the IR with clang:
 `clang --target=<triple> -O2 -c {i}_kernel.ll -o {i}_kernel.o` (it names the target in its
-first lines; clang overrides it). The objects need `sqrt` from libm and nothing else.
+first lines; clang overrides it). The objects need `sqrt`, `exp` and `pow` from libm (and
+`memset`, `memcpy`) and nothing else.
 
 ## Call
 
 ```c
 #include "{i}.h"
-{i}_params p;  {i}_state s;  {i}_outputs y;
-{i}_default_params(&p);      /* the scenario's values (SI) */
-{i}_init(&s);                /* at rest at the scenario's inputs at t = 0 */
+{i}_scenario sc;  {i}_params p;  {i}_state s;  {i}_outputs y;  char why[512];
+{i}_default_scenario(&sc);   /* the export's scenario values (SI) */
+sc.jack_mass = 12.0;         /* a tunable scenario parameter (below) */
+int bad = {i}_derive(&sc, &p, &s);   /* packed parameters, state at rest */
+if (bad != SV_OK) {{ {i}_explain(&sc, bad, why, sizeof why); /* parameter, value, unit, range */ }}
+/* or the export's values as they are: {i}_default_params(&p); {i}_init(&s); */
 /* every dt = {ex.params['dt']!r} s: inputs at the end of the step */
 int status = {i}_step(&s, &p, com_m, load_n, supply_pa, &y);
 if (status != SV_OK) {{ /* SV_NONFINITE, SV_DIVERGED, SV_UNRESOLVED: the state is unchanged */ }}
@@ -448,9 +665,15 @@ if (status != SV_OK) {{ /* SV_NONFINITE, SV_DIVERGED, SV_UNRESOLVED: the state i
 One call is one solver step dt (a 1 kHz controller calls it
 {max(1, round(1e-3 / ex.params['dt']))} times per tick). The step does a fixed amount of
 work: at most {ex.maxit} iteration(s) of its implicit solve. No heap, no globals, no I/O; the
-structs belong to the caller (one state per simulated bench). The parameters are packed values:
-derived ones (the EHSV's discrete update for dt, the simplified gains, the guard's bounds) come
-from servovalve, so change a scenario parameter by exporting again.
+structs belong to the caller (one state per simulated bench).
+
+## Scenario parameters
+
+Tunable ({i}_scenario, checked against these ranges by {i}_derive):
+
+{tunable_md}
+
+Fixed at export (export again to change them): {", ".join(f"`{n}`" for n in fixed_at_export(ex))}.
 """
 
 

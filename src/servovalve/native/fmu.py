@@ -6,10 +6,13 @@ The FMU holds ``binaries/<platform>/<id>.so`` (the FMI wrapper :func:`fmu_source
 FMI headers, so an importer can rebuild it) and ``modelDescription.xml``.
 
 Its connectors are the bench FMU's (:func:`servovalve.fmi._vars.io_layout`: one declaration
-with units and ranges for both FMUs); its parameters are the step's packed parameters
-(``prm.<name>``, :data:`servovalve.bench.layout.PARAMS`, less the two codes that select the
-compiled law), all settable from instantiation to the end of initialization (FMI variability
-"fixed"). An input that is not finite or outside its physical range
+with units and ranges for both FMUs); its parameters are the tunable scenario parameters by
+name (``jack.mass``, ``controller.ga``, ..., :func:`servovalve.native.derive.tunable`) with
+their units and their tables' ranges, all settable from instantiation to the end of
+initialization (FMI variability "fixed"), where the FMU derives the packed parameters and the
+state at rest from them (the C API's ``derive``) and refuses a bad value with ``fmi2Error``, the
+reason (parameter, value, unit, range) logged. The valve component's parameters are its packed
+constants. An input that is not finite or outside its physical range
 (:func:`servovalve.fmi._vars.input_limits`, at the export's parameters) makes ``fmi2DoStep``
 return ``fmi2Discard`` with the reason logged, the state unchanged; a communication step that is
 no whole multiple of dt, a step the divergence guard stops or a non-finite parameter gives
@@ -56,9 +59,10 @@ def _param_rows(ex) -> list[tuple[str, str, str, float, int]]:
     from ..bench import layout as LY
 
     if not _is_valve(ex):
-        return [("prm." + n, unit, f"packed parameter {n}" + (f": {text}" if text else ""),
-                 ex.params[n], LY.PARAM_NAMES.index(n))
-                for n, unit, text in LY.PARAMS if n not in FIXED_CODES]
+        from .export import scenario_rows
+
+        return [(n, unit, text, x, k) for k, (n, unit, text, _b, x) in enumerate(
+            scenario_rows(ex))]
     rows = []
     if ex.valve_input == "current":  # the EHSV's constants matter only with the current as input
         used = {n for n, x in zip(LY.PARAM_NAMES, ex.ehsv, strict=True) if x != 0.0}
@@ -121,12 +125,18 @@ def model_description(ex, guid: str) -> str:
                     "  </ScalarVariable>")
         vr += 1
         out_idx.append(vr)  # 1-based index of the variable in the list
+    bounds = {} if _is_valve(ex) else {n: b for n, _u, _t, b, _x in _scenario_rows(ex)}
     for n, unit, text, x, _k in _param_rows(ex):
-        desc = f"{text} [{unit}]"
+        b = bounds.get(n)
+        desc = f"{text} [{unit}]" + (f", allowed {b}" if b is not None else "")
+        mm = ""
+        if b is not None:
+            mm += f' min="{_num(b.lo)}"' if math.isfinite(b.lo) else ""
+            mm += f' max="{_num(b.hi)}"' if math.isfinite(b.hi) else ""
         rows.append(f'  <ScalarVariable name={quoteattr(n)} valueReference="{vr}" '
                     f'causality="parameter" variability="fixed" initial="exact" '
                     f'description={quoteattr(desc)}>\n'
-                    f'   <Real{unit_attr(unit)} start="{_num(x)}"/>\n'
+                    f'   <Real{unit_attr(unit)}{mm} start="{_num(x)}"/>\n'
                     "  </ScalarVariable>")
         vr += 1
     ud = []
@@ -190,6 +200,12 @@ def model_description(ex, guid: str) -> str:
 """
 
 
+def _scenario_rows(ex):
+    from .export import scenario_rows
+
+    return scenario_rows(ex)
+
+
 def _c_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%") + '"'
 
@@ -220,7 +236,10 @@ def _valve_blocks(ex) -> dict[str, str]:
                f"    if ({ev} != SV_OK) {{ {outs} }}")
     return {"what": "valve component", "dt_expr": f"{i.upper()}_DT",
             "whole_steps": "1" if ex.valve_input == "current" else "0",
-            "init_call": init, "run_call": run, "refresh_body": refresh,
+            "init_call": init, "exit_init_call": init, "run_call": run,
+            "refresh_body": refresh, "extra_fields": "", "prm_base": "&c->p",
+            "prm_what": "the packed EHSV constants, then the law's",
+            "default_params": f"{i}_default_params(&c->p);", "derive_block": "",
             "copy_outputs": "", "unconverged": "0", "residual": "0.0",
             "n_packed": str(LY.N_PRM + len(ex.law))}
 
@@ -257,7 +276,23 @@ def fmu_source(ex, guid: str) -> str:
 
         values.update({
             "what": "bench step", "dt_expr": "c->p.dt", "whole_steps": "1",
-            "init_call": f"{i}_init(&c->s);",
+            "init_call": f"{i}_init(&c->s);", "exit_init_call": "",
+            "extra_fields": f"{i}_scenario sc; /* the scenario parameters, derived at the end "
+                            "of initialization */",
+            "prm_base": "&c->sc", "prm_what": "the scenario parameters (the scenario struct)",
+            "default_params": (f"{i}_default_scenario(&c->sc);\n    "
+                               f"{i}_default_params(&c->p);"),
+            "derive_block": (
+                "    {\n"
+                f"        int ds = {i}_derive(&c->sc, &c->p, &c->s);\n"
+                "        if (ds != SV_OK) {\n"
+                "            char why[512];\n"
+                f"            {i}_explain(&c->sc, ds, why, sizeof why);\n"
+                "            logf_(c, fmi2Error, \"logStatusError\", \"bad parameter: %s\", "
+                "why);\n"
+                "            return fmi2Error;\n"
+                "        }\n"
+                "    }\n"),
             "run_call": (f"status = {i}_run(&c->s, &c->p, c->u[0], c->u[1], c->u[2], n, "
                          "&c->y);\n    k = c->y.steps;"),
             "refresh_body": "    (void)c; /* the outputs are the state's */",

@@ -1,0 +1,576 @@
+"""Scenario parameters -> packed parameters in native code: the derivation ``pack_values`` runs.
+
+The native export's parameters are the scenario's own (``jack.mass``, ``ehsv.w_tm``, ...), not
+the packed values the step reads: :func:`derive_function` is the compiled function that turns
+them into the packed parameters (:data:`servovalve.bench.layout.PARAMS`) and the state at rest,
+
+.. code-block:: c
+
+    int32_t derive(const double *u, const double *u0, const double *k, const double *base,
+                   double *prm, double *state, double *work);
+
+and it is made of the *same* Python functions :func:`servovalve.bench.run.pack_values` and
+:func:`~servovalve.bench.run.initial_state` call (plain floats in, floats out:
+:func:`~servovalve.bench.run.jack_packed`, :func:`~servovalve.bench.run.guard_bounds`, the
+formulation's ``guard_law``, :func:`~servovalve.bench.ehsv.ehsv_scalars`,
+:func:`~servovalve.bench.ehsv.ehsv_ab`, :func:`~servovalve.bench.coil.coil_packed`,
+:func:`~servovalve.formulations.line.line_constants`, ...). Python runs them as they are; the
+export registers them with numba (``register_jitable``, at export only, so ``simulate`` compiles
+nothing more) and compiles this function through :mod:`.codegen` as it compiles the step. An
+edit to one of them changes ``pack_values`` and the export together.
+
+``u`` holds the tunable values in :data:`INPUTS` order, ``u0`` the export's, ``k`` the export's
+constants (:data:`CONSTANTS`: what is fixed at export), ``base`` the export's packed parameters
+then its state at rest; ``prm`` and ``state`` receive the result, ``work`` is 68 doubles of
+scratch. Returns 0, :data:`LINE_DT` when dt is too coarse for the lines, or
+:data:`REST_MOVED` when the spool's position at rest moves for a
+formulation whose state at rest needs a solve the export does not compile (HF, SQ: the static
+port pressures).
+
+The one numerical primitive with two implementations is the EHSV's matrix exponential: Python
+uses scipy's (``bench.ehsv.ehsv_discrete``); the export uses :func:`zoh_taylor` (a Taylor series
+with scaling and squaring, no library). When the EHSV's values and dt are the export's, the
+export's discrete update (scipy's) is kept, so the values are bit-identical; otherwise they
+agree to the rounding of the two algorithms (measured in tests/test_native_derive.py).
+"""
+
+from __future__ import annotations
+
+__all__ = ["INPUTS", "CONSTANTS", "COMMON", "tunable", "input_values", "constant_values",
+           "derive_function", "derive_ir", "REST_MOVED", "LINE_DT", "zoh_taylor",
+           "consistency_rules",
+           "input_rows", "DERIVE_ARGS"]
+
+#: Every scenario parameter the compiled derivation reads, as (section, name).
+INPUTS: tuple[tuple[str, str], ...] = (
+    ("controller", "ga"),
+    *(("jack", n) for n in ("a1", "a2", "mass", "xj_max", "v0", "cj", "fsj", "fdj", "eta_opp",
+                            "eta_aid")),
+    *(("ehsv", n) for n in ("imax", "w_tm", "zeta_tm", "w_sp", "xs_max", "xs_stop", "tm_gain",
+                            "xs_bias", "hysteresis", "threshold", "order", "w_2nd",
+                            "zeta_2nd")),
+    ("numerics", "dt"),
+    ("fluid", "beta"), ("fluid", "p_cav"),
+    *(("coil", n) for n in ("r20", "inductance", "alpha", "temperature", "bandwidth", "v_max")),
+    *(("line", n) for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr")),
+    *(("gains", n) for n in ("gp", "gq", "clk", "pvap", "psr_nom")),
+    ("supply", "pr"),
+)
+INPUT_NAMES = tuple(f"{s}.{n}" for s, n in INPUTS)
+_U = {n: k for k, n in enumerate(INPUT_NAMES)}
+
+#: Tunable for every model: the controller, the jack, the EHSV, the solver step, the oil's bulk
+#: modulus; the coil's values when the export has the coil on, the lines' when it has lines.
+COMMON = ("controller.", "jack.", "ehsv.", "numerics.dt", "fluid.beta")
+
+#: The export's constants the derivation reads (fixed at export): the coil and lines on or off,
+#: the profiles' extremes and values at t = 0 (the guard's bounds and the state at rest), the
+#: nominal supply, the oil's density and viscosity (the lines'; its bulk modulus is tunable).
+CONSTANTS = ("code", "coil_on", "line_on", "psr_ext", "fr_ext", "psr_nom", "psr_top", "com0",
+             "psr0", "rho", "mu", "z_p12")
+_K = {n: k for k, n in enumerate(CONSTANTS)}
+
+#: derive's status when the spool's position at rest moves where the export keeps the state at
+#: rest it solved (the formulation's ``native_rest_p12`` is None)
+REST_MOVED = 1
+#: derive's status when dt is too coarse for the lines (``formulations.line.check``)
+LINE_DT = 2
+
+#: The compiled derivation's C arguments, in order (name, C type, meaning).
+DERIVE_ARGS = (("u", "const double *", "the tunable scenario parameters (derive.INPUTS order)"),
+               ("u0", "const double *", "the export's values of them"),
+               ("k", "const double *", "the export's constants (derive.CONSTANTS order)"),
+               ("base", "const double *", "the export's packed parameters, then its state"),
+               ("prm", "double *", "out: packed parameters (layout.PARAMS order)"),
+               ("state", "double *", "out: the state at rest (layout.STATES order)"),
+               ("work", "double *", "scratch, 68 doubles"))
+
+
+def fixed_values(model, scenario, valve) -> dict[str, float]:
+    """The export's values :func:`consistency_rules` reads for what is not tunable."""
+    vals = dict(zip(INPUT_NAMES, input_values(model, scenario, valve), strict=True))
+    vals["psr_hi"] = max(scenario.psr.max(), scenario.supply.psr_nom)
+    vals["fr_ext"] = max(abs(scenario.fr.min()), abs(scenario.fr.max()))
+    vals["com_ext"] = max(abs(scenario.com.min()), abs(scenario.com.max()))
+    return {k: float(v) for k, v in vals.items()}
+
+
+def _formulation(model):
+    import importlib
+
+    return importlib.import_module(model.strategy.module)
+
+
+def tunable(model, scenario) -> tuple[str, ...]:
+    """The scenario parameters (``section.name``, :data:`INPUTS` order) the native export of
+    ``model`` with ``scenario`` lets a user change at instantiation: :data:`COMMON`, the coil's
+    with the coil on, the lines' with lines, and the formulation's ``NATIVE_TUNABLE``; none for
+    a formulation registered without the plain-float ``guard_law`` hook (the guard's bound is
+    then not derivable, so everything stays the export's)."""
+    mod = _formulation(model)
+    if not hasattr(mod, "guard_law"):  # the guard's bound cannot be derived: all fixed
+        return ()
+    own = tuple(getattr(mod, "NATIVE_TUNABLE", ()))
+    coil_on = scenario.coil is not None and scenario.coil.on
+    out = []
+    for n in INPUT_NAMES:
+        if (n.startswith(COMMON) or n in own or (coil_on and n.startswith("coil."))
+                or (scenario.line.on and n.startswith("line."))):
+            out.append(n)
+    return tuple(out)
+
+
+def _component(scenario, valve, section: str):
+    from ..bench.run import run_ehsv
+
+    if section == "ehsv":
+        return run_ehsv(scenario, valve)
+    if section == "gains":
+        return valve.gains
+    if section == "fluid":
+        return valve.fluid
+    if section == "supply":
+        return valve.supply
+    return getattr(scenario, section)
+
+
+def input_values(model, scenario, valve) -> list[float]:
+    """The export's values of :data:`INPUTS` (the EHSV, gains, fluid and supply the run uses:
+    a data sheet's where the valve comes from one). A table that is off (no coil) gives its
+    defaults."""
+    from ..params import Coil
+
+    out = []
+    for s, n in INPUTS:
+        comp = _component(scenario, valve, s)
+        if comp is None and s == "coil":
+            comp = Coil()
+        out.append(float(getattr(comp, n)))
+    return out
+
+
+def constant_values(model, scenario, valve) -> list[float]:
+    """The export's :data:`CONSTANTS`."""
+    from ..bench.run import profile_extremes
+
+    psr_ext, fr_ext = profile_extremes(scenario)
+    sup = scenario.supply
+    v = {"code": float(model.code), "coil_on": float(scenario.coil is not None
+                                                     and scenario.coil.on),
+         "line_on": float(scenario.line.on), "psr_ext": psr_ext, "fr_ext": fr_ext,
+         "psr_nom": sup.psr_nom, "psr_top": max(scenario.psr.max(), sup.psr_nom, 1.0),
+         "com0": float(scenario.com(0.0)), "psr0": float(scenario.psr(0.0)),
+         "rho": valve.fluid.rho, "mu": valve.fluid.mu,
+         "z_p12": float("p12" in model.strategy.states)}
+    return [float(v[n]) for n in CONSTANTS]
+
+
+def input_rows(names) -> list[tuple[str, str, str, object]]:
+    """(name, unit, description, Bounds) of scenario parameters ``names`` from their tables."""
+    import dataclasses
+
+    from ..params import DEFAULT_COMPONENTS
+
+    meta = {}
+    for cls in DEFAULT_COMPONENTS:
+        for f in dataclasses.fields(cls):
+            meta[f"{cls.section}.{f.name}"] = (f.metadata["unit"], f.metadata["doc"],
+                                               f.metadata["bounds"])
+    return [(n, *meta[n]) for n in names]
+
+
+def consistency_rules(model, names, fixed: dict[str, float] | None = None
+                      ) -> list[tuple[str, str, str]]:
+    """The tables' cross-parameter checks that involve tunable ``names``, as (C condition that
+    is true when the values are bad, the parameter it names, the reason): the
+    ``_check_consistency`` rules of :mod:`servovalve.params` and the symmetric jack of a model
+    without port pressures (``pack_values``'s refusal), written over the C struct's fields
+    ``sc->section_name``, and the scenario's own checks (``Scenario._check_oil``, the command's
+    bound) with the export's fixed values ``fixed`` (scenario parameters by name, and
+    ``psr_hi``: max(profiles.psr, supply.psr_nom) [Pa], ``fr_ext`` [N], ``com_ext`` [m]: the
+    profiles' largest |FR| and |Com|) as literals; a rule that involves no tunable value is
+    left out. tests/test_native_derive.py checks each against the Python tables."""
+    import re
+
+    from ..bench.scenario import COM_STROKES, OIL_FRACTION
+
+    f = {n: "sc->" + n.replace(".", "_") for n in names}
+    rules = [
+        ("jack.fdj", "{jack.fdj} > {jack.fsj}", "must be <= jack.fsj (dynamic <= static)"),
+        ("jack.v0", "{jack.a1} * {jack.xj_max} >= {jack.v0} || "
+                    "{jack.a2} * {jack.xj_max} >= {jack.v0}",
+         "must exceed jack.a1*jack.xj_max and jack.a2*jack.xj_max so no chamber volume reaches "
+         "zero at the end of travel"),
+        ("ehsv.xs_stop", "{ehsv.xs_stop} < {ehsv.xs_max}", "must be >= ehsv.xs_max"),
+        ("ehsv.order", "{ehsv.order} != 2.0 && {ehsv.order} != 3.0",
+         "must be 2 (2nd-order low-pass) or 3 (torque motor + spool)"),
+        ("ehsv.w_sp", "{ehsv.order} == 3.0 && !({ehsv.w_sp} < 2.0 * {ehsv.zeta_tm} * "
+                      "{ehsv.w_tm})",
+         "unstable torque-motor/spool loop: needs w_sp < 2*zeta_tm*w_tm (Routh-Hurwitz)"),
+        ("coil.bandwidth", "!(2.0 * 3.141592653589793 * {coil.bandwidth} * {coil.inductance} "
+                           "- {coil.r20} > 0.0)",
+         "gives an amplifier gain Ka = 2*pi*bandwidth*L - R20 <= 0: raise coil.bandwidth"),
+        ("line.wall", "{line.wall} > 0.0 && {line.wall} > 0.25 * {line.bore}",
+         "is above a quarter of line.bore: the thin-wall compliance does not hold"),
+        ("line.l1", "!({line.l1} > 0.0 && {line.l2} > 0.0)",
+         "the export has lines: line.l1 and line.l2 must both be > 0"),
+    ]
+    rules += [
+        ("fluid.beta", "{supply.pr} + {psr_hi} > " f"{OIL_FRACTION!r}" " * {fluid.beta}",
+         "the supply supply.pr + max(profiles.psr, supply.psr_nom) is beyond "
+         f"{OIL_FRACTION:g} x fluid.beta: the oil's linear compressibility does not hold"),
+        ("fluid.beta", "({jack.a1} < {jack.a2} ? {fr_ext} / {jack.a1} : {fr_ext} / {jack.a2}) > "
+                       f"{OIL_FRACTION!r}" " * {fluid.beta}",
+         "the largest load on the smaller jack area needs a pressure beyond "
+         f"{OIL_FRACTION:g} x fluid.beta: the oil's linear compressibility does not hold"),
+        ("fluid.p_cav", "{fluid.p_cav} >= {supply.pr}",
+         "the cavitation floor fluid.p_cav must be below the return pressure supply.pr"),
+        ("jack.xj_max", "{com_ext} > " f"{COM_STROKES!r}" " * {jack.xj_max}",
+         f"the command profile exceeds {COM_STROKES:g} x jack.xj_max"),
+    ]
+    if not model.strategy.has_ports:
+        rules.append(("jack.a2", "{jack.a1} != {jack.a2}",
+                      f"model {model.name} assumes a symmetric jack: jack.a2 must equal "
+                      "jack.a1 (a model with port pressures takes an asymmetric one)"))
+    fixed = fixed or {}
+    lit = {n: f"({float(x).hex()})" for n, x in fixed.items() if n not in f}
+    out = []
+    for n, cond, why in rules:
+        refs = re.findall(r"\{([\w.]+)\}", cond)
+        own = [r for r in refs if r in f]
+        if own and all(r in f or r in lit for r in refs):
+            name = n if n in f else own[0]
+            out.append((re.sub(r"\{([\w.]+)\}", lambda m: f.get(m.group(1))
+                               or lit[m.group(1)], cond), name, why))
+    return out
+
+
+def zoh_taylor(a, b, dt, w):
+    """The exact zero-order-hold update (Φ (9, row by row), Γ (3)) of dz/dt = A z + B u for
+    step ``dt`` [s]: exp([[A dt, B dt], [0, 0]]) by a Taylor series of 20 terms on the matrix
+    scaled by a power of two to a norm <= 1/2, squared back. ``w``: 68 doubles of scratch.
+    The export's matrix exponential (Python's is scipy's)."""
+    for i in range(68):
+        w[i] = 0.0
+    m = 0  # M at w[0:16], E at w[16:32], term at w[32:48], product at w[48:64]
+    for r in range(3):
+        for c in range(3):
+            w[m + 4 * r + c] = a[3 * r + c] * dt
+        w[m + 4 * r + 3] = b[r] * dt
+    # balance by powers of two (exact): D^-1 M D with every row and column of like size, so
+    # the squarings do not carry the large entries' rounding into the small ones
+    for i in range(4):
+        w[64 + i] = 1.0
+    for _sweep in range(10):
+        done = True
+        for i in range(4):
+            c = 0.0
+            r = 0.0
+            for j in range(4):
+                if j != i:
+                    c += abs(w[m + 4 * j + i])
+                    r += abs(w[m + 4 * i + j])
+            if c == 0.0 or r == 0.0:
+                continue
+            f = 1.0
+            s = c + r
+            while c < 0.5 * r:
+                c *= 2.0
+                r *= 0.5
+                f *= 2.0
+            while c >= 2.0 * r:
+                c *= 0.5
+                r *= 2.0
+                f *= 0.5
+            if c + r < 0.95 * s:
+                done = False
+                w[64 + i] *= f
+                for j in range(4):
+                    w[m + 4 * i + j] /= f
+                    w[m + 4 * j + i] *= f
+        if done:
+            break
+    norm = 0.0
+    for r in range(4):
+        s = 0.0
+        for c in range(4):
+            s += abs(w[m + 4 * r + c])
+        norm = s if s > norm else norm
+    n_sq = 0
+    scale = 1.0
+    while norm * scale > 0.5:
+        scale *= 0.5
+        n_sq += 1
+    for i in range(16):
+        w[i] *= scale
+        w[16 + i] = w[i] + (1.0 if i % 5 == 0 else 0.0)
+        w[32 + i] = w[i]
+    nf = 1.0  # the term's order as a double: an integer's conversion is a library call on armv7
+    for _n in range(2, 21):
+        nf += 1.0
+        for r in range(4):
+            for c in range(4):
+                s = 0.0
+                for j in range(4):
+                    s += w[32 + 4 * r + j] * w[4 * j + c]
+                w[48 + 4 * r + c] = s / nf
+        for i in range(16):
+            w[32 + i] = w[48 + i]
+            w[16 + i] += w[48 + i]
+    for _q in range(n_sq):
+        for r in range(4):
+            for c in range(4):
+                s = 0.0
+                for j in range(4):
+                    s += w[16 + 4 * r + j] * w[16 + 4 * j + c]
+                w[48 + 4 * r + c] = s
+        for i in range(16):
+            w[16 + i] = w[48 + i]
+    for r in range(4):  # exp(M) = D exp(D^-1 M D) D^-1
+        for c in range(4):
+            w[16 + 4 * r + c] = w[16 + 4 * r + c] * w[64 + r] / w[64 + c]
+    return ((w[16], w[17], w[18], w[20], w[21], w[22], w[24], w[25], w[26]),
+            (w[19], w[23], w[27]))
+
+
+def _no_rest(code, xs0, psr0, gp, gq, xss, clk, pvap):
+    """Stands for ``native_rest_p12`` where a formulation keeps the export's state at rest."""
+    return 0.0
+
+
+_REGISTERED = False
+
+
+def _register() -> None:
+    """Let numba compile the derivation's plain-Python functions where the derivation calls
+    them (once, at the first export)."""
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    from numba.extending import register_jitable
+
+    from ..bench import coil, ehsv, run
+    from ..formulations import FORMULATIONS, line
+    from ..params import coil_electrics, line_beta_eff
+
+    fns = [run.jack_packed, run.guard_bounds, run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab,
+           ehsv.ehsv_rest_xs, coil.coil_packed, coil.coil_rest_current, coil_electrics,
+           line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest]
+    import importlib
+
+    for f in FORMULATIONS.values():
+        mod = importlib.import_module(f.module)
+        for name in ("guard_law", "native_rest_p12"):
+            g = getattr(mod, name, None)
+            if g is not None and not hasattr(g, "py_func") and g not in fns:
+                fns.append(g)
+    for f in fns:
+        register_jitable(f)
+    _REGISTERED = True
+
+
+def derive_function(kind: int):
+    """The Python function of the derivation for kernel code ``kind`` (to compile as a cfunc;
+    see the module docstring)."""
+    import math
+
+    _register()
+    from ..bench import layout as LY
+    from ..bench.coil import coil_packed, coil_rest_current
+    from ..bench.ehsv import ehsv_ab, ehsv_rest_xs, ehsv_scalars
+    from ..bench.run import guard_bounds, jack_packed, rest_command
+    from ..formulations.dispatch import kernel_entry
+    from ..formulations.line import line_constants, line_max_dt
+    from ..params import coil_electrics, line_beta_eff
+
+    mod = kernel_entry(kind)[5]
+    if not hasattr(mod, "guard_law"):  # nothing tunable (see tunable): the export's values
+        n_all = LY.N_PRM + LY.N_STATE
+        n_p = LY.N_PRM
+
+        def copy(u, u0, k, base, prm, st, w):
+            for i in range(n_all):
+                if i < n_p:
+                    prm[i] = base[i]
+                else:
+                    st[i - n_p] = base[i]
+            return 0
+
+        return copy
+    guard_law = mod.guard_law
+    rest_p12 = getattr(mod, "native_rest_p12", None)
+    I, S, U, K = LY.I, LY.S, _U, _K
+    n_prm, n_state = LY.N_PRM, LY.N_STATE
+    ehsv_u = tuple(U[f"ehsv.{n}"] for n in ("imax", "w_tm", "zeta_tm", "w_sp", "xs_max",
+                                             "xs_stop", "tm_gain", "xs_bias", "hysteresis",
+                                             "threshold", "order", "w_2nd", "zeta_2nd"))
+    (u_imax, u_wtm, u_ztm, u_wsp, u_xsmax, u_xsstop, u_tmg, u_bias, u_hys, u_thr, u_order,
+     u_w2, u_z2) = ehsv_u
+    i_dt = U["numerics.dt"]
+    i_phi = tuple(getattr(I, f"phi{r}{c}") for r in range(3) for c in range(3))
+    i_gam = (I.gam0, I.gam1, I.gam2)
+    i_sc = (I.imax, I.xs_stop, I.u_bias, I.k_tm, I.hys_r, I.thr_r, I.xs_vstop)
+    i_jack = (I.aj, I.m_dt, I.den, I.inv_den, I.lf_opp, I.lf_aid)
+    i_coil = (I.coil, I.coil_ea, I.coil_g, I.coil_er, I.coil_kv, I.coil_kvi, I.coil_vmax,
+              I.coil_iv)
+    i_ln1 = tuple(getattr(I, f"ln_{n}_1") for n in ("k0", "cdt", "cedt", "ldt", "rl", "kt",
+                                                     "qcr"))
+    i_ln2 = tuple(getattr(I, f"ln_{n}_2") for n in ("k0", "cdt", "cedt", "ldt", "rl", "kt",
+                                                     "qcr"))
+    i_gains = (I.gp, I.gq, I.xss, I.clk, I.pvap)
+    u_gains = tuple(U[f"gains.{n}"] for n in ("gp", "gq", "clk", "pvap", "psr_nom"))
+    u_coil = tuple(U[f"coil.{n}"] for n in ("r20", "inductance", "alpha", "temperature",
+                                             "bandwidth", "v_max"))
+    u_line = tuple(U[f"line.{n}"] for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr"))
+    keep_rest = rest_p12 is None
+    if keep_rest:
+        rest_p12 = _no_rest
+    zoh = zoh_taylor
+    moved = REST_MOVED
+    line_dt = LINE_DT
+    del math
+
+    iu_controller_ga = U["controller.ga"]
+    iu_fluid_beta = U["fluid.beta"]
+    iu_fluid_p_cav = U["fluid.p_cav"]
+    iu_jack_a1 = U["jack.a1"]
+    iu_jack_a2 = U["jack.a2"]
+    iu_jack_cj = U["jack.cj"]
+    iu_jack_eta_aid = U["jack.eta_aid"]
+    iu_jack_eta_opp = U["jack.eta_opp"]
+    iu_jack_fdj = U["jack.fdj"]
+    iu_jack_fsj = U["jack.fsj"]
+    iu_jack_mass = U["jack.mass"]
+    iu_jack_v0 = U["jack.v0"]
+    iu_jack_xj_max = U["jack.xj_max"]
+    iu_supply_pr = U["supply.pr"]
+    ik_code = K["code"]
+    ik_coil_on = K["coil_on"]
+    ik_com0 = K["com0"]
+    ik_fr_ext = K["fr_ext"]
+    ik_line_on = K["line_on"]
+    ik_mu = K["mu"]
+    ik_psr0 = K["psr0"]
+    ik_psr_ext = K["psr_ext"]
+    ik_psr_nom = K["psr_nom"]
+    ik_psr_top = K["psr_top"]
+    ik_rho = K["rho"]
+    ik_z_p12 = K["z_p12"]
+
+    def derive(u, u0, k, base, prm, st, w):
+        for i in range(n_prm):
+            prm[i] = base[i]
+        for i in range(n_state):
+            st[i] = base[n_prm + i]
+        dt = u[i_dt]
+        ga = u[iu_controller_ga]
+        a1, a2, mass = u[iu_jack_a1], u[iu_jack_a2], u[iu_jack_mass]
+        xj_max, v0, cj = u[iu_jack_xj_max], u[iu_jack_v0], u[iu_jack_cj]
+        fsj, fdj = u[iu_jack_fsj], u[iu_jack_fdj]
+        beta = u[iu_fluid_beta]
+        pr = u[iu_supply_pr]
+        gp, gq, clk, pvap = u[u_gains[0]], u[u_gains[1]], u[u_gains[2]], u[u_gains[3]]
+        xss = u[u_gains[4]] / gp  # gains.xss = gains.psr_nom / gains.gp
+        prm[I.ga] = ga
+        prm[I.beta] = beta
+        prm[I.p_cav] = u[iu_fluid_p_cav]
+        prm[I.pr] = pr
+        prm[I.dt] = dt
+        prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]] = gp, gq, xss
+        prm[i_gains[3]], prm[i_gains[4]] = clk, pvap
+        prm[I.a1], prm[I.a2] = a1, a2
+        jk = jack_packed(a1, a2, mass, cj, u[iu_jack_eta_opp], u[iu_jack_eta_aid], dt)
+        for j in range(6):
+            prm[i_jack[j]] = jk[j]
+        prm[I.xj_max], prm[I.v0], prm[I.fsj], prm[I.fdj] = xj_max, v0, fsj, fdj
+        # the EHSV
+        imax, xs_max, xs_stop = u[u_imax], u[u_xsmax], u[u_xsstop]
+        sc = ehsv_scalars(imax, xs_stop, xs_max, u[u_bias], u[u_tmg], u[u_hys], u[u_thr],
+                          u[u_order])
+        for j in range(7):
+            prm[i_sc[j]] = sc[j]
+        same = u[i_dt] == u0[i_dt]
+        for j in ehsv_u:
+            same = same and u[j] == u0[j]
+        if not same:  # the export's update is scipy's: kept where nothing it depends on moved
+            a, b = ehsv_ab(u[u_order], u[u_wtm], u[u_ztm], u[u_wsp], xs_max, u[u_w2], u[u_z2])
+            phi, gam = zoh(a, b, dt, w)
+            for j in range(9):
+                prm[i_phi[j]] = phi[j]
+            for j in range(3):
+                prm[i_gam[j]] = gam[j]
+        # the coil
+        i0 = rest_command(ga, k[ik_com0], imax)
+        if k[ik_coil_on] > 0.0:
+            r, ka, k_ref = coil_electrics(u[u_coil[0]], u[u_coil[1]], u[u_coil[2]],
+                                          u[u_coil[3]], u[u_coil[4]])
+            cv = coil_packed(r, u[u_coil[1]], ka, k_ref, u[u_coil[5]], dt)
+            for j in range(8):
+                prm[i_coil[j]] = cv[j]
+            i0 = coil_rest_current(r, ka, k_ref, u[u_coil[5]], i0)
+        # the lines
+        if k[ik_line_on] > 0.0:
+            bore = u[u_line[2]]
+            be = line_beta_eff(bore, u[u_line[3]], u[u_line[4]], beta)
+            c1 = line_constants(u[u_line[0]], bore, be, k[ik_rho], k[ik_mu], u[u_line[5]],
+                                dt)
+            c2 = line_constants(u[u_line[1]], bore, be, k[ik_rho], k[ik_mu], u[u_line[5]],
+                                dt)
+            if dt > line_max_dt(min(u[u_line[0]], u[u_line[1]]), be, k[ik_rho]):
+                return line_dt
+            for j in range(7):
+                prm[i_ln1[j]] = c1[j]
+                prm[i_ln2[j]] = c2[j]
+        # the guard's bounds
+        p_abs, v_abs = guard_bounds(a1, a2, mass, xj_max, fsj, pr, k[ik_psr_ext],
+                                    k[ik_fr_ext], k[ik_psr_nom])
+        code = int(k[ik_code])
+        p_abs += guard_law(code, a1, a2, mass, beta, v0, xj_max, v_abs, xs_stop,
+                           k[ik_psr_top], gp, gq, xss, clk, pvap)
+        prm[I.p_abs], prm[I.v_abs] = p_abs, v_abs
+        # the state at rest
+        xs0 = ehsv_rest_xs(xs_max, u[u_tmg], imax, u[u_bias], xs_stop, i0)
+        if keep_rest:
+            if xs0 != base[n_prm + S.xs]:
+                return moved
+        else:
+            p12 = rest_p12(code, xs0, k[ik_psr0], gp, gq, xss, clk, pvap)
+            st[S.p12] = p12
+            if k[ik_z_p12] > 0.0:
+                st[S.z0] = p12
+        st[S.xs] = xs0
+        st[S.i_hys] = i0
+        st[S.i_thr] = i0
+        st[S.current] = i0
+        return 0
+
+    return derive
+
+
+def _signature():
+    from numba import types
+
+    f8p = types.CPointer(types.float64)
+    return types.int32(f8p, f8p, f8p, f8p, f8p, f8p, f8p)
+
+
+def derive_ir(kind: int, symbol: str) -> str:
+    """LLVM IR (text) of the derivation of kernel code ``kind``, its one external function
+    named ``symbol`` (C ABI, :data:`DERIVE_ARGS`). Compiled at every export (it is small)."""
+    import re
+
+    from numba import cfunc
+
+    from . import codegen
+
+    cf = cfunc(_signature(), error_model="numpy", nopython=True)(derive_function(kind))
+    text = cf._library.get_llvm_str()
+    inner = cf.native_name.removeprefix("cfunc.")
+    text = codegen._prune(text + codegen._wrapper_ir(symbol, inner, DERIVE_ARGS), symbol)
+
+    def linkage(m: re.Match) -> str:
+        return m.group(0) if f"@{symbol}(" in m.group(0) else "define internal " + m.group(2)
+
+    text = re.sub(r"^define (linkonce_odr |internal |private )?(.*)$", linkage, text,
+                  flags=re.M)
+    return codegen._inline(text)
