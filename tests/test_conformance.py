@@ -594,6 +594,12 @@ def cell_export_fmu(model: str, tmp: Path) -> str:
     for k, sig in enumerate(("XJ", "P12")):
         assert np.array_equal(ref[sig], y[:, k]), sig
     assert "discard" in res["nan_input"].lower() and "is not finite" in res["log"]
+    from servovalve.native.derive import tunable
+
+    if not tunable(get_model(model), sc):  # a formulation without the plain-float guard_law
+        assert "jack.mass" not in res["causality"]
+        return (f"{n} FMPy steps = simulate, bit for bit; no scenario parameter tunable (no "
+                "guard_law)")
     tuned = {"jack.mass": 12.0, "controller.ga": 2.0}
     sc2 = sc.updated(jack={"mass": 12.0}, controller={"ga": 2.0})
     _n, ref2 = _native_outputs(model, sc2)

@@ -275,3 +275,65 @@ def test_one_source_a_mutated_derivation_changes_pack_and_the_export_alike(tmp_p
     i = [LY.PARAM_NAMES.index("den"), LY.PARAM_NAMES.index("inv_den")]
     assert np.all(mut["pack"][i] != ref["pack"][i])
     assert np.all(mut["derived"][i] != ref["derived"][i])
+
+
+_C_DERIVE = r"""#include <stdio.h>
+#include <stdlib.h>
+#include "{i}.h"
+int main(int argc, char **argv)
+{{
+    FILE *f = fopen(argv[1], "rb"), *g;
+    long n, k;
+    {i}_scenario sc;
+    {i}_params p;
+    {i}_state s;
+    double status;
+    if (argc < 3 || !f || fread(&n, sizeof n, 1, f) != 1 || !(g = fopen(argv[2], "wb")))
+        return 2;
+    for (k = 0; k < n; ++k) {{
+        if (fread(&sc, sizeof sc, 1, f) != 1)
+            return 2;
+        status = {i}_derive(&sc, &p, &s);
+        fwrite(&status, sizeof status, 1, g);
+        fwrite(&p, sizeof p, 1, g);
+        fwrite(&s, sizeof s, 1, g);
+    }}
+    fclose(f);
+    fclose(g);
+    return 0;
+}}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["C5q", "HF", "C3", "SQ"])
+def test_the_c_derive_of_the_export_equals_pack_values(model, tmp_path):
+    """The C export's own ``derive`` (the emitted object, called from C) gives pack_values and
+    initial_state for the paper scenario and 20 seeded random changes (as the in-process
+    compile above)."""
+    import subprocess
+
+    from servovalve.native import NO_COMPILER, find_c_compiler
+    from servovalve.native.export import build_program, prepare, write_c
+
+    if find_c_compiler() is None:
+        pytest.skip(NO_COMPILER)
+    sc = default_scenario()
+    ex = prepare(model, sc)
+    write_c(ex, tmp_path, ())
+    exe = build_program(ex, tmp_path, "derive_harness", _C_DERIVE.format(i=ex.ident))
+    m = get_model(model)
+    scs = [sc] + [random_change(model, seed) for seed in range(20)]
+    rows = []
+    for s in scs:
+        vals = dict(zip(D.INPUT_NAMES, D.input_values(m, s, run_valve(m, s)), strict=True))
+        rows.append([vals[n] for n in ex.tunable])
+    with open(tmp_path / "in.bin", "wb") as fh:
+        fh.write(np.int64(len(rows)).tobytes())
+        fh.write(np.array(rows, dtype=np.float64).tobytes())
+    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
+    out = np.fromfile(tmp_path / "out.bin").reshape(len(rows), 1 + LY.N_PRM + LY.N_STATE)
+    for s, row in zip(scs, out, strict=True):
+        assert row[0] == 0
+        _check(model, s, row[1:1 + LY.N_PRM], row[1 + LY.N_PRM:])
+    assert np.array_equal(out[0, 1:1 + LY.N_PRM], pack(m, sc, run_valve(m, sc)))

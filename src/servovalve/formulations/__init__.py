@@ -129,6 +129,17 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           ``VALVE_FMU_OUTPUTS`` (padded); the
                                                           native valve export needs it
 ``valve_law_args(model, valve)`` (optional)               its constants ``g`` (float array)
+``guard_law(code, a1, a2, mass, beta, v0, xj_max,``       ``guard_pressure`` of plain floats
+``v_abs, xs_stop, psr_top, gp, gq, xss, clk, pvap)``      (``guard_pressure`` calls it); the native
+(optional, plain Python)                                  export compiles it to derive the guard
+                                                          at instantiation (without it nothing is
+                                                          tunable in the native export)
+``NATIVE_TUNABLE`` : tuple of str (optional)              scenario parameters the native export
+                                                          lets a user tune besides the bench's
+``native_rest_p12(code, xs0, psr0, gp, gq, xss, clk,``    P12 at rest [Pa] of plain floats (the
+``pvap)`` (optional; None)                                export compiles it); None: the export
+                                                          keeps its state at rest and refuses a
+                                                          moved spool at rest
 ``PROGPY_SLOTS`` : tuple of (state, slot)                 estimator states held in the kernel's
                                                           slots z0..z3
 ``PROGPY_OUTPUTS`` : tuple of str                         pressures a state determines
