@@ -463,6 +463,8 @@ def _derive_text(ex: NativeExport) -> list[str]:
     i, up = ex.ident, ex.ident.upper()
     rows = scenario_rows(ex)
     rules = consistency_rules(ex.model, ex.tunable, ex.fixed)
+    dt_expr = ("sc->numerics_dt" if "numerics.dt" in ex.tunable
+               else f"{i}_u0[{INPUT_NAMES.index('numerics.dt')}]")
     L = []
     a = L.append
 
@@ -561,7 +563,7 @@ def _derive_text(ex: NativeExport) -> list[str]:
     a(f"    }} else if (st == {up}_LINE_DT) {{")
     a("        snprintf(buf, n, \"numerics.dt = %.17g s is too coarse for the lines (line.l1, "
       "line.l2, line.bore, line.wall, fluid.beta): the step must keep omega*dt <= 0.1 at their "
-      "first resonance\", sc->numerics_dt);")
+      f"first resonance\", {dt_expr});")
     a("    } else if (st == SV_OK) {")
     a("        snprintf(buf, n, \"ok\");")
     a("    } else {")
