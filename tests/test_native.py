@@ -610,8 +610,8 @@ def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_
     frequency ehsv.w_tm) give simulate()'s run of that scenario: bit for bit with the EHSV
     unchanged; with the EHSV changed, the native derivation's matrix exponential (a balanced
     Taylor series) differs from scipy's in the EHSV update by up to 3e-10 relative (scipy's
-    rounding, tests/test_native_derive.py), so XJ and P12 agree to 1e-7 relative of their
-    range. A value out of its table's range, or a broken cross-parameter rule, is refused at
+    rounding, tests/test_native_derive.py); the loop carries that relative error into XJ and
+    P12, so they agree to 1e-9 of their range (3x the update's discrepancy). A value out of its table's range, or a broken cross-parameter rule, is refused at
     the end of initialization with fmi2Error and the reason (parameter, value, unit, range)
     logged."""
     from servovalve.native.export import export_native_fmu
@@ -634,7 +634,7 @@ def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_
     for k, name in enumerate(outs):
         ref = np.asarray(r2[sigs[name]])[1:]
         span = np.ptp(ref)
-        assert np.max(np.abs(ref - y2[:, k])) <= 1e-7 * span, (model, name)
+        assert np.max(np.abs(ref - y2[:, k])) <= 1e-9 * span, (model, name)
         assert not np.array_equal(np.asarray(r1[sigs[name]])[1:], ref)  # the change acts
     res, y = _run_fmu(fmu, tmp_path, sc, 1, outs, params={"jack.mass": -1.0})
     assert y is None and "error" in res["init"].lower()

@@ -338,15 +338,15 @@ def _no_rest(code, xs0, psr0, gp, gq, xss, clk, pvap):
     return 0.0
 
 
-_REGISTERED = False
+_REGISTERED: set = set()
 
 
 def _register() -> None:
     """Let numba compile the derivation's plain-Python functions where the derivation calls
-    them (once, at the first export)."""
-    global _REGISTERED
-    if _REGISTERED:
-        return
+    them (each once, at the first export that needs it; a formulation registered later is
+    taken at its first export)."""
+    import importlib
+
     from numba.extending import register_jitable
 
     from ..bench import coil, ehsv, run
@@ -356,24 +356,21 @@ def _register() -> None:
     fns = [run.jack_packed, run.guard_bounds, run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab,
            ehsv.ehsv_rest_xs, coil.coil_packed, coil.coil_rest_current, coil_electrics,
            line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest]
-    import importlib
-
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
         for name in ("guard_law", "native_rest_p12"):
             g = getattr(mod, name, None)
-            if g is not None and not hasattr(g, "py_func") and g not in fns:
+            if g is not None and not hasattr(g, "py_func"):  # a dispatcher compiles already
                 fns.append(g)
     for f in fns:
-        register_jitable(f)
-    _REGISTERED = True
+        if f not in _REGISTERED:
+            register_jitable(f)
+            _REGISTERED.add(f)
 
 
 def derive_function(kind: int):
     """The Python function of the derivation for kernel code ``kind`` (to compile as a cfunc;
     see the module docstring)."""
-    import math
-
     _register()
     from ..bench import layout as LY
     from ..bench.coil import coil_packed, coil_rest_current
@@ -428,7 +425,6 @@ def derive_function(kind: int):
     zoh = zoh_taylor
     moved = REST_MOVED
     line_dt = LINE_DT
-    del math
 
     iu_controller_ga = U["controller.ga"]
     iu_fluid_beta = U["fluid.beta"]
