@@ -606,30 +606,36 @@ def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
 @needs_cc
 @pytest.mark.parametrize("model", ["C5q", "HF"])
 def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_path):
-    """Scenario parameters set before initialization (jack.mass, controller.ga, and the EHSV's
-    frequency ehsv.w_tm) give simulate()'s run of that scenario: bit for bit with the EHSV
-    unchanged; with the EHSV changed, the native derivation's matrix exponential (a balanced
-    Taylor series) differs from scipy's in the EHSV update by up to 3e-10 relative (scipy's
-    rounding, tests/test_native_derive.py); the loop carries that relative error into XJ and
-    P12, so they agree to 1e-9 of their range (3x the update's discrepancy). A value out of its table's range, or a broken cross-parameter rule, is refused at
-    the end of initialization with fmi2Error and the reason (parameter, value, unit, range)
-    logged."""
+    """Scenario parameters set before initialization (jack.mass, controller.ga; for HF its
+    clearance and the oil's viscosity; then the EHSV's frequency ehsv.w_tm) give simulate()'s
+    run of that scenario: bit for bit with the EHSV unchanged; with the EHSV changed, the
+    native derivation's matrix exponential (a balanced Taylor series) differs from scipy's in
+    the EHSV update by up to 3e-10 relative (scipy's rounding, tests/test_native_derive.py);
+    the loop carries that relative error into XJ and P12, so they agree to 1e-9 of their range
+    (3x the update's discrepancy). A value out of its table's range, or a broken
+    cross-parameter rule, is refused at the end of initialization with fmi2Error and the reason
+    (parameter, value, unit, range) logged."""
     from servovalve.native.export import export_native_fmu
 
     sc = default_scenario().updated(numerics={"t_end": 0.1})
     fmu = export_native_fmu(tmp_path / f"{model}.fmu", model, sc)
     outs = ["xj", "p12"]
     sigs = {"xj": "XJ", "p12": "P12"}
+    from servovalve.native.derive import tunable
+    from servovalve.valves.registry import get_model
+
+    p1 = {"jack.mass": 12.0, "controller.ga": 2.0}
     sc1 = sc.updated(jack={"mass": 12.0}, controller={"ga": 2.0})
-    _res, y1 = _run_fmu(fmu, tmp_path, sc1, 1, outs,
-                        params={"jack.mass": 12.0, "controller.ga": 2.0})
+    if "hf.c_r" in tunable(get_model(model), sc):  # HF: its geometry and oil too
+        p1.update({"hf.c_r": 3e-6, "fluid.mu": 0.03})
+        sc1 = sc1.updated(hf={"c_r": 3e-6}, fluid={"mu": 0.03})
+    _res, y1 = _run_fmu(fmu, tmp_path, sc1, 1, outs, params=p1)
     r1 = simulate(model, sc1, record_dt=sc.numerics.dt)
     for k, name in enumerate(outs):
         assert np.array_equal(np.asarray(r1[sigs[name]])[1:], y1[:, k]), (model, name)
     sc2 = sc1.updated(ehsv={"w_tm": 2 * np.pi * 700})
     _res, y2 = _run_fmu(fmu, tmp_path, sc2, 1, outs,
-                        params={"jack.mass": 12.0, "controller.ga": 2.0,
-                                "ehsv.w_tm": 2 * np.pi * 700})
+                        params={**p1, "ehsv.w_tm": 2 * np.pi * 700})
     r2 = simulate(model, sc2, record_dt=sc.numerics.dt)
     for k, name in enumerate(outs):
         ref = np.asarray(r2[sigs[name]])[1:]

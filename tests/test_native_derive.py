@@ -89,6 +89,15 @@ def random_change(model, seed):
         changes["supply"] = {"pr": float(rng.uniform(0.0, 5e5))}
     if "fluid.p_cav" in D.tunable(get_model(model), sc):
         changes["fluid"]["p_cav"] = float(rng.uniform(-1e5, -5e4))
+    if "hf.c_r" in D.tunable(get_model(model), sc):  # the geometry and the oil of the edges
+        changes["hf"] = {"c_r": float(rng.uniform(1e-6, 5e-6)), "w": float(rng.uniform(3e-3, 9e-3)),
+                         "lap_s1": float(rng.uniform(-2e-6, 2e-6)),
+                         "lap_2r": float(rng.uniform(-2e-6, 2e-6)),
+                         "clk": float(rng.uniform(0.0, 1e-12))}
+        changes["fluid"].update(rho=float(rng.uniform(800.0, 900.0)),
+                                mu=float(rng.uniform(0.01, 0.04)))
+        changes["ehsv"]["xs_bias"] = float(rng.uniform(-5e-6, 5e-6))
+        changes["supply"] = {"pr": float(rng.uniform(0.0, 5e5))}
     return sc.updated(**changes)
 
 
@@ -144,11 +153,13 @@ def test_coil_and_lines_derive_as_pack_does():
             assert status == D.LINE_DT
 
 
-def test_a_moved_rest_position_is_refused_where_the_rest_state_needs_a_solve():
+@pytest.mark.slow
+def test_a_moved_rest_position_is_refused_where_the_rest_state_is_kept():
+    """SQ's state at rest (its nested bisection) is the export's: a moved spool is refused."""
     sc = default_scenario()
-    m = get_model("HF")
+    m = get_model("SQ")
     cf = _compiled(int(pack(m, sc, run_valve(m, sc))[LY.I.kind]))
-    status, _p, _s = _derive(cf, "HF", sc, sc.updated(ehsv={"xs_bias": 1e-6}))
+    status, _p, _s = _derive(cf, "SQ", sc, sc.updated(ehsv={"xs_bias": 1e-6}))
     assert status == D.REST_MOVED
 
 
@@ -158,7 +169,9 @@ def test_the_tunable_list_names_table_parameters_only():
     for model in MODELS:
         t = D.tunable(get_model(model), default_scenario())
         assert "jack.mass" in t and "controller.ga" in t and "numerics.dt" in t
-        assert not any(n.startswith(("hf.", "oil.")) for n in t)
+        assert not any(n.startswith("oil.") for n in t)
+        # the HF geometry is tunable where the model's own law reads it (HF)
+        assert any(n.startswith("hf.") for n in t) == (model == "HF")
 
 
 def _py(cond: str) -> str:

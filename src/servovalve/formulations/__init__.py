@@ -140,6 +140,9 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
 ``pvap)`` (optional; None)                                export compiles it); None: the export
                                                           keeps its state at rest and refuses a
                                                           moved spool at rest
+``native_rest_ports(xs0, psr0, pr, args)`` (optional)     (P1, P2 [Pa], converged) at rest of plain
+                                                          floats (``args``: ``hf_args``'s); the
+                                                          export compiles it
 ``PROGPY_SLOTS`` : tuple of (state, slot)                 estimator states held in the kernel's
                                                           slots z0..z3
 ``PROGPY_OUTPUTS`` : tuple of str                         pressures a state determines

@@ -34,7 +34,7 @@ import numpy as np
 
 from .._jit import njit
 from ..bench.layout import prm
-from ..valves.hf import edge_qg
+from ..valves.hf import NOT_CONVERGED, edge_qg, static_solve
 from ..valves.hf import port_flows as _port_flows
 from . import flow as _flow
 from . import line as _line
@@ -138,10 +138,9 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     from ..params import ParameterError
     from ..valves import hf as _hf
 
-    pr = valve.supply.pr
-    p1, p2, flag = _hf.static_solve(xs0, 0.0, pr + psr0, pr, _hf.hf_args(valve.geometry,
-                                                                          valve.fluid))
-    if flag == _hf.NOT_CONVERGED:
+    p1, p2, ok = native_rest_ports(xs0, psr0, valve.supply.pr,
+                                   _hf.hf_args(valve.geometry, valve.fluid))
+    if not ok:
         g = valve.geometry
         raise ParameterError(
             f"HF: the static solver found no converged port pressures for the initial state "
@@ -152,6 +151,13 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     return {"p1": float(p1), "p2": float(p2)}
 
 
+def native_rest_ports(xs0, psr0, pr, args):
+    """(P1, P2 [Pa], converged) at rest of :func:`initial_slots` from plain floats (``args``:
+    ``valves.hf.hf_args``'s twelve); the native export compiles it."""
+    p1, p2, flag = static_solve(xs0, 0.0, pr + psr0, pr, args)
+    return p1, p2, flag != NOT_CONVERGED
+
+
 # --------------------------------------------------------------------------------------------
 # Hooks of the features (see servovalve.formulations); Python, numpy
 # --------------------------------------------------------------------------------------------
@@ -160,10 +166,11 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
 guard_pressure = _flow.guard_pressure  # the water hammer of every compressible model
 guard_law = _flow.guard_law
 #: Scenario parameters the native export lets a user tune besides the bench's own
-#: (servovalve.native.derive): the cavitation floor. The port pressures at rest come from a
-#: static solve the export does not compile, so it keeps the export's (native_rest_p12 None)
-#: and refuses a change that moves the spool at rest.
-NATIVE_TUNABLE = ("fluid.p_cav",)
+#: (servovalve.native.derive): the geometry, the oil, the return pressure; the port pressures
+#: at rest are re-derived by :func:`native_rest_ports` (the static solve, compiled).
+NATIVE_TUNABLE = ("fluid.p_cav", "fluid.rho", "fluid.mu", "fluid.re_cr", "hf.w", "hf.c_r",
+                  "hf.cd", "hf.lap_s1", "hf.lap_1r", "hf.lap_s2", "hf.lap_2r", "hf.clk",
+                  "supply.pr")
 native_rest_p12 = None
 LINEAR_OUTPUTS = _ports.LINEAR_OUTPUTS
 PROGPY_OUTPUTS = _ports.PROGPY_OUTPUTS

@@ -22,22 +22,23 @@ edit to one of them changes ``pack_values`` and the export together.
 ``u`` holds the tunable values in :data:`INPUTS` order, ``u0`` the export's, ``k`` the export's
 constants (:data:`CONSTANTS`: what is fixed at export), ``base`` the export's packed parameters
 then its state at rest; ``prm`` and ``state`` receive the result, ``work`` is 68 doubles of
-scratch. Returns 0, :data:`LINE_DT` when dt is too coarse for the lines, or
-:data:`REST_MOVED` when the spool's position at rest moves for a
-formulation whose state at rest needs a solve the export does not compile (HF, SQ: the static
-port pressures).
+scratch. Returns 0, :data:`LINE_DT` when dt is too coarse for the lines,
+:data:`REST_UNSOLVED` when the static solve of the port pressures at rest does not converge, or
+:data:`REST_MOVED` when the spool's position at rest moves for a formulation whose state at
+rest the export keeps (one with neither ``native_rest_p12`` nor ``native_rest_ports``: SQ).
 
 The one numerical primitive with two implementations is the EHSV's matrix exponential: Python
-uses scipy's (``bench.ehsv.ehsv_discrete``); the export uses :func:`zoh_taylor` (a Taylor series
-with scaling and squaring, no library). When the EHSV's values and dt are the export's, the
-export's discrete update (scipy's) is kept, so the values are bit-identical; otherwise they
-agree to the rounding of the two algorithms (measured in tests/test_native_derive.py).
+uses scipy's (``bench.ehsv.ehsv_discrete``); the export uses :func:`zoh_taylor` (a Taylor
+series with balancing, scaling and squaring, no library). When the EHSV's values and dt are the
+export's, the export's discrete update (scipy's) is kept, so the values are bit-identical;
+otherwise they agree to the rounding of the two algorithms (measured in
+tests/test_native_derive.py).
 """
 
 from __future__ import annotations
 
 __all__ = ["INPUTS", "CONSTANTS", "COMMON", "tunable", "input_values", "constant_values",
-           "derive_function", "derive_ir", "REST_MOVED", "LINE_DT", "zoh_taylor",
+           "derive_function", "derive_ir", "REST_MOVED", "LINE_DT", "REST_UNSOLVED", "zoh_taylor",
            "consistency_rules",
            "input_rows", "DERIVE_ARGS"]
 
@@ -50,7 +51,8 @@ INPUTS: tuple[tuple[str, str], ...] = (
                             "xs_bias", "hysteresis", "threshold", "order", "w_2nd",
                             "zeta_2nd")),
     ("numerics", "dt"),
-    ("fluid", "beta"), ("fluid", "p_cav"),
+    ("fluid", "beta"), ("fluid", "p_cav"), ("fluid", "rho"), ("fluid", "mu"), ("fluid", "re_cr"),
+    *(("hf", n) for n in ("w", "c_r", "cd", "lap_s1", "lap_1r", "lap_s2", "lap_2r", "clk")),
     *(("coil", n) for n in ("r20", "inductance", "alpha", "temperature", "bandwidth", "v_max")),
     *(("line", n) for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr")),
     *(("gains", n) for n in ("gp", "gq", "clk", "pvap", "psr_nom")),
@@ -65,9 +67,9 @@ COMMON = ("controller.", "jack.", "ehsv.", "numerics.dt", "fluid.beta")
 
 #: The export's constants the derivation reads (fixed at export): the coil and lines on or off,
 #: the profiles' extremes and values at t = 0 (the guard's bounds and the state at rest), the
-#: nominal supply, the oil's density and viscosity (the lines'; its bulk modulus is tunable).
+#: nominal supply.
 CONSTANTS = ("code", "coil_on", "line_on", "psr_ext", "fr_ext", "psr_nom", "psr_top", "com0",
-             "psr0", "rho", "mu", "z_p12")
+             "psr0", "z_p12")
 _K = {n: k for k, n in enumerate(CONSTANTS)}
 
 #: derive's status when the spool's position at rest moves where the export keeps the state at
@@ -75,6 +77,8 @@ _K = {n: k for k, n in enumerate(CONSTANTS)}
 REST_MOVED = 1
 #: derive's status when dt is too coarse for the lines (``formulations.line.check``)
 LINE_DT = 2
+#: derive's status when the static solve of the port pressures at rest does not converge
+REST_UNSOLVED = 3
 
 #: The compiled derivation's C arguments, in order (name, C type, meaning).
 DERIVE_ARGS = (("u", "const double *", "the tunable scenario parameters (derive.INPUTS order)"),
@@ -129,6 +133,8 @@ def _component(scenario, valve, section: str):
         return valve.gains
     if section == "fluid":
         return valve.fluid
+    if section == "hf":
+        return valve.geometry
     if section == "supply":
         return valve.supply
     return getattr(scenario, section)
@@ -160,7 +166,6 @@ def constant_values(model, scenario, valve) -> list[float]:
          "line_on": float(scenario.line.on), "psr_ext": psr_ext, "fr_ext": fr_ext,
          "psr_nom": sup.psr_nom, "psr_top": max(scenario.psr.max(), sup.psr_nom, 1.0),
          "com0": float(scenario.com(0.0)), "psr0": float(scenario.psr(0.0)),
-         "rho": valve.fluid.rho, "mu": valve.fluid.mu,
          "z_p12": float("p12" in model.strategy.states)}
     return [float(v[n]) for n in CONSTANTS]
 
@@ -333,6 +338,11 @@ def zoh_taylor(a, b, dt, w):
             (w[19], w[23], w[27]))
 
 
+def _no_ports(xs0, psr0, pr, args):
+    """Stands for ``native_rest_ports`` where a formulation has none."""
+    return 0.0, 0.0, True
+
+
 def _no_rest(code, xs0, psr0, gp, gq, xss, clk, pvap):
     """Stands for ``native_rest_p12`` where a formulation keeps the export's state at rest."""
     return 0.0
@@ -355,10 +365,10 @@ def _register() -> None:
 
     fns = [run.jack_packed, run.guard_bounds, run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab,
            ehsv.ehsv_rest_xs, coil.coil_packed, coil.coil_rest_current, coil_electrics,
-           line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest]
+           line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest, _no_ports]
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
-        for name in ("guard_law", "native_rest_p12"):
+        for name in ("guard_law", "native_rest_p12", "native_rest_ports"):
             g = getattr(mod, name, None)
             if g is not None and not hasattr(g, "py_func"):  # a dispatcher compiles already
                 fns.append(g)
@@ -419,9 +429,25 @@ def derive_function(kind: int):
     u_coil = tuple(U[f"coil.{n}"] for n in ("r20", "inductance", "alpha", "temperature",
                                              "bandwidth", "v_max"))
     u_line = tuple(U[f"line.{n}"] for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr"))
-    keep_rest = rest_p12 is None
-    if keep_rest:
-        rest_p12 = _no_rest
+    rest_ports = getattr(mod, "native_rest_ports", None)
+    # how the state at rest is re-derived: 1 the law's P12, 2 the port pressures' static solve,
+    # 0 kept (a moved spool at rest is refused)
+    rest_mode = 1 if rest_p12 is not None else 2 if rest_ports is not None else 0
+    rest_p12 = rest_p12 if rest_p12 is not None else _no_rest
+    rest_ports = rest_ports if rest_ports is not None else _no_ports
+    from ..formulations import kind_owner
+    from ..formulations.dispatch import LINE_OFFSET
+    from ..valves.hf import edge_constants
+
+    states = kind_owner(kind - LINE_OFFSET if kind >= LINE_OFFSET else kind)[0].states
+    z_p1 = S.z0 + states.index("p1") if "p1" in states else -1
+    z_p2 = S.z0 + states.index("p2") if "p2" in states else -1
+    i_lp1 = tuple(getattr(S, f"l1p{j}") for j in range(1, LY.LINE_SEGMENTS + 1))
+    i_lp2 = tuple(getattr(S, f"l2p{j}") for j in range(1, LY.LINE_SEGMENTS + 1))
+    unsolved = REST_UNSOLVED
+    iu_fluid_rho, iu_fluid_mu, iu_fluid_re_cr = U["fluid.rho"], U["fluid.mu"], U["fluid.re_cr"]
+    iu_hf = tuple(U[f"hf.{n}"] for n in ("w", "c_r", "cd", "lap_s1", "lap_1r", "lap_s2",
+                                          "lap_2r", "clk"))
     zoh = zoh_taylor
     moved = REST_MOVED
     line_dt = LINE_DT
@@ -445,12 +471,10 @@ def derive_function(kind: int):
     ik_com0 = K["com0"]
     ik_fr_ext = K["fr_ext"]
     ik_line_on = K["line_on"]
-    ik_mu = K["mu"]
     ik_psr0 = K["psr0"]
     ik_psr_ext = K["psr_ext"]
     ik_psr_nom = K["psr_nom"]
     ik_psr_top = K["psr_top"]
-    ik_rho = K["rho"]
     ik_z_p12 = K["z_p12"]
 
     def derive(u, u0, k, base, prm, st, w):
@@ -469,7 +493,17 @@ def derive_function(kind: int):
         xss = u[u_gains[4]] / gp  # gains.xss = gains.psr_nom / gains.gp
         prm[I.ga] = ga
         prm[I.beta] = beta
-        prm[I.p_cav] = u[iu_fluid_p_cav]
+        p_cav = u[iu_fluid_p_cav]
+        prm[I.p_cav] = p_cav
+        # the HF edge law (every model packs it)
+        rho, mu, re_cr = u[iu_fluid_rho], u[iu_fluid_mu], u[iu_fluid_re_cr]
+        hw, hcr, hcd = u[iu_hf[0]], u[iu_hf[1]], u[iu_hf[2]]
+        laps = (u[iu_hf[3]], u[iu_hf[4]], u[iu_hf[5]], u[iu_hf[6]])
+        hclk = u[iu_hf[7]]
+        ec = edge_constants(hw, hcr, hcd, rho, mu, re_cr)
+        prm[I.k_lam], prm[I.k_t], prm[I.k_l], prm[I.c2] = ec[0], ec[1], ec[2], ec[3]
+        prm[I.lap_s1], prm[I.lap_1r], prm[I.lap_s2], prm[I.lap_2r] = laps
+        prm[I.hclk] = hclk
         prm[I.pr] = pr
         prm[I.dt] = dt
         prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]] = gp, gq, xss
@@ -508,11 +542,11 @@ def derive_function(kind: int):
         if k[ik_line_on] > 0.0:
             bore = u[u_line[2]]
             be = line_beta_eff(bore, u[u_line[3]], u[u_line[4]], beta)
-            c1 = line_constants(u[u_line[0]], bore, be, k[ik_rho], k[ik_mu], u[u_line[5]],
+            c1 = line_constants(u[u_line[0]], bore, be, rho, mu, u[u_line[5]],
                                 dt)
-            c2 = line_constants(u[u_line[1]], bore, be, k[ik_rho], k[ik_mu], u[u_line[5]],
+            c2 = line_constants(u[u_line[1]], bore, be, rho, mu, u[u_line[5]],
                                 dt)
-            if dt > line_max_dt(min(u[u_line[0]], u[u_line[1]]), be, k[ik_rho]):
+            if dt > line_max_dt(min(u[u_line[0]], u[u_line[1]]), be, rho):
                 return line_dt
             for j in range(7):
                 prm[i_ln1[j]] = c1[j]
@@ -526,9 +560,25 @@ def derive_function(kind: int):
         prm[I.p_abs], prm[I.v_abs] = p_abs, v_abs
         # the state at rest
         xs0 = ehsv_rest_xs(xs_max, u[u_tmg], imax, u[u_bias], xs_stop, i0)
-        if keep_rest:
+        if rest_mode == 0:
             if xs0 != base[n_prm + S.xs]:
                 return moved
+        elif rest_mode == 2:
+            p1, p2, ok = rest_ports(xs0, k[ik_psr0], pr, (
+                hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk,
+                p_cav))
+            if not ok:
+                return unsolved
+            st[S.p1], st[S.p2], st[S.p12] = p1, p2, p1 - p2
+            st[S.pj1], st[S.pj2] = p1, p2
+            if z_p1 >= 0:
+                st[z_p1] = p1
+            if z_p2 >= 0:
+                st[z_p2] = p2
+            if k[ik_line_on] > 0.0:
+                for j in range(len(i_lp1)):
+                    st[i_lp1[j]] = p1
+                    st[i_lp2[j]] = p2
         else:
             p12 = rest_p12(code, xs0, k[ik_psr0], gp, gq, xss, clk, pvap)
             st[S.p12] = p12

@@ -348,6 +348,7 @@ def header_text(ex: NativeExport) -> str:
     a(f"#define {up}_REST_MOVED 300 /* the spool's position at rest moved: the export's state "
       "at rest no longer holds */")
     a(f"#define {up}_LINE_DT 301 /* numerics.dt is too coarse for the lines */")
+    a(f"#define {up}_REST_UNSOLVED 302 /* no converged port pressures at rest */")
     a("")
     a("/* The export's scenario values. */")
     a(f"void {i}_default_scenario({i}_scenario *sc);")
@@ -526,7 +527,8 @@ def _derive_text(ex: NativeExport) -> list[str]:
         a(f"    u[{INPUT_NAMES.index(n)}] = sc->{_field(n)};")
     a(f"    k = (int){i}_derive_kernel(u, {i}_u0, {i}_k, {i}_base, prm, st, work);")
     a("    if (k != 0)")
-    a(f"        return k == 1 ? {up}_REST_MOVED : k == 2 ? {up}_LINE_DT : SV_INTERNAL;")
+    a(f"        return k == 1 ? {up}_REST_MOVED : k == 2 ? {up}_LINE_DT : k == 3 ? "
+      f"{up}_REST_UNSOLVED : SV_INTERNAL;")
     a(f"    for (k = 0; k < {LY.N_PRM}; ++k)")
     a("        ((double *)p)[k] = prm[k];")
     a("    if (s)")
@@ -558,12 +560,16 @@ def _derive_text(ex: NativeExport) -> list[str]:
     a(f"        snprintf(buf, n, \"%s = %.17g: %s\", {i}_rules[r][0], v, {i}_rules[r][1]);")
     a(f"    }} else if (st == {up}_REST_MOVED) {{")
     a("        snprintf(buf, n, \"the spool's position at rest moves (ehsv.xs_bias, ehsv.tm_gain, "
-      "ehsv.imax, controller.ga with com(0) != 0, the coil): the state at rest of this model "
-      "needs servovalve's static solve; export again with these values\");")
+      "ehsv.imax, controller.ga with com(0) != 0, the coil): this model's state at rest is "
+      "the export's (its static solve is not compiled); export again with these values\");")
     a(f"    }} else if (st == {up}_LINE_DT) {{")
     a("        snprintf(buf, n, \"numerics.dt = %.17g s is too coarse for the lines (line.l1, "
       "line.l2, line.bore, line.wall, fluid.beta): the step must keep omega*dt <= 0.1 at their "
       f"first resonance\", {dt_expr});")
+    a(f"    }} else if (st == {up}_REST_UNSOLVED) {{")
+    a("        snprintf(buf, n, \"the static solver found no converged port pressures at rest "
+      "(hf.c_r, hf.w, the laps hf.lap_*, hf.clk, fluid.re_cr): a nearly sealed valve; raise "
+      "hf.c_r or reduce the laps\");")
     a("    } else if (st == SV_OK) {")
     a("        snprintf(buf, n, \"ok\");")
     a("    } else {")
