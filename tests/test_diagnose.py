@@ -46,6 +46,8 @@ def own_record(model, sc, faults, seed):
 
 
 QUICK_FAULTS = ["leakage", "friction", "demagnetisation", "null_bias"]
+FAULTS9 = ["leakage", "clearance", "land_wear", "friction", "demagnetisation",
+           "air_entrainment", "null_bias", "hysteresis", "threshold"]
 
 
 def quick(record, **kw):
@@ -249,8 +251,9 @@ def test_threshold_false_alarm_rate_against_its_calibration(bit, calibration):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("fault", ["leakage", "clearance", "friction", "demagnetisation",
-                                   "air_entrainment", "null_bias", "hysteresis", "threshold"])
+@pytest.mark.parametrize("fault", ["leakage", "clearance", "land_wear", "friction",
+                                   "demagnetisation", "air_entrainment", "null_bias",
+                                   "hysteresis", "threshold"])
 def test_each_fault_at_severity_06_is_isolated(bit, calibration, fault):
     f = get_fault(fault)
     rec = hf_records(bit, [{fault: f.value_at(0.6)}], 77)[0]
@@ -264,21 +267,27 @@ def test_each_fault_at_severity_06_is_isolated(bit, calibration, fault):
 
 
 @pytest.mark.slow
-def test_land_wear_is_refused_by_name_with_analytic_gains(bit, calibration):
+def test_land_wear_is_examined_by_sq_with_analytic_gains(bit, calibration):
+    # SQ's null band reads the HF geometry's laps (its formulation's reads_laps): nothing of
+    # the nine modes is refused, and a healthy record has land wear absent
     rec = hf_records(bit, [{}], 78)[0]
     d = sq(rec, calibration)
-    assert "land_wear" in d.refused and "SQ" in d.refused["land_wear"]
-    assert "land_wear | not examined" in d.report()
+    assert d.refused == {}
+    assert "not examined" not in d.report()
+    assert d.table.set_index("fault").verdict["land_wear"] == "absent"
 
 
 @pytest.mark.slow
-def test_a_fault_the_monitor_cannot_represent_is_detected_unexplained(bit, calibration):
-    # land wear has no term in SQ with analytic gains: no examined fault explains its record,
-    # but the healthy monitor no longer fits it within its healthy distribution
+def test_a_fault_outside_the_examined_modes_is_detected_unexplained(bit, calibration):
+    # a land wear examined by none of the hypotheses asked for: no examined fault explains its
+    # record, but the healthy monitor no longer fits it within its healthy distribution
+    from servovalve.diagnose import diagnose
+
     rec = hf_records(bit, [{"land_wear": get_fault("land_wear").value_at(0.6)}], 80)[0]
-    d = sq(rec, calibration)
+    others = [f for f in FAULTS9 if f != "land_wear"]
+    d = diagnose(rec, model="SQ", faults=others, noise=NOISE, calibration=calibration)
     assert d.status == "unexplained", d.verdict
-    assert "land_wear" in d.verdict
+    assert "outside the examined modes" in d.verdict
     # no examined fault is named for it (never a confident wrong answer)
     assert set(d.table.verdict) == {"absent"}, d.table
 

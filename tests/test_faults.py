@@ -73,6 +73,19 @@ def test_land_wear_needs_fitted_gains_for_simplified_models():
     assert g1.gp < g0.gp  # an under-lapped valve has a lower fitted null pressure gain
 
 
+def test_land_wear_reaches_sq_with_analytic_gains_through_its_null_band():
+    """SQ's null band is derived from the HF geometry's laps (formulation reads_laps): land wear
+    applies to it with analytic gains, and only to the models whose formulation reads laps."""
+    base = default_scenario()
+    readers = [m.name for m in MODELS.values()
+               if m.strategy.needs_gains and m.strategy.reads_laps]
+    assert readers == ["SQ"]
+    worn = apply_faults(base, {"land_wear": 2e-6}, model="SQ")
+    assert worn.hf.laps == (-2e-6,) * 4
+    assert get_fault("land_wear").supports("SQ", "analytic") is None
+    assert worn.valve().gains.ql > base.valve().gains.ql
+
+
 @pytest.mark.parametrize("model", [m.name for m in MODELS.values() if not m.has_capacity])
 def test_bulk_modulus_drop_is_rejected_by_incompressible_models(model):
     # the reason names the model and every model that has a bulk modulus

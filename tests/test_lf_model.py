@@ -91,6 +91,92 @@ def test_null_displacement_is_increasing_odd_and_returns_to_the_spool(r, x):
     assert null_displacement_slope(x, r, q2) == pytest.approx(fd, rel=1e-6, abs=1e-9)
 
 
+@settings(max_examples=200, deadline=None)
+@given(r=st.floats(1e-3, 8.9), u=st.floats(0.0, 5.0), x=st.floats(-50.0, 50.0))
+def test_null_displacement_with_an_underlap_keeps_the_opening_ahead_by_it(r, u, x):
+    """With an under-lap u: D = xS·(xS² + r·q²)/(xS² + q²) + u·xS/sqrt(xS² + q²) stays odd and
+    increasing, D'(0) = r + u/q, and beyond the band the opening edge is ahead of the spool by
+    u (D − xS → sgn(xS)·u)."""
+    from servovalve.formulations.sq import null_displacement, null_displacement_slope
+
+    q2 = 1.0
+    d = null_displacement(x, r, q2, u)
+    assert null_displacement(-x, r, q2, u) == -d
+    assert null_displacement_slope(x, r, q2, u) > 0.0
+    assert null_displacement_slope(0.0, r, q2, u) == pytest.approx(r + u, rel=1e-15)
+    assert d == pytest.approx(null_displacement(x, r, q2) + u * x / math.sqrt(x * x + q2),
+                              rel=1e-12, abs=1e-12)
+    e = 1e-6
+    fd = (null_displacement(x + e, r, q2, u) - null_displacement(x - e, r, q2, u)) / (2 * e)
+    assert null_displacement_slope(x, r, q2, u) == pytest.approx(fd, rel=1e-6, abs=1e-9)
+    far = 1e4
+    assert null_displacement(far, r, q2, u) - far == pytest.approx(
+        u + (r - 1.0) / far, abs=1e-6 * (1.0 + u))
+
+
+@pytest.mark.parametrize("severity", [0.3, 0.6, 1.0])
+def test_land_wear_reaches_sqs_null_band_as_the_worn_hf_valve_reads_on_the_stand(severity):
+    """Land wear (an under-lap u of the four edges) with analytic gains: SQ's stand reads the
+    worn HF valve's null leakage (gains.ql is read on the worn geometry) and its null pressure
+    gain (gains.gp times the HF geometry's own lap ratio) with the healthy valve's offset
+    between the two laws, and its opening edges keep the under-lap u beyond the band, so the
+    no-load flow far from null grows as HF's does, by GQ·u."""
+    from servovalve.faults import apply_faults, get_fault
+    from servovalve.formulations.sq import (
+        blocked_leakage_peak,
+        edge_args,
+        edge_flows,
+        null_constants,
+        null_underlap,
+    )
+    from servovalve.valves import hf as H
+
+    base = default_scenario()
+    u = get_fault("land_wear").value_at(severity)
+    worn = apply_faults(base, {"land_wear": u}, model="SQ")
+    readings = []
+    for sc in (base, worn):
+        v = sc.valve()
+        a, r, q2 = null_constants(v)
+        assert 0.0 < r < 9.0
+
+        def secant(h, v=v):
+            p12, flag = get_model("SQ").steady_p12(np.array([-h, h]), 0.0, v.supply.psr_nom, v)
+            assert not flag.any()
+            return (p12[1] - p12[0]) / (2 * h)
+
+        h = 1e-3 * min(a, math.sqrt(q2))
+        gp_sq = (4 * secant(h) - secant(2 * h)) / 3
+        gp_hf = H.null_pressure_gain(v.geometry, v.fluid, v.supply)
+        ql_hf = H.null_leakage(v.geometry, v.fluid, v.supply)
+        assert blocked_leakage_peak(v, a, r, q2) == pytest.approx(ql_hf, rel=1e-6)
+        readings.append(gp_sq / gp_hf)
+    assert null_underlap(worn.valve()) == pytest.approx(u, rel=1e-12)
+    # the lap ratio is HF's own: SQ's null gain over HF's is the healthy valve's, to the
+    # secants' accuracy
+    assert readings[1] == pytest.approx(readings[0], rel=2e-3)
+    assert readings[1] > 0.95 and readings[1] < 1.05
+
+    def no_load_flows(sc, xs):
+        """(SQ, HF) flow through port 1 at P1 = P2 = (PS + PR)/2 (each edge at PSR/2)."""
+        v = sc.valve()
+        ga, _clk = edge_args(v)
+        ps, pr = v.supply.pr + v.supply.psr_nom, v.supply.pr
+        pm = 0.5 * (ps + pr)
+        q = edge_flows(xs, pm, pm, ps, pr, ga)
+        qh = H.port_flows(xs, pm, pm, ps, pr, H.hf_args(v.geometry, v.fluid))
+        return q[0] - q[1], qh[0] - qh[1]
+
+    gq = base.valve().gains.gq
+    xs = 40.0 * math.sqrt(null_constants(worn.valve())[2])  # 40 band widths out
+    (sq1, hf1), (sq0, hf0) = no_load_flows(worn, xs), no_load_flows(base, xs)
+    # each edge at PSR/2 passes K·h·sqrt(PSR/2) = GQ·h: an opening ahead by u passes GQ·u more
+    # (HF: the edge's laminar share at this opening is below 1e-3); SQ's band adds
+    # (r − 1)·q²/xS to D, a fraction |r − 1|·q/(40·u) < 2 % of u here
+    assert hf1 - hf0 == pytest.approx(gq * u, rel=1e-3)
+    assert sq1 - sq0 == pytest.approx(gq * u, rel=0.02)
+
+
 @pytest.mark.parametrize("load", [0.0, 0.3, 0.6])
 def test_large_opening_is_the_ideal_critical_centre_orifice(load):
     """|xS| >> xSS: QJ = Cd·w·xS·sqrt((PSR − P12)/ρ) (the closing edges leak xSS²/xS)."""

@@ -139,13 +139,18 @@ def test_hf_edge_partial_at_null_is_the_mean_of_the_one_sided_slopes():
     assert edge_partials(0.0, dp, *k)[2] == pytest.approx(0.5 * (left + right), rel=1e-4)
 
 
+@pytest.mark.parametrize("wear", [0.0, 1.8e-6])  # healthy; land wear 0.6 (under-lap u)
 @settings(max_examples=100, deadline=None)
 @given(u=st.floats(-1.0, 1.0), a=st.floats(0.02, 0.98), b=st.floats(0.02, 0.98),
        s=st.floats(0.3, 1.3))
-def test_sq_port_partials_match_differences_of_its_edge_flows(u, a, b, s):
+def test_sq_port_partials_match_differences_of_its_edge_flows(wear, u, a, b, s):
     from servovalve.formulations import sq
 
     v = Valve()
+    if wear:
+        v = Valve.from_hf(v.geometry.replace(lap_s1=-wear, lap_1r=-wear, lap_s2=-wear,
+                                             lap_2r=-wear))
+        assert sq.null_underlap(v) == pytest.approx(wear, rel=1e-12)
     xss = v.gains.xss
     psr = v.supply.psr_nom * s
     pr = v.supply.pr

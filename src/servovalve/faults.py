@@ -19,9 +19,13 @@ gains GP, GQ, CLk only:
 * **gains** — the fault changes the HF geometry and the simplified gains are derived from it
   again: analytically (GP ∝ 1/c_r², docs/theory.md §6.1) or, with ``gains = "fit"``, by the
   least-squares fit to the worn HF static map;
-* **fit only** — land wear (under-lap) has no term in the analytic gains; it reaches a simplified
-  model only through the fit to the worn HF map, so it requires ``gains = "fit"`` and is
-  rejected with analytic gains (it would otherwise be silently ignored);
+* **fit only** — land wear (under-lap) has no term in the analytic gains GP, GQ, CLk; it reaches
+  a simplified model through the fit to the worn HF map (``gains = "fit"``), or through a
+  formulation that derives more than the gains from the HF geometry's laps
+  (:attr:`~servovalve.formulations.Formulation.reads_laps`: SQ, whose null band takes the worn
+  valve's null leakage, null pressure gain and the under-lap of its opening edges,
+  docs/theory.md §5.9); any other model rejects it with analytic gains (it would otherwise be
+  silently ignored);
 * **compressible only** — the bulk modulus exists only in C5q and HF; the incompressible
   pressure-formulation models reject it.
 """
@@ -109,10 +113,11 @@ class FaultMode:
                     f"{_compressible_models()}")
         if not f.needs_gains:  # its valve is the HF geometry itself: every fault reaches it
             return None
-        if self.mapping == FIT_ONLY and gains_mode != "fit":
+        if self.mapping == FIT_ONLY and gains_mode != "fit" and not f.reads_laps:
             return (f"fault.{self.name} (under-lap of the metering edges) has no analytic-gain "
                     f"meaning for model {m.name}: set gains = \"fit\" so the simplified gains are "
-                    "fitted to the worn HF static map, or use model HF")
+                    f"fitted to the worn HF static map, or use a model that reads the laps "
+                    f"({_geometry_models()}, {_lap_models()})")
         return None
 
     def overrides(self, scenario: Scenario, value: float) -> dict[str, Any]:
@@ -180,7 +185,9 @@ _FAULTS = (
         "land_wear", "land wear", "m", 0.0, 3e-6, (0.0, 1e-4),
         "rounding of the four metering edges, modelled as an under-lap of every edge "
         "(lap_k -> lap_k - value): the critical-centre valve becomes open-centre, flow and "
-        "leakage at null grow, the null pressure gain falls",
+        "leakage at null grow, the opening edge passes GQ·value more at any opening; the null "
+        "pressure gain rises while the under-lap is shorter than the clearance's null band "
+        "(turbulent edges open at null are steeper than the laminar clearance), then falls",
         ("hf.lap_s1", "hf.lap_1r", "hf.lap_s2", "hf.lap_2r"), FIT_ONLY, _land_wear),
     FaultMode(
         "friction", "jack friction", "-", 1.0, 4.0, (1.0, 20.0),
@@ -322,7 +329,13 @@ def _geometry_models() -> str:
     return ", ".join(m.name for m in MODELS.values() if not m.strategy.needs_gains)
 
 
+def _lap_models() -> str:
+    return ", ".join(m.name for m in MODELS.values()
+                     if m.strategy.needs_gains and m.strategy.reads_laps)
+
+
 # model formulations a fault applies to, for documentation
 APPLIES_TO = {DIRECT: "all", GAINS: "all (gains re-derived)",
-              FIT_ONLY: f"{_geometry_models()}; simplified with gains = fit",
+              FIT_ONLY: f"{_geometry_models()}, {_lap_models()}; other simplified models with "
+                        "gains = fit",
               COMPRESSIBLE: _compressible_models()}

@@ -67,6 +67,7 @@ PARAMS: tuple[tuple[str, str, str], ...] = (
     ("sq_a", "m", "null opening a of the four edges"),
     ("sq_r", "-", "null flow-gain ratio r"),
     ("sq_q2", "m^2", "square of the null band's width q"),
+    ("sq_u", "m", "under-lap u of the opening edges beyond the null band"),
     # fluid
     ("beta", "Pa", "effective bulk modulus"),
     # controller, servo-amplifier, EHSV

@@ -192,6 +192,9 @@ class Formulation:
         first with code ``kind`` is the default.
     description : str
         One line.
+    reads_laps : bool
+        Its models read the HF geometry's laps through their own derivation from it (SQ's null
+        band), so an under-lap reaches them with analytic gains (``faults`` FIT_ONLY modes).
     """
 
     name: str
@@ -203,6 +206,7 @@ class Formulation:
     compressible: bool
     schemes: tuple[tuple[str, int, str, str], ...]
     description: str
+    reads_laps: bool = False
 
     @property
     def hooks(self) -> ModuleType:
@@ -348,7 +352,7 @@ for _f in (
     Formulation("sq", "servovalve.formulations.sq", 4, ("p1", "p2"), True, True, True,
                 (("linearly-implicit", 4, "finish", "MAXIT"),),
                 "per-port square-root orifices from the simplified gains; ports and speed "
-                "by linearly implicit Euler"),
+                "by linearly implicit Euler", reads_laps=True),
 ):
     FORMULATIONS[_f.name] = _f
 del _f

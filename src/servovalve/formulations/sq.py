@@ -77,6 +77,11 @@ def null_constants(valve) -> tuple[float, float, float]:
     peak over the null region with that leak (:func:`blocked_leakage_peak`) = ql. The null
     pressure gain GP = PSR_nom·r/a gives r; and q = :data:`NULL_WIDTH`·a. With ``gains.ql`` = 0
     the null band is that of the pressure gain alone: a = xSS = PSR_nom/GP, r = 1 (D(xS) = xS).
+    The laps of the valve's HF geometry (an under-lap: land wear) reach the band three times:
+    through ``gains.ql``, which analytic gains read on the lapped geometry; through GP, which is
+    ``gains.gp`` times :func:`lap_gain_ratio` (1 for a zero-lap geometry); and through the
+    under-lap u (:func:`null_underlap`) the opening edges keep beyond the band, whose share
+    u/q of the null slope D'(0) = r + u/q is taken from r (r = GP·a/PSR_nom − u/q).
     The band depends on ``gains.clk`` not at all: a leak beyond the rated one (a leakage fault)
     only adds CLk·P12 to the fixed edges.
 
@@ -95,22 +100,32 @@ def null_constants(valve) -> tuple[float, float, float]:
     from ..params import ParameterError
 
     g = valve.gains
+    ratio = lap_gain_ratio(valve)
+    gp = g.gp * ratio
+    u = null_underlap(valve)
     if g.ql <= 0.0:
-        return g.xss, 1.0, g.xss * g.xss
+        xss = g.xss / ratio
+        return xss, 1.0, xss * xss
     k, dp0, s0 = orifice_constants(valve)
     psr = valve.supply.psr_nom
     a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - s0))
     if g.ql_clk > 0.0:
-        a, why = _opening_for_leakage(k, dp0, float(psr), float(g.gp), float(g.ql),
+        a, why = _opening_for_leakage(k, dp0, float(psr), float(gp), float(g.ql),
                                       float(g.ql_clk), _null_span(valve), a,
-                                      _edges_null_leakage(valve))
+                                      _edges_null_leakage(valve), u)
         if why:
             import warnings
 
             from ..params import InputWarning
 
             warnings.warn(why, InputWarning, stacklevel=2)
-    r = g.gp * a / psr
+    r = _flow_gain_ratio(gp, a, psr, u)
+    if not 0.0 < r:
+        raise ParameterError(
+            f"model SQ cannot have the under-lap u = {u:g} m of hf.lap_* = "
+            f"{valve.geometry.laps} m with gains.gp = {gp:g} Pa/m and gains.ql = {g.ql:g} "
+            f"m^3/s: its null flow-gain ratio r = GP·a/PSR_nom − u/q = {r:.3g} must be "
+            f"positive (a = {a:.3g} m); use model HF")
     if not r < R_MAX:
         raise ParameterError(
             f"model SQ cannot have gains.gp = {g.gp:g} Pa/m with gains.ql = {g.ql:g} m^3/s: "
@@ -118,6 +133,39 @@ def null_constants(valve) -> tuple[float, float, float]:
             f"(a = {a:.3g} m, the null opening that passes ql); lower gains.gp or raise "
             f"gains.ql (gains.ql = 0: the null band of GP alone)")
     return a, r, (NULL_WIDTH * a) ** 2
+
+
+def lap_gain_ratio(valve) -> float:
+    """GP of the valve's HF geometry over GP of the same geometry with zero laps [-] (both
+    :func:`~servovalve.valves.hf.null_pressure_gain`, the cross-port leak left out): how far
+    the laps move the null pressure gain from the critical-centre gains.gp. 1 for zero laps.
+
+    An under-lap shorter than the null band of the radial clearance raises it (the four edges
+    open at null are turbulent orifices, steeper than the clearance's laminar band)."""
+    geo = valve.geometry
+    if not any(geo.laps):
+        return 1.0
+    return _lap_gain_ratio(geo.replace(clk=0.0), valve.fluid, valve.supply)
+
+
+@functools.lru_cache(maxsize=256)
+def _lap_gain_ratio(geo, fluid, supply) -> float:
+    from ..valves.hf import null_pressure_gain
+
+    zero = geo.replace(lap_s1=0.0, lap_1r=0.0, lap_s2=0.0, lap_2r=0.0)
+    return null_pressure_gain(geo, fluid, supply) / null_pressure_gain(zero, fluid, supply)
+
+
+def null_underlap(valve) -> float:
+    """Under-lap u [m] of the opening edges: the mean of the HF geometry's four laps with its
+    sign turned, 0 for an overlapped or zero-lap geometry. An under-lapped edge opens
+    ``|xS| + u`` beyond null (hf.lap_k -> −u), which SQ's :func:`null_displacement` keeps."""
+    return max(0.0, -sum(valve.geometry.laps) / 4.0)
+
+
+def _flow_gain_ratio(gp: float, a: float, psr: float, u: float) -> float:
+    """r [-] whose null slope D'(0) = r + u/q gives the null pressure gain GP = PSR·D'(0)/a."""
+    return gp * a / psr - (u / (NULL_WIDTH * a) if u > 0.0 else 0.0)
 
 
 def _null_span(valve) -> float:
@@ -128,26 +176,30 @@ def _null_span(valve) -> float:
     return null_region_span(hf_args(valve.geometry, valve.fluid))
 
 
-def blocked_leakage_peak(valve, a: float, r: float, q2: float, clk: float | None = None
-                         ) -> float:
+def blocked_leakage_peak(valve, a: float, r: float, q2: float, clk: float | None = None,
+                         u: float | None = None) -> float:
     """Peak [m^3/s] of SQ's supply-to-return flow with the control ports blocked over the null
     region, as the stand reads it (:func:`~servovalve.valves.hf.leakage_peak`), for the null
-    band (``a``, ``r``, ``q2``) and the cross-port leak ``clk`` [m^3/(s Pa)] (default
-    ``gains.clk``, the valve's leak)."""
+    band (``a``, ``r``, ``q2``), the cross-port leak ``clk`` [m^3/(s Pa)] (default
+    ``gains.clk``, the valve's leak) and the under-lap ``u`` [m] (default
+    :func:`null_underlap`)."""
     k, dp0, _s0 = orifice_constants(valve)
     clk = float(valve.gains.clk) if clk is None else float(clk)
-    return _leakage_peak(k, dp0, float(valve.supply.psr_nom), a, r, q2, clk, _null_span(valve))
+    u = null_underlap(valve) if u is None else float(u)
+    return _leakage_peak(k, dp0, float(valve.supply.psr_nom), a, r, q2, clk, _null_span(valve),
+                         u)
 
 
-def _leakage_peak(k, dp0, psr, a, r, q2, clk, span) -> float:
+def _leakage_peak(k, dp0, psr, a, r, q2, clk, span, u=0.0) -> float:
     from ..valves.hf import leakage_peak
 
-    return leakage_peak(lambda x: _blocked_leak(x, psr, k, dp0, a, r, q2, clk), span)
+    return leakage_peak(lambda x: _blocked_leak(x, psr, k, dp0, a, r, q2, clk, u), span)
 
 
 @functools.lru_cache(maxsize=256)
 def _opening_for_leakage(k: float, dp0: float, psr: float, gp: float, ql: float, clk: float,
-                         span: float, a0: float, q_edges: float) -> tuple[float, str]:
+                         span: float, a0: float, q_edges: float, u: float = 0.0
+                         ) -> tuple[float, str]:
     """SQ's null opening a [m] whose blocked-port leakage peak with the cross-port leak ``clk``
     is ``ql``, and a warning ('' if none); ``a0`` is the opening without the leak (an upper
     bound: the leak adds flow), ``q_edges`` the valve's edges' own null leakage [m^3/s].
@@ -155,7 +207,8 @@ def _opening_for_leakage(k: float, dp0: float, psr: float, gp: float, ql: float,
     from scipy.optimize import brentq
 
     def excess(a):
-        return _leakage_peak(k, dp0, psr, a, gp * a / psr, (NULL_WIDTH * a) ** 2, clk, span) - ql
+        return _leakage_peak(k, dp0, psr, a, _flow_gain_ratio(gp, a, psr, u),
+                             (NULL_WIDTH * a) ** 2, clk, span, u) - ql
 
     lo = 1e-6 * a0
     e_lo = excess(lo)
@@ -206,13 +259,12 @@ def _blocked_port(q, hi_, ho, psr, k, dp0, s0):
 
 
 @njit(cache=True, error_model="numpy")
-def _blocked_leak(xs, psr, k, dp0, a, r, q2, clk):
+def _blocked_leak(xs, psr, k, dp0, a, r, q2, clk, u):
     """SQ's supply-to-return flow [m^3/s] at ``xs`` with the ports blocked and the leak
     q_L = clk·(P1 − P2) from port 1 to port 2 (root of the increasing q − clk·(P1(q) − P2(q)),
     bisected between 0 and clk·(P1(0) − P2(0)))."""
     s0 = math.sqrt(dp0)
-    x2 = xs * xs
-    d = xs * (x2 + r * q2) / (x2 + q2)
+    d = null_displacement(xs, r, q2, u)
     so = math.sqrt(d * d + 4.0 * a * a)
     hp, hm = 0.5 * (so + d), 0.5 * (so - d)
     p1 = _blocked_port(0.0, hp, hm, psr, k, dp0, s0)
@@ -234,28 +286,37 @@ def _blocked_leak(xs, psr, k, dp0, a, r, q2, clk):
 
 
 @njit(cache=True, inline="always")
-def null_displacement(xs, r, q2):
-    """D(xS) = xS·(xS² + r·q²)/(xS² + q²) [m]: the spool displacement the edges' openings see,
-    with the null band's flow gain r·GQ (D'(0) = r) returning to GQ beyond |xS| ≈ q."""
+def null_displacement(xs, r, q2, u=0.0):
+    """D(xS) = xS·(xS² + r·q²)/(xS² + q²) + u·xS/sqrt(xS² + q²) [m]: the spool displacement
+    the edges' openings see, with the null band's flow gain (D'(0) = r + u/q) returning to GQ
+    beyond |xS| ≈ q, where the opening edge is ahead of the spool by the under-lap u."""
     x2 = xs * xs
-    return xs * (x2 + r * q2) / (x2 + q2)
+    d = xs * (x2 + r * q2) / (x2 + q2)
+    if u > 0.0:
+        d += u * xs / math.sqrt(x2 + q2)
+    return d
 
 
-def null_displacement_slope(xs: float, r: float, q2: float) -> float:
+def null_displacement_slope(xs: float, r: float, q2: float, u: float = 0.0) -> float:
     """dD/dxS [-] of :func:`null_displacement`:
-    (xS⁴ + (3 − r)·q²·xS² + r·q⁴)/(xS² + q²)², > 0 for 0 < r < 9."""
+    (xS⁴ + (3 − r)·q²·xS² + r·q⁴)/(xS² + q²)² + u·q²/(xS² + q²)^1.5, > 0 for 0 < r < 9 and
+    u >= 0."""
     x2 = xs * xs
-    return (x2 * x2 + (3.0 - r) * q2 * x2 + r * q2 * q2) / (x2 + q2) ** 2
+    d = (x2 * x2 + (3.0 - r) * q2 * x2 + r * q2 * q2) / (x2 + q2) ** 2
+    if u > 0.0:
+        d += u * q2 / (x2 + q2) ** 1.5
+    return d
 
 
 #: the kernel parameters of SQ (layout names) that :func:`packed_values` computes
-PACKED = ("sq_k", "sq_dp0", "sq_s0", "sq_a", "sq_r", "sq_q2")
+PACKED = ("sq_k", "sq_dp0", "sq_s0", "sq_a", "sq_r", "sq_q2", "sq_u")
 
 
 def packed_values(valve) -> dict[str, float]:
-    """SQ's kernel parameters by layout name: :func:`orifice_constants` and
-    :func:`null_constants`."""
-    return dict(zip(PACKED, (*orifice_constants(valve), *null_constants(valve)), strict=True))
+    """SQ's kernel parameters by layout name: :func:`orifice_constants`,
+    :func:`null_constants` and :func:`null_underlap`."""
+    return dict(zip(PACKED, (*orifice_constants(valve), *null_constants(valve),
+                             null_underlap(valve)), strict=True))
 
 
 def orifice_constants(valve) -> tuple[float, float, float]:
@@ -287,7 +348,7 @@ def orifice_phi(dp, dp0, s0):
 
 
 @njit(cache=True, inline="always")
-def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, a, r, q2):
+def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, a, r, q2, u=0.0):
     """Net valve flows into ports 1 and 2 and their conductances, the SQ law of one step.
 
     Parameters
@@ -302,6 +363,8 @@ def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, a, r, q2):
         K [m^2/(s Pa^0.5)], Δp0 [Pa] and sqrt(Δp0) [Pa^0.5].
     a, r, q2 : float
         The null band (:func:`null_constants`): opening [m], flow-gain ratio [-], width² [m²].
+    u : float
+        Under-lap of the opening edges [m] (:func:`null_underlap`).
 
     Returns
     -------
@@ -321,7 +384,7 @@ def port_terms(xs, x1, x2, ps, pr, k, dp0, s0, a, r, q2):
     # with K h± = (K/2)(s ± D), s = sqrt(D² + 4a²) (:func:`openings`), every edge term is
     # s·P + D·Q with P, Q from the pressures alone: the spool position, which arrives last,
     # then takes one multiply-add to reach each port's flow and conductance
-    xs = null_displacement(xs, r, q2)
+    xs = null_displacement(xs, r, q2, u)
     so = opening_root(xs, a)
     kh = 0.5 * k
     pa, pb = math.copysign(sa - s0, da), math.copysign(sb - s0, db)
@@ -340,7 +403,7 @@ def linearize(c, xs, psr, xj, z, zi, v_est):
     pr = prm(c, "pr")
     f1, n1, s1, f2, n2, s2 = port_terms(xs, zi[0], zi[1], pr + psr, pr, prm(c, "sq_k"),
                                         prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "sq_a"),
-                                        prm(c, "sq_r"), prm(c, "sq_q2"))
+                                        prm(c, "sq_r"), prm(c, "sq_q2"), prm(c, "sq_u"))
     return _ports.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est)
 
 
@@ -350,7 +413,7 @@ def linearize_line(c, xs, psr, xj, z, zi, v_est, zl):
     pr = prm(c, "pr")
     f1, n1, s1, f2, n2, s2 = port_terms(xs, zi[0], zi[1], pr + psr, pr, prm(c, "sq_k"),
                                         prm(c, "sq_dp0"), prm(c, "sq_s0"), prm(c, "sq_a"),
-                                        prm(c, "sq_r"), prm(c, "sq_q2"))
+                                        prm(c, "sq_r"), prm(c, "sq_q2"), prm(c, "sq_u"))
     return _line.linearize(c, prm(c, "clk"), f1, n1, s1, f2, n2, s2, xj, z, zi, v_est, zl)
 
 
@@ -402,7 +465,11 @@ def static_ports(xs, qj, psr, valve):
     k, dp0, _s0 = orifice_constants(valve)
     xs, qj, psr = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (xs, qj, psr)))
     a, r, q2 = null_constants(valve)
-    hp, hm = openings_np(xs * (xs * xs + r * q2) / (xs * xs + q2), a)
+    d = xs * (xs * xs + r * q2) / (xs * xs + q2)
+    u = null_underlap(valve)
+    if u > 0.0:
+        d = d + u * xs / np.sqrt(xs * xs + q2)
+    hp, hm = openings_np(d, a)
     pr = sup.pr
     ps = pr + psr
 
@@ -476,19 +543,19 @@ REFUSALS = {
 @njit(cache=True, inline="always")
 def edge_flows(xs, p1, p2, ps, pr, a):
     """Edge flows (S1, 1R, S2, 2R) [m^3/s] of the SQ orifices, ``a`` = (K, null opening,
-    Δp0, r, q²) (:func:`edge_args`)."""
+    Δp0, r, q², u) (:func:`edge_args`)."""
     k, na, dp0 = a[0], a[1], a[2]
-    hp, hm = openings(null_displacement(xs, a[3], a[4]), na)
+    hp, hm = openings(null_displacement(xs, a[3], a[4], a[5]), na)
     sd = math.sqrt(dp0)
     return (k * hp * orifice_phi(ps - p1, dp0, sd), k * hm * orifice_phi(p1 - pr, dp0, sd),
             k * hm * orifice_phi(ps - p2, dp0, sd), k * hp * orifice_phi(p2 - pr, dp0, sd))
 
 
 def edge_args(valve):
-    """((K, a, Δp0, r, q²) for :func:`edge_flows`, cross-port leak CLk [m^3/(s Pa)])."""
+    """((K, a, Δp0, r, q², u) for :func:`edge_flows`, cross-port leak CLk [m^3/(s Pa)])."""
     k, dp0, _s0 = orifice_constants(valve)
     a, r, q2 = null_constants(valve)
-    return np.array([k, a, dp0, r, q2]), float(valve.gains.clk)
+    return np.array([k, a, dp0, r, q2, null_underlap(valve)]), float(valve.gains.clk)
 
 
 def orifice_dphi(dp: float, dp0: float) -> float:
@@ -503,11 +570,12 @@ def port_partials(xs: float, p1: float, p2: float, ps: float, pr: float, valve
     slopes dh±/dxS = (D/s ± 1)/2·dD/dxS; ∂/∂PS from :func:`orifice_dphi`; and ``clk``."""
     k, dp0, s0 = orifice_constants(valve)
     a, r, q2 = null_constants(valve)
-    _f1, n1, s1, _f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, a, r, q2)
-    d = null_displacement(xs, r, q2)
+    u = null_underlap(valve)
+    _f1, n1, s1, _f2, n2, s2 = port_terms(xs, p1, p2, ps, pr, k, dp0, s0, a, r, q2, u)
+    d = null_displacement(xs, r, q2, u)
     hp, hm = openings(d, a)
     so = opening_root(d, a)
-    dd = null_displacement_slope(xs, r, q2)
+    dd = null_displacement_slope(xs, r, q2, u)
     dhp, dhm = 0.5 * (d / so + 1.0) * dd, 0.5 * (d / so - 1.0) * dd
     f_s1, f_1r = orifice_phi(ps - p1, dp0, s0), orifice_phi(p1 - pr, dp0, s0)
     f_s2, f_2r = orifice_phi(ps - p2, dp0, s0), orifice_phi(p2 - pr, dp0, s0)
@@ -552,10 +620,10 @@ def valve_law(xs, u, g):
     """The valve FMU's law, compiled (the Python FMU and the native export call it): flows
     into the ports (q1, q2) [m^3/s] at spool position ``xs`` [m], cross-port leak 1 -> 2
     included; ``u`` = (p1, p2, psr, pr) [Pa] (``VALVE_FMU_INPUTS`` order), ``g`` =
-    :func:`edge_args` (K, a, Δp0, r, q²) then CLk (:func:`valve_law_args`)."""
+    :func:`edge_args` (K, a, Δp0, r, q², u) then CLk (:func:`valve_law_args`)."""
     p1, p2, pr = u[0], u[1], u[3]
     q_s1, q_1r, q_s2, q_2r = edge_flows(xs, p1, p2, u[2] + pr, pr, g)
-    q_l = g[5] * (p1 - p2)
+    q_l = g[6] * (p1 - p2)
     return q_s1 - q_1r - q_l, q_s2 - q_2r + q_l
 
 
