@@ -9,8 +9,9 @@ dips) and a solver step dt in [1e-6, 1e-3] s, runs them with every registered va
   (``refused_unnamed`` if the message names none; ``crashed`` for any other exception);
 * ``failed``    — it ran and reported its failure (status != ok, unconverged steps);
 * ``warned``    — it ran after a warning that its result is sensitive (a linearly unstable
-  position loop, an unresolved hydraulic resonance; ``bench/stability.py``) and a check below
-  flagged it: announced, so not silent;
+  position loop, an unresolved hydraulic resonance; ``bench/stability.py``) or with one (the
+  step check's estimate of its own XJ error, ``bench/steperror.py``) and a check below flagged
+  it: announced, so not silent;
 * ``ok``        — it ran and says it is good. Every such run is then checked against physical
   plausibility bounds (below) that a silently wrong result would violate, and a subsample is
   re-run at dt/4: a result that changes grossly with dt is wrong at one of the two steps.
@@ -130,6 +131,8 @@ T_END_RANGE = (0.05, 0.3)
 MAX_STEPS = 60_000          # per run; t_end is shortened for the smallest dt (memory, time)
 RECORD_BUDGET = 3e8         # bytes of full-resolution records per simulate_batch call
 DT4_FRACTION = 0.3
+#: the step check's warnings (servovalve.bench.steperror)
+STEP_NOTES = ("step too coarse", "step error not estimated")
 CLASSES = ("refused", "refused_unnamed", "crashed", "failed", "ok", "warned", "silently_wrong")
 NAMED = re.compile(r"\b(fluid|supply|hf|gains|ehsv|controller|jack|numerics|profiles|scenario)"
                    r"\.[a-z_0-9]+")
@@ -576,7 +579,7 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
     log(f"{len(cases)} parameter sets x {len(models)} models: {len(runnable)} runs to run")
 
     failed_examples: list[tuple[Case, str]] = []
-    notes = {"supply_above_beta": 0}
+    notes = {"supply_above_beta": 0, "step_warned": 0}
     ok_runs: list[tuple[Case, str, float]] = []   # (case, model, vmax) for the dt/4 check
     wall = 0.0
     steps = 0
@@ -607,6 +610,8 @@ def probe(n_sets: int, seed: int, models: list[str], dt4_fraction: float,
                 notes["supply_above_beta"] += 1
             why = check_run(m, c.scenario, _gains_of(m, c.scenario), rec)
             told = run_advisories(m, c.scenario) + ([b.warnings[r]] if b.warnings[r] else [])
+            if b.warnings[r] and any(k in b.warnings[r] for k in STEP_NOTES):
+                notes["step_warned"] += 1
             if why and told:
                 # announced before the run (unstable loop, unresolved resonance) or flagged
                 # with it (an unbounded law beyond the supply): not silent
@@ -708,10 +713,12 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
     from servovalve.batch import simulate_batch
 
     pick = [r for r in ok_runs if rng.random() < fraction and r[0].scenario.n_steps * 4 <= 4e5]
-    out = {"compared": 0, "gross": 0, "worst_ratio": 0.0, "ratio_p99": 0.0, "by_model": {}}
+    out = {"compared": 0, "gross": 0, "worst_ratio": 0.0, "ratio_p99": 0.0, "by_model": {},
+           "step_check": {}}
     if not pick:
         return out
     ratios = []
+    est_ratios = []  # step check's estimate / |XJ(dt) - XJ(dt/4)|
     for s0 in range(0, len(pick), 64):
         part = pick[s0:s0 + 64]
         scs = [c.scenario.updated(numerics={"dt": c.scenario.numerics.dt / 4,
@@ -720,7 +727,8 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             fine = simulate_batch([(m, s) for (_, m, _), s in zip(part, scs, strict=True)],
-                                  features=(), record=("XJ",), threads=1)
+                                  features=(), record=("XJ",), threads=1, step_check=False)
+            # with its step check (the default), as the run was made
             coarse = simulate_batch([(m, c.scenario) for c, m, _ in part], features=(),
                                     record=("XJ",), threads=1)
         for r, (c, m, vmax) in enumerate(part):
@@ -741,9 +749,17 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
             out["compared"] += 1
             bm["compared"] += 1
             bm["worst_ratio"] = max(bm["worst_ratio"], ratio)
-            if diff > lim and run_advisories(m, c.scenario):
+            stepped = bool(coarse.warnings[r]) and any(
+                k in coarse.warnings[r] for k in STEP_NOTES)
+            key = ("gross" if diff > lim else "accurate") + ("_step_warned" if stepped else "")
+            out["step_check"][key] = out["step_check"].get(key, 0) + 1
+            est = float(coarse.step_errors[r])
+            if np.isfinite(est) and diff > 0:
+                est_ratios.append(est / diff)
+            if diff > lim and (run_advisories(m, c.scenario) or coarse.warnings[r]):
                 # announced before the run (a linearly unstable loop: a limit cycle, sensitive
-                # to dt by nature; or an unresolved resonance): warned, not silent
+                # to dt by nature; or an unresolved resonance) or after it (the step check's
+                # estimate of its own error): warned, not silent
                 out["gross_warned"] = out.get("gross_warned", 0) + 1
                 bm["gross_warned"] = bm.get("gross_warned", 0) + 1
                 counts[m]["ok"] -= 1
@@ -766,6 +782,9 @@ def dt4_check(rng, ok_runs, fraction, findings, counts, counts_mode) -> dict[str
                                                 f"(10 x max|DXJ| x dt + 1e-4 x stroke; max|DXJ| = "
                                                 f"{vmax:.4g} m/s)"],
                                  "toml": to_toml(c.overrides)})
+    if est_ratios:
+        out["step_check"]["estimate_over_dt4_percentiles_0_1_5_50_95_99_100"] = [
+            float(x) for x in np.percentile(est_ratios, [0, 1, 5, 50, 95, 99, 100])]
     if ratios:
         out["worst_ratio"] = float(np.max(ratios))
         out["ratio_p99"] = float(np.percentile(ratios, 99))
@@ -781,7 +800,8 @@ def _convergence(model: str, sc, fine) -> dict[str, Any]:
     s16 = sc.updated(numerics={"dt": dt / 16, "record_dt": dt})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        b16 = simulate_batch([(model, s16)], features=(), record=("XJ", "DXJ"), threads=1)
+        b16 = simulate_batch([(model, s16)], features=(), record=("XJ", "DXJ"), threads=1,
+                             step_check=False)
     if b16.status[0] != 0:
         return {"dt16": "failed"}
     x16 = b16.records[0]["XJ"]
@@ -1055,6 +1075,14 @@ def markdown(rep: dict[str, Any]) -> str:
                  f"{d.get('gross_warned', 0)} gross in runs warned before the run (unstable "
                  f"loop, unresolved resonance); worst |dXJ| / (max|DXJ| dt) = "
                  f"{d['worst_ratio']:.3g}, 99th percentile {d['ratio_p99']:.3g}")
+    sc_ = d.get("step_check", {})
+    lines.append("Step check on the compared runs (gross: beyond the dt/4 limit): "
+                 + ", ".join(f"{k} {v}" for k, v in sc_.items() if not k.startswith("est"))
+                 + "; estimate / |XJ(dt) - XJ(dt/4)| percentiles 0/1/5/50/95/99/100: "
+                 + ", ".join(f"{x:.3g}" for x in sc_.get(
+                     "estimate_over_dt4_percentiles_0_1_5_50_95_99_100", [])))
+    lines.append(f"Runs carrying a step-check warning (every class): "
+                 f"{rnd['notes'].get('step_warned', 0)}")
     se = rnd["simulation_error"]
     lines.append(f"Single-run SimulationError for failed batch runs: {se['named']} of "
                  f"{se['checked']} name time, model and state; {se['spurious']} stop at a "

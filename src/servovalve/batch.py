@@ -118,7 +118,11 @@ class BatchResult:
     warnings : list of (str or None)
         Per run: the flag of an unbounded law whose |P12| exceeded
         :data:`~servovalve.bench.run.UNBOUNDED_P12_FACTOR` × the supply plus the load's
-        pressure (as ``Result.status["warning"]`` of a single run); else None.
+        pressure, or of a step too coarse for the run's own dynamics (as
+        ``Result.status["warning"]`` of a single run); else None.
+    step_errors : ndarray or None
+        Per run: the step's estimated XJ error [m] by step doubling (``step_check``; NaN for a
+        failed run or one not estimated), as ``Result.status["step_error"]``.
     """
 
     models: list[str]
@@ -134,6 +138,7 @@ class BatchResult:
     worst_residual: np.ndarray | None = None
     failures: list[str | None] | None = None
     warnings: list[str | None] | None = None
+    step_errors: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.models)
@@ -258,7 +263,8 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                    features: Iterable[Feature] = DEFAULT_FEATURES,
                    record: Sequence[str] = (), record_dt: float | None = None,
                    gains: str | None = None, threads: int | None = None,
-                   progress: bool = False, scheme: str = "default") -> BatchResult:
+                   progress: bool = False, scheme: str = "default",
+                   step_check: bool = True) -> BatchResult:
     """Run many (model, scenario) pairs in lanes, in parallel, in compiled code.
 
     Parameters
@@ -279,6 +285,11 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         Numba threads (default: all cores).
     progress : bool
         Show a tqdm progress bar over runs.
+    step_check : bool
+        Estimate each completed run's XJ error by step doubling, as
+        :func:`~servovalve.bench.simulate` does (:mod:`~servovalve.bench.steperror`: the runs
+        at 2·dt, half their steps, in one more batch) into ``step_errors``, flagging in
+        ``warnings`` a run whose step is too coarse for its own dynamics; False skips it.
 
     Returns
     -------
@@ -320,7 +331,12 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     if len(set(names)) != len(names):
         raise ParameterError(f"feature names must be unique, got {names}")
     rec_names, rec_sel = _record_rows(record)
+    user_rec = list(rec_names)
+    if step_check:  # the step check compares XJ and reads the top speed: recorded internally
+        rec_names, rec_sel = _record_rows([*rec_names, *(
+            s for s in ("XJ", "DXJ") if s not in rec_names)])
     prep: list[_Prepared] = []
+    checked: dict[int, tuple[Scenario, Scenario]] = {}
     for i, item in enumerate(runs):
         try:
             model, sc = item
@@ -328,14 +344,21 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             raise ParameterError(f"run {i}: give (model, scenario) pairs") from None
         if record_dt is not None:
             sc = sc.updated(numerics={"record_dt": max(record_dt, sc.numerics.dt)})
+        if step_check and not user_rec:  # nothing recorded for the caller: a short record
+            if id(sc) not in checked:  # once per scenario object (kept: its id stays its own)
+                checked[id(sc)] = (sc, _check_record(sc))
+            sc = checked[id(sc)][1]
         prep.append(prepare_run(model, sc, gains, scheme))
     n = len(prep)
+    # the caller's scenario of a run whose record is the step check's (its advisories, and what
+    # the result returns)
+    orig_of = {id(new): orig for orig, new in checked.values()}
     seen: set[int] = set()
     noted: dict[str, list[tuple[int, str]]] = {what: [] for what, _check in ADVISORIES}
     for i, p in enumerate(prep):  # advisories once per distinct scenario object
         if id(p.scenario) not in seen:
             seen.add(id(p.scenario))
-            p.scenario.check()
+            orig_of.get(id(p.scenario), p.scenario).check()
         for what, check in ADVISORIES:
             noted[what] += [(i, msg) for msg in check(p.model, p.scenario, p.valve, p.state)]
     for what, found in noted.items():  # one warning per kind for the batch, not one per run
@@ -344,7 +367,7 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             which = (f"{len(found)} of {len(prep)} runs have {what}; the first, run {i}"
                      if len(found) > 1 else f"run {i} has {what}")
             warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
-    rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if rec_names else 0
+    rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if user_rec else 0
     if rec_bytes > MAX_BATCH_RECORD_BYTES:
         raise ParameterError(
             f"the batch would record {rec_bytes / 1e9:.3g} GB of signals ({n} runs); the limit is "
@@ -399,6 +422,11 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                     status[i], t_fail[i], failures[i] = (K.STATUS_NONFINITE,
                                                          float(records[i]["t"][k]), msg)
     flags = _flags(prep, peaks, lows, status, records)
+    step_errors = None
+    if step_check:
+        step_errors = _step_check(prep, status, records, flags, gains, threads, scheme)
+        records = None if not user_rec else [{k: v for k, v in r.items()
+                                               if k == "t" or k in user_rec} for r in records]
     for f in feats:
         fvals[f.name][status != K.STATUS_OK] = np.nan
     found = [(i, w) for i, w in enumerate(flags) if w is not None]
@@ -407,9 +435,67 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         which = (f"{len(found)} of {n} runs are flagged; the first, run {i}" if len(found) > 1
                  else f"run {i} is flagged")
         warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
-    return BatchResult([p.model.name for p in prep], [p.scenario for p in prep],
+    return BatchResult([p.model.name for p in prep],
+                       [orig_of.get(id(p.scenario), p.scenario) for p in prep],
                        pd.DataFrame(fvals, columns=names), status, t_fail, records, wall, steps,
-                       feats, n_bad, worst, failures, flags)
+                       feats, n_bad, worst, failures, flags, step_errors)
+
+
+def _check_record(sc: Scenario) -> Scenario:
+    """``sc`` recording about :data:`~servovalve.bench.steperror.CHECK_ROWS` rows an even
+    number of steps apart: the step check's record of a batch that records nothing (its
+    features are accumulated at every step, whatever the record)."""
+    from .bench.steperror import CHECK_ROWS
+
+    nu = sc.numerics
+    k = 2 * max(1, math.ceil(sc.n_steps / (2 * CHECK_ROWS)))
+    if k == nu.rec_every or k * nu.dt > nu.t_end:
+        return sc
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return sc.updated(numerics={"record_dt": k * nu.dt})
+
+
+def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[str | None],
+                gains: str | None, threads: int | None, scheme: str) -> np.ndarray:
+    """Per run, the step's estimated XJ error [m] from its companion at 2·dt
+    (:mod:`~servovalve.bench.steperror`, all companions in one batch; NaN when not estimated);
+    the warning of a run too coarse for its own dynamics, or whose companion fails, is joined to
+    its ``flags``."""
+    from .bench import steperror as SE
+
+    errs = np.full(len(prep), np.nan)
+    made: dict[int, Scenario | None] = {}
+    todo = []
+    for i, p in enumerate(prep):
+        if status[i] != K.STATUS_OK:
+            continue
+        key = id(p.scenario)
+        if key not in made:
+            made[key] = SE.companion(p.scenario)
+        if made[key] is not None:
+            todo.append((i, made[key]))
+    if not todo:
+        return errs
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b2 = simulate_batch([(prep[i].model, s2) for i, s2 in todo], features=(),
+                            record=("XJ",), gains=gains, threads=threads, scheme=scheme,
+                            step_check=False)
+    for r, (i, _s2) in enumerate(todo):
+        p = prep[i]
+        if b2.status[r] != K.STATUS_OK:
+            why = b2.failures[r] or (f"{K.STATUS_NAMES[int(b2.status[r])]} at t = "
+                                     f"{b2.t_fail[r]:.6g} s")
+            note = SE.companion_failed_note(p.model.name, p.scenario, why)
+        else:
+            rec, rec2 = records[i], b2.records[r]
+            errs[i], t_err = SE.step_error(rec["t"], rec["XJ"], rec2["t"], rec2["XJ"])
+            vmax = float(np.max(np.abs(rec["DXJ"]))) if rec["DXJ"].size else 0.0
+            note = SE.step_error_note(p.model.name, p.scenario, errs[i], t_err, vmax)
+        if note is not None:
+            flags[i] = note if flags[i] is None else f"{flags[i]}; {note}"
+    return errs
 
 
 def _flags(prep: list[_Prepared], peaks: np.ndarray, lows: np.ndarray, status: np.ndarray,

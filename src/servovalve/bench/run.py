@@ -102,6 +102,26 @@ def scheme_kind(model: ValveModel, scheme: str) -> int:
         f"{' or '.join(map(repr, scheme_names(model)))}{rest}")
 
 
+def _step_check(m: ValveModel, sc: Scenario, valve: Valve | None, gains: str | None,
+                scheme: str, sig: dict[str, np.ndarray]) -> tuple[float, str | None]:
+    """The step's estimated XJ error [m] (NaN when not estimated) and its warning, from the
+    run's record ``sig`` and its companion at 2·dt (:mod:`.steperror`)."""
+    from . import steperror as SE
+
+    sc2 = SE.companion(sc)
+    if sc2 is None:
+        return math.nan, None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r2 = simulate(m, sc2, valve=valve, gains=gains, scheme=scheme, step_check=False)
+    except SimulationError as exc:
+        return math.nan, SE.companion_failed_note(m.name, sc, str(exc))
+    err, t_err = SE.step_error(sig["t"], sig["XJ"], r2.t, r2.XJ)
+    vmax = float(np.max(np.abs(sig["DXJ"]))) if sig["DXJ"].size else 0.0
+    return err, SE.step_error_note(m.name, sc, err, t_err, vmax)
+
+
 def supply_and_load_pressure(scenario: Scenario) -> float:
     """The highest supply (return pressure included) plus the pressure the largest load and the
     breakaway friction induce on the smaller piston area [Pa]: what a real valve's P12 stays
@@ -387,7 +407,7 @@ def nonfinite_message(model: str, sig: dict[str, np.ndarray]) -> str | None:
 def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, *,
              dt: float | None = None, record_dt: float | None = None,
              gains: str | None = None, valve: Valve | None = None, scheme: str = "default",
-             progress: bool | Sequence = False) -> Result:
+             progress: bool | Sequence = False, step_check: bool = True) -> Result:
     """Run the EHA position-control bench with one valve model.
 
     Parameters
@@ -411,6 +431,11 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         unconverged steps counted).
     progress : bool
         Show a progress bar (the run is split into chunks).
+    step_check : bool
+        Estimate the step's XJ error by step doubling (:mod:`~servovalve.bench.steperror`: the
+        same run at 2·dt, half the run's steps) into ``status["step_error"]`` [m], with a
+        warning when the step is too coarse for the run's own dynamics; False skips it (the run
+        itself is the same either way).
 
     Returns
     -------
@@ -419,7 +444,9 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         status (a run with unconverged steps says so: ``result.status.ok`` is False);
         ``status["warning"]`` is set when an unbounded law's |P12| exceeds
         :data:`UNBOUNDED_P12_FACTOR` × the supply plus the load's pressure, or a port pressure
-        falls below absolute zero with the cavitation floor off (:func:`tension_note`).
+        falls below absolute zero with the cavitation floor off (:func:`tension_note`), or the
+        step's estimated XJ error ``status["step_error"]`` [m] (NaN when not estimated) is above
+        what a resolved run makes (:func:`~servovalve.bench.steperror.step_error_note`).
 
     Raises
     ------
@@ -541,6 +568,11 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     res.status = status_of(stats, sc.numerics.dt, scheme)
     notes = [n for n in (unbounded_warning(m, sc, vlv, sig), tension_warning(m, sc, sig))
              if n is not None]
+    if step_check:
+        err, note = _step_check(m, full, valve, gains, scheme, sig)
+        res.status["step_error"] = err
+        if note is not None:
+            notes.append(note)
     if notes:
         res.status["warning"] = "; ".join(notes)
         for note in notes:

@@ -1,0 +1,132 @@
+"""The step check (bench/steperror.py): a run's XJ error estimated by step doubling.
+
+References: the same run at dt/4 (the error of a first-order run at dt is 4/3 of its difference
+to the run at dt/4), and the runs the random probe found silently too coarse before the check
+(tests/data/steperror/, with the models that were wrong on them).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from servovalve.batch import simulate_batch
+from servovalve.bench import steperror as SE
+from servovalve.bench.run import simulate
+from servovalve.bench.scenario import default_scenario, load_scenario
+from servovalve.params import InputWarning
+from servovalve.valves.registry import model_names
+
+DATA = Path(__file__).parent / "data" / "steperror"
+#: (file, models that differed grossly at dt/4 on it, unwarned, before the check)
+COARSE = (("coarse_0.toml", ("HF", "SQ")), ("coarse_1.toml", ("C5q",)),
+          ("coarse_2.toml", ("SQ",)), ("coarse_3.toml", ("C5q", "SQ")))
+
+
+def _step_note(text: str | None) -> bool:
+    return bool(text) and ("step too coarse" in text or "step error not estimated" in text)
+
+
+def test_companion_records_at_the_instants_of_the_run():
+    sc = default_scenario()  # dt 1e-5, a row every 5 steps: the companion keeps every other
+    c = SE.companion(sc)
+    assert c.numerics.dt == 2 * sc.numerics.dt
+    assert c.rec_every * c.numerics.dt == pytest.approx(2 * sc.rec_every * sc.numerics.dt)
+    even = sc.updated(numerics={"record_dt": 4e-5})  # 4 steps: the same rows
+    assert SE.companion(even).rec_every * 2 == even.rec_every
+    # 2·dt outside numerics.dt's declared range: no companion, no estimate
+    assert SE.companion(sc.updated(numerics={"dt": 8e-3, "record_dt": 8e-3})) is None
+
+
+def test_step_error_is_the_largest_difference_at_the_companions_samples():
+    t = np.linspace(0.0, 1.0, 11)
+    t2 = t[::2]
+    xj = 0.01 * t
+    xj2 = xj[::2] + np.array([0.0, 1e-4, -3e-4, 2e-4, 0.0, 0.0])
+    err, when = SE.step_error(t, xj, t2, xj2)
+    assert err == pytest.approx(3e-4)
+    assert when == pytest.approx(0.4)
+    sc = default_scenario()
+    tol = SE.tolerance(sc, 0.1)
+    assert tol == pytest.approx(SE.TRAVEL_STEPS * 0.1 * 1e-5 + SE.STROKE_FRACTION * 0.05)
+    assert SE.step_error_note("C5q", sc, 0.9 * tol, 0.4, 0.1) is None
+    note = SE.step_error_note("C5q", sc, 3.0 * tol, 0.4, 0.1)
+    assert "step too coarse" in note and "t = 0.4 s" in note and "C5q" in note
+
+
+@pytest.mark.parametrize("dt", [None, 1e-3])
+def test_the_papers_run_is_not_announced(dt):
+    # a monitor lives at 1 kHz: the paper's bench at its own dt and at 1 ms is resolved
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        res = simulate("C5q", dt=dt)
+    assert math.isfinite(res.status["step_error"])
+    assert not _step_note(res.status.get("warning"))
+    assert not [w for w in got if _step_note(str(w.message))]
+
+
+@pytest.mark.slow
+def test_the_papers_runs_of_every_model_are_not_announced():
+    sc = default_scenario()
+    runs = [(m, s) for m in model_names()
+            for s in (sc, sc.updated(numerics={"dt": 1e-3, "record_dt": 1e-3}))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b = simulate_batch(runs, threads=1)
+    assert np.all(b.status == 0)
+    assert np.all(np.isfinite(b.step_errors))
+    assert not [w for w in b.warnings if _step_note(w)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,models", COARSE)
+def test_the_runs_the_probe_found_too_coarse_are_announced(name, models):
+    sc = load_scenario(DATA / name)
+    for m in models:
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always")
+            res = simulate(m, sc)
+        assert "step too coarse" in res.status["warning"], m
+        assert [w for w in got if issubclass(w.category, InputWarning)
+                and "step too coarse" in str(w.message)], m
+        assert res.status["step_error"] > SE.tolerance(sc, float(np.max(np.abs(res.DXJ))))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b = simulate_batch([(m, sc) for m in models], threads=1)
+    assert all("step too coarse" in w for w in b.warnings)
+
+
+@pytest.mark.slow
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(k=st.integers(20, 200), gain=st.floats(4.0, 25.0), mass=st.floats(5.0, 2000.0))
+def test_the_estimate_tracks_the_error_at_first_order(k, gain, mass):
+    # the paper's C5q bench at a high loop gain (its error then nears the check's tolerance),
+    # without dry friction (a stick-slip motion's error is not smooth in dt). dt = 5 ms / k: the
+    # profiles' breakpoints (multiples of 10 ms) fall on the steps of dt, 2·dt and dt/16, so the
+    # error is the scheme's C·dt, not a breakpoint's rounding to a step
+    dt = 5e-3 / k
+    sc = default_scenario().updated(controller={"ga": 1.425 * gain},
+                                    jack={"mass": mass, "fsj": 0.0, "fdj": 0.0},
+                                    numerics={"dt": dt, "record_dt": 4 * dt, "t_end": 0.5})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = simulate("C5q", sc)
+        x4, x16 = (simulate("C5q", sc, dt=dt / f, step_check=False).XJ for f in (4, 16))
+    n = min(res.XJ.size, x4.size, x16.size)
+    d4 = float(np.max(np.abs(res.XJ[:n] - x4[:n])))
+    d16 = float(np.max(np.abs(x4[:n] - x16[:n])))
+    assume(d4 > SE.STROKE_FRACTION * sc.jack.xj_max)  # an error a bench can see
+    # where the scheme's order holds from dt on: the dt/4-to-dt/16 difference a quarter of the
+    # dt-to-dt/4 one (first order), within a factor 1.6
+    assume(0.25 / 1.6 <= d16 / d4 <= 0.25 * 1.6)
+    # first order: X(dt) - X(2·dt) = C·dt + O(dt²) and X(dt) - X(dt/4) = 3/4·C·dt + O(dt²),
+    # so the estimate is 4/3 of the dt/4 difference, to the same factor 1.6 for the O(dt²)
+    # terms at 2·dt (twice as large), within a factor two
+    ratio = res.status["step_error"] / (4.0 / 3.0 * d4)
+    assert 0.5 <= ratio <= 2.0, (ratio, d4, d16)
