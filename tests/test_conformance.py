@@ -379,6 +379,26 @@ def cell_lanes(model: str, tmp: Path) -> str:
     return "lanes = single, bit for bit"
 
 
+def cell_step_check(model: str, tmp: Path) -> str:
+    """The step check (bench/steperror.py): a run's estimate is |XJ(dt) − XJ(2·dt)| of the two
+    runs, the same in a batch lane, and a resolved run is not announced."""
+    from servovalve.batch import simulate_batch
+
+    sc = held(0.05)
+    r = simulate(model, sc, record_dt=2e-4)
+    r2 = simulate(model, sc, dt=2 * sc.numerics.dt, record_dt=2e-4, step_check=False)
+    n = min(r.XJ.size, r2.XJ.size)
+    est = r.status["step_error"]
+    assert est == pytest.approx(float(np.max(np.abs(r.XJ[:n] - r2.XJ[:n]))), rel=1e-9,
+                                abs=1e-15)
+    b = simulate_batch([(model, sc)], record=("XJ",), record_dt=2e-4, threads=1)
+    assert b.step_errors[0] == est
+    # (an unbounded law's note on its stalled P12 may be there: not the step's)
+    assert not [w for w in (r.status.get("warning"), b.warnings[0])
+                if w and ("step too coarse" in w or "step error not estimated" in w)]
+    return f"estimate {est:.2g} m, lanes = single"
+
+
 # ---- FMUs (binary in a subprocess) ----------------------------------------------------------
 
 HELPER = textwrap.dedent(r'''
@@ -722,6 +742,7 @@ CELLS: dict[str, Cell] = {
     "diagnose": Cell(cell_diagnose, _always),
     "progpy": Cell(cell_progpy, _never),
     "lanes": Cell(cell_lanes, _never),
+    "step_check": Cell(cell_step_check, _never),
     "bench_fmu": Cell(cell_bench_fmu, _always),
     "valve_fmu": Cell(cell_valve_fmu, _always),
     "export_c": Cell(cell_export_c, _always),
@@ -763,7 +784,8 @@ def test_cell(model, feature, tmp_path, record_property):
 def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
-    assert len(CELLS) == 16  # with the native exports (C, FMU), diagnose and the lines (bench, FMU)
+    # with the native exports (C, FMU), diagnose, the lines (bench, FMU) and the step check
+    assert len(CELLS) == 17
 
 
 #: The features a component's row runs: those that build their scenario from
