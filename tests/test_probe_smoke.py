@@ -71,7 +71,11 @@ def test_report_schema(report, probe):
     se = rnd["simulation_error"]
     assert se["named"] + len(se["bad"]) == se["checked"]
     assert 0 <= se["spurious"] <= se["checked"]
-    assert set(rnd["notes"]) == {"supply_above_beta"}
+    assert set(rnd["notes"]) == {"supply_above_beta", "step_warned"}
+    assert 0 <= rnd["notes"]["step_warned"] <= rnd["valid"]
+    # the step check's tally on the runs compared at dt/4: every one counted once
+    assert sum(v for k, v in d["step_check"].items() if not k.startswith("estimate")) \
+        == d["compared"]
     for f in rnd["findings"]:
         assert {"kind", "model", "case", "toml"} <= set(f)
         assert f["model"] in model_names()
