@@ -40,8 +40,11 @@ def test_companion_records_at_the_instants_of_the_run():
     assert c.rec_every * c.numerics.dt == pytest.approx(2 * sc.rec_every * sc.numerics.dt)
     even = sc.updated(numerics={"record_dt": 4e-5})  # 4 steps: the same rows
     assert SE.companion(even).rec_every * 2 == even.rec_every
-    # 2·dt outside numerics.dt's declared range: no companion, no estimate
-    assert SE.companion(sc.updated(numerics={"dt": 8e-3, "record_dt": 8e-3})) is None
+    # 2·dt outside numerics.dt's declared range (at most 1e-2 s): the companion at dt/2, at the
+    # run's own instants
+    big = sc.updated(numerics={"dt": 8e-3, "record_dt": 8e-3})
+    half = SE.companion(big)
+    assert half.numerics.dt == 4e-3 and half.rec_every == 2
 
 
 def test_step_error_is_the_largest_difference_at_the_companions_samples():
@@ -52,6 +55,8 @@ def test_step_error_is_the_largest_difference_at_the_companions_samples():
     err, when = SE.step_error(t, xj, t2, xj2)
     assert err == pytest.approx(3e-4)
     assert when == pytest.approx(0.4)
+    # a companion at dt/2 differs from the run by half its error (first order)
+    assert SE.step_error(t, xj, t2, xj2, 0.5)[0] == pytest.approx(6e-4)
     sc = default_scenario()
     tol = SE.tolerance(sc, 0.1)
     assert tol == pytest.approx(SE.TRAVEL_STEPS * 0.1 * 1e-5 + SE.STROKE_FRACTION * 0.05)
@@ -123,10 +128,11 @@ def test_the_estimate_tracks_the_error_at_first_order(k, gain, mass):
     d16 = float(np.max(np.abs(x4[:n] - x16[:n])))
     assume(d4 > SE.STROKE_FRACTION * sc.jack.xj_max)  # an error a bench can see
     # where the scheme's order holds from dt on: the dt/4-to-dt/16 difference a quarter of the
-    # dt-to-dt/4 one (first order), within a factor 1.6
-    assume(0.25 / 1.6 <= d16 / d4 <= 0.25 * 1.6)
+    # dt-to-dt/4 one (first order), within a factor 1.25
+    assume(0.25 / 1.25 <= d16 / d4 <= 0.25 * 1.25)
     # first order: X(dt) - X(2·dt) = C·dt + O(dt²) and X(dt) - X(dt/4) = 3/4·C·dt + O(dt²),
-    # so the estimate is 4/3 of the dt/4 difference, to the same factor 1.6 for the O(dt²)
-    # terms at 2·dt (twice as large), within a factor two
+    # so the estimate is 4/3 of the dt/4 difference; the O(dt²) terms, up to a quarter of the
+    # first-order one at dt/4 by the assumption above, are twice that at 2·dt: within a factor
+    # two
     ratio = res.status["step_error"] / (4.0 / 3.0 * d4)
     assert 0.5 <= ratio <= 2.0, (ratio, d4, d16)

@@ -482,17 +482,18 @@ def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[
         b2 = simulate_batch([(prep[i].model, s2) for i, s2 in todo], features=(),
                             record=("XJ",), gains=gains, threads=threads, scheme=scheme,
                             step_check=False)
-    for r, (i, _s2) in enumerate(todo):
+    for r, (i, s2) in enumerate(todo):
         p = prep[i]
+        k = s2.numerics.dt / p.scenario.numerics.dt
         if b2.status[r] != K.STATUS_OK:
             why = b2.failures[r] or (f"{K.STATUS_NAMES[int(b2.status[r])]} at t = "
                                      f"{b2.t_fail[r]:.6g} s")
-            note = SE.companion_failed_note(p.model.name, p.scenario, why)
+            note = SE.companion_failed_note(p.model.name, p.scenario, why, k)
         else:
             rec, rec2 = records[i], b2.records[r]
-            errs[i], t_err = SE.step_error(rec["t"], rec["XJ"], rec2["t"], rec2["XJ"])
+            errs[i], t_err = SE.step_error(rec["t"], rec["XJ"], rec2["t"], rec2["XJ"], k)
             vmax = float(np.max(np.abs(rec["DXJ"]))) if rec["DXJ"].size else 0.0
-            note = SE.step_error_note(p.model.name, p.scenario, errs[i], t_err, vmax)
+            note = SE.step_error_note(p.model.name, p.scenario, errs[i], t_err, vmax, k)
         if note is not None:
             flags[i] = note if flags[i] is None else f"{flags[i]}; {note}"
     return errs

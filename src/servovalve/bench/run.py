@@ -105,21 +105,22 @@ def scheme_kind(model: ValveModel, scheme: str) -> int:
 def _step_check(m: ValveModel, sc: Scenario, valve: Valve | None, gains: str | None,
                 scheme: str, sig: dict[str, np.ndarray]) -> tuple[float, str | None]:
     """The step's estimated XJ error [m] (NaN when not estimated) and its warning, from the
-    run's record ``sig`` and its companion at 2·dt (:mod:`.steperror`)."""
+    run's record ``sig`` and its companion at 2·dt, or dt/2 (:mod:`.steperror`)."""
     from . import steperror as SE
 
     sc2 = SE.companion(sc)
     if sc2 is None:
         return math.nan, None
+    k = sc2.numerics.dt / sc.numerics.dt
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             r2 = simulate(m, sc2, valve=valve, gains=gains, scheme=scheme, step_check=False)
     except SimulationError as exc:
-        return math.nan, SE.companion_failed_note(m.name, sc, str(exc))
-    err, t_err = SE.step_error(sig["t"], sig["XJ"], r2.t, r2.XJ)
+        return math.nan, SE.companion_failed_note(m.name, sc, str(exc), k)
+    err, t_err = SE.step_error(sig["t"], sig["XJ"], r2.t, r2.XJ, k)
     vmax = float(np.max(np.abs(sig["DXJ"]))) if sig["DXJ"].size else 0.0
-    return err, SE.step_error_note(m.name, sc, err, t_err, vmax)
+    return err, SE.step_error_note(m.name, sc, err, t_err, vmax, k)
 
 
 def supply_and_load_pressure(scenario: Scenario) -> float:

@@ -20,6 +20,9 @@ about one step, an error of about max|DXJ|·dt; a run is announced when the esti
 (the resolution of a position sensor), i.e. when the step is too coarse for the run's own
 dynamics. When the companion itself fails (the step is within a factor two of where the scheme
 stops resolving the motion) the estimate is not available and that is announced instead.
+Where 2·dt is outside the declared range of ``numerics.dt`` (or longer than the run), the
+companion is the run at dt/2 instead (twice the run's steps): X(dt) − X(dt/2) = C·dt/2, so the
+estimate is twice their difference.
 """
 
 from __future__ import annotations
@@ -47,37 +50,41 @@ CHECK_ROWS = 1000
 
 def companion(scenario):
     """The scenario at 2·dt, recording at times the run records (every other recorded row of the
-    run when its rows are an odd number of steps apart), or None when 2·dt is outside the
-    declared range of ``numerics.dt`` or longer than the run."""
+    run when its rows are an odd number of steps apart); at dt/2 (recording at the run's own
+    times) when 2·dt is outside the declared range of ``numerics.dt`` or longer than the run;
+    None when neither can run."""
     nu = scenario.numerics
     every = nu.rec_every
     rec = every * nu.dt if every % 2 == 0 else 2.0 * every * nu.dt
     if rec > nu.t_end:
         rec = 2.0 * nu.dt
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return scenario.updated(numerics={"dt": 2.0 * nu.dt, "record_dt": rec})
-    except ParameterError:
-        return None
+    for over in ({"dt": 2.0 * nu.dt, "record_dt": rec},
+                 {"dt": 0.5 * nu.dt, "record_dt": every * nu.dt}):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return scenario.updated(numerics=over)
+        except ParameterError:
+            continue
+    return None
 
 
-def step_error(t: np.ndarray, xj: np.ndarray, t2: np.ndarray, xj2: np.ndarray
-               ) -> tuple[float, float]:
+def step_error(t: np.ndarray, xj: np.ndarray, t2: np.ndarray, xj2: np.ndarray,
+               k: float = 2.0) -> tuple[float, float]:
     """The estimated XJ error [m] of the run (``t``, ``xj``: its record [s], [m]) from its
-    companion at 2·dt (``t2``, ``xj2``), and the time [s] of its largest value: the largest
-    |XJ(dt) − XJ(2·dt)| over the companion's samples within the run's record (the run's XJ
-    interpolated at them; the same instants when the records align, which :func:`companion`
-    arranges)."""
+    companion at k·dt (``t2``, ``xj2``), and the time [s] of its largest value: the largest
+    |XJ(dt) − XJ(k·dt)|/|k − 1| (first order) over the companion's samples within the run's
+    record (the run's XJ interpolated at them; the same instants when the records align, which
+    :func:`companion` arranges)."""
     if t.size == 0 or t2.size == 0:
         return 0.0, 0.0
     keep = t2 <= t[-1] * (1.0 + 1e-12)
     t2, xj2 = t2[keep], xj2[keep]
     if t2.size == 0:
         return 0.0, 0.0
-    d = np.abs(np.interp(t2, t, xj) - xj2)
-    k = int(np.argmax(d))
-    return float(d[k]), float(t2[k])
+    d = np.abs(np.interp(t2, t, xj) - xj2) / abs(k - 1.0)
+    j = int(np.argmax(d))
+    return float(d[j]), float(t2[j])
 
 
 def tolerance(scenario, vmax: float) -> float:
@@ -87,10 +94,10 @@ def tolerance(scenario, vmax: float) -> float:
             + STROKE_FRACTION * scenario.jack.xj_max)
 
 
-def step_error_note(model_name: str, scenario, err: float, t_err: float, vmax: float
-                    ) -> str | None:
+def step_error_note(model_name: str, scenario, err: float, t_err: float, vmax: float,
+                    k: float = 2.0) -> str | None:
     """The warning for a run whose estimated XJ error ``err`` [m] (at ``t_err`` [s]; top speed
-    ``vmax`` [m/s]) exceeds :func:`tolerance`, or None."""
+    ``vmax`` [m/s]; its companion at ``k``·dt) exceeds :func:`tolerance`, or None."""
     tol = tolerance(scenario, vmax)
     if not err > tol:
         return None
@@ -98,19 +105,20 @@ def step_error_note(model_name: str, scenario, err: float, t_err: float, vmax: f
     # first order: the error scales with dt, so dt·tol/err brings it within the tolerance
     # (the tolerance's travel term shrinks with dt too, hence the margin of two)
     return (f"model {model_name}: step too coarse: estimated XJ error {err:.3g} m at t = "
-            f"{t_err:.6g} s (|XJ(dt) - XJ(2·dt)|, first order), above what a resolved run "
-            f"makes, {TRAVEL_STEPS:g} steps' travel at its top speed max|DXJ| = {vmax:.3g} m/s "
+            f"{t_err:.6g} s (|XJ(dt) - XJ({k:g}·dt)|/{abs(k - 1.0):g}, first order), above what "
+            f"a resolved run makes, {TRAVEL_STEPS:g} steps' travel at its top speed max|DXJ| = "
+            f"{vmax:.3g} m/s "
             f"plus {STROKE_FRACTION:g} of the stroke = {tol:.3g} m: the step dt = {dt:.3g} s "
             f"does not resolve this run's own dynamics; use dt <= "
             f"{0.5 * dt * tol / err:.3g} s (or check the result at dt/4)")
 
 
-def companion_failed_note(model_name: str, scenario, why: str) -> str:
-    """The warning for a run whose companion at 2·dt failed (``why``): its step's error could
-    not be estimated."""
+def companion_failed_note(model_name: str, scenario, why: str, k: float = 2.0) -> str:
+    """The warning for a run whose companion at ``k``·dt failed (``why``): its step's error
+    could not be estimated."""
     dt = scenario.numerics.dt
-    return (f"model {model_name}: step error not estimated: the same run at 2·dt = "
-            f"{2 * dt:.3g} s fails ({why}), so dt = {dt:.3g} s is within a factor two of a step "
-            f"that does not resolve the motion and its error may be large; check the result at "
-            f"dt/4")
+    return (f"model {model_name}: step error not estimated: the same run at {k:g}·dt = "
+            f"{k * dt:.3g} s fails ({why}), so dt = {dt:.3g} s is within a factor {max(k, 2):g} "
+            f"of a step that does not resolve the motion and its error may be large; check the "
+            f"result at dt/4")
 
