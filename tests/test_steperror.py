@@ -136,3 +136,14 @@ def test_the_estimate_tracks_the_error_at_first_order(k, gain, mass):
     # two
     ratio = res.status["step_error"] / (4.0 / 3.0 * d4)
     assert 0.5 <= ratio <= 2.0, (ratio, d4, d16)
+
+
+@pytest.mark.slow
+def test_a_comparison_report_says_it():
+    from servovalve.compare import compare
+
+    sc = load_scenario(DATA / "coarse_1.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        text = compare(models=["C5q"], reference="C5q", scenario=sc).to_markdown()
+    assert "**Warning** (C5q): model C5q: step too coarse" in text

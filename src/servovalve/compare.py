@@ -126,6 +126,9 @@ class Comparison:
                        "below is suspect." if self.reference in bad else "")
             note += (f"\n**Warning**: {', '.join(bad)} did not converge at every step (status "
                      f"column); their rows are not to be trusted.{ref_bad}\n")
+        for name, r in self.results.items():  # a run's own warning (a step too coarse, ...)
+            if r.status.get("warning"):
+                note += f"\n**Warning** ({name}): {r.status['warning']}\n"
         return note + "\n" + head + "\n".join(lines) + "\n"
 
 
