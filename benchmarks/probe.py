@@ -148,7 +148,7 @@ def _rows() -> list[dict[str, Any]]:
 
 
 #: Parameters whose declared range holds only these values (drawn uniformly among them).
-DISCRETE = {"ehsv.order": (2.0, 3.0)}
+DISCRETE = {"ehsv.order": (2.0, 3.0), "oil.fluid": (0.0, 1.0, 2.0, 3.0)}
 
 
 def draw_value(rng: np.random.Generator, bounds: str) -> Any:
@@ -184,10 +184,17 @@ def draw_value(rng: np.random.Generator, bounds: str) -> Any:
     return float(hi if not b.hi_open else lo)
 
 
+#: Optional components a wide draw leaves at their defaults (off): every parameter of theirs
+#: drawn at once is nearly always refused as a combination (a named fluid beside explicit fluid.*
+#: values, a line on one port only, a temperature outside the named fluid's data), so the
+#: accepted draws would never find a set; the near draws vary them one to three at a time.
+WIDE_SKIP = ("oil.", "coil.", "line.")
+
+
 def draw_overrides(rng: np.random.Generator, wide: bool) -> dict[str, dict[str, Any]]:
     rows = _rows()
     if wide:
-        pick = rows
+        pick = [r for r in rows if not r["name"].startswith(WIDE_SKIP)]
     else:
         k = int(rng.integers(1, 4))
         pick = [rows[i] for i in rng.choice(len(rows), size=k, replace=False)]
