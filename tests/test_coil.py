@@ -98,11 +98,66 @@ def test_the_bench_drives_the_ehsv_through_the_coils_update():
     assert np.array_equal(r0.I[1:], np.clip(ga * (r0.Com[1:] - r0.XJ[:-1]), -e.imax, e.imax))
 
 
-def test_linearize_refuses_the_coil_by_name():
+@pytest.mark.parametrize("temperature", [293.15, 373.15])
+def test_linearize_puts_the_coils_current_loop_between_command_and_ehsv(temperature):
+    """The plant with the coil is the plant without it times the loop's closed form
+    g/(1 + s/a), a = (R + Ka)/L, g = (R20 + Ka)/(R + Ka): at 20 °C the pole sits at the design
+    bandwidth (−45° and 1/√2 there); the operating point's command is the coil current over g."""
     from servovalve.linear import linearize
 
-    with pytest.raises(ParameterError, match="model C5q: linearize has no state for the torque"):
-        linearize("C5q", default_scenario().updated(coil={"on": True}))
+    plain = default_scenario()
+    sc = plain.updated(coil={"on": True, "temperature": temperature})
+    c = sc.coil
+    lm = linearize("C5q", sc, fr=2000.0, psr=20e6)
+    l0 = linearize("C5q", plain, fr=2000.0, psr=20e6)
+    a = (c.resistance + c.ka) / c.inductance
+    g = (c.r20 + c.ka) / (c.resistance + c.ka)
+    f = np.geomspace(1.0, 1e4, 41)
+    want = g / (1.0 + 2j * math.pi * f / a)
+    for out in ("xs", "xj", "p12"):
+        h = lm.response("plant", out, "i", f) / l0.response("plant", out, "i", f)
+        assert np.allclose(h, want, rtol=1e-9, atol=0.0), out
+    assert lm.response("plant", "i_coil", "i", [1e-6])[0] == pytest.approx(g, rel=1e-9)
+    hb = lm.response("plant", "xs", "i", [c.bandwidth])[0] / l0.response(
+        "plant", "xs", "i", [c.bandwidth])[0]
+    if temperature == 293.15:  # the design point: the loop's pole at coil.bandwidth
+        assert a == pytest.approx(2 * math.pi * c.bandwidth, rel=1e-14)
+        assert abs(hb) == pytest.approx(1 / math.sqrt(2), rel=1e-9)
+        assert math.degrees(np.angle(hb)) == pytest.approx(-45.0, abs=1e-7)
+    else:  # hotter: a faster pole (R + Ka)/L and a static gain below 1
+        assert a > 2 * math.pi * c.bandwidth and g < 1.0
+        assert -45.0 < math.degrees(np.angle(hb)) < 0.0
+    # the same spool holds the load; the command carries the coil's static gain
+    assert lm.point.xs == l0.point.xs and lm.point.current == l0.point.current
+    ga = sc.controller.ga
+    assert lm.point.com == pytest.approx(lm.point.xj + lm.point.current / g / ga, rel=1e-14)
+    # the position loop keeps its integrating plant: unit static gain command -> position
+    assert abs(lm.response("closed_loop", "xj", "com", [1e-6])[0] - 1.0) < 1e-5
+    assert "i_coil" in lm.plant.state_labels
+
+
+def test_linearize_without_the_coil_does_not_see_its_parameters():
+    """Off, the coil adds no state and its parameters do not enter: the same matrices, bit for
+    bit, whatever they are."""
+    from servovalve.linear import linearize
+
+    base = linearize("HF", default_scenario(), fr=1000.0, psr=20e6)
+    other = linearize("HF", default_scenario().updated(
+        coil={"r20": 10.0, "inductance": 1.0, "temperature": 400.0}), fr=1000.0, psr=20e6)
+    for sys in ("plant", "open_loop", "closed_loop"):
+        s0, s1 = getattr(base, sys), getattr(other, sys)
+        for k in ("A", "B", "C", "D"):
+            assert np.array_equal(getattr(s0, k), getattr(s1, k)), (sys, k)
+        assert "i_coil" not in s0.state_labels
+    assert base.point == other.point
+
+
+def test_linearize_refuses_a_point_where_the_amplifier_saturates():
+    from servovalve.linear import linearize
+
+    sc = default_scenario().updated(coil={"on": True, "v_max": 1e-3})
+    with pytest.raises(ParameterError, match=r"model C5q: the coil current .*\(coil\.v_max\)"):
+        linearize("C5q", sc, fr=4000.0, psr=20e6)
 
 
 def test_rig_reads_the_coils_resistance_inductance_and_loop_bandwidth():

@@ -47,9 +47,7 @@ COMPONENTS: dict[str, dict] = {
     "coil": {"coil": {"on": True, "temperature": 353.15}},
 }
 #: what a component's feature refuses, by name, for every model (``{model}``: the model's name)
-COMPONENT_REFUSALS: dict[str, dict[str, str]] = {
-    "coil": {"linearize": "linearize has no state for the torque-motor coil"},
-}
+COMPONENT_REFUSALS: dict[str, dict[str, str]] = {}
 #: the overlay of the component whose row is running (empty: the plain matrix)
 OVERLAY: list[dict] = []
 
@@ -395,11 +393,19 @@ HELPER = textwrap.dedent(r'''
         fmu.instantiate()
         return fmu, {v.name: v.valueReference for v in md.modelVariables}
 
+    def set_params(fmu, vr, a):
+        # the tunable parameters of a component's overlay, set as an importer sets them
+        for k, v in a.get("params", {}).items():
+            fmu.setReal([vr[k]], [v])
+        for k, v in a.get("bools", {}).items():
+            fmu.setBoolean([vr[k]], [v])
+
     def bench(a):
         # held inputs over n communication steps of h; the FMU's outputs at each step
         fmu, vr = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
         names = sorted(a["inputs"])
         fmu.setReal([vr[k] for k in names], [a["inputs"][k] for k in names])
         fmu.exitInitializationMode()
@@ -415,6 +421,7 @@ HELPER = textwrap.dedent(r'''
         fmu, vr = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
         fmu.exitInitializationMode()
         rows = []
         for pt in a["points"]:
@@ -422,6 +429,22 @@ HELPER = textwrap.dedent(r'''
             fmu.setReal([vr[k] for k in names], [pt[k] for k in names])
             rows.append(fmu.getReal([vr[k] for k in a["outputs"]]))
         return {"rows": rows}
+
+    def valve_current(a):
+        # the valve FMU with the EHSV inside: the spool after each step at a held current
+        fmu, vr = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
+        fmu.setReal([vr["current"]], [0.0])
+        fmu.exitInitializationMode()
+        fmu.setReal([vr["current"], vr["psr"]], [a["current"], a["psr"]])
+        t, xs = 0.0, []
+        for _ in range(a["n"]):
+            fmu.doStep(t, a["h"])
+            t += a["h"]
+            xs.append(fmu.getReal([vr["xs"]])[0])
+        return {"xs": xs}
 
     a = json.loads(sys.argv[1])
     try:
@@ -458,7 +481,21 @@ def run_helper(tmp: Path, **args) -> dict:
     return res
 
 
-def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list, list]:
+def fmu_parameters(overlay: dict | None = None) -> dict:
+    """The running component's overlay as FMU parameter values: ``params`` (reals) and
+    ``bools``, each in the unit the FMU declares (a fluid's name as its code)."""
+    over = (OVERLAY[-1] if OVERLAY else {}) if overlay is None else overlay
+    sc = paper_scenario().updated(over)
+    reals, bools = {}, {}
+    for sec, keys in over.items():
+        for key in keys:
+            v = getattr(getattr(sc, sec), key)
+            (bools if isinstance(v, bool) else reals)[f"{sec}.{key}"] = v
+    return {"params": reals, "bools": bools}
+
+
+def _export_validated(tmp: Path, model: str, component: str, valve_input: str = "spool"
+                      ) -> tuple[Path, list, list]:
     """Export an FMU, have FMPy validate it, return it with its (inputs, outputs) names."""
     pytest.importorskip("pythonfmu")
     pytest.importorskip("fmpy")
@@ -467,8 +504,8 @@ def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list
 
     from servovalve.fmi import export_fmu
 
-    path = export_fmu(tmp / f"{get_model(model).name}_{component}.fmu", model,
-                      component=component)
+    path = export_fmu(tmp / f"{get_model(model).name}_{component}_{valve_input}.fmu", model,
+                      component=component, valve_input=valve_input)
     problems = validate_fmu(str(path))
     assert problems == [], problems
     md = read_model_description(str(path))
@@ -480,12 +517,15 @@ def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list
 
 def cell_bench_fmu(model: str, tmp: Path) -> str:
     """The bench FMU, validated by FMPy, stepped by FMPy with held inputs: its position and load
-    pressure equal simulate()'s at every communication point (to 1e-9 of their range)."""
+    pressure equal simulate()'s at every communication point (to 1e-9 of their range). In a
+    component's row the FMU is the paper's and the component's parameters are set through FMI
+    before initialization, as an importer sets them."""
     path, ins, outs = _export_validated(tmp, model, "bench")
     assert set(ins) == {"com", "fr", "psr"} and {"xj", "p12", "xs"} <= set(outs)
     h, n = 1e-3, 30
     res = run_helper(tmp, task="bench", fmu=str(path), n=n, h=h,
-                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"])
+                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"],
+                     **fmu_parameters())
     ref = simulate(model, held(n * h).updated(numerics={"record_dt": h}))
     got = np.array(res["rows"])
     for k, sig in enumerate(("XJ", "P12")):
@@ -498,16 +538,25 @@ def cell_bench_fmu(model: str, tmp: Path) -> str:
 def cell_valve_fmu(model: str, tmp: Path) -> str:
     """The valve FMU, validated by FMPy, evaluated at a few points through FMPy. A P12 output
     equals the model's steady law; flow outputs at load pressure P12 with P1 + P2 = PS + PR are a
-    load flow (Q2 = −Q1) that the model's steady law maps back to that P12."""
+    load flow (Q2 = −Q1) that the model's steady law maps back to that P12. In a component's
+    row its parameters are set through FMI and the law is the valve of that scenario; with the
+    coil on, the FMU with the EHSV inside (current input) settles at the hot coil's static gain."""
+    from servovalve.bench.run import run_valve
     from servovalve.valves.valve import Valve
 
+    sc = default_scenario()
+    if sc.coil.on:
+        return _valve_fmu_coil(model, tmp, sc)
     path, ins, outs = _export_validated(tmp, model, "valve")
-    m, v = get_model(model), Valve()
+    m = get_model(model)
+    v = run_valve(m, sc) if OVERLAY else Valve()
+    prm = fmu_parameters()
     xs = [-2e-4, -5e-5, 0.0, 5e-5, 2e-4]
     if "p12" in outs:
         qj = [1e-5, -2e-5, 0.0, 2e-5, -1e-5]
         pts = [{"xs": x, "qj": q, "psr": PSR} for x, q in zip(xs, qj, strict=True)]
-        rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["p12"])["rows"]
+        rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["p12"],
+                          **prm)["rows"]
         for pt, (p12,) in zip(pts, rows, strict=True):
             ref = float(m.steady_p12(pt["xs"], pt["qj"], PSR, v)[0])
             assert p12 == pytest.approx(ref, rel=1e-12, abs=1e-6), pt
@@ -522,7 +571,8 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
         if "pr" in ins:
             pt["pr"] = pr
         pts.append({k: val for k, val in pt.items() if k in ins})
-    rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["q1", "q2"])["rows"]
+    rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["q1", "q2"],
+                      **prm)["rows"]
     for pt, d, (q1, q2) in zip(pts, dp, rows, strict=True):
         assert _finite(q1, q2)
         assert q2 == pytest.approx(-q1, rel=1e-9, abs=1e-15), pt
@@ -534,6 +584,26 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
         if d == 0.0:  # no load: a spool opened towards port 1 sends flow into port 1
             assert math.copysign(1.0, q1) == math.copysign(1.0, pt["xs"])
     return "load flow ↔ steady law"
+
+
+def _valve_fmu_coil(model: str, tmp: Path, sc) -> str:
+    """The current-driven valve FMU with the coil switched on through FMI: the spool lags the
+    FMU without the coil (the current loop's first-order lag), and settles where the EHSV's
+    static gain puts the hot coil's current, (R20 + Ka)/(R + Ka) of the command (bench.coil)."""
+    path, ins, outs = _export_validated(tmp, model, "valve", "current")
+    assert "current" in ins and "xs" in outs
+    e, c = sc.ehsv, sc.coil
+    cur, h, n = 0.5 * e.imax, 1e-3, 60
+    args = dict(fmu=str(path), current=cur, psr=PSR, h=h, n=n)
+    on = run_helper(tmp, task="valve_current", **args, **fmu_parameters())["xs"]
+    off = run_helper(tmp, task="valve_current", **args)["xs"]
+    g = (c.r20 + c.ka) / (c.resistance + c.ka)  # the loop's static gain at coil.temperature
+    xs_static = e.xs_max * (e.tm_gain * g * cur / e.imax + e.xs_bias / e.xs_max)
+    assert g < 1.0 and on[-1] == pytest.approx(xs_static, rel=1e-6), (on[-1], xs_static)
+    assert off[-1] == pytest.approx(xs_static / g, rel=1e-6)
+    # one communication step in: the coil's lag, 1/(2π·bandwidth) = 0.16 ms, is still felt
+    assert 0.0 < on[0] < off[0], (on[0], off[0])
+    return f"EHSV inside, coil on through FMI: static gain {g:.4f}, lags the coil-less FMU"
 
 
 def _native_outputs(model: str, sc) -> tuple[int, dict]:
@@ -654,8 +724,9 @@ def cell_line(model: str, tmp: Path) -> str:
 
 
 def cell_line_fmu(model: str, tmp: Path) -> str:
-    """The bench FMU built from a scenario with 2 m lines, stepped by FMPy: XJ and P12 equal
-    simulate()'s (to 1e-9 of their range); the native C export gives them bit for bit."""
+    """The bench FMU built from a scenario with 2 m lines, and the paper's bench FMU with the
+    lines set through FMI (line.l1, line.l2 before initialization), stepped by FMPy: XJ and P12
+    equal simulate()'s (to 1e-9 of their range); the native C export gives them bit for bit."""
     pytest.importorskip("pythonfmu")
     pytest.importorskip("fmpy")
     from servovalve.fmi import export_fmu
@@ -672,6 +743,11 @@ def cell_line_fmu(model: str, tmp: Path) -> str:
     for k, sig in enumerate(("XJ", "P12")):
         want = ref[sig][1:]
         assert np.max(np.abs(got[:, k] - want)) <= 1e-9 * np.max(np.abs(want)), sig
+    plain = export_fmu(tmp / "plain_bench.fmu", model, component="bench")
+    tuned = run_helper(tmp, task="bench", fmu=str(plain), n=n, h=h,
+                       inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"],
+                       **fmu_parameters(LINES))
+    assert tuned["rows"] == res["rows"]  # the same bench, whichever way the lines came in
     if find_c_compiler() is None:
         return f"{n} FMPy steps = simulate (no C compiler: {NO_COMPILER})"
     sn = held(0.01, **LINES)
@@ -767,10 +843,11 @@ def test_the_matrix_covers_every_registered_model_and_feature():
 
 
 #: The features a component's row runs: those that build their scenario from
-#: :func:`default_scenario`. The others take no scenario (the characteristic evaluates a bare
-#: valve) or build theirs in an FMU's own process (bench_fmu, valve_fmu).
+#: :func:`default_scenario` (the Python FMUs' cells set the component's parameters through FMI,
+#: :func:`fmu_parameters`). The others take no scenario (the characteristic evaluates a bare
+#: valve; the lines' cells lay their own lines on).
 COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "study", "progpy",
-                      "lanes", "export_c", "export_fmu")
+                      "lanes", "bench_fmu", "valve_fmu", "export_c", "export_fmu")
 #: a component's cells that the quick suite runs (the rest are marked slow): the oil changes only
 #: packed values, so its runs use the plain matrix's kernels; the coil's runs compile the general
 #: kernel of every formulation, which only C5q's quick tests (test_coil.py) already need

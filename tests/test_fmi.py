@@ -153,6 +153,38 @@ HELPER = textwrap.dedent(r'''
         return {"xj_fmu": fmu.getReal([vr["xj"]])[0], "xj_ref": x["xj"], "bad": bad,
                 "mass_read": mass_read, "step_after_refusal": step_after_refusal, "log": msgs}
 
+    def components(a):
+        # the components' parameters through FMI: bad values refused with the reason logged
+        fmu, vr, msgs = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        out = {}
+        for name, value in a["bad"]:
+            n0 = len(msgs)
+            fmu.setReal([vr[name]], [value])
+            out[name] = {"read": fmu.getReal([vr[name]])[0], "log": msgs[n0:]}
+            fmu.setReal([vr[name]], [fmu.getReal([vr[name]])[0]])  # the value kept: accepted
+        for name, value in a["good"].items():
+            fmu.setReal([vr[name]], [value])
+        fmu.setBoolean([vr["coil.on"]], [True])
+        fmu.setReal([vr["psr"]], [20e6])
+        fmu.exitInitializationMode()
+        t = 0.0
+        for _ in range(5):
+            fmu.doStep(t, 1e-3)
+            t += 1e-3
+        res = {"bad": out, "xj": fmu.getReal([vr["xj"]])[0]}
+        # the lines switched on after initialization: refused, the step fails with the reason
+        n0 = len(msgs)
+        fmu.setReal([vr["line.l1"], vr["line.l2"]], [2.0, 2.0])
+        try:
+            fmu.doStep(t, 1e-3)
+            res["late_line"] = "accepted"
+        except Exception as exc:
+            res["late_line"] = str(exc)
+        res["late_line_log"] = msgs[n0:]
+        return res
+
     def valve_points(a):
         # set inputs, read outputs (direct feedthrough), at every sample point
         fmu, vr, msgs = open_fmu(a["fmu"])
@@ -431,9 +463,13 @@ def test_every_scenario_parameter_is_a_tunable_parameter_with_its_table_entry(fm
         params = {n: v for n, v in sv.items() if v.get("causality") == "parameter"}
         rows = {r["name"]: r for r in parameter_rows(
             (sc.fluid, sc.supply, sc.hf, sc.valve().gains, sc.ehsv, sc.controller, sc.jack,
-             sc.numerics))}
-        want = {n for n in rows if n not in ("numerics.t_end", "numerics.record_dt")
+             sc.numerics, sc.oil, sc.coil, sc.line))}
+        # the components (oil, coil, lines) too; the importer's run length, communication
+        # points and oil.temperature take the place of t_end, record_dt and oil.dt_update
+        want = {n for n in rows if n not in ("numerics.t_end", "numerics.record_dt",
+                                             "oil.dt_update")
                 and (has_gains or not n.startswith("gains."))}
+        assert {"oil.fluid", "oil.temperature", "coil.on", "coil.r20", "line.l1"} <= want
         assert set(params) == want, key
         for name, v in params.items():
             row = rows[name]
@@ -680,6 +716,31 @@ def test_fmu_parameters_are_tunable_and_checked(fmus, tmp_path):
     ref10 = run_helper(tmp_path, task="tune", fmu=str(fmus["c5q_bench"]), model="C5q",
                        mass=10.0)["xj_ref"]
     assert abs(ref10 - m10) > 1e-6 * abs(m10)
+
+
+def test_component_parameters_are_checked_and_the_lines_fixed_after_initialization(
+        fmus, tmp_path):
+    # each bad value of a component's parameter: refused at once, logged with its name, value,
+    # unit and range, and the FMU keeps its value; valid values then run
+    bad = [("coil.r20", -1.0), ("oil.temperature", 100.0), ("line.bore", 1.0),
+           ("oil.fluid", 7.0)]
+    good = {"oil.fluid": 1.0, "oil.temperature": 273.15, "coil.temperature": 353.15}
+    res = run_helper(tmp_path, task="components", fmu=str(fmus["hf_bench"]), bad=bad,
+                     good=good)
+    want = {"coil.r20": "coil.r20 = -1.0 Ohm is out of range (0, 100000] Ohm",
+            "oil.temperature": "oil.temperature = 100.0 K is out of range [200, 500] K",
+            "line.bore": "line.bore = 1.0 m is out of range [0.0001, 0.2] m",
+            "oil.fluid": "oil.fluid = 7.0 - is out of range [0, 3] -"}
+    sc = default_scenario()
+    for name, text in want.items():
+        got = res["bad"][name]
+        assert any(text in m and "refused" in m for m in got["log"]), (name, got["log"])
+        sec, key = name.split(".")
+        assert got["read"] == getattr(getattr(sc, sec), key), name  # the value kept
+    assert math.isfinite(res["xj"])
+    assert "discard" in res["late_line"]
+    assert any("line.l1 = 2.0 m, line.l2 = 2.0 m (range [0, 100] m) switches the lines" in m
+               and "before exitInitializationMode" in m for m in res["late_line_log"]), res
 
 
 def test_valve_fmus_reproduce_the_steady_laws(fmus, tmp_path):

@@ -233,14 +233,35 @@ def operating_point(model: str = "C5q", scenario=None, *, xj: float = 0.0,
         raise ParameterError("operating point: ehsv.tm_gain = 0: the current does not move the "
                              "spool (no loop to linearise)")
     cur = (xs0 / e.xs_max - e.xs_bias / e.xs_max) * e.imax / e.tm_gain
-    if not abs(cur) < e.imax:
+    # the servo-amplifier's command: the coil current over the current loop's static gain
+    cmd = cur / _coil_gain(sc.coil)
+    if not abs(cmd) < e.imax:
         raise ParameterError(
             f"operating point: holding fr = {fr:g} N needs xS = {xs0:g} m, i.e. a current of "
-            f"{cur:g} A, at or beyond the saturation ±{e.imax:g} A (ehsv.imax): the loop is "
+            f"{cmd:g} A, at or beyond the saturation ±{e.imax:g} A (ehsv.imax): the loop is "
             "saturated there")
-    com = xj + cur / sc.controller.ga
+    _check_coil_voltage(m, sc.coil, cur)
+    com = xj + cmd / sc.controller.ga
     return OperatingPoint(m.name, xj, fr, psr, float(xs0), float(cur), float(com), float(p12),
                           float(p1), float(p2))
+
+
+def _coil_gain(coil) -> float:
+    """Static gain of the coil's current loop (R20 + Ka)/(R + Ka) [-]; 1 with the coil off."""
+    if not coil.on:
+        return 1.0
+    return coil.ka * coil.k_ref / (coil.resistance + coil.ka)
+
+
+def _check_coil_voltage(m, coil, cur: float) -> None:
+    """The amplifier's voltage at rest, R·i, within ±coil.v_max (else the loop is saturated
+    there and has no small-signal model)."""
+    if coil.on and not abs(coil.resistance * cur) < coil.v_max:
+        raise ParameterError(
+            f"operating point: model {m.name}: the coil current {cur:g} A needs R·i = "
+            f"{coil.resistance * cur:g} V across the coil (R = {coil.resistance:g} Ohm at "
+            f"coil.temperature), at or beyond the amplifier's saturation ±{coil.v_max:g} V "
+            "(coil.v_max): the current loop is saturated there (no small-signal model)")
 
 
 def _port_partials(m, valve, xs: float, p1: float, p2: float, psr: float) -> dict[str, float]:
@@ -591,13 +612,6 @@ def default_frequencies(f_min: float = 0.1, f_max: float = 3000.0, n: int = 600)
     return np.geomspace(f_min, f_max, n)
 
 
-#: Why :func:`linearize` refuses a scenario with the coil's electrics on.
-COIL_REFUSAL = ("model {model}: linearize has no state for the torque-motor coil (coil.on = "
-                "true); its current loop is the first-order lag g/(1 + s/a), a = (R + Ka)/L "
-                "(docs/theory.md, \"Torque-motor electrics\"): linearize with coil.on = false "
-                "and put the lag in series, or simulate")
-
-
 def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float | None = None,
               psr: float | None = None, gains: str | None = None, valve=None,
               dry_friction: str = "omit", dry_velocity: float | None = None) -> LinearModel:
@@ -644,8 +658,6 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
 
     m = get_model(model)
     sc = _scenario_of(scenario)
-    if sc.coil.on:
-        raise ParameterError(COIL_REFUSAL.format(model=m.name))
     if sc.line.on:
         ln = sc.line
         raise ParameterError(
@@ -688,6 +700,10 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     c[0, 2] = c[1, 3] = c[2, 4] = 1.0
     hooks.linear_rows(m, vlv, sc, op, vc, cv, a, b, c, d)
     states = ["theta", "dtheta", "xs", "xj", "dxj", *hyd]
+    a_hyd = a[4:, 4:].copy()
+    if sc.coil.on:
+        a, b, c, outs, states = _with_coil(sc.coil, be, a, b, c, outs, states)
+        d = np.vstack([d, np.zeros((1, 3))])
     plant = control.ss(a, b, c, d, inputs=["i", "fr", "psr"], outputs=outs, states=states,
                        name=f"{m.name}_plant")
     ga = sc.controller.ga
@@ -703,8 +719,26 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     ev = control.ss(ae, be.reshape(3, 1), [[0.0, 0.0, 1.0], [0.0, 0.0, vc.kq]], [[0.0], [0.0]],
                     inputs=["i"], outputs=["xs", "qj"], states=["theta", "dtheta", "xs"],
                     name=f"{m.name}_ehsv_valve")
-    return LinearModel(m.name, op, vc, ehsv, ev, plant, ol, cl, fric, c_eq, hyd,
-                       a[4:, 4:].copy())
+    return LinearModel(m.name, op, vc, ehsv, ev, plant, ol, cl, fric, c_eq, hyd, a_hyd)
+
+
+def _with_coil(coil, be, a, b, c, outs, states):
+    """The plant with the coil's current loop between the command ``i`` and the EHSV: one state
+    i_coil [A], L·di/dt = Ka·k_ref·i − (R + Ka)·i_coil (bench/coil.py with the voltage within
+    ±v_max, the loop's linear range), the EHSV driven by it; an output ``i_coil``."""
+    n = a.shape[0]
+    a2 = np.zeros((n + 1, n + 1))
+    a2[:n, :n] = a
+    a2[:3, n] = be  # the EHSV sees the coil's current
+    a2[n, n] = -(coil.resistance + coil.ka) / coil.inductance
+    b2 = np.zeros((n + 1, b.shape[1]))
+    b2[:n] = b
+    b2[:3, 0] = 0.0
+    b2[n, 0] = coil.ka * coil.k_ref / coil.inductance
+    c2 = np.zeros((c.shape[0] + 1, n + 1))
+    c2[:-1, :n] = c
+    c2[-1, n] = 1.0
+    return a2, b2, c2, [*outs, "i_coil"], [*states, "i_coil"]
 
 
 # --------------------------------------------------------------------------------------------

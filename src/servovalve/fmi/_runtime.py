@@ -13,6 +13,7 @@ communication step, never per solver step.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -51,7 +52,10 @@ class _Runtime:
         from ..valves.registry import get_model
 
         self.model = get_model(cfg["model"])
-        self.base = Scenario.from_dict(cfg["scenario"])
+        # the exported scenario is where the FMU starts, not values the importer wrote: a named
+        # fluid switched on through FMI derives fluid.rho, fluid.mu and fluid.beta (a value the
+        # importer also writes is over-determined and refused)
+        self.base = dataclasses.replace(Scenario.from_dict(cfg["scenario"]), provenance={})
         self.user: dict[str, Any] = {}
         self.dirty = False
         #: refused parameter values by name, a failed initialization: the next step fails
@@ -143,6 +147,9 @@ class BenchRuntime(_Runtime):
         from ..model import EHAModel
 
         sc = self.scenario()
+        prev = getattr(self, "sc", None)
+        if getattr(self, "started", False) and prev is not None and sc.line.on != prev.line.on:
+            self._refuse_line_switch(sc)
         self.eha = EHAModel(self.model.name, sc)
         self.sc = sc
         self.dt = sc.numerics.dt
@@ -153,6 +160,19 @@ class BenchRuntime(_Runtime):
 
     def _variables(self, sc) -> list[tuple[Var, Any]]:
         return bench_variables(sc, self.model, self.eha.valve)
+
+    def _refuse_line_switch(self, sc) -> None:
+        """Lines switched on or off after initialization: their node states would start empty
+        (or be dropped) in the middle of a run, a jump no physical line makes."""
+        names = [n for n in ("line.l1", "line.l2") if n in self.user] or ["line.l1", "line.l2"]
+        var = self.params[names[0]]
+        said = ", ".join(f"{n} = {getattr(sc.line, n.split('.')[1])!r} {var.unit}"
+                         for n in names)
+        raise ParameterError(
+            f"{said} (range {var.bounds} {var.unit}) switches the lines between valve and jack "
+            f"{'on' if sc.line.on else 'off'} after initialization: their states cannot start "
+            "in the middle of a run; set line.l1 and line.l2 before exitInitializationMode "
+            "(a change of length while the lines are on is accepted)")
 
     def limits(self) -> dict[str, tuple[float, float, str]]:
         return input_limits("bench", self.model, self.sc, self.eha.valve, self.u)
@@ -169,6 +189,7 @@ class BenchRuntime(_Runtime):
         self.check_outputs(x)
         self.x = x
         self.t = t0
+        self.started = True
 
     def step(self, t: float, h: float) -> None:
         if self.dirty:
@@ -209,6 +230,8 @@ class ValveRuntime(_Runtime):
             # the bench's EHSV step (bench.ehsv.spool_held), its whole table included
             self.ehsv_packed = ehsv_packed(sc.ehsv, self.dt)
             self.ehsv_state = np.zeros(len(EHSV_STATES))
+            # the coil's current (bench.coil): the EHSV sees it instead of the input when on
+            self.coil_i = getattr(self, "coil_i", 0.0)
         self.values = self._effective()
         self._out = None
 
@@ -227,6 +250,21 @@ class ValveRuntime(_Runtime):
         limit; the EHSV step itself does not saturate)."""
         imax = self.sc.ehsv.imax
         return min(max(self.u["current"], -imax), imax)
+
+    def _coil_steps(self, n: int) -> None:
+        """``n`` solver steps of the coil and the EHSV with the current command held, by the
+        bench's own updates (:func:`~servovalve.bench.coil.coil_response`, then the EHSV step
+        on the coil's current): two compiled calls whatever ``n``."""
+        import numpy as np
+
+        from ..bench.coil import coil_response
+        from ..bench.ehsv import spool_response
+
+        cur = coil_response(self.sc.coil, np.full(int(n), self._current()), self.dt,
+                            self.coil_i)
+        _, state = spool_response(self.sc.ehsv, cur, self.dt, self.ehsv_state)
+        self.ehsv_state[:] = state
+        self.coil_i = float(cur[-1])
 
     def spool(self) -> float:
         """Spool displacement [m]: the input, or the EHSV state."""
@@ -258,7 +296,10 @@ class ValveRuntime(_Runtime):
             from ..bench.ehsv import ehsv_rest_state
 
             self.check_inputs(("current",))  # the EHSV starts at rest for it
-            self.ehsv_state[:] = ehsv_rest_state(self.sc.ehsv, self._current())
+            from ..bench.coil import coil_rest
+
+            self.coil_i = coil_rest(self.sc.coil, self._current())
+            self.ehsv_state[:] = ehsv_rest_state(self.sc.ehsv, self.coil_i)
         self._out = None
         self.t = t0
 
@@ -273,7 +314,10 @@ class ValveRuntime(_Runtime):
 
             n = self.check_time(t, h)
             self.check_inputs()  # before the EHSV state moves: a refused step leaves it
-            spool_held(self.ehsv_packed, self._current(), n, self.ehsv_state)
+            if self.sc.coil.on:
+                self._coil_steps(n)
+            else:
+                spool_held(self.ehsv_packed, self._current(), n, self.ehsv_state)
         else:  # a steady law has no state: any step will do
             if not (math.isfinite(h) and h > 0):
                 raise ParameterError(f"communication step {h!r} s must be > 0")

@@ -20,8 +20,10 @@ COMPONENTS = ("bench", "valve")
 VALVE_INPUTS = ("spool", "current")
 
 #: Scenario parameters that an FMU does not expose: the importer's stop time and communication
-#: points take the place of the run length and of the recording interval.
-_NOT_EXPOSED = {"numerics.t_end", "numerics.record_dt"}
+#: points take the place of the run length and of the recording interval, and the importer sets
+#: oil.temperature when it changes (the interval of simulate()'s updates along a temperature
+#: profile has no profile to follow).
+_NOT_EXPOSED = {"numerics.t_end", "numerics.record_dt", "oil.dt_update"}
 
 #: a delivered flow beyond this many times the valve's full-open no-load flow at the supply
 #: needs, through an orifice (Q ~ sqrt(dP)), more than its square times the supply pressure drop:
@@ -74,7 +76,8 @@ def fmi_unit(unit: str) -> tuple[str, dict[str, int], float]:
     from ..units import _registry
 
     ureg = _registry()
-    q = ureg.Quantity(1.0, ureg.parse_units(unit)).to_base_units()
+    # the tables write the SI symbol Ohm (as FMI names it); pint spells the unit ohm
+    q = ureg.Quantity(1.0, ureg.parse_units(unit.replace("Ohm", "ohm"))).to_base_units()
     names = {"[mass]": "kg", "[length]": "m", "[time]": "s", "[current]": "A",
              "[temperature]": "K", "[substance]": "mol", "[luminosity]": "cd"}
     exps: dict[str, int] = {}
@@ -195,13 +198,16 @@ def bench_variables(scenario: Any, model: Any, valve: Any) -> list[tuple[Var, An
     ins, outs = io_layout("bench", model)
     start = {"com": scenario.com(0.0), "fr": scenario.fr(0.0), "psr": scenario.psr(0.0)}
     comps = _components(scenario, model, valve, ("fluid", "supply", "hf", "gains", "ehsv",
-                                                 "controller", "jack", "numerics"))
+                                                 "controller", "jack", "numerics", "oil", "coil",
+                                                 "line"))
     return ([(v, float(start[v.name])) for v in ins] + [(v, None) for v in outs]
             + parameter_variables(comps))
 
 
-#: parameters with no effect on the valve FMU (the valve laws are steady: no capacity)
-_VALVE_UNUSED = {"fluid.beta", "supply.pr", "numerics.cavitation", "numerics.variable_capacity"}
+#: parameters with no effect on the valve FMU (the valve laws are steady: no capacity; the
+#: entrained air changes only the oil's bulk modulus)
+_VALVE_UNUSED = {"fluid.beta", "supply.pr", "numerics.cavitation", "numerics.variable_capacity",
+                 "oil.air", "oil.n_air"}
 
 
 def valve_variables(scenario: Any, model: Any, valve: Any, valve_input: str
@@ -210,8 +216,10 @@ def valve_variables(scenario: Any, model: Any, valve: Any, valve_input: str
     ins, outs = io_layout("valve", model, valve_input, scenario)
     start = {"xs": 0.0, "current": 0.0, "p1": 0.0, "p2": 0.0, "qj": 0.0,
              "psr": scenario.supply.psr_nom, "pr": scenario.supply.pr}
-    secs = ("fluid", "supply", "hf", "gains") + (("ehsv", "numerics")
-                                                 if valve_input == "current" else ())
+    # the named fluid sets the valve law's viscosity and density; the coil lags the current
+    # the EHSV inside sees
+    secs = ("fluid", "supply", "hf", "gains", "oil") + (("ehsv", "numerics", "coil")
+                                                        if valve_input == "current" else ())
     params = [(v, x) for v, x in parameter_variables(_components(scenario, model, valve, secs))
               if v.name not in _VALVE_UNUSED]
     return [(v, float(start[v.name])) for v in ins] + [(v, None) for v in outs] + params
