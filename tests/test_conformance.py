@@ -675,9 +675,10 @@ def cell_line(model: str, tmp: Path) -> str:
     """The bench with 2 m lines holding a command against a load: status ok, at rest the jack's
     force balance on the chambers' pressures (A1·PJ1 − A2·PJ2 = FR + friction) and both ends of
     each line equal; lanes (the batch engine of studies) give the single run's records to the
-    bit, and so does the sample-by-sample model (progpy, the FMU's runtime); linearize refuses
-    by name (no small-signal model of the lines); the rig measures the valve alone (the lines
-    are the installation's), so its flow gain is the one without lines."""
+    bit, and so does the sample-by-sample model (progpy, the FMU's runtime); linearize carries
+    the lines' states: the operating point without lines, a stable loop, the held load on the
+    chambers (A1·δPJ1 − A2·δPJ2 = δFR); the rig measures the valve alone (the lines are the
+    installation's), so its flow gain is the one without lines."""
     from servovalve.batch import simulate_batch
     from servovalve.linear import linearize
     from servovalve.model import EHAModel
@@ -714,12 +715,19 @@ def cell_line(model: str, tmp: Path) -> str:
         x = em.next_state(x, u, 1e-4)
         xs.append(em.output(x)["xj"])
     assert xs == list(simulate(model, sh).XJ[1:])
-    with pytest.raises(ParameterError, match=f"model {get_model(model).name}: linearize has no"):
-        linearize(model, sc, fr=FR, psr=PSR)
+    lm = linearize(model, sc, fr=FR, psr=PSR)
+    assert lm.point == linearize(model, held(0.3), fr=FR, psr=PSR).point
+    assert np.all(lm.poles("closed_loop").real < 0)
+
+    def dc(out, inp):
+        return lm.response("closed_loop", out, inp, [1e-6])[0].real
+
+    assert abs(dc("xj", "com") - 1.0) < 1e-5
+    assert abs(j.a1 * dc("pj1", "fr") - j.a2 * dc("pj2", "fr") - 1.0) < 1e-5
     rig_l = run_rig(model, tests=["no_load"], scenario=sc)
     rig_0 = run_rig(model, tests=["no_load"], scenario=held(0.3))
     assert rig_l.value("flow_gain") == rig_0.value("flow_gain")
-    return (f"force balance on PJ; lanes, stepped model = bench; linearize refused; rig "
+    return (f"force balance on PJ; lanes, stepped model = bench; linearized; rig "
             f"without lines; ΔXJ(t_end) {abs(r.XJ[-1] - COM) * 1e3:.2g} mm")
 
 

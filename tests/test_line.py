@@ -369,3 +369,103 @@ def test_a_slewing_jack_drops_the_lines_steady_friction_along_it(mu):
         u = q / area
         law = 0.3164 * re ** -0.25 * (length / d) * rho * u * u / 2.0
     assert np.mean(drop[w]) == pytest.approx(np.mean(law), rel=3e-3)
+
+
+# ---- the small-signal model (servovalve.linear) ----------------------------------------------
+
+
+def test_linearized_line_rings_at_the_lumped_closed_form():
+    """The lines' rows of the plant (formulations.line.linear_rows) on a closed valve (no port
+    flow), a piston of no area and no chamber volume: each chain has half a segment's capacity at
+    both ends, and its modes are those of the lumped line, s² + (R/L)·s + ω_k² = 0 with
+    ω_1 = (2/sqrt(L C))·sin(π/(2N)) — the line resonance of the bench's chain, below the
+    continuous line's c/(2ℓ) by its dispersion sin(θ)/θ, θ = π/(2N)."""
+    from types import SimpleNamespace
+
+    sc = default_scenario().updated(line=L2)
+    jack = SimpleNamespace(v0=1e-15, a1=0.0, a2=0.0, mass=1.0)
+    scn = SimpleNamespace(jack=jack, line=sc.line, numerics=sc.numerics)
+    valve = SimpleNamespace(fluid=sc.fluid)
+    a, b = np.zeros((7, 7)), np.zeros((7, 3))
+    c, d = np.zeros((7, 7)), np.zeros((7, 3))
+    a2, _b, _c, _d, states, outs = LN.linear_rows(
+        None, valve, scn, SimpleNamespace(xj=0.0), None, 0.0, a, b, c, d, [], [])
+    assert a2.shape == (7 + NL, 7 + NL) and outs[-2:] == ["pj1", "pj2"]
+    assert list(states) == list(LY.LINE_STATES)
+    lam = np.linalg.eigvals(a2)
+    osc = lam[lam.imag > 1e-6 * np.abs(lam)]
+    f1 = np.min(np.abs(osc)) / (2 * math.pi)
+    assert f1 == pytest.approx(LN.lumped_resonance(sc.line, sc.fluid), rel=1e-6)
+    theta = math.pi / (2 * N)
+    assert f1 == pytest.approx(LN.first_resonance(sc.line, sc.fluid) * math.sin(theta) / theta,
+                               rel=1e-6)
+    # the laminar friction damps every mode by the same rate R/(2L)
+    cap, ind, res = LN.chain_constants(sc.line, sc.fluid, 2.0)
+    assert np.allclose(osc.real, -res / (2 * ind), rtol=1e-6)
+
+
+def test_linearize_with_lines_holds_the_load_on_the_chambers():
+    """HF with 2 m lines: the operating point is the one without lines (no flow at rest, every
+    node at its chamber's pressure); the closed loop is stable with the static gains of an
+    integrating plant; a held load change reaches the chambers as A1·δPJ1 − A2·δPJ2 = δFR and
+    the valve's ports see the same pressures; the line states are the bench's."""
+    from servovalve.linear import linearize
+
+    sc = default_scenario().updated(line=L2)
+    lm = linearize("HF", sc, fr=2000.0, psr=20e6)
+    l0 = linearize("HF", default_scenario(), fr=2000.0, psr=20e6)
+    assert lm.point == l0.point
+    assert lm.plant.nstates == l0.plant.nstates + NL
+    assert list(lm.plant.state_labels[-NL:]) == list(LY.LINE_STATES)
+    assert np.all(lm.poles("closed_loop").real < 0)
+    j = sc.jack
+
+    def dc(out, inp):
+        return lm.response("closed_loop", out, inp, [1e-6])[0].real
+
+    assert dc("xj", "com") == pytest.approx(1.0, abs=1e-5)
+    assert j.a1 * dc("pj1", "fr") - j.a2 * dc("pj2", "fr") == pytest.approx(1.0, rel=1e-5)
+    assert dc("p1", "fr") == pytest.approx(dc("pj1", "fr"), rel=1e-5)
+    assert dc("p2", "fr") == pytest.approx(dc("pj2", "fr"), rel=1e-5)
+    # the lines bring their resonance near c/(2ℓ) among the hydraulic modes
+    f = np.abs(lm.hydraulic_poles()) / (2 * math.pi)
+    f_line = LN.lumped_resonance(sc.line, sc.fluid)
+    assert np.min(np.abs(f / f_line - 1.0)) < 0.02
+
+
+def test_linearize_without_lines_does_not_see_their_parameters():
+    from servovalve.linear import linearize
+
+    base = linearize("SQ", default_scenario(), fr=1000.0, psr=20e6)
+    other = linearize("SQ", default_scenario().updated(
+        line={"bore": 0.02, "wall": 1e-3, "re_cr": 500.0}), fr=1000.0, psr=20e6)
+    for sys in ("plant", "closed_loop"):
+        for k in ("A", "B", "C", "D"):
+            assert np.array_equal(getattr(getattr(base, sys), k),
+                                  getattr(getattr(other, sys), k)), (sys, k)
+    assert "pj1" not in base.plant.output_labels
+
+
+@pytest.mark.slow
+def test_linearize_with_lines_matches_a_small_signal_bench_run():
+    """XJ/Com of the HF bench with 2 m lines, measured on the nonlinear bench with a small
+    multisine (servovalve.linear.bench_response) from 10 Hz to past the line's resonance, against
+    the linear model: the bench converges to it at first order in its step (backward Euler's
+    error near the lightly damped 150 Hz and 330 Hz modes halves with dt), within 0.2 dB and 1°
+    at dt = 0.5 µs; the lines move the response by tens of dB there."""
+    from servovalve.linear import bench_response, linearize
+
+    sc = default_scenario().updated(line=L2)
+    f = np.array([10, 50, 100, 150, 200, 250, 300, 350])
+    err = {}
+    for dt in (1e-6, 5e-7):
+        r = bench_response("HF", sc, freqs=f, amplitude=2e-8, fr=2000.0, settle=0.8, dt=dt)
+        ratio = r["measured"] / r["linear"]
+        err[dt] = (np.abs(20 * np.log10(np.abs(ratio))), np.abs(np.degrees(np.angle(ratio))))
+    db, deg = err[5e-7]
+    assert np.all(db < 0.2), db
+    assert np.all(deg < 1.0), deg
+    for k in (0, 1):  # first order: half the step, half the largest error
+        assert 0.35 < np.max(err[5e-7][k]) / np.max(err[1e-6][k]) < 0.65, err
+    plain = linearize("HF", default_scenario(), fr=2000.0).response("closed_loop", "xj", "com", f)
+    assert np.max(np.abs(20 * np.log10(np.abs(r["linear"] / plain)))) > 10.0

@@ -659,11 +659,9 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     m = get_model(model)
     sc = _scenario_of(scenario)
     if sc.line.on:
-        ln = sc.line
-        raise ParameterError(
-            f"model {m.name}: linearize has no small-signal model of the lines between valve and "
-            f"jack (line.l1 = {ln.l1:g} m, line.l2 = {ln.l2:g} m); set line.l1 = line.l2 = 0, or "
-            "measure the response with lines on the bench (servovalve bench / simulate)")
+        why = m.strategy.refusal("line", m)
+        if why is not None:
+            raise ParameterError(f"line.l1 = {sc.line.l1:g} m, line.l2 = {sc.line.l2:g} m: {why}")
     vlv = _valve_of(m, sc, gains, valve)
     op = operating_point(m, sc, xj=xj, fr=fr, psr=psr, valve=vlv)
     vc = valve_coefficients(m, op, sc, valve=vlv)
@@ -700,6 +698,10 @@ def linearize(model: str = "C5q", scenario=None, *, xj: float = 0.0, fr: float |
     c[0, 2] = c[1, 3] = c[2, 4] = 1.0
     hooks.linear_rows(m, vlv, sc, op, vc, cv, a, b, c, d)
     states = ["theta", "dtheta", "xs", "xj", "dxj", *hyd]
+    if sc.line.on:  # the lines' states and the chambers' pressures (the formulation's hook)
+        a, b, c, d, states, outs = hooks.linear_line_rows(m, vlv, sc, op, vc, cv, a, b, c, d,
+                                                          states, outs)
+        hyd = (*hyd, *states[5 + len(hyd):])
     a_hyd = a[4:, 4:].copy()
     if sc.coil.on:
         a, b, c, outs, states = _with_coil(sc.coil, be, a, b, c, outs, states)

@@ -93,6 +93,11 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           ``LINEAR_OUTPUTS``; ``vc`` the
                                                           coefficients, ``cv`` the viscous
                                                           friction [N·s/m]
+``linear_line_rows(model, valve, scenario, op, vc,``      with lines between the ports and the
+``cv, a, b, c, d, states, outs)`` (optional)              chambers: the plant after
+                                                          ``linear_rows`` grown by the line states
+                                                          and the outputs pj1, pj2; returns (a, b,
+                                                          c, d, states, outs)
 ``no_load_kq(model, scenario, valve, psr)``               no-load flow gain near null [m²/s] (valve
                                                           None: the scenario's; the
                                                           loop's velocity gain, stability checks)
@@ -139,7 +144,7 @@ name). A feature looks its name up with :meth:`Formulation.refusal` and raises t
 optional hook a module lacks must have its feature listed there. Features: ``"leakage"`` (rig
 internal leakage, needs ``blocked_leakage``), ``"fit"`` (gains fitted to the HF map, needs
 ``gain_fit_law``), ``"p12_sweep"`` (characteristic with P12 imposed), ``"line"`` (lines
-between valve and jack, needs ``linearize_line`` and ``finish_line``).
+between valve and jack, needs ``linearize_line``, ``finish_line`` and ``linear_line_rows``).
 """
 
 from __future__ import annotations
@@ -164,7 +169,7 @@ OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "PACKED": None, "packed_v
                   "valve_law": None, "valve_law_args": None,
                   "edge_flows": "leakage",
                   "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit",
-                  "linearize_line": "line", "finish_line": "line"}
+                  "linearize_line": "line", "finish_line": "line", "linear_line_rows": "line"}
 
 
 @dataclass(frozen=True)

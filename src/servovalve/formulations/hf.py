@@ -165,6 +165,8 @@ VALVE_FMU_INPUTS = _ports.VALVE_FMU_INPUTS
 VALVE_FMU_OUTPUTS = _ports.VALVE_FMU_OUTPUTS
 flow_at_p12 = _ports.flow_at_p12
 linear_rows = _ports.linear_rows
+#: the plant with lines between the ports and the chambers (servovalve.linear)
+linear_line_rows = _line.linear_rows
 no_load_kq = _ports.no_load_kq
 operating_p12 = _ports.operating_p12
 rig_caveat = _ports.rig_caveat

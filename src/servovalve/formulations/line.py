@@ -235,3 +235,82 @@ def packed_values(line, fluid, dt: float) -> dict[str, float]:
             d / (area * nu)) ** -0.25
         v[f"ln_qcr_{j}"] = line.re_cr * area * nu / d
     return v
+
+
+# --------------------------------------------------------------------------------------------
+# Python: the small-signal model of the lines (servovalve.linear)
+# --------------------------------------------------------------------------------------------
+
+
+def chain_constants(line, fluid, length: float) -> tuple[float, float, float]:
+    """(C [m^3/Pa], L [Pa s^2/m^3], R [Pa s/m^3]) of one of the :data:`N` segments of a line of
+    ``length`` [m]: the capacity A·ℓ_s/β_e of a node, the inertance ρ·ℓ_s/A and the laminar
+    resistance 128·μ·ℓ_s/(π·d⁴) of a segment (the bench's, :func:`packed_values`)."""
+    import math
+
+    d = line.bore
+    area = 0.25 * math.pi * d * d
+    ls = length / N
+    return (area * ls / line.beta_eff(fluid.beta), fluid.rho * ls / area,
+            128.0 * fluid.mu * ls / (math.pi * d ** 4))
+
+
+def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d, states, outs):
+    """The plant with the lines between the ports and the chambers (the ports' rows of
+    :func:`~servovalve.formulations.ports.linear_rows` already in ``a``..``d``).
+
+    At rest the lines carry no flow, so their friction is the laminar resistance and every
+    node of a line sits at its chamber's pressure (the operating point is the one without
+    lines). Per port j, the valve's port becomes the line's first node (capacity C/2, the
+    piston no longer acts there), then N segments and nodes, the last node the chamber
+    (capacity V_j/β + C/2, on which the piston acts):
+
+        C/2·dP_0/dt = Q_j(xS, P_1, P_2, PS) ∓ CLk·P12 − q_1,
+        L·dq_k/dt = P_{k−1} − P_k − R·q_k,   C·dP_k/dt = q_k − q_{k+1},
+        (V_j/β + C/2)·dP_N/dt = q_N ∓ A_j·DXJ.
+
+    States appended in the order of :data:`~servovalve.bench.layout.LINE_STATES`; outputs
+    ``pj1``, ``pj2`` (the chambers' pressures) appended. Returns (a, b, c, d, states, outs).
+    """
+    import numpy as np
+
+    j, ln, fl = scenario.jack, scenario.line, valve.fluid  # the bench's (run.pack)
+    n0, nl = a.shape[0], len(LY.LINE_STATES)
+    n = n0 + nl
+    a2 = np.zeros((n, n))
+    a2[:n0, :n0] = a
+    b2 = np.zeros((n, b.shape[1]))
+    b2[:n0] = b
+    c2 = np.zeros((c.shape[0] + 2, n))
+    c2[:c.shape[0], :n0] = c
+    d2 = np.zeros((d.shape[0] + 2, d.shape[1]))
+    d2[:d.shape[0]] = d
+    x = op.xj if scenario.numerics.variable_capacity else 0.0
+    vols = (j.v0 + j.a1 * x, j.v0 - j.a2 * x)
+    beta = valve.fluid.beta  # the chambers' oil, as the ports' rows take it
+    port = {1: n0 - 2, 2: n0 - 1}  # the formulation's port states p1, p2
+    piston = {1: -j.a1, 2: j.a2}  # the piston's flow into chamber j per unit DXJ
+    for pj, ell in ((1, ln.l1), (2, ln.l2)):
+        cap, ind, res = chain_constants(ln, fl, ell)
+        r0 = port[pj]
+        # the port's node: the ports' row was (β/V_j)·(valve flows, leak) − (β/V_j)·A_j·DXJ
+        k_old, k_new = beta / vols[pj - 1], 2.0 / cap
+        a2[r0, :n0] *= k_new / k_old
+        b2[r0] *= k_new / k_old
+        a2[r0, 4] = 0.0
+        ip = [r0] + [n0 + _OFF[(pj, "p")] + k for k in range(N)]  # nodes 0..N
+        iq = [n0 + _OFF[(pj, "q")] + k for k in range(N)]  # segments 1..N
+        a2[r0, iq[0]] = -k_new
+        for k in range(N):  # segment k+1 from node k to node k+1
+            a2[iq[k], ip[k]], a2[iq[k], ip[k + 1]] = 1.0 / ind, -1.0 / ind
+            a2[iq[k], iq[k]] = -res / ind
+        for k in range(1, N):  # inner nodes
+            a2[ip[k], iq[k - 1]], a2[ip[k], iq[k]] = 1.0 / cap, -1.0 / cap
+        ce = vols[pj - 1] / beta + 0.5 * cap  # the chamber's node
+        a2[ip[N], iq[N - 1]] = 1.0 / ce
+        a2[ip[N], 4] = piston[pj] / ce
+        c2[c.shape[0] + pj - 1, ip[N]] = 1.0
+        # the piston's force on the chambers' pressures, not on the valve's ports
+        a2[4, r0] = 0.0
+        a2[4, ip[N]] = -piston[pj] / j.mass
+    return a2, b2, c2, d2, [*states, *LY.LINE_STATES], [*outs, "pj1", "pj2"]
