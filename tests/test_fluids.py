@@ -43,6 +43,27 @@ def test_viscosity_law_meets_the_published_table_within_3_percent(f):
         assert kinematic_viscosity(f.code, t) == pytest.approx(nu, rel=0.03), (t, nu)
 
 
+def test_a_conforming_products_typical_viscosities_meet_the_transcribed_limits():
+    """The requirement limits of a specification (a minimum hot, a maximum cold) against the
+    published typical values of a product that conforms to it (servovalve.fluids
+    .CONFORMING_TYPICAL): each typical value lies on the conforming side of the limit at the
+    same temperature (a check of the transcribed limits' plausibility, not of their digits)."""
+    from servovalve.fluids import CONFORMING_TYPICAL
+
+    assert CONFORMING_TYPICAL
+    for code, (_product, source, table) in CONFORMING_TYPICAL.items():
+        f = fluid_data(code)
+        assert f.table_kind == "requirement limits" and "https://" in source
+        limits = dict(f.viscosity)
+        for t, nu in table:
+            lim = limits[t]
+            if t < 273.15:  # cold: a maximum
+                assert nu <= lim, (f.name, t - 273.15, nu, lim)
+            else:  # hot: a minimum
+                assert nu >= lim, (f.name, t - 273.15, nu, lim)
+    assert {f.table_kind for f in FLUIDS} <= {"requirement limits", "typical values"}
+
+
 @pytest.mark.parametrize("f", FLUIDS, ids=lambda f: f.name)
 def test_viscosity_falls_with_temperature_by_orders_of_magnitude(f):
     lo, hi = f.t_range

@@ -39,9 +39,9 @@ import functools
 import math
 from dataclasses import dataclass
 
-__all__ = ["FluidData", "FLUIDS", "fluid_names", "fluid_data", "kinematic_viscosity",
-           "density", "liquid_bulk_modulus", "effective_bulk_modulus", "air_fraction",
-           "walther_coefficients", "properties", "P_ATM", "ZERO_C"]
+__all__ = ["FluidData", "FLUIDS", "CONFORMING_TYPICAL", "fluid_names", "fluid_data",
+           "kinematic_viscosity", "density", "liquid_bulk_modulus", "effective_bulk_modulus",
+           "air_fraction", "walther_coefficients", "properties", "P_ATM", "ZERO_C"]
 
 #: Atmospheric pressure [Pa]: the gauge pressures of the bench are above it.
 P_ATM = 101325.0
@@ -95,6 +95,9 @@ class FluidData:
     lam: float
     kp: float
     bulk_source: str
+    #: what the viscosity table is: "requirement limits" (a specification's minimum hot and
+    #: maximum cold values, the worst case at either end) or "typical values" (a product's)
+    table_kind: str = "typical values"
 
     @property
     def t_range(self) -> tuple[float, float]:
@@ -109,8 +112,19 @@ def _c(t_c: float) -> float:
 
 _CST = 1e-6  # 1 mm^2/s (cSt) in m^2/s
 
-# The viscosity tables and the LD-4 density were transcribed from the documents each entry names
-# (not at hand when entered): check them against those documents before relying on the last digit.
+# Provenance of the viscosity tables (what each number is, and how far it is confirmed):
+#
+# * MIL-PRF-5606H and MIL-PRF-83282D: the specifications' REQUIREMENT LIMITS (a minimum
+#   viscosity when hot, a maximum when cold), transcribed from their Table I. Public copies of
+#   both specifications are hosted (https://oilsgreasescutnglubehydraulic.emilspec.com/
+#   MIL-PRF-5606/ and .../MIL-PRF-83282/), but their Table I text was not found in the public
+#   material searched, so the limits are NOT confirmed against the document. A conforming
+#   product's published TYPICAL values are consistent with the 5606H limits
+#   (:data:`CONFORMING_TYPICAL`): each lies on the conforming side of its limit.
+# * Skydrol LD-4: the maker's TYPICAL values, transcribed from the technical bulletin named; a
+#   copy is listed at https://www.scribd.com/document/156542651/Skydrol-500B4 but its property
+#   table was not readable in the material searched: NOT confirmed.
+#
 # Density, expansion and compressibility: representative values of each fluid class (mineral,
 # PAO, phosphate ester), not a batch's measurement; the data sheets of the fluids state ranges.
 _CLASS = ("representative of the fluid class (density at 15 °C, volumetric expansion, isothermal "
@@ -125,25 +139,42 @@ FLUIDS: tuple[FluidData, ...] = (
         "MIL-PRF-5606H (petroleum base, aircraft), Table I: kinematic viscosity >= 4.90 mm^2/s "
         "at 100 °C, >= 13.2 at 40 °C, <= 600 at -40 °C, <= 2500 at -54 °C (ASTM D445). The "
         "fluid of these limits: the thinnest a conforming fluid may be when hot, the thickest "
-        "when cold (the worst case at either end)",
-        872.0, _c(15.0), 8.0e-4, 1.45e9, _c(38.0), 5.0e-3, 10.0, _CLASS),
+        "when cold (the worst case at either end). Requirement limits, not confirmed against the "
+        "document (see the module's provenance notes)",
+        872.0, _c(15.0), 8.0e-4, 1.45e9, _c(38.0), 5.0e-3, 10.0, _CLASS, "requirement limits"),
     FluidData(
         "MIL-PRF-83282", 2, ("mil-prf-83282", "mil-h-83282", "h-537"),
         ((_c(-40.0), 2200 * _CST), (_c(40.0), 14.0 * _CST), (_c(100.0), 3.45 * _CST),
          (_c(205.0), 1.0 * _CST)),
         "MIL-PRF-83282D (synthetic hydrocarbon, fire resistant), Table I: kinematic viscosity "
         ">= 1.0 mm^2/s at 205 °C, >= 3.45 at 100 °C, >= 14.0 at 40 °C, <= 2200 at -40 °C "
-        "(ASTM D445). The fluid of these limits, as for MIL-PRF-5606H",
-        845.0, _c(15.0), 7.5e-4, 1.50e9, _c(38.0), 5.0e-3, 10.0, _CLASS),
+        "(ASTM D445). The fluid of these limits, as for MIL-PRF-5606H. Requirement limits, not "
+        "confirmed against the document",
+        845.0, _c(15.0), 7.5e-4, 1.50e9, _c(38.0), 5.0e-3, 10.0, _CLASS, "requirement limits"),
     FluidData(
         "Skydrol LD-4", 3, ("ld-4", "ld4", "skydrol", "skydrol-ld-4", "phosphate-ester"),
         ((_c(-53.9), 1250 * _CST), (_c(37.8), 10.8 * _CST), (_c(98.9), 3.93 * _CST)),
         "Skydrol LD-4 (phosphate ester, SAE AS1241 Type IV), typical values of the maker's "
         "technical bulletin (Solutia, 'Skydrol LD-4 / 500B-4', Pub. 7249153C): kinematic "
         "viscosity 3.93 mm^2/s at 210 °F, 10.8 at 100 °F, 1250 at -65 °F; specific gravity "
-        "1.004 at 77 °F. Three values for three coefficients: the law interpolates them",
+        "1.004 at 77 °F. Three values for three coefficients: the law interpolates them. Typical "
+        "values, not confirmed against the bulletin",
         1004.0, _c(25.0), 7.5e-4, 1.60e9, _c(38.0), 5.0e-3, 10.0, _CLASS),
 )
+
+
+#: Published typical viscosities of products that conform to a fluid of :data:`FLUIDS` (by its
+#: code): (product, source, ((T [K], ν [m^2/s]), ...)). A conforming product must meet every
+#: requirement limit, so these check the transcribed limits' plausibility (not their digits).
+CONFORMING_TYPICAL: dict[int, tuple[str, str, tuple[tuple[float, float], ...]]] = {
+    1: ("Phillips 66 X/C 5606J (MIL-PRF-5606J)",
+        "the product's typical properties as transcribed in https://github.com/Tacotakedown/"
+        "e-jet-systems/blob/e20a20f779efd7b1601f087c5fc214e9390e759e/src/systems/hydraulic/"
+        "fluid/readme.md: kinematic viscosity 2450 mm^2/s at -54 °C, 495 at -40 °C, 13.5 at "
+        "40 °C, 5.1 at 100 °C (typical values, not limits; a secondary transcription)",
+        ((_c(-54.0), 2450 * _CST), (_c(-40.0), 495 * _CST), (_c(40.0), 13.5 * _CST),
+         (_c(100.0), 5.1 * _CST))),
+}
 
 
 def fluid_names() -> tuple[str, ...]:
