@@ -45,7 +45,13 @@ from servovalve.valves.registry import get_model, model_names
 COMPONENTS: dict[str, dict] = {
     "oil": {"oil": {"fluid": "MIL-PRF-5606H", "temperature": 273.15}},
     "coil": {"coil": {"on": True, "temperature": 353.15}},
+    "line": {"line": {"l1": 2.0, "l2": 2.0}},
 }
+#: a component a formulation may refuse: (the formulation's refusal key, the features the
+#: component takes no part in). A model whose formulation refuses it refuses every other feature
+#: of the component's row with that reason; the rig measures the valve alone and the valve FMU
+#: is the valve alone, so the lines are not in them.
+COMPONENT_NEEDS: dict[str, tuple[str, tuple[str, ...]]] = {"line": ("line", ("rig", "valve_fmu"))}
 #: what a component's feature refuses, by name, for every model (``{model}``: the model's name)
 COMPONENT_REFUSALS: dict[str, dict[str, str]] = {}
 #: the overlay of the component whose row is running (empty: the plain matrix)
@@ -245,10 +251,15 @@ def cell_identify(model: str, tmp: Path) -> str:
     from servovalve.identify import identify
 
     dt, fs, t_end = 2e-4, 1e-3, 0.15
+    plain = default_scenario()
+    if plain.line.on:  # lines need a step that resolves their first resonance
+        from servovalve.formulations.line import max_dt
+
+        dt = fs / math.ceil(fs / min(dt, max_dt(plain.line, plain.fluid)))
     com = Profile.steps(0.0, [[0.01, 0.005], [0.08, -0.003]], "profiles.com", "m")
     fr = Profile.steps(0.0, [[0.05, 2000.0]], "profiles.fr", "N")
     psr = Profile.constant(PSR, "profiles.psr", "Pa")
-    base = default_scenario().updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
+    base = plain.updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
     sc = dataclasses.replace(base, com=com, fr=fr, psr=psr)
     r = simulate(model, sc)
     ts = np.round(np.arange(0.0, t_end + fs / 2, fs), 12)
@@ -383,14 +394,24 @@ HELPER = textwrap.dedent(r'''
     import importlib, json, os, sys
     import numpy as np
 
+    LOG = []
+
     def open_fmu(path):
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import defaultCallbacks
         d = extract(path)
         md = read_model_description(d)
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
-        fmu.instantiate()
+        def log(comp, inst, status, cat, msg):
+            LOG.append(msg.decode())
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = defaultCallbacks.allocateMemory
+        cb.freeMemory = defaultCallbacks.freeMemory
+        fmu.instantiate(callbacks=cb, loggingOn=True)
+        fmu._keep = (cb, log)
         return fmu, {v.name: v.valueReference for v in md.modelVariables}
 
     def set_params(fmu, vr, a):
@@ -455,7 +476,8 @@ HELPER = textwrap.dedent(r'''
         res = globals()[a["task"]](a)
     except Exception as exc:
         import traceback
-        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()}
+        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(),
+               "log": LOG}
     sys.stdout.write("RESULT " + json.dumps(res) + "\n")
     sys.stdout.flush()
     os._exit(0)
@@ -477,18 +499,25 @@ def run_helper(tmp: Path, **args) -> dict:
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, f"helper gave no result (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
     res = json.loads(lines[-1][len("RESULT "):])
+    refused = [m.split("ParameterError: ", 1)[1] for m in res.get("log", [])
+               if "ParameterError: " in m]
+    if "error" in res and refused:  # the FMU refused, with its reason logged: a refusal
+        raise ParameterError(refused[0])
     assert "error" not in res, res.get("trace", res)
     return res
 
 
-def fmu_parameters(overlay: dict | None = None) -> dict:
+def fmu_parameters(overlay: dict | None = None, names=None) -> dict:
     """The running component's overlay as FMU parameter values: ``params`` (reals) and
-    ``bools``, each in the unit the FMU declares (a fluid's name as its code)."""
+    ``bools``, each in the unit the FMU declares (a fluid's name as its code); with ``names``
+    (an FMU's variables) only those it has."""
     over = (OVERLAY[-1] if OVERLAY else {}) if overlay is None else overlay
     sc = paper_scenario().updated(over)
     reals, bools = {}, {}
     for sec, keys in over.items():
         for key in keys:
+            if names is not None and f"{sec}.{key}" not in names:
+                continue
             v = getattr(getattr(sc, sec), key)
             (bools if isinstance(v, bool) else reals)[f"{sec}.{key}"] = v
     return {"params": reals, "bools": bools}
@@ -512,6 +541,7 @@ def _export_validated(tmp: Path, model: str, component: str, valve_input: str = 
     ins = [v.name for v in md.modelVariables if v.causality == "input"]
     outs = [v.name for v in md.modelVariables if v.causality == "output"]
     assert ins and outs, (ins, outs)
+    _export_validated.names = {v.name for v in md.modelVariables}
     return path, ins, outs
 
 
@@ -523,10 +553,11 @@ def cell_bench_fmu(model: str, tmp: Path) -> str:
     path, ins, outs = _export_validated(tmp, model, "bench")
     assert set(ins) == {"com", "fr", "psr"} and {"xj", "p12", "xs"} <= set(outs)
     h, n = 1e-3, 30
+    sc = held(n * h).updated(numerics={"record_dt": h})
     res = run_helper(tmp, task="bench", fmu=str(path), n=n, h=h,
                      inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"],
                      **fmu_parameters())
-    ref = simulate(model, held(n * h).updated(numerics={"record_dt": h}))
+    ref = simulate(model, sc)
     got = np.array(res["rows"])
     for k, sig in enumerate(("XJ", "P12")):
         want = ref[sig][1:]
@@ -550,7 +581,7 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
     path, ins, outs = _export_validated(tmp, model, "valve")
     m = get_model(model)
     v = run_valve(m, sc) if OVERLAY else Valve()
-    prm = fmu_parameters()
+    prm = fmu_parameters(names=_export_validated.names)  # the lines are not the valve's
     xs = [-2e-4, -5e-5, 0.0, 5e-5, 2e-4]
     if "p12" in outs:
         qj = [1e-5, -2e-5, 0.0, 2e-5, -1e-5]
@@ -860,7 +891,8 @@ COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "st
 #: packed values, so its runs use the plain matrix's kernels; the coil's runs compile the general
 #: kernel of every formulation, which only C5q's quick tests (test_coil.py) already need
 QUICK_COMPONENT_FEATURES: dict[str, tuple[str, ...]] = {"oil": ("simulate", "linearize"),
-                                                        "coil": ("linearize",)}
+                                                        "coil": ("linearize",),
+                                                        "line": ("linearize",)}
 
 
 def check_component_cell(component: str, model: str, feature: str, tmp: Path) -> str:
@@ -878,6 +910,9 @@ def check_component_cell(component: str, model: str, feature: str, tmp: Path) ->
     default_scenario = spy
     try:
         why = COMPONENT_REFUSALS.get(component, {}).get(feature)
+        need = COMPONENT_NEEDS.get(component)
+        if need and feature not in need[1] and expected_refusal(model, need[0]):
+            why = expected_refusal(model, need[0])
         if why and not expected_refusal(model, feature):
             with pytest.raises(ParameterError) as e:
                 CELLS[feature].run(model, tmp)

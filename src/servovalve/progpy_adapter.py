@@ -51,7 +51,11 @@ SENSOR_NOISE: dict[str, float] = {"xj": 5e-6, "dxj": 1e-3, "xs": 1e-6, "p12": 5e
 PROCESS_FRACTION: dict[str, float] = {"theta": 0.05, "theta_dot": 0.03, "xs": 0.02,
                                       "xj": 2e-4, "dxj": 0.03, "p12": 0.1, "p1": 0.1,
                                       "p2": 0.1, "void1": 0.01, "void2": 0.01,
-                                      "current": 0.01}
+                                      "current": 0.01,
+                                      # the lines' node pressures as the ports', their flows as
+                                      # the jack speed's
+                                      **{n: 0.1 if n[2] == "p" else 0.03
+                                         for n in LY.LINE_STATES}}
 
 
 
@@ -179,7 +183,9 @@ def estimator_states(model: str = "C5q", scenario: Scenario | None = None) -> tu
     ``xj`` [m] and ``dxj`` [m/s], and the formulation's own states: C5q ``p12`` [Pa]; HF and SQ
     ``p1``, ``p2`` [Pa] and, with ``numerics.cavitation_void``, the void volumes ``void1``,
     ``void2`` [m^3]; the incompressible models (linear, A, C1–C5) none (their P12 is algebraic);
-    with the torque-motor coil on (``coil.on``), its ``current`` [A], which then has a memory.
+    with the torque-motor coil on (``coil.on``), its ``current`` [A], which then has a memory;
+    with lines between valve and jack (``line.l1``, ``line.l2``), their node pressures [Pa] and
+    segment flows [m^3/s] (``l1p1`` .. ``l2q5``, :data:`servovalve.bench.layout.LINE_STATES`).
     """
     from .bench.scenario import default_scenario
     from .valves.registry import get_model
@@ -190,7 +196,9 @@ def estimator_states(model: str = "C5q", scenario: Scenario | None = None) -> tu
     if not sc.numerics.cavitation_void:
         slots = tuple(s for s in slots if not s[0].startswith("void"))
     coil = ("current",) if sc.coil.on else ()
-    return tuple(n for n, _ in _MECH) + tuple(n for n, _ in slots) + coil
+    # the lines between valve and jack: their node pressures and segment flows (bench.layout)
+    line = LY.LINE_STATES if sc.line.on else ()
+    return tuple(n for n, _ in _MECH) + tuple(n for n, _ in slots) + coil + line
 
 
 def estimator_outputs(model: str = "C5q") -> tuple[str, ...]:
@@ -220,6 +228,8 @@ def _state_range(name: str, eha: EHAModel) -> float:
         return sc.jack.v0
     if name == "current":  # the coil's (coil.on): up to the rated current
         return sc.ehsv.imax
+    if name in LY.LINE_STATES:  # a line's node pressure, or its flow (the no-load flow)
+        return sc.supply.psr_nom if name[2] == "p" else eha.valve.gains.gq * sc.ehsv.xs_max
     raise KeyError(name)  # pragma: no cover - names come from estimator_states
 
 
@@ -327,7 +337,8 @@ def progpy_model(model: str = "C5q", scenario: Scenario | None = None, *,
     if (drift or threshold is not None) and tr is None:
         raise ParameterError("drift and threshold need a tracked parameter (track = ...)")
     phys = estimator_states(vm.name, eha.scenario)
-    slot_of = dict(_MECH + _slots(vm) + (("current", "current"),))
+    slot_of = dict(_MECH + _slots(vm) + (("current", "current"),)
+                   + tuple((n, n) for n in LY.LINE_STATES))
     idx = np.array([LY.STATES.index(slot_of[n]) for n in phys])
     aug = () if tr is None else ((tr.name,) + ((f"{tr.name}_rate",) if drift else ()))
     states = list(phys + aug)
