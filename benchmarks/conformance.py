@@ -103,8 +103,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="register the toy model of tests/test_toy_model.py and add its row")
     ap.add_argument("--models", help="comma-separated model names (default: the registry)")
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
-    ap.add_argument("--component", help="run a system component's row instead (e.g. oil: the "
-                                        "paper's scenario on a named fluid at 0 degC)")
+    ap.add_argument("--component", help="run a system component's row instead: oil (the "
+                                        "paper's scenario on a named fluid at 0 degC), coil "
+                                        "(the coil on at 80 degC) or line (2 m lines)")
     a = ap.parse_args(argv)
 
     from test_conformance import CELLS, FMU_SETUP

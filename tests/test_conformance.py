@@ -884,7 +884,9 @@ def test_the_matrix_covers_every_registered_model_and_feature():
 #: The features a component's row runs: those that build their scenario from
 #: :func:`default_scenario` (the Python FMUs' cells set the component's parameters through FMI,
 #: :func:`fmu_parameters`). The others take no scenario (the characteristic evaluates a bare
-#: valve; the lines' cells lay their own lines on).
+#: valve; the lines' cells lay their own lines on), or are not in the rows yet: diagnose's fault
+#: set writes fluid.beta, over-determined with a named fluid (oil), and moves the lines' wave
+#: speed past the step the cell chose.
 COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "study", "progpy",
                       "lanes", "bench_fmu", "valve_fmu", "export_c", "export_fmu")
 #: a component's cells that the quick suite runs (the rest are marked slow): the oil changes only
