@@ -45,11 +45,15 @@ from servovalve.valves.registry import get_model, model_names
 COMPONENTS: dict[str, dict] = {
     "oil": {"oil": {"fluid": "MIL-PRF-5606H", "temperature": 273.15}},
     "coil": {"coil": {"on": True, "temperature": 353.15}},
+    "line": {"line": {"l1": 2.0, "l2": 2.0}},
 }
+#: a component a formulation may refuse: (the formulation's refusal key, the features the
+#: component takes no part in). A model whose formulation refuses it refuses every other feature
+#: of the component's row with that reason; the rig measures the valve alone and the valve FMU
+#: is the valve alone, so the lines are not in them.
+COMPONENT_NEEDS: dict[str, tuple[str, tuple[str, ...]]] = {"line": ("line", ("rig", "valve_fmu"))}
 #: what a component's feature refuses, by name, for every model (``{model}``: the model's name)
-COMPONENT_REFUSALS: dict[str, dict[str, str]] = {
-    "coil": {"linearize": "linearize has no state for the torque-motor coil"},
-}
+COMPONENT_REFUSALS: dict[str, dict[str, str]] = {}
 #: the overlay of the component whose row is running (empty: the plain matrix)
 OVERLAY: list[dict] = []
 
@@ -247,10 +251,15 @@ def cell_identify(model: str, tmp: Path) -> str:
     from servovalve.identify import identify
 
     dt, fs, t_end = 2e-4, 1e-3, 0.15
+    plain = default_scenario()
+    if plain.line.on:  # lines need a step that resolves their first resonance
+        from servovalve.formulations.line import max_dt
+
+        dt = fs / math.ceil(fs / min(dt, max_dt(plain.line, plain.fluid)))
     com = Profile.steps(0.0, [[0.01, 0.005], [0.08, -0.003]], "profiles.com", "m")
     fr = Profile.steps(0.0, [[0.05, 2000.0]], "profiles.fr", "N")
     psr = Profile.constant(PSR, "profiles.psr", "Pa")
-    base = default_scenario().updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
+    base = plain.updated(numerics={"dt": dt, "t_end": t_end, "record_dt": dt})
     sc = dataclasses.replace(base, com=com, fr=fr, psr=psr)
     r = simulate(model, sc)
     ts = np.round(np.arange(0.0, t_end + fs / 2, fs), 12)
@@ -405,21 +414,39 @@ HELPER = textwrap.dedent(r'''
     import importlib, json, os, sys
     import numpy as np
 
+    LOG = []
+
     def open_fmu(path):
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import defaultCallbacks
         d = extract(path)
         md = read_model_description(d)
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=d,
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
-        fmu.instantiate()
+        def log(comp, inst, status, cat, msg):
+            LOG.append(msg.decode())
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = defaultCallbacks.allocateMemory
+        cb.freeMemory = defaultCallbacks.freeMemory
+        fmu.instantiate(callbacks=cb, loggingOn=True)
+        fmu._keep = (cb, log)
         return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+    def set_params(fmu, vr, a):
+        # the tunable parameters of a component's overlay, set as an importer sets them
+        for k, v in a.get("params", {}).items():
+            fmu.setReal([vr[k]], [v])
+        for k, v in a.get("bools", {}).items():
+            fmu.setBoolean([vr[k]], [v])
 
     def bench(a):
         # held inputs over n communication steps of h; the FMU's outputs at each step
         fmu, vr = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
         names = sorted(a["inputs"])
         fmu.setReal([vr[k] for k in names], [a["inputs"][k] for k in names])
         fmu.exitInitializationMode()
@@ -435,6 +462,7 @@ HELPER = textwrap.dedent(r'''
         fmu, vr = open_fmu(a["fmu"])
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
         fmu.exitInitializationMode()
         rows = []
         for pt in a["points"]:
@@ -442,6 +470,22 @@ HELPER = textwrap.dedent(r'''
             fmu.setReal([vr[k] for k in names], [pt[k] for k in names])
             rows.append(fmu.getReal([vr[k] for k in a["outputs"]]))
         return {"rows": rows}
+
+    def valve_current(a):
+        # the valve FMU with the EHSV inside: the spool after each step at a held current
+        fmu, vr = open_fmu(a["fmu"])
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        set_params(fmu, vr, a)
+        fmu.setReal([vr["current"]], [0.0])
+        fmu.exitInitializationMode()
+        fmu.setReal([vr["current"], vr["psr"]], [a["current"], a["psr"]])
+        t, xs = 0.0, []
+        for _ in range(a["n"]):
+            fmu.doStep(t, a["h"])
+            t += a["h"]
+            xs.append(fmu.getReal([vr["xs"]])[0])
+        return {"xs": xs}
 
     a = json.loads(sys.argv[1])
     try:
@@ -452,7 +496,8 @@ HELPER = textwrap.dedent(r'''
         res = globals()[a["task"]](a)
     except Exception as exc:
         import traceback
-        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()}
+        res = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(),
+               "log": LOG}
     sys.stdout.write("RESULT " + json.dumps(res) + "\n")
     sys.stdout.flush()
     os._exit(0)
@@ -474,11 +519,32 @@ def run_helper(tmp: Path, **args) -> dict:
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, f"helper gave no result (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
     res = json.loads(lines[-1][len("RESULT "):])
+    refused = [m.split("ParameterError: ", 1)[1] for m in res.get("log", [])
+               if "ParameterError: " in m]
+    if "error" in res and refused:  # the FMU refused, with its reason logged: a refusal
+        raise ParameterError(refused[0])
     assert "error" not in res, res.get("trace", res)
     return res
 
 
-def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list, list]:
+def fmu_parameters(overlay: dict | None = None, names=None) -> dict:
+    """The running component's overlay as FMU parameter values: ``params`` (reals) and
+    ``bools``, each in the unit the FMU declares (a fluid's name as its code); with ``names``
+    (an FMU's variables) only those it has."""
+    over = (OVERLAY[-1] if OVERLAY else {}) if overlay is None else overlay
+    sc = paper_scenario().updated(over)
+    reals, bools = {}, {}
+    for sec, keys in over.items():
+        for key in keys:
+            if names is not None and f"{sec}.{key}" not in names:
+                continue
+            v = getattr(getattr(sc, sec), key)
+            (bools if isinstance(v, bool) else reals)[f"{sec}.{key}"] = v
+    return {"params": reals, "bools": bools}
+
+
+def _export_validated(tmp: Path, model: str, component: str, valve_input: str = "spool"
+                      ) -> tuple[Path, list, list]:
     """Export an FMU, have FMPy validate it, return it with its (inputs, outputs) names."""
     pytest.importorskip("pythonfmu")
     pytest.importorskip("fmpy")
@@ -487,26 +553,31 @@ def _export_validated(tmp: Path, model: str, component: str) -> tuple[Path, list
 
     from servovalve.fmi import export_fmu
 
-    path = export_fmu(tmp / f"{get_model(model).name}_{component}.fmu", model,
-                      component=component)
+    path = export_fmu(tmp / f"{get_model(model).name}_{component}_{valve_input}.fmu", model,
+                      component=component, valve_input=valve_input)
     problems = validate_fmu(str(path))
     assert problems == [], problems
     md = read_model_description(str(path))
     ins = [v.name for v in md.modelVariables if v.causality == "input"]
     outs = [v.name for v in md.modelVariables if v.causality == "output"]
     assert ins and outs, (ins, outs)
+    _export_validated.names = {v.name for v in md.modelVariables}
     return path, ins, outs
 
 
 def cell_bench_fmu(model: str, tmp: Path) -> str:
     """The bench FMU, validated by FMPy, stepped by FMPy with held inputs: its position and load
-    pressure equal simulate()'s at every communication point (to 1e-9 of their range)."""
+    pressure equal simulate()'s at every communication point (to 1e-9 of their range). In a
+    component's row the FMU is the paper's and the component's parameters are set through FMI
+    before initialization, as an importer sets them."""
     path, ins, outs = _export_validated(tmp, model, "bench")
     assert set(ins) == {"com", "fr", "psr"} and {"xj", "p12", "xs"} <= set(outs)
     h, n = 1e-3, 30
+    sc = held(n * h).updated(numerics={"record_dt": h})
     res = run_helper(tmp, task="bench", fmu=str(path), n=n, h=h,
-                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"])
-    ref = simulate(model, held(n * h).updated(numerics={"record_dt": h}))
+                     inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"],
+                     **fmu_parameters())
+    ref = simulate(model, sc)
     got = np.array(res["rows"])
     for k, sig in enumerate(("XJ", "P12")):
         want = ref[sig][1:]
@@ -518,16 +589,25 @@ def cell_bench_fmu(model: str, tmp: Path) -> str:
 def cell_valve_fmu(model: str, tmp: Path) -> str:
     """The valve FMU, validated by FMPy, evaluated at a few points through FMPy. A P12 output
     equals the model's steady law; flow outputs at load pressure P12 with P1 + P2 = PS + PR are a
-    load flow (Q2 = −Q1) that the model's steady law maps back to that P12."""
+    load flow (Q2 = −Q1) that the model's steady law maps back to that P12. In a component's
+    row its parameters are set through FMI and the law is the valve of that scenario; with the
+    coil on, the FMU with the EHSV inside (current input) settles at the hot coil's static gain."""
+    from servovalve.bench.run import run_valve
     from servovalve.valves.valve import Valve
 
+    sc = default_scenario()
+    if sc.coil.on:
+        return _valve_fmu_coil(model, tmp, sc)
     path, ins, outs = _export_validated(tmp, model, "valve")
-    m, v = get_model(model), Valve()
+    m = get_model(model)
+    v = run_valve(m, sc) if OVERLAY else Valve()
+    prm = fmu_parameters(names=_export_validated.names)  # the lines are not the valve's
     xs = [-2e-4, -5e-5, 0.0, 5e-5, 2e-4]
     if "p12" in outs:
         qj = [1e-5, -2e-5, 0.0, 2e-5, -1e-5]
         pts = [{"xs": x, "qj": q, "psr": PSR} for x, q in zip(xs, qj, strict=True)]
-        rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["p12"])["rows"]
+        rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["p12"],
+                          **prm)["rows"]
         for pt, (p12,) in zip(pts, rows, strict=True):
             ref = float(m.steady_p12(pt["xs"], pt["qj"], PSR, v)[0])
             assert p12 == pytest.approx(ref, rel=1e-12, abs=1e-6), pt
@@ -542,7 +622,8 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
         if "pr" in ins:
             pt["pr"] = pr
         pts.append({k: val for k, val in pt.items() if k in ins})
-    rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["q1", "q2"])["rows"]
+    rows = run_helper(tmp, task="valve", fmu=str(path), points=pts, outputs=["q1", "q2"],
+                      **prm)["rows"]
     for pt, d, (q1, q2) in zip(pts, dp, rows, strict=True):
         assert _finite(q1, q2)
         assert q2 == pytest.approx(-q1, rel=1e-9, abs=1e-15), pt
@@ -554,6 +635,26 @@ def cell_valve_fmu(model: str, tmp: Path) -> str:
         if d == 0.0:  # no load: a spool opened towards port 1 sends flow into port 1
             assert math.copysign(1.0, q1) == math.copysign(1.0, pt["xs"])
     return "load flow ↔ steady law"
+
+
+def _valve_fmu_coil(model: str, tmp: Path, sc) -> str:
+    """The current-driven valve FMU with the coil switched on through FMI: the spool lags the
+    FMU without the coil (the current loop's first-order lag), and settles where the EHSV's
+    static gain puts the hot coil's current, (R20 + Ka)/(R + Ka) of the command (bench.coil)."""
+    path, ins, outs = _export_validated(tmp, model, "valve", "current")
+    assert "current" in ins and "xs" in outs
+    e, c = sc.ehsv, sc.coil
+    cur, h, n = 0.5 * e.imax, 1e-3, 60
+    args = dict(fmu=str(path), current=cur, psr=PSR, h=h, n=n)
+    on = run_helper(tmp, task="valve_current", **args, **fmu_parameters())["xs"]
+    off = run_helper(tmp, task="valve_current", **args)["xs"]
+    g = (c.r20 + c.ka) / (c.resistance + c.ka)  # the loop's static gain at coil.temperature
+    xs_static = e.xs_max * (e.tm_gain * g * cur / e.imax + e.xs_bias / e.xs_max)
+    assert g < 1.0 and on[-1] == pytest.approx(xs_static, rel=1e-6), (on[-1], xs_static)
+    assert off[-1] == pytest.approx(xs_static / g, rel=1e-6)
+    # one communication step in: the coil's lag, 1/(2π·bandwidth) = 0.16 ms, is still felt
+    assert 0.0 < on[0] < off[0], (on[0], off[0])
+    return f"EHSV inside, coil on through FMI: static gain {g:.4f}, lags the coil-less FMU"
 
 
 def _native_outputs(model: str, sc) -> tuple[int, dict]:
@@ -639,9 +740,10 @@ def cell_line(model: str, tmp: Path) -> str:
     """The bench with 2 m lines holding a command against a load: status ok, at rest the jack's
     force balance on the chambers' pressures (A1·PJ1 − A2·PJ2 = FR + friction) and both ends of
     each line equal; lanes (the batch engine of studies) give the single run's records to the
-    bit, and so does the sample-by-sample model (progpy, the FMU's runtime); linearize refuses
-    by name (no small-signal model of the lines); the rig measures the valve alone (the lines
-    are the installation's), so its flow gain is the one without lines."""
+    bit, and so does the sample-by-sample model (progpy, the FMU's runtime); linearize carries
+    the lines' states: the operating point without lines, a stable loop, the held load on the
+    chambers (A1·δPJ1 − A2·δPJ2 = δFR); the rig measures the valve alone (the lines are the
+    installation's), so its flow gain is the one without lines."""
     from servovalve.batch import simulate_batch
     from servovalve.linear import linearize
     from servovalve.model import EHAModel
@@ -678,18 +780,26 @@ def cell_line(model: str, tmp: Path) -> str:
         x = em.next_state(x, u, 1e-4)
         xs.append(em.output(x)["xj"])
     assert xs == list(simulate(model, sh).XJ[1:])
-    with pytest.raises(ParameterError, match=f"model {get_model(model).name}: linearize has no"):
-        linearize(model, sc, fr=FR, psr=PSR)
+    lm = linearize(model, sc, fr=FR, psr=PSR)
+    assert lm.point == linearize(model, held(0.3), fr=FR, psr=PSR).point
+    assert np.all(lm.poles("closed_loop").real < 0)
+
+    def dc(out, inp):
+        return lm.response("closed_loop", out, inp, [1e-6])[0].real
+
+    assert abs(dc("xj", "com") - 1.0) < 1e-5
+    assert abs(j.a1 * dc("pj1", "fr") - j.a2 * dc("pj2", "fr") - 1.0) < 1e-5
     rig_l = run_rig(model, tests=["no_load"], scenario=sc)
     rig_0 = run_rig(model, tests=["no_load"], scenario=held(0.3))
     assert rig_l.value("flow_gain") == rig_0.value("flow_gain")
-    return (f"force balance on PJ; lanes, stepped model = bench; linearize refused; rig "
+    return (f"force balance on PJ; lanes, stepped model = bench; linearized; rig "
             f"without lines; ΔXJ(t_end) {abs(r.XJ[-1] - COM) * 1e3:.2g} mm")
 
 
 def cell_line_fmu(model: str, tmp: Path) -> str:
-    """The bench FMU built from a scenario with 2 m lines, stepped by FMPy: XJ and P12 equal
-    simulate()'s (to 1e-9 of their range); the native C export gives them bit for bit."""
+    """The bench FMU built from a scenario with 2 m lines, and the paper's bench FMU with the
+    lines set through FMI (line.l1, line.l2 before initialization), stepped by FMPy: XJ and P12
+    equal simulate()'s (to 1e-9 of their range); the native C export gives them bit for bit."""
     pytest.importorskip("pythonfmu")
     pytest.importorskip("fmpy")
     from servovalve.fmi import export_fmu
@@ -706,6 +816,11 @@ def cell_line_fmu(model: str, tmp: Path) -> str:
     for k, sig in enumerate(("XJ", "P12")):
         want = ref[sig][1:]
         assert np.max(np.abs(got[:, k] - want)) <= 1e-9 * np.max(np.abs(want)), sig
+    plain = export_fmu(tmp / "plain_bench.fmu", model, component="bench")
+    tuned = run_helper(tmp, task="bench", fmu=str(plain), n=n, h=h,
+                       inputs={"com": COM, "fr": FR, "psr": PSR}, outputs=["xj", "p12"],
+                       **fmu_parameters(LINES))
+    assert tuned["rows"] == res["rows"]  # the same bench, whichever way the lines came in
     if find_c_compiler() is None:
         return f"{n} FMPy steps = simulate (no C compiler: {NO_COMPILER})"
     sn = held(0.01, **LINES)
@@ -803,15 +918,19 @@ def test_the_matrix_covers_every_registered_model_and_feature():
 
 
 #: The features a component's row runs: those that build their scenario from
-#: :func:`default_scenario`. The others take no scenario (the characteristic evaluates a bare
-#: valve) or build theirs in an FMU's own process (bench_fmu, valve_fmu).
+#: :func:`default_scenario` (the Python FMUs' cells set the component's parameters through FMI,
+#: :func:`fmu_parameters`). The others take no scenario (the characteristic evaluates a bare
+#: valve; the lines' cells lay their own lines on), or are not in the rows yet: diagnose's fault
+#: set writes fluid.beta, over-determined with a named fluid (oil), and moves the lines' wave
+#: speed past the step the cell chose.
 COMPONENT_FEATURES = ("simulate", "compare", "rig", "linearize", "identify", "study", "progpy",
-                      "lanes", "export_c", "export_fmu")
+                      "lanes", "bench_fmu", "valve_fmu", "export_c", "export_fmu")
 #: a component's cells that the quick suite runs (the rest are marked slow): the oil changes only
 #: packed values, so its runs use the plain matrix's kernels; the coil's runs compile the general
 #: kernel of every formulation, which only C5q's quick tests (test_coil.py) already need
 QUICK_COMPONENT_FEATURES: dict[str, tuple[str, ...]] = {"oil": ("simulate", "linearize"),
-                                                        "coil": ("linearize",)}
+                                                        "coil": ("linearize",),
+                                                        "line": ("linearize",)}
 
 
 def check_component_cell(component: str, model: str, feature: str, tmp: Path) -> str:
@@ -829,6 +948,9 @@ def check_component_cell(component: str, model: str, feature: str, tmp: Path) ->
     default_scenario = spy
     try:
         why = COMPONENT_REFUSALS.get(component, {}).get(feature)
+        need = COMPONENT_NEEDS.get(component)
+        if need and feature not in need[1] and expected_refusal(model, need[0]):
+            why = expected_refusal(model, need[0])
         if why and not expected_refusal(model, feature):
             with pytest.raises(ParameterError) as e:
                 CELLS[feature].run(model, tmp)
