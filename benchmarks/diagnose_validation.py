@@ -115,6 +115,8 @@ def main(argv=None) -> dict:
         tab = d.table.set_index("fault")
         named = [f for f in tab.index if tab.verdict[f] in ("present", "ambiguous")]
         truth = list(u)
+        # a confident wrong answer: a fault named present that the unit does not have
+        wrong = [f for f in tab.index if tab.verdict[f] == "present" and f not in truth]
         iso = bool(truth) and set(truth) <= set(named) and len(named) - len(truth) <= 2
         sev_err = covered = None
         if len(truth) == 1 and iso:
@@ -124,7 +126,8 @@ def main(argv=None) -> dict:
             covered = bool(tab.ci_low[truth[0]] <= u[truth[0]] <= tab.ci_high[truth[0]])
         rows.append({"i": i, "truth": "+".join(truth) or "healthy", "n_true": len(truth),
                      "signature": sig[i], "status": d.status,
-                     "named": "+".join(named) or "-", "isolated": iso, "sev_err": sev_err,
+                     "named": "+".join(named) or "-", "wrong_present": len(wrong),
+                     "isolated": iso, "sev_err": sev_err,
                      "ci_covers": covered, "time": wall, "cpu": cpu})
         print(f"{i:3d} {rows[-1]['truth']:35s} sig {sig[i]:7.1f}  {d.status:9s} "
               f"{rows[-1]['named']:40s} {wall:.2f} s ({cpu:.2f} s CPU)", flush=True)
@@ -160,6 +163,8 @@ def main(argv=None) -> dict:
         "time_median": float(df.time.median()), "time_max": float(df.time.max()),
         "cpu_median": float(df.cpu.median()), "cpu_max": float(df.cpu.max()),
         "weak_faulty": int(((df.n_true > 0) & (df.signature < 5)).sum()),
+        # records where a fault the unit does not have is named present (scored faulty ones)
+        "wrong_present": int((scored.wrong_present > 0).sum()),
     }
     # confusion: true fault -> named faults (single scored records)
     conf: dict[str, dict[str, int]] = {}
