@@ -469,3 +469,24 @@ def test_linearize_with_lines_matches_a_small_signal_bench_run():
         assert 0.35 < np.max(err[5e-7][k]) / np.max(err[1e-6][k]) < 0.65, err
     plain = linearize("HF", default_scenario(), fr=2000.0).response("closed_loop", "xj", "com", f)
     assert np.max(np.abs(20 * np.log10(np.abs(r["linear"] / plain)))) > 10.0
+
+
+def test_hydraulic_mode_with_a_short_line_is_the_jacks_not_the_lines():
+    """With lines the held-spool system has many oscillatory modes; the hydraulic resonance
+    reported is the jack's (the pair its speed participates in most), not the lines' own
+    kHz modes: a short line only adds its oil's compliance to each chamber, so the jack's
+    resonance falls as sqrt(C_chamber/(C_chamber + C_line)), to within the line inertance's
+    effect, of order (f/f_line)² ≈ 1e-3 for 5 cm."""
+    from servovalve.linear import linearize
+
+    sc = default_scenario()
+    f0 = linearize("HF", sc).hydraulic_mode()["f_n_hz"]
+    ell = 0.05
+    s2 = sc.updated(line={"l1": ell, "l2": ell}, numerics={"dt": 5e-7})
+    lm = linearize("HF", s2)
+    c_ch = s2.jack.v0 / s2.fluid.beta
+    c_ln = ell * 0.25 * math.pi * s2.line.bore ** 2 / s2.line.beta_eff(s2.fluid.beta)
+    f = lm.hydraulic_mode()["f_n_hz"]
+    assert f == pytest.approx(f0 * math.sqrt(c_ch / (c_ch + c_ln)), rel=2e-3)
+    # the lines' own modes are far above it: the largest pole is not the one reported
+    assert max(abs(z) for z in lm.hydraulic_poles()) / (2 * math.pi) > 10 * f

@@ -403,12 +403,22 @@ class LinearModel:
     def hydraulic_mode(self) -> dict[str, float] | None:
         """Natural frequency [Hz] and damping ratio [-] of the hydraulic resonance: the complex
         pole pair of the jack + chambers with the spool held (None for the incompressible
-        pressure models, or if the pair is over-damped; then ``hydraulic_poles`` says why)."""
+        pressure models, or if the pair is over-damped; then ``hydraulic_poles`` says why).
+        With lines between valve and jack, the pair the jack speed participates in most; the
+        lines' own modes are among ``hydraulic_poles``."""
         lam = np.linalg.eigvals(self._a_hyd)
         pair = [x for x in lam if abs(x.imag) > 1e-9 * abs(x)]
         if not pair:
             return None
         x = max(pair, key=lambda z: z.imag)
+        if sum(1 for z in pair if z.imag > 0) > 1:
+            # several oscillatory modes (the lines' own): the jack's resonance is the pair in
+            # which the jack speed (state 0 of the held-spool system) participates most
+            # (participation factor |v_0i·w_i0|, right and left eigenvectors)
+            lam, v = np.linalg.eig(self._a_hyd)
+            part = np.abs(v[0, :] * np.linalg.inv(v)[:, 0])
+            up = [i for i in range(lam.size) if lam[i].imag > 1e-9 * abs(lam[i])]
+            x = lam[max(up, key=lambda i: part[i])]
         wn = abs(x)
         return {"f_n_hz": wn / (2 * math.pi), "w_n": wn, "zeta": -x.real / wn}
 
