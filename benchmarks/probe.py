@@ -134,8 +134,8 @@ DT4_FRACTION = 0.3
 #: the step check's warnings (servovalve.bench.steperror)
 STEP_NOTES = ("step too coarse", "step error not estimated")
 CLASSES = ("refused", "refused_unnamed", "crashed", "failed", "ok", "warned", "silently_wrong")
-NAMED = re.compile(r"\b(fluid|supply|hf|gains|ehsv|controller|jack|numerics|profiles|scenario)"
-                   r"\.[a-z_0-9]+")
+# a refusal names a parameter: a scenario table's section (the scenario's own list) and a key
+NAMED = re.compile(r"\b(" + "|".join((*SECTIONS, "profiles", "scenario")) + r")\.[a-z_0-9]+")
 NO_PARAM_DRAW = {"numerics.dt", "numerics.t_end", "numerics.record_dt"}
 
 
