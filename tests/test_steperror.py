@@ -147,3 +147,18 @@ def test_a_comparison_report_says_it():
         warnings.simplefilter("ignore")
         text = compare(models=["C5q"], reference="C5q", scenario=sc).to_markdown()
     assert "**Warning** (C5q): model C5q: step too coarse" in text
+
+
+def test_the_companion_of_a_run_with_lines_keeps_the_step_the_lines_accept():
+    """Lines refuse a step beyond their resolution (formulations.line.max_dt): a run at a dt
+    within it but with 2·dt beyond it takes its companion at dt/2, which the lines accept."""
+    from servovalve.bench import default_scenario
+    from servovalve.formulations.line import max_dt
+
+    sc = default_scenario().updated(line={"l1": 2.0, "l2": 2.0})
+    top = max_dt(sc.line, sc.fluid)
+    sc = sc.updated(numerics={"dt": 0.75 * top, "t_end": 0.01, "record_dt": 0.75 * top})
+    c = SE.companion(sc)
+    assert c.numerics.dt == 0.5 * sc.numerics.dt <= top
+    c2 = SE.companion(sc.updated(numerics={"dt": 0.25 * top, "record_dt": 0.25 * top}))
+    assert c2.numerics.dt == 0.5 * top

@@ -20,7 +20,8 @@ about one step, an error of about max|DXJ|·dt; a run is announced when the esti
 (the resolution of a position sensor), i.e. when the step is too coarse for the run's own
 dynamics. When the companion itself fails (the step is within a factor two of where the scheme
 stops resolving the motion) the estimate is not available and that is announced instead.
-Where 2·dt is outside the declared range of ``numerics.dt`` (or longer than the run), the
+Where 2·dt is outside the declared range of ``numerics.dt`` (or longer than the run, or too
+coarse for the scenario's lines between valve and jack), the
 companion is the run at dt/2 instead (twice the run's steps): X(dt) − X(dt/2) = C·dt/2, so the
 estimate is twice their difference.
 """
@@ -51,15 +52,22 @@ CHECK_ROWS = 1000
 def companion(scenario):
     """The scenario at 2·dt, recording at times the run records (every other recorded row of the
     run when its rows are an odd number of steps apart); at dt/2 (recording at the run's own
-    times) when 2·dt is outside the declared range of ``numerics.dt`` or longer than the run;
-    None when neither can run."""
+    times) when 2·dt is outside the declared range of ``numerics.dt``, longer than the run, or
+    too coarse for the scenario's lines; None when neither can run."""
     nu = scenario.numerics
     every = nu.rec_every
     rec = every * nu.dt if every % 2 == 0 else 2.0 * every * nu.dt
     if rec > nu.t_end:
         rec = 2.0 * nu.dt
-    for over in ({"dt": 2.0 * nu.dt, "record_dt": rec},
-                 {"dt": 0.5 * nu.dt, "record_dt": every * nu.dt}):
+    overs = [{"dt": 2.0 * nu.dt, "record_dt": rec},
+             {"dt": 0.5 * nu.dt, "record_dt": every * nu.dt}]
+    if scenario.line.on:
+        from ..formulations.line import max_dt
+
+        if 2.0 * nu.dt > max_dt(scenario.line, scenario.fluid):
+            # lines refuse a step that does not resolve their first resonance
+            overs = overs[1:]
+    for over in overs:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
