@@ -20,13 +20,16 @@ from servovalve.batch import simulate_batch
 from servovalve.bench import steperror as SE
 from servovalve.bench.run import simulate
 from servovalve.bench.scenario import default_scenario, load_scenario
-from servovalve.params import InputWarning
+from servovalve.params import InputWarning, ParameterError
 from servovalve.valves.registry import model_names
 
 DATA = Path(__file__).parent / "data" / "steperror"
 #: (file, models that differed grossly at dt/4 on it, unwarned, before the check)
 COARSE = (("coarse_0.toml", ("HF", "SQ")), ("coarse_1.toml", ("C5q",)),
-          ("coarse_2.toml", ("SQ",)), ("coarse_3.toml", ("C5q", "SQ")))
+          ("coarse_2.toml", ()), ("coarse_3.toml", ("C5q", "SQ")))
+#: runs of the probe's coarse cases a model now refuses by name (not silent either): SQ reads
+#: the HF laps, and coarse_2's under-lap leaves it no positive null flow-gain ratio
+REFUSED = (("coarse_2.toml", "SQ", r"hf\.lap_\*"),)
 
 
 def _step_note(text: str | None) -> bool:
@@ -101,6 +104,12 @@ def test_the_runs_the_probe_found_too_coarse_are_announced(name, models):
         assert [w for w in got if issubclass(w.category, InputWarning)
                 and "step too coarse" in str(w.message)], m
         assert res.status["step_error"] > SE.tolerance(sc, float(np.max(np.abs(res.DXJ))))
+    for f, m, why in REFUSED:
+        if f == name:
+            with pytest.raises(ParameterError, match=why):
+                simulate(m, sc)
+    if not models:
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         b = simulate_batch([(m, sc) for m in models], threads=1)
