@@ -70,15 +70,15 @@ def sheet_valves(n: int, rng: np.random.Generator):
 #: real product's), each with the supply its leakage is stated at and the cross-port leak CLk
 #: [m^3/(s Pa)] of the valve it describes: the issue's 38 L/min valve without and with a leak,
 #: and four more across rated flow, supply, leakage and bandwidth.
+#: the issue's catalogue-class 38 L/min sheet (run without and with a cross-port leak)
+SHEET_38 = {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
+            "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
+            "hysteresis": 3.0, "threshold": 0.5}
 CATALOGUE_SHEETS: tuple[tuple[str, float, float, dict], ...] = (
     ("38 L/min, 210 bar", 210e5, 0.0,
-     {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
-      "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
-      "hysteresis": 3.0, "threshold": 0.5}),
+     SHEET_38),
     ("38 L/min, 210 bar, CLk 2e-13", 210e5, 2e-13,
-     {"rated_current": "15 mA", "rated_flow": "38 L/min", "rated_dp": "70 bar",
-      "null_leakage": "1.0 L/min", "f_90deg": "100 Hz", "f_3db": "120 Hz",
-      "hysteresis": 3.0, "threshold": 0.5}),
+     SHEET_38),
     ("5 L/min, 140 bar", 140e5, 0.0,
      {"rated_current": "10 mA", "rated_flow": "5 L/min", "rated_dp": "70 bar",
       "null_leakage": "0.15 L/min", "f_90deg": "200 Hz", "f_3db": "240 Hz",
