@@ -231,19 +231,31 @@ def packed_values(line, fluid, dt: float) -> dict[str, float]:
     return v
 
 
+def segment_constants(ell: float, d: float, be: float, rho: float, mu: float
+                      ) -> tuple[float, float, float, float, float]:
+    """One of the :data:`N` segments of a line of length ``ell`` [m] and bore ``d`` [m], oil of
+    effective bulk modulus ``be`` [Pa], density ``rho`` [kg/m^3], viscosity ``mu`` [Pa s]:
+    (flow area A [m^2], segment length ℓ_s [m], node capacity C = A·ℓ_s/β_e [m^3/Pa],
+    inertance L = ρ·ℓ_s/A [Pa s^2/m^3], laminar resistance R = 128·μ·ℓ_s/(π·d⁴) [Pa s/m^3]).
+    The one home of the segment's lumped values: the bench's packed constants
+    (:func:`line_constants`) and the small-signal chain (:func:`chain_constants`) both read
+    them. Plain floats (the native export compiles it)."""
+    area = 0.25 * math.pi * d * d
+    ls = ell / N
+    return (area, ls, area * ls / be, rho * ls / area,
+            128.0 * mu * ls / (math.pi * d ** 4.0))  # pow, as Python computes d ** 4
+
+
 def line_constants(ell: float, d: float, be: float, rho: float, mu: float, re_cr: float,
                    dt: float) -> tuple[float, ...]:
     """The packed constants (k0, cdt, cedt, ldt, rl, kt, qcr) of one line of length ``ell`` [m]
     and bore ``d`` [m], oil of effective bulk modulus ``be`` [Pa], density ``rho`` [kg/m^3] and
     viscosity ``mu`` [Pa s], critical Reynolds number ``re_cr`` [-], step ``dt`` [s]. Plain
     floats (the native export compiles it)."""
-    area = 0.25 * math.pi * d * d
+    area, ls, cap, ind, res = segment_constants(ell, d, be, rho, mu)
     nu = mu / rho
-    ls = ell / N
-    cap = area * ls / be
     # Blasius: dp = 0.3164 Re^-0.25 (ls/d) rho u^2/2 with u = q/A, Re = |q| d/(A nu)
-    return (dt / (0.5 * cap), cap / dt, 0.5 * cap / dt, rho * ls / area / dt,
-            128.0 * mu * ls / (math.pi * d ** 4.0),  # pow, as Python computes d ** 4
+    return (dt / (0.5 * cap), cap / dt, 0.5 * cap / dt, ind / dt, res,
             0.3164 * (ls / d) * rho / (2.0 * area * area) * (d / (area * nu)) ** -0.25,
             re_cr * area * nu / d)
 
@@ -255,15 +267,9 @@ def line_constants(ell: float, d: float, be: float, rho: float, mu: float, re_cr
 
 def chain_constants(line, fluid, length: float) -> tuple[float, float, float]:
     """(C [m^3/Pa], L [Pa s^2/m^3], R [Pa s/m^3]) of one of the :data:`N` segments of a line of
-    ``length`` [m]: the capacity A·ℓ_s/β_e of a node, the inertance ρ·ℓ_s/A and the laminar
-    resistance 128·μ·ℓ_s/(π·d⁴) of a segment (the bench's, :func:`packed_values`)."""
-    import math
-
-    d = line.bore
-    area = 0.25 * math.pi * d * d
-    ls = length / N
-    return (area * ls / line.beta_eff(fluid.beta), fluid.rho * ls / area,
-            128.0 * fluid.mu * ls / (math.pi * d ** 4))
+    ``length`` [m] with ``fluid`` (:func:`segment_constants`, the bench's)."""
+    return segment_constants(length, line.bore, line.beta_eff(fluid.beta), fluid.rho,
+                             fluid.mu)[2:]
 
 
 def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d, states, outs):

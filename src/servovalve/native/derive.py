@@ -365,7 +365,8 @@ def _register() -> None:
 
     fns = [run.jack_packed, run.guard_bounds, run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab,
            ehsv.ehsv_rest_xs, coil.coil_packed, coil.coil_rest_current, coil_electrics,
-           line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest, _no_ports]
+           line.segment_constants, line.line_constants, line.line_max_dt, line_beta_eff,
+           zoh_taylor, _no_rest, _no_ports]
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
         for name in ("guard_law", "native_rest_p12", "native_rest_ports"):
