@@ -917,6 +917,19 @@ def test_the_matrix_covers_every_registered_model_and_feature():
     assert len(CELLS) == 17
 
 
+def test_the_documented_matrix_has_every_feature_and_model():
+    # docs/development.md prints the matrix of the release (benchmarks/conformance.py --toy):
+    # a feature or a model added without it there leaves the docs behind the code
+    text = (Path(__file__).resolve().parents[1] / "docs" / "development.md").read_text()
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| model | simulate |"))
+    end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
+    header, _rule, *body = (line.strip("|").split("|") for line in lines[start:end])
+    assert [c.strip() for c in header[1:]] == list(CELLS)
+    assert [r[0].strip() for r in body] == [*model_names(), "C5x09"]
+    assert all(len(r) == len(header) for r in body)
+
+
 #: The features a component's row runs: those that build their scenario from
 #: :func:`default_scenario` (the Python FMUs' cells set the component's parameters through FMI,
 #: :func:`fmu_parameters`). The others take no scenario (the characteristic evaluates a bare
