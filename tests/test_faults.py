@@ -131,6 +131,30 @@ def test_air_entrainment_slows_the_load_step_ringing(model):
     assert math.sqrt(0.25) - 0.02 < f[3] / f[0] < 0.75
 
 
+@pytest.mark.parametrize(("fluid", "celsius", "air", "n_air"),
+                         [("MIL-PRF-5606H", 0.0, 0.0, 1.0), ("Skydrol LD-4", 80.0, 0.01, 1.4),
+                          ("MIL-PRF-83282", 38.0, 0.002, 1.2)])
+@pytest.mark.parametrize("v", [0.0, 0.1, 0.3, 0.5])
+def test_air_entrainment_on_a_named_fluid_is_entrained_air(fluid, celsius, air, n_air, v):
+    """A named fluid derives fluid.beta: the fault writes the undissolved air instead, and the
+    fluid's own law (servovalve.fluids.properties at the chambers' null pressure) then gives
+    the drop asked for, to rounding; the fluid's density and viscosity stay as they were."""
+    sc = default_scenario().updated(oil={"fluid": fluid, "temperature": 273.15 + celsius,
+                                         "air": air, "n_air": n_air})
+    faulty = apply_faults(sc, {"air_entrainment": v}, model="C5q")
+    assert faulty.oil.air >= air
+    assert faulty.fluid.beta == pytest.approx((1.0 - v) * sc.fluid.beta, rel=1e-12)
+    assert (faulty.fluid.rho, faulty.fluid.mu) == (sc.fluid.rho, sc.fluid.mu)
+    if v == 0.0:
+        assert faulty == sc
+
+
+def test_air_entrainment_on_a_named_fluid_beyond_the_air_range_is_refused():
+    sc = default_scenario().updated(oil={"fluid": "MIL-PRF-5606H"})
+    with pytest.raises(ParameterError, match=r"oil\.air"):
+        apply_faults(sc, {"air_entrainment": 0.99}, model="C5q")
+
+
 def test_leakage_growth_increases_backdrive_during_supply_dip():
     sc = default_scenario().updated(numerics={"t_end": 0.5})
     drops = []

@@ -148,7 +148,25 @@ def _demag(sc: Scenario, v: float) -> dict[str, Any]:
 
 
 def _air(sc: Scenario, v: float) -> dict[str, Any]:
-    return {"fluid": {"beta": sc.fluid.beta * (1.0 - v)}}
+    if not sc.oil.active:
+        return {"fluid": {"beta": sc.fluid.beta * (1.0 - v)}}
+    # a named fluid derives fluid.beta (with its undissolved air, oil.air): the drop is more
+    # entrained air, the fraction x0 that gives the scenario's effective modulus times (1 - v)
+    # where the bench evaluates it (Scenario.fluid_at: the chambers' null pressure)
+    if v == 0.0:
+        return {"oil": {"air": sc.oil.air}}
+    from .fluids import P_ATM, liquid_bulk_modulus
+
+    o = sc.oil
+    p = sc.supply.pr + 0.5 * sc.supply.psr_nom
+    pa, n = p + P_ATM, o.n_air
+    beta_l = liquid_bulk_modulus(int(o.fluid), o.temperature, p)
+    target = sc.fluid.beta * (1.0 - v)
+    # 1/β_e = (1 - x)/β_l + x/(n p_abs) for the air's fraction x at p_abs, and
+    # x = x0 r / (x0 r + 1 - x0) with r = (p0/p_abs)^(1/n): solved for x0
+    x = (1.0 / target - 1.0 / beta_l) / (1.0 / (n * pa) - 1.0 / beta_l)
+    r = (P_ATM / pa) ** (1.0 / n)
+    return {"oil": {"air": x / (r * (1.0 - x) + x)}}
 
 
 def _supply(sc: Scenario, v: float) -> dict[str, Any]:
@@ -204,7 +222,9 @@ _FAULTS = (
         "air_entrainment", "bulk-modulus drop", "-", 0.0, 0.7, (0.0, 0.99),
         "fractional drop of the effective bulk modulus (entrained air): beta -> beta·(1 - "
         "value); the undamped hydraulic natural frequency falls as sqrt(1 - value) (the "
-        "P12 ringing after a load step somewhat less steeply: valve damping couples in)",
+        "P12 ringing after a load step somewhat less steeply: valve damping couples in); with "
+        "a named fluid ([oil]) the drop is entrained air: oil.air becomes the undissolved air "
+        "fraction that gives it at the chambers' null pressure",
         ("fluid.beta",), COMPRESSIBLE, _air),
     FaultMode(
         "supply_degradation", "supply-pressure loss", "-", 0.0, 0.4, (0.0, 0.95),
