@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from servovalve.bench import Profile, Scenario, SimulationError, default_scenari
 from servovalve.bench import run as run_mod
 from servovalve.bench.ehsv import ehsv_discrete, ehsv_matrices
 from servovalve.bench.layout import I
-from servovalve.bench.result import CSV_COLUMNS
+from servovalve.bench.result import CSV_COLUMNS, CSV_SIGNALS, _write_rows
 from servovalve.params import EHSV, ParameterError
 from servovalve.valves import model_names
 
@@ -145,6 +146,17 @@ def test_result_has_named_signals_and_paper_csv_columns(tmp_path, paper_run):
     df = pd.read_csv(p)
     assert tuple(df.columns) == CSV_COLUMNS
     assert len(df) == r.t.size
+    # the text numpy.savetxt writes, byte for byte (non-finite values and signed zeros too)
+    table = np.column_stack([r[c] for c in CSV_SIGNALS])
+    buf = io.StringIO()
+    np.savetxt(buf, table, fmt="%.9g", delimiter=",", header=",".join(CSV_COLUMNS),
+               comments="")
+    assert p.read_text() == buf.getvalue()
+    odd = np.array([[math.nan, math.inf, -math.inf, -0.0, 5e-324, 1.0, 123456789012.0, 2.5]] * 5)
+    buf, mine = io.StringIO(), io.StringIO()
+    np.savetxt(buf, odd, fmt="%.9g", delimiter=",")
+    _write_rows(mine, odd)
+    assert mine.getvalue() == buf.getvalue()
     q = r.to_parquet(tmp_path / "hf.parquet")
     back = pd.read_parquet(q)
     np.testing.assert_array_equal(back["xj_m"].to_numpy(), r.XJ)

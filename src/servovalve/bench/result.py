@@ -122,8 +122,9 @@ class Result:
     def to_csv(self, path: str | Path, all_signals: bool = False) -> Path:
         """Write the paper's signals (``CSV_COLUMNS``) or every signal, atomically.
 
-        Written with numpy (9 significant digits, the same text pandas writes), so that the
-        command line does not import pandas for it.
+        9 significant digits, the same text pandas and ``numpy.savetxt(fmt="%.9g")`` write,
+        formatted a block of rows at a time (one ``%`` per block instead of one per row), so
+        that the command line does not import pandas for it.
         """
         names = [n for n in (CSV_SIGNALS if not all_signals else self.signals) if n in self.signals]
         cols = [SIGNAL_INFO[n][2] for n in names]
@@ -131,8 +132,8 @@ class Result:
 
         def write(p: Path) -> None:
             with open(p, "w", newline="") as f:
-                np.savetxt(f, table, fmt="%.9g", delimiter=",", header=",".join(cols),
-                           comments="")
+                f.write(",".join(cols) + "\n")
+                _write_rows(f, table)
 
         return atomic_write(path, write)
 
@@ -147,3 +148,18 @@ class Result:
         from ..plotting import plot_bench
 
         return plot_bench(self, path=path, zoom=zoom)
+
+
+#: Rows formatted per ``%`` operation by :func:`_write_rows` (bounds the text held in memory).
+_ROWS_PER_BLOCK = 4096
+
+
+def _write_rows(f, table: np.ndarray) -> None:
+    """Write ``table`` (rows × columns) to the text file ``f`` as comma-separated ``%.9g``
+    values, one line per row: the text of ``numpy.savetxt(f, table, fmt="%.9g",
+    delimiter=",")``."""
+    n, c = table.shape
+    row = ",".join(["%.9g"] * c) + "\n"
+    for i in range(0, n, _ROWS_PER_BLOCK):
+        block = table[i:i + _ROWS_PER_BLOCK]
+        f.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
