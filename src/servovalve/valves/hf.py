@@ -41,12 +41,12 @@ Python error model's zero-division checks would sit on the latency-bound depende
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
 
 from .._jit import njit
+from .._memo import disk_memo
 from ..params import Fluid, HFGeometry, ParameterError, Supply
 
 __all__ = [
@@ -647,14 +647,14 @@ def null_leakage(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> float:
     """Null leakage of the valve [m^3/s]: the peak near null of the supply-to-return flow with
     the control ports blocked, at PS = PR + PSR_nom, the cross-port leak ``geometry.clk``
     included — the stand's reading (:func:`leakage_peak` over ±:func:`null_region_span`), as a
-    data sheet states it. Cached per valve.
+    data sheet states it. Cached per valve, on disk too (:mod:`servovalve._memo`).
     """
     if not isinstance(supply, Supply):
         raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
     return _null_leakage(hf_args(geometry, fluid), float(supply.pr), float(supply.psr_nom))
 
 
-@functools.lru_cache(maxsize=1024)
+@disk_memo("servovalve.valves.hf")
 def _null_leakage(args: tuple, pr: float, psr: float) -> float:
     a = np.array(args, dtype=float)
     return leakage_peak(lambda x: _edges_blocked_leak(x, psr, a), null_region_span(args))
