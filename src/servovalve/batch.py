@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import gc
 import math
 import time
 import warnings
@@ -201,6 +202,8 @@ class _Prepared:
     unbounded: bool = False
     #: port pressures with the cavitation floor off: their lowest value is watched
     tension: bool = False
+    #: steps between recorded rows (the scenario's, or the step check's short record)
+    rec_every: int = 1
 
 
 @functools.lru_cache(maxsize=4096)
@@ -218,8 +221,9 @@ def scenario_valve(sc: Scenario, gains: str | None = None) -> Valve:
 
 
 def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None = None,
-                scheme: str = "default") -> _Prepared:
-    """Validate and pack one run (the same path as :func:`~servovalve.bench.simulate`)."""
+                scheme: str = "default", rec_every: int | None = None) -> _Prepared:
+    """Validate and pack one run (the same path as :func:`~servovalve.bench.simulate`),
+    recording every ``rec_every`` steps (default: the scenario's ``rec_every``)."""
     m = get_model(model)
     if not isinstance(scenario, Scenario):
         raise ParameterError(f"a batch run needs a Scenario, got {type(scenario).__name__}")
@@ -228,11 +232,12 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     st = initial_state(m, scenario, v)
     profs = profile_arrays(scenario)
     num = scenario.numerics
-    key = (int(prm[K.I.kind]), scenario.n_steps, scenario.rec_every, num.dt,
+    every = scenario.rec_every if rec_every is None else rec_every
+    key = (int(prm[K.I.kind]), scenario.n_steps, every, num.dt,
            b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
     return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v,
                      initial_state_problem(m, st, prm), unbounded_law(m, scenario, v),
-                     m.strategy.has_ports and not scenario.numerics.cavitation)
+                     m.strategy.has_ports and not scenario.numerics.cavitation, every)
 
 
 @contextlib.contextmanager
@@ -324,6 +329,28 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     >>> runs = [("C5q", apply_faults(sc, {"leakage": v}, model="C5q")) for v in (0.0, 2e-12)]
     >>> simulate_batch(runs).features                  # one row per run
     """
+    with _gc_paused():
+        return _simulate_batch(runs, features, record, record_dt, gains, threads, progress,
+                               scheme, step_check)
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Hold the cyclic garbage collector while a batch is prepared and assembled: its runs'
+    tables, packed vectors and records are thousands of long-lived objects made in a burst, none
+    of them garbage, and every collection they trigger walks every object of the process."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def _simulate_batch(runs, features, record, record_dt, gains, threads, progress, scheme,
+                    step_check) -> BatchResult:
+    """:func:`simulate_batch` (its warnings name the caller's frame: stacklevel 3)."""
     import pandas as pd
 
     feats = tuple(features)
@@ -336,7 +363,6 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
         rec_names, rec_sel = _record_rows([*rec_names, *(
             s for s in ("XJ", "DXJ") if s not in rec_names)])
     prep: list[_Prepared] = []
-    checked: dict[int, tuple[Scenario, Scenario]] = {}
     for i, item in enumerate(runs):
         try:
             model, sc = item
@@ -344,21 +370,16 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             raise ParameterError(f"run {i}: give (model, scenario) pairs") from None
         if record_dt is not None:
             sc = sc.updated(numerics={"record_dt": max(record_dt, sc.numerics.dt)})
-        if step_check and not user_rec:  # nothing recorded for the caller: a short record
-            if id(sc) not in checked:  # once per scenario object (kept: its id stays its own)
-                checked[id(sc)] = (sc, _check_record(sc))
-            sc = checked[id(sc)][1]
-        prep.append(prepare_run(model, sc, gains, scheme))
+        # nothing recorded for the caller: the step check's short record
+        every = _check_every(sc) if step_check and not user_rec else None
+        prep.append(prepare_run(model, sc, gains, scheme, rec_every=every))
     n = len(prep)
-    # the caller's scenario of a run whose record is the step check's (its advisories, and what
-    # the result returns)
-    orig_of = {id(new): orig for orig, new in checked.values()}
     seen: set[int] = set()
     noted: dict[str, list[tuple[int, str]]] = {what: [] for what, _check in ADVISORIES}
     for i, p in enumerate(prep):  # advisories once per distinct scenario object
         if id(p.scenario) not in seen:
             seen.add(id(p.scenario))
-            orig_of.get(id(p.scenario), p.scenario).check()
+            p.scenario.check()
         for what, check in ADVISORIES:
             noted[what] += [(i, msg) for msg in check(p.model, p.scenario, p.valve, p.state)]
     for what, found in noted.items():  # one warning per kind for the batch, not one per run
@@ -366,13 +387,60 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
             i, msg = found[0]
             which = (f"{len(found)} of {len(prep)} runs have {what}; the first, run {i}"
                      if len(found) > 1 else f"run {i} has {what}")
-            warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
+            warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=3)
     rec_bytes = sum(p.scenario.run_size().record_bytes for p in prep) if user_rec else 0
     if rec_bytes > MAX_BATCH_RECORD_BYTES:
         raise ParameterError(
             f"the batch would record {rec_bytes / 1e9:.3g} GB of signals ({n} runs); the limit is "
             f"{MAX_BATCH_RECORD_BYTES / 1e9:g} GB: record fewer signals, a coarser record_dt, or "
             "split the batch")
+    out = _run_prepared(prep, feats, rec_names, rec_sel, threads, progress)
+    status, t_fail, records, failures, fvals = out.status, out.t_fail, out.records, \
+        out.failures, out.fvals
+    flags = _flags(prep, out.peaks, out.lows, status, records)
+    step_errors = None
+    if step_check:
+        step_errors = _step_check(prep, status, records, flags, gains, threads, scheme)
+        records = None if not user_rec else [{k: v for k, v in r.items()
+                                               if k == "t" or k in user_rec} for r in records]
+    for f in feats:
+        fvals[f.name][status != K.STATUS_OK] = np.nan
+    found = [(i, w) for i, w in enumerate(flags) if w is not None]
+    if found:
+        i, msg = found[0]
+        which = (f"{len(found)} of {n} runs are flagged; the first, run {i}" if len(found) > 1
+                 else f"run {i} is flagged")
+        warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=3)
+    return BatchResult([p.model.name for p in prep], [p.scenario for p in prep],
+                       pd.DataFrame(fvals, columns=names), status, t_fail, records, out.wall,
+                       out.steps, feats, out.n_bad, out.worst, failures, flags, step_errors)
+
+
+@dataclass
+class _Outcome:
+    """What the compiled calls of :func:`_run_prepared` return, per run (see
+    :class:`BatchResult`); ``peaks``: largest |P12| of the unbounded laws' runs, ``lows``:
+    lowest P1, P2 of the port models' runs without the cavitation floor."""
+
+    status: np.ndarray
+    t_fail: np.ndarray
+    n_bad: np.ndarray
+    worst: np.ndarray
+    records: list[dict[str, np.ndarray]] | None
+    failures: list[str | None]
+    fvals: dict[str, np.ndarray]
+    peaks: np.ndarray
+    lows: np.ndarray
+    wall: float
+    steps: int
+
+
+def _run_prepared(prep: list[_Prepared], feats: tuple[Feature, ...], rec_names: list[str],
+                  rec_sel: np.ndarray, threads: int | None, progress: bool) -> _Outcome:
+    """Run the prepared runs, grouped into compiled calls: a run whose initial state is none a
+    run can start from fails at t = 0 (not started), one with a non-finite recorded value fails
+    at that sample; features and records of every run."""
+    n = len(prep)
     fvals = {f.name: np.full(n, np.nan) for f in feats}
     status = np.zeros(n, dtype=np.int64)
     t_fail = np.full(n, np.nan)
@@ -389,8 +457,8 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
     for i, p in enumerate(prep):
         if p.problem is None:
             groups.setdefault(p.key, []).append(i)
-    peaks = np.full(n, np.nan)  # largest |P12| of the unbounded laws' runs
-    lows = np.full((n, 2), np.nan)  # lowest P1, P2 of the port models' runs without the floor
+    peaks = np.full(n, np.nan)
+    lows = np.full((n, 2), np.nan)
 
     bar = None
     if progress:
@@ -421,39 +489,22 @@ def simulate_batch(runs: Iterable[tuple[str | ValveModel, Scenario]], *,
                                               axis=0)))
                     status[i], t_fail[i], failures[i] = (K.STATUS_NONFINITE,
                                                          float(records[i]["t"][k]), msg)
-    flags = _flags(prep, peaks, lows, status, records)
-    step_errors = None
-    if step_check:
-        step_errors = _step_check(prep, status, records, flags, gains, threads, scheme)
-        records = None if not user_rec else [{k: v for k, v in r.items()
-                                               if k == "t" or k in user_rec} for r in records]
-    for f in feats:
-        fvals[f.name][status != K.STATUS_OK] = np.nan
-    found = [(i, w) for i, w in enumerate(flags) if w is not None]
-    if found:
-        i, msg = found[0]
-        which = (f"{len(found)} of {n} runs are flagged; the first, run {i}" if len(found) > 1
-                 else f"run {i} is flagged")
-        warnings.warn(f"{which}: {msg}", InputWarning, stacklevel=2)
-    return BatchResult([p.model.name for p in prep],
-                       [orig_of.get(id(p.scenario), p.scenario) for p in prep],
-                       pd.DataFrame(fvals, columns=names), status, t_fail, records, wall, steps,
-                       feats, n_bad, worst, failures, flags, step_errors)
+    return _Outcome(status, t_fail, n_bad, worst, records, failures, fvals, peaks, lows, wall,
+                    steps)
 
 
-def _check_record(sc: Scenario) -> Scenario:
-    """``sc`` recording about :data:`~servovalve.bench.steperror.CHECK_ROWS` rows an even
-    number of steps apart: the step check's record of a batch that records nothing (its
-    features are accumulated at every step, whatever the record)."""
+def _check_every(sc: Scenario) -> int:
+    """Steps between the rows of the step check's record of a batch that records nothing for
+    its caller: about :data:`~servovalve.bench.steperror.CHECK_ROWS` rows an even number of
+    steps apart (its features are accumulated at every step, whatever the record), or the
+    scenario's own interval when that is no shorter or the rows would outlast the run."""
     from .bench.steperror import CHECK_ROWS
 
     nu = sc.numerics
     k = 2 * max(1, math.ceil(sc.n_steps / (2 * CHECK_ROWS)))
     if k == nu.rec_every or k * nu.dt > nu.t_end:
-        return sc
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return sc.updated(numerics={"record_dt": k * nu.dt})
+        return nu.rec_every
+    return k
 
 
 def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[str | None],
@@ -461,30 +512,37 @@ def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[
     """Per run, the step's estimated XJ error [m] from its companion at 2·dt
     (:mod:`~servovalve.bench.steperror`, all companions in one batch; NaN when not estimated);
     the warning of a run too coarse for its own dynamics, or whose companion fails, is joined to
-    its ``flags``."""
+    its ``flags``.
+
+    The companions are validated and packed as any run (their own dt), and run without the
+    pre-run advisories and flags of a batch (their warnings are not the caller's) and with XJ
+    as their only record and no features."""
     from .bench import steperror as SE
 
     errs = np.full(len(prep), np.nan)
-    made: dict[int, Scenario | None] = {}
-    todo = []
+    made: dict[tuple[int, int], Scenario | None] = {}
+    packed: dict[tuple[int, int, str], _Prepared] = {}
+    todo: list[tuple[int, _Prepared]] = []
     for i, p in enumerate(prep):
         if status[i] != K.STATUS_OK:
             continue
-        key = id(p.scenario)
+        key = (id(p.scenario), p.rec_every)  # once per scenario object (held by prep)
         if key not in made:
-            made[key] = SE.companion(p.scenario)
-        if made[key] is not None:
-            todo.append((i, made[key]))
+            made[key] = SE.companion(p.scenario, p.rec_every)
+        s2 = made[key]
+        if s2 is None:
+            continue
+        mkey = (*key, p.model.name)
+        if mkey not in packed:
+            packed[mkey] = prepare_run(p.model, s2, gains, scheme)
+        todo.append((i, packed[mkey]))
     if not todo:
         return errs
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        b2 = simulate_batch([(prep[i].model, s2) for i, s2 in todo], features=(),
-                            record=("XJ",), gains=gains, threads=threads, scheme=scheme,
-                            step_check=False)
-    for r, (i, s2) in enumerate(todo):
+    xj, xj_sel = _record_rows(("XJ",))
+    b2 = _run_prepared([c for _i, c in todo], (), xj, xj_sel, threads, False)
+    for r, (i, c) in enumerate(todo):
         p = prep[i]
-        k = s2.numerics.dt / p.scenario.numerics.dt
+        k = c.scenario.numerics.dt / p.scenario.numerics.dt
         if b2.status[r] != K.STATUS_OK:
             why = b2.failures[r] or (f"{K.STATUS_NAMES[int(b2.status[r])]} at t = "
                                      f"{b2.t_fail[r]:.6g} s")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -274,21 +275,34 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     }
     # a formulation's own constants (hook ``packed_values``) are computed only for its models;
     # the other formulations' slots hold 0, which their kernels never read
-    for f in FORMULATIONS.values():
-        v.update(dict.fromkeys(getattr(f.hooks, "PACKED", ()), 0.0))
+    v.update(_other_slots(tuple(FORMULATIONS.values())))
     own = model.strategy.hooks
     if hasattr(own, "packed_values"):
         v.update(own.packed_values(valve))
     return v
 
 
+@functools.lru_cache(maxsize=64)
+def _other_slots(formulations: tuple) -> dict[str, float]:
+    """The packed slots (hook ``PACKED``) of the registered ``formulations``, at 0 (a slot a
+    formulation no longer declares leaves the packing out of step with the layout, which
+    :func:`pack` refuses)."""
+    out: dict[str, float] = {}
+    for f in formulations:
+        out.update(dict.fromkeys(getattr(f.hooks, "PACKED", ()), 0.0))
+    return out
+
+
+_PARAM_SET = frozenset(LY.PARAM_NAMES)
+
+
 def pack(model: ValveModel, scenario: Scenario, valve: Valve, scheme: str = "default"
          ) -> np.ndarray:
     """Pack everything the kernel needs into one float vector (layout ``layout.PARAMS``)."""
     v = pack_values(model, scenario, valve, scheme)
-    missing = set(LY.PARAM_NAMES) - set(v)
-    extra = set(v) - set(LY.PARAM_NAMES)
-    if missing or extra:  # a layout edit without its packing (or the reverse)
+    if v.keys() != _PARAM_SET:  # a layout edit without its packing (or the reverse)
+        missing = _PARAM_SET - set(v)
+        extra = set(v) - _PARAM_SET
         raise AssertionError(f"packing out of step with layout: missing {sorted(missing)}, "
                              f"unknown {sorted(extra)}")
     return np.array([float(v[n]) for n in LY.PARAM_NAMES])

@@ -49,13 +49,15 @@ STROKE_FRACTION = 1e-4
 CHECK_ROWS = 1000
 
 
-def companion(scenario):
+def companion(scenario, rec_every: int | None = None):
     """The scenario at 2·dt, recording at times the run records (every other recorded row of the
     run when its rows are an odd number of steps apart); at dt/2 (recording at the run's own
     times) when 2·dt is outside the declared range of ``numerics.dt``, longer than the run, or
-    too coarse for the scenario's lines; None when neither can run."""
+    too coarse for the scenario's lines; None when neither can run. ``rec_every``: the steps
+    between the run's recorded rows when it records otherwise than its scenario (a batch's
+    short record for the check)."""
     nu = scenario.numerics
-    every = nu.rec_every
+    every = nu.rec_every if rec_every is None else rec_every
     rec = every * nu.dt if every % 2 == 0 else 2.0 * every * nu.dt
     if rec > nu.t_end:
         rec = 2.0 * nu.dt
