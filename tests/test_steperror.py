@@ -171,3 +171,31 @@ def test_the_companion_of_a_run_with_lines_keeps_the_step_the_lines_accept():
     assert c.numerics.dt == 0.5 * sc.numerics.dt <= top
     c2 = SE.companion(sc.updated(numerics={"dt": 0.25 * top, "record_dt": 0.25 * top}))
     assert c2.numerics.dt == 0.5 * top
+
+
+@pytest.mark.parametrize("model", model_names())
+def test_a_batch_companion_is_prepared_as_its_own_scenario(model):
+    # the batch packs a companion from its run (only the step's values change): the same
+    # packed vector, initial state, first row and checks as a run prepared from the companion
+    import dataclasses
+
+    from servovalve.batch import companion_run, prepare_run
+
+    base = default_scenario().updated(numerics={"t_end": 0.2})
+    variants = [base, base.updated(ehsv={"hysteresis": 3.0, "threshold": 1.0}),
+                base.updated(ehsv={"order": 2.0}), base.updated(coil={"on": True}),
+                base.updated(numerics={"cavitation": False, "dt": 2e-5, "record_dt": 6e-5}),
+                base.updated(oil={"fluid": "MIL-PRF-5606H", "temperature": 300.0})]
+    for sc in variants:
+        for every in (None, 8):
+            p = prepare_run(model, sc, rec_every=every)
+            s2 = SE.companion(sc, p.rec_every)
+            got, want = companion_run(p, s2), prepare_run(model, s2)
+            for f in dataclasses.fields(want):
+                a, b = getattr(got, f.name), getattr(want, f.name)
+                if isinstance(b, np.ndarray):
+                    assert a.tobytes() == b.tobytes(), (model, f.name)
+                elif isinstance(b, tuple) and b and isinstance(b[0], np.ndarray):
+                    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+                else:
+                    assert a == b, (model, f.name)

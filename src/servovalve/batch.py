@@ -26,6 +26,7 @@ result gives the same numbers — bit for bit (sums are accumulated in step orde
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import gc
 import math
@@ -47,6 +48,7 @@ from .bench.run import (
     nonfinite_message,
     pack,
     profile_arrays,
+    repack_step,
     run_valve,
     tension_note,
     unbounded_law,
@@ -238,6 +240,21 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v,
                      initial_state_problem(m, st, prm), unbounded_law(m, scenario, v),
                      m.strategy.has_ports and not scenario.numerics.cavitation, every)
+
+
+def companion_run(p: _Prepared, s2: Scenario, gains: str | None = None,
+                  scheme: str = "default") -> _Prepared:
+    """:func:`prepare_run` of ``s2``, the step check's companion of the prepared run ``p`` (its
+    scenario at another ``numerics.dt``, recording at its own interval), from ``p``: the valve,
+    the initial state at rest, its first row and its checks depend on no step, so only the
+    step's packed values are new (:func:`~servovalve.bench.run.repack_step`); with lines, a
+    full :func:`prepare_run`."""
+    prm = repack_step(p.prm, s2, p.valve) if p.valve is not None else None
+    if prm is None:
+        return prepare_run(p.model, s2, gains, scheme)
+    every = s2.rec_every
+    key = (int(prm[K.I.kind]), s2.n_steps, every, s2.numerics.dt, *p.key[4:])
+    return dataclasses.replace(p, scenario=s2, prm=prm, key=key, rec_every=every)
 
 
 @contextlib.contextmanager
@@ -514,9 +531,9 @@ def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[
     the warning of a run too coarse for its own dynamics, or whose companion fails, is joined to
     its ``flags``.
 
-    The companions are validated and packed as any run (their own dt), and run without the
-    pre-run advisories and flags of a batch (their warnings are not the caller's) and with XJ
-    as their only record and no features."""
+    The companions are validated as any scenario, packed at their own step
+    (:func:`companion_run`), and run without the pre-run advisories and flags of a batch (their
+    warnings are not the caller's), with XJ as their only record and no features."""
     from .bench import steperror as SE
 
     errs = np.full(len(prep), np.nan)
@@ -534,7 +551,7 @@ def _step_check(prep: list[_Prepared], status: np.ndarray, records, flags: list[
             continue
         mkey = (*key, p.model.name)
         if mkey not in packed:
-            packed[mkey] = prepare_run(p.model, s2, gains, scheme)
+            packed[mkey] = companion_run(p, s2, gains, scheme)
         todo.append((i, packed[mkey]))
     if not todo:
         return errs

@@ -243,7 +243,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         )
     from ..formulations import line as _line
 
-    num, e, j, fl = scenario.numerics, run_ehsv(scenario, valve), scenario.jack, valve.fluid
+    num, j, fl = scenario.numerics, scenario.jack, valve.fluid
     g = valve.gains
     kind = scheme_kind(model, scheme)
     if scenario.line.on:
@@ -263,15 +263,12 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
         "cav_void": float(num.cavitation_void),
                 "pr": valve.supply.pr, "beta": fl.beta,
-        "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
-        **coil_values(scenario.coil, num.dt),
+        "ga": scenario.controller.ga,
         "a1": j.a1, "a2": j.a2,
-        **dict(zip(JACK_PACKED, jack_packed(j.a1, j.a2, j.mass, j.cj, j.eta_opp, j.eta_aid,
-                                            num.dt), strict=True)),
         "xj_max": j.xj_max, "v0": j.v0, "fsj": j.fsj, "fdj": j.fdj,
         "varcap": float(num.variable_capacity),
-        "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
-        **_line.packed_values(scenario.line, fl, num.dt),
+        "p_abs": p_abs, "v_abs": v_abs,
+        **step_values(scenario, valve),
     }
     # a formulation's own constants (hook ``packed_values``) are computed only for its models;
     # the other formulations' slots hold 0, which their kernels never read
@@ -280,6 +277,36 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
     if hasattr(own, "packed_values"):
         v.update(own.packed_values(valve))
     return v
+
+
+def step_values(scenario: Scenario, valve: Valve) -> dict[str, float]:
+    """The packed parameters that depend on the step ``numerics.dt`` (the EHSV's and the coil's
+    discrete updates, the jack's m/dt terms, dt itself, the lines' constants): every use of the
+    step in :func:`pack_values`, so that a run at another step packs as this one but for them
+    (:func:`repack_step`)."""
+    from ..formulations import line as _line
+
+    dt, e, j = scenario.numerics.dt, run_ehsv(scenario, valve), scenario.jack
+    return {**ehsv_values(e, dt), **coil_values(scenario.coil, dt),
+            **dict(zip(JACK_PACKED, jack_packed(j.a1, j.a2, j.mass, j.cj, j.eta_opp, j.eta_aid,
+                                                dt), strict=True)),
+            "dt": dt, **_line.packed_values(scenario.line, valve.fluid, dt)}
+
+
+_INDEX = {n: i for i, n in enumerate(LY.PARAM_NAMES)}
+
+
+def repack_step(prm: np.ndarray, scenario: Scenario, valve: Valve) -> np.ndarray | None:
+    """:func:`pack` of ``scenario`` from ``prm``, the packing (same model, valve and scheme) of
+    a scenario that differs from it in ``numerics.dt`` and the recording only (the step check's
+    companion): ``prm`` with :func:`step_values` replaced. None with lines, whose check of the
+    step belongs to a full packing."""
+    if scenario.line.on:
+        return None
+    out = prm.copy()
+    for name, value in step_values(scenario, valve).items():
+        out[_INDEX[name]] = float(value)
+    return out
 
 
 @functools.lru_cache(maxsize=64)
