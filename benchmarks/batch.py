@@ -6,12 +6,13 @@ Run from the repository root (after ``pip install -e '.[dask]'``)::
     python benchmarks/batch.py --kernel     # lane kernel only (C5q, HF; 1 and 2 threads)
     python benchmarks/batch.py --dask       # Dask LocalCluster against the local path
 
-One sample-step = one run advanced by one solver step (dt = 1e-5 s). Target (issue #4): C5q
-batches >= 1.5e8 sample-steps/s on 2 cores, i.e. 10 000 runs of the 1-s default scenario in
-under 7 s. The kernel is warmed in a subprocess first so that this process loads it from
-numba's on-disk cache (see docs/studies.md, "Throughput", for why that matters). The headline
-batch figures are also part of ``benchmarks/benchmark.py`` (and its JSON); this script adds the
-1-thread and C5 rows and the Dask comparison.
+One sample-step = one run advanced by one solver step (dt = 1e-5 s). Target (issue #24): 10 000
+C5q runs of the 1-s default scenario end to end in under 3.5 s on 2 cores; the end-to-end rows are
+given with the step check (the default: each run's companion at 2·dt) and without it. The
+kernel is warmed in a subprocess first so that this process loads it from numba's on-disk cache
+(see docs/studies.md, "Throughput", for why that matters). The headline batch figures are also
+part of ``benchmarks/benchmark.py`` (and its JSON); this script adds the 1-thread and C5 rows,
+the split of the end-to-end time and the Dask comparison.
 """
 
 from __future__ import annotations
@@ -26,19 +27,44 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import lane_kernel_rate, warm_cache  # noqa: E402  (the one lane-kernel caller)
 
 
-def end_to_end(n: int, threads: int) -> tuple[float, float, float]:
-    """simulate_batch on n validated scenarios: (prepare s, kernel s, total s)."""
+def end_to_end(n: int, threads: int, step_check: bool = True) -> dict[str, float]:
+    """simulate_batch on n validated scenarios, as a user does it: the wall time [s] of
+    building the scenarios (``build``), of the compiled calls (``kernel``: the runs and, with
+    the step check, their companions at 2·dt), of everything else (``python``: validation,
+    packing, the pre-run checks, the step check's companions and estimates, the result) and the
+    ``total``; ``cpu`` the process's CPU time over the total [s] (both threads)."""
     from servovalve.batch import simulate_batch
     from servovalve.bench import default_scenario
+    from servovalve.bench import kernel as K
 
     sc = default_scenario()
-    t0 = time.perf_counter()
-    runs = [("C5q", sc.updated(jack={"fsj": 300.0 + 0.03 * i, "fdj": 200.0}))
-            for i in range(n)]
-    t1 = time.perf_counter()
-    b = simulate_batch(runs, threads=threads)
-    t2 = time.perf_counter()
-    return t1 - t0, b.wall_time, t2 - t0
+    spent = [0.0]
+    entry = K.lanes_entry
+
+    def timed(*a):  # every compiled call of the batch, its companions' included
+        run = entry(*a)
+
+        def call(*args):
+            t0 = time.perf_counter()
+            out = run(*args)
+            spent[0] += time.perf_counter() - t0
+            return out
+        return call
+
+    K.lanes_entry = timed
+    try:
+        c0, t0 = time.process_time(), time.perf_counter()
+        runs = [("C5q", sc.updated(jack={"fsj": 300.0 + 0.03 * i, "fdj": 200.0}))
+                for i in range(n)]
+        t1 = time.perf_counter()
+        b = simulate_batch(runs, threads=threads, step_check=step_check)
+        t2, c2 = time.perf_counter(), time.process_time()
+    finally:
+        K.lanes_entry = entry
+    if not b.ok.all():
+        raise RuntimeError("simulate_batch: some C5q runs failed")
+    return {"build": t1 - t0, "kernel": spent[0], "python": t2 - t1 - spent[0],
+            "total": t2 - t0, "cpu": c2 - c0}
 
 
 def bench_kernel() -> None:
@@ -56,9 +82,14 @@ def bench_kernel() -> None:
             print(f"  {model:4s} {n:6d} runs, {thr} thread(s): {r['seconds']:7.3f} s  "
                   f"{r['sample_steps_per_s']:9.3g} sample-steps/s")
     n = 10_000
-    prep, kern, total = end_to_end(n, min(2, cores))
-    print(f"  simulate_batch, {n} C5q scenarios, {min(2, cores)} threads: prepare {prep:.2f} s "
-          f"(Scenario.updated + pack per run), kernel {kern:.2f} s, total {total:.2f} s")
+    thr = min(2, cores)
+    for check in (True, False):
+        e = end_to_end(n, thr, check)
+        print(f"  simulate_batch, {n} C5q scenarios, {thr} threads, step check "
+              f"{'on' if check else 'off'}: build {e['build']:.2f} s (Scenario.updated), "
+              f"compiled calls {e['kernel']:.2f} s, the rest {e['python']:.2f} s (validation, "
+              f"packing, pre-run checks, companions, result), total {e['total']:.2f} s "
+              f"(CPU {e['cpu']:.2f} s)")
 
 
 STUDY = """
