@@ -476,6 +476,7 @@ def _run_prepared(prep: list[_Prepared], feats: tuple[Feature, ...], rec_names: 
             groups.setdefault(p.key, []).append(i)
     peaks = np.full(n, np.nan)
     lows = np.full((n, 2), np.nan)
+    finite = np.ones(n, dtype=bool)
 
     bar = None
     if progress:
@@ -491,7 +492,7 @@ def _run_prepared(prep: list[_Prepared], feats: tuple[Feature, ...], rec_names: 
                 idx = idx_all[s0:s0 + sub]
                 wall += _run_group([prep[i] for i in idx], idx, feats, fvals,
                                    (status, t_fail, n_bad, worst), rec_names, rec_sel, records,
-                                   peaks, lows)
+                                   peaks, lows, finite)
                 steps += sum(prep[i].scenario.n_steps for i in idx)
                 if bar is not None:
                     bar.update(len(idx))
@@ -499,7 +500,7 @@ def _run_prepared(prep: list[_Prepared], feats: tuple[Feature, ...], rec_names: 
         bar.close()
     if records is not None:  # no non-finite value is returned with status ok
         for i, p in enumerate(prep):
-            if status[i] == K.STATUS_OK:
+            if status[i] == K.STATUS_OK and not finite[i]:
                 msg = nonfinite_message(p.model.name, records[i])
                 if msg is not None:
                     k = int(np.argmax(~np.all([np.isfinite(v) for v in records[i].values()],
@@ -614,10 +615,12 @@ def _time_of(rec: dict[str, np.ndarray], name: str, target: float, magnitude: bo
 
 def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...],
                fvals: dict[str, np.ndarray], out_status: tuple, rec_names: list[str],
-               rec_sel: np.ndarray, records, peaks: np.ndarray, lows: np.ndarray) -> float:
+               rec_sel: np.ndarray, records, peaks: np.ndarray, lows: np.ndarray,
+               finite: np.ndarray) -> float:
     """One compiled call for runs that share kind, profiles, dt, n_steps and rec_every; the
     largest |P12| over the steps goes to ``peaks`` for the runs of an unbounded law, the lowest
-    P1 and P2 to ``lows`` for the port models' runs without the cavitation floor."""
+    P1 and P2 to ``lows`` for the port models' runs without the cavitation floor, whether every
+    recorded value is finite to ``finite``."""
     p0 = items[0]
     kind, n_steps, rec_every, dt = p0.key[:4]
     prm2 = np.ascontiguousarray(np.stack([p.prm for p in items]))
@@ -680,6 +683,7 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
                 col[0] = _initial_value(items[r].first_row, name)
                 d[name] = col.copy()
             records[i] = d
+        finite[ia] = np.isfinite(rec).all(axis=(1, 2))
     return wall
 
 
