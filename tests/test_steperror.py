@@ -199,3 +199,34 @@ def test_a_batch_companion_is_prepared_as_its_own_scenario(model):
                     assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
                 else:
                     assert a == b, (model, f.name)
+
+
+def test_the_companion_is_the_scenario_updated_at_its_step():
+    # Scenario.with_numerics skips validating the tables a numerics change leaves alone: the
+    # companion equals the scenario updated with the companion's numerics, provenance included
+    from servovalve.formulations.line import max_dt
+
+    base = default_scenario().updated(numerics={"t_end": 0.2})
+    lined = base.updated(line={"l1": 2.0, "l2": 2.0})
+    top = max_dt(lined.line, lined.fluid)
+    cases = [(base, None), (base, 8), (base.updated(numerics={"record_dt": 3e-5}), None),
+             (base.updated(oil={"fluid": "MIL-PRF-5606H", "temperature": 300.0}), None),
+             (base.updated(numerics={"dt": 1e-3, "record_dt": 1e-3, "t_end": 1e-3}), None),
+             (lined.updated(numerics={"dt": 0.75 * top, "record_dt": 0.75 * top}), None),
+             (lined.updated(numerics={"dt": 0.25 * top, "record_dt": 0.25 * top}), None)]
+    for sc, every in cases:
+        c = SE.companion(sc, every)
+        k = every or sc.rec_every
+        dt = sc.numerics.dt
+        double = {"dt": 2.0 * dt, "record_dt": k * dt if k % 2 == 0 else 2.0 * k * dt}
+        if double["record_dt"] > sc.numerics.t_end:
+            double["record_dt"] = 2.0 * dt
+        half = {"dt": 0.5 * dt, "record_dt": k * dt}
+        want = None
+        for over in ([double, half] if not sc.line.on or 2 * dt <= top else [half]):
+            try:
+                want = sc.updated(numerics=over)
+                break
+            except ParameterError:
+                continue
+        assert c == want, (sc.numerics, every)

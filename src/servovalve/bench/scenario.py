@@ -25,6 +25,7 @@ scenario ships with the package (``paper.toml``) and is the default.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -309,6 +310,21 @@ class Scenario:
         elif self.datasheet is not None and RATING_KEYS & {
                 f"{sec}.{k}" for sec, vals in over.items() if sec in SECTIONS for k in vals}:
             sc = sc._rederive()
+        return sc
+
+    def with_numerics(self, numerics: Numerics, written: tuple[str, ...] = ()) -> Scenario:
+        """:meth:`updated` of a change of ``[numerics]`` alone: this scenario with ``numerics``
+        (validated by its own table), the names ``written`` tagged as written. The other tables
+        are not validated again: no check of a scenario reads its numerics (a batch's step check
+        makes one of these per run)."""
+        if not isinstance(numerics, Numerics):
+            raise ParameterError(f"numerics must be a Numerics, got {type(numerics).__name__}")
+        sc = copy.copy(self)
+        prov = dict(self.provenance)
+        for k in written:
+            prov[f"numerics.{k}"] = WRITTEN
+        object.__setattr__(sc, "numerics", numerics)
+        object.__setattr__(sc, "provenance", prov)
         return sc
 
     def with_datasheet(self, sheet: Any, written: set[str] | frozenset = frozenset()

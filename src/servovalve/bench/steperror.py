@@ -28,6 +28,7 @@ estimate is twice their difference.
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -58,22 +59,32 @@ def companion(scenario, rec_every: int | None = None):
     short record for the check)."""
     nu = scenario.numerics
     every = nu.rec_every if rec_every is None else rec_every
+    coarse = False
+    if scenario.line.on:
+        from ..formulations.line import max_dt
+
+        # lines refuse a step that does not resolve their first resonance
+        coarse = 2.0 * nu.dt > max_dt(scenario.line, scenario.fluid)
+    nu2 = _companion_numerics(nu, every, coarse)
+    return None if nu2 is None else scenario.with_numerics(nu2, ("dt", "record_dt"))
+
+
+@functools.lru_cache(maxsize=256)
+def _companion_numerics(nu, every: int, coarse_for_lines: bool):
+    """The companion's ``[numerics]`` (:func:`companion`) of a run with numerics ``nu``
+    recording every ``every`` steps, or None; cached: a batch's runs share a few."""
     rec = every * nu.dt if every % 2 == 0 else 2.0 * every * nu.dt
     if rec > nu.t_end:
         rec = 2.0 * nu.dt
     overs = [{"dt": 2.0 * nu.dt, "record_dt": rec},
              {"dt": 0.5 * nu.dt, "record_dt": every * nu.dt}]
-    if scenario.line.on:
-        from ..formulations.line import max_dt
-
-        if 2.0 * nu.dt > max_dt(scenario.line, scenario.fluid):
-            # lines refuse a step that does not resolve their first resonance
-            overs = overs[1:]
+    if coarse_for_lines:
+        overs = overs[1:]
     for over in overs:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                return scenario.updated(numerics=over)
+                return nu.replace(**over)
         except ParameterError:
             continue
     return None
