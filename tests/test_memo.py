@@ -83,6 +83,16 @@ def test_a_full_file_keeps_the_values_in_the_process(memo_dir, monkeypatch):
     assert f(3.0, ()) == (1.0, math.sqrt(3.0)) and calls == [1.0, 2.0, 3.0]
 
 
+def test_the_values_held_in_the_process_are_bounded(memo_dir, monkeypatch):
+    monkeypatch.setattr(_memo, "MAX_HELD", 3)
+    monkeypatch.setattr(_memo, "MAX_ENTRIES", 0)  # nothing on disk: every miss computes
+    calls: list = []
+    f = _counted(calls)
+    for x in (1.0, 2.0, 3.0, 4.0, 4.0, 1.0):
+        f(x, ())
+    assert calls == [1.0, 2.0, 3.0, 4.0, 1.0]  # 1.0 was dropped for 4.0, 4.0 was held
+
+
 def test_the_null_leakage_is_the_same_computed_or_read_back(memo_dir):
     sc = default_scenario()
     H._null_leakage.cache_clear()

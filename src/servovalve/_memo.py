@@ -29,9 +29,11 @@ from typing import Any
 
 __all__ = ["disk_memo", "MAX_ENTRIES"]
 
-#: Values stored per function and stamp: beyond them (a study sweeping the EHSV) the values are
+#: Values stored per function and stamp: beyond them (a study sweeping the valve) the values are
 #: kept in the process only, so a file stays small and is rewritten a bounded number of times.
 MAX_ENTRIES = 512
+#: Values held in the process per function (the oldest is dropped first beyond it).
+MAX_HELD = 4096
 
 
 @functools.cache
@@ -139,6 +141,8 @@ def disk_memo(module: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]
                 if key in held:
                     return held[key]
             value = _typed(_plain(fn(*args)))
+            if len(held) >= MAX_HELD:
+                del held[next(iter(held))]
             held[key] = value
             store(key, value)
             return value
