@@ -171,3 +171,62 @@ def test_the_companion_of_a_run_with_lines_keeps_the_step_the_lines_accept():
     assert c.numerics.dt == 0.5 * sc.numerics.dt <= top
     c2 = SE.companion(sc.updated(numerics={"dt": 0.25 * top, "record_dt": 0.25 * top}))
     assert c2.numerics.dt == 0.5 * top
+
+
+@pytest.mark.parametrize("model", model_names())
+def test_a_batch_companion_is_prepared_as_its_own_scenario(model):
+    # the batch packs a companion from its run (only the step's values change): the same
+    # packed vector, initial state, first row and checks as a run prepared from the companion
+    import dataclasses
+
+    from servovalve.batch import companion_run, prepare_run
+
+    base = default_scenario().updated(numerics={"t_end": 0.2})
+    variants = [base, base.updated(ehsv={"hysteresis": 3.0, "threshold": 1.0}),
+                base.updated(ehsv={"order": 2.0}), base.updated(coil={"on": True}),
+                base.updated(numerics={"cavitation": False, "dt": 2e-5, "record_dt": 6e-5}),
+                base.updated(oil={"fluid": "MIL-PRF-5606H", "temperature": 300.0})]
+    for sc in variants:
+        for every in (None, 8):
+            p = prepare_run(model, sc, rec_every=every)
+            s2 = SE.companion(sc, p.rec_every)
+            got, want = companion_run(p, s2), prepare_run(model, s2)
+            for f in dataclasses.fields(want):
+                a, b = getattr(got, f.name), getattr(want, f.name)
+                if isinstance(b, np.ndarray):
+                    assert a.tobytes() == b.tobytes(), (model, f.name)
+                elif isinstance(b, tuple) and b and isinstance(b[0], np.ndarray):
+                    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+                else:
+                    assert a == b, (model, f.name)
+
+
+def test_the_companion_is_the_scenario_updated_at_its_step():
+    # Scenario.with_numerics skips validating the tables a numerics change leaves alone: the
+    # companion equals the scenario updated with the companion's numerics, provenance included
+    from servovalve.formulations.line import max_dt
+
+    base = default_scenario().updated(numerics={"t_end": 0.2})
+    lined = base.updated(line={"l1": 2.0, "l2": 2.0})
+    top = max_dt(lined.line, lined.fluid)
+    cases = [(base, None), (base, 8), (base.updated(numerics={"record_dt": 3e-5}), None),
+             (base.updated(oil={"fluid": "MIL-PRF-5606H", "temperature": 300.0}), None),
+             (base.updated(numerics={"dt": 1e-3, "record_dt": 1e-3, "t_end": 1e-3}), None),
+             (lined.updated(numerics={"dt": 0.75 * top, "record_dt": 0.75 * top}), None),
+             (lined.updated(numerics={"dt": 0.25 * top, "record_dt": 0.25 * top}), None)]
+    for sc, every in cases:
+        c = SE.companion(sc, every)
+        k = every or sc.rec_every
+        dt = sc.numerics.dt
+        double = {"dt": 2.0 * dt, "record_dt": k * dt if k % 2 == 0 else 2.0 * k * dt}
+        if double["record_dt"] > sc.numerics.t_end:
+            double["record_dt"] = 2.0 * dt
+        half = {"dt": 0.5 * dt, "record_dt": k * dt}
+        want = None
+        for over in ([double, half] if not sc.line.on or 2 * dt <= top else [half]):
+            try:
+                want = sc.updated(numerics=over)
+                break
+            except ParameterError:
+                continue
+        assert c == want, (sc.numerics, every)

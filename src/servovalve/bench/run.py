@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -242,7 +243,7 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         )
     from ..formulations import line as _line
 
-    num, e, j, fl = scenario.numerics, run_ehsv(scenario, valve), scenario.jack, valve.fluid
+    num, j, fl = scenario.numerics, scenario.jack, valve.fluid
     g = valve.gains
     kind = scheme_kind(model, scheme)
     if scenario.line.on:
@@ -262,33 +263,73 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         "hclk": geo.clk, "p_cav": fl.p_cav, "cavitation": float(num.cavitation),
         "cav_void": float(num.cavitation_void),
                 "pr": valve.supply.pr, "beta": fl.beta,
-        "ga": scenario.controller.ga, **ehsv_values(e, num.dt),
-        **coil_values(scenario.coil, num.dt),
+        "ga": scenario.controller.ga,
         "a1": j.a1, "a2": j.a2,
-        **dict(zip(JACK_PACKED, jack_packed(j.a1, j.a2, j.mass, j.cj, j.eta_opp, j.eta_aid,
-                                            num.dt), strict=True)),
         "xj_max": j.xj_max, "v0": j.v0, "fsj": j.fsj, "fdj": j.fdj,
         "varcap": float(num.variable_capacity),
-        "dt": num.dt, "p_abs": p_abs, "v_abs": v_abs,
-        **_line.packed_values(scenario.line, fl, num.dt),
+        "p_abs": p_abs, "v_abs": v_abs,
+        **step_values(scenario, valve),
     }
     # a formulation's own constants (hook ``packed_values``) are computed only for its models;
     # the other formulations' slots hold 0, which their kernels never read
-    for f in FORMULATIONS.values():
-        v.update(dict.fromkeys(getattr(f.hooks, "PACKED", ()), 0.0))
+    v.update(_other_slots(tuple(FORMULATIONS.values())))
     own = model.strategy.hooks
     if hasattr(own, "packed_values"):
         v.update(own.packed_values(valve))
     return v
 
 
+def step_values(scenario: Scenario, valve: Valve) -> dict[str, float]:
+    """The packed parameters that depend on the step ``numerics.dt`` (the EHSV's and the coil's
+    discrete updates, the jack's m/dt terms, dt itself, the lines' constants): every use of the
+    step in :func:`pack_values`, so that a run at another step packs as this one but for them
+    (:func:`repack_step`)."""
+    from ..formulations import line as _line
+
+    dt, e, j = scenario.numerics.dt, run_ehsv(scenario, valve), scenario.jack
+    return {**ehsv_values(e, dt), **coil_values(scenario.coil, dt),
+            **dict(zip(JACK_PACKED, jack_packed(j.a1, j.a2, j.mass, j.cj, j.eta_opp, j.eta_aid,
+                                                dt), strict=True)),
+            "dt": dt, **_line.packed_values(scenario.line, valve.fluid, dt)}
+
+
+_INDEX = {n: i for i, n in enumerate(LY.PARAM_NAMES)}
+
+
+def repack_step(prm: np.ndarray, scenario: Scenario, valve: Valve) -> np.ndarray | None:
+    """:func:`pack` of ``scenario`` from ``prm``, the packing (same model, valve and scheme) of
+    a scenario that differs from it in ``numerics.dt`` and the recording only (the step check's
+    companion): ``prm`` with :func:`step_values` replaced. None with lines, whose check of the
+    step belongs to a full packing."""
+    if scenario.line.on:
+        return None
+    out = prm.copy()
+    for name, value in step_values(scenario, valve).items():
+        out[_INDEX[name]] = float(value)
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _other_slots(formulations: tuple) -> dict[str, float]:
+    """The packed slots (hook ``PACKED``) of the registered ``formulations``, at 0 (a slot a
+    formulation no longer declares leaves the packing out of step with the layout, which
+    :func:`pack` refuses)."""
+    out: dict[str, float] = {}
+    for f in formulations:
+        out.update(dict.fromkeys(getattr(f.hooks, "PACKED", ()), 0.0))
+    return out
+
+
+_PARAM_SET = frozenset(LY.PARAM_NAMES)
+
+
 def pack(model: ValveModel, scenario: Scenario, valve: Valve, scheme: str = "default"
          ) -> np.ndarray:
     """Pack everything the kernel needs into one float vector (layout ``layout.PARAMS``)."""
     v = pack_values(model, scenario, valve, scheme)
-    missing = set(LY.PARAM_NAMES) - set(v)
-    extra = set(v) - set(LY.PARAM_NAMES)
-    if missing or extra:  # a layout edit without its packing (or the reverse)
+    if v.keys() != _PARAM_SET:  # a layout edit without its packing (or the reverse)
+        missing = _PARAM_SET - set(v)
+        extra = set(v) - _PARAM_SET
         raise AssertionError(f"packing out of step with layout: missing {sorted(missing)}, "
                              f"unknown {sorted(extra)}")
     return np.array([float(v[n]) for n in LY.PARAM_NAMES])
