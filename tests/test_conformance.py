@@ -723,11 +723,17 @@ def cell_export_fmu(model: str, tmp: Path) -> str:
                 "guard_law)")
     tuned = {"jack.mass": 12.0, "controller.ga": 2.0}
     sc2 = sc.updated(jack={"mass": 12.0}, controller={"ga": 2.0})
+    t = tunable(get_model(model), sc)
+    oil = {n: x for n, x in (("oil.air", 0.01), ("oil.temperature", 290.0)) if n in t}
+    if oil:  # a named fluid: its ρ, μ, β derived at instantiation
+        tuned.update(oil)
+        sc2 = sc2.updated(oil={n.removeprefix("oil."): x for n, x in oil.items()})
     _n, ref2 = _native_outputs(model, sc2)
     _res, y2 = _run_fmu(fmu, tmp, sc2, 1, ["xj", "p12"], params=tuned)
     for k, sig in enumerate(("XJ", "P12")):
         assert np.array_equal(ref2[sig], y2[:, k]), sig
-    return f"{n} FMPy steps = simulate, bit for bit, also with jack.mass, controller.ga tuned"
+    return (f"{n} FMPy steps = simulate, bit for bit, also with "
+            f"{', '.join(tuned)} tuned")
 
 
 # ---- lines between valve and jack -----------------------------------------------------------

@@ -604,17 +604,19 @@ def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
 
 @pytest.mark.slow
 @needs_cc
-@pytest.mark.parametrize("model", ["C5q", "HF"])
+@pytest.mark.parametrize("model", ["C5q", "HF", "SQ"])
 def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_path):
-    """Scenario parameters set before initialization (jack.mass, controller.ga; for HF its
-    clearance and the oil's viscosity; then the EHSV's frequency ehsv.w_tm) give simulate()'s
-    run of that scenario: bit for bit with the EHSV unchanged; with the EHSV changed, the
-    native derivation's matrix exponential (a balanced Taylor series) differs from scipy's in
-    the EHSV update by up to 3e-10 relative (scipy's rounding, tests/test_native_derive.py);
-    the loop carries that relative error into XJ and P12, so they agree to 1e-9 of their range
-    (3x the update's discrepancy). A value out of its table's range, or a broken
-    cross-parameter rule, is refused at the end of initialization with fmi2Error and the reason
-    (parameter, value, unit, range) logged."""
+    """Scenario parameters set before initialization (jack.mass, controller.ga; for HF and C5q
+    the clearance and the oil's viscosity, and the nominal supply, which C5q's analytic gains
+    follow; for SQ its pressure gain, null leakage and the spool's bias, which
+    move its null band and its port pressures at rest; then the EHSV's frequency ehsv.w_tm) give
+    simulate()'s run of that scenario: bit for bit with the EHSV unchanged; with the EHSV
+    changed, the native derivation's matrix exponential (a balanced Taylor series) differs from
+    scipy's in the EHSV update by up to 3e-10 relative (scipy's rounding,
+    tests/test_native_derive.py); the loop carries that relative error into XJ and P12, so they
+    agree to 1e-9 of their range (3x the update's discrepancy). A value out of its table's
+    range, or a broken cross-parameter rule, is refused at the end of initialization with
+    fmi2Error and the reason (parameter, value, unit, range) logged."""
     from servovalve.native.export import export_native_fmu
 
     sc = default_scenario().updated(numerics={"t_end": 0.1})
@@ -629,6 +631,13 @@ def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_
     if "hf.c_r" in tunable(get_model(model), sc):  # HF: its geometry and oil too
         p1.update({"hf.c_r": 3e-6, "fluid.mu": 0.03})
         sc1 = sc1.updated(hf={"c_r": 3e-6}, fluid={"mu": 0.03})
+    if "supply.psr_nom" in tunable(get_model(model), sc):  # C5q: its gains from it too
+        p1["supply.psr_nom"] = 1.8e7
+        sc1 = sc1.updated(supply={"psr_nom": 1.8e7})
+    if "gains.ql" in tunable(get_model(model), sc):  # SQ: its null band and its rest
+        g = sc.valve().gains
+        p1.update({"gains.gp": 1.5 * g.gp, "gains.ql": 0.7 * g.ql, "ehsv.xs_bias": 1e-6})
+        sc1 = sc1.updated(gains={"gp": 1.5 * g.gp, "ql": 0.7 * g.ql}, ehsv={"xs_bias": 1e-6})
     _res, y1 = _run_fmu(fmu, tmp_path, sc1, 1, outs, params=p1)
     r1 = simulate(model, sc1, record_dt=sc.numerics.dt)
     for k, name in enumerate(outs):
@@ -647,6 +656,59 @@ def test_native_fmu_scenario_parameters_are_tunable_at_instantiation(model, tmp_
     assert "bad parameter: jack.mass = -1 kg is out of range (0, 1e+06] kg" in res["log"]
     res, y = _run_fmu(fmu, tmp_path, sc, 1, outs, params={"jack.fdj": 500.0})
     assert y is None and "jack.fdj = 500: must be <= jack.fsj" in res["log"]
+
+
+_WORN = {"lap_s1": -3e-7, "lap_1r": -2e-7, "lap_s2": -3e-7, "lap_2r": -4e-7}
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model, base, change", [
+    ("C5q", {"oil": {"fluid": 1}},
+     {"oil": {"temperature": 340.0, "air": 0.01}, "supply": {"pr": 2e5}}),
+    ("SQ", {"gains": {"ql": 2.4e-6}}, {"hf": {**_WORN, "c_r": 2.8e-6}, "fluid": {"mu": 0.015}}),
+])
+def test_native_fmu_takes_the_oil_and_sqs_geometry_at_instantiation(model, base, change,
+                                                                     tmp_path):
+    """With a named fluid the FMU takes oil.temperature, oil.air and the supply (ρ, μ, β
+    derived as Scenario.fluid_at gives them); SQ with gains.ql stated takes its laps (land
+    wear: its lap ratio and under-lap), clearance and viscosity: FMPy validates it, and the run
+    of the changed scenario is simulate()'s bit for bit; a temperature outside the named
+    fluid's data is refused with the reason logged."""
+    from servovalve.native.export import export_native_fmu
+
+    sc = default_scenario().updated(numerics={"t_end": 0.1}, **base)
+    fmu = export_native_fmu(tmp_path / f"{model}.fmu", model, sc)
+    params = {f"{sec}.{k}": v for sec, kv in change.items() for k, v in kv.items()}
+    sc1 = sc.updated(**change)
+    res, y = _run_fmu(fmu, tmp_path, sc1, 1, ["xj", "p12"], params=params)
+    assert res["problems"] == []
+    assert all(res["causality"][n] == "parameter" for n in params)
+    assert not any(res["causality"].get(n) for n in ("fluid.rho", "oil.fluid", "oil.t_ref"))
+    r = simulate(model, sc1, record_dt=sc.numerics.dt)
+    for k, name in enumerate(("XJ", "P12")):
+        assert np.array_equal(np.asarray(r[name])[1:], y[:, k]), (model, name)
+    if "oil" in base:
+        res, y = _run_fmu(fmu, tmp_path, sc, 1, ["xj"], params={"oil.temperature": 450.0})
+        assert y is None and "error" in res["init"].lower()
+        assert "oil.temperature = 450: is outside the named fluid's viscosity data" in res["log"]
+
+
+def test_the_header_says_why_fitted_gains_and_sqs_geometry_are_fixed():
+    """Fitted gains are not tunable (an identification run) and the header says so; SQ's HF
+    geometry is fixed with the reason while gains.ql is the stand's reading of it."""
+    import dataclasses
+
+    from servovalve.native.export import header_text, prepare
+
+    fit = dataclasses.replace(default_scenario(), gains_mode="fit")
+    ex = prepare("C5", fit, compile_step=False)
+    assert not any(n.startswith("gains.") for n in ex.tunable)
+    text = header_text(ex)
+    assert "gains.gp" not in text.split("typedef struct")[-1].split("}")[0]
+    assert "identification run" in text
+    ex = prepare("SQ", default_scenario(), compile_step=False)
+    assert "gains.ql is the HF valve's null leakage" in header_text(ex)
 
 
 @pytest.mark.slow

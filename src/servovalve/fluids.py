@@ -235,6 +235,13 @@ def kinematic_viscosity(fluid: int | str, t: float) -> float:
     """Kinematic viscosity ν [m^2/s] at temperature ``t`` [K] and atmospheric pressure."""
     f = fluid_data(fluid)
     a, b, c = walther_coefficients(f.code)
+    return viscosity_of(a, b, c, t)
+
+
+def viscosity_of(a: float, b: float, c: float, t: float) -> float:
+    """ν [m^2/s] of the Walther law with coefficients (``a``, ``b``, ``c``)
+    (:func:`walther_coefficients`) at ``t`` [K], plain floats (the native export compiles
+    it)."""
     x = math.log10(t)
     return (10.0 ** (10.0 ** (a - b * x - c * x * x)) - 0.7) * _CST
 
@@ -243,16 +250,30 @@ def liquid_bulk_modulus(fluid: int | str, t: float, p: float = 0.0) -> float:
     """Isothermal tangent bulk modulus of the air-free liquid β_l [Pa] at ``t`` [K] and gauge
     pressure ``p`` [Pa]: β0(T) + K'·p."""
     f = fluid_data(fluid)
-    return f.beta_ref * math.exp(-f.lam * (t - f.t_beta)) + f.kp * max(p, -P_ATM)
+    return bulk_modulus_of(f.beta_ref, f.lam, f.t_beta, f.kp, t, p)
+
+
+def bulk_modulus_of(beta_ref: float, lam: float, t_beta: float, kp: float, t: float,
+                    p: float) -> float:
+    """:func:`liquid_bulk_modulus` [Pa] of the fluid's constants (:class:`FluidData` fields),
+    plain floats (the native export compiles it)."""
+    return beta_ref * math.exp(-lam * (t - t_beta)) + kp * max(p, -P_ATM)
 
 
 def density(fluid: int | str, t: float, p: float = 0.0) -> float:
     """Density ρ [kg/m^3] at ``t`` [K] and gauge pressure ``p`` [Pa] (thermal expansion, then
     Murnaghan's integral of the tangent bulk modulus)."""
     f = fluid_data(fluid)
-    rho0 = f.rho_ref / (1.0 + f.alpha * (t - f.t_rho))
-    b0 = liquid_bulk_modulus(f.code, t, 0.0)
-    return rho0 * (1.0 + f.kp * max(p, -P_ATM) / b0) ** (1.0 / f.kp)
+    return density_of(f.rho_ref, f.alpha, f.t_rho, f.beta_ref, f.lam, f.t_beta, f.kp, t, p)
+
+
+def density_of(rho_ref: float, alpha: float, t_rho: float, beta_ref: float, lam: float,
+               t_beta: float, kp: float, t: float, p: float) -> float:
+    """:func:`density` [kg/m^3] of the fluid's constants (:class:`FluidData` fields), plain
+    floats (the native export compiles it)."""
+    rho0 = rho_ref / (1.0 + alpha * (t - t_rho))
+    b0 = bulk_modulus_of(beta_ref, lam, t_beta, kp, t, 0.0)
+    return rho0 * (1.0 + kp * max(p, -P_ATM) / b0) ** (1.0 / kp)
 
 
 def air_fraction(air: float, p: float, n: float = 1.0) -> float:
@@ -274,12 +295,28 @@ def effective_bulk_modulus(beta_l: float, air: float, p: float, n: float = 1.0) 
     return 1.0 / ((1.0 - x) / beta_l + x / (n * (p + P_ATM)))
 
 
+def fluid_constants(fluid: int | str) -> tuple[float, ...]:
+    """The constants :func:`properties_of` reads of a named fluid: (A, B, C) of
+    :func:`walther_coefficients`, then ``rho_ref``, ``alpha``, ``t_rho``, ``beta_ref``, ``lam``,
+    ``t_beta``, ``kp`` of its :class:`FluidData`."""
+    f = fluid_data(fluid)
+    return (*walther_coefficients(f.code), f.rho_ref, f.alpha, f.t_rho, f.beta_ref, f.lam,
+            f.t_beta, f.kp)
+
+
 def properties(fluid: int | str, t: float, p: float, air: float = 0.0, n: float = 1.0
                ) -> dict[str, float]:
     """ρ [kg/m^3], μ [Pa s] and β [Pa] (effective, air included) of a named fluid at ``t`` [K]
     and gauge pressure ``p`` [Pa] (ρ, β) — the values the bench's
     :class:`~servovalve.params.Fluid` table takes; μ = ν(T)·ρ."""
-    rho = density(fluid, t, p)
-    nu = kinematic_viscosity(fluid, t)
-    beta = effective_bulk_modulus(liquid_bulk_modulus(fluid, t, p), air, p, n)
-    return {"rho": rho, "mu": nu * rho, "beta": beta}
+    rho, mu, beta = properties_of(fluid_constants(fluid), t, p, air, n)
+    return {"rho": rho, "mu": mu, "beta": beta}
+
+
+def properties_of(c, t, p, air, n):
+    """(ρ [kg/m^3], μ [Pa s], β [Pa]) of :func:`properties` from the fluid's constants ``c``
+    (:func:`fluid_constants`), plain floats (the native export compiles it)."""
+    rho = density_of(c[3], c[4], c[5], c[6], c[7], c[8], c[9], t, p)
+    nu = viscosity_of(c[0], c[1], c[2], t)
+    beta = effective_bulk_modulus(bulk_modulus_of(c[6], c[7], c[8], c[9], t, p), air, p, n)
+    return rho, nu * rho, beta

@@ -148,6 +148,20 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
 ``native_rest_ports(xs0, psr0, pr, args)`` (optional)     (P1, P2 [Pa], converged) at rest of plain
                                                           floats (``args``: ``hf_args``'s); the
                                                           export compiles it
+``NATIVE_TUNABLE_GIVEN`` : dict (optional)               gain -> scenario parameters tunable
+                                                          besides where the scenario sets that
+                                                          gain itself (the derivation of it the
+                                                          export does not compile is not needed)
+``native_packed(c, gp, gq, xss, ql, ql_clk, psr_nom,``    (the formulation's ``PACKED`` values,
+``pr, args)`` (optional, plain Python)                    code: 0 derived, 1 refused, 2 kept
+                                                          from the export's packed ``c``, 3 a
+                                                          solve did not converge; ``args``:
+                                                          ``hf_args``'s); the export compiles it
+``native_rest_packed(xs0, psr0, pr, vals, clk)``          (P1, P2 [Pa], converged) at rest from
+(optional, plain Python)                                  ``native_packed``'s values
+``NATIVE_HELPERS`` : tuple of str (optional)              the module's plain-float functions the
+                                                          native hooks call (registered with
+                                                          numba at export)
 ``PROGPY_SLOTS`` : tuple of (state, slot)                 estimator states held in the kernel's
                                                           slots z0..z3
 ``PROGPY_OUTPUTS`` : tuple of str                         pressures a state determines

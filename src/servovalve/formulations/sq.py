@@ -38,7 +38,9 @@ import math
 import numpy as np
 
 from .._jit import njit
+from ..bench import layout as _layout
 from ..bench.layout import prm
+from ..valves.hf import null_pressure_gain_of
 from . import flow as _flow
 from . import line as _line
 from . import ports as _ports
@@ -101,16 +103,14 @@ def null_constants(valve) -> tuple[float, float, float]:
 
     g = valve.gains
     ratio = lap_gain_ratio(valve)
-    gp = g.gp * ratio
     u = null_underlap(valve)
-    if g.ql <= 0.0:
-        xss = g.xss / ratio
-        return xss, 1.0, xss * xss
     k, dp0, s0 = orifice_constants(valve)
     psr = valve.supply.psr_nom
-    a = g.ql / (2.0 * k * (math.sqrt(0.5 * psr + dp0) - s0))
+    a, r, q2 = null_band(g.gp, g.xss, g.ql, psr, k, dp0, s0, -1.0, ratio, u)
+    if g.ql <= 0.0:
+        return a, r, q2
     if g.ql_clk > 0.0:
-        a, why = _opening_for_leakage(k, dp0, float(psr), float(gp), float(g.ql),
+        a, why = _opening_for_leakage(k, dp0, float(psr), float(g.gp * ratio), float(g.ql),
                                       float(g.ql_clk), _null_span(valve), a,
                                       _edges_null_leakage(valve), u)
         if why:
@@ -119,20 +119,38 @@ def null_constants(valve) -> tuple[float, float, float]:
             from ..params import InputWarning
 
             warnings.warn(why, InputWarning, stacklevel=2)
-    r = _flow_gain_ratio(gp, a, psr, u)
+        a, r, q2 = null_band(g.gp, g.xss, g.ql, psr, k, dp0, s0, a, ratio, u)
     if not 0.0 < r:
         raise ParameterError(
             f"model SQ cannot have the under-lap u = {u:g} m of hf.lap_* = "
-            f"{valve.geometry.laps} m with gains.gp = {gp:g} Pa/m and gains.ql = {g.ql:g} "
-            f"m^3/s: its null flow-gain ratio r = GP·a/PSR_nom − u/q = {r:.3g} must be "
-            f"positive (a = {a:.3g} m); use model HF")
+            f"{valve.geometry.laps} m with gains.gp = {g.gp * ratio:g} Pa/m and gains.ql = "
+            f"{g.ql:g} m^3/s: its null flow-gain ratio r = GP·a/PSR_nom − u/q = {r:.3g} must "
+            f"be positive (a = {a:.3g} m); use model HF")
     if not r < R_MAX:
         raise ParameterError(
             f"model SQ cannot have gains.gp = {g.gp:g} Pa/m with gains.ql = {g.ql:g} m^3/s: "
             f"its null flow-gain ratio r = GP·a/PSR_nom = {r:.3g} must stay below {R_MAX:g} "
             f"(a = {a:.3g} m, the null opening that passes ql); lower gains.gp or raise "
             f"gains.ql (gains.ql = 0: the null band of GP alone)")
-    return a, r, (NULL_WIDTH * a) ** 2
+    return a, r, q2
+
+
+def null_band(gp, xss, ql, psr_nom, k, dp0, s0, a, ratio, u):
+    """The null band (opening a [m], flow-gain ratio r [-], width² q² [m²]) of plain floats
+    (:func:`null_constants` and the native export call it): with ``ql`` [m^3/s] <= 0 that of
+    the pressure gain alone (a = ``xss``/``ratio`` [m], r = 1); otherwise
+    r = GP·a/PSR_nom − u/q (:func:`_flow_gain_ratio`, GP = ``gp``·``ratio``) and
+    q = :data:`NULL_WIDTH`·a with the opening ``a`` [m] given, or for ``a`` <= 0 the one whose
+    four edges at null, each at Δp = PSR_nom/2, pass ``ql`` (no cross-port leak on the stand).
+    ``gp`` [Pa/m], ``psr_nom`` [Pa], ``k``, ``dp0``, ``s0``: :func:`orifice_terms`; ``ratio``
+    [-]: :func:`lap_gain_ratio`; ``u`` [m]: :func:`null_underlap`."""
+    if ql <= 0.0:
+        x = xss / ratio
+        return x, 1.0, x * x
+    if not a > 0.0:
+        a = ql / (2.0 * k * (math.sqrt(0.5 * psr_nom + dp0) - s0))
+    q = NULL_WIDTH * a
+    return a, _flow_gain_ratio(gp * ratio, a, psr_nom, u), q * q
 
 
 def lap_gain_ratio(valve) -> float:
@@ -150,17 +168,44 @@ def lap_gain_ratio(valve) -> float:
 
 @functools.lru_cache(maxsize=256)
 def _lap_gain_ratio(geo, fluid, supply) -> float:
-    from ..valves.hf import null_pressure_gain
+    from ..valves.hf import hf_args, null_pressure_gain
 
-    zero = geo.replace(lap_s1=0.0, lap_1r=0.0, lap_s2=0.0, lap_2r=0.0)
-    return null_pressure_gain(geo, fluid, supply) / null_pressure_gain(zero, fluid, supply)
+    ratio, ok = lap_ratio_of(hf_args(geo, fluid), float(supply.pr), float(supply.psr_nom))
+    if not ok:  # the static solution at null did not converge: null_pressure_gain names it
+        zero = geo.replace(lap_s1=0.0, lap_1r=0.0, lap_s2=0.0, lap_2r=0.0)
+        null_pressure_gain(geo, fluid, supply)
+        null_pressure_gain(zero, fluid, supply)
+    return ratio
+
+
+def lap_ratio_of(args, pr, psr_nom):
+    """(:func:`lap_gain_ratio` [-], converged) of plain floats: ``args`` the HF valve's
+    ``hf_args`` (its cross-port leak left out here), return ``pr`` and nominal supply
+    ``psr_nom`` [Pa] (:func:`~servovalve.valves.hf.null_pressure_gain_of` of the geometry and
+    of the same geometry with zero laps). The native export compiles it."""
+    if args[6] == 0.0 and args[7] == 0.0 and args[8] == 0.0 and args[9] == 0.0:
+        return 1.0, True
+    lapped = (args[0], args[1], args[2], args[3], args[4], args[5], args[6], args[7], args[8],
+              args[9], 0.0, args[11])
+    zero = (args[0], args[1], args[2], args[3], args[4], args[5], 0.0, 0.0, 0.0, 0.0, 0.0,
+            args[11])
+    g1, ok1 = null_pressure_gain_of(lapped, pr, psr_nom)
+    g0, ok0 = null_pressure_gain_of(zero, pr, psr_nom)
+    return g1 / g0, ok1 and ok0
 
 
 def null_underlap(valve) -> float:
     """Under-lap u [m] of the opening edges: the mean of the HF geometry's four laps with its
     sign turned, 0 for an overlapped or zero-lap geometry. An under-lapped edge opens
     ``|xS| + u`` beyond null (hf.lap_k -> −u), which SQ's :func:`null_displacement` keeps."""
-    return max(0.0, -sum(valve.geometry.laps) / 4.0)
+    return underlap_of(*valve.geometry.laps)
+
+
+def underlap_of(lap_s1, lap_1r, lap_s2, lap_2r):
+    """:func:`null_underlap` [m] of the four laps [m], plain floats (the native export
+    compiles it)."""
+    u = -(lap_s1 + lap_1r + lap_s2 + lap_2r) / 4.0
+    return u if u > 0.0 else 0.0
 
 
 def _flow_gain_ratio(gp: float, a: float, psr: float, u: float) -> float:
@@ -310,6 +355,7 @@ def null_displacement_slope(xs: float, r: float, q2: float, u: float = 0.0) -> f
 
 #: the kernel parameters of SQ (layout names) that :func:`packed_values` computes
 PACKED = ("sq_k", "sq_dp0", "sq_s0", "sq_a", "sq_r", "sq_q2", "sq_u")
+_I_SQ_A = _layout.I.sq_a
 
 
 def packed_values(valve) -> dict[str, float]:
@@ -322,9 +368,15 @@ def packed_values(valve) -> dict[str, float]:
 def orifice_constants(valve) -> tuple[float, float, float]:
     """The orifice constants of SQ, written once: K = GQ·sqrt(2/PSR_nom) [m^2/(s Pa^0.5)],
     Δp0 = DP0_REL·PSR_nom [Pa] and sqrt(Δp0) [Pa^0.5]."""
-    psr_nom = valve.supply.psr_nom
+    return orifice_terms(valve.gains.gq, valve.supply.psr_nom)
+
+
+def orifice_terms(gq, psr_nom):
+    """(K [m^2/(s Pa^0.5)], Δp0 [Pa], sqrt(Δp0) [Pa^0.5]) of plain floats: flow gain ``gq``
+    [m^2/s], nominal supply ``psr_nom`` [Pa] (:func:`orifice_constants`; the native export
+    compiles it)."""
     dp0 = DP0_REL * psr_nom
-    return valve.gains.gq * math.sqrt(2.0 / psr_nom), dp0, math.sqrt(dp0)
+    return gq * math.sqrt(2.0 / psr_nom), dp0, math.sqrt(dp0)
 
 
 @njit(cache=True, inline="always")
@@ -510,9 +562,87 @@ def steady_p12(model, valve, xs, qj, psr):
 
 
 def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
-    """Port pressures at rest: the static solution at zero flow."""
-    p1, p2 = static_ports(xs0, 0.0, psr0, valve)
-    return {"p1": float(p1), "p2": float(p2)}
+    """Port pressures at rest: the static solution at zero flow (:func:`native_rest_packed`,
+    which the native export compiles)."""
+    vals = tuple(float(v) for v in packed_values(valve).values())
+    p1, p2, _ok = native_rest_packed(float(xs0), float(psr0), float(valve.supply.pr), vals,
+                                     float(valve.gains.clk))
+    return {"p1": p1, "p2": p2}
+
+
+def _phi_f(dp, dp0):
+    """:func:`_phi_np` of one float (the same operations, so the same rounding)."""
+    s = 1.0 if dp > 0.0 else -1.0 if dp < 0.0 else 0.0
+    return s * (math.sqrt(abs(dp) + dp0) - math.sqrt(dp0))
+
+
+def _port_f(q, h_in, h_out, ps, pr, k, dp0):
+    """:func:`_port` of one float."""
+    lo, hi = -1e13, 1e13
+    for _ in range(_BISECT):
+        mid = 0.5 * (lo + hi)
+        if mid == lo or mid == hi:
+            break
+        if k * (h_in * _phi_f(ps - mid, dp0) - h_out * _phi_f(mid - pr, dp0)) - q > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def native_rest_packed(xs0, psr0, pr, vals, clk):
+    """(P1, P2 [Pa], True) at rest of plain floats: :func:`static_ports` at zero flow, spool
+    at ``xs0`` [m], supply ``psr0`` [Pa] over return ``pr`` [Pa], ``vals`` SQ's packed values
+    (:data:`PACKED` order), cross-port leak ``clk`` [m^3/(s Pa)]. :func:`initial_slots` calls
+    it and the native export compiles it."""
+    k, dp0, a, r, q2, u = vals[0], vals[1], vals[3], vals[4], vals[5], vals[6]
+    d = xs0 * (xs0 * xs0 + r * q2) / (xs0 * xs0 + q2)
+    if u > 0.0:
+        d = d + u * xs0 / math.sqrt(xs0 * xs0 + q2)
+    so = math.sqrt(d * d + 4.0 * a * a)
+    hp, hm = 0.5 * (so + d), 0.5 * (so - d)
+    ps = pr + psr0
+    p1 = _port_f(0.0 + 0.0, hp, hm, ps, pr, k, dp0)
+    p2 = _port_f(-0.0 - 0.0, hm, hp, ps, pr, k, dp0)
+    if clk > 0.0:
+        b = clk * (p1 - p2)
+        lo, hi = min(0.0, b), max(0.0, b)
+        for _ in range(_BISECT // 2):
+            mid = 0.5 * (lo + hi)
+            if mid == lo or mid == hi:
+                break
+            m1 = _port_f(0.0 + mid, hp, hm, ps, pr, k, dp0)
+            m2 = _port_f(-0.0 - mid, hm, hp, ps, pr, k, dp0)
+            if mid - clk * (m1 - m2) < 0.0:
+                lo = mid
+            else:
+                hi = mid
+        ql = 0.5 * (lo + hi)
+        p1 = _port_f(0.0 + ql, hp, hm, ps, pr, k, dp0)
+        p2 = _port_f(-0.0 - ql, hm, hp, ps, pr, k, dp0)
+    return p1, p2, True
+
+
+def native_packed(c, gp, gq, xss, ql, ql_clk, psr_nom, pr, args):
+    """SQ's packed values (:data:`PACKED` order) of plain floats and a code: 0 derived, 1 the
+    null flow-gain ratio leaves (0, :data:`R_MAX`) (:func:`null_constants` refuses it), 2 the
+    null opening is the export's (read from its packed values ``c``): with ``ql_clk`` > 0 it is
+    the root of the stand's reading (:func:`_opening_for_leakage`), which the export does not
+    compile; 3 the HF static solution at null of :func:`lap_ratio_of` did not converge.
+    ``pr`` [Pa] the return pressure, ``args`` the HF valve's ``hf_args`` (its laps: the lap
+    ratio and the under-lap). The native export compiles it."""
+    k, dp0, s0 = orifice_terms(gq, psr_nom)
+    ratio, ok = lap_ratio_of(args, pr, psr_nom)
+    u = underlap_of(args[6], args[7], args[8], args[9])
+    code = 0 if ok else 3
+    a = -1.0
+    if code == 0 and ql > 0.0 and ql_clk > 0.0:
+        a = c[_I_SQ_A]
+        code = 2
+    a, r, q2 = null_band(gp, xss, ql, psr_nom, k, dp0, s0, a, ratio, u)
+    if code == 0 and not (0.0 < r and r < R_MAX):
+        code = 1
+    return (k, dp0, s0, a, r, q2, u), code
 
 
 # --------------------------------------------------------------------------------------------
@@ -523,11 +653,24 @@ def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
 guard_pressure = _flow.guard_pressure  # the water hammer of every compressible model
 guard_law = _flow.guard_law
 #: Scenario parameters the native export lets a user tune besides the bench's own
-#: (servovalve.native.derive): the cavitation floor. The port pressures at rest come from a
-#: static solve the export does not compile, so it keeps the export's (native_rest_p12 None)
-#: and refuses a change that moves the spool at rest.
-NATIVE_TUNABLE = ("fluid.p_cav",)
+#: (servovalve.native.derive): the gains, the return pressure, the cavitation floor. The
+#: orifice constants and the null band come from :func:`native_packed` (with a cross-port
+#: leak on the stand, gains.ql_clk > 0, the band's opening is the export's), the port pressures
+#: at rest from :func:`native_rest_packed`.
+NATIVE_TUNABLE = ("gains.gp", "gains.gq", "gains.clk", "gains.pvap", "gains.psr_nom",
+                  "gains.ql", "gains.ql_clk", "fluid.p_cav", "supply.pr")
+#: Tunable besides where the scenario sets the gain named itself (gains.ql: analytic gains
+#: read it on the HF valve as the stand does, a search the export does not compile): the HF
+#: geometry and the oil its lap ratio (HF's static solve at null, compiled), its under-lap and
+#: the analytic gains read
+NATIVE_TUNABLE_GIVEN = {"gains.ql": ("hf.w", "hf.c_r", "hf.cd", "hf.lap_s1", "hf.lap_1r",
+                                     "hf.lap_s2", "hf.lap_2r", "hf.clk", "fluid.rho",
+                                     "fluid.mu", "fluid.re_cr")}
 native_rest_p12 = None
+#: the plain-float functions :func:`native_packed` and :func:`native_rest_packed` call (the
+#: native export registers them with numba)
+NATIVE_HELPERS = ("orifice_terms", "null_band", "_flow_gain_ratio", "lap_ratio_of",
+                  "underlap_of", "_phi_f", "_port_f")
 LINEAR_OUTPUTS = _ports.LINEAR_OUTPUTS
 PROGPY_OUTPUTS = _ports.PROGPY_OUTPUTS
 PROGPY_SLOTS = _ports.PROGPY_SLOTS

@@ -29,16 +29,19 @@ rest the export keeps (one with neither ``native_rest_p12`` nor ``native_rest_po
 
 The one numerical primitive with two implementations is the EHSV's matrix exponential: Python
 uses scipy's (``bench.ehsv.ehsv_discrete``); the export uses :func:`zoh_taylor` (a Taylor
-series with balancing, scaling and squaring, no library). When the EHSV's values and dt are the
-export's, the export's discrete update (scipy's) is kept, so the values are bit-identical;
-otherwise they agree to the rounding of the two algorithms (measured in
-tests/test_native_derive.py).
+series with balancing, scaling and squaring, no library). When what the EHSV's A and B read
+(ehsv.order, w_tm, zeta_tm, w_sp, xs_max, w_2nd, zeta_2nd) and dt are the export's, the
+export's discrete update (scipy's) is kept, so the values are bit-identical; otherwise they
+agree to the rounding of the two algorithms (measured in tests/test_native_derive.py).
 """
 
 from __future__ import annotations
 
 __all__ = ["INPUTS", "CONSTANTS", "COMMON", "tunable", "input_values", "constant_values",
-           "derive_function", "derive_ir", "REST_MOVED", "LINE_DT", "REST_UNSOLVED", "zoh_taylor",
+           "derive_function", "derive_ir", "REST_MOVED", "LINE_DT", "REST_UNSOLVED",
+           "PACKED_REFUSED", "PACKED_KEPT", "GAINS_RANGE", "OIL_RANGE", "OIL_BETA",
+           "OIL_TUNABLE", "DERIVED_GAINS", "gains_derived", "fixed_reasons",
+           "zoh_taylor",
            "consistency_rules",
            "input_rows", "DERIVE_ARGS"]
 
@@ -52,11 +55,13 @@ INPUTS: tuple[tuple[str, str], ...] = (
                             "zeta_2nd")),
     ("numerics", "dt"),
     ("fluid", "beta"), ("fluid", "p_cav"), ("fluid", "rho"), ("fluid", "mu"), ("fluid", "re_cr"),
+    ("fluid", "pvap"),
     *(("hf", n) for n in ("w", "c_r", "cd", "lap_s1", "lap_1r", "lap_s2", "lap_2r", "clk")),
     *(("coil", n) for n in ("r20", "inductance", "alpha", "temperature", "bandwidth", "v_max")),
     *(("line", n) for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr")),
-    *(("gains", n) for n in ("gp", "gq", "clk", "pvap", "psr_nom")),
-    ("supply", "pr"),
+    *(("gains", n) for n in ("gp", "gq", "clk", "pvap", "psr_nom", "ql", "ql_clk")),
+    ("supply", "pr"), ("supply", "psr_nom"),
+    ("oil", "temperature"), ("oil", "air"), ("oil", "n_air"),
 )
 INPUT_NAMES = tuple(f"{s}.{n}" for s, n in INPUTS)
 _U = {n: k for k, n in enumerate(INPUT_NAMES)}
@@ -68,8 +73,16 @@ COMMON = ("controller.", "jack.", "ehsv.", "numerics.dt", "fluid.beta")
 #: The export's constants the derivation reads (fixed at export): the coil and lines on or off,
 #: the profiles' extremes and values at t = 0 (the guard's bounds and the state at rest), the
 #: nominal supply.
-CONSTANTS = ("code", "coil_on", "line_on", "psr_ext", "fr_ext", "psr_nom", "psr_top", "com0",
-             "psr0", "z_p12")
+CONSTANTS = ("code", "coil_on", "line_on", "psr_ext", "fr_ext", "psr_prof", "com0",
+             "psr0", "z_p12", "gd_gp", "gd_gq", "gd_clk", "gd_pvap", "gd_psr_nom",
+             "oil_on", *(f"oil_c{j}" for j in range(10)))
+
+#: The simplified gains the derivation computes from the HF geometry, the oil and the supply
+#: where the export's are analytic (:func:`gains_derived`), and the scenario parameters each
+#: follows from (``valves.gains.analytic_gains``).
+DERIVED_GAINS = {"gp": ("hf.c_r", "hf.cd", "fluid.rho", "fluid.mu", "supply.psr_nom"),
+                 "gq": ("hf.w", "hf.cd", "fluid.rho", "supply.psr_nom"),
+                 "clk": ("hf.clk",), "pvap": ("fluid.pvap",), "psr_nom": ("supply.psr_nom",)}
 _K = {n: k for k, n in enumerate(CONSTANTS)}
 
 #: derive's status when the spool's position at rest moves where the export keeps the state at
@@ -79,6 +92,26 @@ REST_MOVED = 1
 LINE_DT = 2
 #: derive's status when the static solve of the port pressures at rest does not converge
 REST_UNSOLVED = 3
+#: derive's status when the formulation's ``native_packed`` refuses the gains (code 1: SQ's
+#: null flow-gain ratio at its bound)
+PACKED_REFUSED = 4
+#: derive's status when the analytic gains from the HF geometry leave the simplified models'
+#: range (``valves.gains.analytic_gains`` refuses them)
+GAINS_RANGE = 6
+#: derive's status when a value the formulation's ``native_packed`` keeps from the export
+#: (code 2: SQ's null opening read with a cross-port leak) would move: a gain it follows from
+#: changed
+PACKED_KEPT = 5
+#: derive's status when the named fluid's ρ, μ or β at oil.temperature leaves the [fluid]
+#: table's range
+OIL_RANGE = 7
+#: derive's status when the supply or the load needs a pressure beyond OIL_FRACTION of the
+#: named fluid's β (``Scenario._check_oil``)
+OIL_BETA = 8
+#: Tunable with a named fluid at export (``oil.fluid`` > 0): what ρ, μ and β follow from
+#: (``fluids.properties_of``, which ``Scenario.fluid_at`` calls), in place of ``fluid.rho``,
+#: ``fluid.mu``, ``fluid.beta``
+OIL_TUNABLE = ("oil.temperature", "oil.air", "oil.n_air")
 
 #: The compiled derivation's C arguments, in order (name, C type, meaning).
 DERIVE_ARGS = (("u", "const double *", "the tunable scenario parameters (derive.INPUTS order)"),
@@ -93,9 +126,16 @@ DERIVE_ARGS = (("u", "const double *", "the tunable scenario parameters (derive.
 def fixed_values(model, scenario, valve) -> dict[str, float]:
     """The export's values :func:`consistency_rules` reads for what is not tunable."""
     vals = dict(zip(INPUT_NAMES, input_values(model, scenario, valve), strict=True))
-    vals["psr_hi"] = max(scenario.psr.max(), scenario.supply.psr_nom)
+    vals["psr_prof"] = float(scenario.psr.max())
     vals["fr_ext"] = max(abs(scenario.fr.min()), abs(scenario.fr.max()))
     vals["com_ext"] = max(abs(scenario.com.min()), abs(scenario.com.max()))
+    vals["oil_on"] = float(scenario.oil.active)
+    if scenario.oil.active:  # the named fluid's data range, widened as the Oil table allows
+        from ..fluids import fluid_data
+        from ..params import OIL_T_MARGIN
+
+        lo, hi = fluid_data(int(scenario.oil.fluid)).t_range
+        vals["oil_t_lo"], vals["oil_t_hi"] = lo - OIL_T_MARGIN, hi + OIL_T_MARGIN
     return {k: float(v) for k, v in vals.items()}
 
 
@@ -114,14 +154,106 @@ def tunable(model, scenario) -> tuple[str, ...]:
     mod = _formulation(model)
     if not hasattr(mod, "guard_law"):  # the guard's bound cannot be derived: all fixed
         return ()
-    own = tuple(getattr(mod, "NATIVE_TUNABLE", ()))
+    own = set(getattr(mod, "NATIVE_TUNABLE", ()))
+    over = scenario.gains_overrides
+    for key, names in getattr(mod, "NATIVE_TUNABLE_GIVEN", {}).items():
+        if key.removeprefix("gains.") in over:  # the derivation it stands for is not needed
+            own.update(names)
+    if model.strategy.needs_gains and scenario.gains_mode == "fit":
+        # fitted gains are the result of an identification run (a least-squares fit to the HF
+        # map), not a derivation: fixed, but for a gain the scenario sets itself
+        own -= {f"gains.{g}" for g in DERIVED_GAINS if g not in over}
+    derived = gains_derived(model, scenario)
+    for g in derived:  # a derived gain follows its sources; a given one is set itself
+        own.discard(f"gains.{g}")
+        own.update(DERIVED_GAINS[g])
+    if model.strategy.needs_gains:
+        # supply.psr_nom moves the gains derived from it: tunable where each is derived here
+        # or given (gains.ql is HF's null leakage read on the stand, not derived here)
+        deps = (("gp", "gq", "psr_nom", "ql") if scenario.gains_mode == "analytic"
+                else ("gp", "gq", "clk", "pvap", "psr_nom", "ql", "ql_clk"))
+        if not all(g in derived or g in scenario.gains_overrides
+                   or (g == "ql" and "gains.ql" not in own) for g in deps):
+            own.discard("supply.psr_nom")
+    else:
+        own.add("supply.psr_nom")
+    if getattr(scenario, "datasheet", None) is not None:
+        # a data sheet's valve is derived again at a new nominal supply (its ratings are
+        # stated at it: Scenario._rederive), which the export does not compile
+        own.discard("supply.psr_nom")
     coil_on = scenario.coil is not None and scenario.coil.on
     out = []
     for n in INPUT_NAMES:
         if (n.startswith(COMMON) or n in own or (coil_on and n.startswith("coil."))
                 or (scenario.line.on and n.startswith("line."))):
             out.append(n)
+    if scenario.oil.active:
+        # ρ, μ, β follow from the named fluid at oil.temperature and the chambers' null
+        # pressure supply.pr + supply.psr_nom/2: the temperature and the supply stay tunable
+        # where everything ρ and μ enter is derived here (not, e.g., SQ's gains.ql, HF's null
+        # leakage, or fitted gains); the air enters β alone
+        free = "fluid.rho" in out and "fluid.mu" in out
+        drop = {"fluid.rho", "fluid.mu", "fluid.beta"}
+        if not free:
+            drop |= {"supply.pr", "supply.psr_nom"}
+        add = set(OIL_TUNABLE) if free else set(OIL_TUNABLE) - {"oil.temperature"}
+        out = [n for n in INPUT_NAMES if (n in out and n not in drop) or n in add]
     return tuple(out)
+
+
+def fixed_reasons(model, scenario, names=None) -> list[tuple[str, str]]:
+    """Why the export fixes what :func:`tunable` leaves out, as (parameters, reason) for the
+    C header and the README (``names``: the tunable list, default :func:`tunable`'s)."""
+    names = tunable(model, scenario) if names is None else names
+    mod = _formulation(model)
+    out = []
+    if not names:
+        return [("every scenario parameter", f"the {model.strategy.name} formulation has no "
+                 "plain-float guard_law hook: the guard's bound is not derived")]
+    if model.strategy.needs_gains and scenario.gains_mode == "fit":
+        fitted = [f"gains.{g}" for g in DERIVED_GAINS if g not in scenario.gains_overrides]
+        if fitted:
+            out.append((", ".join(fitted) + ", and hf.*, fluid.rho, fluid.mu, supply.psr_nom "
+                        "they are fitted from", "fitted gains (scenario gains = \"fit\") are "
+                        "the result of an identification run, a least-squares fit to the HF "
+                        "static map, not a derivation: export again, or set the gain in "
+                        "[gains] to tune it"))
+    if ("gains.ql" in getattr(mod, "NATIVE_TUNABLE", ()) and scenario.gains_mode == "analytic"
+            and "ql" not in scenario.gains_overrides):
+        out.append(("hf.*, fluid.rho, fluid.mu, fluid.re_cr", "gains.ql is the HF valve's "
+                    "null leakage as the stand reads it (a sampled peak refined by a bounded "
+                    "scalar search, not compiled), which they set: state gains.ql to tune them"))
+    if getattr(scenario, "datasheet", None) is not None:
+        out.append(("supply.psr_nom", "a data sheet's ratings are stated at it: its valve is "
+                    "derived again at a new one (not compiled)"))
+    if scenario.oil.active:
+        out.append(("fluid.rho, fluid.mu, fluid.beta", "derived from the named fluid "
+                    "(oil.*) at instantiation"))
+        out.append(("oil.fluid, oil.t_ref, oil.dt_update", "the fluid's tables are compiled "
+                    "as constants of the export; t_ref is the temperature a data sheet's "
+                    "geometry is derived at; dt_update is simulate()'s temperature profile"))
+        if "oil.temperature" not in names:
+            out.append(("oil.temperature, supply.pr, supply.psr_nom", "they move fluid.rho and "
+                        "fluid.mu, which enter a derivation the export does not compile (the "
+                        "gains' above)"))
+    else:
+        out.append(("oil.*", "no named fluid at export (oil.fluid = 0): the [fluid] table's "
+                    "constants are the parameters"))
+    return out
+
+
+def gains_derived(model, scenario) -> tuple[str, ...]:
+    """The simplified gains (:data:`DERIVED_GAINS` names) the derivation computes from the HF
+    geometry, the oil and the supply (``valves.gains.analytic_gp_gq``): those of analytic gains
+    the scenario does not set itself, for a formulation whose law does not read gains.ql (the
+    HF valve's null leakage as the stand reads it, a search the export does not compile). None
+    for fitted gains (a least-squares fit to the HF map)."""
+    if not model.strategy.needs_gains or scenario.gains_mode != "analytic":
+        return ()
+    if ("gains.ql" in getattr(_formulation(model), "NATIVE_TUNABLE", ())
+            and "ql" not in scenario.gains_overrides):
+        return ()
+    return tuple(g for g in DERIVED_GAINS if g not in scenario.gains_overrides)
 
 
 def _component(scenario, valve, section: str):
@@ -158,15 +290,22 @@ def input_values(model, scenario, valve) -> list[float]:
 def constant_values(model, scenario, valve) -> list[float]:
     """The export's :data:`CONSTANTS`."""
     from ..bench.run import profile_extremes
+    from ..fluids import fluid_constants
 
     psr_ext, fr_ext = profile_extremes(scenario)
-    sup = scenario.supply
     v = {"code": float(model.code), "coil_on": float(scenario.coil is not None
                                                      and scenario.coil.on),
          "line_on": float(scenario.line.on), "psr_ext": psr_ext, "fr_ext": fr_ext,
-         "psr_nom": sup.psr_nom, "psr_top": max(scenario.psr.max(), sup.psr_nom, 1.0),
+         "psr_prof": float(scenario.psr.max()),
          "com0": float(scenario.com(0.0)), "psr0": float(scenario.psr(0.0)),
          "z_p12": float("p12" in model.strategy.states)}
+    derived = gains_derived(model, scenario)
+    for g in DERIVED_GAINS:
+        v[f"gd_{g}"] = float(g in derived)
+    v["oil_on"] = float(scenario.oil.active)
+    oc = fluid_constants(int(scenario.oil.fluid)) if scenario.oil.active else (0.0,) * 10
+    for j in range(10):
+        v[f"oil_c{j}"] = oc[j]
     return [float(v[n]) for n in CONSTANTS]
 
 
@@ -192,12 +331,13 @@ def consistency_rules(model, names, fixed: dict[str, float] | None = None
     without port pressures (``pack_values``'s refusal), written over the C struct's fields
     ``sc->section_name``, and the scenario's own checks (``Scenario._check_oil``, the command's
     bound) with the export's fixed values ``fixed`` (scenario parameters by name, and
-    ``psr_hi``: max(profiles.psr, supply.psr_nom) [Pa], ``fr_ext`` [N], ``com_ext`` [m]: the
+    ``psr_prof``: max(profiles.psr) [Pa], ``fr_ext`` [N], ``com_ext`` [m]: the
     profiles' largest |FR| and |Com|) as literals; a rule that involves no tunable value is
     left out. tests/test_native_derive.py checks each against the Python tables."""
     import re
 
     from ..bench.scenario import COM_STROKES, OIL_FRACTION
+    from ..params import OIL_T_MARGIN
 
     f = {n: "sc->" + n.replace(".", "_") for n in names}
     rules = [
@@ -221,8 +361,12 @@ def consistency_rules(model, names, fixed: dict[str, float] | None = None
          "the export has lines: line.l1 and line.l2 must both be > 0"),
     ]
     rules += [
-        ("fluid.beta", "{supply.pr} + {psr_hi} > " f"{OIL_FRACTION!r}" " * {fluid.beta}",
-         "the supply supply.pr + max(profiles.psr, supply.psr_nom) is beyond "
+        ("fluid.beta", "{supply.pr} + {psr_prof} > " f"{OIL_FRACTION!r}" " * {fluid.beta}",
+         "the supply supply.pr + max(profiles.psr) is beyond "
+         f"{OIL_FRACTION:g} x fluid.beta: the oil's linear compressibility does not hold"),
+        ("fluid.beta", "{supply.pr} + {supply.psr_nom} > " f"{OIL_FRACTION!r}"
+                       " * {fluid.beta}",
+         "the supply supply.pr + supply.psr_nom is beyond "
          f"{OIL_FRACTION:g} x fluid.beta: the oil's linear compressibility does not hold"),
         ("fluid.beta", "({jack.a1} < {jack.a2} ? {fr_ext} / {jack.a1} : {fr_ext} / {jack.a2}) > "
                        f"{OIL_FRACTION!r}" " * {fluid.beta}",
@@ -233,6 +377,14 @@ def consistency_rules(model, names, fixed: dict[str, float] | None = None
         ("jack.xj_max", "{com_ext} > " f"{COM_STROKES!r}" " * {jack.xj_max}",
          f"the command profile exceeds {COM_STROKES:g} x jack.xj_max"),
     ]
+    if fixed and fixed.get("oil_on"):
+        # with a named fluid β is derived (the compiled derivation checks these with it:
+        # OIL_BETA); the temperature stays within the fluid's data (Oil._check_consistency)
+        rules = [r for r in rules if "{fluid.beta}" not in r[1]]
+        rules.append(("oil.temperature", "{oil.temperature} < {oil_t_lo} || "
+                                         "{oil.temperature} > {oil_t_hi}",
+                      "is outside the named fluid's viscosity data widened by "
+                      f"{OIL_T_MARGIN:g} K: its viscosity law is not extrapolated further"))
     if not model.strategy.has_ports:
         rules.append(("jack.a2", "{jack.a1} != {jack.a2}",
                       f"model {model.name} assumes a symmetric jack: jack.a2 must equal "
@@ -343,6 +495,23 @@ def _no_ports(xs0, psr0, pr, args):
     return 0.0, 0.0, True
 
 
+def _no_packed(c, gp, gq, xss, ql, ql_clk, psr_nom, pr, args):
+    """Stands for ``native_packed`` where a formulation has none."""
+    return (0.0,), 0
+
+
+def _no_rest_packed(xs0, psr0, pr, vals, clk):
+    """Stands for ``native_rest_packed`` where a formulation has none."""
+    return 0.0, 0.0, True
+
+
+def _inside(x, b):
+    """``x`` within bounds ``b`` = (lo, hi, lo open, hi open) (``params.Bounds.contains``)."""
+    lo_ok = x > b[0] if b[2] > 0.0 else x >= b[0]
+    hi_ok = x < b[1] if b[3] > 0.0 else x <= b[1]
+    return lo_ok and hi_ok
+
+
 def _no_rest(code, xs0, psr0, gp, gq, xss, clk, pvap):
     """Stands for ``native_rest_p12`` where a formulation keeps the export's state at rest."""
     return 0.0
@@ -359,16 +528,23 @@ def _register() -> None:
 
     from numba.extending import register_jitable
 
+    from .. import fluids
     from ..bench import coil, ehsv, run
     from ..formulations import FORMULATIONS, line
     from ..params import coil_electrics, line_beta_eff
+    from ..valves.gains import analytic_gp_gq
+    from ..valves.hf import _null_secant, null_pressure_gain_of
 
-    fns = [run.jack_packed, run.guard_bounds, run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab,
-           ehsv.ehsv_rest_xs, coil.coil_packed, coil.coil_rest_current, coil_electrics,
-           line.line_constants, line.line_max_dt, line_beta_eff, zoh_taylor, _no_rest, _no_ports]
+    fns = [analytic_gp_gq, null_pressure_gain_of, _null_secant, run.jack_packed, run.guard_bounds,
+           run.rest_command, ehsv.ehsv_scalars, ehsv.ehsv_ab, ehsv.ehsv_rest_xs, coil.coil_packed,
+           coil.coil_rest_current, coil_electrics, line.line_constants, line.line_max_dt,
+           line_beta_eff, zoh_taylor, _no_rest, _no_ports, _no_packed, _no_rest_packed, _inside,
+           fluids.viscosity_of, fluids.bulk_modulus_of, fluids.density_of,
+           fluids.effective_bulk_modulus, fluids.air_fraction, fluids.properties_of]
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
-        for name in ("guard_law", "native_rest_p12", "native_rest_ports"):
+        for name in ("guard_law", "native_rest_p12", "native_rest_ports", "native_packed",
+                     "native_rest_packed") + tuple(getattr(mod, "NATIVE_HELPERS", ())):
             g = getattr(mod, name, None)
             if g is not None and not hasattr(g, "py_func"):  # a dispatcher compiles already
                 fns.append(g)
@@ -414,6 +590,7 @@ def derive_function(kind: int):
     (u_imax, u_wtm, u_ztm, u_wsp, u_xsmax, u_xsstop, u_tmg, u_bias, u_hys, u_thr, u_order,
      u_w2, u_z2) = ehsv_u
     i_dt = U["numerics.dt"]
+    ehsv_abu = (u_order, u_wtm, u_ztm, u_wsp, u_xsmax, u_w2, u_z2)
     i_phi = tuple(getattr(I, f"phi{r}{c}") for r in range(3) for c in range(3))
     i_gam = (I.gam0, I.gam1, I.gam2)
     i_sc = (I.imax, I.xs_stop, I.u_bias, I.k_tm, I.hys_r, I.thr_r, I.xs_vstop)
@@ -430,9 +607,30 @@ def derive_function(kind: int):
                                              "bandwidth", "v_max"))
     u_line = tuple(U[f"line.{n}"] for n in ("l1", "l2", "bore", "wall", "e_wall", "re_cr"))
     rest_ports = getattr(mod, "native_rest_ports", None)
+    # the formulation's own packed values (SQ's orifice and null band) and the port pressures
+    # at rest from them
+    packed = getattr(mod, "native_packed", _no_packed)
+    rest_packed = getattr(mod, "native_rest_packed", None)
+    i_own = tuple(getattr(I, n) for n in getattr(mod, "PACKED", ())) if packed is not _no_packed \
+        else ()
+    n_own = len(i_own)
+    i_own = i_own or (0,)  # numba types no index into an empty tuple (the loop runs n_own times)
     # how the state at rest is re-derived: 1 the law's P12, 2 the port pressures' static solve,
-    # 0 kept (a moved spool at rest is refused)
-    rest_mode = 1 if rest_p12 is not None else 2 if rest_ports is not None else 0
+    # 3 the port pressures from the formulation's packed values, 0 kept (a moved spool at rest
+    # is refused)
+    rest_mode = (1 if rest_p12 is not None else 2 if rest_ports is not None
+                 else 3 if rest_packed is not None else 0)
+    rest_packed = rest_packed if rest_packed is not None else _no_rest_packed
+    own_kept, own_refused = PACKED_KEPT, PACKED_REFUSED
+    iu_ql, iu_ql_clk, iu_gpsr = U["gains.ql"], U["gains.ql_clk"], U["gains.psr_nom"]
+    # what the null opening the export keeps (code 2) follows from: the gains, the nominal
+    # supply, the HF geometry and oil the stand reads; with laps, the return pressure and the
+    # floor too (the lap ratio's static solve)
+    u_kept = (U["gains.gp"], U["gains.gq"], iu_gpsr, iu_ql, iu_ql_clk, U["supply.psr_nom"],
+              *(U[f"hf.{n}"] for n in ("w", "c_r", "cd", "lap_s1", "lap_1r", "lap_s2",
+                                       "lap_2r", "clk")),
+              U["fluid.rho"], U["fluid.mu"], U["fluid.re_cr"])
+    u_kept_laps = (U["supply.pr"], U["fluid.p_cav"])
     rest_p12 = rest_p12 if rest_p12 is not None else _no_rest
     rest_ports = rest_ports if rest_ports is not None else _no_ports
     from ..formulations import kind_owner
@@ -473,9 +671,32 @@ def derive_function(kind: int):
     ik_line_on = K["line_on"]
     ik_psr0 = K["psr0"]
     ik_psr_ext = K["psr_ext"]
-    ik_psr_nom = K["psr_nom"]
-    ik_psr_top = K["psr_top"]
+    ik_psr_prof = K["psr_prof"]
+    ik_gd = tuple(K[f"gd_{g}"] for g in ("gp", "gq", "clk", "pvap", "psr_nom"))
+    iu_supply_psr_nom, iu_fluid_pvap = U["supply.psr_nom"], U["fluid.pvap"]
+    from ..valves.gains import _gain_bounds, analytic_gp_gq
+
+    b_gp, b_gq = _gain_bounds("gp"), _gain_bounds("gq")
+    assert not (b_gp.lo_open or b_gp.hi_open or b_gq.lo_open or b_gq.hi_open)
+    gp_lo, gp_hi, gq_lo, gq_hi = b_gp.lo, b_gp.hi, b_gq.lo, b_gq.hi
+    gains_range = GAINS_RANGE
     ik_z_p12 = K["z_p12"]
+    ik_oil_on = K["oil_on"]
+    ik_oc = tuple(K[f"oil_c{j}"] for j in range(10))
+    iu_oil_t, iu_oil_air, iu_oil_n = U["oil.temperature"], U["oil.air"], U["oil.n_air"]
+    import dataclasses
+
+    from ..bench.scenario import OIL_FRACTION
+    from ..fluids import properties_of
+    from ..params import DEFAULT_COMPONENTS
+
+    fl_rows = {f.name: f.metadata["bounds"]
+               for c in DEFAULT_COMPONENTS if c.section == "fluid"
+               for f in dataclasses.fields(c)}
+    fb = tuple((float(b.lo), float(b.hi), float(b.lo_open), float(b.hi_open))
+               for b in (fl_rows["rho"], fl_rows["mu"], fl_rows["beta"]))
+    oil_fraction = float(OIL_FRACTION)
+    oil_range, oil_beta = OIL_RANGE, OIL_BETA
 
     def derive(u, u0, k, base, prm, st, w):
         for i in range(n_prm):
@@ -489,25 +710,65 @@ def derive_function(kind: int):
         fsj, fdj = u[iu_jack_fsj], u[iu_jack_fdj]
         beta = u[iu_fluid_beta]
         pr = u[iu_supply_pr]
-        gp, gq, clk, pvap = u[u_gains[0]], u[u_gains[1]], u[u_gains[2]], u[u_gains[3]]
-        xss = u[u_gains[4]] / gp  # gains.xss = gains.psr_nom / gains.gp
+        psr_nom = u[iu_supply_psr_nom]
+        rho, mu, re_cr = u[iu_fluid_rho], u[iu_fluid_mu], u[iu_fluid_re_cr]
+        if k[ik_oil_on] > 0.0:  # ρ, μ, β of the named fluid (Scenario.fluid_at)
+            oc = (k[ik_oc[0]], k[ik_oc[1]], k[ik_oc[2]], k[ik_oc[3]], k[ik_oc[4]], k[ik_oc[5]],
+                  k[ik_oc[6]], k[ik_oc[7]], k[ik_oc[8]], k[ik_oc[9]])
+            rho, mu, beta = properties_of(oc, u[iu_oil_t], pr + 0.5 * psr_nom, u[iu_oil_air],
+                                          u[iu_oil_n])
+            if not (_inside(rho, fb[0]) and _inside(mu, fb[1]) and _inside(beta, fb[2])):
+                return oil_range
+            if (pr + max(k[ik_psr_prof], psr_nom) > oil_fraction * beta
+                    or k[ik_fr_ext] / min(a1, a2) > oil_fraction * beta):
+                return oil_beta
         prm[I.ga] = ga
         prm[I.beta] = beta
         p_cav = u[iu_fluid_p_cav]
         prm[I.p_cav] = p_cav
         # the HF edge law (every model packs it)
-        rho, mu, re_cr = u[iu_fluid_rho], u[iu_fluid_mu], u[iu_fluid_re_cr]
         hw, hcr, hcd = u[iu_hf[0]], u[iu_hf[1]], u[iu_hf[2]]
         laps = (u[iu_hf[3]], u[iu_hf[4]], u[iu_hf[5]], u[iu_hf[6]])
         hclk = u[iu_hf[7]]
         ec = edge_constants(hw, hcr, hcd, rho, mu, re_cr)
         prm[I.k_lam], prm[I.k_t], prm[I.k_l], prm[I.c2] = ec[0], ec[1], ec[2], ec[3]
+        # the simplified gains: given, or analytic from the HF geometry (gains_derived)
+        gp, gq, clk, pvap = u[u_gains[0]], u[u_gains[1]], u[u_gains[2]], u[u_gains[3]]
+        g_psr = u[u_gains[4]]
+        if (k[ik_gd[0]] > 0.0 or k[ik_gd[1]] > 0.0 or k[ik_gd[2]] > 0.0 or k[ik_gd[3]] > 0.0
+                or k[ik_gd[4]] > 0.0):
+            agp, agq, _v, _kgp = analytic_gp_gq(hw, hcr, hcd, rho, mu, psr_nom)
+            if not (gp_lo <= agp <= gp_hi and gq_lo <= agq <= gq_hi):
+                return gains_range
+            gp = agp if k[ik_gd[0]] > 0.0 else gp
+            gq = agq if k[ik_gd[1]] > 0.0 else gq
+            clk = hclk if k[ik_gd[2]] > 0.0 else clk
+            pvap = u[iu_fluid_pvap] if k[ik_gd[3]] > 0.0 else pvap
+            g_psr = psr_nom if k[ik_gd[4]] > 0.0 else g_psr
+        xss = g_psr / gp  # gains.xss = gains.psr_nom / gains.gp
         prm[I.lap_s1], prm[I.lap_1r], prm[I.lap_s2], prm[I.lap_2r] = laps
         prm[I.hclk] = hclk
         prm[I.pr] = pr
         prm[I.dt] = dt
         prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]] = gp, gq, xss
         prm[i_gains[3]], prm[i_gains[4]] = clk, pvap
+        # the formulation's own packed values
+        hfa = (hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk, p_cav)
+        own, own_code = packed(prm, gp, gq, xss, u[iu_ql], u[iu_ql_clk], psr_nom, pr, hfa)
+        if own_code == 1:
+            return own_refused
+        if own_code == 3:
+            return unsolved
+        if own_code == 2:
+            for j in u_kept:
+                if u[j] != u0[j]:
+                    return own_kept
+            if laps[0] != 0.0 or laps[1] != 0.0 or laps[2] != 0.0 or laps[3] != 0.0:
+                for j in u_kept_laps:
+                    if u[j] != u0[j]:
+                        return own_kept
+        for j in range(n_own):
+            prm[i_own[j]] = own[j]
         prm[I.a1], prm[I.a2] = a1, a2
         jk = jack_packed(a1, a2, mass, cj, u[iu_jack_eta_opp], u[iu_jack_eta_aid], dt)
         for j in range(6):
@@ -520,7 +781,7 @@ def derive_function(kind: int):
         for j in range(7):
             prm[i_sc[j]] = sc[j]
         same = u[i_dt] == u0[i_dt]
-        for j in ehsv_u:
+        for j in ehsv_abu:  # what A and B read (ehsv_ab's arguments)
             same = same and u[j] == u0[j]
         if not same:  # the export's update is scipy's: kept where nothing it depends on moved
             a, b = ehsv_ab(u[u_order], u[u_wtm], u[u_ztm], u[u_wsp], xs_max, u[u_w2], u[u_z2])
@@ -553,10 +814,10 @@ def derive_function(kind: int):
                 prm[i_ln2[j]] = c2[j]
         # the guard's bounds
         p_abs, v_abs = guard_bounds(a1, a2, mass, xj_max, fsj, pr, k[ik_psr_ext],
-                                    k[ik_fr_ext], k[ik_psr_nom])
+                                    k[ik_fr_ext], psr_nom)
         code = int(k[ik_code])
         p_abs += guard_law(code, a1, a2, mass, beta, v0, xj_max, v_abs, xs_stop,
-                           k[ik_psr_top], gp, gq, xss, clk, pvap)
+                           max(max(k[ik_psr_prof], psr_nom), 1.0), gp, gq, xss, clk, pvap)
         prm[I.p_abs], prm[I.v_abs] = p_abs, v_abs
         # the state at rest
         xs0 = ehsv_rest_xs(xs_max, u[u_tmg], imax, u[u_bias], xs_stop, i0)
@@ -569,6 +830,18 @@ def derive_function(kind: int):
                 p_cav))
             if not ok:
                 return unsolved
+            st[S.p1], st[S.p2], st[S.p12] = p1, p2, p1 - p2
+            st[S.pj1], st[S.pj2] = p1, p2
+            if z_p1 >= 0:
+                st[z_p1] = p1
+            if z_p2 >= 0:
+                st[z_p2] = p2
+            if k[ik_line_on] > 0.0:
+                for j in range(len(i_lp1)):
+                    st[i_lp1[j]] = p1
+                    st[i_lp2[j]] = p2
+        elif rest_mode == 3:
+            p1, p2, ok = rest_packed(xs0, k[ik_psr0], pr, own, clk)
             st[S.p1], st[S.p2], st[S.p12] = p1, p2, p1 - p2
             st[S.pj1], st[S.pj2] = p1, p2
             if z_p1 >= 0:

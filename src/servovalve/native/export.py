@@ -21,6 +21,7 @@ No heap, no globals: the caller owns the structs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import platform
 import re
@@ -334,7 +335,12 @@ def header_text(ex: NativeExport) -> str:
       "as section_name),")
     a(" * SI units, allowed range from the parameter tables. The rest of the scenario is fixed "
       "at export")
-    a(" * (README.md lists it). */")
+    a(" * (README.md lists it). Fixed, and why:")
+    from .derive import fixed_reasons
+
+    for what, why in fixed_reasons(ex.model, ex.scenario, ex.tunable):
+        a(f" *   {_comment(what)}: {_comment(why)}.")
+    a(" */")
     a("typedef struct {")
     for n, unit, text, b, _x in scenario_rows(ex):
         a(f"    double {_field(n)}; /* [{unit}] {n}, {b}: {_comment(text)} */")
@@ -349,6 +355,13 @@ def header_text(ex: NativeExport) -> str:
       "at rest no longer holds */")
     a(f"#define {up}_LINE_DT 301 /* numerics.dt is too coarse for the lines */")
     a(f"#define {up}_REST_UNSOLVED 302 /* no converged port pressures at rest */")
+    a(f"#define {up}_GAINS_REFUSED 303 /* the gains give a null band the model refuses */")
+    a(f"#define {up}_BAND_KEPT 304 /* a gain moved the null band the export keeps */")
+    a(f"#define {up}_GAINS_RANGE 305 /* the gains from the HF geometry leave their range */")
+    a(f"#define {up}_OIL_RANGE 306 /* the named fluid's rho, mu or beta leave the [fluid] "
+      "table's range */")
+    a(f"#define {up}_OIL_BETA 307 /* the supply or the load is beyond the named fluid's linear "
+      "compressibility */")
     a("")
     a("/* The export's scenario values. */")
     a(f"void {i}_default_scenario({i}_scenario *sc);")
@@ -528,7 +541,9 @@ def _derive_text(ex: NativeExport) -> list[str]:
     a(f"    k = (int){i}_derive_kernel(u, {i}_u0, {i}_k, {i}_base, prm, st, work);")
     a("    if (k != 0)")
     a(f"        return k == 1 ? {up}_REST_MOVED : k == 2 ? {up}_LINE_DT : k == 3 ? "
-      f"{up}_REST_UNSOLVED : SV_INTERNAL;")
+      f"{up}_REST_UNSOLVED : k == 4 ? {up}_GAINS_REFUSED : k == 5 ? {up}_BAND_KEPT : "
+      f"k == 6 ? {up}_GAINS_RANGE : k == 7 ? {up}_OIL_RANGE : k == 8 ? {up}_OIL_BETA : "
+      "SV_INTERNAL;")
     a(f"    for (k = 0; k < {LY.N_PRM}; ++k)")
     a("        ((double *)p)[k] = prm[k];")
     a("    if (s)")
@@ -568,8 +583,40 @@ def _derive_text(ex: NativeExport) -> list[str]:
       f"first resonance\", {dt_expr});")
     a(f"    }} else if (st == {up}_REST_UNSOLVED) {{")
     a("        snprintf(buf, n, \"the static solver found no converged port pressures at rest "
-      "(hf.c_r, hf.w, the laps hf.lap_*, hf.clk, fluid.re_cr): a nearly sealed valve; raise "
-      "hf.c_r or reduce the laps\");")
+      "or, for SQ's lap ratio, at null (hf.c_r, hf.w, the laps hf.lap_*, hf.clk, "
+      "fluid.re_cr): a nearly sealed valve; raise hf.c_r or reduce the laps\");")
+    a(f"    }} else if (st == {up}_GAINS_REFUSED) {{")
+    a("        snprintf(buf, n, \"the null band of gains.gp with gains.ql has a flow-gain ratio "
+      "r = GP*a/PSR_nom - u/q outside (0, 9): at or above 9 square-root edges cannot give "
+      "this pressure gain with this leakage (lower gains.gp or raise gains.ql); at or below 0 "
+      "the under-lap u of the laps hf.lap_* is too large for it (use model HF)\");")
+    a(f"    }} else if (st == {up}_BAND_KEPT) {{")
+    a("        snprintf(buf, n, \"with gains.ql_clk > 0 the null band is the root of the "
+      "stand's reading, which the export keeps: gains.gp, gains.gq, gains.psr_nom, gains.ql, "
+      "gains.ql_clk, supply.psr_nom, hf.*, fluid.rho, fluid.mu, fluid.re_cr (with laps also "
+      "supply.pr and fluid.p_cav) are then the export's; export again with these values\");")
+    from ..valves.gains import _gain_bounds
+
+    a(f"    }} else if (st == {up}_GAINS_RANGE) {{")
+    a("        snprintf(buf, n, \"the simplified gains from the HF geometry, GP = "
+      f"32*mu*Cd*sqrt(PSR_nom/rho)/(pi*c_r^2) in {_gain_bounds('gp')} Pa/m and GQ = "
+      f"Cd*w*sqrt(PSR_nom/rho) in {_gain_bounds('gq')} m^2/s, leave their range (hf.c_r, "
+      "hf.w, hf.cd, fluid.rho, fluid.mu, supply.psr_nom): the simplified models cannot "
+      "represent this valve\");")
+    from ..bench.scenario import OIL_FRACTION as _OF
+    from ..params import Fluid as _Fl
+
+    _fb = {f.name: f.metadata["bounds"] for f in dataclasses.fields(_Fl)}
+    a(f"    }} else if (st == {up}_OIL_RANGE) {{")
+    a("        snprintf(buf, n, \"the named fluid (oil.fluid) at oil.temperature and the chambers' "
+      "null pressure supply.pr + supply.psr_nom/2 gives fluid.rho, fluid.mu or fluid.beta "
+      f"outside the [fluid] table's range (rho {_fb['rho']} kg/m^3, mu {_fb['mu']} Pa s, "
+      f"beta {_fb['beta']} Pa)\");")
+    a(f"    }} else if (st == {up}_OIL_BETA) {{")
+    a("        snprintf(buf, n, \"the supply supply.pr + max(profiles.psr, supply.psr_nom) or the "
+      "largest load on the smaller jack area needs a pressure beyond "
+      f"{_OF:g} x the named fluid's fluid.beta (oil.temperature, oil.air, oil.n_air): the "
+      "oil's linear compressibility does not hold\");")
     a("    } else if (st == SV_OK) {")
     a("        snprintf(buf, n, \"ok\");")
     a("    } else {")
@@ -624,6 +671,19 @@ def readme_text(ex: NativeExport, objects: list[tuple[str, str]]) -> str:
                 else "any CPU of the triple")
     tunable_md = "\n".join(f"* `{n}` [{u}] in {b}, export value {x!r}: {d}"
                            for n, u, d, b, x in scenario_rows(ex)) or "* none"
+    from .derive import DERIVED_GAINS, gains_derived
+
+    derived = gains_derived(ex.model, ex.scenario) if ex.tunable else ()
+    if derived:
+        tunable_md += ("\n\nThe simplified gains " + ", ".join(f"`gains.{g}`" for g in derived)
+                       + " are derived at instantiation from the parameters they follow from ("
+                       + "; ".join(f"{g}: " + ", ".join(f"`{n}`" for n in DERIVED_GAINS[g])
+                                   for g in derived)
+                       + "), as the analytic gains of `servovalve.valves.gains.analytic_gains`.")
+    from .derive import fixed_reasons
+
+    why_md = "\n".join(f"* {what}: {why}." for what, why in
+                       fixed_reasons(ex.model, ex.scenario, ex.tunable))
     lines = "\n".join(f"| `{f}` | the step compiled for {t}"
                       + (f" (the host; {host_cpu})" if k == 0 else "") + " |"
                       for k, (t, f) in enumerate(objects))
@@ -682,6 +742,10 @@ Tunable ({i}_scenario, checked against these ranges by {i}_derive):
 {tunable_md}
 
 Fixed at export (export again to change them): {", ".join(f"`{n}`" for n in fixed_at_export(ex))}.
+
+Why:
+
+{why_md}
 """
 
 

@@ -67,6 +67,20 @@ def needs_gains(model) -> bool:
     return get_model(model).strategy.needs_gains
 
 
+def analytic_gp_gq(w, c_r, cd, rho, mu, psr_nom):
+    """Merritt's critical-centre gains of plain floats (:func:`analytic_gains` calls it; the
+    native export compiles it): (GP [Pa/m], GQ [m^2/s], the orifice velocity scale
+    sqrt(PSR_nom/ρ) [m/s], GP·c_r² [Pa m]) of port width ``w`` [m], radial clearance ``c_r``
+    [m], discharge coefficient ``cd`` [-], density ``rho`` [kg/m^3], viscosity ``mu`` [Pa s]
+    and nominal supply ``psr_nom`` [Pa]. c_r² is a product (one rounding, as compiled code
+    forms it)."""
+    v = math.sqrt(psr_nom / rho)  # orifice velocity scale [m/s]
+    gq = cd * w * v
+    # every factor is bounded away from 0 and infinity by its table: finite, no overflow
+    k_gp = 32.0 * mu * cd * v / math.pi  # GP·c_r² [Pa m]
+    return k_gp / (c_r * c_r), gq, v, k_gp
+
+
 def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
                    clk: float | None = None) -> SimplifiedGains:
     """Merritt's critical-centre gains of the HF valve at PSR_nom.
@@ -97,11 +111,8 @@ def analytic_gains(geometry: HFGeometry, fluid: Fluid, supply: Supply,
     """
     _check_types(geometry, fluid, supply)
     clk = geometry.clk if clk is None else clk
-    v = math.sqrt(supply.psr_nom / fluid.rho)  # orifice velocity scale [m/s]
-    gq = geometry.cd * geometry.w * v
-    # every factor is bounded away from 0 and infinity by its table: finite, no overflow
-    k_gp = 32.0 * fluid.mu * geometry.cd * v / math.pi  # GP·c_r² [Pa m]
-    gp = k_gp / geometry.c_r ** 2
+    gp, gq, v, k_gp = analytic_gp_gq(geometry.w, geometry.c_r, geometry.cd, fluid.rho, fluid.mu,
+                                     supply.psr_nom)
     b_gp, b_gq = _gain_bounds("gp"), _gain_bounds("gq")
     if not b_gp.contains(gp):
         c_min = math.sqrt(k_gp / b_gp.hi)

@@ -581,31 +581,44 @@ def null_pressure_gain(geometry: HFGeometry, fluid: Fluid, supply: Supply) -> fl
     """
     if not isinstance(supply, Supply):
         raise ParameterError(f"supply must be a Supply, got {type(supply).__name__}")
-    args = hf_args(geometry, fluid)
-    ps = supply.pr + supply.psr_nom
+    gain, ok = null_pressure_gain_of(hf_args(geometry, fluid), float(supply.pr),
+                                     float(supply.psr_nom))
+    if not ok:
+        raise ParameterError(
+            f"HF static solution did not converge at null for hf = {geometry.as_dict()}, "
+            f"fluid.re_cr = {fluid.re_cr:g}, supply.psr_nom = {supply.psr_nom:g} Pa")
+    return gain
 
-    def secant(x):
-        pa, pb, fa = static_solve(x, 0.0, ps, supply.pr, args)
-        pc, pd, fb = static_solve(-x, 0.0, ps, supply.pr, args)
-        if fa == NOT_CONVERGED or fb == NOT_CONVERGED:
-            raise ParameterError(
-                f"HF static solution did not converge at null for hf = {geometry.as_dict()}, "
-                f"fluid.re_cr = {fluid.re_cr:g}, supply.psr_nom = {supply.psr_nom:g} Pa")
-        return ((pa - pb) - (pc - pd)) / (2.0 * x)
 
-    scale = geometry.c_r
-    for lap in geometry.laps:
+def _null_secant(x, ps, pr, args):
+    """(P12(x) − P12(−x))/(2x) [Pa/m] at zero flow and whether both solves converged."""
+    pa, pb, fa = static_solve(x, 0.0, ps, pr, args)
+    pc, pd, fb = static_solve(-x, 0.0, ps, pr, args)
+    return ((pa - pb) - (pc - pd)) / (2.0 * x), fa != NOT_CONVERGED and fb != NOT_CONVERGED
+
+
+def null_pressure_gain_of(args, pr, psr_nom):
+    """(:func:`null_pressure_gain` [Pa/m], converged) of plain floats: ``args`` of
+    :func:`hf_args`, return ``pr`` and nominal supply ``psr_nom`` [Pa]. The native export
+    compiles it (SQ's lap ratio)."""
+    ps = pr + psr_nom
+    scale = args[1]
+    for lap in (args[6], args[7], args[8], args[9]):
         if lap != 0.0:
             scale = min(scale, abs(lap))
     dx = 1e-3 * scale
+    s0 = 0.0
     for _ in range(60):
         # a secant over a step already in saturation underestimates the slope, so shrink the
         # step until P12(dx) is below 1e-3 PSR (dx <= 1e-3 PSR/GP)
-        s0 = secant(dx)
-        if s0 * dx <= 1e-3 * supply.psr_nom:
+        s0, good = _null_secant(dx, ps, pr, args)
+        if not good:
+            return s0, False
+        if s0 * dx <= 1e-3 * psr_nom:
             break
-        dx = 1e-3 * supply.psr_nom / s0
-    return 2.0 * s0 - secant(2.0 * dx)
+        dx = 1e-3 * psr_nom / s0
+    s1, good = _null_secant(2.0 * dx, ps, pr, args)
+    return 2.0 * s0 - s1, good
 
 
 def leakage_peak(leak, span: float) -> float:
