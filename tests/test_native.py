@@ -320,12 +320,13 @@ def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
     rows = [list(map(float, ln.split())) for ln in out.stdout.split("\n") if ln]
     assert len(rows) == 20 and abs(rows[-1][1] - 0.1 * default_scenario().jack.xj_max) < 2e-3
     # the objects hold the step and the derivation and need nothing but libm (the derivation's
-    # exp for the coil, pow for the lines) and the C library's memset / memcpy
+    # exp for the coil, pow for the lines, log10 for a named fluid's viscosity) and the C
+    # library's memset / memcpy
     nm = shutil.which("nm")
     if nm:
         for o in d.glob("*_kernel.*.o"):
             und = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True).stdout
-            assert set(und.split()) - {"U", "sqrt", "exp", "pow", "memset", "memcpy",
+            assert set(und.split()) - {"U", "sqrt", "exp", "pow", "log10", "memset", "memcpy",
                                        "_GLOBAL_OFFSET_TABLE_"} == set(), o
 
 
@@ -684,7 +685,8 @@ def test_native_fmu_takes_the_oil_and_sqs_geometry_at_instantiation(model, base,
     res, y = _run_fmu(fmu, tmp_path, sc1, 1, ["xj", "p12"], params=params)
     assert res["problems"] == []
     assert all(res["causality"][n] == "parameter" for n in params)
-    assert not any(res["causality"].get(n) for n in ("fluid.rho", "oil.fluid", "oil.t_ref"))
+    if "oil" in base:  # derived from the named fluid, or its table: not parameters
+        assert not any(res["causality"].get(n) for n in ("fluid.rho", "oil.fluid", "oil.t_ref"))
     r = simulate(model, sc1, record_dt=sc.numerics.dt)
     for k, name in enumerate(("XJ", "P12")):
         assert np.array_equal(np.asarray(r[name])[1:], y[:, k]), (model, name)

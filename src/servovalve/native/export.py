@@ -712,7 +712,7 @@ gcc -std=c99 -Wall -Werror -O2 {i}_example.c {i}.o {host} -lm -o example
 Cross-compiling: the same with `aarch64-linux-gnu-gcc` and the aarch64 object (or
 `arm-linux-gnueabihf-gcc` and the armv7 object). For any other target, compile the IR with clang:
 `clang --target=<triple> -O2 -c {i}_kernel.ll -o {i}_kernel.o` (it names the target in its
-first lines; clang overrides it). The objects need `sqrt`, `exp` and `pow` from libm (and
+first lines; clang overrides it). The objects need `sqrt`, `exp`, `pow` and `log10` from libm (and
 `memset`, `memcpy`) and nothing else.
 
 ## Call
