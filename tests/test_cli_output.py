@@ -241,7 +241,8 @@ def test_scheme_applies_to_hf_only(tmp_path, short):
 
 
 def test_a_cold_cache_is_announced_once_and_a_warm_one_is_silent(tmp_path, short):
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    # without the compiled code the package ships (it would serve these kernels)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), SERVOVALVE_SHIPPED="0")
     cmd = [sys.executable, "-m", "servovalve", "simulate", "-m", "linear,C5", "--scenario",
            str(short), "--no-plot"]
     first = subprocess.run([*cmd, "--out", str(tmp_path / "a")], env=env, capture_output=True,

@@ -48,7 +48,8 @@ print(json.dumps({"before": sorted(before.values()), "started": started,
 def test_workers_fill_the_cache_of_every_cold_kernel(tmp_path):
     # an empty cache: C5q's kernel and the pressure formulation's (C5 and C3 share it) are cold;
     # two workers compile them, and the parent then finds both in the cache
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    # (without the compiled code the package ships, which would serve both)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), SERVOVALVE_SHIPPED="0")
     p = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, env=env,
                        timeout=900)
     assert p.returncode == 0, p.stderr[-2000:]

@@ -34,6 +34,14 @@ holds the code of such a formulation as a literal (or a function that closes ove
 entry points do) is cached under a key that includes a hash of
 that formulation's source file (or not cached, if it has none), so an edit to it is never served
 stale either. Functions defined outside the package are cached by numba's own locators.
+
+Shipped code: the package holds the compiled code of the commands a new user runs first
+(``servovalve/_compiled/<module>/<stamp>/``, numba's cache files compiled for numba's generic
+CPU of the target triple; built by :mod:`servovalve._shipped`). When the user cache has no code
+for a function of module ``m``, the folder of ``m``'s current stamp in the package is read the
+same way (the index key with the generic CPU in place of the host's); an edited tree or other
+versions have other stamps and never meet it. It is read, never copied into the user cache.
+``SERVOVALVE_SHIPPED=0`` turns it off (every function then compiles for the host as before).
 """
 
 from __future__ import annotations
@@ -56,9 +64,11 @@ import numpy
 from numba import prange, vectorize  # noqa: F401  (re-exported)
 from numba.core import caching, config, types
 from numba.core.dispatcher import Dispatcher
+from numba.np.ufunc.ufuncbuilder import UFuncDispatcher
 
 __all__ = ["njit", "prange", "vectorize", "module_imports", "module_deps", "source_stamp",
-           "cache_root", "KEEP", "KEEP_RECENT"]
+           "cache_root", "shipped_root", "KEEP", "KEEP_RECENT", "SHIPPED", "SHIPPED_CPU",
+           "SHIPPED_TRIPLES"]
 
 _PKG = Path(__file__).resolve().parent
 _NAME = "servovalve"
@@ -67,6 +77,12 @@ _NAME = "servovalve"
 KEEP = 4
 #: Stamp folders used within this many seconds are never pruned [s].
 KEEP_RECENT = 3600.0
+#: Folder of the package holding the shipped compiled code (``<module>/<stamp>/``).
+SHIPPED = "_compiled"
+#: The CPU the shipped code is compiled for (numba's ``NUMBA_CPU_NAME``): any CPU of its triple.
+SHIPPED_CPU = "generic"
+#: Target triples the shipped code exists for.
+SHIPPED_TRIPLES = ("x86_64-unknown-linux-gnu",)
 
 
 def _module_file(name: str, root: Path) -> Path | None:
@@ -206,11 +222,12 @@ def _versions() -> str:
 _VERSIONS = _versions()
 
 
-def source_stamp(name: str, root: Path = _PKG) -> str:
+def source_stamp(name: str, root: Path = _PKG, versions: str | None = None) -> str:
     """Stamp (16 hex digits) of the kernels compiled from module ``name``: a SHA-256 of the
-    versions (package, Python, numba, llvmlite, numpy) and of the path and bytes of every module
-    of :func:`module_deps`."""
-    h = hashlib.sha256(_VERSIONS.encode())
+    versions (package, Python, numba, llvmlite, numpy; ``versions`` instead when given, "" for a
+    stamp of the sources alone) and of the path and bytes of every module of
+    :func:`module_deps`."""
+    h = hashlib.sha256((_VERSIONS if versions is None else versions).encode())
     for mod in module_deps(name, root):
         path = _module_file(mod, root)
         st = path.stat()
@@ -335,7 +352,8 @@ def _external_key(sig, py_func=None) -> tuple | None:
     forms = getattr(sys.modules.get(f"{_NAME}.formulations"), "FORMULATIONS", None)
     if not forms:
         return ()
-    literals = {a.literal_value for a in sig if isinstance(a, types.IntegerLiteral)}
+    args = getattr(sig, "args", sig)  # a ufunc's cache is given a Signature
+    literals = {a.literal_value for a in args if isinstance(a, types.IntegerLiteral)}
     for cell in getattr(py_func, "__closure__", None) or ():
         try:
             value = cell.cell_contents
@@ -361,18 +379,71 @@ def _external_key(sig, py_func=None) -> tuple | None:
     return tuple(sorted(key))
 
 
+def shipped_root() -> Path:
+    """Folder of the compiled code shipped in the package (see the module docstring)."""
+    return _PKG / SHIPPED
+
+
+def _shipped_enabled() -> bool:
+    return os.environ.get("SERVOVALVE_SHIPPED", "1").strip() != "0"
+
+
+def _shipped_magic(codegen) -> tuple | None:
+    """The target description the shipped code of this host was compiled for (the host's triple,
+    numba's generic CPU, no extra features), or None when there is none for this host."""
+    triple = codegen.magic_tuple()[0]
+    return (triple, SHIPPED_CPU, "") if triple in SHIPPED_TRIPLES else None
+
+
 class _PackageFunctionCache(caching.FunctionCache):
-    """numba's function cache whose index key also covers run-time registered formulations."""
+    """numba's function cache whose index key also covers run-time registered formulations,
+    with the compiled code shipped in the package behind it (read when the user cache has none)."""
 
     def _index_key(self, sig, codegen):
         ext = _external_key(sig, self._py_func)
         base = super()._index_key(sig, codegen)
         return base if ext == () else (*base, ext)
 
+    def _shipped(self, sig, codegen):
+        """(shipped index file of this function's module and stamp, key) or None."""
+        if not _shipped_enabled():
+            return None
+        magic = _shipped_magic(codegen)
+        module = self._impl.locator._module
+        folder = shipped_root() / module / _STAMPS[module]
+        if magic is None or not folder.is_dir():
+            return None
+        key = self._index_key(sig, codegen)
+        key = (key[0], magic, *key[2:])
+        return caching.IndexDataCacheFile(str(folder), self._impl.filename_base,
+                                          _STAMPS[module]), key
+
+    def shipped_keys(self, codegen) -> list:
+        """Index keys (host-side, as :meth:`_index_key` makes them) of the shipped overloads."""
+        if not _shipped_enabled() or _shipped_magic(codegen) is None:
+            return []
+        module = self._impl.locator._module
+        folder = shipped_root() / module / _STAMPS[module]
+        if not folder.is_dir():
+            return []
+        idx = caching.IndexDataCacheFile(str(folder), self._impl.filename_base, _STAMPS[module])
+        host = codegen.magic_tuple()
+        return [(k[0], host, *k[2:]) for k in idx._load_index()]
+
     def load_overload(self, sig, target_context):
         if _external_key(sig, self._py_func) is None:
             return None
-        return super().load_overload(sig, target_context)
+        data = super().load_overload(sig, target_context)
+        if data is None:
+            data = self._load_shipped(sig, target_context)
+        return data
+
+    def _load_shipped(self, sig, target_context):
+        found = self._shipped(sig, target_context.codegen())
+        if found is None:
+            return None
+        data = found[0].load(found[1])
+        return None if data is None else self._impl.rebuild(target_context, data)
 
     def save_overload(self, sig, data):
         if _external_key(sig, self._py_func) is None:
@@ -380,11 +451,28 @@ class _PackageFunctionCache(caching.FunctionCache):
         super().save_overload(sig, data)
 
 
-def _adopt(disp):
-    cache = getattr(disp, "_cache", None)
+def _adopt_cache(cache) -> None:
     if type(cache) is caching.FunctionCache and isinstance(cache._impl.locator, _PackageLocator):
         cache.__class__ = _PackageFunctionCache
+
+
+def _adopt(disp):
+    _adopt_cache(getattr(disp, "_cache", None))
     return disp
+
+
+_ufunc_enable_caching = UFuncDispatcher.enable_caching
+
+
+def _enable_ufunc_caching(self):
+    # a ufunc with explicit signatures compiles as it is built, inside numba.vectorize: its
+    # cache is adopted here, where numba makes it
+    _ufunc_enable_caching(self)
+    _adopt_cache(self.cache)
+
+
+if UFuncDispatcher.enable_caching is not _enable_ufunc_caching:
+    UFuncDispatcher.enable_caching = _enable_ufunc_caching
 
 
 def njit(*args, **kws):

@@ -27,15 +27,16 @@ __all__ = ["kernel_ready", "cold_kernels", "compile_in_background", "Compiling"]
 def kernel_ready(dispatcher) -> bool | None:
     """Is a compiled entry point ready: in memory, or in numba's on-disk cache (None: unknown)?
 
-    Reads numba's cache index the way numba does when it loads (same key: signature, target,
-    code and closure hashes), without compiling or loading anything.
+    Reads numba's cache index, and that of the compiled code shipped in the package, the way
+    numba does when it loads (same key: signature, target, code and closure hashes), without
+    compiling or loading anything.
     """
     if dispatcher.signatures:
         return True
     try:
         cache = dispatcher._cache
         codegen = dispatcher.targetctx.codegen()
-        index = cache._cache_file._load_index()
+        index = [*cache._cache_file._load_index(), *cache.shipped_keys(codegen)]
         return any(cache._index_key(key[0], codegen) == key for key in index)
     except Exception:  # a numba without these internals: say nothing rather than guess
         return None
