@@ -2,7 +2,8 @@
 
 A fresh install meets an empty compile cache, and numba spends seconds per kernel typing and
 lowering it. The package therefore ships the compiled code of the commands a new user runs first
-(``servovalve demo`` and one ``simulate`` of every model, both schemes of HF): numba's own cache
+(``servovalve demo``, one ``simulate`` of every model, both schemes of HF, and the README's
+``params``, ``rig`` and ``compare`` of a valve from its data sheet): numba's own cache
 files, compiled for numba's generic CPU of the target triple (``NUMBA_CPU_NAME=generic``: any
 CPU of that triple runs them) and stored per module under the same source stamp the user cache
 uses (:func:`servovalve._jit.source_stamp`). :mod:`servovalve._jit` reads them when the user
@@ -36,9 +37,11 @@ from . import _jit
 
 __all__ = ["build", "check", "manifest"]
 
-#: What the build runs (in a child process): every model's first ``simulate`` and the demo.
+#: What the build runs (in a child process): every model's first ``simulate``, the demo and
+#: the README's three commands for a valve of its four-line data sheet.
 _CHILD = r"""
 import sys, warnings
+from pathlib import Path
 warnings.simplefilter("ignore")
 from servovalve.bench import default_scenario, simulate
 from servovalve.valves import parse_models
@@ -48,7 +51,14 @@ for m in parse_models("all"):
     simulate(m, short)
 simulate("HF", short, scheme="newton")
 from servovalve.cli import main
-main(["demo", "--out", sys.argv[1]], standalone_mode=False)
+out = Path(sys.argv[1])
+main(["demo", "--out", str(out / "demo")], standalone_mode=False)
+sheet = out / "my_valve.toml"
+sheet.write_text('rated_current = "15 mA"\nrated_flow = "19 L/min"\n'
+                 'null_leakage = "0.45 L/min"\nf_90deg = "160 Hz"\n')
+for cmd in (["params"], ["rig", "--model", "SQ", "--out", str(out / "rig")],
+            ["compare", "--out", str(out / "cmp")]):
+    main([*cmd, "--datasheet", str(sheet)], standalone_mode=False)
 """
 
 
@@ -93,7 +103,7 @@ def build(out: Path | None = None) -> dict:
                    SERVOVALVE_COMPILE_WORKERS="1")
         env["PYTHONPATH"] = os.pathsep.join(
             [str(_jit._PKG.parent), *filter(None, [os.environ.get("PYTHONPATH")])])
-        subprocess.run([sys.executable, "-c", _CHILD, str(Path(tmp) / "demo")], env=env,
+        subprocess.run([sys.executable, "-c", _CHILD, str(Path(tmp) / "out")], env=env,
                        check=True, cwd=tmp)
         root = cache / _jit._NAME
         stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=out.name + ".tmp"))
