@@ -36,7 +36,8 @@ def kernel_ready(dispatcher) -> bool | None:
     try:
         cache = dispatcher._cache
         codegen = dispatcher.targetctx.codegen()
-        index = [*cache._cache_file._load_index(), *cache.shipped_keys(codegen)]
+        shipped = getattr(cache, "shipped_keys", None)  # numba's own cache: none shipped
+        index = [*cache._cache_file._load_index(), *(shipped(codegen) if shipped else ())]
         return any(cache._index_key(key[0], codegen) == key for key in index)
     except Exception:  # a numba without these internals: say nothing rather than guess
         return None

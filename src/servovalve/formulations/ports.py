@@ -395,8 +395,8 @@ def flow_at_p12(model, valve, xs, p12, psr: float):
     p1o = np.empty(xs.size)
     flag = np.zeros(xs.size, dtype=np.int8)
     pr = float(valve.supply.pr)
-    _edge_flow_kernel(model.strategy.kind, xs, p12, pr + float(psr), pr, a, clk,
-                      float(valve.fluid.p_cav), qj, p1o, flag)
+    _edge_flow_entry(model.strategy.kind)(xs, p12, pr + float(psr), pr, a, clk,
+                                          float(valve.fluid.p_cav), qj, p1o, flag)
     return qj, flag
 
 
@@ -407,6 +407,38 @@ def leakage(model, valve, xs, psr: float, p1, p2):
     a, _clk = model.strategy.hooks.edge_args(valve)
     pr = float(valve.supply.pr)
     qs = np.empty(xs.size)
-    _leak_kernel(model.strategy.kind, xs, np.ascontiguousarray(p1, dtype=float),
-                 np.ascontiguousarray(p2, dtype=float), pr + float(psr), pr, a, qs)
+    _leak_entry(model.strategy.kind)(xs, np.ascontiguousarray(p1, dtype=float),
+                                     np.ascontiguousarray(p2, dtype=float), pr + float(psr), pr,
+                                     a, qs)
     return qs
+
+
+# A kernel called from Python with ``kind`` as a plain int re-runs numba's type inference on
+# every call (``literally`` forces a retry with the literal); an entry point per kernel code
+# passes its code as a constant, so a call dispatches at once (as the bench's entry points).
+_EDGE_FLOW: dict = {}
+_LEAK: dict = {}
+
+
+def _edge_flow_entry(kind: int):
+    """The compiled :func:`_edge_flow_kernel` of kernel code ``kind`` (less that argument)."""
+    e = _EDGE_FLOW.get(kind)
+    if e is None:
+        @njit(cache=True)
+        def e(xs, p12, ps, pr, a, clk, p_cav, qj, p1o, flag):  # pragma: no cover - compiled
+            _edge_flow_kernel(kind, xs, p12, ps, pr, a, clk, p_cav, qj, p1o, flag)
+
+        _EDGE_FLOW[kind] = e
+    return e
+
+
+def _leak_entry(kind: int):
+    """The compiled :func:`_leak_kernel` of kernel code ``kind`` (less that argument)."""
+    e = _LEAK.get(kind)
+    if e is None:
+        @njit(cache=True)
+        def e(xs, p1, p2, ps, pr, a, qs):  # pragma: no cover - compiled
+            _leak_kernel(kind, xs, p1, p2, ps, pr, a, qs)
+
+        _LEAK[kind] = e
+    return e
