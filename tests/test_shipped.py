@@ -33,6 +33,16 @@ def test_the_shipped_code_serves_the_kernels_of_a_first_run():
     assert man["cpu"] == _jit.SHIPPED_CPU and man["triple"] in _jit.SHIPPED_TRIPLES
 
 
+def _needs_serving():
+    """Skip unless the shipped code serves this interpreter (its versions and target)."""
+    import llvmlite.binding as ll
+
+    man = _shipped.manifest()
+    if man["versions"] != _jit._VERSIONS or ll.get_process_triple() != man["triple"]:
+        pytest.skip(f"the shipped code serves {man['versions']} on {man['triple']}, not this "
+                    "interpreter (it compiles, as without shipped code)")
+
+
 _PROBE = """
 import json, os
 from servovalve.bench import default_scenario, simulate
@@ -70,6 +80,7 @@ def _probe(cache: Path, models: str, run: bool = False, shipped: bool = True,
 
 
 def test_a_cold_cache_with_shipped_code_has_no_cold_kernel(tmp_path):
+    _needs_serving()
     assert _probe(tmp_path / "a", "C5q,HF,SQ,C5")["cold"] == []
     # without the shipped code the same cache is cold (what the CLI announces as compiling)
     assert _probe(tmp_path / "b", "C5q,HF", shipped=False)["cold"] == ["C5q", "HF"]
@@ -77,6 +88,7 @@ def test_a_cold_cache_with_shipped_code_has_no_cold_kernel(tmp_path):
 
 @pytest.mark.slow
 def test_a_source_edit_bypasses_the_shipped_code(tmp_path):
+    _needs_serving()
     # the package as shipped, and a copy with one kernel source edited (a comment: the machine
     # code would be the same, but the stamp is not, and stale code must never be served)
     tree = tmp_path / "src" / "servovalve"
@@ -94,6 +106,7 @@ def test_a_source_edit_bypasses_the_shipped_code(tmp_path):
 
 @pytest.mark.slow
 def test_the_shipped_code_gives_the_bits_of_the_host_compiled_code(tmp_path):
+    _needs_serving()
     # every kernel code the shipped code holds (the pressure laws, C5q, SQ, HF), each run from
     # the shipped code and compiled for this host from an empty cache
     models = "A,C3,C5q,SQ,HF"
