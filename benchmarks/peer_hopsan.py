@@ -22,9 +22,13 @@ solution and from servovalve's fine-step HF run.
 **Speed**: steps/s of the simulation loop, by CPU time, in both: the CPU time of a 2-s run
 minus that of the 1-s run of the same scenario (Hopsan: of the whole ``hopsancli`` process, so
 that loading and initialising cancel out; servovalve: of the calling thread around
-``simulate``), at dt = 1e-5 s with minimal logging (Hopsan: 2 samples of one variable;
-servovalve: recording as coarse as it gets); best of ``--rounds`` alternating rounds, each
-round Hopsan first, then every model. CPU time, because on a shared machine a wall time counts
+``simulate(..., step_check=False)``), at dt = 1e-5 s with minimal logging (Hopsan: 2 samples of
+one variable; servovalve: recording as coarse as it gets); best of ``--rounds`` alternating
+rounds, each round Hopsan first, then every model. The loop is what both simulators share:
+``simulate``'s step check (by default it runs the scenario again at 2·dt, half the steps, to
+estimate the step's error; Hopsan has none) is left out of the ratio and its cost is reported
+beside it, as the CPU time of a default ``simulate`` (check on) over that of the same run with
+the check off (1-s runs). CPU time, because on a shared machine a wall time counts
 the time a process waited for a core. The wall-time figures (Hopsan's ``SimulationTime``,
 servovalve's ``Result.wall_time``) are printed beside them, and the whole ``hopsancli`` process
 (load, simulate, write a CSV of 8 signals) is timed too.
@@ -224,7 +228,8 @@ def hopsan_cpu_per_run(cli: str, sc, dt: float, pin: int | None, work: Path) -> 
 
 
 def ours_cpu_per_run(model: str, sc, dt: float) -> float:
-    """The same for servovalve (CPU time of this thread, recording as coarse as it gets)."""
+    """The same for servovalve: CPU time of this thread, recording as coarse as it gets, the
+    step check off (the loop only; see the module docstring)."""
     from servovalve.bench import simulate
 
     t_end = sc.numerics.t_end
@@ -232,9 +237,23 @@ def ours_cpu_per_run(model: str, sc, dt: float) -> float:
     for k in (1, 2):
         s = sc.updated(numerics={"t_end": k * t_end, "dt": dt, "record_dt": t_end})
         c0 = time.thread_time()
-        simulate(model, s)
+        simulate(model, s, step_check=False)
         cpu.append(time.thread_time() - c0)
     return cpu[1] - cpu[0]
+
+
+def ours_check_cost(model: str, sc) -> tuple[float, float]:
+    """CPU time [s] of this thread of one whole ``simulate`` of scenario ``sc`` (recording as
+    coarse as it gets) with the step check off and on (the default)."""
+    from servovalve.bench import simulate
+
+    s = sc.updated(numerics={"record_dt": sc.numerics.t_end})
+    out = []
+    for check in (False, True):
+        c0 = time.thread_time()
+        simulate(model, s, step_check=check)
+        out.append(time.thread_time() - c0)
+    return out[0], out[1]
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -287,13 +306,16 @@ def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path)
     n = sc.n_steps
     hmf = work / "eha.hmf"
     hmf.write_text(model_xml(sc, dt, t_end))
-    for m in models:  # compile or load outside the timed rounds
+    for m in models:  # compile or load outside the timed rounds (the step check's 2·dt too)
         simulate(m, sc, record_dt=t_end)
-        simulate(m, sc.updated(numerics={"t_end": 2 * t_end}), record_dt=t_end)
+        simulate(m, sc.updated(numerics={"t_end": 2 * t_end}), record_dt=t_end,
+                 step_check=False)
     eight = ["mass#P2#Position", "mass#P2#Velocity", "jack#P1#Pressure", "jack#P2#Pressure",
              "valve#xv", "valve#PA#Flow", "supply#P1#Pressure", "load#P1#Force"]
     cpu: dict[str, float] = {}
     wall: dict[str, float] = {}
+    check_off: dict[str, float] = {}
+    check_on: dict[str, float] = {}
     proc = []
 
     def keep(table: dict, key: str, value: float) -> None:
@@ -308,11 +330,16 @@ def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path)
         proc.append(h8["process_s"])
         for m in models:
             keep(cpu, m, ours_cpu_per_run(m, sc, dt))
-            keep(wall, m, simulate(m, sc, record_dt=t_end).wall_time)
+            keep(wall, m, simulate(m, sc, record_dt=t_end, step_check=False).wall_time)
+            off, on = ours_check_cost(m, sc)
+            keep(check_off, m, off)
+            keep(check_on, m, on)
     rates = {k: n / v for k, v in cpu.items()}
     return {"steps": n, "dt": dt, "steps_per_s": rates,
             "ratio_to_hopsan": {m: rates[m] / rates["Hopsan"] for m in models},
             "steps_per_s_wall": {k: n / v for k, v in wall.items()},
+            "simulate_cpu_s": {m: {"step_check_off": check_off[m], "step_check_on": check_on[m]}
+                               for m in models},
             "hopsan_process_s_best": min(proc)}
 
 
@@ -367,13 +394,21 @@ def markdown(res: dict) -> str:
              f"{res['machine']['load_1min']:.1f}), Hopsan {res['hopsan']['version']} "
              f"(commit {res['hopsan']['commit']}), servovalve {res['machine']['git_commit']}; "
              f"pinned to CPU {res['pin']}, best of {res['rounds']} alternating rounds.", "",
-             "| bench, dt 1e-5 s, 1 s | steps/s (CPU time) | × Hopsan | steps/s (wall time) |",
-             "|---|---:|---:|---:|"]
+             "The loop of both simulators (servovalve: `simulate(..., step_check=False)`); the "
+             "last column is the CPU time of one whole 1-s `simulate` with its default step "
+             "check (the same scenario again at 2·dt) over that with the check off.", "",
+             "| bench, dt 1e-5 s, 1 s | steps/s (CPU time) | × Hopsan | steps/s (wall time) | "
+             "simulate, check on / off |",
+             "|---|---:|---:|---:|---:|"]
+    cost = s.get("simulate_cpu_s", {})
     for k, v in s["steps_per_s_wall"].items():
         rate = s["steps_per_s"].get(k)
         ratio = s["ratio_to_hopsan"].get(k)
+        c = cost.get(k)
+        chk = "" if c is None else (f"{c['step_check_on'] * 1e3:.3g} / "
+                                    f"{c['step_check_off'] * 1e3:.3g} ms")
         lines.append(f"| {k} | {'' if rate is None else f'{rate:.3g}'} | "
-                     f"{'' if ratio is None else f'{ratio:.2f}'} | {v:.3g} |")
+                     f"{'' if ratio is None else f'{ratio:.2f}'} | {v:.3g} | {chk} |")
     proc = s["hopsan_process_s_best"]
     lines += ["", f"Whole `hopsancli` process (8 signals, CSV): {proc:.3f} s.", ""]
     if "accuracy" in res:
