@@ -41,6 +41,7 @@ from numba import literally
 from .._jit import njit, prange
 from ..formulations import dispatch as F
 from . import layout as LY
+from .branch import rare
 from .coil import coil_current
 from .ehsv import ehsv_step
 from .jack import jack_speed_for
@@ -121,18 +122,19 @@ def _step(kind, c, com, fr, psr, s, plays):
         # an inelastic end stop holds the jack: a step that reaches it ends there at rest, so
         # the valve and the chambers see v' = 0 (the speed the jack really has)
         xn = xjv + hdt * vr
-        vn = 0.0 if ((xn > xmax) & (vr > 0.0)) | ((xn < -xmax) & (vr < 0.0)) else vr
+        vn = rare(((xn > xmax) & (vr > 0.0)) | ((xn < -xmax) & (vr < 0.0)), 0.0, vr)
         zi, p12, p1, p2, qj, res, zln, pj1, pj2 = F.finish(kind, c, aux, vn, xs, psr, xj, z, zi,
                                                            zl)
         if res <= tol:
             break
 
     xj = xn
-    # inelastic end stops, as selects (the batch lane loop vectorises)
-    vn = (vn if vn < 0.0 else 0.0) if xj > xmax else vn
-    vn = (vn if vn > 0.0 else 0.0) if xj < -xmax else vn
-    xj = xmax if xj > xmax else xj
-    xj = -xmax if xj < -xmax else xj
+    # inelastic end stops, as selects (the batch lane loop vectorises; a single run branches,
+    # predicted off the stops)
+    vn = rare(xj > xmax, vn if vn < 0.0 else 0.0, vn)
+    vn = rare(xj < -xmax, vn if vn > 0.0 else 0.0, vn)
+    xj = rare(xj > xmax, xmax, xj)
+    xj = rare(xj < -xmax, -xmax, xj)
     return LY.step_state(theta=th, theta_dot=thd, xs=xs, xj=xj, dxj=vn, z=zi, p12=p12, p1=p1,
                          p2=p2, qj=qj, current=cur, i_hys=ih, i_thr=it, zl=zln, pj1=pj1,
                          pj2=pj2), res
