@@ -52,6 +52,7 @@ from scipy.linalg import expm
 
 from .._jit import njit
 from ..params import EHSV, ParameterError
+from .branch import rare
 from .layout import N_PRM, PARAM_NAMES, consts, prm
 
 __all__ = ["ehsv_matrices", "ehsv_discrete", "ehsv_values", "ehsv_step", "spool_response",
@@ -233,8 +234,8 @@ def ehsv_step(c, cur, th, thd, xs, ih, it, plays):
     # spool end stops; the 2nd-order variant carries the spool speed, zeroed into a stop
     stop = prm(c, "xs_stop")
     thd = ehsv_speed_stop(plays, c, thd, xs, stop)
-    xs = stop if xs > stop else xs
-    xs = -stop if xs < -stop else xs
+    xs = rare(xs > stop, stop, xs)  # a single run branches, predicted off the stops
+    xs = rare(xs < -stop, -stop, xs)
     return th, thd, xs, ih, it
 
 

@@ -92,9 +92,10 @@ def _step(kind, c, com, fr, psr, s, plays):
     # controller + servo-amplifier (uses the measured position of the previous step)
     cur = prm(c, "ga") * (com - xj)
     imax = prm(c, "imax")
-    # selects written so that a NaN propagates (it must reach the divergence guard)
-    cur = imax if cur > imax else cur
-    cur = -imax if cur < -imax else cur
+    # selects written so that a NaN propagates (it must reach the divergence guard); rare():
+    # a single run branches, predicted unsaturated
+    cur = rare(cur > imax, imax, cur)
+    cur = rare(cur < -imax, -imax, cur)
     cur = coil_current(plays, c, cur, s.current)  # the coil's lag, when it is on
 
     # EHSV (threshold, hysteresis, exact update over the step, spool end stops): written once
