@@ -50,9 +50,9 @@ from numba import types
 from numba.extending import overload
 from scipy.linalg import expm
 
+from .._branch import rare
 from .._jit import njit
 from ..params import EHSV, ParameterError
-from .branch import rare
 from .layout import N_PRM, PARAM_NAMES, consts, prm
 
 __all__ = ["ehsv_matrices", "ehsv_discrete", "ehsv_values", "ehsv_step", "spool_response",

@@ -38,10 +38,10 @@ import math
 import numpy as np
 from numba import literally
 
+from .._branch import rare
 from .._jit import njit, prange
 from ..formulations import dispatch as F
 from . import layout as LY
-from .branch import rare
 from .coil import coil_current
 from .ehsv import ehsv_step
 from .jack import jack_speed_for

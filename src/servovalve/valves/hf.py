@@ -46,6 +46,7 @@ import math
 
 import numpy as np
 
+from .._branch import rare
 from .._jit import njit
 from ..params import Fluid, HFGeometry, ParameterError, Supply
 
@@ -730,9 +731,11 @@ def edge_qg(h, dp, k_lam, k_t, k_l, c2):
 
     identical to :func:`_qg` of :func:`_edge_res` (tested) without their three divisions.
     """
-    hp = h if h > 0.0 else 0.0
+    # an edge opens or closes only when the spool crosses its lap: rare() lets a single run
+    # branch on it (the select's value either way)
+    hp = rare(not (h > 0.0), 0.0, h)
     u = hp * hp + c2
-    kk = k_l + k_lam * (-h if h < 0.0 else 0.0) * u
+    kk = k_l + k_lam * rare(h < 0.0, -h, 0.0) * u
     sq = math.sqrt(kk * kk + 4.0 * k_t * abs(dp) * u)
     r = 1.0 / (sq * (kk + sq))
     return 2.0 * dp * u * sq * r, u * (kk + sq) * r

@@ -1,13 +1,15 @@
-"""A select on a condition that is rarely true, which a single run's loop compiles to a branch.
+"""A select whose condition seldom changes, which a single run's loop compiles to a branch.
 
 ``rare(cond, a, b)`` is ``a if cond else b``, the select carrying LLVM branch weights that say
 ``cond`` is almost always false. On an out-of-order CPU LLVM then compiles a scalar select as a
-branch predicted not taken: the step goes on with ``b`` at once, and the comparison is no longer
-on the step's dependency chain (a plain select, a masked move, waits for it). The result is the
-same value either way (the same operations, only the control flow differs), so it changes no
-bit; in a vectorised lane loop the select stays a select. Use it for the clamps that bind only
-in rare stretches of a run (end stops, saturations), not for a condition that flips often (a
-mispredicted branch costs more than the select).
+branch: the CPU predicts it and goes on with the predicted value at once, so the comparison is no
+longer on the step's dependency chain (a plain select, a masked move, waits for it). The result
+is the same value either way (the same operations, only the control flow differs), so it changes
+no bit; in a vectorised lane loop the select stays a select. Use it where the condition holds
+for long stretches of a run: clamps that bind rarely (end stops, saturations), or a state that
+changes only now and then (an edge that opens when the spool crosses its lap); not for a
+condition that flips from step to step (a mispredicted branch costs more than the select).
+Kept apart from the bench package so that the valve laws can use it without importing it.
 """
 
 from __future__ import annotations
