@@ -26,8 +26,8 @@ _WEIGHTS = (1, 100_000)
 
 @intrinsic
 def rare(typingctx, cond, a, b):
-    """``a if cond else b`` [a's and b's unit] for a ``cond`` that is rarely true (compiled code
-    only; see the module docstring)."""
+    """``a if cond else b`` [a's and b's unit] for a ``cond`` that holds, true or false, for
+    long stretches of a run (compiled code only; see the module docstring)."""
     if not isinstance(cond, types.Boolean):
         raise TypeError("rare(cond, a, b): cond must be a bool")
     if not (isinstance(a, types.Float) and isinstance(b, types.Float)):
