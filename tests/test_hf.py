@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from servovalve.params import Fluid, HFGeometry, ParameterError, Supply
@@ -236,6 +236,10 @@ def test_null_pressure_gain_equals_hand_derivation_for_default_valve():
 
 @given(c_r=st.floats(1e-10, 1e-4), re_cr=st.one_of(st.just(0.0), st.floats(1e-6, 1e3)),
        mu=st.floats(1e-3, 1.0), psr=st.floats(1e5, 1e8), cd=st.floats(0.3, 1.0))
+# a wide clearance in thin oil: the turbulent edges steepen the S-curve within 1e-5 c_r of null
+@example(c_r=9.035343269962206e-05, re_cr=0.0, mu=0.001, psr=81300901.0, cd=0.3125)
+# a sealed valve in thick oil at a low supply: the step starts in saturation
+@example(c_r=1e-10, re_cr=0.0, mu=0.99999, psr=100000.0, cd=0.43490414548369716)
 def test_null_pressure_gain_equals_hand_derivation_over_the_ranges(c_r, re_cr, mu, psr, cd):
     geom = HFGeometry(c_r=c_r, cd=cd)
     fluid = Fluid(re_cr=re_cr, mu=mu)

@@ -608,18 +608,27 @@ def null_pressure_gain_of(args, pr, psr_nom):
         if lap != 0.0:
             scale = min(scale, abs(lap))
     dx = 1e-3 * scale
-    s0 = 0.0
+    s0 = s1 = 0.0
     for _ in range(60):
         # a secant over a step already in saturation underestimates the slope, so shrink the
-        # step until P12(dx) is below 1e-3 PSR (dx <= 1e-3 PSR/GP)
+        # step to P12(dx) = 1e-3 PSR (dx = 1e-3 PSR/GP): each shrink reads a steeper secant,
+        # so the step approaches it from above; within 2e-3 PSR it is below saturation
         s0, good = _null_secant(dx, ps, pr, args)
         if not good:
             return s0, False
-        if s0 * dx <= 1e-3 * psr_nom:
-            break
-        dx = 1e-3 * psr_nom / s0
-    s1, good = _null_secant(2.0 * dx, ps, pr, args)
-    return 2.0 * s0 - s1, good
+        if s0 * dx > 2e-3 * psr_nom:
+            dx = 1e-3 * psr_nom / s0
+            continue
+        s1, good = _null_secant(2.0 * dx, ps, pr, args)
+        if not good:
+            return s1, False
+        # the extrapolation leaves O(dx^2) only while the secant's O(dx) term is small against
+        # the slope: a wide, thin-oil valve's turbulent edges steepen the S-curve within far
+        # less than c_r of null, so the step shrinks until the two secants agree to 1 %
+        if abs(s1 - s0) <= 1e-2 * abs(s0):
+            return 2.0 * s0 - s1, True
+        dx *= 0.25
+    return 2.0 * s0 - s1, False
 
 
 def leakage_peak(leak, span: float) -> float:
