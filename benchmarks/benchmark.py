@@ -38,6 +38,7 @@ import json
 import math
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -144,13 +145,21 @@ def _cli(r: dict) -> tuple[float | None, str]:
 
 
 def _compile(r: dict) -> tuple[float | None, str]:
-    rows = {m: v["compile_s"] for m, v in (r.get("compile") or {}).items()}
+    rows = {m: v["first_run_s"] for m, v in ((r.get("compile") or {}).get("models")
+                                              or {}).items()}
     if not rows:
         return None, "run with --compile"
     worst = max(rows, key=rows.get)
     if len(rows) == 1:
         return rows[worst], worst
     return rows[worst], f"worst of {', '.join(rows)}: {worst}"
+
+
+def _demo(r: dict) -> tuple[float | None, str]:
+    d = (r.get("compile") or {}).get("demo")
+    if not d:
+        return None, "run with --compile"
+    return d["wall_s"], f"CPU {d['cpu_s']:.1f} s"
 
 
 def _lanes(key: str, fallback: str) -> Callable[[dict], tuple[float | None, str]]:
@@ -185,13 +194,15 @@ GOALS: tuple[Goal, ...] = (
          5.0, "%", _record_cost),
     Goal("import", "`import servovalve`", "0.87", "<=", 0.3, "s", _import),
     Goal("cli_simulate", "`servovalve simulate --model C5q --no-plot`, whole process, warm cache",
-         "1.7-2.5", "<=", 0.8, "s", _cli),
-    Goal("compile", "first run of any one model after installation (compile)", "12-24", "<=",
-         8.0, "s", _compile),
+         "0.32-0.6", "<=", 0.3, "s", _cli),
+    Goal("compile", "first `simulate` of any one model on a fresh install (cold cache), wall",
+         "6.6 (C5q), 16.4 (HF)", "<=", 3.0, "s", _compile),
+    Goal("demo", "`servovalve demo` on a fresh install (cold cache), wall", "42.7", "<=", 15.0,
+         "s", _demo),
     Goal("batch_c5q_lanes", "batch C5q lane kernel, two cores", "2.47e8", ">=", 5e8,
          "sample-steps/s", _lanes("c5q_lanes", "c5q_end_to_end")),
     Goal("batch_c5q_10000", "batch C5q, 10 000 one-second runs, two cores, end to end through "
-         "`simulate_batch`", "6.0", "<=", 3.5, "s", _e2e),
+         "`simulate_batch`", "8.2", "<=", 3.5, "s", _e2e),
     Goal("batch_hf", "batch HF, two cores", "2.9e7", ">=", 5e7, "sample-steps/s",
          _lanes("hf_lanes", "hf_batch")),
 )
@@ -460,31 +471,46 @@ print(json.dumps({"import_s": t1 - t0, "first_s": t2 - t1, "second_s": t3 - t2})
 
 
 def measure_compile(models: Sequence[str]) -> dict:
-    """First run of each model with an empty numba cache vs the same run with the cache filled.
+    """First run of each model on an empty user cache, as after a fresh installation, with the
+    compiled code the package ships (what a new user meets) and without it (what an edited tree
+    or other versions meet: everything compiles), and a cold ``servovalve demo``.
 
-    Each model gets its own fresh cache folder, so what its first run compiles (including
-    whatever ``import servovalve`` compiles) is counted for it, as after a fresh installation.
-    ``compile_s`` = (import + first ``simulate``) with the empty cache minus the same with the
-    cache filled by that first process; ``in_process_s`` = first minus second ``simulate`` in
-    the cold process.
+    Each model gets fresh cache folders, so what its first run compiles or loads (including
+    whatever ``import servovalve`` does) is counted for it. ``first_run_s`` = import + first
+    ``simulate`` in the cold process with the shipped code (wall); ``compile_s`` = the same
+    without it minus the same once the cache is filled; ``in_process_s`` = first minus second
+    ``simulate`` in the cold process without the shipped code. ``demo`` is the whole cold
+    ``servovalve demo`` process with the shipped code (wall and CPU).
     """
-    out = {}
+    out: dict = {}
     for name in models:
         with tempfile.TemporaryDirectory(prefix="nbcache-cold-") as d:
-            env = {**os.environ, "NUMBA_CACHE_DIR": d}
+            shipped = json.loads(run_quiet([sys.executable, "-c", COMPILE, name],
+                                           {**os.environ, "NUMBA_CACHE_DIR": f"{d}/s"}))
+            env = {**os.environ, "NUMBA_CACHE_DIR": f"{d}/c", "SERVOVALVE_SHIPPED": "0"}
             t0 = time.perf_counter()
             cold = json.loads(run_quiet([sys.executable, "-c", COMPILE, name], env))
             t_proc = time.perf_counter() - t0
             warm = json.loads(run_quiet([sys.executable, "-c", COMPILE, name], env))
         out[name] = {
+            "first_run_s": shipped["import_s"] + shipped["first_s"],
             "compile_s": (cold["import_s"] + cold["first_s"]) - (warm["import_s"]
                                                                   + warm["first_s"]),
             "in_process_s": cold["first_s"] - cold["second_s"],
             "cold_process_s": t_proc,
+            "shipped": shipped,
             "cold": cold,
             "warm_cache": warm,
         }
-    return out
+    with tempfile.TemporaryDirectory(prefix="nbcache-demo-") as d:
+        env = {**os.environ, "NUMBA_CACHE_DIR": f"{d}/cache", "MPLBACKEND": "Agg"}
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        run_quiet([sys.executable, "-m", "servovalve", "demo", "--out", f"{d}/demo"], env)
+        wall_s = time.perf_counter() - t0
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+    return {"models": out, "demo": {"wall_s": wall_s, "cpu_s": cpu}}
 
 
 def lane_kernel_rate(model: str, n: int, threads: int, repeat: int) -> dict:
@@ -661,10 +687,15 @@ def print_report(r: dict) -> None:
     c = r.get("compile")
     if c:
         print()
-        print("first run with an empty numba cache, minus the same with the cache filled:")
-        for n, v in c.items():
-            print(f"  {n:7s} {v['compile_s']:6.1f} s  (in-process first - second simulate "
-                  f"{v['in_process_s']:.1f} s; cold process {v['cold_process_s']:.1f} s)")
+        print("first run on an empty user cache: with the shipped code (import + first simulate, "
+              "wall); without it, minus the same with the cache filled (compile):")
+        for n, v in c["models"].items():
+            print(f"  {n:7s} shipped {v['first_run_s']:6.2f} s   compile {v['compile_s']:6.1f} s"
+                  f"  (in-process first - second simulate {v['in_process_s']:.1f} s; cold "
+                  f"process {v['cold_process_s']:.1f} s)")
+        d = c["demo"]
+        print(f"  servovalve demo, cold cache, shipped code: {d['wall_s']:.1f} s wall, "
+              f"{d['cpu_s']:.1f} s CPU")
     b = r.get("batch")
     if b:
         print()

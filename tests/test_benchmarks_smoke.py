@@ -116,7 +116,7 @@ def test_goals_table_covers_every_goal(report, harness):
     assert [g["key"] for g in r["goals"]] == keys
     for g in r["goals"]:
         assert g["status"] in ("pass", "miss", "n/a")
-        if g["key"] == "compile":
+        if g["key"] in ("compile", "demo"):  # measured with --compile only
             assert g["status"] == "n/a" and g["measured"] is None
         else:
             assert g["status"] != "n/a", g
