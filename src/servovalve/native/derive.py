@@ -825,24 +825,17 @@ def derive_function(kind: int):
         if rest_mode == 0:
             if xs0 != base[n_prm + S.xs]:
                 return moved
-        elif rest_mode == 2:
-            p1, p2, ok = rest_ports(xs0, k[ik_psr0], pr, (
-                hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk,
-                p_cav))
-            if not ok:
-                return unsolved
-            st[S.p1], st[S.p2], st[S.p12] = p1, p2, p1 - p2
-            st[S.pj1], st[S.pj2] = p1, p2
-            if z_p1 >= 0:
-                st[z_p1] = p1
-            if z_p2 >= 0:
-                st[z_p2] = p2
-            if k[ik_line_on] > 0.0:
-                for j in range(len(i_lp1)):
-                    st[i_lp1[j]] = p1
-                    st[i_lp2[j]] = p2
-        elif rest_mode == 3:
-            p1, p2, ok = rest_packed(xs0, k[ik_psr0], pr, own, clk)
+        elif rest_mode == 2 or rest_mode == 3:
+            # the port pressures at rest: solved from the HF geometry (2) or from the
+            # formulation's own packed constants (3)
+            if rest_mode == 2:
+                p1, p2, ok = rest_ports(xs0, k[ik_psr0], pr, (
+                    hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk,
+                    p_cav))
+                if not ok:
+                    return unsolved
+            else:
+                p1, p2, ok = rest_packed(xs0, k[ik_psr0], pr, own, clk)
             st[S.p1], st[S.p2], st[S.p12] = p1, p2, p1 - p2
             st[S.pj1], st[S.pj2] = p1, p2
             if z_p1 >= 0:
