@@ -148,7 +148,7 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
 ``native_rest_ports(xs0, psr0, pr, args)`` (optional)     (P1, P2 [Pa], converged) at rest of plain
                                                           floats (``args``: ``hf_args``'s); the
                                                           export compiles it
-``NATIVE_TUNABLE_GIVEN`` : dict (optional)               gain -> scenario parameters tunable
+``NATIVE_TUNABLE_GIVEN`` : dict (optional)                gain -> scenario parameters tunable
                                                           besides where the scenario sets that
                                                           gain itself (the derivation of it the
                                                           export does not compile is not needed)
