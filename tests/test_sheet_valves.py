@@ -87,14 +87,9 @@ def _valves_benchmark():
     return mod
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("k", range(3))
-def test_sq_is_the_closest_low_fidelity_model_on_seeded_sheet_valves(k):
-    """Seeded data sheets (another seed than the benchmark's): SQ's RMS XJ against HF is below
-    every other low-fidelity model's and at most half C5q's; its stand reads the sheet's leak."""
-    bench = _valves_benchmark()
-    rng = np.random.default_rng(4242)
-    label, sc, sheet = list(bench.sheet_valves(3, rng))[k]
+def _sq_closest_and_sheet_leak(bench, label, sc, sheet) -> None:
+    """SQ's RMS XJ against HF is below every other low-fidelity model's and at most half
+    C5q's, and the stand reads the sheet's null leakage on SQ and HF."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", InputWarning)
         res = bench.evaluate(label, sc, [m for m in model_names() if m != "HF"])
@@ -102,8 +97,18 @@ def test_sq_is_the_closest_low_fidelity_model_on_seeded_sheet_valves(k):
     assert min(xj, key=xj.get) == "SQ", xj
     assert xj["SQ"] <= 0.5 * xj["C5q"], xj
     stated = float(sheet["null_leakage"].split()[0]) * LPM
-    assert res["leak"]["SQ"] == pytest.approx(stated, rel=STAND_RTOL)
-    assert res["leak"]["HF"] == pytest.approx(stated, rel=STAND_RTOL)
+    for name in ("SQ", "HF"):
+        assert res["leak"][name] == pytest.approx(stated, rel=STAND_RTOL), name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", range(3))
+def test_sq_is_the_closest_low_fidelity_model_on_seeded_sheet_valves(k):
+    """Seeded data sheets (another seed than the benchmark's): SQ's RMS XJ against HF is below
+    every other low-fidelity model's and at most half C5q's; its stand reads the sheet's leak."""
+    bench = _valves_benchmark()
+    rng = np.random.default_rng(4242)
+    _sq_closest_and_sheet_leak(bench, *list(bench.sheet_valves(3, rng))[k])
 
 
 # ---- the stand's report puts the sheet's figures beside its readings ------------------------
@@ -280,13 +285,4 @@ def test_sq_is_the_closest_low_fidelity_model_on_catalogue_sheets(k):
     null leakage on SQ and HF, and SQ's RMS XJ against HF is below every other low-fidelity
     model's and at most half C5q's."""
     bench = _valves_benchmark()
-    label, sc, sheet = list(bench.catalogue_valves())[k]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", InputWarning)
-        res = bench.evaluate(label, sc, [m for m in model_names() if m != "HF"])
-    xj = {m: r["XJ"] for m, r in res["rows"].items() if "XJ" in r}
-    assert min(xj, key=xj.get) == "SQ", xj
-    assert xj["SQ"] <= 0.5 * xj["C5q"], xj
-    stated = float(sheet["null_leakage"].split()[0]) * LPM
-    for name in ("SQ", "HF"):
-        assert res["leak"][name] == pytest.approx(stated, rel=STAND_RTOL), name
+    _sq_closest_and_sheet_leak(bench, *list(bench.catalogue_valves())[k])
