@@ -668,8 +668,10 @@ def cell_export_c(model: str, tmp: Path) -> str:
     """``servovalve export --target c``: the bench step compiled from the kernel's own IR,
     linked into a C program, gives simulate()'s XJ and P12 bit for bit at every step of a held
     run; the valve component (``--component valve``) gives the Python valve FMU's outputs bit
-    for bit on seeded spool and current rows."""
-    from test_native import _valve_agree
+    for bit on seeded spool and current rows, and so it does with its scenario parameters
+    (its law's and the EHSV's, ``test_native.valve_tune``) set in its scenario struct and
+    derived in C."""
+    from test_native import _valve_agree, _valve_agree_tuned, valve_tune
 
     from servovalve.native import NO_COMPILER, find_c_compiler
     from servovalve.native.export import bench_inputs, prepare, run_harness
@@ -683,7 +685,7 @@ def cell_export_c(model: str, tmp: Path) -> str:
     for sig, col in (("XJ", "xj"), ("P12", "p12")):
         assert np.array_equal(ref[sig], out[col]), sig
     hooks = get_model(model).strategy.hooks
-    if not (hasattr(hooks, "valve_law") and hasattr(hooks, "valve_law_args")):
+    if not all(hasattr(hooks, h) for h in ("valve_law", "valve_law_args", "valve_law_values")):
         # a formulation without the compiled valve law: the valve component refuses it by name
         from servovalve.native.export import prepare as native_prepare
 
@@ -691,7 +693,11 @@ def cell_export_c(model: str, tmp: Path) -> str:
             native_prepare(model, component="valve", compile_step=False)
         return f"{n} C steps = simulate, bit for bit; the valve component refused by name"
     nv = _valve_agree(model, default_scenario(), tmp / "valve", seed=7)
-    return f"{n} C steps = simulate, {nv} valve rows = the valve FMU, bit for bit"
+    tune = valve_tune(model, default_scenario(), "current")
+    nt = _valve_agree_tuned(model, default_scenario(), "current", tune, tmp / "valve_tuned",
+                            seed=8)
+    return (f"{n} C steps = simulate, {nv} valve rows = the valve FMU, bit for bit, also {nt} "
+            f"with {', '.join(tune)} tuned")
 
 
 def cell_export_fmu(model: str, tmp: Path) -> str:

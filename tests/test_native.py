@@ -206,6 +206,69 @@ def _valve_agree(model, sc, tmp, seed):
     return len(rows)
 
 
+def _updated(sc, tune):
+    """``sc`` with the scenario parameters ``tune`` (``section.name`` -> SI value) changed."""
+    over: dict = {}
+    for n, x in tune.items():
+        sec, name = n.split(".")
+        over.setdefault(sec, {})[name] = x
+    return sc.updated(over)
+
+
+def valve_tune(model, sc, drive):
+    """A change of what the valve component of ``model`` on ``sc`` lets tune (its law's
+    geometry, oil, gains; with the current as input the EHSV's limit and plays): the values
+    its derivation takes without a matrix exponential, so bit for bit."""
+    from servovalve.native.derive import valve_tunable
+    from servovalve.valves.registry import get_model
+
+    t = valve_tunable(get_model(model), sc, drive)
+    tune = {}
+    if "hf.w" in t:
+        tune.update({"hf.w": 7e-3, "hf.c_r": 3e-6})
+    if "fluid.mu" in t:
+        tune["fluid.mu"] = 0.02
+    if "oil.temperature" in t:
+        tune["oil.temperature"] = 330.0
+    if "gains.gq" in t:
+        g = sc.valve().gains
+        tune.update({"gains.gq": 0.9 * g.gq, "gains.gp": 1.2 * g.gp})
+    if drive == "current":
+        tune.update({"ehsv.imax": 0.012, "ehsv.hysteresis": 2.0, "ehsv.threshold": 0.5})
+    assert set(tune) <= set(t), set(tune) - set(t)
+    return tune
+
+
+def _valve_agree_tuned(model, sc, drive, tune, tmp, seed, span_rel=None):
+    """The C valve component exported from ``sc``, the scenario parameters ``tune`` set in its
+    scenario struct and derived, against the Python valve FMU's computation on ``sc`` with
+    them: bit for bit, or (``span_rel``) within that fraction of each output's range."""
+    from servovalve.native.valve import run_valve_harness
+
+    sc1 = _updated(sc, tune)
+    rows, names = valve_rows(model, sc1, seed)
+    if drive == "current":
+        rows = np.vstack([rows[len(rows) // 2:], rows[:len(rows) // 2]])
+    else:
+        rows = rows[:len(rows) // 2]
+    ex = prepare(model, sc, component="valve", valve_input=drive)
+    assert set(tune) <= set(ex.tunable)
+    out = run_valve_harness(ex, tmp, rows, tune=tune)
+    ref = valve_reference(model, sc1, rows, names)
+    before = valve_reference(model, sc, rows, names)
+    assert np.all(out["status"] == 0)
+    moved = False
+    for k, v in ref.items():
+        if span_rel is None:
+            assert np.array_equal(v, out[k]), (model, k, np.max(np.abs(v - out[k])))
+        else:
+            err = np.max(np.abs(v - out[k]))
+            assert err <= span_rel * np.ptp(v), (model, k, err / np.ptp(v))
+        moved = moved or not np.array_equal(v, before[k])
+    assert moved  # the change acts
+    return len(rows)
+
+
 def test_export_says_how_to_get_a_compiler(monkeypatch):
     monkeypatch.setenv("PATH", "/nonexistent")
     monkeypatch.delenv("CC", raising=False)
@@ -303,6 +366,63 @@ def test_the_valve_component_in_c_is_bit_identical_to_the_python_valve_fmu(model
 
 @pytest.mark.slow
 @needs_cc
+@pytest.mark.parametrize("drive", ["spool", "current"])
+@pytest.mark.parametrize("model", MODELS)
+def test_the_valve_components_scenario_parameters_are_tunable_in_c(model, drive, tmp_path):
+    """The valve component's scenario parameters set in its scenario struct and derived in C
+    (:func:`valve_tune`: the HF geometry and the oil the analytic gains or the edge law follow,
+    SQ's gains, the EHSV's limit and plays) give the Python valve FMU's computation for the
+    scenario with those values, bit for bit, and the change acts."""
+    sc = default_scenario()
+    _valve_agree_tuned(model, sc, drive, valve_tune(model, sc, drive), tmp_path, seed=5)
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model, drive", [("C5q", "current"), ("HF", "spool"),
+                                          ("C3", "spool")])
+def test_the_valve_components_oil_temperature_is_tunable_in_c(model, drive, tmp_path):
+    """With a named fluid at export (MIL-PRF-5606H) the valve component's ρ and μ follow
+    oil.temperature as ``Scenario.fluid_at`` gives them: bit for bit."""
+    sc = default_scenario().updated(oil={"fluid": 1})
+    tune = {"oil.temperature": 340.0}
+    if drive == "current":
+        tune["ehsv.hysteresis"] = 2.0
+    _valve_agree_tuned(model, sc, drive, tune, tmp_path, seed=9)
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model", ["C5q", "HF"])
+def test_the_valve_components_ehsv_frequency_is_tunable_in_c(model, tmp_path):
+    """ehsv.w_tm moves the EHSV's exact discrete update, which the derivation forms with its
+    own matrix exponential (a balanced Taylor series) where Python uses scipy's: the entries
+    agree to scipy's rounding, up to 3e-10 relative on the spool's input column
+    (tests/test_native_derive.py); the EHSV carries that relative error into xS and the law
+    into the flows, so they agree to 1e-9 of their range (3x the update's discrepancy)."""
+    sc = default_scenario()
+    _valve_agree_tuned(model, sc, "current", {"ehsv.w_tm": 2 * np.pi * 700}, tmp_path, seed=3,
+                       span_rel=1e-9)
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_valve_component_refuses_a_bad_scenario_parameter_with_the_reason(tmp_path):
+    """derive refuses a value out of its table's range and a broken cross-parameter rule
+    (the supply beyond half the bulk modulus) with a status explain names."""
+    from servovalve.native.valve import run_valve_harness
+
+    sc = default_scenario()
+    ex = prepare("HF", sc, component="valve", valve_input="current")
+    rows, _names = valve_rows("HF", sc, 1, n=2)
+    with pytest.raises(RuntimeError, match=r"hf.w = -0.001 m is out of range \[1e-05, 1\] m"):
+        run_valve_harness(ex, tmp_path, rows, tune={"hf.w": -1e-3})
+    with pytest.raises(RuntimeError, match="supply.psr_nom = .*beyond 0.5 x fluid.beta"):
+        run_valve_harness(ex, tmp_path / "b", rows, tune={"supply.psr_nom": 9e8})
+
+
+@pytest.mark.slow
+@needs_cc
 def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
     r = CliRunner().invoke(main, ["export", "--model", "C5q", "--target", "c", "--out",
                                   str(tmp_path / "c5q")])
@@ -328,6 +448,78 @@ def test_the_export_builds_and_runs_as_its_readme_says(tmp_path):
             und = subprocess.run([nm, "-u", str(o)], capture_output=True, text=True).stdout
             assert set(und.split()) - {"U", "sqrt", "exp", "pow", "log10", "memset", "memcpy",
                                        "_GLOBAL_OFFSET_TABLE_"} == set(), o
+
+
+def _mutated_valve(out: str, model: str, change: str) -> None:
+    """Save the Python valve FMU's law constants (``valve_law_args``) of the paper scenario
+    updated with ``change`` (JSON) and the valve component's compiled derivation of them from
+    an export of the paper scenario (run in the package under test)."""
+    import ctypes
+    import json
+
+    import numpy as np
+    from numba import cfunc
+
+    from servovalve.bench import default_scenario
+    from servovalve.bench import layout as LY
+    from servovalve.bench.run import run_valve
+    from servovalve.native import derive as D
+    from servovalve.native.export import prepare
+    from servovalve.valves.registry import get_model
+
+    m = get_model(model)
+    sc = default_scenario()
+    sc2 = sc.updated(json.loads(change))
+    ex = prepare(model, sc, component="valve", valve_input="current", compile_step=False)
+    cf = cfunc(D._signature(), error_model="numpy", nopython=True)(
+        D.derive_function(ex.kind, "valve"))
+    u0, k, base = np.array(ex.u0), np.array(ex.kconst), np.array(ex.base)
+    u = np.array(D.input_values(m, sc2, run_valve(m, sc2)))
+    prm, law, w = np.zeros(LY.N_PRM), np.zeros(len(ex.law) + 5), np.zeros(68)
+
+    def p(a):
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    assert cf.ctypes(p(u), p(u0), p(k), p(base), p(prm), p(law), p(w)) == 0
+    ref = m.strategy.hooks.valve_law_args(m, run_valve(m, sc2))
+    np.savez(out, python=ref, derived=law[:len(ex.law)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["C5q", "C2"])
+def test_one_source_a_mutated_derivation_moves_the_python_and_the_native_valve_alike(
+        tmp_path, model):
+    """A copy of the package with the analytic flow gain's coefficient scaled by 1.01
+    (``valves.gains.analytic_gp_gq``, which the Python valve FMU's gains and the native
+    derivation share): the law constants of the Python valve FMU and of the native valve
+    component's derivation both move, and still agree bit for bit."""
+    import inspect
+    import textwrap
+
+    import servovalve
+
+    old, new = "gq = cd * w * v\n", "gq = 1.01 * cd * w * v\n"
+    pkg = Path(servovalve.__file__).resolve().parent
+    dst = tmp_path / "src" / "servovalve"
+    shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__"))
+    f = dst / "valves" / "gains.py"
+    text = f.read_text()
+    assert text.count(old) == 1
+    f.write_text(text.replace(old, new))
+    change = json.dumps({"hf": {"w": 7e-3}})
+    code = (textwrap.dedent(inspect.getsource(_mutated_valve))
+            + "\nimport sys\n_mutated_valve(*sys.argv[1:])\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "src"),
+           "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "mut"), model, change], env=env,
+                   check=True, timeout=1800, cwd=tmp_path)
+    _mutated_valve(str(tmp_path / "ref"), model, change)
+    mut, ref = np.load(tmp_path / "mut.npz"), np.load(tmp_path / "ref.npz")
+    for r in (ref, mut):
+        assert np.array_equal(r["python"], r["derived"])
+    assert not np.array_equal(mut["python"], ref["python"])
+    assert not np.array_equal(mut["derived"], ref["derived"])
 
 
 def _mutated_outcome(out: str) -> None:
@@ -537,9 +729,18 @@ d = extract(fmu)
 s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
               instanceName="a")
 s.instantiate(loggingOn=True, callbacks=None)
+for name, value in task.get("params", {}).items():
+    s.setReal([vr[name]], [value])
 s.setupExperiment(startTime=0.0)
 s.enterInitializationMode()
-s.exitInitializationMode()
+try:
+    s.exitInitializationMode()
+except Exception as e:  # a refused parameter: fmi2Error, the reason in the log
+    out["init"] = str(e)
+    print(json.dumps(out))
+    sys.exit(0)
+out["init"] = "ok"
+out["causality"] = {v.name: v.causality for v in md.modelVariables}
 ins, names, h = task["inputs"], task["outputs"], task["h"]
 rows = np.array(task["rows"])
 t = 0.0
@@ -601,6 +802,65 @@ def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
         assert np.array_equal(ref[name], y[:, k]), (model, name)
     assert "discard" in res["nan_input"].lower()
     assert "is not finite" in r.stdout
+
+
+def _valve_fmu_rows(model, sc, drive, tune, fmu, tmp, reference=True):
+    """Seeded rows through the native valve FMU in FMPy (scenario parameters ``tune`` set
+    before initialization) and (``reference``) the Python valve FMU's computation on ``sc``
+    with them."""
+    from servovalve.valves.registry import get_model
+
+    sc1 = _updated(sc, tune) if reference else sc
+    rows, names = valve_rows(model, sc1, seed=13, n=30)
+    n_h = 10
+    if drive == "current":
+        rows = rows[30:]
+        rows[:, 1] = n_h
+        rows[0, 0] = 0.0  # the FMU starts at rest at the current's start value, 0 A
+    else:
+        rows = rows[:30]
+    task = {"fmu": str(fmu), "inputs": ["current" if drive == "current" else "xs", *names],
+            "rows": np.delete(rows, 1, axis=1).tolist(), "h": n_h * sc.numerics.dt,
+            "outputs": [s[0] for s in get_model(model).strategy.hooks.VALVE_FMU_OUTPUTS],
+            "params": tune}
+    task["outputs"] += ["xs"] if drive == "current" else []
+    r = subprocess.run([fmpy_python(), "-c", _VALVE_DRIVER, json.dumps(task)],
+                       capture_output=True, text=True, timeout=900, env=clean_env(), cwd=tmp)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    res["log"] = r.stdout
+    return res, task, valve_reference(model, sc1, rows, names) if reference else None
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize("model, drive", [("C5", "current"), ("SQ", "spool"),
+                                          ("HF", "current")])
+def test_native_valve_fmus_scenario_parameters_are_tunable_at_instantiation(model, drive,
+                                                                            tmp_path):
+    """The native valve FMU's parameters are the scenario's (no packed law constants): set
+    before initialization (:func:`valve_tune`), FMPy without servovalve gives the Python valve
+    FMU's computation for the scenario with those values bit for bit; a value out of its
+    table's range is refused at the end of initialization with fmi2Error and the reason
+    logged."""
+    from servovalve.native.fmu import build_fmu
+
+    sc = default_scenario()
+    ex = prepare(model, sc, component="valve", valve_input=drive)
+    fmu = build_fmu(ex, tmp_path / f"{model}_valve.fmu", cross=False)
+    tune = valve_tune(model, sc, drive)
+    res, task, ref = _valve_fmu_rows(model, sc, drive, tune, fmu, tmp_path)
+    assert res["problems"] == [] and res["init"] == "ok"
+    params = {n for n, c in res["causality"].items() if c == "parameter"}
+    assert params == set(ex.tunable) and not any(n.startswith("law[") for n in params)
+    y = np.array(res["y"])
+    for k, name in enumerate(task["outputs"]):
+        assert np.array_equal(ref[name], y[:, k]), (model, name)
+    bad = "hf.w" if "hf.w" in ex.tunable else "gains.gq"
+    res, _task, _ref = _valve_fmu_rows(model, sc, drive, {bad: -1.0}, fmu, tmp_path,
+                                       reference=False)
+    assert "error" in res["init"].lower()
+    assert f"bad parameter: {bad} = -1 " in res["log"] and "is out of range" in res["log"]
 
 
 @pytest.mark.slow

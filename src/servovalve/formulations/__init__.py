@@ -134,6 +134,12 @@ names, :data:`OPTIONAL_HOOKS` the optional ones, and :func:`register` checks the
                                                           ``VALVE_FMU_OUTPUTS`` (padded); the
                                                           native valve export needs it
 ``valve_law_args(model, valve)`` (optional)               its constants ``g`` (float array)
+``valve_law_values(code, gains, hfa, own)`` (optional,    ``valve_law_args``' constants of plain
+plain Python)                                             floats: ``gains`` (gp, gq, xss, clk,
+                                                          pvap), ``hfa`` ``hf_args``', ``own``
+                                                          the ``PACKED`` values
+                                                          (``valve_law_args`` calls it; the
+                                                          native valve export compiles it)
 ``guard_law(code, a1, a2, mass, beta, v0, xj_max,``       ``guard_pressure`` of plain floats
 ``v_abs, xs_stop, psr_top, gp, gq, xss, clk, pvap)``      (``guard_pressure`` calls it); the native
 (optional, plain Python)                                  export compiles it to derive the guard
@@ -194,7 +200,7 @@ HOOKS = ("KIND", "STATES", "MAXIT", "SATURATES", "linearize", "finish", "initial
 
 #: Optional hooks -> the feature a module without it must refuse (``None``: no feature needs it).
 OPTIONAL_HOOKS = {"tolerance": None, "partials": None, "PACKED": None, "packed_values": None,
-                  "valve_law": None, "valve_law_args": None,
+                  "valve_law": None, "valve_law_args": None, "valve_law_values": None,
                   "edge_flows": "leakage",
                   "edge_args": "leakage", "blocked_leakage": "leakage", "gain_fit_law": "fit",
                   "linearize_line": "line", "finish_line": "line", "linear_line_rows": "line"}

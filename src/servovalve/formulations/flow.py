@@ -214,11 +214,19 @@ def valve_law(xs, u, g):
     return qj, -qj
 
 
+def valve_law_values(code, gains, hfa, own):
+    """The constants of :func:`valve_law` of plain floats: ``gains`` = (gp, gq, xss, clk,
+    pvap) as they are. :func:`valve_law_args` calls it and the native valve export compiles
+    it."""
+    return (gains[0], gains[1], gains[2], gains[3], gains[4])
+
+
 def valve_law_args(model, valve):
     """The constants of :func:`valve_law`: (gp, gq, xss, clk, pvap)."""
     import numpy as np
 
-    return np.array(valve.gains.kernel_args(), dtype=float)
+    return np.array(valve_law_values(model.code, valve.gains.kernel_args(), (), ()),
+                    dtype=float)
 
 
 def valve_fmu_law(model, valve):

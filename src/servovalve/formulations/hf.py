@@ -270,10 +270,20 @@ def valve_law(xs, u, g):
     return q_s1 - q_1r - q_l, q_s2 - q_2r + q_l
 
 
+def valve_law_values(code, gains, hfa, own):
+    """The constants of :func:`valve_law` of plain floats: ``hfa`` (the HF valve's
+    :func:`~servovalve.valves.hf.hf_args`), then its cross-port leak CLk = hfa[10]
+    [m^3/(s Pa)]. :func:`valve_law_args` calls it and the native valve export compiles it."""
+    return (hfa[0], hfa[1], hfa[2], hfa[3], hfa[4], hfa[5], hfa[6], hfa[7], hfa[8], hfa[9],
+            hfa[10], hfa[11], hfa[10])
+
+
 def valve_law_args(model, valve):
     """The constants of :func:`valve_law`: the edge-law arguments, then CLk [m^3/(s Pa)]."""
-    a, clk = edge_args(valve)
-    return np.append(np.asarray(a, dtype=float), clk)
+    from ..valves.hf import hf_args
+
+    return np.array(valve_law_values(model.code, (), hf_args(valve.geometry, valve.fluid), ()),
+                    dtype=float)
 
 
 def valve_fmu_law(model, valve):

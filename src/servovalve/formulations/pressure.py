@@ -243,11 +243,20 @@ def valve_law(xs, u, g):
     return pressure_p12(int(g[0]), xs, u[0], u[1], g[1], g[2], g[3], g[4], g[5]), 0.0
 
 
+def valve_law_values(code, gains, hfa, own):
+    """The constants of :func:`valve_law` of plain floats: (model code, gp, gq, xss, clk,
+    pvap) from ``gains`` = (gp, gq, xss, clk, pvap) (``hfa``, the HF valve's ``hf_args``, and
+    ``own``, the formulation's packed values, are not read). :func:`valve_law_args` calls it
+    and the native valve export compiles it."""
+    return (float(code), gains[0], gains[1], gains[2], gains[3], gains[4])
+
+
 def valve_law_args(model, valve):
     """The constants of :func:`valve_law`: (model code, gp, gq, xss, clk, pvap)."""
     import numpy as np
 
-    return np.array((float(model.code), *valve.gains.kernel_args()), dtype=float)
+    return np.array(valve_law_values(model.code, valve.gains.kernel_args(), (), ()),
+                    dtype=float)
 
 
 def valve_fmu_law(model, valve):

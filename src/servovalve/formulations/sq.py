@@ -779,10 +779,19 @@ def valve_law(xs, u, g):
     return q_s1 - q_1r - q_l, q_s2 - q_2r + q_l
 
 
+def valve_law_values(code, gains, hfa, own):
+    """The constants of :func:`valve_law` of plain floats: the edge-law arguments (K, a, Δp0,
+    r, q², u) from ``own``, SQ's packed values (:data:`PACKED` order), then CLk = gains[3]
+    [m^3/(s Pa)] of ``gains`` = (gp, gq, xss, clk, pvap). :func:`valve_law_args` calls it and
+    the native valve export compiles it."""
+    return (own[0], own[3], own[1], own[4], own[5], own[6], gains[3])
+
+
 def valve_law_args(model, valve):
     """The constants of :func:`valve_law`: the edge-law arguments, then CLk [m^3/(s Pa)]."""
-    a, clk = edge_args(valve)
-    return np.append(np.asarray(a, dtype=float), clk)
+    own = packed_values(valve)
+    return np.array(valve_law_values(model.code, valve.gains.kernel_args(), (),
+                                     tuple(own[n] for n in PACKED)), dtype=float)
 
 
 def valve_fmu_law(model, valve):

@@ -27,6 +27,13 @@ scratch. Returns 0, :data:`LINE_DT` when dt is too coarse for the lines,
 :data:`REST_MOVED` when the spool's position at rest moves for a formulation whose state at
 rest the export keeps (one with neither ``native_rest_p12`` nor ``native_rest_ports``: SQ).
 
+The valve component (``servovalve export --component valve``) derives its parameters with the
+same parts (:func:`derive_function` with ``component="valve"``, :data:`VALVE_DERIVE_ARGS`):
+the named fluid's ρ, μ, β, the valve's packed values (the HF edge law, the simplified gains,
+the formulation's ``native_packed``), the EHSV's, then the formulation's ``valve_law_values``
+(which the Python valve FMU's ``valve_law_args`` calls too); :func:`valve_tunable` and
+:func:`valve_fixed_reasons` say what it lets tune.
+
 The one numerical primitive with two implementations is the EHSV's matrix exponential: Python
 uses scipy's (``bench.ehsv.ehsv_discrete``); the export uses :func:`zoh_taylor` (a Taylor
 series with balancing, scaling and squaring, no library). When what the EHSV's A and B read
@@ -43,7 +50,8 @@ __all__ = ["INPUTS", "CONSTANTS", "COMMON", "tunable", "input_values", "constant
            "OIL_TUNABLE", "DERIVED_GAINS", "gains_derived", "fixed_reasons",
            "zoh_taylor",
            "consistency_rules",
-           "input_rows", "DERIVE_ARGS"]
+           "input_rows", "DERIVE_ARGS", "VALVE_DERIVE_ARGS", "valve_tunable",
+           "valve_fixed_reasons"]
 
 #: Every scenario parameter the compiled derivation reads, as (section, name).
 INPUTS: tuple[tuple[str, str], ...] = (
@@ -121,6 +129,77 @@ DERIVE_ARGS = (("u", "const double *", "the tunable scenario parameters (derive.
                ("prm", "double *", "out: packed parameters (layout.PARAMS order)"),
                ("state", "double *", "out: the state at rest (layout.STATES order)"),
                ("work", "double *", "scratch, 68 doubles"))
+
+
+#: The valve component's compiled derivation's C arguments (the bench's, with ``out`` for the
+#: state): ``prm`` receives the packed values the EHSV step and the law read (layout.PARAMS
+#: order), ``out`` the law's constants then the EHSV table's values its state at rest reads.
+VALVE_DERIVE_ARGS = (DERIVE_ARGS[0], DERIVE_ARGS[1], DERIVE_ARGS[2],
+                     ("base", "const double *", "the export's packed parameters"),
+                     DERIVE_ARGS[4],
+                     ("out", "double *", "out: the valve law's constants, then ehsv.xs_max, "
+                                         "tm_gain, imax, xs_bias, xs_stop"),
+                     DERIVE_ARGS[6])
+
+#: Sections the valve component reads (its law and, with the current as input, its EHSV),
+#: as its Python FMU does (``servovalve.fmi._vars.valve_variables``)
+VALVE_READS = ("fluid.", "supply.", "hf.", "gains.", "oil.")
+VALVE_READS_EHSV = ("ehsv.", "numerics.dt")
+
+
+def valve_tunable(model, scenario, valve_input: str) -> tuple[str, ...]:
+    """The scenario parameters the native valve component of ``model`` lets a user change at
+    instantiation: those of :func:`tunable` its law reads (and the EHSV's with the current as
+    input) that the Python valve FMU has as parameters (not ``fluid.beta``, ``supply.pr``,
+    ``oil.air``, ``oil.n_air``: the steady law has no capacity, the return pressure is an
+    input)."""
+    from ..fmi._vars import _VALVE_UNUSED
+
+    reads = VALVE_READS + (VALVE_READS_EHSV if valve_input == "current" else ())
+    return tuple(n for n in tunable(model, scenario)
+                 if n.startswith(reads) and n not in _VALVE_UNUSED)
+
+
+def valve_fixed_reasons(model, scenario, valve_input: str, names=None
+                        ) -> list[tuple[str, str]]:
+    """Why the valve component fixes what :func:`valve_tunable` leaves out, as (parameters,
+    reason): the bench export's reasons that concern what the valve reads, and what it does
+    not read."""
+    names = valve_tunable(model, scenario, valve_input) if names is None else names
+    reads = VALVE_READS + (VALVE_READS_EHSV if valve_input == "current" else ())
+    out = []
+    for what, why in fixed_reasons(model, scenario):
+        if any(w.strip().startswith(reads) for w in what.replace(" and ", ", ").split(",")):
+            out.append((what, why))
+    out.append(("fluid.beta, supply.pr, oil.air, oil.n_air", "the steady valve law has no "
+                "capacity (beta and the entrained air enter only the bulk modulus) and the "
+                "return pressure is the input pr where a law reads it: the Python valve FMU "
+                "has no such parameters either"))
+    out.append(("controller.*, jack.*, line.*, coil.*", "not in the valve component (the "
+                "bench's; the coil's lag is the Python valve FMU's, not compiled here)"))
+    if valve_input != "current":
+        out.append(("ehsv.*, numerics.dt", "the spool displacement is the input: no EHSV"))
+
+    def covered(n: str) -> bool:
+        for what, _why in out:
+            for w in what.replace(" and ", ", ").split(","):
+                w = w.strip().split(" ")[0]
+                if n == w or (w.endswith(".*") and n.startswith(w[:-1])):
+                    return True
+        return False
+
+    left = [n for n in INPUT_NAMES if n.startswith(reads) and n not in names
+            and not covered(n)]
+    if "supply.psr_nom" in left:
+        out.append(("supply.psr_nom", "the gains the law reads follow from it through a "
+                    "derivation the export does not compile (fitted gains, gains.ql read from "
+                    "the HF valve, a data sheet's ratings)"))
+        left.remove("supply.psr_nom")
+    if left:
+        out.append((", ".join(left), "this model's valve law, as the scenario gives it, "
+                    "does not read them, or they are derived from others (the analytic gains "
+                    "from the HF geometry, the oil and the supply: tune those)"))
+    return out
 
 
 def fixed_values(model, scenario, valve) -> dict[str, float]:
@@ -545,6 +624,7 @@ def _register() -> None:
     for f in FORMULATIONS.values():
         mod = importlib.import_module(f.module)
         for name in ("guard_law", "native_rest_p12", "native_rest_ports", "native_packed",
+                     "valve_law_values",
                      "native_rest_packed") + tuple(getattr(mod, "NATIVE_HELPERS", ())):
             g = getattr(mod, name, None)
             if g is not None and not hasattr(g, "py_func"):  # a dispatcher compiles already
@@ -555,9 +635,11 @@ def _register() -> None:
             _REGISTERED.add(f)
 
 
-def derive_function(kind: int):
+def derive_function(kind: int, component: str = "bench"):
     """The Python function of the derivation for kernel code ``kind`` (to compile as a cfunc;
-    see the module docstring)."""
+    see the module docstring); ``component`` "valve": the valve component's
+    (:data:`VALVE_DERIVE_ARGS`), made of the same parts (the fluid, the valve's packed values,
+    the EHSV's) and the formulation's ``valve_law_values``."""
     _register()
     from ..bench import layout as LY
     from ..bench.coil import coil_packed, coil_rest_current
@@ -568,7 +650,8 @@ def derive_function(kind: int):
     from ..params import coil_electrics, line_beta_eff
 
     mod = kernel_entry(kind)[5]
-    if not hasattr(mod, "guard_law"):  # nothing tunable (see tunable): the export's values
+    if not hasattr(mod, "guard_law") and component == "bench":
+        # nothing tunable (see tunable): the export's values
         n_all = LY.N_PRM + LY.N_STATE
         n_p = LY.N_PRM
 
@@ -581,7 +664,7 @@ def derive_function(kind: int):
             return 0
 
         return copy
-    guard_law = mod.guard_law
+    guard_law = getattr(mod, "guard_law", None)
     rest_p12 = getattr(mod, "native_rest_p12", None)
     I, S, U, K = LY.I, LY.S, _U, _K
     n_prm, n_state = LY.N_PRM, LY.N_STATE
@@ -699,32 +782,34 @@ def derive_function(kind: int):
     oil_fraction = float(OIL_FRACTION)
     oil_range, oil_beta = OIL_RANGE, OIL_BETA
 
-    def derive(u, u0, k, base, prm, st, w):
-        for i in range(n_prm):
-            prm[i] = base[i]
-        for i in range(n_state):
-            st[i] = base[n_prm + i]
-        dt = u[i_dt]
-        ga = u[iu_controller_ga]
-        a1, a2, mass = u[iu_jack_a1], u[iu_jack_a2], u[iu_jack_mass]
-        xj_max, v0, cj = u[iu_jack_xj_max], u[iu_jack_v0], u[iu_jack_cj]
-        fsj, fdj = u[iu_jack_fsj], u[iu_jack_fdj]
+    # the derivation in parts, each shared by the bench's derive and the valve component's
+    # (valve_derive): the named fluid's ρ, μ, β; the valve's packed values (the HF edge law,
+    # the simplified gains, the formulation's own); the EHSV's
+    def fluid_part(u, k):
+        """(status, ρ, μ, β): the [fluid] table's, or the named fluid's at oil.temperature."""
+        a1, a2 = u[iu_jack_a1], u[iu_jack_a2]
         beta = u[iu_fluid_beta]
         pr = u[iu_supply_pr]
         psr_nom = u[iu_supply_psr_nom]
-        rho, mu, re_cr = u[iu_fluid_rho], u[iu_fluid_mu], u[iu_fluid_re_cr]
+        rho, mu = u[iu_fluid_rho], u[iu_fluid_mu]
         if k[ik_oil_on] > 0.0:  # ρ, μ, β of the named fluid (Scenario.fluid_at)
             oc = (k[ik_oc[0]], k[ik_oc[1]], k[ik_oc[2]], k[ik_oc[3]], k[ik_oc[4]], k[ik_oc[5]],
                   k[ik_oc[6]], k[ik_oc[7]], k[ik_oc[8]], k[ik_oc[9]])
             rho, mu, beta = properties_of(oc, u[iu_oil_t], pr + 0.5 * psr_nom, u[iu_oil_air],
                                           u[iu_oil_n])
             if not (_inside(rho, fb[0]) and _inside(mu, fb[1]) and _inside(beta, fb[2])):
-                return oil_range
+                return oil_range, rho, mu, beta
             if (pr + max(k[ik_psr_prof], psr_nom) > oil_fraction * beta
                     or k[ik_fr_ext] / min(a1, a2) > oil_fraction * beta):
-                return oil_beta
-        prm[I.ga] = ga
-        prm[I.beta] = beta
+                return oil_beta, rho, mu, beta
+        return 0, rho, mu, beta
+
+    def valve_part(u, u0, k, prm, rho, mu):
+        """(status, the formulation's own packed values): the valve's packed values into
+        ``prm`` (the HF edge law, the cavitation floor, the gains, the return pressure)."""
+        pr = u[iu_supply_pr]
+        psr_nom = u[iu_supply_psr_nom]
+        re_cr = u[iu_fluid_re_cr]
         p_cav = u[iu_fluid_p_cav]
         prm[I.p_cav] = p_cav
         # the HF edge law (every model packs it)
@@ -736,11 +821,11 @@ def derive_function(kind: int):
         # the simplified gains: given, or analytic from the HF geometry (gains_derived)
         gp, gq, clk, pvap = u[u_gains[0]], u[u_gains[1]], u[u_gains[2]], u[u_gains[3]]
         g_psr = u[u_gains[4]]
+        bad_gains = False
         if (k[ik_gd[0]] > 0.0 or k[ik_gd[1]] > 0.0 or k[ik_gd[2]] > 0.0 or k[ik_gd[3]] > 0.0
                 or k[ik_gd[4]] > 0.0):
             agp, agq, _v, _kgp = analytic_gp_gq(hw, hcr, hcd, rho, mu, psr_nom)
-            if not (gp_lo <= agp <= gp_hi and gq_lo <= agq <= gq_hi):
-                return gains_range
+            bad_gains = not (gp_lo <= agp <= gp_hi and gq_lo <= agq <= gq_hi)
             gp = agp if k[ik_gd[0]] > 0.0 else gp
             gq = agq if k[ik_gd[1]] > 0.0 else gq
             clk = hclk if k[ik_gd[2]] > 0.0 else clk
@@ -750,32 +835,31 @@ def derive_function(kind: int):
         prm[I.lap_s1], prm[I.lap_1r], prm[I.lap_s2], prm[I.lap_2r] = laps
         prm[I.hclk] = hclk
         prm[I.pr] = pr
-        prm[I.dt] = dt
         prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]] = gp, gq, xss
         prm[i_gains[3]], prm[i_gains[4]] = clk, pvap
         # the formulation's own packed values
         hfa = (hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk, p_cav)
         own, own_code = packed(prm, gp, gq, xss, u[iu_ql], u[iu_ql_clk], psr_nom, pr, hfa)
+        if bad_gains:
+            return gains_range, own
         if own_code == 1:
-            return own_refused
+            return own_refused, own
         if own_code == 3:
-            return unsolved
+            return unsolved, own
         if own_code == 2:
             for j in u_kept:
                 if u[j] != u0[j]:
-                    return own_kept
+                    return own_kept, own
             if laps[0] != 0.0 or laps[1] != 0.0 or laps[2] != 0.0 or laps[3] != 0.0:
                 for j in u_kept_laps:
                     if u[j] != u0[j]:
-                        return own_kept
+                        return own_kept, own
         for j in range(n_own):
             prm[i_own[j]] = own[j]
-        prm[I.a1], prm[I.a2] = a1, a2
-        jk = jack_packed(a1, a2, mass, cj, u[iu_jack_eta_opp], u[iu_jack_eta_aid], dt)
-        for j in range(6):
-            prm[i_jack[j]] = jk[j]
-        prm[I.xj_max], prm[I.v0], prm[I.fsj], prm[I.fdj] = xj_max, v0, fsj, fdj
-        # the EHSV
+        return 0, own
+
+    def ehsv_part(u, u0, prm, w):
+        """The EHSV's packed values into ``prm`` (its discrete update where it moves)."""
         imax, xs_max, xs_stop = u[u_imax], u[u_xsmax], u[u_xsstop]
         sc = ehsv_scalars(imax, xs_stop, xs_max, u[u_bias], u[u_tmg], u[u_hys], u[u_thr],
                           u[u_order])
@@ -786,11 +870,83 @@ def derive_function(kind: int):
             same = same and u[j] == u0[j]
         if not same:  # the export's update is scipy's: kept where nothing it depends on moved
             a, b = ehsv_ab(u[u_order], u[u_wtm], u[u_ztm], u[u_wsp], xs_max, u[u_w2], u[u_z2])
-            phi, gam = zoh(a, b, dt, w)
+            phi, gam = zoh(a, b, u[i_dt], w)
             for j in range(9):
                 prm[i_phi[j]] = phi[j]
             for j in range(3):
                 prm[i_gam[j]] = gam[j]
+        return 0
+
+    def hf_values(u, rho, mu):
+        """The HF valve's ``hf_args`` of the derived ρ, μ."""
+        return (u[iu_hf[0]], u[iu_hf[1]], u[iu_hf[2]], rho, mu, u[iu_fluid_re_cr],
+                u[iu_hf[3]], u[iu_hf[4]], u[iu_hf[5]], u[iu_hf[6]], u[iu_hf[7]],
+                u[iu_fluid_p_cav])
+
+    from numba.extending import register_jitable
+
+    for f in (fluid_part, valve_part, ehsv_part, hf_values):
+        register_jitable(f)
+
+    if component == "valve":
+        law_values = mod.valve_law_values
+        i_rest = (u_xsmax, u_tmg, u_imax, u_bias, u_xsstop)
+
+        def valve_derive(u, u0, k, base, prm, out, w):
+            for i in range(n_prm):
+                prm[i] = base[i]
+            status, rho, mu, _beta = fluid_part(u, k)
+            if status != 0:
+                return status
+            status, own = valve_part(u, u0, k, prm, rho, mu)
+            if status != 0:
+                return status
+            prm[I.dt] = u[i_dt]
+            ehsv_part(u, u0, prm, w)
+            g = law_values(int(k[ik_code]), (prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]],
+                                             prm[i_gains[3]], prm[i_gains[4]]),
+                           hf_values(u, rho, mu), own)
+            n_law = len(g)
+            for j in range(n_law):
+                out[j] = g[j]
+            # the EHSV table's values its state at rest reads (ehsv_rest_xs)
+            for j in range(5):
+                out[n_law + j] = u[i_rest[j]]
+            return 0
+
+        return valve_derive
+
+    def derive(u, u0, k, base, prm, st, w):
+        for i in range(n_prm):
+            prm[i] = base[i]
+        for i in range(n_state):
+            st[i] = base[n_prm + i]
+        dt = u[i_dt]
+        ga = u[iu_controller_ga]
+        a1, a2, mass = u[iu_jack_a1], u[iu_jack_a2], u[iu_jack_mass]
+        xj_max, v0, cj = u[iu_jack_xj_max], u[iu_jack_v0], u[iu_jack_cj]
+        fsj, fdj = u[iu_jack_fsj], u[iu_jack_fdj]
+        pr = u[iu_supply_pr]
+        psr_nom = u[iu_supply_psr_nom]
+        status, rho, mu, beta = fluid_part(u, k)
+        if status != 0:
+            return status
+        prm[I.ga] = ga
+        prm[I.beta] = beta
+        status, own = valve_part(u, u0, k, prm, rho, mu)
+        if status != 0:
+            return status
+        gp, gq, xss = prm[i_gains[0]], prm[i_gains[1]], prm[i_gains[2]]
+        clk, pvap = prm[i_gains[3]], prm[i_gains[4]]
+        prm[I.dt] = dt
+        prm[I.a1], prm[I.a2] = a1, a2
+        jk = jack_packed(a1, a2, mass, cj, u[iu_jack_eta_opp], u[iu_jack_eta_aid], dt)
+        for j in range(6):
+            prm[i_jack[j]] = jk[j]
+        prm[I.xj_max], prm[I.v0], prm[I.fsj], prm[I.fdj] = xj_max, v0, fsj, fdj
+        # the EHSV
+        imax, xs_max, xs_stop = u[u_imax], u[u_xsmax], u[u_xsstop]
+        ehsv_part(u, u0, prm, w)
         # the coil
         i0 = rest_command(ga, k[ik_com0], imax)
         if k[ik_coil_on] > 0.0:
@@ -829,9 +985,7 @@ def derive_function(kind: int):
             # the port pressures at rest: solved from the HF geometry (2) or from the
             # formulation's own packed constants (3)
             if rest_mode == 2:
-                p1, p2, ok = rest_ports(xs0, k[ik_psr0], pr, (
-                    hw, hcr, hcd, rho, mu, re_cr, laps[0], laps[1], laps[2], laps[3], hclk,
-                    p_cav))
+                p1, p2, ok = rest_ports(xs0, k[ik_psr0], pr, hf_values(u, rho, mu))
                 if not ok:
                     return unsolved
             else:
@@ -867,19 +1021,22 @@ def _signature():
     return types.int32(f8p, f8p, f8p, f8p, f8p, f8p, f8p)
 
 
-def derive_ir(kind: int, symbol: str) -> str:
+def derive_ir(kind: int, symbol: str, component: str = "bench") -> str:
     """LLVM IR (text) of the derivation of kernel code ``kind``, its one external function
-    named ``symbol`` (C ABI, :data:`DERIVE_ARGS`). Compiled at every export (it is small)."""
+    named ``symbol`` (C ABI, :data:`DERIVE_ARGS`; ``component`` "valve": the valve component's,
+    :data:`VALVE_DERIVE_ARGS`). Compiled at every export (it is small)."""
     import re
 
     from numba import cfunc
 
     from . import codegen
 
-    cf = cfunc(_signature(), error_model="numpy", nopython=True)(derive_function(kind))
+    cf = cfunc(_signature(), error_model="numpy", nopython=True)(
+        derive_function(kind, component))
     text = cf._library.get_llvm_str()
     inner = cf.native_name.removeprefix("cfunc.")
-    text = codegen._prune(text + codegen._wrapper_ir(symbol, inner, DERIVE_ARGS), symbol)
+    args = VALVE_DERIVE_ARGS if component == "valve" else DERIVE_ARGS
+    text = codegen._prune(text + codegen._wrapper_ir(symbol, inner, args), symbol)
 
     def linkage(m: re.Match) -> str:
         return m.group(0) if f"@{symbol}(" in m.group(0) else "define internal " + m.group(2)

@@ -331,38 +331,9 @@ def header_text(ex: NativeExport) -> str:
     a("    long steps; /* solver steps the call did (fewer than asked: the guard stopped it) */")
     a(f"}} {i}_outputs;")
     a("")
-    a("/* The scenario parameters tunable at instantiation (servovalve params: section.name "
-      "as section_name),")
-    a(" * SI units, allowed range from the parameter tables. The rest of the scenario is fixed "
-      "at export")
-    a(" * (README.md lists it). Fixed, and why:")
     from .derive import fixed_reasons
 
-    for what, why in fixed_reasons(ex.model, ex.scenario, ex.tunable):
-        a(f" *   {_comment(what)}: {_comment(why)}.")
-    a(" */")
-    a("typedef struct {")
-    for n, unit, text, b, _x in scenario_rows(ex):
-        a(f"    double {_field(n)}; /* [{unit}] {n}, {b}: {_comment(text)} */")
-    if not ex.tunable:
-        a("    double unused; /* nothing is tunable */")
-    a(f"}} {i}_scenario;")
-    a("")
-    a(f"#define {up}_BAD_VALUE 100 /* + k: scenario field k (struct order) is not finite or "
-      "out of its range */")
-    a(f"#define {up}_BAD_COMBINATION 200 /* + r: a cross-parameter rule r is broken */")
-    a(f"#define {up}_REST_MOVED 300 /* the spool's position at rest moved: the export's state "
-      "at rest no longer holds */")
-    a(f"#define {up}_LINE_DT 301 /* numerics.dt is too coarse for the lines */")
-    a(f"#define {up}_REST_UNSOLVED 302 /* no converged port pressures at rest */")
-    a(f"#define {up}_GAINS_REFUSED 303 /* the gains give a null band the model refuses */")
-    a(f"#define {up}_BAND_KEPT 304 /* a gain moved the null band the export keeps */")
-    a(f"#define {up}_GAINS_RANGE 305 /* the gains from the HF geometry leave their range */")
-    a(f"#define {up}_OIL_RANGE 306 /* the named fluid's rho, mu or beta leave the [fluid] "
-      "table's range */")
-    a(f"#define {up}_OIL_BETA 307 /* the supply or the load is beyond the named fluid's linear "
-      "compressibility */")
-    a("")
+    L.extend(scenario_decl(ex, fixed_reasons(ex.model, ex.scenario, ex.tunable)))
     a("/* The export's scenario values. */")
     a(f"void {i}_default_scenario({i}_scenario *sc);")
     a("/* The packed parameters and the state at rest of scenario *sc (the same derivation as "
@@ -411,6 +382,46 @@ def header_text(ex: NativeExport) -> str:
     a("")
     a(f"#endif /* {up}_H */")
     return "\n".join(L) + "\n"
+
+
+def scenario_decl(ex: Any, reasons: list[tuple[str, str]]) -> list[str]:
+    """The header's scenario struct (the tunable scenario parameters with unit and range, the
+    fixed ones with ``reasons``) and derive's status codes, for the bench and the valve
+    component."""
+    i, up = ex.ident, ex.ident.upper()
+    L: list[str] = []
+    a = L.append
+    a("/* The scenario parameters tunable at instantiation (servovalve params: section.name "
+      "as section_name),")
+    a(" * SI units, allowed range from the parameter tables. The rest of the scenario is fixed "
+      "at export")
+    a(" * (README.md lists it). Fixed, and why:")
+    for what, why in reasons:
+        a(f" *   {_comment(what)}: {_comment(why)}.")
+    a(" */")
+    a("typedef struct {")
+    for n, unit, text, b, _x in scenario_rows(ex):
+        a(f"    double {_field(n)}; /* [{unit}] {n}, {b}: {_comment(text)} */")
+    if not ex.tunable:
+        a("    double unused; /* nothing is tunable */")
+    a(f"}} {i}_scenario;")
+    a("")
+    a(f"#define {up}_BAD_VALUE 100 /* + k: scenario field k (struct order) is not finite or "
+      "out of its range */")
+    a(f"#define {up}_BAD_COMBINATION 200 /* + r: a cross-parameter rule r is broken */")
+    a(f"#define {up}_REST_MOVED 300 /* the spool's position at rest moved: the export's state "
+      "at rest no longer holds */")
+    a(f"#define {up}_LINE_DT 301 /* numerics.dt is too coarse for the lines */")
+    a(f"#define {up}_REST_UNSOLVED 302 /* no converged port pressures at rest */")
+    a(f"#define {up}_GAINS_REFUSED 303 /* the gains give a null band the model refuses */")
+    a(f"#define {up}_BAND_KEPT 304 /* a gain moved the null band the export keeps */")
+    a(f"#define {up}_GAINS_RANGE 305 /* the gains from the HF geometry leave their range */")
+    a(f"#define {up}_OIL_RANGE 306 /* the named fluid's rho, mu or beta leave the [fluid] "
+      "table's range */")
+    a(f"#define {up}_OIL_BETA 307 /* the supply or the load is beyond the named fluid's linear "
+      "compressibility */")
+    a("")
+    return L
 
 
 def source_text(ex: NativeExport) -> str:
@@ -469,12 +480,25 @@ def source_text(ex: NativeExport) -> str:
     return "\n".join(L) + "\n"
 
 
-def _derive_text(ex: NativeExport) -> list[str]:
-    """The C of default_scenario, derive and explain."""
+def _derive_text(ex: Any, base: list[float] | None = None, n_out: int | None = None,
+                 proto: str | None = None, store: tuple[str, ...] | None = None) -> list[str]:
+    """The C of default_scenario, derive and explain; for the bench by default, or (the valve
+    component) with the compiled derivation's ``base`` values, the size ``n_out`` of its
+    second output, the prototype ``proto`` of derive and the C lines ``store`` that copy
+    ``prm`` and ``st`` into the caller's structs."""
     from ..bench import layout as LY
     from .derive import INPUT_NAMES, consistency_rules
 
     i, up = ex.ident, ex.ident.upper()
+    if base is None:
+        base = [ex.params[n] for n in LY.PARAM_NAMES] + list(ex.state)
+        n_out = LY.N_STATE
+        proto = f"int {i}_derive(const {i}_scenario *sc, {i}_params *p, {i}_state *s)"
+        store = (f"    for (k = 0; k < {LY.N_PRM}; ++k)",
+                 "        ((double *)p)[k] = prm[k];",
+                 "    if (s)",
+                 f"        for (k = 0; k < {LY.N_STATE}; ++k)",
+                 "            ((double *)s)[k] = st[k];")
     rows = scenario_rows(ex)
     rules = consistency_rules(ex.model, ex.tunable, ex.fixed)
     dt_expr = ("sc->numerics_dt" if "numerics.dt" in ex.tunable
@@ -496,7 +520,7 @@ def _derive_text(ex: NativeExport) -> list[str]:
     a("/* the export's constants (servovalve.native.derive.CONSTANTS) */")
     arr(f"{i}_k", list(ex.kconst))
     a("/* the export's packed parameters, then its state at rest */")
-    arr(f"{i}_base", [ex.params[n] for n in LY.PARAM_NAMES] + list(ex.state))
+    arr(f"{i}_base", base)
     a("static const struct { const char *name, *unit; double lo, hi; int lo_open, hi_open; } "
       f"{i}_ranges[{max(1, len(rows))}] = {{")
     for n, unit, _t, b, _x in rows:
@@ -520,10 +544,10 @@ def _derive_text(ex: NativeExport) -> list[str]:
         a("    sc->unused = 0.0;")
     a("}")
     a("")
-    a(f"int {i}_derive(const {i}_scenario *sc, {i}_params *p, {i}_state *s)")
+    a(proto)
     a("{")
     a("    const double *x = (const double *)sc;")
-    a(f"    double u[{len(INPUT_NAMES)}], prm[{LY.N_PRM}], st[{LY.N_STATE}], work[68];")
+    a(f"    double u[{len(INPUT_NAMES)}], prm[{LY.N_PRM}], st[{n_out}], work[68];")
     a("    int k;")
     a(f"    for (k = 0; k < {len(rows)}; ++k) {{")
     a(f"        double v = x[k], lo = {i}_ranges[k].lo, hi = {i}_ranges[k].hi;")
@@ -544,11 +568,7 @@ def _derive_text(ex: NativeExport) -> list[str]:
       f"{up}_REST_UNSOLVED : k == 4 ? {up}_GAINS_REFUSED : k == 5 ? {up}_BAND_KEPT : "
       f"k == 6 ? {up}_GAINS_RANGE : k == 7 ? {up}_OIL_RANGE : k == 8 ? {up}_OIL_BETA : "
       "SV_INTERNAL;")
-    a(f"    for (k = 0; k < {LY.N_PRM}; ++k)")
-    a("        ((double *)p)[k] = prm[k];")
-    a("    if (s)")
-    a(f"        for (k = 0; k < {LY.N_STATE}; ++k)")
-    a("            ((double *)s)[k] = st[k];")
+    L.extend(store)
     a("    return SV_OK;")
     a("}")
     a("")

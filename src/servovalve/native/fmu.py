@@ -11,8 +11,9 @@ name (``jack.mass``, ``controller.ga``, ..., :func:`servovalve.native.derive.tun
 their units and their tables' ranges, all settable from instantiation to the end of
 initialization (FMI variability "fixed"), where the FMU derives the packed parameters and the
 state at rest from them (the C API's ``derive``) and refuses a bad value with ``fmi2Error``, the
-reason (parameter, value, unit, range) logged. The valve component's parameters are its packed
-constants. An input that is not finite or outside its physical range
+reason (parameter, value, unit, range) logged; the valve component's likewise (the
+scenario parameters its law and EHSV read, :func:`servovalve.native.derive.valve_tunable`).
+An input that is not finite or outside its physical range
 (:func:`servovalve.fmi._vars.input_limits`, at the export's parameters) makes ``fmi2DoStep``
 return ``fmi2Discard`` with the reason logged, the state unchanged; a communication step that is
 no whole multiple of dt, a step the divergence guard stops or a non-finite parameter gives
@@ -55,23 +56,12 @@ def _is_valve(ex) -> bool:
 
 
 def _param_rows(ex) -> list[tuple[str, str, str, float, int]]:
-    """(variable name, unit, text, start value, index in the params struct as doubles)."""
-    from ..bench import layout as LY
+    """(variable name, unit, text, start value, index in the scenario struct as doubles): the
+    tunable scenario parameters, for the bench and the valve component alike."""
+    from .export import scenario_rows
 
-    if not _is_valve(ex):
-        from .export import scenario_rows
-
-        return [(n, unit, text, x, k) for k, (n, unit, text, _b, x) in enumerate(
-            scenario_rows(ex))]
-    rows = []
-    if ex.valve_input == "current":  # the EHSV's constants matter only with the current as input
-        used = {n for n, x in zip(LY.PARAM_NAMES, ex.ehsv, strict=True) if x != 0.0}
-        rows += [("ehsv." + n, unit, f"packed EHSV constant {n}" + (f": {text}" if text else ""),
-                  ex.ehsv[k], k) for k, (n, unit, text) in enumerate(LY.PARAMS)
-                 if n in used and n not in FIXED_CODES]
-    rows += [(f"law[{k + 1}]", "-", f"valve law constant {k + 1} ({ex.law_doc})", x, LY.N_PRM + k)
-             for k, x in enumerate(ex.law)]
-    return rows
+    return [(n, unit, text, x, k) for k, (n, unit, text, _b, x) in enumerate(
+        scenario_rows(ex))]
 
 
 def _starts(ex) -> dict[str, float]:
@@ -125,7 +115,7 @@ def model_description(ex, guid: str) -> str:
                     "  </ScalarVariable>")
         vr += 1
         out_idx.append(vr)  # 1-based index of the variable in the list
-    bounds = {} if _is_valve(ex) else {n: b for n, _u, _t, b, _x in _scenario_rows(ex)}
+    bounds = {n: b for n, _u, _t, b, _x in _scenario_rows(ex)}
     for n, unit, text, x, _k in _param_rows(ex):
         b = bounds.get(n)
         desc = f"{text} [{unit}]" + (f", allowed {b}" if b is not None else "")
@@ -234,14 +224,32 @@ def _valve_blocks(ex) -> dict[str, str]:
     # an input out of its range: NaN outputs now, the step refuses it with the reason
     refresh = (f"    if ({bad}) {{ {outs} return; }}\n"
                f"    if ({ev} != SV_OK) {{ {outs} }}")
-    return {"what": "valve component", "dt_expr": f"{i.upper()}_DT",
+    return {"what": "valve component", "dt_expr": f"c->p.packed[{LY.I.dt}]",
             "whole_steps": "1" if ex.valve_input == "current" else "0",
             "init_call": init, "exit_init_call": init, "run_call": run,
-            "refresh_body": refresh, "extra_fields": "", "prm_base": "&c->p",
-            "prm_what": "the packed EHSV constants, then the law's",
-            "default_params": f"{i}_default_params(&c->p);", "derive_block": "",
+            "refresh_body": refresh,
+            "extra_fields": f"{i}_scenario sc; /* the scenario parameters, derived at the end "
+                            "of initialization */",
+            "prm_base": "&c->sc", "prm_what": "the scenario parameters (the scenario struct)",
+            "default_params": (f"{i}_default_scenario(&c->sc);\n    "
+                               f"{i}_default_params(&c->p);"),
+            "derive_block": _derive_block(i, f"{i}_derive(&c->sc, &c->p)"),
             "copy_outputs": "", "unconverged": "0", "residual": "0.0",
-            "n_packed": str(LY.N_PRM + len(ex.law))}
+            "n_packed": str(LY.N_PRM + len(ex.law) + 5)}
+
+
+def _derive_block(i: str, call: str) -> str:
+    """exitInitializationMode's derivation: ``call``, a refusal logged with the reason."""
+    return ("    {\n"
+            f"        int ds = {call};\n"
+            "        if (ds != SV_OK) {\n"
+            "            char why[512];\n"
+            f"            {i}_explain(&c->sc, ds, why, sizeof why);\n"
+            "            logf_(c, fmi2Error, \"logStatusError\", \"bad parameter: %s\", "
+            "why);\n"
+            "            return fmi2Error;\n"
+            "        }\n"
+            "    }\n")
 
 
 def fmu_source(ex, guid: str) -> str:
@@ -282,17 +290,7 @@ def fmu_source(ex, guid: str) -> str:
             "prm_base": "&c->sc", "prm_what": "the scenario parameters (the scenario struct)",
             "default_params": (f"{i}_default_scenario(&c->sc);\n    "
                                f"{i}_default_params(&c->p);"),
-            "derive_block": (
-                "    {\n"
-                f"        int ds = {i}_derive(&c->sc, &c->p, &c->s);\n"
-                "        if (ds != SV_OK) {\n"
-                "            char why[512];\n"
-                f"            {i}_explain(&c->sc, ds, why, sizeof why);\n"
-                "            logf_(c, fmi2Error, \"logStatusError\", \"bad parameter: %s\", "
-                "why);\n"
-                "            return fmi2Error;\n"
-                "        }\n"
-                "    }\n"),
+            "derive_block": _derive_block(i, f"{i}_derive(&c->sc, &c->p, &c->s)"),
             "run_call": (f"status = {i}_run(&c->s, &c->p, c->u[0], c->u[1], c->u[2], n, "
                          "&c->y);\n    k = c->y.steps;"),
             "refresh_body": "    (void)c; /* the outputs are the state's */",

@@ -54,6 +54,17 @@ class ValveExport:
     ir: str
     cpu: str = "generic"
     component: str = "valve"
+    #: the scenario parameters tunable at instantiation (derive.valve_tunable)
+    tunable: tuple = ()
+    #: the export's values of every derive.INPUTS (the scenario's EHSV, as the Python valve FMU
+    #: reads it), and its derive.CONSTANTS
+    u0: tuple = ()
+    kconst: tuple = ()
+    #: the export's values the cross-parameter rules read (derive.fixed_values)
+    fixed: dict = None  # type: ignore[assignment]
+    #: the export's packed parameters (layout.PARAMS order; the EHSV's from the scenario's
+    #: EHSV table), which the compiled derivation starts from
+    base: list = None  # type: ignore[assignment]
 
     @property
     def dt(self) -> float:
@@ -62,6 +73,13 @@ class ValveExport:
     @property
     def imax(self) -> float:
         return float(self.scenario.ehsv.imax)
+
+    @property
+    def rest(self) -> list[float]:
+        """The EHSV table's values its state at rest reads (``ehsv_rest_xs``): xs_max,
+        tm_gain, imax, xs_bias, xs_stop."""
+        e = self.scenario.ehsv
+        return [float(x) for x in (e.xs_max, e.tm_gain, e.imax, e.xs_bias, e.xs_stop)]
 
 
 def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: bool = True,
@@ -85,12 +103,34 @@ def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: boo
         raise ParameterError(f"valve input = {valve_input!r}: choose one of "
                              f"{', '.join(VALVE_INPUTS)}")
     hooks = m.strategy.hooks
-    if not (hasattr(hooks, "valve_law") and hasattr(hooks, "valve_law_args")):
+    if not all(hasattr(hooks, h) for h in ("valve_law", "valve_law_args", "valve_law_values")):
         raise ParameterError(
             f"export --component valve: model {m.name}'s formulation ({m.strategy.name}) has no "
-            f"compiled valve law (hooks valve_law, valve_law_args): use `servovalve fmu "
-            f"--component valve`, or export the bench")
+            f"compiled valve law (hooks valve_law, valve_law_args, valve_law_values): use "
+            f"`servovalve fmu --component valve`, or export the bench")
+    if valve_input == "current" and sc.coil is not None and sc.coil.on:
+        raise ParameterError(
+            "export --component valve --valve-input current: the scenario has the coil on "
+            "(coil.on), whose lag the native valve component does not include: switch the "
+            "coil off, drive the spool, or use `servovalve fmu --component valve`")
+    from ..bench import layout as LY
+    from ..bench.ehsv import ehsv_values
+    from ..bench.run import pack
+    from . import derive as D
+
     valve = run_valve(m, sc)
+    # the packed values the derivation starts from, the EHSV's from the scenario's table (the
+    # Python valve FMU's EHSV)
+    base = np.array(pack(m, sc, valve), dtype=float)
+    for n, x in ehsv_values(sc.ehsv, sc.numerics.dt).items():
+        base[LY.PARAM_NAMES.index(n)] = x
+    uv = D.input_values(m, sc, valve)
+    fixed = D.fixed_values(m, sc, valve)
+    for n in D.INPUT_NAMES:
+        if n.startswith("ehsv."):
+            x = float(getattr(sc.ehsv, n.removeprefix("ehsv.")))
+            uv[D.INPUT_NAMES.index(n)] = x
+            fixed[n] = x
     law = np.ascontiguousarray(hooks.valve_law_args(m, valve), dtype=float)
     ins, outs = io_layout("valve", m, valve_input, sc)
     # the Python valve FMU's start values; the ranges are taken there (a flow's at psr_nom)
@@ -102,12 +142,19 @@ def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: boo
     law_outputs = [s[0] for s in hooks.VALVE_FMU_OUTPUTS]
     kind = int(m.strategy.kind)
     ident = identifier(m.name) + "_valve"
-    ir = codegen.valve_ir(kind, f"{ident}_kernel") if compile_step else ""
+    ir = ""
+    if compile_step:
+        from .export import link_ir
+
+        ir = link_ir(codegen.valve_ir(kind, f"{ident}_kernel"),
+                     D.derive_ir(kind, f"{ident}_derive_kernel", "valve"))
     doc = " ".join((hooks.valve_law_args.__doc__ or "").split())
     return ValveExport(m, sc, kind, ident, valve_input,
                        [float(x) for x in ehsv_packed(sc.ehsv, sc.numerics.dt)],
                        [float(x) for x in law], doc, ins, outs, law_inputs, law_outputs, limits,
-                       u0, ir, cpu)
+                       u0, ir, cpu, "valve", D.valve_tunable(m, sc, valve_input), tuple(uv),
+                       tuple(D.constant_values(m, sc, valve)), fixed,
+                       [float(x) for x in base])
 
 
 def _c_double(x: float) -> str:
@@ -162,20 +209,40 @@ def valve_header_text(ex: ValveExport) -> str:
     a("#define SV_INTERNAL (-1) /* the compiled step reported an internal error */")
     a("#endif")
     a("")
-    a(f"#define {up}_DT {_c_double(ex.dt)} /* EHSV solver step [s] = {ex.dt!r} */")
-    a(f"#define {up}_IMAX {_c_double(ex.imax)} /* servo-amplifier limit of the current [A] = "
-      f"{ex.imax!r} */")
-    a(f"#define {up}_N_EHSV {LY.N_PRM}")
+    a(f"#define {up}_DT {_c_double(ex.dt)} /* the export's EHSV solver step [s] = {ex.dt!r} "
+      "(numerics.dt) */")
+    a(f"#define {up}_IMAX {_c_double(ex.imax)} /* the export's servo-amplifier limit of the "
+      f"current [A] = {ex.imax!r} (ehsv.imax) */")
+    a(f"#define {up}_N_PACKED {LY.N_PRM}")
     a(f"#define {up}_N_LAW {len(ex.law)}")
+    a(f"#define {up}_I_DT {LY.I.dt} /* packed[{up}_I_DT]: the solver step dt [s] */")
     a("")
-    a("/* Parameters, SI units: the EHSV's packed constants (the bench step's layout; its exact")
-    a(" * discrete update for dt; unused with the spool as input) and the valve law's constants")
-    a(f" * ({_comment(ex.law_doc)}).")
-    a(" * Computed by servovalve at export: change a scenario parameter by exporting again. */")
+    a("/* Packed parameters, SI units, derived: the bench step's packed values (the EHSV's")
+    a(" * constants, its exact discrete update for dt, unused with the spool as input; dt), the")
+    a(f" * valve law's constants ({_comment(ex.law_doc)})")
+    a(" * and the EHSV table's values its state at rest reads (ehsv.xs_max, tm_gain, imax,")
+    a(f" * xs_bias, xs_stop). {i}_derive computes them from a scenario struct; "
+      f"{i}_default_params gives the export's. */")
     a("typedef struct {")
-    a(f"    double ehsv[{LY.N_PRM}]; /* layout.PARAMS order */")
+    a(f"    double packed[{LY.N_PRM}]; /* layout.PARAMS order */")
     a(f"    double law[{len(ex.law)}];")
+    a("    double rest[5];")
     a(f"}} {i}_params;")
+    a("")
+    from .derive import valve_fixed_reasons
+    from .export import scenario_decl
+
+    L.extend(scenario_decl(ex, valve_fixed_reasons(ex.model, sc, ex.valve_input, ex.tunable)))
+    a("/* The export's scenario values. */")
+    a(f"void {i}_default_scenario({i}_scenario *sc);")
+    a("/* The packed parameters of scenario *sc (the same derivation as servovalve's pack_values")
+    a(" * and valve_law_args, compiled). Returns SV_OK, or a code above (then *p is untouched; "
+      f"{i}_explain")
+    a(" * says why). */")
+    a(f"int {i}_derive(const {i}_scenario *sc, {i}_params *p);")
+    a("/* The reason for status st of a derive call on *sc, naming the parameter, its value, "
+      "unit and range. */")
+    a(f"void {i}_explain(const {i}_scenario *sc, int st, char *buf, unsigned long n);")
     a("")
     a("/* EHSV state (used with the current as input). */")
     a("typedef struct {")
@@ -200,14 +267,18 @@ def valve_header_text(ex: ValveExport) -> str:
     a("    double xs; /* [m] spool displacement */")
     a(f"}} {i}_outputs;")
     a("")
+    a(f"/* The export's packed parameters (a derive call on {i}_default_scenario's values gives "
+      "them). */")
     a(f"void {i}_default_params({i}_params *p);")
-    a("/* The EHSV at rest for a current held at `current` [A] (saturated at IMAX): spool at its")
+    a("/* The EHSV at rest for a current held at `current` [A] (saturated at ehsv.imax): spool at "
+      "its")
     a(" * static position (clamped at its stops), plays centred on the current. */")
     a(f"void {i}_init(const {i}_params *p, {i}_state *s, double current);")
     a("/* The law at spool displacement xs [m]. Returns SV_OK or SV_NONFINITE. */")
     a(f"int {i}_eval_spool(const {i}_params *p, double xs, const {i}_inputs *u, "
       f"{i}_outputs *y);")
-    a("/* Advance the EHSV by n solver steps DT with the current [A] held (saturated at IMAX,")
+    a("/* Advance the EHSV by n solver steps dt with the current [A] held (saturated at "
+      "ehsv.imax,")
     a(" * as the servo-amplifier does), then the law at the new spool position. */")
     a(f"int {i}_step_current(const {i}_params *p, {i}_state *s, double current, long n,")
     a(f"    const {i}_inputs *u, {i}_outputs *y);")
@@ -216,6 +287,10 @@ def valve_header_text(ex: ValveExport) -> str:
     args = ", ".join(f"{t}{'' if t.endswith('*') else ' '}{n}"
                      for n, t, _ in codegen.VALVE_ARGS)
     a(f"int32_t {i}_kernel({args});")
+    from .derive import VALVE_DERIVE_ARGS
+
+    dargs = ", ".join(f"{t}{'' if t.endswith('*') else ' '}{n}" for n, t, _ in VALVE_DERIVE_ARGS)
+    a(f"int32_t {i}_derive_kernel({dargs});")
     a("")
     a("#ifdef __cplusplus")
     a("}")
@@ -228,11 +303,13 @@ def valve_header_text(ex: ValveExport) -> str:
 def valve_source_text(ex: ValveExport) -> str:
     from ..bench import layout as LY
 
-    i, up = ex.ident, ex.ident.upper()
-    e = ex.scenario.ehsv
+    i = ex.ident
     L: list[str] = []
     a = L.append
     a(f"/* {i}.c: the C99 wrapper of the compiled {ex.model.name} valve component ({i}.h). */")
+    a("#include <math.h>")
+    a("#include <stdio.h>")
+    a("#include <string.h>")
     a(f'#include "{i}.h"')
     a("")
     a(f"typedef char {i}_state_is_packed[(sizeof({i}_state) == 5 * sizeof(double)) ? 1 : -1];")
@@ -241,30 +318,43 @@ def valve_source_text(ex: ValveExport) -> str:
     a("")
     a(f"void {i}_default_params({i}_params *p)")
     a("{")
-    for k, (n, x) in enumerate(zip(LY.PARAM_NAMES, ex.ehsv, strict=True)):
+    for k, (n, x) in enumerate(zip(LY.PARAM_NAMES, ex.base, strict=True)):
         if x != 0.0:
-            a(f"    p->ehsv[{k}] = {_c_double(x)}; /* {n} = {x!r} */")
+            a(f"    p->packed[{k}] = {_c_double(x)}; /* {n} = {x!r} */")
         else:
-            a(f"    p->ehsv[{k}] = 0.0; /* {n} */")
+            a(f"    p->packed[{k}] = 0.0; /* {n} */")
     for k, x in enumerate(ex.law):
         a(f"    p->law[{k}] = {_c_double(x)}; /* {x!r} */")
+    for k, (n, x) in enumerate(zip(("xs_max", "tm_gain", "imax", "xs_bias", "xs_stop"),
+                                   ex.rest, strict=True)):
+        a(f"    p->rest[{k}] = {_c_double(x)}; /* ehsv.{n} = {x!r} */")
     a("}")
     a("")
-    a(f"static double {i}_sat(double current)")
+    from .export import _derive_text
+
+    n_law = len(ex.law)
+    L.extend(_derive_text(
+        ex, list(ex.base), n_law + 5, f"int {i}_derive(const {i}_scenario *sc, {i}_params *p)",
+        (f"    for (k = 0; k < {LY.N_PRM}; ++k)",
+         "        p->packed[k] = prm[k];",
+         f"    for (k = 0; k < {n_law}; ++k)",
+         "        p->law[k] = st[k];",
+         "    for (k = 0; k < 5; ++k)",
+         f"        p->rest[k] = st[{n_law} + k];")))
+    a(f"static double {i}_sat(const {i}_params *p, double current)")
     a("{")
-    a(f"    return current > {up}_IMAX ? {up}_IMAX : (current < -{up}_IMAX ? -{up}_IMAX : "
-      "current);")
+    a("    double imax = p->rest[2]; /* ehsv.imax */")
+    a("    return current > imax ? imax : (current < -imax ? -imax : current);")
     a("}")
     a("")
     a(f"void {i}_init(const {i}_params *p, {i}_state *s, double current)")
     a("{")
-    a("    /* the static gain of the EHSV: xs = xs_max (tm_gain i / imax + xs_bias / xs_max) */")
-    a(f"    double c = {i}_sat(current);")
-    a(f"    double xs = {_c_double(e.xs_max)} * ({_c_double(e.tm_gain)} * c / "
-      f"{_c_double(e.imax)} + {_c_double(e.xs_bias)} / {_c_double(e.xs_max)});")
-    a("    (void)p;")
-    a(f"    xs = xs > {_c_double(e.xs_stop)} ? {_c_double(e.xs_stop)} : xs;")
-    a(f"    xs = xs < -{_c_double(e.xs_stop)} ? -{_c_double(e.xs_stop)} : xs;")
+    a("    /* the static gain of the EHSV (bench.ehsv.ehsv_rest_xs): xs = xs_max (tm_gain i / imax")
+    a("     * + xs_bias / xs_max), clamped at the stops xs_stop */")
+    a(f"    double c = {i}_sat(p, current);")
+    a("    double xs = p->rest[0] * (p->rest[1] * c / p->rest[2] + p->rest[3] / p->rest[0]);")
+    a("    xs = xs > p->rest[4] ? p->rest[4] : xs;")
+    a("    xs = xs < -p->rest[4] ? -p->rest[4] : xs;")
     a("    s->theta = 0.0;")
     a("    s->theta_dot = 0.0;")
     a("    s->xs = xs;")
@@ -277,7 +367,7 @@ def valve_source_text(ex: ValveExport) -> str:
     a(f"    const {i}_inputs *u, {i}_outputs *y)")
     a("{")
     a("    double o[3];")
-    a(f"    int32_t status = {i}_kernel(p->ehsv, p->law, st, drive, (const double *)u, "
+    a(f"    int32_t status = {i}_kernel(p->packed, p->law, st, drive, (const double *)u, "
       "(int64_t)n, o);")
     a("    if (y) {")
     a(f"        {law_out};")
@@ -296,7 +386,7 @@ def valve_source_text(ex: ValveExport) -> str:
     a(f"int {i}_step_current(const {i}_params *p, {i}_state *s, double current, long n,")
     a(f"    const {i}_inputs *u, {i}_outputs *y)")
     a("{")
-    a(f"    return {i}_call(p, (double *)s, {i}_sat(current), n < 1 ? 1 : n, u, y);")
+    a(f"    return {i}_call(p, (double *)s, {i}_sat(p, current), n < 1 ? 1 : n, u, y);")
     a("}")
     return "\n".join(L) + "\n"
 
@@ -355,6 +445,14 @@ def valve_readme_text(ex: ValveExport, objects: list[tuple[str, str]]) -> str:
                       for k, (t, f) in enumerate(objects))
     ins = ", ".join(f"`{n}`" for n in ex.law_inputs)
     outs = ", ".join(f"`{n}`" for n in ex.law_outputs)
+    from .derive import valve_fixed_reasons
+    from .export import fixed_at_export, scenario_rows
+
+    tunable_md = "\n".join(f"* `{n}` [{u}] in {b}, export value {x!r}: {d}"
+                           for n, u, d, b, x in scenario_rows(ex)) or "* none"
+    why_md = "\n".join(f"* {what}: {why}." for what, why in
+                       valve_fixed_reasons(ex.model, ex.scenario, ex.valve_input, ex.tunable))
+    fixed_md = ", ".join(f"`{n}`" for n in fixed_at_export(ex))
     return f"""# {i}: servovalve {ex.model.name} valve component in C
 
 Generated by servovalve {__version__} (`servovalve export --model {ex.model.name} --component
@@ -387,8 +485,12 @@ Other targets: the embedded objects with their cross compilers, or
 
 ```c
 #include "{i}.h"
-{i}_params p;  {i}_state s;  {i}_inputs u;  {i}_outputs y;
-{i}_default_params(&p);
+{i}_scenario sc;  {i}_params p;  {i}_state s;  {i}_inputs u;  {i}_outputs y;  char why[512];
+{i}_default_scenario(&sc);   /* the export's scenario values (SI) */
+/* set any tunable scenario parameter (below), e.g. sc.hf_w, then: */
+int bad = {i}_derive(&sc, &p);   /* the law's constants and the EHSV's packed values */
+if (bad != SV_OK) {{ {i}_explain(&sc, bad, why, sizeof why); /* parameter, value, unit, range */ }}
+/* or the export's values as they are: {i}_default_params(&p); */
 /* the spool as input: the law alone */
 int status = {i}_eval_spool(&p, xs_m, &u, &y);
 /* the current as input: the EHSV advanced n steps of dt with it held, then the law */
@@ -398,8 +500,19 @@ status = {i}_step_current(&p, &s, current_a, n, &u, &y);
 
 The law is algebraic and does a fixed amount of work (no iteration); the EHSV step is the
 bench's exact discrete update with its threshold and hysteresis. No heap, no globals, no I/O.
-The parameters are packed values computed by servovalve: change a scenario parameter by
-exporting again.
+
+## Scenario parameters
+
+Tunable ({i}_scenario, checked against these ranges by {i}_derive, which derives the packed
+values with the functions servovalve's own packing runs, compiled):
+
+{tunable_md}
+
+Fixed at export (export again to change them): {fixed_md}.
+
+Why:
+
+{why_md}
 """
 
 
@@ -416,12 +529,24 @@ def write_valve_c(ex: ValveExport, out: Path, triples: tuple[str, ...] | None = 
         ("README.md", valve_readme_text(ex, objects))))
 
 
-def valve_harness_text(ex: ValveExport) -> str:
+def valve_harness_text(ex: ValveExport, tune: dict[str, float] | None = None) -> str:
     """A C program for agreement tests: ``harness IN OUT`` reads n, then n rows of (drive,
     steps, inputs...) as doubles; steps = 0 evaluates the law at spool displacement ``drive``,
     steps > 0 advances the EHSV (from rest at the first row's current) and evaluates; writes per
-    row the status, the law's outputs and xs."""
+    row the status, the law's outputs and xs. ``tune``: scenario parameters (``section.name``)
+    set in the scenario struct and derived before the rows (the default: the export's packed
+    parameters); a refused derivation exits with status 3, the reason on stderr."""
+    from .export import _field
+
     i = ex.ident
+    if tune:
+        sets = " ".join(f"sc.{_field(n)} = {float(x).hex()};" for n, x in tune.items())
+        params = (f"{{ {i}_scenario sc; int ds; char why[512]; {i}_default_scenario(&sc); "
+                  f"{sets} ds = {i}_derive(&sc, &p); if (ds != SV_OK) {{ "
+                  f"{i}_explain(&sc, ds, why, sizeof why); fprintf(stderr, \"%d %s\\n\", ds, "
+                  "why); return 3; } }")
+    else:
+        params = f"{i}_default_params(&p);"
     nin = len(ex.law_inputs)
     nout = len(ex.law_outputs)
     fill = " ".join(f"((double *)&u)[{k}] = r[{2 + k}];" for k in range(nin))
@@ -449,7 +574,7 @@ int main(int argc, char **argv)
     if (!rows || !res || fread(rows, sizeof(double), {w} * (size_t)n, f) != {w} * (size_t)n)
         return 2;
     fclose(f);
-    {i}_default_params(&p);
+    {params}
     {i}_init(&p, &s, rows[0]);
     for (k = 0; k < n; ++k) {{
         const double *r = rows + {w} * k;
@@ -475,11 +600,12 @@ int main(int argc, char **argv)
 """
 
 
-def run_valve_harness(ex: ValveExport, folder: Path, rows, cc: list[str] | None = None
-                      ) -> dict[str, Any]:
+def run_valve_harness(ex: ValveExport, folder: Path, rows, cc: list[str] | None = None,
+                      tune: dict[str, float] | None = None) -> dict[str, Any]:
     """Build the valve export in ``folder`` (if not there), evaluate ``rows`` (n × (2 + inputs):
-    drive, EHSV steps, the law's inputs) with :func:`valve_harness_text`; returns {output name:
-    array, "xs": array, "status": array}."""
+    drive, EHSV steps, the law's inputs) with :func:`valve_harness_text` (the scenario
+    parameters ``tune`` derived first); returns {output name: array, "xs": array, "status":
+    array}."""
     import numpy as np
 
     from .export import build_program
@@ -488,7 +614,7 @@ def run_valve_harness(ex: ValveExport, folder: Path, rows, cc: list[str] | None 
     i = ex.ident
     if not (folder / f"{i}.h").is_file():
         write_valve_c(ex, folder, ())
-    exe = build_program(ex, folder, f"{i}_harness", valve_harness_text(ex), cc)
+    exe = build_program(ex, folder, f"{i}_harness", valve_harness_text(ex, tune), cc)
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     fin, fout = folder / "inputs.bin", folder / "outputs.bin"
     with open(fin, "wb") as fh:
