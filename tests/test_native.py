@@ -140,6 +140,37 @@ def test_the_valve_component_of_a_formulation_without_a_compiled_law_is_refused_
     assert r.exit_code != 0 and "model C5q" in r.output
 
 
+def test_the_valve_components_parameters_are_the_scenario_parameters_its_law_reads():
+    """The valve component's tunable list is the bench export's restricted to what its law
+    (and, with the current as input, its EHSV) reads, every other parameter fixed with a
+    reason; the lines (the bench's) leave it as it is; the coil's lag, which it does not
+    include, is refused by name with the current as input."""
+    from servovalve.native.derive import valve_fixed_reasons
+
+    sc = default_scenario()
+    for model in ("C5q", "HF", "SQ"):
+        spool = prepare(model, sc, component="valve", compile_step=False)
+        cur = prepare(model, sc, component="valve", valve_input="current", compile_step=False)
+        assert not any(n.startswith(("jack.", "controller.", "ehsv.", "numerics."))
+                       for n in spool.tunable)
+        assert {"ehsv.w_tm", "ehsv.imax", "numerics.dt"} <= set(cur.tunable)
+        assert set(spool.tunable) == {n for n in cur.tunable
+                                      if not n.startswith(("ehsv.", "numerics."))}
+        why = " ".join(w for w, _r in valve_fixed_reasons(spool.model, sc, "spool"))
+        assert "ehsv.*" in why and "jack.*" in why and "fluid.beta" in why
+        # the HF geometry and the oil: C5q's analytic gains, HF's edges (SQ's gains.ql is read
+        # from the HF valve, a search the export does not compile: its gains are tunable)
+        own = {"gains.gq", "gains.gp"} if model == "SQ" else {"hf.w", "hf.c_r", "fluid.mu"}
+        assert own <= set(cur.tunable), model
+    lined = prepare("C5q", sc.updated(line={"l1": 2.0, "l2": 2.0}), component="valve",
+                    compile_step=False)
+    plain = prepare("C5q", sc, component="valve", compile_step=False)
+    assert lined.law == plain.law and lined.base == plain.base
+    with pytest.raises(ParameterError, match="coil on.*does not include"):
+        prepare("C5q", sc.updated(coil={"on": True}), component="valve", valve_input="current",
+                compile_step=False)
+
+
 def valve_rows(model, sc, seed: int, n: int = 60):
     """Seeded rows (drive, EHSV steps, inputs...) for the valve component: first spool
     positions over the stroke with random port pressures and flows, then a current sequence

@@ -121,7 +121,10 @@ def prepare_valve(m: Any, sc: Any, valve_input: str = "spool", compile_step: boo
     valve = run_valve(m, sc)
     # the packed values the derivation starts from, the EHSV's from the scenario's table (the
     # Python valve FMU's EHSV)
-    base = np.array(pack(m, sc, valve), dtype=float)
+    # packed without the lines: they are the bench's, and a model without port pressures
+    # refuses them
+    sc_pack = sc.updated(line={"l1": 0.0, "l2": 0.0}) if sc.line.on else sc
+    base = np.array(pack(m, sc_pack, run_valve(m, sc_pack)), dtype=float)
     for n, x in ehsv_values(sc.ehsv, sc.numerics.dt).items():
         base[LY.PARAM_NAMES.index(n)] = x
     uv = D.input_values(m, sc, valve)
