@@ -93,13 +93,13 @@ def test_lane_final_states_and_stats_equal_single_runs(model):
     sc = short(0.05)
     m = get_model(model)
     v = sc.valve()
-    n = 19  # a full block and a partial one
+    n = 19  # a full block of 16 lanes and a partial one
     prm2 = np.tile(pack(m, sc, v), (n, 1))
     prm2[:, I.fsj] = np.linspace(200.0, 400.0, n)
     states = np.tile(initial_state(m, sc, v), (n, 1))
     st = np.zeros((n, K.N_STATS))
     K.lanes_entry(m.strategy.kind, prm2)(
-        K.LANES, prm2, *profile_arrays(sc), states, sc.n_steps, 1, np.zeros(0, dtype=np.int64),
+        16, prm2, *profile_arrays(sc), states, sc.n_steps, 1, np.zeros(0, dtype=np.int64),
         np.zeros((n, 1, 0)), np.zeros((0, 4), dtype=np.int64), np.zeros(0), np.zeros((n, 0)), st)
     for r in (0, 7, 15, 16, 18):
         one = initial_state(m, sc, v)
@@ -110,6 +110,49 @@ def test_lane_final_states_and_stats_equal_single_runs(model):
         assert np.array_equal(states[r], one), r
         assert stats[0] == st[r, 0] == K.STATUS_OK and st[r, 1] == -1
         assert np.array_equal(stats[2:], st[r, 2:]), r
+
+
+@pytest.mark.parametrize("lanes", [8, 24, K.LANES])
+def test_lanes_fail_at_the_single_runs_step_with_its_status_whatever_the_block(lanes):
+    """Runs that fail at different steps for different reasons (a non-finite gain, a speed
+    beyond the guard's bound, a stroke too short for the step) report in their lanes the status
+    and the failing step of the single run, in full and partial blocks of any size."""
+    sc = short(0.05)
+    m = get_model("C5q")
+    v = sc.valve()
+    n = 29
+    prm2 = np.tile(pack(m, sc, v), (n, 1))
+    prm2[:, I.fsj] = np.linspace(200.0, 400.0, n)
+    prm2[3, I.ga] = np.nan  # non-finite at the first step
+    prm2[[17, 21, 22], I.v_abs] = [1e-3, 3e-3, 1e-2]  # "diverged" as the jack speeds up
+    prm2[27, I.xj_max] = 1e-7  # the jack's travel in one step beyond a tenth of its stroke
+    states = np.tile(initial_state(m, sc, v), (n, 1))
+    st = np.zeros((n, K.N_STATS))
+    K.lanes_entry(m.strategy.kind, prm2)(
+        lanes, prm2, *profile_arrays(sc), states, sc.n_steps, 1, np.zeros(0, dtype=np.int64),
+        np.zeros((n, 1, 0)), np.zeros((0, 4), dtype=np.int64), np.zeros(0), np.zeros((n, 0)), st)
+    for r in range(n):
+        one = initial_state(m, sc, v)
+        stats = np.zeros(K.N_STATS)
+        rec = np.zeros((sc.n_steps + 1, K.N_SIG))
+        K.chunk_entry(m.strategy.kind, prm2[r])(prm2[r], *profile_arrays(sc), one, 0, sc.n_steps,
+                                                1, rec, 1, stats)
+        assert st[r, 0] == stats[0], r
+        assert st[r, 1] == (stats[1] if stats[0] != K.STATUS_OK else -1), r
+    codes = set(st[:, 0])
+    assert codes == {K.STATUS_OK, K.STATUS_NONFINITE, K.STATUS_DIVERGED, K.STATUS_UNRESOLVED}
+    assert len(set(st[st[:, 0] != K.STATUS_OK, 1])) >= 4  # failures at different steps
+
+
+def test_block_lanes_keeps_every_thread_busy_in_whole_vectors():
+    assert K.block_lanes(10_000, 2) == K.LANES
+    assert K.block_lanes(19, 2) == 16 and K.block_lanes(19, 1) == 24
+    assert K.block_lanes(1, 4) == 8
+    for n in (1, 7, 33, 100, 1000):
+        for t in (1, 2, 3):
+            b = K.block_lanes(n, t)
+            assert b % 8 == 0 and 8 <= b <= K.LANES
+            assert -(-n // b) >= min(t, -(-n // 8))  # a block for every thread
 
 
 def test_results_do_not_depend_on_threads_or_batch_composition():

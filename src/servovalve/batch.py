@@ -621,6 +621,8 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     largest |P12| over the steps goes to ``peaks`` for the runs of an unbounded law, the lowest
     P1 and P2 to ``lows`` for the port models' runs without the cavitation floor, whether every
     recorded value is finite to ``finite``."""
+    import numba
+
     p0 = items[0]
     kind, n_steps, rec_every, dt = p0.key[:4]
     prm2 = np.ascontiguousarray(np.stack([p.prm for p in items]))
@@ -652,10 +654,11 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     rec = np.zeros((nr, n_rec, rec_sel.size))
     st = np.zeros((nr, K.N_STATS))
     run = K.lanes_entry(kind, prm2)
-    args = (K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec, fspec,
+    lanes = K.block_lanes(nr, numba.get_num_threads())
+    args = (lanes, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec, fspec,
             fband, facc, st)
     # compile (or load) outside the timed call: zero steps on a copy of the states
-    run(K.LANES, prm2, *p0.profiles, states.copy(), 0, rec_every, rec_sel, rec, fspec, fband,
+    run(lanes, prm2, *p0.profiles, states.copy(), 0, rec_every, rec_sel, rec, fspec, fband,
         facc.copy(), st.copy())
     t0 = time.perf_counter()
     run(*args)
@@ -757,10 +760,10 @@ def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],
     fband = np.zeros(0)
     facc = np.zeros((nr, 0))
     st = np.zeros((nr, K.N_STATS))
-    with numba_threads(threads):
+    with numba_threads(threads) as nthr:
         t0 = time.perf_counter()
-        K.lanes_entry(kind, prm2)(K.LANES, prm2, *prep[0].profiles, states, n_steps,
-                                  rec_every, sel, rec, fspec, fband, facc, st)
+        K.lanes_entry(kind, prm2)(K.block_lanes(nr, nthr), prm2, *prep[0].profiles, states,
+                                  n_steps, rec_every, sel, rec, fspec, fband, facc, st)
         wall = time.perf_counter() - t0
     for r, p in enumerate(prep):
         for c, name in enumerate(names):

@@ -72,7 +72,7 @@ from .profiles import profile_value
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
            "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES",
-           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry"]
+           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry", "block_lanes"]
 
 STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
 STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
@@ -265,8 +265,9 @@ _LANE_STAT_ROWS = tuple(getattr(L, n) for n in STATS)
 
 
 @njit(cache=True, inline="always")
-def _lane(kind, w, wa, k, com, fr, psr, n, plays):
-    """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step."""
+def _lane(kind, w, wa, k, com, fr, psr, n4, plays):
+    """Advance lane ``k`` of a block's work array ``w`` (at address ``wa``) by one step
+    (``n4``: 4 × the step's index, as a float)."""
     c = (wa, k)
     s = LY.load_lane(w, k) if F.lines(kind) else LY.load_lane_nolines(w, k)
     xj0 = s.xj
@@ -275,11 +276,12 @@ def _lane(kind, w, wa, k, com, fr, psr, n, plays):
         w[_ls(w, L.n_unconverged, k)] += 1.0 if res > F.tolerance(kind, c, psr) else 0.0
         wr = w[_ls(w, L.worst_residual, k)]
         w[_ls(w, L.worst_residual, k)] = res if res > wr else wr
+    # the first unhealthy step and its status as one key, 4 n + status (exact in a float), kept
+    # by a min: one load and one store per lane-step (decoded by _run_block at the end)
     h = _health(c, s, s.xj - xj0)
-    st = w[_ls(w, L.status, k)]
-    first = (st == 0.0) & (h != STATUS_OK)
-    w[_ls(w, L.n_fail, k)] = n if first else w[_ls(w, L.n_fail, k)]
-    w[_ls(w, L.status, k)] = h if first else st
+    key = n4 + h if h != STATUS_OK else math.inf
+    kf = w[_ls(w, L.n_fail, k)]
+    w[_ls(w, L.n_fail, k)] = key if key < kf else kf
     if F.lines(kind):
         LY.store_lane(w, k, s)
     else:
@@ -312,7 +314,7 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
             w[OFF_C + i * s + k] = p[i]
         LY.store_lane(w, k, LY.load_state(states[r]))
         w[_ls(w, L.status, k)] = 0.0
-        w[_ls(w, L.n_fail, k)] = -1.0
+        w[_ls(w, L.n_fail, k)] = math.inf  # the failure key of _lane: none yet
         w[_ls(w, L.n_unconverged, k)] = 0.0
         w[_ls(w, L.worst_residual, k)] = 0.0
     nfeat = fspec.shape[0]
@@ -340,8 +342,9 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
         com, ic = profile_value(t, tc, vc, sc, ic)
         fr, jf = profile_value(t, tf, vf, sf, jf)
         psr, jp = profile_value(t, tp, vp, sp, jp)
+        n4 = 4.0 * n
         for k in range(nl):
-            _lane(kind, w, wa, k, com, fr, psr, n, plays)
+            _lane(kind, w, wa, k, com, fr, psr, n4, plays)
 
         for f in range(nfeat):
             if n < fspec[f, 2] or n >= fspec[f, 3]:
@@ -392,6 +395,10 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
             row += 1
 
     for k in range(nk):
+        key = w[_ls(w, L.n_fail, k)]
+        fail = key < math.inf
+        w[_ls(w, L.status, k)] = key - 4.0 * math.floor(0.25 * key) if fail else 0.0
+        w[_ls(w, L.n_fail, k)] = math.floor(0.25 * key) if fail else -1.0
         r = r0 + k
         st = states[r]
         LY.store_state(st, LY.load_lane(w, k))
@@ -416,7 +423,8 @@ def run_lanes(kind, plays, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, stat
     kind : int
         Formulation kernel code; every row of ``prm2`` must have it.
     lanes : int
-        Must equal ``LANES`` (a run-time value on purpose, see :func:`_run_block`).
+        Runs per block, 1 .. ``LANES`` (:func:`block_lanes`; a run-time value on purpose, see
+        :func:`_run_block`). The results do not depend on it.
     prm2 : ndarray (n_runs, N_PRM)
         Packed parameters, SI units.
     tc, vc, sc, tf, vf, sf, tp, vp, sp : ndarray
@@ -441,16 +449,24 @@ def run_lanes(kind, plays, lanes, prm2, tc, vc, sc, tf, vf, sf, tp, vp, sp, stat
     """
     literally(kind)
     literally(plays)
-    if lanes != LANES:
-        raise ValueError("run_lanes: lanes must equal layout.LANES")
+    if lanes < 1 or lanes > LANES:
+        raise ValueError("run_lanes: lanes must be 1 .. layout.LANES")
     n_runs = prm2.shape[0]
-    n_blocks = (n_runs + LANES - 1) // LANES
+    n_blocks = (n_runs + lanes - 1) // lanes
     for bk in prange(n_blocks):
-        r0 = bk * LANES
-        r1 = min(n_runs, r0 + LANES)
+        r0 = bk * lanes
+        r1 = min(n_runs, r0 + lanes)
         _run_block(kind, plays, lanes, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp, states,
                    n_steps, rec_every, rec_sel, rec, fspec, fband, facc, stats)
 
+
+
+def block_lanes(n_runs: int, threads: int) -> int:
+    """Runs per block of :func:`run_lanes` for ``n_runs`` runs on ``threads`` threads: ``LANES``,
+    or fewer (a whole number of 8-lane vectors) when ``LANES`` would leave a thread without a
+    block."""
+    per = -(-max(n_runs, 1) // max(threads, 1))
+    return min(LANES, max(8, -(-per // 8) * 8))
 
 
 # ---- entry points, one per formulation kernel code ------------------------------------------

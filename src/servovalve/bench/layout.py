@@ -126,9 +126,12 @@ PARAM_NAMES = tuple(p[0] for p in PARAMS)
 I = namedtuple("ParamIndex", PARAM_NAMES)(*range(len(PARAMS)))
 N_PRM = len(PARAMS)
 
-#: Runs advanced side by side in one block of the batch kernel. 16 fills two 512-bit or four
-#: 256-bit registers per operation and keeps a block's work array in L1.
-LANES = 16
+#: Runs advanced side by side in one block of the batch kernel (at most; the stride of a
+#: block's work array). A lane-step's operations wait on the same lane's previous step, whose
+#: results come back through the work array: with 64 lanes, eight 512-bit vector iterations lie
+#: between a lane-step and the next step of the same lanes, so the CPU overlaps independent
+#: iterations instead of waiting; the rows a step touches (about 70 of them) stay in L1/L2.
+LANES = 64
 
 #: Formulation state slots: what they hold is the formulation's business (C5q: P12; HF: P1, P2).
 N_Z = 4
