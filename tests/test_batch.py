@@ -153,6 +153,16 @@ def test_block_lanes_keeps_every_thread_busy_in_whole_vectors():
             b = K.block_lanes(n, t)
             assert b % 8 == 0 and 8 <= b <= K.LANES
             assert -(-n // b) >= min(t, -(-n // 8))  # a block for every thread
+    sc = short(0.01)
+    m = get_model("C5q")
+    prm2 = pack(m, sc, sc.valve())[None, :]
+    states = initial_state(m, sc, sc.valve())[None, :]
+    for lanes in (0, K.LANES + 1):  # a block size the work array cannot hold is refused
+        with pytest.raises(ValueError, match="lanes"):
+            K.lanes_entry(m.strategy.kind, prm2)(
+                lanes, prm2, *profile_arrays(sc), states.copy(), sc.n_steps, 1,
+                np.zeros(0, dtype=np.int64), np.zeros((1, 1, 0)), np.zeros((0, 4), dtype=np.int64),
+                np.zeros(0), np.zeros((1, 0)), np.zeros((1, K.N_STATS)))
 
 
 def test_results_do_not_depend_on_threads_or_batch_composition():

@@ -9,7 +9,7 @@
 
 How it works: runs are grouped by what the lanes of a block must share (formulation, profiles,
 dt, number of steps, recording interval), packed into parameter matrices and advanced by
-``servovalve.bench.kernel.run_lanes`` — ``LANES`` runs side by side per block, blocks in
+``servovalve.bench.kernel.run_lanes`` — up to ``LANES`` runs side by side per block, blocks in
 parallel over the cores (numba threads). Each run goes through exactly the arithmetic of a
 single :func:`~servovalve.bench.simulate` call, so records are bit-identical to single runs.
 
