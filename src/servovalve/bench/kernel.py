@@ -294,8 +294,8 @@ def _run_block(kind, plays, nl, prm2, r0, r1, tc, vc, sc, tf, vf, sf, tp, vp, sp
                n_steps, rec_every, rec_sel, rec, fspec, fband, facc, stats):
     """Runs ``r0 .. r1-1`` (at most LANES) side by side; see :func:`run_lanes`.
 
-    ``nl`` (= LANES, fewer in a partial block) is the lane-loop trip count, passed at run time
-    on purpose: with a constant trip count LLVM unrolls the lane loop fully before its loop
+    ``nl`` (the block's lanes, fewer in a partial block) is the lane-loop trip count, passed at
+    run time on purpose: with a constant trip count LLVM unrolls the lane loop fully before its loop
     vectoriser runs, and the SLP vectoriser cannot if-convert the step's branches; the layout
     stride stays the constant LANES, so every lane access has a constant offset and provably no
     overlap.
