@@ -56,6 +56,7 @@ import shutil
 import sys
 import tempfile
 import time
+import types as _pytypes
 from pathlib import Path
 
 import llvmlite
@@ -68,7 +69,7 @@ from numba.np.ufunc.ufuncbuilder import UFuncDispatcher
 
 __all__ = ["njit", "prange", "vectorize", "module_imports", "module_deps", "source_stamp",
            "cache_root", "shipped_root", "KEEP", "KEEP_RECENT", "SHIPPED", "SHIPPED_CPU",
-           "SHIPPED_TRIPLES"]
+           "SHIPPED_TRIPLES", "variant"]
 
 _PKG = Path(__file__).resolve().parent
 _NAME = "servovalve"
@@ -485,3 +486,26 @@ def njit(*args, **kws):
         return _adopt(res(fn))
 
     return wrap
+
+
+def variant(disp: Dispatcher, tag: str, replace: dict | None = None, **options) -> Dispatcher:
+    """Another compiled function of ``disp``'s Python function: compiled with ``options`` in
+    place of ``disp``'s (e.g. ``fastmath=``), the module globals named in ``replace`` seen as the
+    given objects (a variant calling the variants of its callees), and cached under its own name
+    ``<qualname>__<tag>``.
+
+    A separate dispatcher is needed: numba keys a dispatcher's compiled code by signature alone,
+    and a callee that does not set an option inherits it from the caller that compiles it first,
+    so one dispatcher called from callers of two option sets would serve one set's code to both.
+    Nothing is compiled here (the variant compiles, or loads from the cache, on its first call).
+    """
+    f = disp.py_func
+    scope = dict(f.__globals__)  # the module's globals as they are now (the module is loaded)
+    scope.update(replace or {})
+    fn = _pytypes.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
+    fn.__qualname__ = f"{f.__qualname__}__{tag}"
+    fn.__doc__ = f.__doc__
+    fn.__kwdefaults__ = f.__kwdefaults__
+    opts = {k: v for k, v in disp.targetoptions.items() if k != "nopython"}  # njit's own
+    return njit(cache=disp._cache is not None and not isinstance(disp._cache, caching.NullCache),
+                **{**opts, **options})(fn)

@@ -45,6 +45,7 @@ from .bench.run import (
     first_row,
     initial_state,
     initial_state_problem,
+    math_mode,
     nonfinite_message,
     pack,
     profile_arrays,
@@ -162,7 +163,7 @@ class BatchResult:
         sc = self.scenarios[i]
         sig = {k: v for k, v in self.records[i].items()}
         return Result(self.models[i], sc.name, sig, sc.numerics.dt, sc.n_steps, 0.0,
-                      {"batch_index": i})
+                      {"batch_index": i, "math": math_mode(sc)})
 
     def check(self) -> BatchResult:
         """Raise :class:`~servovalve.bench.SimulationError` if any run failed."""
@@ -236,7 +237,7 @@ def prepare_run(model: str | ValveModel, scenario: Scenario, gains: str | None =
     num = scenario.numerics
     every = scenario.rec_every if rec_every is None else rec_every
     key = (int(prm[K.I.kind]), scenario.n_steps, every, num.dt,
-           b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs))
+           b"".join(a.tobytes() for a in profs), tuple(a.size for a in profs), num.fast_math)
     return _Prepared(m, scenario, prm, st, first_row(st, scenario), profs, key, v,
                      initial_state_problem(m, st, prm), unbounded_law(m, scenario, v),
                      m.strategy.has_ports and not scenario.numerics.cavitation, every)
@@ -651,7 +652,7 @@ def _run_group(items: list[_Prepared], idx: list[int], feats: tuple[Feature, ...
     n_rec = n_steps // rec_every + 1 if rec_names else 1
     rec = np.zeros((nr, n_rec, rec_sel.size))
     st = np.zeros((nr, K.N_STATS))
-    run = K.lanes_entry(kind, prm2)
+    run = K.lanes_entry(kind, prm2, p0.key[6])  # numerics.fast_math: the kernel variant
     args = (K.LANES, prm2, *p0.profiles, states, n_steps, rec_every, rec_sel, rec, fspec,
             fband, facc, st)
     # compile (or load) outside the timed call: zero steps on a copy of the states
@@ -743,11 +744,12 @@ def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],
     if not prep:
         raise ParameterError("run_variants: no scenario given")
     kind, n_steps, _re, dt, *_prof = prep[0].key
-    k0 = (kind, n_steps, dt, prep[0].key[4], prep[0].key[5])
+    k0 = (kind, n_steps, dt, *prep[0].key[4:])
     for i, p in enumerate(prep):
-        if (p.key[0], p.key[1], p.key[3], p.key[4], p.key[5]) != k0:
+        if (p.key[0], p.key[1], p.key[3], *p.key[4:]) != k0:
             raise ParameterError(f"run_variants: scenario {i} differs from scenario 0 in its "
-                                 "profiles, numerics.dt or length (or model kernel)")
+                                 "profiles, numerics.dt, numerics.fast_math or length (or "
+                                 "model kernel)")
     nr = len(prep)
     n_rec = n_steps // rec_every + 1
     prm2 = np.ascontiguousarray(np.stack([p.prm for p in prep]))
@@ -759,7 +761,7 @@ def run_variants(model: str | ValveModel, scenarios: Sequence[Scenario],
     st = np.zeros((nr, K.N_STATS))
     with numba_threads(threads):
         t0 = time.perf_counter()
-        K.lanes_entry(kind, prm2)(K.LANES, prm2, *prep[0].profiles, states, n_steps,
+        K.lanes_entry(kind, prm2, prep[0].key[6])(K.LANES, prm2, *prep[0].profiles, states, n_steps,
                                   rec_every, sel, rec, fspec, fband, facc, st)
         wall = time.perf_counter() - t0
     for r, p in enumerate(prep):

@@ -100,7 +100,8 @@ class EHAModel:
         self._prm = pack(self.model, self.scenario, self.valve)
         from .bench.kernel import N_STATS, chunk_entry
 
-        self._run = chunk_entry(int(self._prm[LY.I.kind]), self._prm)
+        self._fast = self.scenario.numerics.fast_math  # the step loop's variant
+        self._run = chunk_entry(int(self._prm[LY.I.kind]), self._prm, self._fast)
         self._stats = np.zeros(N_STATS)
         self._out = np.empty((1, LY.N_SIG))
         self._st = np.empty(LY.N_STATE)
@@ -186,7 +187,8 @@ class EHAModel:
         else:  # the caller's parameters may switch the EHSV extras on
             from .bench.kernel import chunk_entry
 
-            chunk_entry(int(prm[LY.I.kind]), prm)(prm, *p, st, 0, n, n + 1, self._out, 0, stats)
+            chunk_entry(int(prm[LY.I.kind]), prm, self._fast)(prm, *p, st, 0, n, n + 1,
+                                                              self._out, 0, stats)
         if stats[LY.T.status] != 0:
             from .bench.run import SimulationError
 

@@ -611,6 +611,11 @@ class Numerics(Component):
                                   "must refill (mass-conserving); false: clip the pressure")
     variable_capacity: bool = param(True, "-", None, "default",
                                     "chamber volumes vary with XJ (C5q, HF)")
+    fast_math: bool = param(False, "-", None, "default",
+                            "compile the step loop with the fast-math flag contract (fused "
+                            "multiply-adds; NaN and inf still stop the run): results differ "
+                            "at the rounding level; false: reproducible bits, batch lanes "
+                            "equal to single runs")
 
     def _check_consistency(self) -> None:
         if self.t_end < self.dt:

@@ -33,13 +33,14 @@ controller reading XJ_n, zero-order hold on the current). Measured convergence: 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numba import literally
 
 from .._branch import rare
-from .._jit import njit, prange
+from .._jit import njit, prange, variant
 from ..formulations import dispatch as F
 from . import layout as LY
 from .coil import coil_current
@@ -72,7 +73,7 @@ from .profiles import profile_value
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
            "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES",
-           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry"]
+           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry", "FAST_MATH"]
 
 STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
 STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
@@ -498,29 +499,65 @@ def _plain(prm2: np.ndarray) -> bool:
                 or np.any(prm2[..., I.xs_vstop] != 0.0) or np.any(prm2[..., I.coil] != 0.0))
 
 
-def _entry_of(table: dict, make, kind: int, plays: int):
+# ---- the fast-math variants (numerics.fast_math) ---------------------------------------------
+#: LLVM fast-math flags of the fast kernels: the compiler may contract a product and a sum into
+#: one fused multiply-add (one rounding instead of two). ``reassoc``, ``nsz``, ``arcp`` and
+#: ``afn`` add no speed to it (docs/development.md, "Fast math"); never ``nnan`` or ``ninf``: a
+#: NaN or an inf must still reach the divergence guard (:func:`_health`).
+FAST_MATH = frozenset({"contract"})
+
+
+@functools.cache
+def _fast(name: str):
+    """The fast-math variant of loop ``name`` ("run_chunk", "_run_block", "run_lanes"), made on
+    first use (the exact mode never compiles or loads it); a loop's variant calls its callee's."""
+    callee = {"run_lanes": {"_run_block": "_run_block"}}.get(name, {})
+    return variant(globals()[name], "fast", {k: _fast(v) for k, v in callee.items()},
+                   fastmath=set(FAST_MATH))
+
+
+def _fast_entry(make, loop: str, kind: int, plays: int):
+    """The fast-math variant of entry point ``make(kind, plays)``, calling loop ``loop``'s."""
+    return variant(make(kind, plays), "fast", {loop: _fast(loop)}, fastmath=set(FAST_MATH))
+
+
+#: kernel code -> the fast-math entry points, made on first use: with the EHSV extras, without
+_FAST = {"chunk": ({}, {}), "lanes": ({}, {})}
+
+
+def _entry_of(table: dict, make, kind: int, plays: int, lazy: bool = False):
     """``table[kind]``, made on first use for a kernel code with lines
-    (:data:`~servovalve.formulations.dispatch.LINE_OFFSET`; compiled only when a run has lines)."""
+    (:data:`~servovalve.formulations.dispatch.LINE_OFFSET`; compiled only when a run has lines),
+    or for any kernel code with ``lazy``."""
     e = table.get(kind)
     if e is None:
-        if kind < F.LINE_OFFSET:
+        if kind < F.LINE_OFFSET and not (lazy and kind in F.KERNELS):
             raise KeyError(kind)
-        F.kernel_entry(kind)  # a code with no line variant fails here, by name
+        if kind >= F.LINE_OFFSET:
+            F.kernel_entry(kind)  # a code with no line variant fails here, by name
         e = table[kind] = make(kind, plays)
     return e
 
 
-def chunk_entry(kind: int, prm_vec: np.ndarray):
+def chunk_entry(kind: int, prm_vec: np.ndarray, fast: bool = False):
     """The single-run entry point for the packed parameters ``prm_vec`` of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when the run does not use them
-    (bit-identical there, and faster)."""
+    (bit-identical there, and faster); ``fast``: its fast-math variant (:data:`FAST_MATH`)."""
     plain = _plain(prm_vec)
-    return _entry_of(RUN_CHUNK_PLAIN if plain else RUN_CHUNK, _chunk_entry, kind, 0 if plain else 1)
+    plays = 0 if plain else 1
+    if fast:
+        return _entry_of(_FAST["chunk"][plays], functools.partial(
+            _fast_entry, _chunk_entry, "run_chunk"), kind, plays, lazy=True)
+    return _entry_of(RUN_CHUNK_PLAIN if plain else RUN_CHUNK, _chunk_entry, kind, plays)
 
 
-def lanes_entry(kind: int, prm2: np.ndarray):
+def lanes_entry(kind: int, prm2: np.ndarray, fast: bool = False):
     """The batch entry point for runs ``prm2`` (rows of packed parameters) of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when no run uses them (bit-identical
-    there)."""
+    there); ``fast``: its fast-math variant (:data:`FAST_MATH`)."""
     plain = _plain(prm2)
-    return _entry_of(RUN_LANES_PLAIN if plain else RUN_LANES, _lanes_entry, kind, 0 if plain else 1)
+    plays = 0 if plain else 1
+    if fast:
+        return _entry_of(_FAST["lanes"][plays], functools.partial(
+            _fast_entry, _lanes_entry, "run_lanes"), kind, plays, lazy=True)
+    return _entry_of(RUN_LANES_PLAIN if plain else RUN_LANES, _lanes_entry, kind, plays)

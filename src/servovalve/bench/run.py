@@ -24,7 +24,7 @@ from .stability import run_advisories
 __all__ = ["simulate", "pack", "pack_values", "initial_state", "SimulationError",
            "profile_arrays", "run_valve", "guard_limits", "RunStatus", "unbounded_note",
            "tension_note",
-           "initial_state_problem", "nonfinite_message"]
+           "initial_state_problem", "nonfinite_message", "math_mode"]
 
 _CHUNK = 200_000  # steps per kernel call when progress is shown
 
@@ -52,6 +52,11 @@ def run_valve(model: ValveModel, scenario: Scenario, gains: str | None = None) -
     if model.strategy.needs_gains:
         return scenario.valve(gains)
     return Valve(scenario.hf, scenario.fluid, scenario.supply)
+
+
+def math_mode(scenario: Scenario) -> str:
+    """How a run's step loop computes: "fast" (``numerics.fast_math``) or "exact"."""
+    return "fast" if scenario.numerics.fast_math else "exact"
 
 
 def run_ehsv(scenario: Scenario, valve: Valve) -> EHSV:
@@ -592,7 +597,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     for msg in run_advisories(m, sc, vlv):
         warnings.warn(msg, InputWarning, stacklevel=2)
     prm = pack(m, sc, vlv, scheme)
-    run_chunk = chunk_entry(int(prm[LY.I.kind]), prm)
+    run_chunk = chunk_entry(int(prm[LY.I.kind]), prm, sc.numerics.fast_math)
     st = initial_state(m, sc, vlv)
     msg = initial_state_problem(m, st, prm)
     if msg is not None:
@@ -632,7 +637,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
         raise SimulationError(failure_message(m.name, st, stats, sc.numerics.dt))
     meta = {"gains": vlv.gains.as_dict(), "xss": vlv.gains.xss,
             "gains_mode": (gains or sc.gains_mode) if m.strategy.needs_gains else "n/a",
-            "record_dt": every * sc.numerics.dt}
+            "record_dt": every * sc.numerics.dt, "math": math_mode(sc)}
     sig = signals_from_table(out[:row], m, sc.line.on)
     # the guard checks each new state; the initial one (and any recorded value) is checked here
     # so that no non-finite value is ever returned with status ok
