@@ -313,6 +313,7 @@ s = default_scenario().updated(numerics={"t_end": 0.01})
 for m in model_names():
     simulate(m, s)
     simulate(m, s, record_dt=s.numerics.t_end)
+    simulate(m, s.updated(numerics={"fast_math": True}), record_dt=s.numerics.t_end)
     get_model(m).steady_p12(np.zeros(4), np.zeros(4), np.full(4, 20e6))
 simulate_batch([(m, s) for m in model_names()])  # every lane-kernel kind
 """
@@ -334,26 +335,28 @@ def warm_cache() -> None:
 
 def bench_samples(models: Sequence[str], repeat: int) -> dict:
     """Raw steps/s samples of single runs in this process: default recording vs record_dt =
-    t_end, interleaved repeats."""
+    t_end, and the latter in fast-math mode (``numerics.fast_math``), interleaved repeats."""
     from servovalve.bench import default_scenario, simulate
 
     sc = default_scenario()
+    fast = sc.updated(numerics={"fast_math": True})
     valve = sc.valve()
     coarse = sc.numerics.t_end  # one recorded sample at the end: as close to "none" as it gets
     out = {}
     for name in models:
-        def rate(record_dt: float | None, name: str = name) -> float:
-            r = simulate(name, sc, record_dt=record_dt, valve=valve)
+        def rate(record_dt: float | None, name: str = name, s=sc) -> float:
+            r = simulate(name, s, record_dt=record_dt, valve=valve)
             if not r.wall_time > 0:
                 raise RuntimeError(f"{name}: wall_time = {r.wall_time!r}")
             return r.n_steps / r.wall_time
         for _ in range(2):  # warm-up: loads the kernel, touches the buffers, wakes the core
-            rate(None), rate(coarse)
-        rec, norec = [], []
-        for _ in range(repeat):  # interleaved, so that a load change hits both alike
+            rate(None), rate(coarse), rate(coarse, s=fast)
+        rec, norec, fnorec = [], [], []
+        for _ in range(repeat):  # interleaved, so that a load change hits all alike
             rec.append(rate(None))
             norec.append(rate(coarse))
-        out[name] = {"record_default": rec, "record_none": norec}
+            fnorec.append(rate(coarse, s=fast))
+        out[name] = {"record_default": rec, "record_none": norec, "fast_record_none": fnorec}
     return out
 
 
@@ -383,12 +386,17 @@ def measure_bench(models: Sequence[str], repeat: int, processes: int = 1,
         rec = [x for r in runs for x in r[name]["record_default"]]
         norec = [x for r in runs for x in r[name]["record_none"]]
         a, b = summary(rec, True), summary(norec, True)
+        fast = [x for r in runs for x in r[name]["fast_record_none"]]
+        f = summary(fast, True)
         out[name] = {
             "record_default": a,
             "record_none": b,
             # throughput lost to recording every record_dt: 100 (1 - rate_rec / rate_none) [%]
             "record_cost_pct": (1.0 - a["best"] / b["best"]) * 100.0,
             "run_1s_ms": sc.n_steps / a["best"] * 1e3,
+            # numerics.fast_math, recording as coarse as it gets: beside record_none
+            "fast_record_none": f,
+            "fast_speedup": f["best"] / b["best"],
             "process_best": [max(r[name]["record_default"]) for r in runs],
         }
     return {"scenario": sc.name, "dt": sc.numerics.dt, "t_end": sc.numerics.t_end,
@@ -654,7 +662,8 @@ def print_report(r: dict) -> None:
         head = f"  {'model':7s}"
         if bench:
             head += (f" {'rec ' + format(bench['record_dt_default'], 'g') + ' s':>18s}"
-                     f" {'rec none':>18s} {'rec cost':>8s} {'1-s run':>8s}")
+                     f" {'rec none':>18s} {'rec cost':>8s} {'1-s run':>8s}"
+                     f" {'fast math, rec none':>26s}")
         if maps:
             head += f" {'map points/s':>18s}"
         print(head)
@@ -666,6 +675,10 @@ def print_report(r: dict) -> None:
                 line += (f" {a['best']:9.3g} st/s ±{a['spread_pct']:2.0f}%"
                          f" {c['best']:9.3g} st/s ±{c['spread_pct']:2.0f}%"
                          f" {b['record_cost_pct']:+7.1f}% {b['run_1s_ms']:6.2f}ms")
+                f = b.get("fast_record_none")
+                if f:
+                    line += (f" {f['best']:9.3g} st/s ±{f['spread_pct']:2.0f}%"
+                             f" x{b['fast_speedup']:.2f}")
             if maps:
                 p = maps["models"][n]["points_per_s"]
                 line += f" {p['best']:11.3g} ±{p['spread_pct']:2.0f}%"

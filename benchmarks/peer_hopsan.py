@@ -31,7 +31,10 @@ beside it, as the CPU time of a default ``simulate`` (check on) over that of the
 the check off (1-s runs). CPU time, because on a shared machine a wall time counts
 the time a process waited for a core. The wall-time figures (Hopsan's ``SimulationTime``,
 servovalve's ``Result.wall_time``) are printed beside them, and the whole ``hopsancli`` process
-(load, simulate, write a CSV of 8 signals) is timed too.
+(load, simulate, write a CSV of 8 signals) is timed too. Each model's fast-math run
+(``numerics.fast_math = true``: the loop compiled with FMA contraction, results differ at the
+rounding level) is timed in the same rounds, right after its exact one, as the row
+"<model> (fast math)" (``--no-fast`` leaves them out).
 
 **Accuracy per cost**: for dt in 1e-3, 5e-4, 1e-4 s, every model's and Hopsan's XJ(t) on a 1-ms
 grid against servovalve's HF run at dt = 1e-6 s (max |error|), with the CPU time one simulated
@@ -298,10 +301,18 @@ def hopsan_version(cli: str) -> str:
     return m.group(1) if m else "?"
 
 
-def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path) -> dict:
+#: The row label of a model's fast-math run (``numerics.fast_math = true``) in the speed table.
+FAST_LABEL = "{} (fast math)"
+
+
+def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path,
+          fast: bool = True) -> dict:
+    """Steps/s of Hopsan and of each model in alternating rounds; with ``fast`` each model's
+    fast-math run (``numerics.fast_math``) too, in the same rounds, beside its exact one."""
     from servovalve.bench import default_scenario, simulate
 
     sc = default_scenario()
+    fast_sc = sc.updated(numerics={"fast_math": True})
     dt, t_end = sc.numerics.dt, sc.numerics.t_end
     n = sc.n_steps
     hmf = work / "eha.hmf"
@@ -310,6 +321,8 @@ def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path)
         simulate(m, sc, record_dt=t_end)
         simulate(m, sc.updated(numerics={"t_end": 2 * t_end}), record_dt=t_end,
                  step_check=False)
+        if fast:
+            simulate(m, fast_sc, record_dt=t_end, step_check=False)
     eight = ["mass#P2#Position", "mass#P2#Velocity", "jack#P1#Pressure", "jack#P2#Pressure",
              "valve#xv", "valve#PA#Flow", "supply#P1#Pressure", "load#P1#Force"]
     cpu: dict[str, float] = {}
@@ -334,9 +347,13 @@ def speed(cli: str, models: list[str], rounds: int, pin: int | None, work: Path)
             off, on = ours_check_cost(m, sc)
             keep(check_off, m, off)
             keep(check_on, m, on)
+            if fast:
+                f = FAST_LABEL.format(m)
+                keep(cpu, f, ours_cpu_per_run(m, fast_sc, dt))
+                keep(wall, f, simulate(m, fast_sc, record_dt=t_end, step_check=False).wall_time)
     rates = {k: n / v for k, v in cpu.items()}
     return {"steps": n, "dt": dt, "steps_per_s": rates,
-            "ratio_to_hopsan": {m: rates[m] / rates["Hopsan"] for m in models},
+            "ratio_to_hopsan": {k: rates[k] / rates["Hopsan"] for k in rates if k != "Hopsan"},
             "steps_per_s_wall": {k: n / v for k, v in wall.items()},
             "simulate_cpu_s": {m: {"step_check_off": check_off[m], "step_check_on": check_on[m]}
                                for m in models},
@@ -442,6 +459,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=5, help="alternating speed rounds")
     ap.add_argument("--pin", type=int, default=None, help="pin both to this CPU (Linux)")
     ap.add_argument("--no-accuracy", action="store_true", help="speed only")
+    ap.add_argument("--no-fast", action="store_true",
+                    help="exact mode only (no numerics.fast_math rows)")
     ap.add_argument("--hopsan-commit", default="?",
                     help="the Hopsan source commit the hopsancli was built from (for the record)")
     ap.add_argument("--json", type=Path, help="write the results as JSON")
@@ -466,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
            "hopsan": {"path": cli, "version": hopsan_version(cli), "commit": a.hopsan_commit}}
     with tempfile.TemporaryDirectory(prefix="peer-hopsan-") as tmp:
         work = Path(tmp)
-        res["speed"] = speed(cli, models, a.rounds, a.pin, work)
+        res["speed"] = speed(cli, models, a.rounds, a.pin, work, fast=not a.no_fast)
         if not a.no_accuracy:
             res["accuracy"] = accuracy(cli, models, a.pin, work)
     text = markdown(res)
