@@ -80,6 +80,8 @@ def test_bench_and_maps_have_one_entry_per_registry_model(report):
         # a percentage of throughput lost: below 100 % by construction, of either sign
         assert math.isfinite(b["record_cost_pct"]) and b["record_cost_pct"] < 100
         _positive(b["run_1s_ms"], f"bench.{n}.run_1s_ms")
+        _stat(b["fast_record_none"], f"bench.{n}.fast_record_none")  # numerics.fast_math
+        _positive(b["fast_speedup"], f"bench.{n}.fast_speedup")
     for n, mp in r["maps"]["models"].items():
         _positive(mp["points"], f"maps.{n}.points")
         _stat(mp["points_per_s"], f"maps.{n}.points_per_s")

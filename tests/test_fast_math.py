@@ -11,6 +11,7 @@ runs and batch lanes agree bit for bit in fast mode as they do in the exact one.
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -93,9 +94,9 @@ def _random_scenario(seed: int):
     """A seeded random variant of the paper's scenario (mass, gain, friction, supply)."""
     rng = np.random.default_rng(seed)
     sc = default_scenario()
-    return sc.updated(jack={"mass": sc.jack.mass * rng.uniform(0.5, 2.0),
-                            "fsj": sc.jack.fsj * rng.uniform(0.0, 2.0),
-                            "fdj": sc.jack.fdj * rng.uniform(0.0, 1.0)},
+    fsj = sc.jack.fsj * rng.uniform(0.0, 2.0)
+    return sc.updated(jack={"mass": sc.jack.mass * rng.uniform(0.5, 2.0), "fsj": fsj,
+                            "fdj": fsj * rng.uniform(0.0, 1.0)},  # dynamic <= static
                       controller={"ga": sc.controller.ga * rng.uniform(0.5, 1.5)},
                       supply={"psr_nom": sc.supply.psr_nom * rng.uniform(0.7, 1.0)},
                       numerics={"t_end": 0.5})
@@ -105,10 +106,7 @@ def _random_scenario(seed: int):
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("model", ["C5q", "SQ", "HF"])
 def test_seeded_random_scenarios_differ_by_rounding_only(model, seed):
-    try:
-        sc = _random_scenario(seed)
-    except ParameterError:
-        pytest.skip("the random draw is refused by the scenario's checks")
+    sc = _random_scenario(seed)
     e = simulate(model, sc)
     f = simulate(model, fast(sc))
     assert f.status["status"] == e.status["status"] == "ok"
@@ -167,3 +165,22 @@ def test_a_nan_in_a_fast_run_is_reported_as_non_finite(monkeypatch):
     monkeypatch.setattr(run_mod, "pack", nan_gain)
     with pytest.raises(SimulationError, match=r"model C5q: non-finite state at t = .*xs = "):
         simulate("C5q", fast(default_scenario().updated(numerics={"t_end": 0.02})))
+
+
+@pytest.mark.parametrize("how", ["set", "scenario"])
+def test_the_cli_runs_fast_math_from_the_scenario_or_a_set_and_records_it(tmp_path, how):
+    from click.testing import CliRunner
+
+    from servovalve.cli import main
+
+    p = tmp_path / "short.toml"
+    p.write_text("[scenario]\nname = 'short'\n[numerics]\nt_end = 0.02\n"
+                 + ("fast_math = true\n" if how == "scenario" else ""))
+    extra = ["--set", "numerics.fast_math=true"] if how == "set" else []
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["simulate", "--model", "C5q", "--scenario", str(p),
+                                  "--no-plot", *extra, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "with fast math (numerics.fast_math)" in r.output
+    rec = json.loads((out / ".servovalve-run.json").read_text())
+    assert rec["status"]["C5q"]["math"] == "fast"

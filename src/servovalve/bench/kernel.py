@@ -73,7 +73,8 @@ from .profiles import profile_value
 __all__ = ["run_chunk", "run_lanes", "empty_state", "LANES", "STATUS_OK", "STATUS_NONFINITE",
            "STATUS_DIVERGED", "STATUS_NAMES", "BATCH_SIGNALS", "B", "FEATURE_OPS", "N_STATS",
            "SIGNALS", "N_SIG", "STATES", "N_STATE", "N_PRM", "RUN_CHUNK", "RUN_LANES",
-           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry", "FAST_MATH"]
+           "RUN_LANES_PLAIN", "RUN_CHUNK_PLAIN", "chunk_entry", "lanes_entry", "FAST_MATH",
+           "chunk_entry_for"]
 
 STATUS_OK, STATUS_NONFINITE, STATUS_DIVERGED, STATUS_UNRESOLVED = 0, 1, 2, 3
 STATUS_NAMES = ("ok", "non-finite state", "diverged (absurd state)",
@@ -543,7 +544,11 @@ def chunk_entry(kind: int, prm_vec: np.ndarray, fast: bool = False):
     """The single-run entry point for the packed parameters ``prm_vec`` of kernel ``kind``:
     without the EHSV extras (plays, 2nd-order speed stop) when the run does not use them
     (bit-identical there, and faster); ``fast``: its fast-math variant (:data:`FAST_MATH`)."""
-    plain = _plain(prm_vec)
+    return chunk_entry_for(kind, _plain(prm_vec), fast)
+
+
+def chunk_entry_for(kind: int, plain: bool, fast: bool = False):
+    """:func:`chunk_entry` of a run that uses the EHSV extras (not ``plain``) or not."""
     plays = 0 if plain else 1
     if fast:
         return _entry_of(_FAST["chunk"][plays], functools.partial(

@@ -98,12 +98,13 @@ def simulate(models, scenario_file, dt, record_dt, scheme, datasheet_file, sets,
             written.append(res.to_parquet(out / f"{m.name.lower()}.parquet"))
         if plot:
             written += _bench_figures(res, out)
-        folder.add(*written, status={m.name: dict(res.status)})
+        folder.add(*written, status={m.name: {**res.status, "math": res.meta.get("math")}})
         ok, status = run_status(res)
         if not ok:
             bad.append(m.name)
         compiled = f"; set-up and compilation {setup:.1f} s, excluded" if setup >= 0.5 else ""
-        click.echo(f"{m.name}: status {status}; {res.n_steps} steps in "
+        fast = " with fast math (numerics.fast_math)" if res.meta.get("math") == "fast" else ""
+        click.echo(f"{m.name}: status {status}; {res.n_steps} steps{fast} in "
                    f"{res.wall_time * 1e3:.1f} ms ({res.steps_per_second:.3g} steps/s, "
                    f"{res.real_time_factor:.0f}x real time, compiled loop only{compiled}); "
                    f"wrote {', '.join(str(p) for p in written)}")
@@ -156,7 +157,8 @@ def _run_comparison(models, reference, gains, sc, folder, plot: bool, echo=click
     }
     for name, res in cmp.results.items():
         files[f"csv_{name}"] = res.to_csv(out / f"{name.lower()}.csv")
-    folder.add(*files.values(), status={n: dict(r.status) for n, r in cmp.results.items()})
+    folder.add(*files.values(), status={n: {**r.status, "math": r.meta.get("math")}
+                                        for n, r in cmp.results.items()})
     if plot:
         headless_pyplot()
         from ..plotting import plot_overlay, plot_p12_transient

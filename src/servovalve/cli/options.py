@@ -490,14 +490,16 @@ COMPILE_SECONDS = (10, 60)
 _NOTED: set[str] = set()
 
 
-def _cold_models(models, scheme: str = "default", ideal: bool = True) -> list[str]:
+def _cold_models(models, scheme: str = "default", ideal: bool = True,
+                 fast: bool = False) -> list[str]:
     """Names of ``models`` whose bench kernel is neither compiled nor cached (``ideal``: the
-    kernel of an EHSV without threshold, hysteresis and 2nd order, see ``EHSV.ideal``)."""
-    from ..bench.kernel import RUN_CHUNK, RUN_CHUNK_PLAIN
+    kernel of an EHSV without threshold, hysteresis and 2nd order, see ``EHSV.ideal``;
+    ``fast``: its fast-math variant, ``numerics.fast_math``)."""
+    from ..bench.kernel import chunk_entry_for
     from ..bench.precompile import kernel_code, kernel_ready
 
-    entries = RUN_CHUNK_PLAIN if ideal else RUN_CHUNK
-    return [m.name for m in models if kernel_ready(entries[kernel_code(m, scheme)]) is False]
+    return [m.name for m in models
+            if kernel_ready(chunk_entry_for(kernel_code(m, scheme), ideal, fast)) is False]
 
 
 def note_compilation(models, scheme: str = "default", sc=None) -> None:
@@ -507,7 +509,8 @@ def note_compilation(models, scheme: str = "default", sc=None) -> None:
     from ..bench.precompile import kernel_code
 
     ideal = True if sc is None else sc.ehsv.ideal
-    names = set(_cold_models(models, scheme, ideal)) - _NOTED
+    fast = False if sc is None else sc.numerics.fast_math
+    names = set(_cold_models(models, scheme, ideal, fast)) - _NOTED
     cold = [m for m in models if m.name in names]
     if not cold:
         return
