@@ -5,8 +5,10 @@ rounds twice. Its results may differ from the exact mode's by what rounding can 
 the run, n_steps · eps · max|x| (one rounding of the signal's size per step, the closed loop
 being stable so that no perturbation grows), and that is far below the run's own step error
 (the XJ difference of the same run at 2·dt, :mod:`servovalve.bench.steperror`). The divergence
-guard sees NaN and inf in fast mode as in the exact one (no ``nnan``/``ninf`` flag), and single
-runs and batch lanes agree bit for bit in fast mode as they do in the exact one.
+guard sees NaN and inf in fast mode as in the exact one (no ``nnan``/``ninf`` flag). A batch lane
+in fast mode differs from its single run by rounding as well (LLVM fuses within a basic block, and
+the lane loop is if-converted where the single run branches); the exact mode keeps them equal bit
+for bit (tests/test_physics.py).
 """
 
 from __future__ import annotations
