@@ -388,6 +388,28 @@ def cell_lanes(model: str, tmp: Path) -> str:
     return "lanes = single, bit for bit"
 
 
+def cell_fast_math(model: str, tmp: Path) -> str:
+    """numerics.fast_math: a run and a batch lane in fast mode are ok, recorded as fast, and
+    differ from the exact run by rounding only (at most n_steps · eps · max|x| in XJ and P12:
+    one rounding of the signal's size per step, see tests/test_fast_math.py)."""
+    from servovalve.batch import simulate_batch
+
+    sc = held(0.05)
+    fast = sc.updated(numerics={"fast_math": True})
+    e = simulate(model, sc, record_dt=2e-4, step_check=False)
+    f = simulate(model, fast, record_dt=2e-4, step_check=False)
+    b = simulate_batch([(model, fast)], record=("XJ", "P12"), record_dt=2e-4, threads=1)
+    assert f.status.ok and b.ok.all() and f.meta["math"] == "fast" == b.result(0).meta["math"]
+    worst = 0.0
+    for s in ("XJ", "P12"):
+        bound = sc.n_steps * np.finfo(float).eps * float(np.max(np.abs(e[s])))
+        for got in (f[s], b.records[0][s]):
+            d = float(np.max(np.abs(got - e[s])))
+            assert d <= bound, (s, d, bound)
+            worst = max(worst, d / bound) if bound > 0 else worst
+    return f"single and lane within {worst:.1g} of the rounding bound"
+
+
 def cell_step_check(model: str, tmp: Path) -> str:
     """The step check (bench/steperror.py): a run's estimate is |XJ(dt) − XJ(2·dt)| of the two
     runs, the same in a batch lane, and a resolved run is not announced."""
@@ -878,6 +900,9 @@ CELLS: dict[str, Cell] = {
     "progpy": Cell(cell_progpy, _never),
     "lanes": Cell(cell_lanes, _never),
     "step_check": Cell(cell_step_check, _never),
+    # compiles the fast variants of the single-run and lane loops (tests/test_fast_math.py
+    # keeps C5q's in the quick run)
+    "fast_math": Cell(cell_fast_math, _always),
     "bench_fmu": Cell(cell_bench_fmu, _always),
     "valve_fmu": Cell(cell_valve_fmu, _always),
     "export_c": Cell(cell_export_c, _always),
@@ -919,8 +944,9 @@ def test_cell(model, feature, tmp_path, record_property):
 def test_the_matrix_covers_every_registered_model_and_feature():
     ids = {(p.values[0], p.values[1]) for p in matrix_params()}
     assert ids == {(m, f) for m in model_names() for f in CELLS}
-    # with the native exports (C, FMU), diagnose, the lines (bench, FMU) and the step check
-    assert len(CELLS) == 17
+    # with the native exports (C, FMU), diagnose, the lines (bench, FMU), the step check and
+    # the fast math
+    assert len(CELLS) == 18
 
 
 def test_the_documented_matrix_has_every_feature_and_model():
