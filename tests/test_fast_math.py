@@ -129,6 +129,7 @@ def test_fast_lanes_differ_from_fast_single_runs_by_rounding_only(model):
         assert_rounding_only(r, b.result(i))
 
 
+@pytest.mark.slow  # compiles C5q's fast lane kernel, which no quick test needs
 def test_exact_and_fast_runs_of_a_batch_are_grouped_apart():
     sc = default_scenario().updated(numerics={"t_end": 0.05})
     b = simulate_batch([("C5q", sc), ("C5q", fast(sc))], record=("XJ",),
