@@ -72,6 +72,29 @@ def test_the_exact_mode_makes_no_fast_variant():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=600)
 
 
+def _check_fast_callees(disp, seen=()):
+    """Every compiled function ``disp`` calls and numba does not inline is a fast variant."""
+    for n in disp.py_func.__code__.co_names:
+        obj = disp.py_func.__globals__.get(n)
+        if hasattr(obj, "py_func") and obj.targetoptions.get("inline") != "always":
+            assert obj.py_func.__qualname__.endswith("__fast"), (disp.py_func.__qualname__, n)
+            assert obj.targetoptions["fastmath"] == set(K.FAST_MATH), n
+            if n not in seen:
+                _check_fast_callees(obj, (*seen, n))
+
+
+def test_a_fast_entry_point_calls_only_fast_loops():
+    # numba keys compiled code by signature and a callee inherits the caller's fastmath: an
+    # exact loop called from a fast entry point would be compiled (and cached) with its flags
+    from servovalve.valves.registry import get_model
+
+    kind = get_model("C5q").strategy.kind
+    for e in (K.chunk_entry_for(kind, True, fast=True), K.chunk_entry_for(kind, False, fast=True),
+              K.lanes_entry(kind, np.zeros((1, K.N_PRM)), fast=True)):
+        assert e.py_func.__qualname__.endswith("__fast")
+        _check_fast_callees(e)
+
+
 def test_a_fast_run_differs_from_the_exact_one_by_rounding_and_says_so():
     sc = default_scenario().updated(numerics={"t_end": 0.3})
     e = simulate("C5q", sc)

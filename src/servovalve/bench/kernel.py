@@ -508,18 +508,28 @@ def _plain(prm2: np.ndarray) -> bool:
 FAST_MATH = frozenset({"contract"})
 
 
+def _compiled_callees(disp) -> list[str]:
+    """The module's compiled functions that ``disp`` calls by name and does not inline (numba
+    compiles those separately, with their own options: a fast loop must call their variants)."""
+    g = globals()
+    return [n for n in dict.fromkeys(disp.py_func.__code__.co_names)
+            if hasattr(g.get(n), "py_func") and g[n].targetoptions.get("inline") != "always"]
+
+
 @functools.cache
 def _fast(name: str):
-    """The fast-math variant of loop ``name`` ("run_chunk", "_run_block", "run_lanes"), made on
-    first use (the exact mode never compiles or loads it); a loop's variant calls its callee's."""
-    callee = {"run_lanes": {"_run_block": "_run_block"}}.get(name, {})
-    return variant(globals()[name], "fast", {k: _fast(v) for k, v in callee.items()},
+    """The fast-math variant of loop ``name`` (e.g. "run_chunk", "run_lanes"), made on first use
+    (the exact mode never compiles or loads it), calling the variants of its compiled callees."""
+    disp = globals()[name]
+    return variant(disp, "fast", {n: _fast(n) for n in _compiled_callees(disp)},
                    fastmath=set(FAST_MATH))
 
 
-def _fast_entry(make, loop: str, kind: int, plays: int):
-    """The fast-math variant of entry point ``make(kind, plays)``, calling loop ``loop``'s."""
-    return variant(make(kind, plays), "fast", {loop: _fast(loop)}, fastmath=set(FAST_MATH))
+def _fast_entry(make, kind: int, plays: int):
+    """The fast-math variant of entry point ``make(kind, plays)``, calling its loop's."""
+    e = make(kind, plays)
+    return variant(e, "fast", {n: _fast(n) for n in _compiled_callees(e)},
+                   fastmath=set(FAST_MATH))
 
 
 #: kernel code -> the fast-math entry points, made on first use: with the EHSV extras, without
@@ -552,7 +562,7 @@ def chunk_entry_for(kind: int, plain: bool, fast: bool = False):
     plays = 0 if plain else 1
     if fast:
         return _entry_of(_FAST["chunk"][plays], functools.partial(
-            _fast_entry, _chunk_entry, "run_chunk"), kind, plays, lazy=True)
+            _fast_entry, _chunk_entry), kind, plays, lazy=True)
     return _entry_of(RUN_CHUNK_PLAIN if plain else RUN_CHUNK, _chunk_entry, kind, plays)
 
 
@@ -564,5 +574,5 @@ def lanes_entry(kind: int, prm2: np.ndarray, fast: bool = False):
     plays = 0 if plain else 1
     if fast:
         return _entry_of(_FAST["lanes"][plays], functools.partial(
-            _fast_entry, _lanes_entry, "run_lanes"), kind, plays, lazy=True)
+            _fast_entry, _lanes_entry), kind, plays, lazy=True)
     return _entry_of(RUN_LANES_PLAIN if plain else RUN_LANES, _lanes_entry, kind, plays)
