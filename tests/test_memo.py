@@ -3,6 +3,7 @@ for bit, the value computed; a stale or broken file is never served."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -120,3 +121,26 @@ def test_a_warm_valve_needs_no_scipy_optimize(tmp_path):
                           env=env, check=True).stdout.split() for _ in range(2)]
     assert out[0][0] == out[1][0]
     assert out[1][1] == "False"
+
+
+def test_the_ehsv_update_is_the_same_computed_or_read_back(memo_dir):
+    from scipy.linalg import expm
+
+    from servovalve.bench import ehsv as E
+
+    e = default_scenario().ehsv
+    for order, dt in ((e.order, 1e-5), (e.order, 3e-4), (2.0 if e.order == 3.0 else 3.0, 1e-5)):
+        ee = dataclasses.replace(e, order=order)
+        a, b = E.ehsv_matrices(ee)
+        m = np.zeros((4, 4))
+        m[:3, :3] = a * dt
+        m[:3, 3] = b * dt
+        em = expm(m)  # the exact update as scipy gives it
+        for _ in range(2):  # computed, then read back from the file
+            E.ehsv_discrete.cache_clear()
+            E._zoh.cache_clear()
+            phi, gam = E.ehsv_discrete(ee, dt)
+            assert [v.hex() for v in phi.ravel()] == [v.hex() for v in em[:3, :3].ravel()]
+            assert [v.hex() for v in gam] == [v.hex() for v in em[:3, 3]]
+            assert not phi.flags.writeable and not gam.flags.writeable
+        assert Path(E._zoh.path()).is_file()

@@ -48,10 +48,10 @@ import math
 import numpy as np
 from numba import types
 from numba.extending import overload
-from scipy.linalg import expm
 
 from .._branch import rare
 from .._jit import njit
+from .._memo import disk_memo
 from ..params import EHSV, ParameterError
 from .layout import N_PRM, PARAM_NAMES, consts, prm
 
@@ -97,17 +97,29 @@ def ehsv_ab(order: float, w_tm: float, zeta_tm: float, w_sp: float, xs_max: floa
 def ehsv_discrete(e: EHSV, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation (Φ, Γ) of the EHSV for step ``dt`` [s].
 
-    Cached (batches repeat the same EHSV); the returned arrays are read-only.
+    Cached (batches repeat the same EHSV; the matrix exponential also on disk, :func:`_zoh`);
+    the returned arrays are read-only.
     """
-    a, b = ehsv_matrices(e)
-    m = np.zeros((4, 4))
-    m[:3, :3] = a * dt
-    m[:3, 3] = b * dt
-    em = expm(m)
-    phi, gam = em[:3, :3].copy(), em[:3, 3].copy()
+    a, b = ehsv_ab(e.order, e.w_tm, e.zeta_tm, e.w_sp, e.xs_max, e.w_2nd, e.zeta_2nd)
+    em = _zoh(tuple(map(float, a)), tuple(map(float, b)), float(dt))
+    phi, gam = np.array(em[:9]).reshape(3, 3), np.array(em[9:])
     phi.flags.writeable = False
     gam.flags.writeable = False
     return phi, gam
+
+
+@disk_memo("servovalve.bench.ehsv")
+def _zoh(a: tuple, b: tuple, dt: float) -> tuple:
+    """Φ (row by row) and Γ of the zero-order hold of dz/dt = A z + B u over ``dt`` [s], as
+    twelve floats: the matrix exponential of [[A dt, B dt], [0, 0]] (scipy's). Kept on disk
+    (:mod:`servovalve._memo`): a warm run imports no scipy.linalg for it."""
+    from scipy.linalg import expm
+
+    m = np.zeros((4, 4))
+    m[:3, :3] = np.array(a).reshape(3, 3) * dt
+    m[:3, 3] = np.array(b) * dt
+    em = expm(m)
+    return (*em[:3, :3].ravel().tolist(), *em[:3, 3].tolist())
 
 
 def ehsv_values(e: EHSV, dt: float) -> dict[str, float]:
