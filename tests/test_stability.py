@@ -187,3 +187,39 @@ def test_a_load_beyond_the_supply_force_is_noted_and_the_papers_is_not():
     over = sc.updated(profiles={"fr": {"initial": 0.0, "steps": [[0.2, 25e3]]}})
     (msg,) = load_advisories("SQ", over)
     assert "2.5e+04 N" in msg and "2e+04 N" in msg
+
+
+@pytest.mark.parametrize("psr", [20e6, 3e5])
+def test_the_interpreted_no_load_gain_is_the_compiled_one(monkeypatch, psr):
+    # the pre-run checks evaluate the law's no-load gain interpreted (no compiled code loaded):
+    # bit for bit the compiled function's value, for every model, hence the same advisories
+    from servovalve import _jit
+    from servovalve.valves.registry import get_model, model_names
+
+    sc = default_scenario()
+    valve = sc.valve()
+    interpreted = {n: get_model(n).strategy.hooks.no_load_kq(get_model(n), sc, valve, psr)
+                   for n in model_names()}
+    advisories = {n: loop_advisories(n, sc, valve) for n in model_names()}
+    monkeypatch.setattr(_jit, "python_twin", lambda fn: fn)  # the compiled functions
+    for n in model_names():
+        m = get_model(n)
+        assert m.strategy.hooks.no_load_kq(m, sc, valve, psr).hex() == interpreted[n].hex(), n
+        assert loop_advisories(n, sc, valve) == advisories[n], n
+
+
+def test_the_pre_run_checks_load_no_compiled_code():
+    import subprocess
+    import sys
+
+    code = ("from numba.core.dispatcher import Dispatcher; import gc\n"
+            "from servovalve.bench.scenario import default_scenario\n"
+            "from servovalve.bench.stability import run_advisories\n"
+            "from servovalve.valves.registry import model_names\n"
+            "sc = default_scenario(); v = sc.valve()\n"
+            "n = [len(run_advisories(m, sc, v)) for m in model_names()]\n"
+            "print(sorted(d.py_func.__qualname__ for d in gc.get_objects()\n"
+            "             if isinstance(d, Dispatcher) and d.signatures))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

@@ -68,7 +68,7 @@ from numba.np.ufunc.ufuncbuilder import UFuncDispatcher
 
 __all__ = ["njit", "prange", "vectorize", "module_imports", "module_deps", "source_stamp",
            "cache_root", "shipped_root", "KEEP", "KEEP_RECENT", "SHIPPED", "SHIPPED_CPU",
-           "SHIPPED_TRIPLES"]
+           "SHIPPED_TRIPLES", "python_twin"]
 
 _PKG = Path(__file__).resolve().parent
 _NAME = "servovalve"
@@ -485,3 +485,34 @@ def njit(*args, **kws):
         return _adopt(res(fn))
 
     return wrap
+
+
+class _TwinGlobals(dict):
+    """The globals of a function's Python twin: its module's, each jitted function read as its
+    own twin (:func:`python_twin`)."""
+
+    def __init__(self, base: dict):
+        super().__init__()
+        self._base = base
+
+    def __getitem__(self, name):
+        value = self._base[name]  # a KeyError goes on to the builtins
+        return python_twin(value) if isinstance(value, Dispatcher) else value
+
+
+@functools.cache
+def python_twin(fn):
+    """The interpreted twin of jitted function ``fn``: its Python source run by the interpreter,
+    every jitted function it calls read as its twin in turn, so that one scalar evaluation
+    loads no compiled code (and does not initialise numba's target, whose first call costs a
+    process more than the rest of a warm run). For plain floats the operations are the
+    compiled code's, in the same order and IEEE double (the kernels compile without fast-math),
+    so the value is the same; a function using compiled-only constructs (intrinsics such as
+    :func:`servovalve._branch.rare`) raises instead. ``fn`` itself when it is not jitted."""
+    py = getattr(fn, "py_func", None)
+    if py is None or not isinstance(fn, Dispatcher):
+        return fn
+    twin = type(py)(py.__code__, _TwinGlobals(py.__globals__), py.__name__, py.__defaults__,
+                    py.__closure__)
+    twin.__doc__, twin.__qualname__ = py.__doc__, py.__qualname__
+    return twin

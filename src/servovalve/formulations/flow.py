@@ -144,10 +144,12 @@ def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
 
 def no_load_kq(model, scenario, valve, psr: float) -> float:
     """No-load flow per spool opening just off null, P*/g [m^2/s]."""
+    from .._jit import python_twin
     from ..valves.c5q import c5q_terms
 
     g = (valve or scenario.valve()).gains  # valve None: the scenario's
-    pstar, _k, gg = c5q_terms(1e-3 * g.xss, psr, *g.kernel_args())
+    # one scalar of the compiled law, interpreted: a pre-run check loads no compiled code
+    pstar, _k, gg = python_twin(c5q_terms)(1e-3 * g.xss, psr, *g.kernel_args())
     return pstar / gg
 
 

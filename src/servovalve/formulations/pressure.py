@@ -149,11 +149,13 @@ def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
 
 def no_load_kq(model, scenario, valve, psr: float) -> float:
     """No-load flow per spool opening just off null (inside every law's linear range) [m^2/s]."""
+    from .._jit import python_twin
     from ..valves.simplified import pressure_terms
 
     g = (valve or scenario.valve()).gains  # valve None: the scenario's
     xs = 1e-3 * g.xss
-    na, nb, _d, _ps = pressure_terms(model.code, xs, psr, *g.kernel_args())
+    # one scalar of the compiled law, interpreted: a pre-run check loads no compiled code
+    na, nb, _d, _ps = python_twin(pressure_terms)(model.code, xs, psr, *g.kernel_args())
     return na / nb / xs
 
 
