@@ -449,6 +449,9 @@ def measure_startup(effort: Effort) -> dict:
     with tempfile.TemporaryDirectory() as d:
         full = [*cmd, "--out", d]
         run_quiet(full)  # warm cache
+        # the command's first run with numba has its kernel's shared library built after it
+        # ends (servovalve.native.warm): the timed runs are the warm runs that find it
+        run_quiet([py, "-c", "from servovalve.native import warm; warm.wait_for_builds()"])
         t_cli = [wall(lambda: run_quiet(full)) for _ in range(effort.cli_repeat)]
         if not list(Path(d).glob("*.csv")):
             raise RuntimeError(f"{' '.join(full)} wrote no CSV file")

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import numpy as np
 import pytest
+
+# the suite runs numba's single-run kernels and builds no shared library of them in the
+# background (tests/test_native_warm.py turns servovalve.native.warm on where it tests it)
+os.environ.setdefault("SERVOVALVE_NATIVE_KERNEL", "0")
 
 
 @functools.cache

@@ -507,12 +507,22 @@ def python_twin(fn):
     loads no compiled code (and does not initialise numba's target, whose first call costs a
     process more than the rest of a warm run). For plain floats the operations are the
     compiled code's, in the same order and IEEE double (the kernels compile without fast-math),
-    so the value is the same; a function using compiled-only constructs (intrinsics such as
-    :func:`servovalve._branch.rare`) raises instead. ``fn`` itself when it is not jitted."""
+    so the value is the same. Where the interpreter refuses an IEEE operation the compiled code
+    does (a division by zero, a domain error, an overflow: numpy's error model gives inf or
+    NaN), the compiled function gives the value. A function using compiled-only constructs
+    (intrinsics such as :func:`servovalve._branch.rare`) raises. ``fn`` itself when it is not
+    jitted."""
     py = getattr(fn, "py_func", None)
     if py is None or not isinstance(fn, Dispatcher):
         return fn
-    twin = type(py)(py.__code__, _TwinGlobals(py.__globals__), py.__name__, py.__defaults__,
-                    py.__closure__)
-    twin.__doc__, twin.__qualname__ = py.__doc__, py.__qualname__
+    interpreted = type(py)(py.__code__, _TwinGlobals(py.__globals__), py.__name__,
+                           py.__defaults__, py.__closure__)
+
+    @functools.wraps(py)
+    def twin(*args):
+        try:
+            return interpreted(*args)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            return fn(*args)
+
     return twin

@@ -232,6 +232,7 @@ def tension_warning(model: ValveModel, scenario: Scenario,
 def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
                 scheme: str = "default") -> dict[str, float]:
     """Every packed parameter by name (layout :data:`~servovalve.bench.layout.PARAMS`)."""
+    from .._jit import python_twin
     from ..formulations import FORMULATIONS
     from ..valves.hf import edge_constants
 
@@ -253,7 +254,9 @@ def pack_values(model: ValveModel, scenario: Scenario, valve: Valve,
         _line.check(model, scenario, getattr(model.strategy.hooks, cap) == 1)
         kind += LINE_OFFSET
     geo = valve.geometry
-    k_lam, k_t, k_l, c2 = edge_constants(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu, fl.re_cr)
+    # interpreted (the same value): packing a run loads no compiled code
+    k_lam, k_t, k_l, c2 = python_twin(edge_constants)(geo.w, geo.c_r, geo.cd, fl.rho, fl.mu,
+                                                      fl.re_cr)
     p_abs, v_abs = guard_limits(model, scenario, valve)
     v = {
         "kind": kind, "code": model.code,
@@ -479,6 +482,30 @@ def nonfinite_message(model: str, sig: dict[str, np.ndarray]) -> str | None:
             f"numerics.dt)")
 
 
+def single_run_entry(kind: int, prm: np.ndarray):
+    """The single-run loop for kernel code ``kind`` and packed parameters ``prm``: numba's entry
+    point (:func:`~servovalve.bench.kernel.chunk_entry`); in a process that runs through the
+    kernels' shared libraries (:func:`servovalve.native.warm.use`: the ``simulate`` command),
+    the library of that entry point when one is built for the current sources (the same code
+    and bits without numba's start-up), else numba's, the library then being built after the
+    process ends."""
+    from ..native import warm
+    from .kernel import RUN_CHUNK, RUN_CHUNK_PLAIN, _plain, chunk_entry
+
+    entry = chunk_entry(kind, prm)
+    if not warm.in_use():
+        return entry
+    plays = 0 if _plain(prm) else 1
+    # only the entry points the library is compiled from (any other variant runs as it is)
+    if entry is not (RUN_CHUNK_PLAIN if plays == 0 else RUN_CHUNK).get(kind):
+        return entry
+    native = warm.load_entry(kind, plays)
+    if native is not None:
+        return native
+    warm.build_in_background(kind, plays)
+    return entry
+
+
 def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, *,
              dt: float | None = None, record_dt: float | None = None,
              gains: str | None = None, valve: Valve | None = None, scheme: str = "default",
@@ -547,7 +574,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     >>> sc = default_scenario().updated(jack={"mass": 20.0})
     >>> simulate("HF", sc, dt=5e-6).to_csv("hf_20kg.csv")
     """
-    from .kernel import N_STATS, chunk_entry
+    from .kernel import N_STATS
 
     if not isinstance(model, (str, ValveModel)):
         raise ParameterError(f"model = {model!r} ({type(model).__name__}) must be a model name "
@@ -592,7 +619,7 @@ def simulate(model: str | ValveModel = "C5q", scenario: Scenario | None = None, 
     for msg in run_advisories(m, sc, vlv):
         warnings.warn(msg, InputWarning, stacklevel=2)
     prm = pack(m, sc, vlv, scheme)
-    run_chunk = chunk_entry(int(prm[LY.I.kind]), prm)
+    run_chunk = single_run_entry(int(prm[LY.I.kind]), prm)
     st = initial_state(m, sc, vlv)
     msg = initial_state_problem(m, st, prm)
     if msg is not None:

@@ -71,6 +71,10 @@ def simulate(models, scenario_file, dt, record_dt, scheme, datasheet_file, sets,
 
     from ..bench import simulate as run
     from ..compare import run_status
+    from ..native import warm
+
+    # a warm process runs the kernel's shared library when built: no numba start-up
+    warm.use()
 
     for m in models:
         try:

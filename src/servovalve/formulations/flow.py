@@ -61,9 +61,12 @@ def finish(c, aux, v, xs, psr, xj, z, zi):
 
 def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     """P12 at rest: the steady C5q pressure at zero flow (= C5's)."""
+    from .._jit import python_twin
     from ..valves.c5q import c5q_steady_p12
 
-    return {"p12": float(c5q_steady_p12(xs0, 0.0, psr0, *valve.gains.kernel_args()))}
+    # one scalar of the compiled law, interpreted: packing a run loads no compiled code
+    return {"p12": float(python_twin(c5q_steady_p12)(xs0, 0.0, psr0,
+                                                      *valve.gains.kernel_args()))}
 
 
 # --------------------------------------------------------------------------------------------

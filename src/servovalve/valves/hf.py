@@ -186,8 +186,11 @@ def port_partials(xs: float, p1: float, p2: float, ps: float, pr: float, geometr
     """Partials of the net valve flows into the ports, Q1 = q_S1 − q_1R and Q2 = q_S2 − q_2R
     (:func:`port_flows`), from :func:`edge_partials`: ∂Q1/∂xS, ∂Q1/∂P1, ∂Q1/∂PS, ∂Q2/∂xS,
     ∂Q2/∂P2, ∂Q2/∂PS (SI) and the cross-port leak ``clk`` [m^3/(s Pa)]."""
+    from .._jit import python_twin
+
     g = geometry
-    k = _edge_consts(g.w, g.c_r, g.cd, fluid.rho, fluid.mu, fluid.re_cr)
+    # interpreted, as the rest of this function: deriving a valve loads no compiled code
+    k = python_twin(_edge_consts)(g.w, g.c_r, g.cd, fluid.rho, fluid.mu, fluid.re_cr)
     _q, g_s1, h_s1 = edge_partials(xs - g.lap_s1, ps - p1, *k)
     _q, g_1r, h_1r = edge_partials(-xs - g.lap_1r, p1 - pr, *k)
     _q, g_s2, h_s2 = edge_partials(-xs - g.lap_s2, ps - p2, *k)
