@@ -15,16 +15,17 @@ function of pointers), compiled with the same flags (numpy's error model, no fas
 pass may reorder or contract a floating-point operation), so its records, state and statistics
 are the numba entry point's bit for bit (tested).
 
-Where: ``<cache_root>/native-warm/<stamp>/chunk<kind>-<plays>-<cpu>.so``, the stamp being this
-module's source stamp (:func:`servovalve._jit.source_stamp`: the sources of every module the
-kernel inlines and the versions of Python, numba, llvmlite and numpy), ``cpu`` a digest of the
-host CPU's name and features. An edit or an upgrade changes the stamp, so a library of other
-sources is never found; a missing, unloadable or foreign library makes the run use numba, as
-without this module. A process that ran a kernel with numba for want of its library has it
-built when it ends, by one detached low-priority process (one build at a time per library; a
-failed build leaves a marker and is not retried for these sources), so the next warm run finds
-it; :func:`wait_for_builds` waits for such builds (the benchmarks do). Formulations registered
-from outside the package are not covered (their sources are not in the stamp).
+Where: ``<cache_root>/native-warm/<stamp>/chunk<kind>-<plays>-<cpu>.so``, the stamp a digest of
+the kernel module's source stamp (:func:`servovalve._jit.source_stamp`: the sources of every
+module the kernel inlines and the versions of Python, numba, llvmlite and numpy), of this module
+and of the code generator, ``cpu`` a digest of the host CPU's name and features. An edit or an
+upgrade changes the stamp, so a library of other sources is never found; a missing, unloadable
+or foreign library makes the run use numba, as without this module. A process that ran a kernel
+with numba for want of its library has it built when it ends, by one detached low-priority
+process (one build at a time per library; a failed build leaves a marker and is not retried for
+these sources), so the next warm run finds it; :func:`wait_for_builds` waits for such builds
+(the benchmarks do). Formulations registered from outside the package are not covered (their
+sources are not in the stamp).
 
 The command line's ``simulate`` uses it (:func:`use`): its process is the one whose start-up
 matters. A library user's runs keep numba's entry points (the loop rates the benchmarks and the
@@ -98,10 +99,16 @@ _MODULE = "servovalve.native.warm"
 
 @functools.cache
 def _folder() -> Path:
-    # once per process, as the numba kernels' stamps (servovalve._jit)
-    from .._jit import cache_root, source_stamp
+    """The folder of the libraries of the current sources: keyed on the kernel module's stamp
+    (every module the kernel inlines, and the versions; :func:`servovalve._jit.source_stamp`,
+    computed once per process as numba's locator does), this module's and the codegen's."""
+    from .._jit import _STAMPS, cache_root, source_stamp
 
-    return cache_root() / "native-warm" / source_stamp(_MODULE)
+    kernel = "servovalve.bench.kernel"
+    h = hashlib.sha256((_STAMPS.get(kernel) or source_stamp(kernel)).encode())
+    for f in (Path(__file__), Path(__file__).with_name("codegen.py")):
+        h.update(b"\0" + f.read_bytes())
+    return cache_root() / "native-warm" / h.hexdigest()[:16]
 
 
 def library_path(kind: int, plays: int) -> Path:
