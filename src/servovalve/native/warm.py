@@ -313,7 +313,11 @@ def _claim(kind: int, plays: int) -> bool:
 
 
 def _start_builds() -> None:
-    keys = [k for k in _WANTED if enabled() and not library_path(*k).is_file() and _claim(*k)]
+    try:
+        keys = [k for k in _WANTED if enabled() and not library_path(*k).is_file()
+                and _claim(*k)]
+    except OSError:  # at exit: a cache that cannot be read builds nothing, silently
+        keys = []
     _WANTED.clear()
     if not keys:
         return
