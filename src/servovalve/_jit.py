@@ -510,10 +510,15 @@ def python_twin(fn):
     so the value is the same. Where the interpreter refuses an IEEE operation the compiled code
     does (a division by zero, a domain error, an overflow: numpy's error model gives inf or
     NaN), the compiled function gives the value. A function using compiled-only constructs
-    (intrinsics such as :func:`servovalve._branch.rare`) raises. ``fn`` itself when it is not
-    jitted."""
-    py = getattr(fn, "py_func", None)
-    if py is None or not isinstance(fn, Dispatcher):
+    (intrinsics such as :func:`servovalve._branch.rare`) raises. A plain Python function's twin
+    reads the jitted functions it calls as their twins; anything else is returned as it is."""
+    import types as _types
+
+    if isinstance(fn, Dispatcher):
+        py = fn.py_func
+    elif isinstance(fn, _types.FunctionType):
+        py = fn
+    else:
         return fn
     interpreted = type(py)(py.__code__, _TwinGlobals(py.__globals__), py.__name__,
                            py.__defaults__, py.__closure__)

@@ -135,11 +135,13 @@ def tolerance(c, psr):
 
 def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     """Port pressures at rest: the static solution at zero flow."""
+    from .._jit import python_twin
     from ..params import ParameterError
     from ..valves import hf as _hf
 
-    p1, p2, ok = native_rest_ports(xs0, psr0, valve.supply.pr,
-                                   _hf.hf_args(valve.geometry, valve.fluid))
+    # interpreted (the same value): packing a run loads no compiled code
+    p1, p2, ok = python_twin(native_rest_ports)(xs0, psr0, valve.supply.pr,
+                                                _hf.hf_args(valve.geometry, valve.fluid))
     if not ok:
         g = valve.geometry
         raise ParameterError(
