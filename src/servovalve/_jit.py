@@ -69,7 +69,7 @@ from numba.np.ufunc.ufuncbuilder import UFuncDispatcher
 
 __all__ = ["njit", "prange", "vectorize", "module_imports", "module_deps", "source_stamp",
            "cache_root", "shipped_root", "KEEP", "KEEP_RECENT", "SHIPPED", "SHIPPED_CPU",
-           "SHIPPED_TRIPLES", "variant"]
+           "SHIPPED_TRIPLES", "variant", "python_twin"]
 
 _PKG = Path(__file__).resolve().parent
 _NAME = "servovalve"
@@ -509,3 +509,49 @@ def variant(disp: Dispatcher, tag: str, replace: dict | None = None, **options) 
     opts = {k: v for k, v in disp.targetoptions.items() if k != "nopython"}  # njit's own
     return njit(cache=disp._cache is not None and not isinstance(disp._cache, caching.NullCache),
                 **{**opts, **options})(fn)
+
+
+class _TwinGlobals(dict):
+    """The globals of a function's Python twin: its module's, each jitted function read as its
+    own twin (:func:`python_twin`)."""
+
+    def __init__(self, base: dict):
+        super().__init__()
+        self._base = base
+
+    def __getitem__(self, name):
+        value = self._base[name]  # a KeyError goes on to the builtins
+        return python_twin(value) if isinstance(value, Dispatcher) else value
+
+
+@functools.cache
+def python_twin(fn):
+    """The interpreted twin of jitted function ``fn``: its Python source run by the interpreter,
+    every jitted function it calls read as its twin in turn, so that one scalar evaluation
+    loads no compiled code (and does not initialise numba's target, whose first call costs a
+    process more than the rest of a warm run). For plain floats the operations are the
+    compiled code's, in the same order and IEEE double (the kernels compile without fast-math),
+    so the value is the same. Where the interpreter refuses an IEEE operation the compiled code
+    does (a division by zero, a domain error, an overflow: numpy's error model gives inf or
+    NaN), the compiled function gives the value. A function using compiled-only constructs
+    (intrinsics such as :func:`servovalve._branch.rare`) raises. A plain Python function's twin
+    reads the jitted functions it calls as their twins; anything else is returned as it is."""
+    import types as _types
+
+    if isinstance(fn, Dispatcher):
+        py = fn.py_func
+    elif isinstance(fn, _types.FunctionType):
+        py = fn
+    else:
+        return fn
+    interpreted = type(py)(py.__code__, _TwinGlobals(py.__globals__), py.__name__,
+                           py.__defaults__, py.__closure__)
+
+    @functools.wraps(py)
+    def twin(*args):
+        try:
+            return interpreted(*args)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            return fn(*args)
+
+    return twin

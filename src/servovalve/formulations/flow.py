@@ -61,9 +61,12 @@ def finish(c, aux, v, xs, psr, xj, z, zi):
 
 def initial_slots(valve, xs0: float, psr0: float) -> dict[str, float]:
     """P12 at rest: the steady C5q pressure at zero flow (= C5's)."""
+    from .._jit import python_twin
     from ..valves.c5q import c5q_steady_p12
 
-    return {"p12": float(c5q_steady_p12(xs0, 0.0, psr0, *valve.gains.kernel_args()))}
+    # one scalar of the compiled law, interpreted: packing a run loads no compiled code
+    return {"p12": float(python_twin(c5q_steady_p12)(xs0, 0.0, psr0,
+                                                      *valve.gains.kernel_args()))}
 
 
 # --------------------------------------------------------------------------------------------
@@ -144,10 +147,12 @@ def linear_rows(model, valve, scenario, op, vc, cv, a, b, c, d) -> None:
 
 def no_load_kq(model, scenario, valve, psr: float) -> float:
     """No-load flow per spool opening just off null, P*/g [m^2/s]."""
+    from .._jit import python_twin
     from ..valves.c5q import c5q_terms
 
     g = (valve or scenario.valve()).gains  # valve None: the scenario's
-    pstar, _k, gg = c5q_terms(1e-3 * g.xss, psr, *g.kernel_args())
+    # one scalar of the compiled law, interpreted: a pre-run check loads no compiled code
+    pstar, _k, gg = python_twin(c5q_terms)(1e-3 * g.xss, psr, *g.kernel_args())
     return pstar / gg
 
 
