@@ -715,11 +715,20 @@ def cell_export_c(model: str, tmp: Path) -> str:
             native_prepare(model, component="valve", compile_step=False)
         return f"{n} C steps = simulate, bit for bit; the valve component refused by name"
     nv = _valve_agree(model, default_scenario(), tmp / "valve", seed=7)
-    tune = valve_tune(model, default_scenario(), "current")
-    nt = _valve_agree_tuned(model, default_scenario(), "current", tune, tmp / "valve_tuned",
-                            seed=8)
+    sc0, drive, refused = default_scenario(), "current", ""
+    if sc0.coil.on:
+        # the native valve component has no coil lag: with the current as input it refuses the
+        # scenario by name, so the tuned check drives the spool
+        from servovalve.native.export import prepare as native_prepare
+
+        with pytest.raises(ParameterError, match=r"coil\.on"):
+            native_prepare(model, sc0, component="valve", valve_input="current",
+                           compile_step=False)
+        drive, refused = "spool", "; the current drive refused by name (coil on)"
+    tune = valve_tune(model, sc0, drive)
+    nt = _valve_agree_tuned(model, sc0, drive, tune, tmp / "valve_tuned", seed=8)
     return (f"{n} C steps = simulate, {nv} valve rows = the valve FMU, bit for bit, also {nt} "
-            f"with {', '.join(tune)} tuned")
+            f"with {', '.join(tune)} tuned{refused}")
 
 
 def cell_export_fmu(model: str, tmp: Path) -> str:
