@@ -804,45 +804,27 @@ def test_native_valve_fmu_in_fmpy_without_servovalve(model, drive, tmp_path):
     computation bit for bit (the current held over each communication step through the
     EHSV); a non-finite input is discarded."""
     from servovalve.native.fmu import build_fmu
-    from servovalve.valves.registry import get_model
 
     sc = default_scenario().updated(ehsv={"hysteresis": 3.0, "threshold": 0.8})
     ex = prepare(model, sc, component="valve", valve_input=drive)
     fmu = build_fmu(ex, tmp_path / f"{model}_valve.fmu", cross=False)
-    rows, names = valve_rows(model, sc, seed=11, n=30)
-    n_h = 10  # solver steps per communication step
-    if drive == "current":
-        rows = rows[30:]
-        rows[:, 1] = n_h
-        rows[0, 0] = 0.0  # the FMU starts at rest at the current's start value, 0 A
-    else:
-        rows = rows[:30]
-    task = {"fmu": str(fmu), "inputs": ["current" if drive == "current" else "xs", *names],
-            "rows": np.delete(rows, 1, axis=1).tolist(), "h": n_h * sc.numerics.dt,
-            "outputs": [s[0] for s in get_model(model).strategy.hooks.VALVE_FMU_OUTPUTS]}
-    task["outputs"] += ["xs"] if drive == "current" else []
-    r = subprocess.run([fmpy_python(), "-c", _VALVE_DRIVER, json.dumps(task)],
-                       capture_output=True, text=True, timeout=900, env=clean_env(),
-                       cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout.strip().splitlines()[-1])
+    res, task, ref = _valve_fmu_rows(model, sc, drive, {}, fmu, tmp_path, seed=11)
     assert res["problems"] == [] and res["simulate_rows"] > 1
-    ref = valve_reference(model, sc, rows, names)
     y = np.array(res["y"])
     for k, name in enumerate(task["outputs"]):
         assert np.array_equal(ref[name], y[:, k]), (model, name)
     assert "discard" in res["nan_input"].lower()
-    assert "is not finite" in r.stdout
+    assert "is not finite" in res["log"]
 
 
-def _valve_fmu_rows(model, sc, drive, tune, fmu, tmp, reference=True):
+def _valve_fmu_rows(model, sc, drive, tune, fmu, tmp, reference=True, seed=13):
     """Seeded rows through the native valve FMU in FMPy (scenario parameters ``tune`` set
     before initialization) and (``reference``) the Python valve FMU's computation on ``sc``
     with them."""
     from servovalve.valves.registry import get_model
 
     sc1 = _updated(sc, tune) if reference else sc
-    rows, names = valve_rows(model, sc1, seed=13, n=30)
+    rows, names = valve_rows(model, sc1, seed=seed, n=30)
     n_h = 10
     if drive == "current":
         rows = rows[30:]

@@ -239,7 +239,7 @@ def _prune(ir_text: str, root: str) -> str:
 _LLVM = {"const double *": "ptr", "double *": "ptr", "double": "double", "int64_t": "i64"}
 
 
-def _wrapper_ir(symbol: str, inner: str, args: tuple = KERNEL_ARGS) -> str:
+def _wrapper_ir(symbol: str, inner: str, args: tuple = KERNEL_ARGS, ret: str = "i32") -> str:
     """A C-ABI function ``symbol`` (arguments ``args``, :data:`KERNEL_ARGS` by default) calling
     numba's compiled function ``inner`` through numba's calling convention (status, pointer to
     the return value, exception-info pointer, then the arguments): the function's status, or
@@ -247,21 +247,22 @@ def _wrapper_ir(symbol: str, inner: str, args: tuple = KERNEL_ARGS) -> str:
     raise). It cannot unwind, which keeps an unwinder's personality routine out of the ARM
     objects."""
     params = ", ".join(f"{_LLVM[t]} %{n}" for n, t, _ in args)
+    align = {"i32": 4, "i64": 8}[ret]
     return f"""
-define i32 @{symbol}({params})
+define {ret} @{symbol}({params})
     nounwind {{
 entry:
-  %ret = alloca i32, align 4
+  %ret = alloca {ret}, align {align}
   %exc = alloca ptr, align 8
-  store i32 0, ptr %ret, align 4
+  store {ret} 0, ptr %ret, align {align}
   %st = call i32 @{inner}(ptr %ret, ptr %exc, {params})
   %ok = icmp eq i32 %st, 0
   br i1 %ok, label %done, label %fail
 done:
-  %v = load i32, ptr %ret, align 4
-  ret i32 %v
+  %v = load {ret}, ptr %ret, align {align}
+  ret {ret} %v
 fail:
-  ret i32 -1
+  ret {ret} -1
 }}
 """
 

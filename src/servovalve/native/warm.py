@@ -205,27 +205,15 @@ def _ir(kind: int, plays: int) -> str:
     cf = cfunc(sig, error_model="numpy", nopython=True)(chunk)
     text = cf._library.get_llvm_str()
     inner = cf.native_name.removeprefix("cfunc.")
-    names = ["p", *_ARRAYS[1:], "nc", "nf", "np", "st", "n0", "n1", "every", "nrows", "out",
+    names = ["p", *_ARRAYS[1:], "nc", "nf", "np", "state", "n0", "n1", "every", "nrows", "out",
              "row", "stats"]
-    kinds = ["ptr"] * 10 + ["i64"] * 3 + ["ptr"] + ["i64"] * 4 + ["ptr", "i64", "ptr"]
-    params = ", ".join(f"{t} %{n}" for t, n in zip(kinds, names, strict=True))
-    # numba's calling convention: status, pointer to the return value, exception info, args
-    wrapper = f"""
-define i64 @{SYMBOL}({params}) nounwind {{
-entry:
-  %ret = alloca i64, align 8
-  %exc = alloca ptr, align 8
-  store i64 0, ptr %ret, align 8
-  %status = call i32 @{inner}(ptr %ret, ptr %exc, {params})
-  %ok = icmp eq i32 %status, 0
-  br i1 %ok, label %done, label %fail
-done:
-  %v = load i64, ptr %ret, align 8
-  ret i64 %v
-fail:
-  ret i64 -1
-}}
-"""
+    kinds = ["double *"] * 10 + ["int64_t"] * 3 + ["double *"] + ["int64_t"] * 4 + [
+        "double *", "int64_t", "double *"]
+    # numba's calling convention (status, pointer to the return value, exception info, args)
+    # behind a C function returning the loop's int64 result, -1 if the compiled code raised
+    wrapper = CG._wrapper_ir(SYMBOL, inner, tuple((n, k, "") for n, k in zip(names, kinds,
+                                                                              strict=True)),
+                             ret="i64")
     text = CG._prune(text + wrapper, SYMBOL)
     # the arrays are views of the caller's memory without a meminfo (null), and numba's
     # reference counting skips a null one: its destructor call is never reached, but must link
