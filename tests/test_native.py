@@ -628,6 +628,25 @@ def fmpy_python() -> str:
     return str(py)
 
 
+#: The drivers' common part: instantiate the extracted FMU ``d``, set the task's parameters
+#: and initialize (a refused parameter ends the driver with the reason in ``out``).
+_INSTANTIATE = r'''
+s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="a")
+s.instantiate(loggingOn=True, callbacks=None)
+for name, value in task.get("params", {}).items():
+    s.setReal([vr[name]], [value])
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+try:
+    s.exitInitializationMode()
+except Exception as e:  # a refused parameter: fmi2Error, the reason in the log
+    out["init"] = str(e)
+    print(json.dumps(out))
+    sys.exit(0)
+out["init"] = "ok"
+'''.lstrip("\n")
+
 _DRIVER = r'''
 import json, sys
 import numpy as np
@@ -647,21 +666,7 @@ units = {v.name: v.unit for v in md.modelVariables}
 out["units"] = units
 out["causality"] = {v.name: v.causality for v in md.modelVariables}
 d = extract(fmu)
-s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-              instanceName="a")
-s.instantiate(loggingOn=True, callbacks=None)
-for name, value in task.get("params", {}).items():
-    s.setReal([vr[name]], [value])
-s.setupExperiment(startTime=0.0)
-s.enterInitializationMode()
-try:
-    s.exitInitializationMode()
-except Exception as e:  # a refused parameter: fmi2Error, the reason in the log
-    out["init"] = str(e)
-    print(json.dumps(out))
-    sys.exit(0)
-out["init"] = "ok"
-u = np.fromfile(task["inputs"]).reshape(-1, 3)
+''' + _INSTANTIATE + r'''u = np.fromfile(task["inputs"]).reshape(-1, 3)
 names = task["outputs"]
 rows = []
 h = task["h"]
@@ -757,21 +762,7 @@ md = read_model_description(fmu)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 out["units"] = {v.name: v.unit for v in md.modelVariables}
 d = extract(fmu)
-s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-              instanceName="a")
-s.instantiate(loggingOn=True, callbacks=None)
-for name, value in task.get("params", {}).items():
-    s.setReal([vr[name]], [value])
-s.setupExperiment(startTime=0.0)
-s.enterInitializationMode()
-try:
-    s.exitInitializationMode()
-except Exception as e:  # a refused parameter: fmi2Error, the reason in the log
-    out["init"] = str(e)
-    print(json.dumps(out))
-    sys.exit(0)
-out["init"] = "ok"
-out["causality"] = {v.name: v.causality for v in md.modelVariables}
+''' + _INSTANTIATE + r'''out["causality"] = {v.name: v.causality for v in md.modelVariables}
 ins, names, h = task["inputs"], task["outputs"], task["h"]
 rows = np.array(task["rows"])
 t = 0.0
